@@ -1,0 +1,40 @@
+# FUM-Snake 5 as built for this stack: five 0.2 m links joined by four universal joints, each
+# universal joint driven by two Dynamixel RX-64 servos (eight servos, IDs 1-8).
+# Every fumsnake node reads this file through fumsnake_description.robot_config.load_robot_config;
+# a robot with more modules is a change of `links.count` and `servos`, not of code.
+# Units: SI, except angles in degrees where the key says `_deg`.
+robot:
+  name: fumsnake5
+  links:
+    count: 5               # modules; joints are derived: joint<i>_h, joint<i>_v, i = 1 .. count-1
+    length_m: 0.2          # paper Sect. 5: eight equal links, 1600 mm in total
+    mass_kg: 0.8375        # paper Sect. 5: 6.7 kg over eight modules (motors, boards, case)
+    radius_m: 0.07         # paper Sect. 5: 140 mm wide and high when flat
+  joint_limit_deg: 30.0    # custom universal joints: +/-30 deg (paper Sect. 6)
+  servo_model:
+    name: RX-64
+    model_number: 64
+    stall_torque_nm: 5.3          # at rated_voltage_v (ROBOTIS e-Manual)
+    rated_voltage_v: 18.5
+    supply_voltage_v: 14.8        # ROBOTIS recommended supply; torque scales with voltage
+    no_load_speed_rpm: 64.0       # at rated_voltage_v
+    continuous_torque_fraction: 0.2   # ROBOTIS: design for <= 1/5 of stall torque continuously
+    peak_torque_fraction: 0.8         # short peaks above this fraction of stall are an error
+  # One entry per servo. `joint` is the joint it drives (tail = 1; `_h` bends in the ground plane,
+  # `_v` lifts; DH order puts _h first). `sign` maps joint angle to servo angle (+1 or -1);
+  # `zero_offset_deg` is the servo angle, relative to its 150 deg centre, at joint angle zero.
+  servos:
+    - {id: 1, joint: joint1_h, sign: 1, zero_offset_deg: 0.0}
+    - {id: 2, joint: joint1_v, sign: 1, zero_offset_deg: 0.0}
+    - {id: 3, joint: joint2_h, sign: 1, zero_offset_deg: 0.0}
+    - {id: 4, joint: joint2_v, sign: 1, zero_offset_deg: 0.0}
+    - {id: 5, joint: joint3_h, sign: 1, zero_offset_deg: 0.0}
+    - {id: 6, joint: joint3_v, sign: 1, zero_offset_deg: 0.0}
+    - {id: 7, joint: joint4_h, sign: 1, zero_offset_deg: 0.0}
+    - {id: 8, joint: joint4_v, sign: 1, zero_offset_deg: 0.0}
+  ground:                     # paper Eqs. 5-6, constants of Table 2
+    stiffness_n_m: 800.0      # k
+    damping_n_s_m: 25.0       # d
+    friction_tangential_s_m: 0.3   # C_t: F_t = -C_t N v_t
+    friction_normal_s_m: 0.6       # C_n: F_n = -C_n N v_n
+    gravity_m_s2: 9.81

@@ -1,0 +1,1 @@
+"""What the FUM-Snake 5 is: robot configuration schema and loader (no rclpy)."""

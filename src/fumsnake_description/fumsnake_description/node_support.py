@@ -1,0 +1,94 @@
+"""Small pieces every fumsnake node shares: the Jazzy ``main()``, diagnostics and parameters.
+
+This is ROS adapter code (it imports rclpy); the pure cores of the packages never import it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping
+import logging
+import math
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from fumsnake_description.errors import ConfigError
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+STALE = DiagnosticStatus.STALE
+
+#: QoS of every command and state stream: reliable, volatile, depth 10 (what ``ros2 bag record``
+#: and ``ros2 topic echo`` subscribe with by default).
+STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+DIAGNOSTICS_TOPIC = '/diagnostics'
+
+
+def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Jazzy ``main()``: init, spin until Ctrl-C / SIGTERM, destroy the node, shut down.
+
+    A :class:`ConfigError` or ``ValueError`` raised while the node is constructed (bad robot file,
+    invalid parameter overrides) is printed as one clear error and the exit code is 2.
+    """
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    try:
+        node = node_factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigError, ValueError) as exc:
+        name = getattr(node_factory, '__name__', 'node')
+        logging.getLogger(name).error('%s: cannot start: %s', name, exc)
+        print(f'[FATAL] {name}: cannot start: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def key_values(values: Mapping[str, object]) -> list[KeyValue]:
+    """Diagnostic key-values; floats with 6 significant digits."""
+    out = []
+    for key, value in values.items():
+        if isinstance(value, float):
+            text = f'{value:.6g}'
+        else:
+            text = str(value)
+        out.append(KeyValue(key=str(key), value=text))
+    return out
+
+
+def make_status(name: str, *, hardware_id: str, level: int, message: str,
+                values: Mapping[str, object] | None = None) -> DiagnosticStatus:
+    """One DiagnosticStatus. ``level`` is OK / WARN / ERROR / STALE of this module."""
+    return DiagnosticStatus(level=level, name=name, message=message,
+                            hardware_id=hardware_id, values=key_values(values or {}))
+
+
+class DiagnosticsPublisher:
+    """Publishes a node's DiagnosticStatus list on ``/diagnostics`` with a stamped header."""
+
+    def __init__(self, node: Node):
+        self._node = node
+        self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+
+    def publish(self, statuses: Iterable[DiagnosticStatus]) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.status = list(statuses)
+        self._pub.publish(msg)
+
+
+def require_finite(name: str, value: float) -> float:
+    """Raise ValueError naming the parameter when ``value`` is NaN or infinite."""
+    if not math.isfinite(value):
+        raise ValueError(f'{name} must be a finite number, got {value}')
+    return value

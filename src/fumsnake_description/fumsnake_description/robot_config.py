@@ -1,0 +1,348 @@
+"""The robot configuration: schema, validation and the one loader every package uses.
+
+A robot file (``config/fumsnake5.yaml``, ``config/paper_sim.yaml``) describes the links, the
+universal joints they form, the servos that drive each joint axis, the servo ratings and the
+ground model. Joint names are derived from the link count: for a robot of ``n`` links there are
+``n - 1`` universal joints ``i = 1 .. n-1`` (1 at the tail), each with a horizontal axis
+``joint<i>_h`` (bends the body in the ground plane, first in the paper's DH order) and a vertical
+axis ``joint<i>_v``. Everything is in SI units once loaded (angles in radians).
+
+This module never imports rclpy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+import math
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fumsnake_description.errors import ConfigError
+
+PACKAGE_NAME = 'fumsnake_description'
+DEFAULT_ROBOT_CONFIG = 'fumsnake5.yaml'
+MAX_SERVO_ID = 253  # Protocol 1.0: 0..253 (254 is the broadcast ID)
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """Geometry and mass of every link (all links are equal)."""
+
+    count: int
+    length_m: float
+    mass_kg: float
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class ServoModel:
+    """Ratings of the servo model that drives every joint axis."""
+
+    name: str
+    model_number: int
+    stall_torque_nm: float
+    rated_voltage_v: float
+    supply_voltage_v: float
+    no_load_speed_rpm: float
+    continuous_torque_fraction: float
+    peak_torque_fraction: float
+
+    @property
+    def available_stall_torque_nm(self) -> float:
+        """Stall torque at the supply voltage (torque scales linearly with voltage), N·m."""
+        return self.stall_torque_nm * self.supply_voltage_v / self.rated_voltage_v
+
+    @property
+    def no_load_speed_rad_s(self) -> float:
+        """No-load speed at the supply voltage, rad/s."""
+        rpm = self.no_load_speed_rpm * self.supply_voltage_v / self.rated_voltage_v
+        return rpm * 2.0 * math.pi / 60.0
+
+
+@dataclass(frozen=True)
+class ServoSpec:
+    """One servo: its bus ID, the joint axis it drives, direction sign and zero offset."""
+
+    id: int
+    joint: str
+    sign: int
+    zero_offset_rad: float
+
+
+@dataclass(frozen=True)
+class GroundModel:
+    """Spring-damper ground and anisotropic viscous friction (paper Eqs. 5-6)."""
+
+    stiffness_n_m: float
+    damping_n_s_m: float
+    friction_tangential_s_m: float
+    friction_normal_s_m: float
+    gravity_m_s2: float
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """A validated robot description. Build it with :func:`load_robot_config`."""
+
+    name: str
+    links: LinkSpec
+    joint_limit_rad: float
+    servo_model: ServoModel
+    servos: tuple[ServoSpec, ...]
+    ground: GroundModel
+    source: str = ''
+
+    @property
+    def n_universal_joints(self) -> int:
+        return self.links.count - 1
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Joint axes in the paper's DH order: joint1_h, joint1_v, joint2_h, ... (tail first)."""
+        return joint_names_for(self.links.count)
+
+    @property
+    def n_joints(self) -> int:
+        return 2 * self.n_universal_joints
+
+    @property
+    def link_names(self) -> tuple[str, ...]:
+        """Link frame names, link1 at the tail."""
+        return tuple(f'link{i}' for i in range(1, self.links.count + 1))
+
+    @property
+    def servo_ids(self) -> tuple[int, ...]:
+        return tuple(servo.id for servo in self.servos)
+
+    def servo_for_joint(self, joint: str) -> ServoSpec:
+        for servo in self.servos:
+            if servo.joint == joint:
+                return servo
+        raise KeyError(joint)
+
+
+def joint_names_for(link_count: int) -> tuple[str, ...]:
+    """Joint axis names for a robot of ``link_count`` links, in DH order."""
+    names = []
+    for i in range(1, link_count):
+        names.extend((f'joint{i}_h', f'joint{i}_v'))
+    return tuple(names)
+
+
+class _Reader:
+    """Walks a mapping, converting and checking values, naming the key path in every error."""
+
+    def __init__(self, data: Any, key: str, source: str):
+        self.key = key
+        self.source = source
+        if not isinstance(data, Mapping):
+            self.fail(f'expected a mapping, got {type(data).__name__}')
+        self.data = data
+        self.used: set[str] = set()
+
+    def fail(self, message: str, key: str | None = None):
+        raise ConfigError(message, source=self.source, key=key or self.key)
+
+    def _path(self, name: str) -> str:
+        return f'{self.key}.{name}' if self.key else name
+
+    def _raw(self, name: str) -> Any:
+        self.used.add(name)
+        if name not in self.data:
+            self.fail('missing required key', self._path(name))
+        return self.data[name]
+
+    def child(self, name: str) -> _Reader:
+        return _Reader(self._raw(name), self._path(name), self.source)
+
+    def list(self, name: str) -> list[_Reader]:
+        value = self._raw(name)
+        if not isinstance(value, list) or not value:
+            self.fail('expected a non-empty list', self._path(name))
+        return [_Reader(item, f'{self._path(name)}[{i}]', self.source)
+                for i, item in enumerate(value)]
+
+    def str(self, name: str) -> str:
+        value = self._raw(name)
+        if not isinstance(value, str) or not value:
+            self.fail(f'expected a non-empty string, got {value!r}', self._path(name))
+        return value
+
+    def int(self, name: str, *, low: int | None = None, high: int | None = None,
+            choices: tuple[int, ...] | None = None) -> int:
+        value = self._raw(name)
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(f'expected an integer, got {value!r}', self._path(name))
+        self._check_range(name, value, low, high)
+        if choices is not None and value not in choices:
+            self.fail(f'must be one of {list(choices)}, got {value}', self._path(name))
+        return value
+
+    def float(self, name: str, *, low: float | None = None, high: float | None = None,
+              low_exclusive: bool = False) -> float:
+        value = self._raw(name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(f'expected a number, got {value!r}', self._path(name))
+        value = float(value)
+        if not math.isfinite(value):
+            self.fail(f'must be finite, got {value}', self._path(name))
+        if low_exclusive and low is not None and value <= low:
+            self.fail(f'must be > {low}, got {value}', self._path(name))
+        self._check_range(name, value, None if low_exclusive else low, high)
+        return value
+
+    def _check_range(self, name, value, low, high):
+        if low is not None and value < low:
+            self.fail(f'must be >= {low}, got {value}', self._path(name))
+        if high is not None and value > high:
+            self.fail(f'must be <= {high}, got {value}', self._path(name))
+
+    def done(self):
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            self.fail(f'unknown key(s) {unknown} (a typo?)')
+
+
+def parse_robot_config(data: Any, *, source: str = '<memory>') -> RobotConfig:
+    """Validate a parsed robot file (the mapping under ``robot:``) into a :class:`RobotConfig`.
+
+    Raises:
+        ConfigError: naming the key and the reason for the first problem found.
+    """
+    top = _Reader(data, '', source)
+    robot = top.child('robot')
+    top.done()
+
+    links_reader = robot.child('links')
+    links = LinkSpec(
+        count=links_reader.int('count', low=2, high=64),
+        length_m=links_reader.float('length_m', low=0.0, low_exclusive=True),
+        mass_kg=links_reader.float('mass_kg', low=0.0, low_exclusive=True),
+        radius_m=links_reader.float('radius_m', low=0.0),
+    )
+    links_reader.done()
+    if links.radius_m >= links.length_m:
+        links_reader.fail('radius_m must be smaller than length_m', 'robot.links.radius_m')
+
+    limit_deg = robot.float('joint_limit_deg', low=0.0, high=90.0, low_exclusive=True)
+
+    model_reader = robot.child('servo_model')
+    servo_model = ServoModel(
+        name=model_reader.str('name'),
+        model_number=model_reader.int('model_number', low=0, high=65535),
+        stall_torque_nm=model_reader.float('stall_torque_nm', low=0.0, low_exclusive=True),
+        rated_voltage_v=model_reader.float('rated_voltage_v', low=0.0, low_exclusive=True),
+        supply_voltage_v=model_reader.float('supply_voltage_v', low=0.0, low_exclusive=True),
+        no_load_speed_rpm=model_reader.float('no_load_speed_rpm', low=0.0, low_exclusive=True),
+        continuous_torque_fraction=model_reader.float(
+            'continuous_torque_fraction', low=0.0, high=1.0, low_exclusive=True),
+        peak_torque_fraction=model_reader.float(
+            'peak_torque_fraction', low=0.0, high=1.0, low_exclusive=True),
+    )
+    model_reader.done()
+    if servo_model.peak_torque_fraction < servo_model.continuous_torque_fraction:
+        model_reader.fail('must be >= continuous_torque_fraction',
+                          'robot.servo_model.peak_torque_fraction')
+
+    joints = joint_names_for(links.count)
+    servos = []
+    seen_ids: dict[int, str] = {}
+    seen_joints: dict[str, str] = {}
+    for entry in robot.list('servos'):
+        servo = ServoSpec(
+            id=entry.int('id', low=0, high=MAX_SERVO_ID),
+            joint=entry.str('joint'),
+            sign=entry.int('sign', choices=(-1, 1)),
+            zero_offset_rad=math.radians(entry.float('zero_offset_deg', low=-150.0, high=150.0)),
+        )
+        entry.done()
+        if servo.joint not in joints:
+            entry.fail(f'unknown joint {servo.joint!r}; a robot of {links.count} links has '
+                       f'{list(joints)}', f'{entry.key}.joint')
+        if servo.id in seen_ids:
+            entry.fail(f'servo ID {servo.id} already used by {seen_ids[servo.id]}',
+                       f'{entry.key}.id')
+        if servo.joint in seen_joints:
+            entry.fail(f'joint {servo.joint!r} already driven by {seen_joints[servo.joint]}',
+                       f'{entry.key}.joint')
+        seen_ids[servo.id] = entry.key
+        seen_joints[servo.joint] = entry.key
+        servos.append(servo)
+    missing = [j for j in joints if j not in seen_joints]
+    if missing:
+        robot.fail(f'no servo drives joint(s) {missing}', 'robot.servos')
+    order = {name: i for i, name in enumerate(joints)}
+    servos.sort(key=lambda s: order[s.joint])
+
+    ground_reader = robot.child('ground')
+    ground = GroundModel(
+        stiffness_n_m=ground_reader.float('stiffness_n_m', low=0.0),
+        damping_n_s_m=ground_reader.float('damping_n_s_m', low=0.0),
+        friction_tangential_s_m=ground_reader.float('friction_tangential_s_m', low=0.0),
+        friction_normal_s_m=ground_reader.float('friction_normal_s_m', low=0.0),
+        gravity_m_s2=ground_reader.float('gravity_m_s2', low=0.0),
+    )
+    ground_reader.done()
+
+    config = RobotConfig(
+        name=robot.str('name'),
+        links=links,
+        joint_limit_rad=math.radians(limit_deg),
+        servo_model=servo_model,
+        servos=tuple(servos),
+        ground=ground,
+        source=source,
+    )
+    robot.done()
+    return config
+
+
+def load_robot_config(path: str | Path | None = None) -> RobotConfig:
+    """Load and validate a robot file.
+
+    Args:
+        path: a file path, or a bare file name (``'paper_sim.yaml'``) looked up in the installed
+            ``share/fumsnake_description/config`` and then in the source tree's ``config/``.
+            None or ``''`` means :data:`DEFAULT_ROBOT_CONFIG`.
+
+    Raises:
+        ConfigError: the file is missing, is not YAML, or fails validation.
+    """
+    resolved = resolve_config_path(path or DEFAULT_ROBOT_CONFIG)
+    try:
+        text = resolved.read_text(encoding='utf-8')
+    except OSError as exc:
+        raise ConfigError(f'cannot read: {exc.strerror}', source=str(resolved)) from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f'not valid YAML: {exc}', source=str(resolved)) from exc
+    return parse_robot_config(data, source=str(resolved))
+
+
+def config_dirs() -> list[Path]:
+    """Folders searched for bare config file names, installed share first."""
+    dirs = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        dirs.append(Path(get_package_share_directory(PACKAGE_NAME)) / 'config')
+    except (ImportError, LookupError, ValueError, OSError):  # OSError: AMENT_PREFIX_PATH unset
+        pass  # not installed through colcon / ament: fall back to the source tree
+    dirs.append(Path(__file__).resolve().parents[1] / 'config')
+    return dirs
+
+
+def resolve_config_path(path: str | Path) -> Path:
+    """Resolve a config path or bare file name (see :func:`load_robot_config`)."""
+    candidate = Path(path).expanduser()
+    if candidate.is_absolute() or candidate.parent != Path('.') or candidate.exists():
+        if not candidate.exists():
+            raise ConfigError('no such file', source=str(candidate))
+        return candidate
+    for folder in config_dirs():
+        if (folder / candidate).is_file():
+            return folder / candidate
+    raise ConfigError(f'not found in {[str(d) for d in config_dirs()]}', source=str(path))

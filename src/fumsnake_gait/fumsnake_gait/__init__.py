@@ -1,0 +1,1 @@
+"""fumsnake_gait."""

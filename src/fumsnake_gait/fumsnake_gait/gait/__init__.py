@@ -1,0 +1,24 @@
+"""Pure gait core (no rclpy): Eq. 20 waves, presets, and the smooth gait generator."""
+
+from fumsnake_gait.gait.errors import GaitError, InvalidGaitParameters, UnknownPreset
+from fumsnake_gait.gait.generator import (
+    Command,
+    GaitGenerator,
+    GaitState,
+    GeneratorSettings,
+    smoothstep5,
+)
+from fumsnake_gait.gait.presets import (
+    DEFAULT_PRESET,
+    PARAMETER_NAMES,
+    PRESETS,
+    preset,
+    preset_degrees,
+)
+from fumsnake_gait.gait.wave import GaitParams, Sample, eq20, validate_params
+
+__all__ = [
+    'DEFAULT_PRESET', 'PARAMETER_NAMES', 'PRESETS', 'Command', 'GaitError', 'GaitGenerator',
+    'GaitParams', 'GaitState', 'GeneratorSettings', 'InvalidGaitParameters', 'Sample',
+    'UnknownPreset', 'eq20', 'preset', 'preset_degrees', 'smoothstep5', 'validate_params',
+]

@@ -1,0 +1,27 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'fumsnake_gait'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='FUM-Snake 5 developers',
+    maintainer_email='fumsnake@example.org',
+    description='Sidewinding and other Eq. 20 gaits for the FUM-Snake 5',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'gait_node = fumsnake_gait.gait_node:main',
+        ],
+    },
+)

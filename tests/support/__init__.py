@@ -1,0 +1,1 @@
+"""Test support: ROS environment, the colcon-built workspace, node processes."""

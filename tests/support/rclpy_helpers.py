@@ -1,0 +1,74 @@
+"""In-process ROS helpers: a private rclpy Context, an executor, a probe node."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+
+@contextlib.contextmanager
+def ros_context():
+    """A fresh rclpy Context (own domain from the environment), shut down afterwards."""
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+class Spinner:
+    """Spins nodes of one context in a background thread."""
+
+    def __init__(self, context: Context, *nodes: Node):
+        self.executor = SingleThreadedExecutor(context=context)
+        for node in nodes:
+            self.executor.add_node(node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.executor.shutdown()
+
+
+class Collector:
+    """Subscribes to a topic and keeps every message with its receive time."""
+
+    def __init__(self, node: Node, msg_type, topic: str, qos=10):
+        self.messages: list = []
+        self.receive_times: list[float] = []
+        self._lock = threading.Lock()
+        self.sub = node.create_subscription(msg_type, topic, self._on_msg, qos)
+
+    def _on_msg(self, msg):
+        with self._lock:
+            self.messages.append(msg)
+            self.receive_times.append(time.monotonic())
+
+    def snapshot(self) -> list:
+        with self._lock:
+            return list(self.messages)
+
+    def wait_for(self, count: int, timeout_s: float) -> list:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if len(self.messages) >= count:
+                break
+            time.sleep(0.01)
+        return self.snapshot()
