@@ -12,6 +12,7 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -42,6 +43,10 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) ->
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # A signal shut the context down while a callback was publishing: a clean stop.
+        if rclpy.ok():
+            raise
     except (ConfigError, ValueError) as exc:
         name = getattr(node_factory, '__name__', 'node')
         logging.getLogger(name).error('%s: cannot start: %s', name, exc)

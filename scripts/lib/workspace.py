@@ -1,0 +1,112 @@
+"""Build the repository with colcon into a folder and run its installed executables.
+
+Shared by the scripts (run_sim, benchmarks) and the tests (tests/support/workspace.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+REPO = Path(__file__).resolve().parents[2]  # scripts/lib/workspace.py -> repo
+SRC = REPO / 'src'
+PACKAGES = tuple(sorted(p.name for p in SRC.iterdir() if (p / 'package.xml').is_file()))
+
+
+def colcon_build(base: Path) -> Path:
+    """``colcon build`` every package under src/ into ``base``; returns the install folder."""
+    colcon = Path(sys.executable).with_name('colcon')
+    cmd = [str(colcon), '--log-base', str(base / 'log'), 'build', '--base-paths', str(SRC),
+           '--build-base', str(base / 'build'), '--install-base', str(base / 'install')]
+    result = subprocess.run(cmd, cwd=base, capture_output=True, text=True, timeout=600,
+                            env=os.environ.copy())
+    if result.returncode != 0:
+        raise RuntimeError(f'colcon build failed:\n{result.stdout}\n{result.stderr}')
+    return base / 'install'
+
+
+@dataclass(frozen=True)
+class Install:
+    """A colcon install folder (isolated layout: install/<pkg>/...)."""
+
+    prefix: Path
+
+    def package_prefix(self, package: str) -> Path:
+        return self.prefix / package
+
+    def executable(self, package: str, name: str) -> Path:
+        return self.prefix / package / 'lib' / package / name
+
+    def env(self, extra: dict | None = None) -> dict:
+        """The environment ``source install/setup.bash`` would give, for subprocesses."""
+        env = os.environ.copy()
+        prefixes = [str(self.prefix / p) for p in PACKAGES]
+        sites = [str(self.prefix / p / 'lib' / f'python{sys.version_info.major}.'
+                     f'{sys.version_info.minor}' / 'site-packages') for p in PACKAGES]
+        env['AMENT_PREFIX_PATH'] = os.pathsep.join(prefixes)
+        env['PYTHONPATH'] = os.pathsep.join(sites)
+        env['PYTHONUNBUFFERED'] = '1'
+        env.update(extra or {})
+        return env
+
+
+class NodeProcess:
+    """An installed executable started in its own session, stopped with SIGINT to its group."""
+
+    def __init__(self, install: Install, package: str, name: str, *, args=(), params=None,
+                 log_dir: Path, env: dict | None = None):
+        argv = [str(install.executable(package, name)), *map(str, args)]
+        if params:
+            argv.append('--ros-args')
+            for key, value in params.items():
+                argv += ['-p', f'{key}:={_param_text(value)}']
+        self.argv = argv
+        self.log_path = Path(log_dir) / f'{name}.log'
+        self._log = open(self.log_path, 'w')
+        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT,
+                                     env=install.env(env), start_new_session=True)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        """SIGINT the process group, wait; SIGKILL after ``timeout_s``. Returns the exit code."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self._log.close()
+        return self.proc.returncode
+
+    def output(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors='replace')
+
+
+def _param_text(value) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(_param_text(v) for v in value) + ']'
+    return str(value)
+
+
+def wait_for(predicate, timeout_s: float, period_s: float = 0.05) -> bool:
+    """Poll ``predicate`` until it is true or ``timeout_s`` passes."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(period_s)
+    return bool(predicate())

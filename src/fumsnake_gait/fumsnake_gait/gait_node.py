@@ -1,0 +1,288 @@
+"""``ros2 run fumsnake_gait gait_node``: publishes the gait as joint commands.
+
+A thin ROS adapter over :mod:`fumsnake_gait.gait`: it declares and validates parameters, runs a
+timer at ``rate_hz`` that samples the generator with the node's clock and publishes
+``trajectory_msgs/JointTrajectory`` on ``/fumsnake/joint_commands``, offers ``~/start`` and
+``~/stop`` (``std_srvs/Trigger``) and reports on ``/diagnostics``.
+
+Gait parameters may change while it runs. Setting ``gait`` to a preset loads every wave parameter
+of that preset except those set in the same call. A set that would exceed the joint limit (or is
+NaN, or names an unknown preset) is rejected with the reason and the running gait is untouched.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+import math
+import time
+
+from builtin_interfaces.msg import Duration
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from fumsnake_description.node_support import (
+    ERROR,
+    OK,
+    STREAM_QOS,
+    WARN,
+    DiagnosticsPublisher,
+    make_status,
+    run_node,
+)
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_gait.gait import (
+    DEFAULT_PRESET,
+    PARAMETER_NAMES,
+    GaitError,
+    GaitGenerator,
+    GaitParams,
+    GeneratorSettings,
+    preset_degrees,
+)
+
+NODE_NAME = 'gait_node'
+COMMAND_TOPIC = '/fumsnake/joint_commands'
+DIAGNOSTICS_PERIOD_S = 1.0
+
+_WAVE_DESCRIPTIONS = {
+    'amplitude': ('deg', 'alpha of Eq. 20; >= 0, amplitude + |offset| <= joint limit'),
+    'omega': ('deg/s', 'omega of Eq. 20, the wave frequency; sign sets the direction'),
+    'phase': ('deg', 'beta of Eq. 20, phase shift between successive joints'),
+    'offset': ('deg', 'gamma of Eq. 20, constant bend (turning)'),
+}
+
+
+@dataclass(frozen=True)
+class GaitNodeSettings:
+    """The node's parameters, validated. One place for each default."""
+
+    robot_config: str = ''
+    rate_hz: float = 100.0
+    autostart: bool = True
+    ramp_s: float = 2.0
+    blend_s: float = 1.0
+    gait: str = DEFAULT_PRESET
+
+    def __post_init__(self):
+        for name in ('rate_hz', 'ramp_s', 'blend_s'):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0.0:
+                raise ValueError(f'{name} must be a finite number > 0, got {value}')
+        if self.rate_hz > 1000.0:
+            raise ValueError(f'rate_hz must be <= 1000, got {self.rate_hz}')
+        preset_degrees(self.gait)  # raises UnknownPreset (a ValueError) with the known names
+
+
+_SETTINGS_DESCRIPTIONS = {
+    'robot_config': 'robot config file or installed name; "" = fumsnake5.yaml (read-only)',
+    'rate_hz': 'command publish rate, Hz; 0 < rate_hz <= 1000',
+    'autostart': 'start walking at launch (read-only)',
+    'ramp_s': 'start/stop ramp duration, s; > 0',
+    'blend_s': 'parameter-change blend duration, s; > 0',
+    'gait': 'preset: sidewinding, lateral_undulation, vertical_wave, rolling, turning',
+}
+_READ_ONLY = {'robot_config', 'autostart'}
+
+
+class GaitNode(Node):
+    """ROS adapter for :class:`~fumsnake_gait.gait.GaitGenerator`."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__(NODE_NAME, **node_kwargs)
+        defaults = GaitNodeSettings()
+        for name, description in _SETTINGS_DESCRIPTIONS.items():
+            self.declare_parameter(name, getattr(defaults, name), ParameterDescriptor(
+                description=description, read_only=name in _READ_ONLY))
+        self.settings = GaitNodeSettings(
+            **{name: self.get_parameter(name).value for name in _SETTINGS_DESCRIPTIONS})
+        preset_values = preset_degrees(self.settings.gait)
+        for name in PARAMETER_NAMES:
+            self.declare_parameter(name, preset_values[name], ParameterDescriptor(
+                type=ParameterType.PARAMETER_DOUBLE, description=_wave_description(name)))
+
+        self._epoch_ns = self.get_clock().now().nanoseconds
+        self.robot = load_robot_config(self.settings.robot_config)
+        self.joint_names = list(self.robot.joint_names)
+        self.generator = GaitGenerator(
+            GeneratorSettings(
+                n_universal_joints=self.robot.n_universal_joints,
+                joint_limit_rad=self.robot.joint_limit_rad,
+                max_speed_rad_s=self.robot.servo_model.no_load_speed_rad_s,
+                ramp_s=self.settings.ramp_s, blend_s=self.settings.blend_s),
+            self._wave_params_from(self._current_values()))
+
+        self.rejected_count = 0
+        self.last_rejection = ''
+        self.published_count = 0
+        self._window_start = time.monotonic()
+        self._window_count = 0
+        self._achieved_rate_hz = 0.0
+        self._last_clamp_total = 0
+        self._pending_preset_sync: list[Parameter] = []
+
+        self.publisher = self.create_publisher(JointTrajectory, COMMAND_TOPIC, STREAM_QOS)
+        self.diagnostics = DiagnosticsPublisher(self)
+        self.create_service(Trigger, '~/start', self._on_start)
+        self.create_service(Trigger, '~/stop', self._on_stop)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.timer = self.create_timer(1.0 / self.settings.rate_hz, self._publish_command)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+        if self.settings.autostart:
+            self.generator.start(self._now_s())
+        self.get_logger().info(
+            f'{self.robot.name}: {len(self.joint_names)} joints, gait {self.settings.gait!r} at '
+            f'{self.settings.rate_hz:g} Hz on {COMMAND_TOPIC}'
+            + ('' if self.settings.autostart else ' (waiting for ~/start)'))
+
+    # -- time and messages ------------------------------------------------------------------
+    def _now_s(self) -> float:
+        return self._gait_time_s(self.get_clock().now())
+
+    def _gait_time_s(self, stamp) -> float:
+        """Seconds since the node started: float64 keeps sub-microsecond resolution here,
+        where seconds since 1970 would only resolve 0.24 us."""
+        return (stamp.nanoseconds - self._epoch_ns) * 1e-9
+
+    def _publish_command(self):
+        now = self.get_clock().now()
+        command = self.generator.command(self._gait_time_s(now))
+        msg = JointTrajectory()
+        msg.header.stamp = now.to_msg()
+        msg.joint_names = self.joint_names
+        point = JointTrajectoryPoint()
+        point.positions = command.sample.q.tolist()
+        point.velocities = command.sample.qd.tolist()
+        point.accelerations = command.sample.qdd.tolist()
+        point.time_from_start = Duration(sec=0, nanosec=0)
+        msg.points = [point]
+        self.publisher.publish(msg)
+        self.published_count += 1
+        self._window_count += 1
+
+    def _publish_diagnostics(self):
+        now_wall = time.monotonic()
+        elapsed = now_wall - self._window_start
+        if elapsed > 0:
+            self._achieved_rate_hz = self._window_count / elapsed
+        self._window_start, self._window_count = now_wall, 0
+        clamps = self.generator.clamp_count
+        new_clamps = clamps - self._last_clamp_total
+        self._last_clamp_total = clamps
+        state = self.generator.state(self._now_s())
+        level, message = OK, state.value
+        if new_clamps:
+            level, message = WARN, f'{state.value}; {new_clamps} joint positions clamped'
+        if self._achieved_rate_hz < 0.5 * self.settings.rate_hz and self.published_count > 0:
+            level = ERROR
+            message = f'{state.value}; publishing at {self._achieved_rate_hz:.1f} Hz'
+        values = {'state': state.value, 'gait': self.get_parameter('gait').value,
+                  'rate_hz': self.settings.rate_hz, 'achieved_rate_hz': self._achieved_rate_hz,
+                  'published': self.published_count, 'clamped_positions_total': clamps,
+                  'rejected_parameter_sets': self.rejected_count,
+                  'last_rejection': self.last_rejection}
+        values.update({name: self.get_parameter(name).value for name in PARAMETER_NAMES})
+        self.diagnostics.publish([make_status(f'{NODE_NAME}: gait', hardware_id=self.robot.name,
+                                              level=level, message=message, values=values)])
+
+    # -- services ---------------------------------------------------------------------------
+    def _on_start(self, request, response):
+        response.success = self.generator.start(self._now_s())
+        ramp_s = self.generator.settings.ramp_s
+        response.message = f'ramping in over {ramp_s:.3g} s' if response.success \
+            else 'already walking'
+        return response
+
+    def _on_stop(self, request, response):
+        response.success = self.generator.stop(self._now_s())
+        ramp_s = self.generator.settings.ramp_s
+        response.message = f'ramping down to the straight pose over {ramp_s:.3g} s' \
+            if response.success else 'already stopped'
+        return response
+
+    # -- parameters -------------------------------------------------------------------------
+    def _current_values(self) -> dict:
+        return {name: self.get_parameter(name).value for name in PARAMETER_NAMES}
+
+    @staticmethod
+    def _wave_params_from(values: dict) -> GaitParams:
+        return GaitParams.from_degrees(**{name: float(values[name]) for name in PARAMETER_NAMES})
+
+    def _candidate(self, parameters: list[Parameter]):
+        """Settings and wave parameters as they would be after ``parameters``.
+
+        Raises:
+            ValueError: (or a GaitError) naming the offending value.
+        """
+        changes = {p.name: p.value for p in parameters}
+        for name, value in changes.items():
+            if name in PARAMETER_NAMES and (isinstance(value, bool)
+                                            or not isinstance(value, (int, float))):
+                raise ValueError(f'{name} must be a number, got {value!r}')
+        settings_changes = {k: v for k, v in changes.items() if k in _SETTINGS_DESCRIPTIONS}
+        settings = replace(self.settings, **settings_changes)  # validates (ValueError)
+        values = self._current_values()
+        if 'gait' in changes and changes['gait'] != self.settings.gait:
+            values.update(preset_degrees(changes['gait']))
+        values.update({k: v for k, v in changes.items() if k in PARAMETER_NAMES})
+        params = self._wave_params_from(values)
+        self.generator.validate(params)
+        return settings, values, params
+
+    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        try:
+            self._candidate(parameters)
+        except (GaitError, ValueError, TypeError) as exc:
+            self.rejected_count += 1
+            self.last_rejection = str(exc)
+            self.get_logger().warning(f'parameter set rejected, gait unchanged: {exc}')
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        settings, values, params = self._candidate(parameters)
+        now_s = self._now_s()
+        rate_changed = settings.rate_hz != self.settings.rate_hz
+        self.settings = settings
+        self.generator.with_settings(ramp_s=settings.ramp_s, blend_s=settings.blend_s)
+        self.generator.set_params(params, now_s)
+        if rate_changed:
+            self.timer.cancel()
+            self.destroy_timer(self.timer)
+            self.timer = self.create_timer(1.0 / settings.rate_hz, self._publish_command)
+        # A preset change updated wave parameters the caller did not name: make the parameter
+        # server show them (a one-shot timer, since we are inside the set-parameters call).
+        stale = [Parameter(name, Parameter.Type.DOUBLE, float(values[name]))
+                 for name in PARAMETER_NAMES
+                 if float(self.get_parameter(name).value) != float(values[name])]
+        if stale:
+            self._pending_preset_sync = stale
+            self._sync_timer = self.create_timer(0.0, self._sync_preset_parameters)
+
+    def _sync_preset_parameters(self):
+        self._sync_timer.cancel()
+        self.destroy_timer(self._sync_timer)
+        pending, self._pending_preset_sync = self._pending_preset_sync, []
+        self.set_parameters(pending)
+
+
+def _wave_description(name: str) -> str:
+    kind, axis = name.split('_')[0], name.split('_')[1]
+    if kind == 'phase' and axis == 'hv':
+        return ('deg; phase of the vertical wave relative to the horizontal one (0 = Eq. 20 as '
+                'printed; rolling uses 90)')
+    unit, text = _WAVE_DESCRIPTIONS[kind]
+    plane = 'horizontal (ground-plane) axes' if axis == 'h' else 'vertical axes'
+    return f'{unit}; {text}; {plane}'
+
+
+def main(args=None):
+    return run_node(GaitNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,135 @@
+"""The packages are real ament_python packages: colcon builds them, every executable lands in
+``install/<pkg>/lib/<pkg>/`` (where ``ros2 run`` looks) and starts; pure cores import without
+rclpy."""
+
+import ast
+import os
+from pathlib import Path
+import re
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from support.workspace import PACKAGES, REPO, SRC, NodeProcess
+
+#: Command-line tools (run and exit); every other executable is a long-running node.
+CLI_TOOLS = {'check_config', 'simulate', 'analyze'}
+#: Modules allowed to import rclpy: ROS adapters. Everything else is a pure core.
+ROS_ADAPTER = re.compile(r'(_node|node_support|^launch|_launch)$')
+
+
+def entry_points(package: str) -> dict[str, str]:
+    """console_scripts of a package's setup.py: executable name -> 'module:function'."""
+    tree = ast.parse((SRC / package / 'setup.py').read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Dict):
+            for key, value in zip(node.keys, node.values, strict=True):
+                if isinstance(key, ast.Constant) and key.value == 'console_scripts':
+                    specs = [elt.value for elt in value.elts]
+                    return dict(tuple(part.strip() for part in spec.split('=')) for spec in specs)
+    return {}
+
+
+ALL_EXECUTABLES = [(pkg, exe) for pkg in PACKAGES for exe in entry_points(pkg)]
+
+
+def test_the_design_cards_packages_exist():
+    assert {'fumsnake_gait', 'fumsnake_driver', 'fumsnake_dynamics',
+            'fumsnake_sensors'} <= set(PACKAGES)
+    for folder in ('config', 'tests'):
+        assert (REPO / folder).is_dir()
+    assert (REPO / 'README.md').is_file()
+
+
+@pytest.mark.parametrize('package', PACKAGES)
+def test_package_manifest_and_setup(package):
+    root = SRC / package
+    manifest = ET.parse(root / 'package.xml').getroot()
+    assert manifest.get('format') == '3'
+    assert manifest.findtext('name') == package
+    assert manifest.find('export/build_type').text == 'ament_python'
+    depends = {e.text for e in manifest.iter('exec_depend')}
+    modules = {spec.split(':')[0].rsplit('.', 1)[-1] for spec in entry_points(package).values()}
+    if any(ROS_ADAPTER.search(m) for m in modules):
+        assert 'rclpy' in depends
+    if list((root / 'launch').glob('*.launch.py')):
+        assert {'launch', 'launch_ros'} <= depends
+    assert (root / 'resource' / package).is_file()
+    cfg = (root / 'setup.cfg').read_text()
+    assert f'script_dir=$base/lib/{package}' in cfg
+    assert f'install_scripts=$base/lib/{package}' in cfg
+
+
+@pytest.mark.integration
+def test_colcon_installs_every_executable_where_ros2_run_finds_it(colcon_install):
+    for package in PACKAGES:
+        prefix = colcon_install.package_prefix(package)
+        assert (prefix / 'share/ament_index/resource_index/packages' / package).is_file()
+        assert (prefix / 'share' / package / 'package.xml').is_file()
+        for launch in (SRC / package / 'launch').glob('*.launch.py'):
+            assert (prefix / 'share' / package / 'launch' / launch.name).is_file()
+        for exe in entry_points(package):
+            path = colcon_install.executable(package, exe)
+            assert path.is_file(), f'{package}/{exe} not in lib/{package}'
+            assert os.access(path, os.X_OK)
+    shared = colcon_install.package_prefix('fumsnake_description') / 'share' / \
+        'fumsnake_description' / 'config'
+    assert {p.name for p in (REPO / 'config').glob('*.yaml')} <= {p.name for p in
+                                                                  shared.glob('*.yaml')}
+
+
+@pytest.mark.integration
+def test_every_executable_starts(colcon_install, tmp_path):
+    """Nodes come up and stay up without hardware, and exit 0 on SIGINT; tools answer --help."""
+    nodes = []
+    for package, exe in ALL_EXECUTABLES:
+        if exe in CLI_TOOLS:
+            result = subprocess.run([str(colcon_install.executable(package, exe)), '--help'],
+                                    env=colcon_install.env(), capture_output=True, text=True,
+                                    timeout=120)
+            assert result.returncode == 0, f'{exe} --help: {result.stderr}'
+            assert 'usage' in result.stdout.lower()
+        else:
+            nodes.append(NodeProcess(colcon_install, package, exe, log_dir=tmp_path))
+    try:
+        time.sleep(6.0)
+        for node in nodes:
+            assert node.alive(), f'{node.argv[0]} died:\n{node.output()}'
+    finally:
+        codes = {Path(node.argv[0]).name: node.stop() for node in nodes}
+    for node in nodes:
+        name = Path(node.argv[0]).name
+        assert codes[name] == 0, f'{name} exit {codes[name]}:\n{node.output()}'
+
+
+def core_modules():
+    for package in PACKAGES:
+        for path in sorted((SRC / package / package).rglob('*.py')):
+            module = '.'.join(path.relative_to(SRC / package).with_suffix('').parts)
+            if not ROS_ADAPTER.search(module.rsplit('.', 1)[-1]) and '.ros.' not in module:
+                yield module
+
+
+BLOCK_RCLPY = """
+import sys
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name == 'rclpy' or name.startswith('rclpy.'):
+            raise ImportError('rclpy is blocked: pure cores must not import it')
+sys.meta_path.insert(0, Block())
+import importlib
+for name in sys.argv[1:]:
+    importlib.import_module(name)
+"""
+
+
+def test_pure_cores_import_without_rclpy():
+    modules = list(core_modules())
+    assert 'fumsnake_gait.gait.generator' in modules
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(SRC / p) for p in PACKAGES))
+    result = subprocess.run([sys.executable, '-c', BLOCK_RCLPY, *modules], env=env,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
