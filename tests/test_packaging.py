@@ -133,3 +133,49 @@ def test_pure_cores_import_without_rclpy():
     result = subprocess.run([sys.executable, '-c', BLOCK_RCLPY, *modules], env=env,
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
+
+
+LAUNCH_FILES = sorted(SRC.glob('*/launch/*.launch.py'))
+_LAUNCH_IMPORTS = {'launch', 'launch_ros', 'os', 'pathlib', 'ament_index_python'}
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_launch_files_are_declarative_and_name_what_exists(path):
+    """launch/launch_ros are not installable here: check launch files by reading them."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            names = [node.module] if isinstance(node, ast.ImportFrom) else \
+                [alias.name for alias in node.names]
+            for name in names:
+                assert name.split('.')[0] in _LAUNCH_IMPORTS, f'{path.name} imports {name}'
+    functions = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+    assert 'generate_launch_description' in functions
+    launched = 0
+    for call in (n for n in ast.walk(tree) if isinstance(n, ast.Call)):
+        if getattr(call.func, 'id', None) != 'Node':
+            continue
+        kwargs = {k.arg: k.value for k in call.keywords}
+        package, executable = kwargs['package'].value, kwargs['executable'].value
+        assert executable in entry_points(package), f'{package}/{executable} does not exist'
+        if 'name' in kwargs:
+            assert kwargs['name'].value == executable  # node name = executable name
+        launched += 1
+    assert launched
+    for const in (n for n in ast.walk(tree) if isinstance(n, ast.Constant)):
+        if isinstance(const.value, str) and const.value.endswith('.yaml'):
+            assert (REPO / 'config' / const.value).is_file(), const.value
+
+
+@pytest.mark.integration
+def test_gait_node_takes_the_shipped_parameter_file(colcon_install, tmp_path):
+    params = colcon_install.package_prefix('fumsnake_description') / 'share' / \
+        'fumsnake_description' / 'config' / 'gait_node.yaml'
+    node = NodeProcess(colcon_install, 'fumsnake_gait', 'gait_node', log_dir=tmp_path,
+                       args=['--ros-args', '--params-file', str(params), '-p', 'rate_hz:=50'])
+    try:
+        time.sleep(4.0)
+        assert node.alive(), node.output()
+    finally:
+        assert node.stop() == 0
+    assert "gait 'sidewinding' at 50 Hz" in node.output()

@@ -157,3 +157,14 @@ def test_invalid_overrides_at_start_are_one_clear_error():
         with pytest.raises(ValueError, match='exceeds the joint limit'):
             GaitNode(context=context, parameter_overrides=[
                 Parameter('amplitude_h_deg', value=29.0), Parameter('offset_h_deg', value=3.0)])
+
+
+def test_integer_and_string_values():
+    with ros_context() as context:
+        node = GaitNode(context=context, parameter_overrides=[
+            Parameter('rate_hz', value=50), Parameter('amplitude_h_deg', value=20)])
+        assert node.settings.rate_hz == 50.0
+        assert node.generator.params.amplitude_h_rad == pytest.approx(math.radians(20))
+        result = node.set_parameters([Parameter('omega_v_deg_s', value='fast')])[0]
+        assert not result.successful and 'omega_v_deg_s must be a number' in result.reason
+        node.destroy_node()

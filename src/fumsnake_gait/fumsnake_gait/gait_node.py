@@ -17,7 +17,7 @@ import math
 import time
 
 from builtin_interfaces.msg import Duration
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
@@ -69,6 +69,9 @@ class GaitNodeSettings:
     def __post_init__(self):
         for name in ('rate_hz', 'ramp_s', 'blend_s'):
             value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f'{name} must be a number, got {value!r}')
+            object.__setattr__(self, name, float(value))
             if not math.isfinite(value) or value <= 0.0:
                 raise ValueError(f'{name} must be a finite number > 0, got {value}')
         if self.rate_hz > 1000.0:
@@ -94,14 +97,17 @@ class GaitNode(Node):
         super().__init__(NODE_NAME, **node_kwargs)
         defaults = GaitNodeSettings()
         for name, description in _SETTINGS_DESCRIPTIONS.items():
-            self.declare_parameter(name, getattr(defaults, name), ParameterDescriptor(
-                description=description, read_only=name in _READ_ONLY))
+            default = getattr(defaults, name)
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=name in _READ_ONLY,
+                # numbers: accept `-p rate_hz:=50` (an integer) as well as 50.0
+                dynamic_typing=isinstance(default, float)))
         self.settings = GaitNodeSettings(
             **{name: self.get_parameter(name).value for name in _SETTINGS_DESCRIPTIONS})
         preset_values = preset_degrees(self.settings.gait)
         for name in PARAMETER_NAMES:
             self.declare_parameter(name, preset_values[name], ParameterDescriptor(
-                type=ParameterType.PARAMETER_DOUBLE, description=_wave_description(name)))
+                description=_wave_description(name), dynamic_typing=True))
 
         self._epoch_ns = self.get_clock().now().nanoseconds
         self.robot = load_robot_config(self.settings.robot_config)
@@ -210,6 +216,10 @@ class GaitNode(Node):
 
     @staticmethod
     def _wave_params_from(values: dict) -> GaitParams:
+        for name in PARAMETER_NAMES:
+            value = values[name]
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f'{name} must be a number, got {value!r}')
         return GaitParams.from_degrees(**{name: float(values[name]) for name in PARAMETER_NAMES})
 
     def _candidate(self, parameters: list[Parameter]):
@@ -219,10 +229,6 @@ class GaitNode(Node):
             ValueError: (or a GaitError) naming the offending value.
         """
         changes = {p.name: p.value for p in parameters}
-        for name, value in changes.items():
-            if name in PARAMETER_NAMES and (isinstance(value, bool)
-                                            or not isinstance(value, (int, float))):
-                raise ValueError(f'{name} must be a number, got {value!r}')
         settings_changes = {k: v for k, v in changes.items() if k in _SETTINGS_DESCRIPTIONS}
         settings = replace(self.settings, **settings_changes)  # validates (ValueError)
         values = self._current_values()
