@@ -1,0 +1,14 @@
+"""Pure monitors of the dynamics node (no rclpy): over-current risk and unexpected load."""
+
+from fumsnake_dynamics.monitor.overcurrent import (
+    ERROR,
+    OK,
+    WARN,
+    JointRisk,
+    OverCurrentMonitor,
+    RiskThresholds,
+)
+from fumsnake_dynamics.monitor.residual import UnexpectedLoadDetector
+
+__all__ = ['ERROR', 'OK', 'WARN', 'JointRisk', 'OverCurrentMonitor', 'RiskThresholds',
+           'UnexpectedLoadDetector']

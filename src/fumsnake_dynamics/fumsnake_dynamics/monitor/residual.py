@@ -1,0 +1,53 @@
+"""Measured against predicted effort: residuals and the unexpected-load condition.
+
+``residual = measured - predicted`` (N·m) per joint. A joint is flagged with unexpected load
+(an obstacle, a stuck joint) when ``|residual|`` has stayed above ``threshold_nm`` for at least
+``hold_s``; the flag clears as soon as the residual falls back below the threshold. Time is an
+argument (seconds on any monotonic clock).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class UnexpectedLoadDetector:
+    """Per-joint residual with a persistence (``hold_s``) rule."""
+
+    def __init__(self, joint_names, *, threshold_nm: float, hold_s: float):
+        if not (math.isfinite(threshold_nm) and threshold_nm > 0.0):
+            raise ValueError(f'threshold_nm must be a finite number > 0, got {threshold_nm}')
+        if not (math.isfinite(hold_s) and hold_s >= 0.0):
+            raise ValueError(f'hold_s must be a finite number >= 0, got {hold_s}')
+        self.joint_names = tuple(joint_names)
+        self.threshold_nm = threshold_nm
+        self.hold_s = hold_s
+        n = len(self.joint_names)
+        self.residual_nm = np.zeros(n)
+        self._above_since = np.full(n, np.nan)
+        self._now_s = -math.inf
+
+    def update(self, t_s: float, measured_nm, predicted_nm) -> np.ndarray:
+        """Feed one measurement; returns the residuals (N·m)."""
+        measured = np.asarray(measured_nm, dtype=float)
+        predicted = np.asarray(predicted_nm, dtype=float)
+        if measured.shape != self.residual_nm.shape or predicted.shape != measured.shape:
+            raise ValueError(f'expected {len(self.joint_names)} values each')
+        residual = measured - predicted
+        valid = np.isfinite(residual)
+        above = valid & (np.abs(residual) > self.threshold_nm)
+        self._above_since = np.where(above, np.where(np.isnan(self._above_since), t_s,
+                                                     self._above_since), np.nan)
+        self.residual_nm = np.where(valid, residual, np.nan)
+        self._now_s = t_s
+        return self.residual_nm.copy()
+
+    def flagged(self) -> np.ndarray:
+        """Boolean per joint: unexpected load held for at least ``hold_s``."""
+        held = self._now_s - self._above_since
+        return np.where(np.isnan(held), False, held >= self.hold_s)
+
+    def flagged_joints(self) -> list[str]:
+        return [name for name, flag in zip(self.joint_names, self.flagged(), strict=True) if flag]

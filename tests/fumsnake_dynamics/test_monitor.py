@@ -1,0 +1,112 @@
+"""Over-current grading and the unexpected-load detector, against closed-form expectations."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_dynamics.monitor import (
+    ERROR,
+    OK,
+    WARN,
+    OverCurrentMonitor,
+    RiskThresholds,
+    UnexpectedLoadDetector,
+)
+
+JOINTS = ('joint1_h', 'joint1_v', 'joint2_h')
+
+
+def thresholds(**kw):
+    base = dict(available_torque_nm=4.0, continuous_torque_nm=0.8, peak_torque_nm=3.2,
+                thermal_time_constant_s=10.0)
+    return RiskThresholds(**{**base, **kw})
+
+
+def test_thresholds_from_the_robot_config():
+    servo = load_robot_config('fumsnake5.yaml').servo_model
+    th = RiskThresholds.from_servo_model(servo, thermal_time_constant_s=30.0)
+    available = 5.3 * 14.8 / 18.5  # stall torque scaled to the supply voltage
+    assert th.available_torque_nm == pytest.approx(available)
+    assert th.continuous_torque_nm == pytest.approx(0.2 * available)
+    assert th.peak_torque_nm == pytest.approx(0.8 * available)
+
+
+def test_instantaneous_levels_for_exactly_the_joints_over_the_thresholds():
+    monitor = OverCurrentMonitor(JOINTS, thresholds())
+    monitor.update([0.5, -1.0, 3.5], dt_s=0.0)  # dt 0: no heating
+    levels = [risk.level for risk in monitor.assess()]
+    assert levels == [OK, WARN, ERROR]
+    risk = monitor.assess()[2]
+    assert risk.torque_fraction == pytest.approx(3.5 / 4.0)
+    assert 'torque above the error threshold' in risk.reasons
+
+
+def test_thermal_state_matches_the_first_order_solution():
+    monitor = OverCurrentMonitor(JOINTS, thresholds())
+    tau = np.array([0.4, 1.2, 0.0])
+    dt, steps = 0.01, 1500
+    for _ in range(steps):
+        monitor.update(tau, dt)
+    t = dt * steps
+    expected = (tau / 0.8) ** 2 * (1 - math.exp(-t / 10.0))
+    np.testing.assert_allclose(monitor.thermal, expected, rtol=1e-12)
+
+
+def test_heating_warns_after_the_predicted_time_at_sustained_overload():
+    monitor = OverCurrentMonitor(JOINTS, thresholds())
+    ratio = 1.5  # 1.5x the continuous rating: instantaneous WARN, heating WARN later
+    t_warn = -10.0 * math.log(1 - 1 / ratio ** 2)
+    tau = [0.0, ratio * 0.8, 0.0]
+    t = 0.0
+    while monitor.thermal[1] < 1.0:
+        monitor.update(tau, 0.001)
+        t += 0.001
+    assert t == pytest.approx(t_warn, abs=0.002)
+    assert 'heating (I²t) above the warning threshold' in monitor.assess()[1].reasons
+
+
+def test_lookahead_grades_before_the_torque_arrives():
+    monitor = OverCurrentMonitor(JOINTS, thresholds())
+    monitor.update([0.1, 0.1, 0.1], 0.01)
+    assert all(r.level == OK for r in monitor.assess())
+    monitor.set_lookahead([0.2, 1.0, 4.0])
+    assert [r.level for r in monitor.assess()] == [OK, WARN, ERROR]
+    assert monitor.assess()[2].lookahead_peak_nm == 4.0
+
+
+def test_bad_inputs():
+    monitor = OverCurrentMonitor(JOINTS, thresholds())
+    with pytest.raises(ValueError, match='finite torques'):
+        monitor.update([0.0, float('nan'), 0.0], 0.01)
+    with pytest.raises(ValueError, match='finite torques'):
+        monitor.update([0.0, 0.0], 0.01)
+    with pytest.raises(ValueError, match='peak_torque_nm <= available'):
+        thresholds(peak_torque_nm=5.0)
+    with pytest.raises(ValueError, match='thermal_time_constant_s'):
+        thresholds(thermal_time_constant_s=0.0)
+
+
+def test_unexpected_load_needs_the_residual_to_persist():
+    detector = UnexpectedLoadDetector(JOINTS, threshold_nm=0.5, hold_s=0.3)
+    predicted = np.array([0.2, -0.3, 1.0])
+    t = 0.0
+    for _ in range(20):  # 0.2 s of a large residual on joint1_v only
+        residual = detector.update(t, predicted + [0.1, 0.9, -0.2], predicted)
+        t += 0.01
+    np.testing.assert_allclose(residual, [0.1, 0.9, -0.2])
+    assert detector.flagged_joints() == []
+    for _ in range(15):
+        detector.update(t, predicted + [0.1, 0.9, -0.2], predicted)
+        t += 0.01
+    assert detector.flagged_joints() == ['joint1_v']
+    detector.update(t, predicted, predicted)  # the load goes away
+    assert detector.flagged_joints() == []
+
+
+def test_unexpected_load_ignores_missing_measurements():
+    detector = UnexpectedLoadDetector(JOINTS, threshold_nm=0.5, hold_s=0.0)
+    residual = detector.update(0.0, [np.nan, 2.0, 0.0], [0.0, 0.0, 0.0])
+    assert np.isnan(residual[0])
+    assert detector.flagged_joints() == ['joint1_v']
