@@ -13,6 +13,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
+from support.interfaces_doc import IMPLICIT, documented_parameters
 from support.workspace import PACKAGES, REPO, SRC, NodeProcess
 
 #: Command-line tools (run and exit); every other executable is a long-running node.
@@ -98,11 +99,43 @@ def test_every_executable_starts(colcon_install, tmp_path):
         time.sleep(6.0)
         for node in nodes:
             assert node.alive(), f'{node.argv[0]} died:\n{node.output()}'
+        declared = declared_parameters([Path(n.argv[0]).name for n in nodes])
     finally:
         codes = {Path(node.argv[0]).name: node.stop() for node in nodes}
     for node in nodes:
         name = Path(node.argv[0]).name
         assert codes[name] == 0, f'{name} exit {codes[name]}:\n{node.output()}'
+    # docs/interfaces.md documents exactly the parameters each node declares
+    documented = documented_parameters()
+    for name, params in declared.items():
+        assert name in documented, f'docs/interfaces.md has no section for {name}'
+        assert params - IMPLICIT == documented[name], f'{name}: declared vs documented'
+
+
+def declared_parameters(node_names) -> dict[str, set[str]]:
+    """Ask each running node for its parameter names (rcl_interfaces ListParameters)."""
+    from rcl_interfaces.srv import ListParameters
+
+    from support.rclpy_helpers import ros_context
+
+    out = {}
+    with ros_context() as context:
+        from rclpy.node import Node
+        probe = Node('packaging_probe', context=context)
+        from rclpy.executors import SingleThreadedExecutor
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(probe)
+        for name in node_names:
+            client = probe.create_client(ListParameters, f'/{name}/list_parameters')
+            if not client.wait_for_service(timeout_sec=10.0):
+                out[name] = {'<no list_parameters service: node name != executable name?>'}
+                continue
+            future = client.call_async(ListParameters.Request())
+            executor.spin_until_future_complete(future, timeout_sec=10.0)
+            out[name] = set(future.result().result.names)
+        executor.shutdown()
+        probe.destroy_node()
+    return out
 
 
 def core_modules():
