@@ -20,10 +20,13 @@
   <exec_depend>fumsnake_gait</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- MuJoCo (pip mujoco==4.0.1, no rosdep key): the independent engine of the model tests -->
 
   <export>
     <build_type>ament_python</build_type>
