@@ -159,3 +159,20 @@ def test_numpy_backend_integrates_the_same(paper_model, settled, source):
     b = sim.run(Dynamics(paper_model, backend='numpy'), settled.state, source, duration_s=0.02)
     np.testing.assert_allclose(a.tau, b.tau, atol=1e-10)
     np.testing.assert_allclose(a.vsop, b.vsop, atol=1e-12)
+
+
+def test_rk4_converges_at_one_millisecond(paper_dyn, settled, source):
+    """The convergence study in small (docs/dynamics.md has the 10 s table): torque peaks at
+    dt = 1 ms within 2 mN m of dt = 0.125 ms, the tail within 10 um, and errors shrink with
+    dt. (Eq. 5's force jumps at touch-down, so the order is below RK4's 4.)"""
+    ref = sim.run(paper_dyn, settled.state, source, duration_s=2.0, dt_s=1.25e-4)
+    peak_ref = np.abs(ref.tau).max(axis=0)
+    errors = {}
+    for dt in (4e-3, 1e-3):
+        run = sim.run(paper_dyn, settled.state, source, duration_s=2.0, dt_s=dt)
+        errors[dt] = (np.abs(np.abs(run.tau).max(axis=0) - peak_ref).max(),
+                      np.abs(run.vsop[-1, :3] - ref.vsop[-1, :3]).max())
+    assert errors[1e-3][0] < 2e-3
+    assert errors[1e-3][1] < 1e-5
+    assert errors[1e-3][0] < errors[4e-3][0]
+    assert errors[1e-3][1] < errors[4e-3][1]
