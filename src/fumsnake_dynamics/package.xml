@@ -21,6 +21,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- rosdep key python3-numba exists (rosdistro python.yaml: debian; ubuntu bionic/focal only
+       in the version checked): on Ubuntu noble install numba==0.68.1 with pip if rosdep cannot -->
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
