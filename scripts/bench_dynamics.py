@@ -38,8 +38,11 @@ from fumsnake_description.robot_config import load_robot_config  # noqa: E402
 from fumsnake_dynamics.model import Dynamics, SnakeModel, fast  # noqa: E402
 from fumsnake_dynamics.model import simulation as sim  # noqa: E402
 from fumsnake_dynamics.model.mjcf import mjcf_string  # noqa: E402
-from fumsnake_dynamics.model.trajectory import Eq20Trajectory  # noqa: E402
-from fumsnake_gait.gait import preset  # noqa: E402
+from fumsnake_dynamics.model.trajectory import (  # noqa: E402
+    Eq20Trajectory,
+    GeneratorTrajectory,
+)
+from fumsnake_gait.gait import GaitGenerator, GeneratorSettings, preset  # noqa: E402
 
 
 @njit(cache=False)
@@ -169,6 +172,40 @@ def main() -> int:
     rows.append(('  real-time factor', f'{rtf:.0f}x', '>= 50x', rtf >= 50.0))
     rows.append(('  settling (3 s simulated, once per start)', f'{settle_s * 1e3:.1f} ms',
                  '(info)', None))
+
+    # -- look-ahead and lock-step stepping (what the dynamics node calls) --------------------
+    mid = sim.state_at(sim.run(dyn, settled.state, source, duration_s=2.0), source)
+
+    def ahead_eq20():
+        t0 = time.perf_counter()
+        sim.look_ahead(dyn, mid, source)
+        return time.perf_counter() - t0
+
+    settings = GeneratorSettings(n_universal_joints=5, joint_limit_rad=config.joint_limit_rad,
+                                 max_speed_rad_s=config.servo_model.no_load_speed_rad_s)
+    generator = GaitGenerator(settings, preset('sidewinding'))
+    generator.start(0.0)  # the 2 s ramp is over at t = 2 s: from then on it is Eq. 20
+    gen_source = GeneratorTrajectory(generator)
+
+    def ahead_generator():
+        t0 = time.perf_counter()
+        sim.look_ahead(dyn, mid, gen_source)
+        return time.perf_counter() - t0
+
+    rows.append(('look-ahead, one period (3.27 s), Eq20Trajectory',
+                 f'{best_of(ahead_eq20, args.repeat) * 1e3:.1f} ms', '(info)', None))
+    rows.append(('look-ahead, one period, GeneratorTrajectory (copy)',
+                 f'{best_of(ahead_generator, args.repeat) * 1e3:.1f} ms', '(info)', None))
+    command = [x[0] for x in source.sample(np.array([mid.t_s + 0.01]))]
+
+    def lock_step():
+        t0 = time.perf_counter()
+        for _ in range(200):
+            sim.step(dyn, mid, *command, 0.01)
+        return (time.perf_counter() - t0) / 200
+
+    rows.append(('lock-step step(): one 10 ms command (10 RK4 substeps)',
+                 f'{best_of(lock_step, args.repeat) * 1e6:.0f} us', '(info)', None))
 
     # -- process start-up with the cache on disk ---------------------------------------------
     probe = (

@@ -139,7 +139,12 @@ def main(argv=None) -> int:
     n_steps = max(1, int(round(args.duration / args.dt)))
     try:
         if args.start == 'settled' and args.settle > 0.0:
-            state = sim.settle(dyn, q0, duration_s=args.settle, dt_s=args.dt).state
+            settled = sim.settle(dyn, q0, duration_s=args.settle, dt_s=args.dt)
+            if settled.residual_rate > sim.SETTLED_RATE:
+                print(f'simulate: warning: the body has not come to rest after {args.settle:g} s '
+                      f'of settling (largest VSOP rate {settled.residual_rate:.3g}); '
+                      f'a longer --settle gives a cleaner start', file=sys.stderr)
+            state = settled.state
         else:
             vsop = sim.resting_on_ground(dyn, q0)
             state = sim.ModelState(0.0, np.concatenate((vsop, q0)), np.zeros(model.n_dof),
