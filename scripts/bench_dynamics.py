@@ -46,12 +46,12 @@ from fumsnake_gait.gait import GaitGenerator, GeneratorSettings, preset  # noqa:
 
 
 @njit(cache=False)
-def _eval_loop(n, dh, prism, lf, par, y, qa, qda, qdda, q, qd, mass, h, g, f, contact, rot,
-               pos, axes, vel, acc, fvec, qdd_vsop, tau, chol):
+def _eval_loop(n, dh, prism, lf, par, base, y, qa, qda, qdda, q, qd, mass, h, g, f, contact,
+               rot, pos, axes, vel, acc, fvec, qdd_vsop, tau, chol):
     total = 0.0
     for i in range(n):
         y[0] = 1e-12 * i  # a different state each call
-        total += fast._stage(dh, prism, lf, par, y, qa, qda, qdda, q, qd, mass, h, g, f,
+        total += fast._stage(dh, prism, lf, par, base, y, qa, qda, qdda, q, qd, mass, h, g, f,
                              contact, rot, pos, axes, vel, acc, fvec, qdd_vsop, tau, chol)
     return total
 
@@ -81,7 +81,8 @@ def main() -> int:
 
     # -- one evaluation, compiled loop ------------------------------------------------------
     work = dict(q=np.zeros(16), qd=np.zeros(16), qdd_vsop=np.zeros(6), tau=np.zeros(10))
-    loop_args = (dyn._dh, dyn._prism, dyn._lf, dyn._par, y.copy(), qa, qda, qdda, work['q'],
+    loop_args = (dyn._dh, dyn._prism, dyn._lf, dyn._par, np.eye(3), y.copy(), qa, qda, qdda,
+                 work['q'],
                  work['qd'], dyn._mass, dyn._h, dyn._g, dyn._f, dyn._contact, dyn._rot,
                  dyn._pos, dyn._axes, dyn._vel, dyn._acc, dyn._fvec, work['qdd_vsop'],
                  work['tau'], dyn._chol)

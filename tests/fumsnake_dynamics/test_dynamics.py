@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fumsnake_dynamics.model import Dynamics, NonFiniteState, SingularVSOPBlock, reference
+from fumsnake_dynamics.model.chart import rotation_zxy
 from fumsnake_dynamics.model.kinematics import link_motion
 from fumsnake_dynamics.model.trajectory import Eq20Trajectory, HeldPose, half_step_times
 from fumsnake_gait.gait import preset
@@ -65,7 +66,12 @@ def test_integrate_reports_gimbal_lock_with_its_time(paper_model):
     y0[4] = math.radians(80.0)
     y0[10] = math.radians(100.0)  # rolling at 100 deg/s reaches 90 deg after 0.1 s
     with pytest.raises(SingularVSOPBlock, match=r'at t = 0\.(099|1) s'):
-        dyn.integrate(0.0, y0, qa, qda, qdda, 1e-3)
+        dyn.integrate(0.0, y0, qa, qda, qdda, 1e-3, rechart_roll_rad=None)
+    run = dyn.integrate(0.0, y0, qa, qda, qdda, 1e-3)  # default: re-charts at 60 deg
+    assert len(run.charts) == 2
+    # a straight body rolls freely about its axis: 80 + 100 * 0.2 = 100 deg after 0.2 s
+    final = rotation_zxy(*run.paper_vsop()[-1, 3:6])
+    np.testing.assert_allclose(final, rotation_zxy(0.0, math.radians(100.0), 0.0), atol=1e-9)
 
 
 def test_non_finite_input_is_rejected(paper_dyn, paper_model):

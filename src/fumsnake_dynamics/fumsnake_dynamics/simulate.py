@@ -84,9 +84,10 @@ def write_csv(path: Path, model: SnakeModel, trajectory) -> None:
         writer.writerow(['t'] + [name for name, _ in CSV_VSOP_COLUMNS]
                         + [f'tau_{name}' for name in model.joint_names])
         index = [i for _, i in CSV_VSOP_COLUMNS]
+        vsop = trajectory.paper_vsop()
         for k in range(len(trajectory.t)):
             writer.writerow([f'{trajectory.t[k]:.6f}']
-                            + [f'{v:.9g}' for v in trajectory.vsop[k, index]]
+                            + [f'{v:.9g}' for v in vsop[k, index]]
                             + [f'{v:.9g}' for v in trajectory.tau[k]])
 
 

@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from fumsnake_dynamics.model import fast, reference
+from fumsnake_dynamics.model.chart import DEFAULT_RECHART_ROLL_RAD, paper_angles, rechart
 from fumsnake_dynamics.model.errors import NonFiniteState, SingularVSOPBlock
 from fumsnake_dynamics.model.reference import Terms
 from fumsnake_dynamics.model.robot import N_VSOP, SnakeModel
@@ -31,14 +32,28 @@ class Mixed(NamedTuple):
 
 
 class Trajectory(NamedTuple):
-    """An integrated run: state, joint torques and ground forces at every step."""
+    """An integrated run: state, joint torques and ground forces at every step.
+
+    ``vsop`` / ``vsop_rate`` are in each row's VSOP chart ``charts[chart[k]]`` (see
+    :mod:`.chart`; a single identity chart unless the roll passed the re-chart threshold);
+    :meth:`paper_vsop` gives the coordinates in the paper's chart.
+    """
 
     t: np.ndarray            # (K+1,) s
-    vsop: np.ndarray         # (K+1, 6) VSOP coordinates
+    vsop: np.ndarray         # (K+1, 6) VSOP coordinates (row's chart)
     vsop_rate: np.ndarray    # (K+1, 6)
     tau: np.ndarray          # (K+1, n_joints) N m
     contact: np.ndarray      # (K+1, n_links, 3) N, world frame
     min_pivot: float
+    chart: np.ndarray        # (K+1,) index into charts
+    charts: tuple            # 3x3 chart rotations
+
+    def paper_vsop(self) -> np.ndarray:
+        """VSOP coordinates in the paper's chart (positions unchanged, angles converted)."""
+        out = self.vsop.copy()
+        for k in np.flatnonzero(self.chart):
+            out[k, 3:6] = paper_angles(self.charts[self.chart[k]], self.vsop[k, 3:6])
+        return out
 
 
 def _check_finite(name: str, value: np.ndarray) -> None:
@@ -57,6 +72,7 @@ class Dynamics:
         self.backend = backend
         self.pivot_tol = pivot_tol
         nd, nl = model.n_dof, model.n_links
+        self._identity = np.eye(3)
         self._dh = np.ascontiguousarray(model.dh)
         self._prism = np.ascontiguousarray(model.prismatic)
         self._lf = np.ascontiguousarray(model.link_frames)
@@ -80,24 +96,28 @@ class Dynamics:
 
     # -- one state -------------------------------------------------------------------------
 
-    def terms(self, q, qd) -> Terms:
-        """M, H, G, F of Eq. 15 and the ground force on each CG (copies)."""
+    def terms(self, q, qd, base=None) -> Terms:
+        """M, H, G, F of Eq. 15 and the ground force on each CG (copies).
+
+        ``base``: the VSOP chart (None = the paper's, see :mod:`.chart`).
+        """
         q = np.ascontiguousarray(q, dtype=float)
         qd = np.ascontiguousarray(qd, dtype=float)
         self._check_shapes(q, qd)
         if self.backend == 'numpy':
-            return reference.terms(self.model, q, qd)
-        self.evaluate_into(q, qd)
+            return reference.terms(self.model, q, qd, base)
+        self.evaluate_into(q, qd, base)
         return Terms(M=self._mass.copy(), H=self._h.copy(), G=self._g.copy(),
                      F=self._f.copy(), contact=self._contact.copy())
 
-    def evaluate_into(self, q: np.ndarray, qd: np.ndarray) -> None:
+    def evaluate_into(self, q: np.ndarray, qd: np.ndarray, base=None) -> None:
         """Compiled evaluation into the internal buffers (no checks, no copies: benchmarks)."""
-        fast.evaluate(self._dh, self._prism, self._lf, self._par, q, qd, self._mass, self._h,
-                      self._g, self._f, self._contact, self._rot, self._pos, self._axes,
-                      self._vel, self._acc, self._fvec)
+        chart = self._identity if base is None else np.ascontiguousarray(base, dtype=float)
+        fast.evaluate(self._dh, self._prism, self._lf, self._par, chart, q, qd, self._mass,
+                      self._h, self._g, self._f, self._contact, self._rot, self._pos,
+                      self._axes, self._vel, self._acc, self._fvec)
 
-    def mixed(self, q, qd, qdd_joints) -> Mixed:
+    def mixed(self, q, qd, qdd_joints, base=None) -> Mixed:
         """Eqs. 16-19 at one state: VSOP accelerations and joint torques.
 
         Raises:
@@ -114,7 +134,7 @@ class Dynamics:
         if qdd_joints.shape != (self.model.n_joints,):
             raise ValueError(f'qdd_joints must have shape ({self.model.n_joints},), '
                              f'got {qdd_joints.shape}')
-        t = self.terms(q, qd)
+        t = self.terms(q, qd, base)
         if self.backend == 'numpy':
             return solve_mixed_numpy(t, qdd_joints, q, self.pivot_tol)
         pivot = fast.solve_mixed(t.M, t.H, t.G, t.F, qdd_joints, self._qdd_vsop, self._tau,
@@ -126,13 +146,17 @@ class Dynamics:
     # -- integration -----------------------------------------------------------------------
 
     def integrate(self, t0_s: float, y0: np.ndarray, qa: np.ndarray, qda: np.ndarray,
-                  qdda: np.ndarray, dt_s: float, *, progress=None,
+                  qdda: np.ndarray, dt_s: float, *, base=None,
+                  rechart_roll_rad: float | None = DEFAULT_RECHART_ROLL_RAD, progress=None,
                   chunk_steps: int = 1000) -> Trajectory:
         """RK4 over ``K`` steps of ``dt_s``; joints given on the half-step grid (2K+1 rows).
 
         Args:
-            y0: VSOP state ``(q_vsop, q'_vsop)`` at ``t0_s``, shape (12,).
+            y0: VSOP state ``(q_vsop, q'_vsop)`` at ``t0_s`` in chart ``base``, shape (12,).
             qa, qda, qdda: joint positions, velocities, accelerations at ``t0 + i dt / 2``.
+            base: the VSOP chart of ``y0`` (None = the paper's).
+            rechart_roll_rad: change chart when |roll| exceeds this (None: never; the run then
+                stops with :class:`SingularVSOPBlock` near roll = +/-90 deg).
             progress: optional callable ``progress(n_steps_done)`` called between chunks.
 
         Raises:
@@ -155,8 +179,12 @@ class Dynamics:
         out_y = np.empty((n_steps + 1, 12))
         out_tau = np.empty((n_steps + 1, self.model.n_joints))
         out_contact = np.empty((n_steps + 1, self.model.n_links, 3))
+        chart = self._identity if base is None else np.ascontiguousarray(base, dtype=float)
         if self.backend == 'numpy':
-            return self._integrate_numpy(t0_s, y0, qa, qda, qdda, dt_s)
+            return self._integrate_numpy(t0_s, y0, qa, qda, qdda, dt_s, chart)
+        limit = math.inf if rechart_roll_rad is None else float(rechart_roll_rad)
+        charts = [chart]
+        chart_of_row = np.zeros(n_steps + 1, dtype=np.int64)
         worst = math.inf
         start = 0
         y = y0
@@ -166,26 +194,34 @@ class Dynamics:
             oy = out_y[start:stop + 1]
             ot = out_tau[start:stop + 1]
             oc = out_contact[start:stop + 1]
-            status, pivot = fast.rk4_run(
-                self._dh, self._prism, self._lf, self._par, y, qa[r0:r1], qda[r0:r1],
-                qdda[r0:r1], dt_s, self.pivot_tol, oy, ot, oc, self._q, self._qd, self._mass,
-                self._h, self._g, self._f, self._contact, self._rot, self._pos, self._axes,
-                self._vel, self._acc, self._fvec, self._chol)
-            if status >= 0:
-                step = start + status
+            kind, k, pivot = fast.rk4_run(
+                self._dh, self._prism, self._lf, self._par, chart, y, qa[r0:r1], qda[r0:r1],
+                qdda[r0:r1], dt_s, self.pivot_tol, limit, oy, ot, oc, self._q, self._qd,
+                self._mass, self._h, self._g, self._f, self._contact, self._rot, self._pos,
+                self._axes, self._vel, self._acc, self._fvec, self._chol)
+            if kind == 1:
+                step = start + k
                 q = np.concatenate((out_y[max(step - 1, 0), :6], qa[min(2 * step, rows - 1)]))
                 raise singular_error(self._mass, q, pivot, self.pivot_tol,
                                      when=f' at t = {t0_s + step * dt_s:.6g} s')
             worst = min(worst, pivot)
+            if kind == 2:  # row start + k is written; continue from it in a new chart
+                step = start + k
+                chart, y = rechart(chart, out_y[step])
+                charts.append(chart)
+                chart_of_row[step:] = len(charts) - 1
+                start = step
+                continue
             y = out_y[stop].copy()
             start = stop
             if progress is not None:
                 progress(stop)
         t = t0_s + dt_s * np.arange(n_steps + 1)
         return Trajectory(t=t, vsop=out_y[:, :6], vsop_rate=out_y[:, 6:], tau=out_tau,
-                          contact=out_contact, min_pivot=float(worst))
+                          contact=out_contact, min_pivot=float(worst), chart=chart_of_row,
+                          charts=tuple(charts))
 
-    def _integrate_numpy(self, t0_s, y0, qa, qda, qdda, dt_s) -> Trajectory:
+    def _integrate_numpy(self, t0_s, y0, qa, qda, qdda, dt_s, chart) -> Trajectory:
         n_steps = (qa.shape[0] - 1) // 2
         out_y = np.empty((n_steps + 1, 12))
         out_tau = np.empty((n_steps + 1, self.model.n_joints))
@@ -195,7 +231,7 @@ class Dynamics:
         def rate(y, row):
             q = np.concatenate((y[:6], qa[row]))
             qd = np.concatenate((y[6:], qda[row]))
-            res = self.mixed(q, qd, qdda[row])
+            res = self.mixed(q, qd, qdda[row], chart)
             return np.concatenate((y[6:], res.qdd_vsop)), res
 
         y = y0.copy()
@@ -205,7 +241,8 @@ class Dynamics:
             out_y[k] = y
             out_tau[k] = res.tau
             out_contact[k] = reference.terms(self.model, np.concatenate((y[:6], qa[2 * k])),
-                                             np.concatenate((y[6:], qda[2 * k]))).contact
+                                             np.concatenate((y[6:], qda[2 * k])),
+                                             chart).contact
             if k == n_steps:
                 break
             k2, _ = rate(y + 0.5 * dt_s * k1, 2 * k + 1)
@@ -214,7 +251,8 @@ class Dynamics:
             y = y + dt_s / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         t = t0_s + dt_s * np.arange(n_steps + 1)
         return Trajectory(t=t, vsop=out_y[:, :6], vsop_rate=out_y[:, 6:], tau=out_tau,
-                          contact=out_contact, min_pivot=float(worst))
+                          contact=out_contact, min_pivot=float(worst),
+                          chart=np.zeros(n_steps + 1, dtype=np.int64), charts=(chart,))
 
     def _check_shapes(self, q, qd):
         nd = self.model.n_dof

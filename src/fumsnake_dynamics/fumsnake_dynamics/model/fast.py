@@ -49,14 +49,31 @@ def pack_parameters(model) -> np.ndarray:
 
 
 @njit(cache=True)
-def frames(dh, prism, q, rot, pos):
-    """World rotation ``rot[i]`` and origin ``pos[i]`` of every DH frame (Eqs. 1-2)."""
+def frames(dh, prism, q, rot, pos, base):
+    """World rotation ``rot[i]`` and origin ``pos[i]`` of every DH frame (Eqs. 1-2).
+
+    ``base`` is the VSOP chart: a constant rotation inserted between the VSOP's prismatic and
+    revolute joints (identity = the paper's VSOP; see :mod:`.chart`).
+    """
     nd = prism.shape[0]
     r00, r01, r02 = 1.0, 0.0, 0.0
     r10, r11, r12 = 0.0, 1.0, 0.0
     r20, r21, r22 = 0.0, 0.0, 1.0
     px, py, pz = 0.0, 0.0, 0.0
     for i in range(dh.shape[0]):
+        if i == 3:  # after the three slides: apply the chart rotation (world frame, left)
+            n00 = base[0, 0] * r00 + base[0, 1] * r10 + base[0, 2] * r20
+            n01 = base[0, 0] * r01 + base[0, 1] * r11 + base[0, 2] * r21
+            n02 = base[0, 0] * r02 + base[0, 1] * r12 + base[0, 2] * r22
+            n10 = base[1, 0] * r00 + base[1, 1] * r10 + base[1, 2] * r20
+            n11 = base[1, 0] * r01 + base[1, 1] * r11 + base[1, 2] * r21
+            n12 = base[1, 0] * r02 + base[1, 1] * r12 + base[1, 2] * r22
+            n20 = base[2, 0] * r00 + base[2, 1] * r10 + base[2, 2] * r20
+            n21 = base[2, 0] * r01 + base[2, 1] * r11 + base[2, 2] * r21
+            n22 = base[2, 0] * r02 + base[2, 1] * r12 + base[2, 2] * r22
+            r00, r01, r02 = n00, n01, n02
+            r10, r11, r12 = n10, n11, n12
+            r20, r21, r22 = n20, n21, n22
         a = dh[i, 0]
         ca = dh[i, 1]
         sa = dh[i, 2]
@@ -107,11 +124,11 @@ def frames(dh, prism, q, rot, pos):
 
 
 @njit(cache=True)
-def evaluate(dh, prism, link_frames, par, q, qd, mass, h_out, g_out, f_out, contact,
+def evaluate(dh, prism, link_frames, par, base, q, qd, mass, h_out, g_out, f_out, contact,
              rot, pos, axes, vel, acc, fvec):
     """Fill M (``mass``), H, G, F and the ground force on each CG (``contact``) at (q, q')."""
     nd = prism.shape[0]
-    frames(dh, prism, q, rot, pos)
+    frames(dh, prism, q, rot, pos, base)
     # outward pass: joint axes, frame velocities and velocity-product accelerations
     w0 = w1 = w2 = v0 = v1 = v2 = 0.0
     b0 = b1 = b2 = c0 = c1 = c2 = 0.0
@@ -371,8 +388,8 @@ def solve_mixed(mass, h, g, f, qdd_joints, qdd_vsop, tau, chol):
 
 
 @njit(cache=True)
-def _stage(dh, prism, lf, par, y, qa, qda, qdda, q, qd, mass, h, g, f, contact, rot, pos,
-           axes, vel, acc, fvec, qdd_vsop, tau, chol):
+def _stage(dh, prism, lf, par, base, y, qa, qda, qdda, q, qd, mass, h, g, f, contact, rot,
+           pos, axes, vel, acc, fvec, qdd_vsop, tau, chol):
     na = qa.shape[0]
     for i in range(6):
         q[i] = y[i]
@@ -380,13 +397,15 @@ def _stage(dh, prism, lf, par, y, qa, qda, qdda, q, qd, mass, h, g, f, contact, 
     for i in range(na):
         q[6 + i] = qa[i]
         qd[6 + i] = qda[i]
-    evaluate(dh, prism, lf, par, q, qd, mass, h, g, f, contact, rot, pos, axes, vel, acc, fvec)
+    evaluate(dh, prism, lf, par, base, q, qd, mass, h, g, f, contact, rot, pos, axes, vel, acc,
+             fvec)
     return solve_mixed(mass, h, g, f, qdda, qdd_vsop, tau, chol)
 
 
 @njit(cache=True)
-def rk4_run(dh, prism, lf, par, y0, qa, qda, qdda, dt, pivot_tol, out_y, out_tau, out_contact,
-            q, qd, mass, h, g, f, contact, rot, pos, axes, vel, acc, fvec, chol):
+def rk4_run(dh, prism, lf, par, base, y0, qa, qda, qdda, dt, pivot_tol, rechart_roll, out_y,
+            out_tau, out_contact, q, qd, mass, h, g, f, contact, rot, pos, axes, vel, acc, fvec,
+            chol):
     """Classical RK4 on the VSOP state ``y = (q_vsop, q'_vsop)`` with prescribed joints.
 
     ``qa, qda, qdda`` hold the joints at the half-step grid ``t0 + i dt / 2`` (``2 K + 1``
@@ -394,8 +413,9 @@ def rk4_run(dh, prism, lf, par, y0, qa, qda, qdda, dt, pivot_tol, out_y, out_tau
     the ground forces at ``t0 + k dt``.
 
     Returns:
-        ``(-1, min_pivot)`` on success, or ``(k, pivot)`` for the step whose VSOP block failed
-        (pivot below ``pivot_tol``, or a non-finite state).
+        ``(kind, k, pivot)``: kind 0 = done (``pivot`` the smallest seen), 1 = the VSOP block
+        failed at step ``k`` (pivot below ``pivot_tol``, or a non-finite state), 2 = row ``k``
+        is written and its roll exceeds ``rechart_roll``: change chart and continue from ``k``.
     """
     n_steps = out_y.shape[0] - 1
     y = y0.copy()
@@ -409,10 +429,10 @@ def rk4_run(dh, prism, lf, par, y0, qa, qda, qdda, dt, pivot_tol, out_y, out_tau
     worst = 1.0e300
     for k in range(n_steps + 1):
         row = 2 * k
-        piv = _stage(dh, prism, lf, par, y, qa[row], qda[row], qdda[row], q, qd, mass, h, g, f,
-                     contact, rot, pos, axes, vel, acc, fvec, qdd_vsop, tau, chol)
+        piv = _stage(dh, prism, lf, par, base, y, qa[row], qda[row], qdda[row], q, qd, mass, h,
+                     g, f, contact, rot, pos, axes, vel, acc, fvec, qdd_vsop, tau, chol)
         if not piv >= pivot_tol:
-            return k, piv
+            return 1, k, piv
         worst = min(worst, piv)
         for i in range(12):
             out_y[k, i] = y[i]
@@ -424,33 +444,38 @@ def rk4_run(dh, prism, lf, par, y0, qa, qda, qdda, dt, pivot_tol, out_y, out_tau
             out_contact[k, i, 2] = contact[i, 2]
         if k == n_steps:
             break
+        if abs(y[4]) > rechart_roll:
+            return 2, k, worst
         for i in range(6):
             k1[i] = y[6 + i]
             k1[6 + i] = qdd_vsop[i]
             yt[i] = y[i] + 0.5 * dt * k1[i]
             yt[6 + i] = y[6 + i] + 0.5 * dt * k1[6 + i]
-        piv = _stage(dh, prism, lf, par, yt, qa[row + 1], qda[row + 1], qdda[row + 1], q, qd,
-                     mass, h, g, f, contact, rot, pos, axes, vel, acc, fvec, qdd_vsop, tau, chol)
+        piv = _stage(dh, prism, lf, par, base, yt, qa[row + 1], qda[row + 1], qdda[row + 1], q,
+                     qd, mass, h, g, f, contact, rot, pos, axes, vel, acc, fvec, qdd_vsop, tau,
+                     chol)
         if not piv >= pivot_tol:
-            return k, piv
+            return 1, k, piv
         for i in range(6):
             k2[i] = yt[6 + i]
             k2[6 + i] = qdd_vsop[i]
             yt[i] = y[i] + 0.5 * dt * k2[i]
             yt[6 + i] = y[6 + i] + 0.5 * dt * k2[6 + i]
-        piv = _stage(dh, prism, lf, par, yt, qa[row + 1], qda[row + 1], qdda[row + 1], q, qd,
-                     mass, h, g, f, contact, rot, pos, axes, vel, acc, fvec, qdd_vsop, tau, chol)
+        piv = _stage(dh, prism, lf, par, base, yt, qa[row + 1], qda[row + 1], qdda[row + 1], q,
+                     qd, mass, h, g, f, contact, rot, pos, axes, vel, acc, fvec, qdd_vsop, tau,
+                     chol)
         if not piv >= pivot_tol:
-            return k, piv
+            return 1, k, piv
         for i in range(6):
             k3[i] = yt[6 + i]
             k3[6 + i] = qdd_vsop[i]
             yt[i] = y[i] + dt * k3[i]
             yt[6 + i] = y[6 + i] + dt * k3[6 + i]
-        piv = _stage(dh, prism, lf, par, yt, qa[row + 2], qda[row + 2], qdda[row + 2], q, qd,
-                     mass, h, g, f, contact, rot, pos, axes, vel, acc, fvec, qdd_vsop, tau, chol)
+        piv = _stage(dh, prism, lf, par, base, yt, qa[row + 2], qda[row + 2], qdda[row + 2], q,
+                     qd, mass, h, g, f, contact, rot, pos, axes, vel, acc, fvec, qdd_vsop, tau,
+                     chol)
         if not piv >= pivot_tol:
-            return k, piv
+            return 1, k, piv
         for i in range(6):
             k4[i] = yt[6 + i]
             k4[6 + i] = qdd_vsop[i]
@@ -460,5 +485,5 @@ def rk4_run(dh, prism, lf, par, y0, qa, qda, qdda, dt, pivot_tol, out_y, out_tau
             if not math.isfinite(y[i]):
                 finite = False
         if not finite:
-            return k + 1, math.nan
-    return -1, worst
+            return 1, k + 1, math.nan
+    return 0, -1, worst

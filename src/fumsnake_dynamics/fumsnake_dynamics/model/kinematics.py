@@ -30,9 +30,14 @@ def dh_transform(a: float, ca: float, sa: float, d: float, theta: float) -> np.n
     ])
 
 
-def joint_transforms(model: SnakeModel, q: np.ndarray) -> list[np.ndarray]:
-    """``^{i-1}_i T`` for every frame (the joints' frames, then the head tip)."""
+def joint_transforms(model: SnakeModel, q: np.ndarray,
+                     base: np.ndarray | None = None) -> list[np.ndarray]:
+    """``^{i-1}_i T`` for every frame (the joints' frames, then the head tip).
+
+    ``base``: the VSOP chart (:mod:`.chart`), a world-frame rotation applied after the slides.
+    """
     out = []
+    prismatic_rot = np.eye(3)
     for i, (a, ca, sa, d0, th0) in enumerate(model.dh):
         d, theta = d0, th0
         if i < model.n_dof:
@@ -40,13 +45,21 @@ def joint_transforms(model: SnakeModel, q: np.ndarray) -> list[np.ndarray]:
                 d = d0 + q[i]
             else:
                 theta = th0 + q[i]
-        out.append(dh_transform(a, ca, sa, d, theta))
+        t = dh_transform(a, ca, sa, d, theta)
+        if i < 3:
+            prismatic_rot = prismatic_rot @ t[:3, :3]
+        elif i == 3 and base is not None:
+            chart = np.eye(4)
+            chart[:3, :3] = prismatic_rot.T @ np.asarray(base, dtype=float) @ prismatic_rot
+            t = chart @ t
+        out.append(t)
     return out
 
 
-def forward_kinematics(model: SnakeModel, q: np.ndarray) -> np.ndarray:
+def forward_kinematics(model: SnakeModel, q: np.ndarray,
+                       base: np.ndarray | None = None) -> np.ndarray:
     """Eq. 2: world transforms ``^0_i T`` of every frame, shape ``(n_dof + 1, 4, 4)``."""
-    transforms = joint_transforms(model, np.asarray(q, dtype=float))
+    transforms = joint_transforms(model, np.asarray(q, dtype=float), base)
     world = np.empty((len(transforms), 4, 4))
     current = np.eye(4)
     for i, t in enumerate(transforms):
@@ -70,7 +83,7 @@ class LinkMotion:
     acceleration_local: np.ndarray  # (n, 3) CG acceleration in the link frame
 
 
-def link_motion(model: SnakeModel, q, qd, qdd) -> LinkMotion:
+def link_motion(model: SnakeModel, q, qd, qdd, base=None) -> LinkMotion:
     """Eqs. 3-4: outward recursion of angular/linear velocity and acceleration, frame by frame.
 
     Quantities of frame ``i`` are expressed in frame ``i`` (as in Craig), then rotated to world.
@@ -78,7 +91,7 @@ def link_motion(model: SnakeModel, q, qd, qdd) -> LinkMotion:
     q = np.asarray(q, dtype=float)
     qd = np.asarray(qd, dtype=float)
     qdd = np.asarray(qdd, dtype=float)
-    transforms = joint_transforms(model, q)
+    transforms = joint_transforms(model, q, base)
     z = np.array([0.0, 0.0, 1.0])
     omega = np.zeros(3)
     alpha = np.zeros(3)
@@ -131,13 +144,13 @@ def link_motion(model: SnakeModel, q, qd, qdd) -> LinkMotion:
                       acceleration_local=out['al_cg'])
 
 
-def cg_jacobians(model: SnakeModel, q) -> tuple[np.ndarray, np.ndarray]:
+def cg_jacobians(model: SnakeModel, q, base=None) -> tuple[np.ndarray, np.ndarray]:
     """Geometric CG Jacobians of every link: linear and angular, each ``(n, 3, n_dof)``.
 
     Column ``j`` of a link's Jacobian is ``z_j x (p_cg - o_j)`` (revolute) or ``z_j``
     (prismatic) for every joint ``j`` inboard of the link, zero otherwise.
     """
-    world = forward_kinematics(model, q)
+    world = forward_kinematics(model, q, base)
     n, nd = model.n_links, model.n_dof
     jv = np.zeros((n, 3, nd))
     jw = np.zeros((n, 3, nd))

@@ -55,15 +55,15 @@ def appell_function(model: SnakeModel, q, qd, qdd) -> float:
     return float(s)
 
 
-def potential_energy(model: SnakeModel, q) -> float:
+def potential_energy(model: SnakeModel, q, base=None) -> float:
     """V of Eq. 12 (J)."""
-    motion = link_motion(model, q, np.zeros(model.n_dof), np.zeros(model.n_dof))
+    motion = link_motion(model, q, np.zeros(model.n_dof), np.zeros(model.n_dof), base)
     return float(model.mass_kg * model.ground.gravity_m_s2 * motion.cg[:, 2].sum())
 
 
-def kinetic_energy(model: SnakeModel, q, qd) -> float:
+def kinetic_energy(model: SnakeModel, q, qd, base=None) -> float:
     """Translational plus rotational kinetic energy of the links (J)."""
-    motion = link_motion(model, q, qd, np.zeros(model.n_dof))
+    motion = link_motion(model, q, qd, np.zeros(model.n_dof), base)
     inertia = np.diag(model.inertia_cg)
     t = 0.0
     for k in range(model.n_links):
@@ -72,12 +72,12 @@ def kinetic_energy(model: SnakeModel, q, qd) -> float:
     return float(t)
 
 
-def terms(model: SnakeModel, q, qd) -> Terms:
+def terms(model: SnakeModel, q, qd, base=None) -> Terms:
     """M, H, G, F of Eq. 15 from the link Jacobians and the Eq. 3-4 recursion."""
     q = np.asarray(q, dtype=float)
     qd = np.asarray(qd, dtype=float)
-    jv, jw = cg_jacobians(model, q)
-    motion = link_motion(model, q, qd, np.zeros(model.n_dof))
+    jv, jw = cg_jacobians(model, q, base)
+    motion = link_motion(model, q, qd, np.zeros(model.n_dof), base)
     m = model.mass_kg
     inertia_local = np.diag(model.inertia_cg)
     nd = model.n_dof

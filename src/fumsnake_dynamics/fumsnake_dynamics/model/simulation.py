@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from fumsnake_dynamics.model.chart import paper_angles
 from fumsnake_dynamics.model.dynamics import Dynamics, Trajectory
 from fumsnake_dynamics.model.errors import DynamicsError, TrajectoryMismatch
 from fumsnake_dynamics.model.kinematics import forward_kinematics
@@ -32,13 +33,23 @@ class ModelState:
     """The whole model's state at ``t_s``.
 
     ``q`` / ``qd`` hold all coordinates (VSOP first, then joints in DH order); ``qdd_joints``
-    is the joints' acceleration at ``t_s`` (the stepping API's interpolation needs it).
+    is the joints' acceleration at ``t_s`` (the stepping API's interpolation needs it); ``base``
+    is the VSOP chart of ``q`` / ``qd`` (None = the paper's, see :mod:`.chart`).
     """
 
     t_s: float
     q: np.ndarray
     qd: np.ndarray
     qdd_joints: np.ndarray
+    base: np.ndarray | None = None
+
+    @property
+    def paper_vsop(self) -> np.ndarray:
+        """The VSOP coordinates in the paper's chart."""
+        out = self.q[:N_VSOP].copy()
+        if self.base is not None:
+            out[3:6] = paper_angles(self.base, out[3:6])
+        return out
 
     @property
     def vsop(self) -> np.ndarray:
@@ -97,7 +108,7 @@ def settle(dyn: Dynamics, q_joints: np.ndarray, *, duration_s: float = DEFAULT_S
         t_s=t_end_s,
         q=np.concatenate((run.vsop[-1], q_joints)),
         qd=np.concatenate((run.vsop_rate[-1], np.zeros_like(q_joints))),
-        qdd_joints=np.zeros_like(q_joints))
+        qdd_joints=np.zeros_like(q_joints), base=_final_chart(run))
     return SettleResult(state, n_steps * dt_s, float(np.max(np.abs(run.vsop_rate[-1]))))
 
 
@@ -109,11 +120,16 @@ def impulsive_joint_velocity(dyn: Dynamics, state: ModelState,
     momentum ``M q'`` are conserved, ``M_uu dq'_vsop + M_ua dq'_joints = 0``.
     """
     qd_joints = np.asarray(qd_joints, dtype=float)
-    t = dyn.terms(state.q, state.qd)
+    t = dyn.terms(state.q, state.qd, state.base)
     jump = qd_joints - state.qd[N_VSOP:]
     dv = -np.linalg.solve(t.M[:N_VSOP, :N_VSOP], t.M[:N_VSOP, N_VSOP:] @ jump)
     qd = np.concatenate((state.qd[:N_VSOP] + dv, qd_joints))
-    return ModelState(state.t_s, state.q.copy(), qd, state.qdd_joints.copy())
+    return ModelState(state.t_s, state.q.copy(), qd, state.qdd_joints.copy(), state.base)
+
+
+def _final_chart(trajectory: Trajectory):
+    chart = trajectory.charts[trajectory.chart[-1]]
+    return None if np.array_equal(chart, np.eye(3)) else chart
 
 
 def _grid(duration_s: float, dt_s: float) -> int:
@@ -145,15 +161,18 @@ def run(dyn: Dynamics, state: ModelState, source, *, duration_s: float,
         if not impulsive:
             raise TrajectoryMismatch('the trajectory starts with a different joint velocity')
         state = impulsive_joint_velocity(dyn, state, qda[0])
-    return dyn.integrate(state.t_s, state.y, qa, qda, qdda, dt_s, progress=progress)
+    return dyn.integrate(state.t_s, state.y, qa, qda, qdda, dt_s, base=state.base,
+                         progress=progress)
 
 
 def state_at(trajectory: Trajectory, source, index: int = -1) -> ModelState:
     """The :class:`ModelState` at one row of a run (joints re-sampled from its source)."""
     t = float(trajectory.t[index])
     q_j, qd_j, qdd_j = (x[0] for x in source.sample(np.array([t])))
+    chart = trajectory.charts[trajectory.chart[index]]
     return ModelState(t, np.concatenate((trajectory.vsop[index], q_j)),
-                      np.concatenate((trajectory.vsop_rate[index], qd_j)), qdd_j)
+                      np.concatenate((trajectory.vsop_rate[index], qd_j)), qdd_j,
+                      None if np.array_equal(chart, np.eye(3)) else chart)
 
 
 @dataclass(frozen=True)
@@ -164,7 +183,7 @@ class LookAhead:
     tau: np.ndarray              # (K+1, n_joints) N m
     peak_abs_nm: np.ndarray      # (n_joints,) max |tau| over the horizon
     peak_time_s: np.ndarray      # (n_joints,) when each peak occurs
-    vsop: np.ndarray             # (K+1, 6)
+    vsop: np.ndarray             # (K+1, 6) in the paper's chart
 
 
 def look_ahead(dyn: Dynamics, state: ModelState, source, *, duration_s: float | None = None,
@@ -185,7 +204,7 @@ def look_ahead(dyn: Dynamics, state: ModelState, source, *, duration_s: float | 
     at = np.argmax(magnitude, axis=0)
     return LookAhead(t=trajectory.t, tau=trajectory.tau,
                      peak_abs_nm=magnitude[at, np.arange(magnitude.shape[1])],
-                     peak_time_s=trajectory.t[at], vsop=trajectory.vsop)
+                     peak_time_s=trajectory.t[at], vsop=trajectory.paper_vsop())
 
 
 @dataclass(frozen=True)
@@ -215,7 +234,8 @@ def step(dyn: Dynamics, state: ModelState, q_joints, qd_joints, qdd_joints, dt_s
     segment = QuinticSegment(state.t_s, state.t_s + dt_s, state.joints, end)
     times = half_step_times(state.t_s, h, n_sub)
     qa, qda, qdda = segment.sample(times)
-    trajectory = dyn.integrate(state.t_s, state.y, qa, qda, qdda, h)
+    trajectory = dyn.integrate(state.t_s, state.y, qa, qda, qdda, h, base=state.base)
     new = ModelState(state.t_s + dt_s, np.concatenate((trajectory.vsop[-1], end[0])),
-                     np.concatenate((trajectory.vsop_rate[-1], end[1])), end[2].copy())
+                     np.concatenate((trajectory.vsop_rate[-1], end[1])), end[2].copy(),
+                     _final_chart(trajectory))
     return Step(new, trajectory.tau[-1].copy(), np.max(np.abs(trajectory.tau), axis=0))
