@@ -60,3 +60,22 @@ def test_quintic_segment_matches_end_conditions_and_reproduces_a_quintic():
 
 def test_half_step_grid():
     np.testing.assert_allclose(half_step_times(1.0, 0.1, 2), [1.0, 1.05, 1.1, 1.15, 1.2])
+
+
+def test_gait_source_accepts_names_params_generators_and_sources():
+    from fumsnake_dynamics.model.trajectory import gait_source
+    from fumsnake_gait.gait import UnknownPreset
+
+    assert gait_source('rolling', 5).params == preset('rolling')
+    assert gait_source(preset('turning'), 5).params == preset('turning')
+    settings = GeneratorSettings(n_universal_joints=5, joint_limit_rad=0.6, max_speed_rad_s=7.0)
+    assert isinstance(gait_source(GaitGenerator(settings, preset('sidewinding')), 5),
+                      GeneratorTrajectory)
+    source = Eq20Trajectory(preset('sidewinding'), 5)
+    assert gait_source(source, 5) is source
+    with pytest.raises(ValueError, match='drives 10 joints'):
+        gait_source(source, 4)
+    with pytest.raises(UnknownPreset):
+        gait_source('moonwalk', 5)
+    with pytest.raises(TypeError, match='not a gait'):
+        gait_source(42, 5)

@@ -16,7 +16,12 @@ from fumsnake_dynamics.model.dynamics import Dynamics, Trajectory
 from fumsnake_dynamics.model.errors import DynamicsError, TrajectoryMismatch
 from fumsnake_dynamics.model.kinematics import forward_kinematics
 from fumsnake_dynamics.model.robot import N_VSOP
-from fumsnake_dynamics.model.trajectory import HeldPose, QuinticSegment, half_step_times
+from fumsnake_dynamics.model.trajectory import (
+    HeldPose,
+    QuinticSegment,
+    gait_source,
+    half_step_times,
+)
 
 #: Default integrator step (s): RK4 at 1 ms (see the convergence study in docs/dynamics.md).
 DEFAULT_DT_S = 1e-3
@@ -190,11 +195,12 @@ def look_ahead(dyn: Dynamics, state: ModelState, source, *, duration_s: float | 
                dt_s: float = DEFAULT_DT_S) -> LookAhead:
     """Torque time series and per-joint peak over one gait period from ``state``.
 
-    ``source`` is an :class:`~fumsnake_dynamics.model.trajectory.Eq20Trajectory` (a preset or
-    any GaitParams) or a :class:`~fumsnake_dynamics.model.trajectory.GeneratorTrajectory`
-    (a copy of the live generator, so blends and ramps are predicted as they will run). The
-    horizon defaults to the source's ``period_s``.
+    ``source`` is a preset name, :class:`GaitParams` (Eq. 20 from t = 0), a
+    :class:`GaitGenerator` (copied, so blends and ramps are predicted as they will run) or any
+    joint source (:func:`~fumsnake_dynamics.model.trajectory.gait_source`). The horizon
+    defaults to one gait period.
     """
+    source = gait_source(source, dyn.model.n_links - 1)
     if duration_s is None:
         duration_s = float(source.period_s)
         if not math.isfinite(duration_s):

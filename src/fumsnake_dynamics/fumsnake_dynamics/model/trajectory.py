@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from fumsnake_gait.gait import GaitGenerator, GaitParams
+from fumsnake_gait.gait import GaitGenerator, GaitParams, preset
 
 
 def half_step_times(t0_s: float, dt_s: float, n_steps: int) -> np.ndarray:
@@ -141,3 +141,27 @@ class QuinticSegment:
         qd = (c1 + s * (2 * c2 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))) / h
         qdd = (2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))) / (h * h)
         return q, qd, qdd
+
+
+def gait_source(gait, n_universal_joints: int):
+    """A joint source from a preset name, :class:`GaitParams`, a :class:`GaitGenerator`
+    (copied: the live one is never advanced) or an existing source (returned as is).
+
+    Raises:
+        fumsnake_gait.gait.UnknownPreset: an unknown preset name.
+        ValueError: a generator or source for another number of joints.
+        TypeError: anything else.
+    """
+    if isinstance(gait, str):
+        return Eq20Trajectory(preset(gait), n_universal_joints)
+    if isinstance(gait, GaitParams):
+        return Eq20Trajectory(gait, n_universal_joints)
+    if isinstance(gait, GaitGenerator):
+        gait = GeneratorTrajectory(gait)
+    if hasattr(gait, 'sample') and hasattr(gait, 'n_joints'):
+        if gait.n_joints != 2 * n_universal_joints:
+            raise ValueError(f'the gait drives {gait.n_joints} joints, the robot has '
+                             f'{2 * n_universal_joints}')
+        return gait
+    raise TypeError(f'not a gait: {gait!r} (a preset name, GaitParams, GaitGenerator or a '
+                    f'joint source)')
