@@ -104,8 +104,13 @@ def test_rolling_gait_runs_on_the_ground(paper_dyn, paper_model):
     assert np.all(np.isfinite(run.tau))
     assert np.all(np.isfinite(run.paper_vsop()))
     assert np.abs(run.tau).max() < 5.0
-    ahead = sim.look_ahead(paper_dyn, sim.state_at(run, source), source)
+    state = sim.state_at(run, source)
+    assert state.base is not None  # ends in a chart of its own
+    np.testing.assert_allclose(state.paper_vsop, run.paper_vsop()[-1], atol=1e-12)
+    ahead = sim.look_ahead(paper_dyn, state, source)
     assert np.all(np.isfinite(ahead.peak_abs_nm))
+    np.testing.assert_allclose(ahead.vsop[0], run.paper_vsop()[-1], atol=1e-12)
+    np.testing.assert_allclose(ahead.tau[0], run.tau[-1], atol=1e-9)
 
 
 def test_identity_chart_is_the_paper_chart():

@@ -51,8 +51,11 @@ class Trajectory(NamedTuple):
     def paper_vsop(self) -> np.ndarray:
         """VSOP coordinates in the paper's chart (positions unchanged, angles converted)."""
         out = self.vsop.copy()
-        for k in np.flatnonzero(self.chart):
-            out[k, 3:6] = paper_angles(self.charts[self.chart[k]], self.vsop[k, 3:6])
+        for index, chart in enumerate(self.charts):
+            if np.array_equal(chart, np.eye(3)):
+                continue
+            for k in np.flatnonzero(self.chart == index):
+                out[k, 3:6] = paper_angles(chart, self.vsop[k, 3:6])
         return out
 
 
