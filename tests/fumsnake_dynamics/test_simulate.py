@@ -46,6 +46,20 @@ def test_gait_overrides_change_the_torques(tmp_path):
     assert np.abs(ta - tb).max() > 1e-3
 
 
+def test_literal_normal_force_reading_changes_the_result(tmp_path):
+    a, b = tmp_path / 'a.csv', tmp_path / 'b.csv'
+    base = ['--config', 'paper_sim.yaml', '--duration', '1.5', '--settle', '1.0',
+            '--no-progress']
+    assert simulate.main([*base, '--csv', str(a)]) == 0
+    assert simulate.main([*base, '--csv', str(b), '--normal-force', 'literal']) == 0
+    ta = np.array(_rows(a)[1:], dtype=float)[:, 7:]
+    tb = np.array(_rows(b)[1:], dtype=float)[:, 7:]
+    assert np.abs(ta - tb).max() > 1e-4
+    peaks_a, peaks_b = np.abs(ta).max(axis=0), np.abs(tb).max(axis=0)
+    # a small change: <= 15 % in this start transient, <= 3.8 % on the 10 s run (docs)
+    np.testing.assert_allclose(peaks_b, peaks_a, rtol=0.2)
+
+
 @pytest.mark.parametrize('args, match', [
     (['--amplitude-h-deg', '40'], 'joint limit'),
     (['--duration', '-1'], 'duration'),

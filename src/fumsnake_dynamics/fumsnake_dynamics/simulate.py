@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='settled (default): start from rest on the ground; unsettled: '
                              'start with the t = 0 pose just touching the ground, tail link '
                              'level, nothing settled (a physically inconsistent start)')
+    parser.add_argument('--normal-force', choices=('clamped', 'literal'), default='clamped',
+                        help='Eq. 5 reading: clamped (default) keeps N >= 0; literal lets the '
+                             'damper pull (N < 0) as the formula is printed')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
     return parser
 
@@ -133,7 +136,7 @@ def main(argv=None) -> int:
     except (ConfigError, GaitError, ValueError) as exc:
         print(f'simulate: error: {exc}', file=sys.stderr)
         return 2
-    model = SnakeModel.from_config(config)
+    model = SnakeModel.from_config(config, clamp_normal=args.normal_force == 'clamped')
     dyn = Dynamics(model)
     source = Eq20Trajectory(params, model.n_links - 1)
     q0 = source.sample(np.array([0.0]))[0][0]
