@@ -36,9 +36,13 @@ def test_chart_rotates_the_vsop_hinges_in_both_implementations(paper_dyn, paper_
         expected = base @ rotation_zxy(*q[3:6]) @ zero
         np.testing.assert_allclose(world[5][:3, :3], expected, atol=1e-12)
         np.testing.assert_allclose(world[2][:3, 3], q[[2, 1, 0]], atol=1e-15)  # slides x, y, z
-        fast = paper_dyn.terms(q, rng.normal(size=paper_model.n_dof), base)
-        ref = reference.terms(paper_model, q, rng.normal(size=paper_model.n_dof) * 0 + 0, base)
-        np.testing.assert_allclose(fast.M, ref.M, atol=1e-12)
+        q[0] = -0.01  # partly below ground: the contact terms take part
+        qd = rng.normal(size=paper_model.n_dof)
+        fast = paper_dyn.terms(q, qd, base)
+        ref = reference.terms(paper_model, q, qd, base)
+        for name in ('M', 'H', 'G', 'F'):
+            np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-11,
+                                       atol=1e-11, err_msg=name)
 
 
 def test_rechart_keeps_the_physical_state_and_the_torques(paper_dyn, paper_model, random_state):
