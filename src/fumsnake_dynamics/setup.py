@@ -22,6 +22,7 @@ setup(
     entry_points={
         'console_scripts': [
             'simulate = fumsnake_dynamics.simulate:main',
+            'analyze = fumsnake_dynamics.analyze:main',
         ],
     },
 )

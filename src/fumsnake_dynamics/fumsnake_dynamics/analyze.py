@@ -1,0 +1,54 @@
+"""``ros2 run fumsnake_dynamics analyze BAG``: plots and a text summary of a recorded run.
+
+Works on a bag from the robot (``ros2 bag record``) or from the simulated robot. Writes, into
+``--out`` (default: ``<bag>_analysis`` beside the bag): ``summary.txt`` (also printed),
+``summary.json`` (the same figures, machine-readable), ``tracking.png`` (commanded vs measured
+joint angles), ``effort.png`` (predicted vs measured effort) and ``risk.png`` (risk flags and
+every other diagnostic status over time). Needs no ROS installation (rosbags, numpy,
+matplotlib).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import sys
+
+from fumsnake_dynamics.analysis.bag import BagError, read_run
+from fumsnake_dynamics.analysis.plots import plot_effort, plot_risk, plot_tracking
+from fumsnake_dynamics.analysis.report import summarize, summary_text
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog='analyze', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('bag', type=Path, help='rosbag2 folder (MCAP or sqlite3)')
+    parser.add_argument('--out', type=Path, default=None, help='output folder')
+    parser.add_argument('--no-plots', action='store_true', help='figures only')
+    args = parser.parse_args(argv)
+    try:
+        run = read_run(args.bag)
+    except BagError as exc:
+        print(f'analyze: {exc}', file=sys.stderr)
+        return 2
+    out = args.out or args.bag.with_name(args.bag.name + '_analysis')
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarize(run)
+    text = summary_text(summary)
+    (out / 'summary.txt').write_text(text)
+    (out / 'summary.json').write_text(json.dumps(summary, indent=1, default=float))
+    written = [out / 'summary.txt', out / 'summary.json']
+    if not args.no_plots:
+        for plot, name in ((plot_tracking, 'tracking.png'), (plot_effort, 'effort.png'),
+                           (plot_risk, 'risk.png')):
+            path = plot(run, out / name)
+            if path is not None:
+                written.append(path)
+    print(text, end='')
+    print('wrote ' + ', '.join(str(p) for p in written))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
