@@ -1,0 +1,357 @@
+"""Head camera: MJPEG-over-HTTP stream parsing, reconnect back-off, camera_info loading.
+
+Pure-ish: no rclpy. The parser is push-style (feed it bytes, get JPEG parts), so it works on a
+socket, a file or test data alike. :func:`open_mjpeg` does the HTTP request on a socket.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+import re
+import socket
+from typing import Any, NamedTuple
+from urllib.parse import urlsplit
+
+import yaml
+
+from fumsnake_description.robot_config import resolve_config_path
+from fumsnake_sensors.errors import (
+    BackendUnavailableError,
+    CameraError,
+    CameraStreamError,
+    SensorsConfigError,
+)
+
+DEFAULT_CAMERA_INFO = 'head_camera.yaml'
+MAX_PART_BYTES = 8 * 1024 * 1024
+MAX_HEADER_BYTES = 16 * 1024
+SOI = b'\xff\xd8'
+COM = b'\xff\xfe'
+
+
+class JpegPart(NamedTuple):
+    """One part of a multipart MJPEG stream: the JPEG bytes untouched and the part headers."""
+
+    data: bytes
+    headers: dict[str, str]
+
+
+# --- multipart parser -----------------------------------------------------------------------
+
+class MjpegParser:
+    """Splits a ``multipart/x-mixed-replace`` body into parts.
+
+    Uses ``Content-Length`` when a part has one, otherwise scans for the next boundary. Lenient
+    the way IP cameras need: a boundary declared with or without a leading ``--`` is accepted,
+    and anything before the first boundary is skipped. Raises :class:`CameraStreamError` when a
+    part exceeds ``max_part_bytes`` or its headers are malformed; the caller reconnects.
+    """
+
+    def __init__(self, boundary: str, *, max_part_bytes: int = MAX_PART_BYTES):
+        token = boundary.strip().strip('"')
+        while token.startswith('--'):
+            token = token[2:]
+        if not token:
+            raise CameraStreamError('empty multipart boundary')
+        self._delim = b'--' + token.encode('latin-1')
+        self._buf = bytearray()
+        self._max = max_part_bytes
+        self._state = 'boundary'
+        self._headers: dict[str, str] = {}
+        self._length: int | None = None
+        self.parts = 0
+        self.bytes_skipped = 0
+
+    def feed(self, data: bytes) -> list[JpegPart]:
+        self._buf += data
+        out = []
+        while True:
+            if self._state == 'boundary':
+                idx = self._buf.find(self._delim)
+                if idx < 0:
+                    drop = max(0, len(self._buf) - len(self._delim))
+                    self.bytes_skipped += drop
+                    del self._buf[:drop]
+                    return out
+                eol = self._buf.find(b'\n', idx)
+                if eol < 0:
+                    return out
+                self.bytes_skipped += idx
+                del self._buf[:eol + 1]
+                self._state = 'headers'
+            elif self._state == 'headers':
+                end = self._header_end()
+                if end is None:
+                    if len(self._buf) > MAX_HEADER_BYTES:
+                        raise CameraStreamError('part headers longer than 16 KiB')
+                    return out
+                head, cut = end
+                self._headers = _parse_headers(bytes(self._buf[:head]))
+                del self._buf[:cut]
+                length = self._headers.get('content-length')
+                if length is not None:
+                    try:
+                        self._length = int(length)
+                    except ValueError as exc:
+                        raise CameraStreamError(f'bad Content-Length {length!r}') from exc
+                    if not 0 <= self._length <= self._max:
+                        raise CameraStreamError(f'part of {self._length} bytes exceeds the limit')
+                else:
+                    self._length = None
+                self._state = 'body'
+            else:
+                if self._length is not None:
+                    if len(self._buf) < self._length:
+                        return out
+                    body = bytes(self._buf[:self._length])
+                    del self._buf[:self._length]
+                else:
+                    idx = self._buf.find(self._delim)
+                    if idx < 0:
+                        if len(self._buf) > self._max:
+                            raise CameraStreamError('part without Content-Length exceeds limit')
+                        return out
+                    body = bytes(self._buf[:idx]).rstrip(b'\r\n')
+                    del self._buf[:idx]
+                self.parts += 1
+                out.append(JpegPart(body, self._headers))
+                self._state = 'boundary'
+
+    def _header_end(self):
+        idx = self._buf.find(b'\r\n\r\n')
+        idx_lf = self._buf.find(b'\n\n')
+        if idx >= 0 and (idx_lf < 0 or idx <= idx_lf):
+            return idx, idx + 4
+        if idx_lf >= 0:
+            return idx_lf, idx_lf + 2
+        # a part with no headers at all starts directly with the blank line
+        if self._buf.startswith(b'\r\n'):
+            return 0, 2
+        return None
+
+
+def _parse_headers(block: bytes) -> dict[str, str]:
+    headers = {}
+    for line in block.decode('latin-1').splitlines():
+        if not line.strip():
+            continue
+        if ':' not in line:
+            raise CameraStreamError(f'malformed header line {line[:80]!r}')
+        key, value = line.split(':', 1)
+        headers[key.strip().lower()] = value.strip()
+    return headers
+
+
+def boundary_from_content_type(content_type: str) -> str:
+    """The ``boundary`` of a ``multipart/x-mixed-replace`` Content-Type."""
+    if not content_type.lower().startswith('multipart/'):
+        raise CameraStreamError(f'not a multipart stream: Content-Type {content_type!r}')
+    match = re.search(r'boundary\s*=\s*("([^"]+)"|[^;\s]+)', content_type, re.IGNORECASE)
+    if not match:
+        raise CameraStreamError(f'no boundary in Content-Type {content_type!r}')
+    return match.group(2) or match.group(1)
+
+
+# --- HTTP -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class StreamUrl:
+    scheme: str
+    host: str
+    port: int
+    path: str
+
+    @classmethod
+    def parse(cls, url: str) -> StreamUrl:
+        parts = urlsplit(url)
+        scheme = parts.scheme.lower()
+        if scheme not in ('http', 'rtsp'):
+            raise ValueError(f'camera url must be http:// or rtsp://, got {url!r}')
+        if not parts.hostname:
+            raise ValueError(f'camera url has no host: {url!r}')
+        try:
+            port = parts.port or (80 if scheme == 'http' else 554)
+        except ValueError as exc:
+            raise ValueError(f'camera url has a bad port: {url!r}') from exc
+        path = parts.path or '/'
+        if parts.query:
+            path += '?' + parts.query
+        return cls(scheme, parts.hostname, port, path)
+
+
+def open_mjpeg(url: StreamUrl, *, timeout_s: float) -> tuple[socket.socket, MjpegParser, bytes]:
+    """Connect, send the GET, check the response; returns (socket, parser, first body bytes)."""
+    try:
+        sock = socket.create_connection((url.host, url.port), timeout=timeout_s)
+    except OSError as exc:
+        raise CameraError(f'cannot connect to {url.host}:{url.port}: {exc}') from exc
+    try:
+        sock.sendall(f'GET {url.path} HTTP/1.1\r\nHost: {url.host}:{url.port}\r\n'
+                     'Accept: multipart/x-mixed-replace, image/jpeg\r\n'
+                     'Connection: keep-alive\r\n\r\n'.encode('latin-1'))
+        data = b''
+        while b'\r\n\r\n' not in data:
+            chunk = sock.recv(4096)
+            if not chunk:
+                raise CameraError('connection closed before the HTTP response header')
+            data += chunk
+            if len(data) > MAX_HEADER_BYTES:
+                raise CameraStreamError('HTTP response header longer than 16 KiB')
+        head, rest = data.split(b'\r\n\r\n', 1)
+        lines = head.decode('latin-1').split('\r\n')
+        status = lines[0].split()
+        if len(status) < 2 or not status[0].startswith('HTTP/') or status[1] != '200':
+            raise CameraError(f'camera answered {lines[0]!r}')
+        headers = _parse_headers('\n'.join(lines[1:]).encode('latin-1'))
+        parser = MjpegParser(boundary_from_content_type(headers.get('content-type', '')))
+        return sock, parser, rest
+    except (OSError, CameraError) as exc:
+        sock.close()
+        if isinstance(exc, CameraError):
+            raise
+        raise CameraError(f'HTTP request to {url.host}:{url.port} failed: {exc}') from exc
+
+
+# --- RTSP (needs OpenCV with FFmpeg) --------------------------------------------------------
+
+def require_opencv_ffmpeg(importer=None):
+    """Return the ``cv2`` module if it is importable and built with FFmpeg.
+
+    Raises:
+        BackendUnavailableError: with the reason and what to install.
+    """
+    hint = ('RTSP/H.264 needs OpenCV built with FFmpeg (e.g. apt install python3-opencv); '
+            'MJPEG over http:// needs nothing extra')
+    try:
+        cv2 = importer() if importer is not None else __import__('cv2')
+    except ImportError as exc:
+        raise BackendUnavailableError(f'{hint}: cannot import cv2 ({exc})') from exc
+    info = cv2.getBuildInformation()
+    if not re.search(r'FFMPEG:\s*YES', info):
+        raise BackendUnavailableError(f'{hint}: cv2 {cv2.__version__} is built without FFmpeg')
+    return cv2
+
+
+# --- back-off ---------------------------------------------------------------------------------
+
+class Backoff:
+    """Exponential reconnect delay: ``min_s``, doubling up to ``max_s``; reset on success."""
+
+    def __init__(self, min_s: float, max_s: float):
+        if not 0.0 < min_s <= max_s:
+            raise ValueError(f'need 0 < min_s <= max_s, got {min_s}, {max_s}')
+        self.min_s = min_s
+        self.max_s = max_s
+        self._next = min_s
+        self.failures = 0
+
+    def fail(self) -> float:
+        """Record a failure; returns the delay to wait before the next attempt."""
+        delay = self._next
+        self._next = min(self.max_s, self._next * 2.0)
+        self.failures += 1
+        return delay
+
+    def succeed(self) -> None:
+        self._next = self.min_s
+        self.failures = 0
+
+
+# --- JPEG comment tags (the mock camera marks frames; the node reads them when present) -------
+
+def add_jpeg_comment(jpeg: bytes, text: str) -> bytes:
+    """Insert a COM segment right after SOI (a valid JPEG stays valid, pixels unchanged)."""
+    if not jpeg.startswith(SOI):
+        raise ValueError('not a JPEG (no SOI marker)')
+    payload = text.encode('ascii')
+    if len(payload) > 65533:
+        raise ValueError('comment too long')
+    return SOI + COM + (len(payload) + 2).to_bytes(2, 'big') + payload + jpeg[2:]
+
+
+def jpeg_comment(jpeg: bytes) -> str | None:
+    """The first COM segment directly after SOI, or None."""
+    if len(jpeg) < 6 or not jpeg.startswith(SOI + COM):
+        return None
+    length = int.from_bytes(jpeg[4:6], 'big')
+    return jpeg[6:4 + length].decode('ascii', errors='replace')
+
+
+# --- camera_info ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CameraInfoData:
+    """The fields of the standard camera_info YAML (camera_calibration_parsers format)."""
+
+    image_width: int
+    image_height: int
+    camera_name: str
+    camera_matrix: tuple[float, ...]          # K, 9
+    distortion_model: str
+    distortion_coefficients: tuple[float, ...]
+    rectification_matrix: tuple[float, ...]   # R, 9
+    projection_matrix: tuple[float, ...]      # P, 12
+
+
+def parse_camera_info(data: Any, *, source: str = '<memory>') -> CameraInfoData:
+    def fail(key, message):
+        raise SensorsConfigError(message, source=source, key=key)
+
+    if not isinstance(data, dict):
+        fail('', 'must be a mapping')
+
+    def matrix(key, rows, cols):
+        m = data.get(key)
+        if not isinstance(m, dict):
+            fail(key, 'missing or not a {rows, cols, data} mapping')
+        if m.get('rows') != rows or (cols is not None and m.get('cols') != cols):
+            fail(key, f'must be {rows}x{cols}, got {m.get("rows")}x{m.get("cols")}')
+        values = m.get('data')
+        expect = rows * (cols if cols is not None else m.get('cols', 0))
+        if not isinstance(values, list) or len(values) != expect:
+            fail(f'{key}.data', f'must list {expect} numbers')
+        out = []
+        for i, v in enumerate(values):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                fail(f'{key}.data[{i}]', f'must be a finite number, got {v!r}')
+            out.append(float(v))
+        return tuple(out)
+
+    for key in ('image_width', 'image_height'):
+        v = data.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+            fail(key, f'must be a positive integer, got {v!r}')
+    name = data.get('camera_name', '')
+    model = data.get('distortion_model')
+    if not isinstance(model, str) or not model:
+        fail('distortion_model', 'missing (e.g. plumb_bob)')
+    dist = data.get('distortion_coefficients')
+    if not isinstance(dist, dict):
+        fail('distortion_coefficients', 'missing')
+    return CameraInfoData(
+        image_width=data['image_width'], image_height=data['image_height'],
+        camera_name=str(name), camera_matrix=matrix('camera_matrix', 3, 3),
+        distortion_model=model,
+        distortion_coefficients=matrix('distortion_coefficients', 1, None),
+        rectification_matrix=matrix('rectification_matrix', 3, 3),
+        projection_matrix=matrix('projection_matrix', 3, 4))
+
+
+def load_camera_info(path: str | Path | None) -> CameraInfoData:
+    """Load a camera_info YAML (path or bare name looked up in the config folders)."""
+    resolved = resolve_config_path(path or DEFAULT_CAMERA_INFO)
+    try:
+        data = yaml.safe_load(resolved.read_text(encoding='utf-8'))
+    except OSError as exc:
+        raise SensorsConfigError(f'cannot read: {exc.strerror}', source=str(resolved)) from exc
+    except yaml.YAMLError as exc:
+        raise SensorsConfigError(f'not valid YAML: {exc}', source=str(resolved)) from exc
+    return parse_camera_info(data, source=str(resolved))
+
+
+def camera_info_topic(image_topic: str) -> str:
+    """image_transport naming: ``/ns/image_raw`` → ``/ns/camera_info``."""
+    ns = image_topic.rsplit('/', 1)[0] if '/' in image_topic else ''
+    return f'{ns}/camera_info' if ns or image_topic.startswith('/') else 'camera_info'

@@ -1,0 +1,363 @@
+"""link_sensors_node: the link boards' load cells and IR rangers as standard ROS 2 data.
+
+A reader thread owns the serial port: it broadcasts one POLL per cycle (``rate_hz``), decodes
+the replies (``linkboard.Decoder``), calibrates them (``calibration``) and publishes; a lost port
+is reopened with back-off. The executor only runs the diagnostics timer and parameter callbacks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+import logging
+import math
+import os
+import select
+import threading
+import time
+
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2, PointField, Range
+import serial
+
+from fumsnake_description.node_support import (
+    ERROR,
+    OK,
+    STREAM_QOS,
+    WARN,
+    DiagnosticsPublisher,
+    make_status,
+    run_node,
+)
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_sensors.calibration import WrenchModel, load_link_sensors_config
+from fumsnake_sensors.camera import Backoff
+from fumsnake_sensors.errors import LinkPortError
+from fumsnake_sensors.linkboard import BAUD, FRAME_RATE_HZ, DataFrame, Decoder, encode_poll
+from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
+
+NAME = 'link_sensors_node'
+_LOG = logging.getLogger(NAME)
+
+PARAMS = (
+    ParamSpec('robot_config', '', "robot file: path or name in the config folders ('' = "
+              'fumsnake5.yaml)'),
+    ParamSpec('sensors_config', '', "link-board calibration: path or name ('' = "
+              'link_sensors.yaml)'),
+    ParamSpec('port', '/dev/ttyUSB1', 'serial device of the RS-485 link-board bus'),
+    ParamSpec('baud', BAUD, 'bus baud rate', 'baud', 9600, 4_000_000),
+    ParamSpec('rate_hz', FRAME_RATE_HZ, 'poll rate = frame rate of every board', 'Hz', 1.0,
+              500.0),
+    ParamSpec('topic_prefix', '/fumsnake', 'topics are <topic_prefix>/<link>/...'),
+    ParamSpec('silent_timeout_s', 0.5, 'a board with no good frame for this long is ERROR', 's',
+              0.01, 60.0, read_only=False),
+    ParamSpec('reconnect_min_s', 0.5, 'first reopen delay after the port is lost', 's', 0.01,
+              60.0),
+    ParamSpec('reconnect_max_s', 5.0, 'reopen delay doubles up to this', 's', 0.01, 600.0),
+    ParamSpec('diagnostics_rate_hz', 1.0, '/diagnostics publish rate', 'Hz', 0.1, 50.0),
+)
+
+_CLOUD_FIELDS = ('x', 'y', 'z', 'normal_x', 'normal_y', 'normal_z', 'force')
+
+
+@dataclass(frozen=True)
+class LinkSensorsParams:
+    robot_config: str
+    sensors_config: str
+    port: str
+    baud: int
+    rate_hz: float
+    topic_prefix: str
+    silent_timeout_s: float
+    reconnect_min_s: float
+    reconnect_max_s: float
+    diagnostics_rate_hz: float
+
+    def __post_init__(self):
+        for spec in PARAMS:
+            value = getattr(self, spec.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f'{spec.name} must be finite, got {value}')
+            if spec.low is not None and not spec.low <= value <= spec.high:
+                raise ValueError(f'{spec.name} must be in [{spec.low}, {spec.high}], got {value}')
+        if not self.port:
+            raise ValueError('port must not be empty')
+        if self.reconnect_max_s < self.reconnect_min_s:
+            raise ValueError('reconnect_max_s must be >= reconnect_min_s')
+        if not self.topic_prefix.startswith('/'):
+            raise ValueError(f'topic_prefix must be absolute, got {self.topic_prefix!r}')
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, object]) -> LinkSensorsParams:
+        return cls(**{spec.name: values[spec.name] for spec in PARAMS})
+
+
+class _Board:
+    """Everything the node keeps per link board."""
+
+    def __init__(self, node: Node, prefix: str, config, calibration):
+        self.link = calibration.link
+        self.address = calibration.address
+        self.model = WrenchModel(config, calibration)
+        base = f'{prefix}/{self.link}'
+        self.wrench_pub = node.create_publisher(WrenchStamped, f'{base}/contact_wrench',
+                                                STREAM_QOS)
+        self.cloud_pub = node.create_publisher(PointCloud2, f'{base}/cell_forces', STREAM_QOS)
+        self.range_pubs = [node.create_publisher(Range, f'{base}/{m.name}', STREAM_QOS)
+                           for m in config.ir_sensors]
+        self.wrench = WrenchStamped()
+        self.wrench.header.frame_id = self.link
+        self.cloud = PointCloud2()
+        self.cloud.header.frame_id = self.link
+        self.cloud.height = 1
+        self.cloud.width = len(config.cells)
+        self.cloud.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32,
+                                        count=1) for i, n in enumerate(_CLOUD_FIELDS)]
+        self.cloud.point_step = 4 * len(_CLOUD_FIELDS)
+        self.cloud.row_step = self.cloud.point_step * self.cloud.width
+        self.cloud.is_dense = True
+        self._cloud_values = np.zeros((len(config.cells), len(_CLOUD_FIELDS)), dtype=np.float32)
+        self._cloud_values[:, 0:3] = [c.position_m for c in config.cells]
+        self._cloud_values[:, 3:6] = [c.direction for c in config.cells]
+        self.ranges = []
+        for m in config.ir_sensors:
+            r = Range()
+            r.header.frame_id = f'{self.link}_{m.name}'
+            r.radiation_type = Range.INFRARED
+            r.field_of_view = config.ir_field_of_view_rad
+            r.min_range = config.ir_min_range_m
+            r.max_range = config.ir_max_range_m
+            self.ranges.append(r)
+        self.frames = 0
+        self.frames_at_tick = 0
+        self.last_frame_monotonic: float | None = None
+        self.last_status = 0
+        self.errors_at_tick = (0, 0)
+
+    def publish(self, frame: DataFrame, stamp, ir_range_m) -> None:
+        forces = self.model.cell_forces_n(frame.cells)
+        w = self.model.wrench(forces)
+        msg = self.wrench
+        msg.header.stamp = stamp
+        f, t = msg.wrench.force, msg.wrench.torque
+        f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in w)
+        self.wrench_pub.publish(msg)
+        self._cloud_values[:, 6] = forces
+        self.cloud.header.stamp = stamp
+        self.cloud.data = self._cloud_values.tobytes()
+        self.cloud_pub.publish(self.cloud)
+        for pub, r, raw in zip(self.range_pubs, self.ranges, frame.ir, strict=True):
+            r.header.stamp = stamp
+            r.range = ir_range_m(raw)
+            pub.publish(r)
+
+
+class LinkSensorsNode(Node):
+    def __init__(self):
+        super().__init__(NAME)
+        self.params = LinkSensorsParams.from_values(declare(self, PARAMS))
+        self.robot = load_robot_config(self.params.robot_config)
+        self.config = load_link_sensors_config(self.params.sensors_config, self.robot)
+        self._boards = {c.address: _Board(self, self.params.topic_prefix, self.config, c)
+                        for c in self.config.boards}
+        self._lock = threading.Lock()
+        self._decoder = Decoder()
+        self._poll = encode_poll()
+        self._port_open = False
+        self._port_state = 'not opened yet'
+        self._reconnects = 0
+        self._port_losses = 0
+        self._polls = 0
+        self._unknown_addresses = 0
+        self._tick_monotonic = time.monotonic()
+        self._diag = DiagnosticsPublisher(self)
+        self.add_on_set_parameters_callback(self._on_set)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._reader_main, name='link-bus', daemon=True)
+        self._thread.start()
+        self.create_timer(1.0 / self.params.diagnostics_rate_hz, self._publish_diagnostics)
+        self.get_logger().info(
+            f'{len(self._boards)} link boards ({", ".join(b.link for b in self._boards.values())}'
+            f') on {self.params.port} at {self.params.rate_hz:g} Hz')
+
+    # --- parameters ---
+    def _on_set(self, params) -> SetParametersResult:
+        values = {spec.name: getattr(self.params, spec.name) for spec in PARAMS}
+        for p in params:
+            values[p.name] = p.value
+        try:
+            new = LinkSensorsParams.from_values(values)
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.params = new
+        return SetParametersResult(successful=True)
+
+    # --- the reader thread ---
+    def _reader_main(self):
+        try:
+            self._reader_loop()
+        except Exception:   # thread top level: log loudly, diagnostics show the port as lost
+            _LOG.exception('link bus reader thread died')
+            self.get_logger().error('link bus reader thread died (see log)')
+            with self._lock:
+                self._port_open = False
+                self._port_state = 'reader thread died'
+
+    def _reader_loop(self):
+        p = self.params
+        backoff = Backoff(p.reconnect_min_s, p.reconnect_max_s)
+        period = 1.0 / p.rate_hz
+        while not self._stop.is_set():
+            try:
+                port = self._open(p)
+            except LinkPortError as exc:
+                self._set_port(False, str(exc))
+                self._stop.wait(backoff.fail())
+                continue
+            backoff.succeed()
+            try:
+                self._run_port(port, period)
+            except LinkPortError as exc:
+                self.get_logger().warning(f'link bus lost: {exc}; reopening')
+                with self._lock:
+                    self._port_losses += 1
+                self._set_port(False, str(exc))
+                self._stop.wait(backoff.fail())
+            finally:
+                try:
+                    port.close()
+                except (OSError, serial.SerialException):
+                    pass
+
+    def _open(self, p: LinkSensorsParams):
+        try:
+            port = serial.Serial(p.port, p.baud, timeout=0, write_timeout=0.05)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise LinkPortError(f'cannot open {p.port}: {exc}') from exc
+        with self._lock:
+            self._decoder.forget()
+            self._reconnects += 1
+        self._set_port(True, f'open at {p.baud} baud')
+        if self._reconnects > 1:
+            self.get_logger().info(f'link bus {p.port} reopened')
+        return port
+
+    def _set_port(self, is_open: bool, state: str):
+        with self._lock:
+            self._port_open = is_open
+            self._port_state = state
+
+    def _run_port(self, port, period: float):
+        fd = port.fileno()
+        next_cycle = time.monotonic()
+        clock = self.get_clock()
+        ir_range_m = self.config.ir_range_m
+        while not self._stop.is_set():
+            stamp = clock.now().to_msg()   # the boards sample when the broadcast poll arrives
+            try:
+                port.write(self._poll)
+            except (serial.SerialException, OSError) as exc:
+                raise LinkPortError(f'write failed: {exc}') from exc
+            self._polls += 1
+            next_cycle += period
+            now = time.monotonic()
+            if next_cycle < now - period:   # fell behind (stall): restart the schedule
+                next_cycle = now
+            while True:
+                remaining = next_cycle - time.monotonic()
+                if remaining <= 0 or self._stop.is_set():
+                    break
+                try:
+                    ready, _, _ = select.select([fd], [], [], remaining)
+                    if not ready:
+                        continue
+                    data = os.read(fd, 4096)
+                except OSError as exc:
+                    raise LinkPortError(f'read failed: {exc}') from exc
+                if not data:
+                    raise LinkPortError('port closed (device gone)')
+                with self._lock:
+                    frames = self._decoder.feed(data)
+                for frame in frames:
+                    if not isinstance(frame, DataFrame):
+                        continue   # our own poll echoed by a half-duplex adapter
+                    board = self._boards.get(frame.address)
+                    if board is None:
+                        self._unknown_addresses += 1
+                        continue
+                    board.publish(frame, stamp, ir_range_m)
+                    board.frames += 1
+                    board.last_frame_monotonic = time.monotonic()
+                    board.last_status = frame.status
+
+    # --- diagnostics ---
+    def _publish_diagnostics(self):
+        now = time.monotonic()
+        dt = max(1e-6, now - self._tick_monotonic)
+        self._tick_monotonic = now
+        p = self.params
+        with self._lock:
+            stats = self._decoder.stats
+            port_open, port_state = self._port_open, self._port_state
+            bus_values = {
+                'port': p.port, 'state': port_state, 'polls': self._polls,
+                'good_frames': stats.frames, 'crc_errors': stats.crc_errors,
+                'bytes_skipped': stats.bytes_skipped, 'resyncs': stats.resyncs,
+                'port_opens': self._reconnects, 'port_losses': self._port_losses,
+                'unknown_addresses': self._unknown_addresses,
+            }
+            board_counters = {a: stats.board(a) for a in self._boards}
+        statuses = [make_status(
+            f'{NAME}: bus', hardware_id=p.port, level=OK if port_open else ERROR,
+            message='open' if port_open else f'port down: {port_state}', values=bus_values)]
+        for address, board in self._boards.items():
+            c = board_counters[address]
+            rate = (board.frames - board.frames_at_tick) / dt
+            board.frames_at_tick = board.frames
+            age = None if board.last_frame_monotonic is None else now - board.last_frame_monotonic
+            prev = board.errors_at_tick
+            board.errors_at_tick = (c.crc_errors, c.lost_frames)
+            new_crc, new_lost = c.crc_errors - prev[0], c.lost_frames - prev[1]
+            if not port_open:
+                level, message = ERROR, f'bus port down: {port_state}'
+            elif age is None or age > p.silent_timeout_s:
+                level = ERROR
+                message = 'silent: no frame yet' if age is None else f'silent for {age:.1f} s'
+            elif new_crc or new_lost or rate < 0.9 * p.rate_hz:
+                level = WARN
+                message = (f'{rate:.1f} Hz, {new_crc} CRC errors, {new_lost} lost frames in '
+                           'the last period')
+            else:
+                level, message = OK, f'{rate:.1f} Hz'
+            statuses.append(make_status(
+                f'{NAME}: {board.link} board', hardware_id=f'linkboard@{address}',
+                level=level, message=message,
+                values={'address': address, 'frame_rate_hz': rate, 'frames': c.frames,
+                        'crc_errors': c.crc_errors, 'lost_frames': c.lost_frames,
+                        'duplicates': c.duplicates, 'restarts': c.restarts,
+                        'status_flags': board.last_status,
+                        'silent_s': 'never heard' if age is None else f'{age:.3f}'}))
+        self._diag.publish(statuses)
+
+    def destroy_node(self):
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        super().destroy_node()
+
+
+SUMMARY = ('Polls the link boards (docs/link_board_protocol.md) on one RS-485 port and '
+           'publishes per link WrenchStamped, the cell forces (PointCloud2) and eight Range.')
+
+
+def main(args=None):
+    if wants_help(args):
+        print_help(NAME, SUMMARY, PARAMS)
+        return 0
+    return run_node(LinkSensorsNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
