@@ -7,7 +7,7 @@ package_name = 'fumsnake_sensors'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    packages=find_packages(exclude=['test', 'tests']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -21,6 +21,10 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'link_sensors_node = fumsnake_sensors.link_sensors_node:main',
+            'camera_node = fumsnake_sensors.camera_node:main',
+            'mock_link_boards = fumsnake_sensors.mock_link_boards:main',
+            'mock_camera = fumsnake_sensors.mock_camera:main',
         ],
     },
 )

@@ -200,6 +200,8 @@ class LinkSensorsNode(Node):
         try:
             self._reader_loop()
         except Exception:   # thread top level: log loudly, diagnostics show the port as lost
+            if self._stop.is_set() or not self.context.ok():
+                return   # shutting down: publishers may already be invalid
             _LOG.exception('link bus reader thread died')
             self.get_logger().error('link bus reader thread died (see log)')
             with self._lock:
@@ -221,6 +223,8 @@ class LinkSensorsNode(Node):
             try:
                 self._run_port(port, period)
             except LinkPortError as exc:
+                if self._stop.is_set():
+                    return
                 self.get_logger().warning(f'link bus lost: {exc}; reopening')
                 with self._lock:
                     self._port_losses += 1
