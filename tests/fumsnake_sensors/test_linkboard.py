@@ -53,14 +53,16 @@ def test_worked_example_in_protocol_doc(repo_root):
                            [496, 620, 745, 931, 1117, 1613, 2854, 0])
     doc = (repo_root / 'docs' / 'link_board_protocol.md').read_text()
     assert frame.hex(' ').upper() in doc.upper().replace('\n', ' ')
-    poll = lb.encode_poll()
-    assert poll.hex(' ').upper() in doc.upper()
+    for poll in (lb.encode_poll(lb.BROADCAST, 258), lb.encode_poll(3, 258)):
+        assert poll.hex(' ').upper() in doc.upper()
 
 
 def test_poll_frame():
-    poll = lb.encode_poll(lb.BROADCAST)
-    assert len(poll) == lb.POLL_LEN == 6
-    assert lb.Decoder().feed(poll) == [lb.PollFrame(0xFF)]
+    poll = lb.encode_poll(lb.BROADCAST, 0x1234)
+    assert len(poll) == lb.POLL_LEN == 8
+    assert poll[:4] == b'\xa5\x5a\x02\xff' and poll[4:6] == b'\x34\x12'
+    assert poll[6:] == crc16_bitwise(poll[2:6]).to_bytes(2, 'little')
+    assert lb.Decoder().feed(poll) == [lb.PollFrame(0xFF, 0x1234)]
 
 
 @pytest.mark.parametrize('kwargs', [

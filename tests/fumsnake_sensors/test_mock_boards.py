@@ -35,17 +35,18 @@ def _read_frames(fd, decoder, count, timeout_s=2.0):
     return frames
 
 
-def test_broadcast_poll_answered_in_address_order_and_seq_counts(boards, tmp_path):
+def test_broadcast_poll_answered_in_address_order_echoing_seq(boards, tmp_path):
     fd = os.open(tmp_path / 'bus', os.O_RDWR | os.O_NOCTTY)
     try:
         decoder = lb.Decoder()
-        for _ in range(3):
-            os.write(fd, lb.encode_poll())
+        for seq in (7, 8, 9):
+            os.write(fd, lb.encode_poll(lb.BROADCAST, seq))
         frames = _read_frames(fd, decoder, 12)
         assert [f.address for f in frames] == [1, 3, 4, 5] * 3     # link2 is silent
-        assert [f.seq for f in frames if f.address == 4] == [0, 1, 2]
-        os.write(fd, lb.encode_poll(4))
-        assert [(f.address, f.seq) for f in _read_frames(fd, decoder, 1)] == [(4, 3)]
+        assert [f.seq for f in frames if f.address == 4] == [7, 8, 9]   # the poll's seq echoed
+        assert [f.status & lb.STATUS_POWER_UP for f in frames] == [8] * 4 + [0] * 8
+        os.write(fd, lb.encode_poll(4, 10))
+        assert [(f.address, f.seq) for f in _read_frames(fd, decoder, 1)] == [(4, 10)]
         assert decoder.stats.crc_errors == 0 and decoder.stats.bytes_skipped == 0
     finally:
         os.close(fd)

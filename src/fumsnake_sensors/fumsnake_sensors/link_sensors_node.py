@@ -36,7 +36,14 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_sensors.calibration import WrenchModel, load_link_sensors_config
 from fumsnake_sensors.camera import Backoff
 from fumsnake_sensors.errors import LinkPortError
-from fumsnake_sensors.linkboard import BAUD, FRAME_RATE_HZ, DataFrame, Decoder, encode_poll
+from fumsnake_sensors.linkboard import (
+    BAUD,
+    BROADCAST,
+    FRAME_RATE_HZ,
+    DataFrame,
+    Decoder,
+    encode_poll,
+)
 from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
 
 NAME = 'link_sensors_node'
@@ -60,6 +67,7 @@ PARAMS = (
     ParamSpec('diagnostics_rate_hz', 1.0, '/diagnostics publish rate', 'Hz', 0.1, 50.0),
 )
 
+_STAMP_RING = 64   # polls whose stamps are remembered (replies to older polls get receive time)
 _CLOUD_FIELDS = ('x', 'y', 'z', 'normal_x', 'normal_y', 'normal_z', 'force')
 
 
@@ -165,7 +173,9 @@ class LinkSensorsNode(Node):
                         for c in self.config.boards}
         self._lock = threading.Lock()
         self._decoder = Decoder()
-        self._poll = encode_poll()
+        self._poll_seq = 0
+        self._stamps: list = [(None, None)] * _STAMP_RING
+        self._unmatched = 0
         self._port_open = False
         self._port_state = 'not opened yet'
         self._reconnects = 0
@@ -260,9 +270,11 @@ class LinkSensorsNode(Node):
         clock = self.get_clock()
         ir_range_m = self.config.ir_range_m
         while not self._stop.is_set():
-            stamp = clock.now().to_msg()   # the boards sample when the broadcast poll arrives
+            # the boards sample when the broadcast poll arrives and echo its seq: remember when
+            seq = self._poll_seq = (self._poll_seq + 1) & 0xFFFF
+            self._stamps[seq % _STAMP_RING] = (seq, clock.now().to_msg())
             try:
-                port.write(self._poll)
+                port.write(encode_poll(BROADCAST, seq))
             except (serial.SerialException, OSError) as exc:
                 raise LinkPortError(f'write failed: {exc}') from exc
             self._polls += 1
@@ -292,6 +304,10 @@ class LinkSensorsNode(Node):
                     if board is None:
                         self._unknown_addresses += 1
                         continue
+                    known_seq, stamp = self._stamps[frame.seq % _STAMP_RING]
+                    if known_seq != frame.seq:
+                        self._unmatched += 1
+                        stamp = clock.now().to_msg()
                     board.publish(frame, stamp, ir_range_m)
                     board.frames += 1
                     board.last_frame_monotonic = time.monotonic()
@@ -312,6 +328,7 @@ class LinkSensorsNode(Node):
                 'bytes_skipped': stats.bytes_skipped, 'resyncs': stats.resyncs,
                 'port_opens': self._reconnects, 'port_losses': self._port_losses,
                 'unknown_addresses': self._unknown_addresses,
+                'unmatched_replies': self._unmatched,
             }
             board_counters = {a: stats.board(a) for a in self._boards}
         statuses = [make_status(

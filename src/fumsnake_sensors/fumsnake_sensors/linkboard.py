@@ -7,8 +7,10 @@ A DATA frame (board → host) is 41 bytes, little-endian::
 
     A5 5A | type=0x01 | address | seq u16 | status u8 | 8 × cell i16 | 8 × IR u16 | CRC u16
 
-A POLL frame (host → boards) is 6 bytes: ``A5 5A | type=0x02 | address | CRC u16``; address
-0xFF polls every board (they answer in address order). The CRC is CRC-16/CCITT-FALSE (poly
+A POLL frame (host → boards) is 8 bytes: ``A5 5A | type=0x02 | address | seq u16 | CRC u16``;
+address 0xFF polls every board (they answer in address order). A board copies the poll's
+``seq`` into its reply, so the host knows which poll (and sampling instant) every frame answers
+and a missing reply shows as a gap. The CRC is CRC-16/CCITT-FALSE (poly
 0x1021, init 0xFFFF, no reflection, no final XOR) over every byte after the two sync bytes up to
 the CRC, sent low byte first.
 """
@@ -31,10 +33,10 @@ BAUD = 1_000_000
 FRAME_RATE_HZ = 100.0
 
 _DATA_BODY = struct.Struct('<BBHB8h8H')   # type, address, seq, status, cells, IR
-_POLL_BODY = struct.Struct('<BB')         # type, address
+_POLL_BODY = struct.Struct('<BBH')        # type, address, seq
 _CRC = struct.Struct('<H')
 DATA_LEN = len(SYNC) + _DATA_BODY.size + _CRC.size   # 41
-POLL_LEN = len(SYNC) + _POLL_BODY.size + _CRC.size   # 6
+POLL_LEN = len(SYNC) + _POLL_BODY.size + _CRC.size   # 8
 _LENGTHS = {TYPE_DATA: DATA_LEN, TYPE_POLL: POLL_LEN}
 SEQ_MODULO = 1 << 16
 #: A sequence step of at least this much (i.e. the counter went backwards) is a board restart,
@@ -44,6 +46,7 @@ SEQ_RESTART_GAP = 1 << 15
 STATUS_CELL_SATURATED = 0x01
 STATUS_IR_FAULT = 0x02
 STATUS_BROWN_OUT = 0x04
+STATUS_POWER_UP = 0x08   # first frame since the board powered up
 
 
 def crc16(data: bytes | bytearray | memoryview) -> int:
@@ -65,6 +68,7 @@ class PollFrame(NamedTuple):
     """One decoded POLL frame (host → boards)."""
 
     address: int
+    seq: int = 0
 
 
 def encode_data(address: int, seq: int, cells, ir, status: int = 0) -> bytes:
@@ -82,11 +86,11 @@ def encode_data(address: int, seq: int, cells, ir, status: int = 0) -> bytes:
     return SYNC + body + _CRC.pack(crc16(body))
 
 
-def encode_poll(address: int = BROADCAST) -> bytes:
-    """A POLL frame for one board, or for all (``BROADCAST``)."""
+def encode_poll(address: int = BROADCAST, seq: int = 0) -> bytes:
+    """A POLL frame for one board, or for all (``BROADCAST``); ``seq`` is echoed in replies."""
     if not 0 <= address <= BROADCAST:
         raise ValueError(f'address must be 0..255, got {address}')
-    body = _POLL_BODY.pack(TYPE_POLL, address)
+    body = _POLL_BODY.pack(TYPE_POLL, address, seq % SEQ_MODULO)
     return SYNC + body + _CRC.pack(crc16(body))
 
 
@@ -181,11 +185,11 @@ class Decoder:
                 if self._sequence(frame):
                     out.append(frame)
             else:
-                (_type, address) = _POLL_BODY.unpack(body)
+                (_type, address, seq) = _POLL_BODY.unpack(body)
                 body.release()
                 stats.polls += 1
                 self._in_sync = True
-                out.append(PollFrame(address))
+                out.append(PollFrame(address, seq))
             pos = end
         del buf[:pos]
         if len(buf) > self._max_buffer:   # cannot happen with fixed lengths; a guard all the same

@@ -8,7 +8,13 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
-from fumsnake_description.node_support import OK, DiagnosticsPublisher, make_status, run_node
+from fumsnake_description.node_support import (
+    ERROR,
+    OK,
+    DiagnosticsPublisher,
+    make_status,
+    run_node,
+)
 from fumsnake_sensors.mock.camera_server import STREAM_PATH, MockCameraServer
 from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
 
@@ -26,27 +32,47 @@ PARAMS = (
 class MockCamera(Node):
     def __init__(self):
         super().__init__(NAME)
-        v = declare(self, PARAMS)
+        self._values = declare(self, PARAMS)
+        self.server: MockCameraServer | None = None
+        self._bind_error = ''
+        self._diag = DiagnosticsPublisher(self)
+        self._start_server()
+        self.create_timer(1.0, self._tick)
+
+    def _start_server(self):
+        v = self._values
         try:
             self.server = MockCameraServer(port=v['port'], fps=v['fps'], width=v['width'],
                                            height=v['height'], quality=v['jpeg_quality'])
-        except OSError as exc:
-            raise ValueError(f'cannot listen on 127.0.0.1:{v["port"]}: {exc}') from exc
+        except OSError as exc:   # port taken: stay up, report, retry every tick
+            if not self._bind_error:
+                self.get_logger().error(f'cannot listen on 127.0.0.1:{v["port"]}: {exc}; '
+                                        'retrying')
+            self._bind_error = str(exc)
+            return
+        self._bind_error = ''
         self.url = f'http://127.0.0.1:{self.server.port}{STREAM_PATH}'
-        self._diag = DiagnosticsPublisher(self)
-        self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f'serving {v["width"]}x{v["height"]} MJPEG at {v["fps"]:g} fps '
                                f'on {self.url}')
 
-    def _publish_diagnostics(self):
+    def _tick(self):
+        if self.server is None:
+            self._start_server()
         s = self.server
-        self._diag.publish([make_status(
-            f'{NAME}: server', hardware_id=self.url, level=OK, message='serving',
-            values={'clients': s.clients, 'frames_sent': s.frames_sent,
-                    'frames_skipped': s.frames_skipped, 'frame_index': s.frame_index()})])
+        if s is None:
+            status = make_status(f'{NAME}: server',
+                                 hardware_id=f'127.0.0.1:{self._values["port"]}',
+                                 level=ERROR, message=f'cannot listen: {self._bind_error}')
+        else:
+            status = make_status(
+                f'{NAME}: server', hardware_id=self.url, level=OK, message='serving',
+                values={'clients': s.clients, 'frames_sent': s.frames_sent,
+                        'frames_skipped': s.frames_skipped, 'frame_index': s.frame_index()})
+        self._diag.publish([status])
 
     def destroy_node(self):
-        self.server.close()
+        if self.server is not None:
+            self.server.close()
         super().destroy_node()
 
 

@@ -18,7 +18,13 @@ import time
 import tty
 
 from fumsnake_sensors.calibration import LinkSensorsConfig
-from fumsnake_sensors.linkboard import BROADCAST, Decoder, PollFrame, encode_data
+from fumsnake_sensors.linkboard import (
+    BROADCAST,
+    STATUS_POWER_UP,
+    Decoder,
+    PollFrame,
+    encode_data,
+)
 from fumsnake_sensors.mock.scene import Scene, SceneBoards
 
 _LOG = logging.getLogger('fumsnake_sensors.mock.boards')
@@ -34,7 +40,7 @@ class PtyBoards:
         self.link_path = Path(link_path)
         self._clock = clock
         self._t0 = clock()
-        self._seq = {b.address: 0 for b in config.boards}
+        self._first = {b.address: True for b in config.boards}
         self._boards = sorted(config.boards, key=lambda b: b.address)
         self._decoder = Decoder()
         self._lock = threading.Lock()
@@ -68,12 +74,12 @@ class PtyBoards:
                     continue
                 for frame in self._decoder.feed(data):
                     if isinstance(frame, PollFrame):
-                        self._answer(frame.address)
+                        self._answer(frame.address, frame.seq)
         except Exception:   # thread top level: log, do not die silently
             _LOG.exception('mock link boards thread failed')
             raise
 
-    def _answer(self, address: int):
+    def _answer(self, address: int, seq: int):
         t = self.scene_time()
         out = bytearray()
         with self._lock:
@@ -84,8 +90,9 @@ class PtyBoards:
                 if self.model.silent(board.link, t):
                     continue
                 cells, ir, status = self.model.raw_readings(board, t)
-                seq = self._seq[board.address]
-                self._seq[board.address] = (seq + 1) & 0xFFFF
+                if self._first[board.address]:
+                    status |= STATUS_POWER_UP
+                    self._first[board.address] = False
                 out += encode_data(board.address, seq, cells, ir, status)
                 self.frames_sent += 1
         if out:

@@ -1,0 +1,187 @@
+"""link_sensors_node with the mock boards, as installed processes: the scene comes out right,
+a silent board and a pulled plug are ERROR on /diagnostics, and the node recovers by itself."""
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+import pytest
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2, Range
+
+from support.rclpy_helpers import Collector, Spinner, ros_context
+from support.workspace import NodeProcess, wait_for
+
+pytestmark = pytest.mark.integration
+
+PKG = 'fumsnake_sensors'
+F_LINK2 = np.array([0.0, -12.0, 4.0])
+X_LINK2 = 0.02
+SCENE = f"""
+scene:
+  contacts:
+    - {{link: link2, force_n: [{F_LINK2[0]}, {F_LINK2[1]}, {F_LINK2[2]}], x_m: {X_LINK2}}}
+  obstacles:
+    - {{link: link5, sensor: ir3, start_m: 0.7, end_m: 0.15, start_s: 4.0, duration_s: 2.0}}
+  silent:
+    - {{link: link3, start_s: 0.0}}
+"""
+
+
+def latest(diag: Collector, name: str, since: float = 0.0) -> DiagnosticStatus | None:
+    with diag._lock:
+        pairs = list(zip(diag.messages, diag.receive_times, strict=True))
+    for msg, t in reversed(pairs):
+        if t < since:
+            break
+        for status in msg.status:
+            if status.name == name:
+                return status
+    return None
+
+
+def level_is(diag, name, level, since):
+    s = latest(diag, name, since)
+    return s is not None and s.level == level
+
+
+def values(status: DiagnosticStatus) -> dict:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
+    scene = tmp_path / 'scene.yaml'
+    scene.write_text(SCENE)
+    link = tmp_path / 'linkbus'
+    mock_params = {'scene': str(scene), 'port_link': str(link)}
+    mock = NodeProcess(colcon_install, PKG, 'mock_link_boards', params=mock_params,
+                       log_dir=tmp_path)
+    node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
+                       params={'port': str(link), 'reconnect_min_s': 0.1,
+                               'reconnect_max_s': 0.4, 'silent_timeout_s': 0.3,
+                               'diagnostics_rate_hz': 5.0})
+    mock2 = None
+    try:
+        with ros_context() as ctx:
+            probe = Node('sensors_probe', context=ctx)
+            w1 = Collector(probe, WrenchStamped, '/fumsnake/link1/contact_wrench')
+            w2 = Collector(probe, WrenchStamped, '/fumsnake/link2/contact_wrench')
+            cells2 = Collector(probe, PointCloud2, '/fumsnake/link2/cell_forces')
+            ir3 = Collector(probe, Range, '/fumsnake/link5/ir3')
+            ir1 = Collector(probe, Range, '/fumsnake/link5/ir1')
+            diag = Collector(probe, DiagnosticArray, '/diagnostics')
+            with Spinner(ctx, probe):
+                # --- the scene comes out as scripted ---
+                assert wait_for(lambda: len(w2.messages) > 50, 20.0), node.output()
+                assert wait_for(lambda: ir3.messages and
+                                abs(ir3.messages[-1].range - 0.15) < 0.003, 20.0), \
+                    [m.range for m in ir3.snapshot()[-5:]]
+                msg = w2.snapshot()[-1]
+                assert msg.header.frame_id == 'link2'
+                f = msg.wrench.force
+                t = msg.wrench.torque
+                np.testing.assert_allclose([f.x, f.y, f.z], F_LINK2, atol=0.02)
+                np.testing.assert_allclose([t.x, t.y, t.z], np.cross([X_LINK2, 0, 0], F_LINK2),
+                                           atol=0.002)
+                quiet = w1.snapshot()[-1].wrench
+                assert max(abs(quiet.force.x), abs(quiet.force.y), abs(quiet.force.z)) < 0.01
+                # lever rule: 30 % on the ring at x=-0.05, 70 % at x=+0.05; a cell takes
+                # max(0, F·d): cells 1/5 face -y (12 N), cells 4/8 face +z (4 N)
+                cloud = cells2.snapshot()[-1]
+                assert cloud.width == 8 and cloud.header.frame_id == 'link2'
+                assert [fl.name for fl in cloud.fields][-1] == 'force'
+                pts = np.frombuffer(bytes(cloud.data), dtype=np.float32).reshape(8, 7)
+                np.testing.assert_allclose(pts[:, 6], [3.6, 0, 0, 1.2, 8.4, 0, 0, 2.8],
+                                           atol=0.01)
+                # the obstacle approached: finite ranges never grow by more than noise
+                approach = [m.range for m in ir3.snapshot() if math.isfinite(m.range)]
+                assert approach[0] > 0.5 and any(0.2 < r < 0.5 for r in approach)
+                assert all(b <= a + 1e-3 for a, b in zip(approach, approach[1:], strict=False))
+                r = ir3.snapshot()[-1]
+                assert r.header.frame_id == 'link5_ir3' and r.radiation_type == Range.INFRARED
+                assert (r.min_range, r.max_range) == pytest.approx((0.10, 0.80))
+                assert ir1.snapshot()[-1].range == math.inf      # nothing in front of ir1
+                # rate: 100 Hz per board
+                n0 = len(w1.messages)
+                time.sleep(2.0)
+                rate = (len(w1.messages) - n0) / 2.0
+                assert 85.0 < rate < 110.0, rate
+                stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+                          for m in w1.snapshot()]
+                assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+
+                # --- diagnostics: link1 OK at ~100 Hz, silent link3 ERROR ---
+                now = time.monotonic()
+                assert wait_for(lambda: level_is(diag, 'link_sensors_node: link1 board',
+                                                 DiagnosticStatus.OK, now), 5.0)
+                s1 = latest(diag, 'link_sensors_node: link1 board')
+                assert 85.0 < float(values(s1)['frame_rate_hz']) < 110.0
+                assert values(s1)['crc_errors'] == '0' and values(s1)['lost_frames'] == '0'
+                s3 = latest(diag, 'link_sensors_node: link3 board')
+                assert s3.level == DiagnosticStatus.ERROR and 'silent' in s3.message
+
+                # --- pull the plug ---
+                assert mock.stop() == 0
+                unplugged = time.monotonic()
+                assert wait_for(lambda: level_is(diag, 'link_sensors_node: bus',
+                                                 DiagnosticStatus.ERROR, unplugged), 5.0)
+                assert wait_for(lambda: level_is(diag, 'link_sensors_node: link1 board',
+                                                 DiagnosticStatus.ERROR, unplugged), 5.0)
+                assert node.alive()
+                time.sleep(1.0)   # a few reopen attempts against a missing port
+
+                # --- plug back in: the same node recovers ---
+                n_before = len(w1.messages)
+                again = tmp_path / 'again'
+                again.mkdir()
+                mock2 = NodeProcess(colcon_install, PKG, 'mock_link_boards',
+                                    params=mock_params, log_dir=again)
+                replugged = time.monotonic()
+                assert wait_for(lambda: len(w1.messages) > n_before + 50, 20.0), node.output()
+                assert wait_for(lambda: level_is(diag, 'link_sensors_node: link1 board',
+                                                 DiagnosticStatus.OK, replugged), 5.0)
+                bus = latest(diag, 'link_sensors_node: bus')
+                assert bus.level == DiagnosticStatus.OK
+                assert int(values(bus)['port_losses']) >= 1
+                assert int(values(bus)['port_opens']) >= 2
+                assert node.alive()
+            probe.destroy_node()
+    finally:
+        if mock2 is not None:
+            mock2.stop()
+        mock.stop()
+        code = node.stop()
+    assert code == 0, node.log_path.read_text()
+
+
+def test_comes_up_without_hardware_and_reports_error(colcon_install, tmp_path):
+    node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
+                       params={'port': str(tmp_path / 'no_such_port'),
+                               'diagnostics_rate_hz': 5.0})
+    try:
+        with ros_context() as ctx:
+            probe = Node('sensors_probe_nohw', context=ctx)
+            diag = Collector(probe, DiagnosticArray, '/diagnostics')
+            with Spinner(ctx, probe):
+                assert wait_for(lambda: level_is(diag, 'link_sensors_node: bus',
+                                                 DiagnosticStatus.ERROR, 0.0), 15.0), \
+                    node.output()
+                assert 'cannot open' in latest(diag, 'link_sensors_node: bus').message
+                assert node.alive()
+            probe.destroy_node()
+    finally:
+        code = node.stop()
+    assert code == 0, node.log_path.read_text()
+
+
+def test_bad_parameter_is_a_clear_start_error(colcon_install, tmp_path):
+    node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
+                       params={'rate_hz': 0.0})
+    try:
+        node.proc.wait(timeout=20)
+    finally:
+        node.stop()
+    assert node.proc.returncode != 0
+    assert 'rate_hz' in node.log_path.read_text()
