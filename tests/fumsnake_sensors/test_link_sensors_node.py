@@ -104,10 +104,12 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
                 assert (r.min_range, r.max_range) == pytest.approx((0.10, 0.80))
                 assert ir1.snapshot()[-1].range == math.inf      # nothing in front of ir1
                 # rate: 100 Hz per board
-                n0 = len(w1.messages)
+                n0, i0 = len(w1.messages), len(ir1.messages)
                 time.sleep(2.0)
                 rate = (len(w1.messages) - n0) / 2.0
                 assert 85.0 < rate < 110.0, rate
+                ir_rate = (len(ir1.messages) - i0) / 2.0     # ir_rate_hz 25: every 4th frame
+                assert 21.0 < ir_rate < 28.0, ir_rate
                 stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
                           for m in w1.snapshot()]
                 assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))

@@ -13,6 +13,7 @@ contact force ``F = Σ f_k d_k`` and torque about the link origin ``τ = Σ p_k 
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -57,11 +58,15 @@ class IrCurve:
 
     def to_metres(self, raw: float) -> float:
         """Range for ``raw``; +inf beyond the far end of the curve, -inf before the near end."""
-        if raw < self.raw_counts[0]:
+        xs = self.raw_counts
+        if raw < xs[0]:
             return math.inf
-        if raw > self.raw_counts[-1]:
+        if raw > xs[-1]:
             return -math.inf
-        return float(np.interp(raw, self.raw_counts, self.range_m))
+        i = min(bisect.bisect_right(xs, raw), len(xs) - 1)   # xs[i-1] <= raw < xs[i]
+        x0, x1 = xs[i - 1], xs[i]
+        y0, y1 = self.range_m[i - 1], self.range_m[i]
+        return y0 + (y1 - y0) * (raw - x0) / (x1 - x0)
 
     def to_raw(self, range_m: float) -> float:
         """Inverse of :meth:`to_metres` inside the curve (the mock boards use it)."""

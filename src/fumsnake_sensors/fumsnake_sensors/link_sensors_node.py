@@ -44,6 +44,7 @@ from fumsnake_sensors.linkboard import (
     Decoder,
     encode_poll,
 )
+from fumsnake_sensors.raw_cdr import RawCloud, RawRange, RawWrench
 from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
 
 NAME = 'link_sensors_node'
@@ -58,6 +59,9 @@ PARAMS = (
     ParamSpec('baud', BAUD, 'bus baud rate', 'baud', 9600, 4_000_000),
     ParamSpec('rate_hz', FRAME_RATE_HZ, 'poll rate = frame rate of every board', 'Hz', 1.0,
               500.0),
+    ParamSpec('ir_rate_hz', 25.0, 'Range publish rate per IR sensor (every k-th frame, k = '
+              'round(rate_hz / ir_rate_hz)); Sharp-class rangers update every ~38 ms', 'Hz',
+              0.1, 500.0),
     ParamSpec('topic_prefix', '/fumsnake', 'topics are <topic_prefix>/<link>/...'),
     ParamSpec('silent_timeout_s', 0.5, 'a board with no good frame for this long is ERROR', 's',
               0.01, 60.0, read_only=False),
@@ -78,6 +82,7 @@ class LinkSensorsParams:
     port: str
     baud: int
     rate_hz: float
+    ir_rate_hz: float
     topic_prefix: str
     silent_timeout_s: float
     reconnect_min_s: float
@@ -93,6 +98,9 @@ class LinkSensorsParams:
                 raise ValueError(f'{spec.name} must be in [{spec.low}, {spec.high}], got {value}')
         if not self.port:
             raise ValueError('port must not be empty')
+        if self.ir_rate_hz > self.rate_hz:
+            raise ValueError(f'ir_rate_hz ({self.ir_rate_hz}) must not exceed rate_hz '
+                             f'({self.rate_hz})')
         if self.reconnect_max_s < self.reconnect_min_s:
             raise ValueError('reconnect_max_s must be >= reconnect_min_s')
         if not self.topic_prefix.startswith('/'):
@@ -102,11 +110,15 @@ class LinkSensorsParams:
     def from_values(cls, values: Mapping[str, object]) -> LinkSensorsParams:
         return cls(**{spec.name: values[spec.name] for spec in PARAMS})
 
+    @property
+    def ir_decimation(self) -> int:
+        return max(1, round(self.rate_hz / self.ir_rate_hz))
+
 
 class _Board:
     """Everything the node keeps per link board."""
 
-    def __init__(self, node: Node, prefix: str, config, calibration):
+    def __init__(self, node: Node, prefix: str, config, calibration, ir_decimation: int = 1):
         self.link = calibration.link
         self.address = calibration.address
         self.model = WrenchModel(config, calibration)
@@ -130,6 +142,7 @@ class _Board:
         self._cloud_values = np.zeros((len(config.cells), len(_CLOUD_FIELDS)), dtype=np.float32)
         self._cloud_values[:, 0:3] = [c.position_m for c in config.cells]
         self._cloud_values[:, 3:6] = [c.direction for c in config.cells]
+        self.cloud.data = self._cloud_values.tobytes()
         self.ranges = []
         for m in config.ir_sensors:
             r = Range()
@@ -139,6 +152,11 @@ class _Board:
             r.min_range = config.ir_min_range_m
             r.max_range = config.ir_max_range_m
             self.ranges.append(r)
+        # fixed-layout messages: serialized once, only stamp and values rewritten per frame
+        self._raw_wrench = RawWrench(self.wrench)
+        self._raw_cloud = RawCloud(self.cloud)
+        self._raw_ranges = [RawRange(r) for r in self.ranges]
+        self.ir_decimation = ir_decimation
         self.frames = 0
         self.frames_at_tick = 0
         self.last_frame_monotonic: float | None = None
@@ -147,20 +165,13 @@ class _Board:
 
     def publish(self, frame: DataFrame, stamp, ir_range_m) -> None:
         forces = self.model.cell_forces_n(frame.cells)
-        w = self.model.wrench(forces)
-        msg = self.wrench
-        msg.header.stamp = stamp
-        f, t = msg.wrench.force, msg.wrench.torque
-        f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in w)
-        self.wrench_pub.publish(msg)
+        self.wrench_pub.publish(self._raw_wrench.fill(stamp, self.model.wrench(forces).tolist()))
         self._cloud_values[:, 6] = forces
-        self.cloud.header.stamp = stamp
-        self.cloud.data = self._cloud_values.tobytes()
-        self.cloud_pub.publish(self.cloud)
-        for pub, r, raw in zip(self.range_pubs, self.ranges, frame.ir, strict=True):
-            r.header.stamp = stamp
-            r.range = ir_range_m(raw)
-            pub.publish(r)
+        self.cloud_pub.publish(self._raw_cloud.fill(stamp, self._cloud_values.tobytes()))
+        if self.frames % self.ir_decimation:
+            return
+        for pub, raw_range, raw in zip(self.range_pubs, self._raw_ranges, frame.ir, strict=True):
+            pub.publish(raw_range.fill(stamp, ir_range_m(raw)))
 
 
 class LinkSensorsNode(Node):
@@ -169,7 +180,8 @@ class LinkSensorsNode(Node):
         self.params = LinkSensorsParams.from_values(declare(self, PARAMS))
         self.robot = load_robot_config(self.params.robot_config)
         self.config = load_link_sensors_config(self.params.sensors_config, self.robot)
-        self._boards = {c.address: _Board(self, self.params.topic_prefix, self.config, c)
+        self._boards = {c.address: _Board(self, self.params.topic_prefix, self.config, c,
+                                          self.params.ir_decimation)
                         for c in self.config.boards}
         self._lock = threading.Lock()
         self._decoder = Decoder()

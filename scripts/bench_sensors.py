@@ -1,0 +1,319 @@
+#!/usr/bin/env python3
+"""Benchmark of fumsnake_sensors, printed as a table: figure | measured | target | pass/fail.
+
+1. CPU share of link_sensors_node decoding and publishing eight link boards at 100 Hz (an
+   eight-link robot derived from config/fumsnake5.yaml, fed by mock_link_boards on a pty, every
+   topic subscribed by this script). Target: <= 15 % of one core.
+2. Camera pass-through: mock_camera serving 640x480 MJPEG at 30 fps → camera_node → this script.
+   Targets: achieved fps >= 29.5, added latency p99 <= 10 ms (from the mock's send stamp in each
+   JPEG to the subscriber callback: TCP, parsing, publishing and DDS delivery).
+
+Usage: .venv/bin/python scripts/bench_sensors.py [--seconds 10]
+Runs the nodes from the source tree as processes (python -m), on 127.0.0.1 and its own
+ROS_DOMAIN_ID with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+from pathlib import Path
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC_PATHS = [str(ROOT / 'src' / p) for p in ('fumsnake_sensors', 'fumsnake_description')]
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(215 + os.getpid() % 17))
+os.environ.pop('ROS_STATIC_PEERS', None)
+sys.path[:0] = SRC_PATHS
+
+import yaml  # noqa: E402
+
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+
+
+def start(module: str, params: dict, log: Path) -> subprocess.Popen:
+    argv = [sys.executable, '-m', f'fumsnake_sensors.{module}', '--ros-args']
+    for key, value in params.items():
+        argv += ['-p', f'{key}:={value}']
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(SRC_PATHS), PYTHONUNBUFFERED='1')
+    env.pop('AMENT_PREFIX_PATH', None)   # config files from the source tree's config/
+    return subprocess.Popen(argv, stdout=open(log, 'w'), stderr=subprocess.STDOUT, env=env,
+                            start_new_session=True)
+
+
+def stop(proc: subprocess.Popen) -> int:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return proc.returncode
+
+
+def session_cpu_s(sid: int) -> float:
+    """utime + stime of every process in session ``sid`` (the node and anything it spawned)."""
+    total = 0
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            fields = Path(f'/proc/{entry}/stat').read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[3]) == sid:       # fields after the command: state ppid pgrp session ...
+            total += int(fields[11]) + int(fields[12])
+    return total / CLK_TCK
+
+
+def eight_link_robot(tmp: Path) -> Path:
+    data = yaml.safe_load((ROOT / 'config' / 'fumsnake5.yaml').read_text())
+    robot = data['robot']
+    robot['name'] = 'fumsnake8_bench'
+    robot['links']['count'] = 8
+    robot['servos'] = [{'id': 2 * (i - 1) + k + 1, 'joint': f'joint{i}_{axis}', 'sign': 1,
+                        'zero_offset_deg': 0.0}
+                       for i in range(1, 8) for k, axis in enumerate('hv')]
+    path = tmp / 'fumsnake8_bench.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+SCENE = """
+scene:
+  noise_counts: 2.0
+  seed: 3
+  contacts:
+    - {link: link2, force_n: [0.0, -12.0, 4.0], x_m: 0.02}
+    - {link: link7, force_n: [0.0, 5.0, -20.0], x_m: -0.03}
+  obstacles:
+    - {link: link5, sensor: ir3, start_m: 0.7, end_m: 0.15, start_s: 1.0, duration_s: 5.0}
+"""
+
+
+def wait_until(pred, timeout_s):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.05)
+    return pred()
+
+
+def bench_link_boards(seconds: float, tmp: Path, node):
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import PointCloud2, Range
+
+    robot = eight_link_robot(tmp)
+    scene = tmp / 'scene.yaml'
+    scene.write_text(SCENE)
+    bus = tmp / 'linkbus'
+    counts = {'wrench': 0, 'cloud': 0, 'range': 0}
+    lock = threading.Lock()
+
+    def counter(key):
+        def cb(_msg):
+            with lock:
+                counts[key] += 1
+        return cb
+
+    subs = []
+    for i in range(1, 9):
+        base = f'/fumsnake/link{i}'
+        subs.append(node.create_subscription(WrenchStamped, f'{base}/contact_wrench',
+                                             counter('wrench'), 10))
+        subs.append(node.create_subscription(PointCloud2, f'{base}/cell_forces',
+                                             counter('cloud'), 10))
+        subs += [node.create_subscription(Range, f'{base}/ir{k}', counter('range'), 10)
+                 for k in range(1, 9)]
+    mock = start('mock_link_boards', {'robot_config': robot, 'scene': scene, 'port_link': bus},
+                 tmp / 'mock_link_boards.log')
+    sensors = start('link_sensors_node', {'robot_config': robot, 'port': bus},
+                    tmp / 'link_sensors_node.log')
+    try:
+        if not wait_until(lambda: counts['wrench'] > 400, 30.0):
+            raise RuntimeError('no link-board data; see ' + str(tmp))
+        time.sleep(1.0)
+        with lock:
+            c0 = dict(counts)
+        cpu0, t0 = session_cpu_s(sensors.pid), time.monotonic()
+        mock_cpu0 = session_cpu_s(mock.pid)
+        time.sleep(seconds)
+        cpu1, t1 = session_cpu_s(sensors.pid), time.monotonic()
+        mock_cpu1 = session_cpu_s(mock.pid)
+        with lock:
+            c1 = dict(counts)
+    finally:
+        code_sensors = stop(sensors)
+        stop(mock)
+        for s in subs:
+            node.destroy_subscription(s)
+    dt = t1 - t0
+    return {
+        'cpu_share': (cpu1 - cpu0) / dt,
+        'mock_cpu_share': (mock_cpu1 - mock_cpu0) / dt,
+        'wrench_hz': (c1['wrench'] - c0['wrench']) / dt,
+        'range_hz': (c1['range'] - c0['range']) / dt,
+        'msgs_per_s': sum(c1[k] - c0[k] for k in c1) / dt,
+        'exit': code_sensors,
+    }
+
+
+def free_port() -> int:
+    s = socket.socket()
+    s.bind(('127.0.0.1', 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def bench_camera(seconds: float, tmp: Path, node):
+    from sensor_msgs.msg import CompressedImage
+
+    from fumsnake_sensors.camera import jpeg_comment
+    from fumsnake_sensors.mock.camera_server import parse_frame_tag
+
+    port = free_port()
+    received: list[tuple[int, int, int]] = []   # index, sent ns, received ns
+    lock = threading.Lock()
+    recording = threading.Event()
+
+    def on_image(msg):
+        now = time.time_ns()
+        tag = parse_frame_tag(jpeg_comment(bytes(msg.data[:64])))
+        if recording.is_set() and tag:
+            with lock:
+                received.append((tag[0], tag[1], now))
+
+    sub = node.create_subscription(CompressedImage, '/fumsnake/head_camera/image_raw/compressed',
+                                   on_image, 10)
+    mock = start('mock_camera', {'port': port, 'fps': 30.0, 'width': 640, 'height': 480},
+                 tmp / 'mock_camera.log')
+    cam = start('camera_node', {'url': f'http://127.0.0.1:{port}/stream'},
+                tmp / 'camera_node.log')
+    first = []
+    probe = node.create_subscription(CompressedImage,
+                                     '/fumsnake/head_camera/image_raw/compressed',
+                                     lambda m: first.append(1), 10)
+    try:
+        if not wait_until(lambda: len(first) > 30, 30.0):
+            raise RuntimeError('no camera frames; see ' + str(tmp))
+        node.destroy_subscription(probe)
+        cpu0 = session_cpu_s(cam.pid)
+        recording.set()
+        time.sleep(seconds)
+        recording.clear()
+        cpu1 = session_cpu_s(cam.pid)
+    finally:
+        code = stop(cam)
+        stop(mock)
+        node.destroy_subscription(sub)
+    with lock:
+        frames = list(received)
+    indices = [f[0] for f in frames]
+    span_s = (frames[-1][2] - frames[0][2]) / 1e9
+    latencies = sorted((r - s) / 1e6 for _, s, r in frames)
+    missing = (indices[-1] - indices[0] + 1) - len(set(indices))
+    return {
+        'fps': (len(frames) - 1) / span_s,
+        'p50_ms': latencies[len(latencies) // 2],
+        'p99_ms': latencies[min(len(latencies) - 1, int(0.99 * len(latencies)))],
+        'max_ms': latencies[-1],
+        'missing': missing,
+        'in_order': indices == sorted(indices) and len(set(indices)) == len(indices),
+        'cpu_share': (cpu1 - cpu0) / seconds,
+        'frames': len(frames),
+        'exit': code,
+    }
+
+
+@contextlib.contextmanager
+def spinning_node(name: str):
+    """A node in a private rclpy Context, spun by a background thread."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    stop_spin = threading.Event()
+
+    def spin():
+        while not stop_spin.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+    try:
+        yield node
+    finally:
+        stop_spin.set()
+        spinner.join(timeout=2)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=10.0, help='measuring window per part')
+    args = parser.parse_args()
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix='bench_sensors_') as tmp:
+        # each part with a DDS participant of its own, so one part's endpoints going away do
+        # not disturb the next part's timing
+        with spinning_node('bench_sensors_link') as node:
+            link = bench_link_boards(args.seconds, Path(tmp), node)
+        time.sleep(1.0)
+        with spinning_node('bench_sensors_camera') as node:
+            cam = bench_camera(args.seconds, Path(tmp), node)
+
+    def row(name, value, target, ok):
+        rows.append((name, value, target, 'pass' if ok else 'FAIL'))
+
+    row('link_sensors_node CPU, 8 boards @ 100 Hz (% of one core)',
+        f'{100 * link["cpu_share"]:.1f} %', '<= 15 %', link['cpu_share'] <= 0.15)
+    row('  wrench messages received per board', f'{link["wrench_hz"] / 8:.1f} Hz', '100 Hz',
+        link['wrench_hz'] / 8 >= 95.0)
+    row('  Range messages received per IR sensor', f'{link["range_hz"] / 64:.1f} Hz',
+        '25 Hz (ir_rate_hz)', link['range_hz'] / 64 >= 23.0)
+    row('  messages received (all topics)', f'{link["msgs_per_s"]:.0f} /s', '(info)', True)
+    row('  mock_link_boards CPU (not part of the figure)',
+        f'{100 * link["mock_cpu_share"]:.1f} %', '(info)', True)
+    row('camera pass-through 640x480 MJPEG @ 30 fps: achieved fps', f'{cam["fps"]:.2f}',
+        '>= 29.5', cam['fps'] >= 29.5)
+    row('camera added latency p99 (mock send → subscriber)', f'{cam["p99_ms"]:.2f} ms',
+        '<= 10 ms', cam['p99_ms'] <= 10.0)
+    row('  latency p50 / max', f'{cam["p50_ms"]:.2f} / {cam["max_ms"]:.2f} ms', '(info)', True)
+    row('  frames missing / in order', f'{cam["missing"]} / {cam["in_order"]}', '0 / True',
+        cam['missing'] == 0 and cam['in_order'])
+    row('  camera_node CPU (% of one core)', f'{100 * cam["cpu_share"]:.1f} %', '(info)', True)
+    row('nodes exit 0 on SIGINT', f'{link["exit"]}, {cam["exit"]}', '0, 0',
+        link['exit'] == 0 and cam['exit'] == 0)
+
+    widths = [max(len(str(r[i])) for r in rows + [('figure', 'measured', 'target', 'result')])
+              for i in range(4)]
+    line = ' | '.join
+    print(line(h.ljust(w) for h, w in zip(('figure', 'measured', 'target', 'result'), widths,
+                                          strict=True)))
+    print('-+-'.join('-' * w for w in widths))
+    for r in rows:
+        print(line(str(c).ljust(w) for c, w in zip(r, widths, strict=True)))
+    return 0 if all(r[3] == 'pass' for r in rows) else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
