@@ -27,6 +27,9 @@ scene:
     - {{link: link5, sensor: ir3, start_m: 0.7, end_m: 0.15, start_s: 4.0, duration_s: 2.0}}
   silent:
     - {{link: link3, start_s: 0.0}}
+  corrupt:
+    - {{link: link4, every_n: 10}}
+  line_noise_bytes: 3
 """
 
 
@@ -123,6 +126,17 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
                 assert values(s1)['crc_errors'] == '0' and values(s1)['lost_frames'] == '0'
                 s3 = latest(diag, 'link_sensors_node: link3 board')
                 assert s3.level == DiagnosticStatus.ERROR and 'silent' in s3.message
+                # every 10th link4 reply corrupted: WARN, CRC errors = lost frames ~ 10 %
+                s4 = latest(diag, 'link_sensors_node: link4 board')
+                v4 = values(s4)
+                assert s4.level == DiagnosticStatus.WARN, s4.message
+                crc, lost, good = (int(v4[k]) for k in ('crc_errors', 'lost_frames', 'frames'))
+                assert crc > 0 and abs(crc - lost) <= 1
+                assert 0.07 < crc / (crc + good) < 0.13
+                # line noise between bursts: skipped and resynchronised, nothing lost elsewhere
+                bus = values(latest(diag, 'link_sensors_node: bus'))
+                assert int(bus['bytes_skipped']) > 0 and int(bus['resyncs']) > 0
+                assert int(bus['crc_errors']) == crc
 
                 # --- pull the plug ---
                 assert mock.stop() == 0
@@ -178,12 +192,21 @@ def test_comes_up_without_hardware_and_reports_error(colcon_install, tmp_path):
     assert code == 0, node.log_path.read_text()
 
 
-def test_bad_parameter_is_a_clear_start_error(colcon_install, tmp_path):
+@pytest.mark.parametrize('params, match', [
+    ({'rate_hz': 0.0}, 'rate_hz'),
+    ({'rate_hz': 20.0, 'ir_rate_hz': 25.0}, 'ir_rate_hz'),
+    ({'topic_prefix': '/bad prefix'}, 'topic_prefix'),
+    ({'sensors_config': 'no_such_calibration.yaml'}, 'no_such_calibration.yaml'),
+])
+def test_bad_parameter_is_a_clear_start_error(colcon_install, tmp_path, params, match):
     node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
-                       params={'rate_hz': 0.0})
+                       params=params)
     try:
         node.proc.wait(timeout=20)
     finally:
         node.stop()
-    assert node.proc.returncode != 0
-    assert 'rate_hz' in node.log_path.read_text()
+    out = node.log_path.read_text()
+    assert node.proc.returncode == 2, out
+    fatal = [line for line in out.splitlines() if line.startswith('[FATAL]')]
+    assert len(fatal) == 1 and match in fatal[0], out
+    assert 'Traceback' not in out

@@ -64,3 +64,24 @@ def test_closing_the_mock_is_an_unplug(boards, tmp_path):
                 raise OSError('EOF')
     finally:
         os.close(fd)
+
+
+def test_scripted_corruption_and_line_noise(tmp_path):
+    config = load_link_sensors_config('', load_robot_config(''))
+    scene = parse_scene({'scene': {'corrupt': [{'link': 'link1', 'every_n': 3}],
+                                   'line_noise_bytes': 5}}, config)
+    mock = PtyBoards(config, scene, tmp_path / 'bus')
+    fd = os.open(tmp_path / 'bus', os.O_RDWR | os.O_NOCTTY)
+    try:
+        decoder = lb.Decoder()
+        for seq in range(1, 10):
+            os.write(fd, lb.encode_poll(lb.BROADCAST, seq))
+        frames = _read_frames(fd, decoder, 9 * 5 - 3)
+        assert [f.seq for f in frames if f.address == 1] == [1, 2, 4, 5, 7, 8]
+        assert decoder.stats.crc_errors == 3 == decoder.stats.board(1).crc_errors
+        assert decoder.stats.board(1).lost_frames == 2     # 3 and 6; 9 is not followed yet
+        assert decoder.stats.bytes_skipped == 9 * 5 + 3 * lb.DATA_LEN   # noise + bad frames
+        assert mock.frames_corrupted == 3
+    finally:
+        os.close(fd)
+        mock.close()

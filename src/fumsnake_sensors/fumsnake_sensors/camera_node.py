@@ -17,6 +17,7 @@ import threading
 import time
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage
 
@@ -137,8 +138,12 @@ class CameraNode(Node):
         self._info_msg = camera_info_msg(info, p.frame_id)
         self.image_topic = f'{p.image_topic}/compressed'
         self.info_topic = camera_info_topic(p.image_topic)
-        self._image_pub = self.create_publisher(CompressedImage, self.image_topic, STREAM_QOS)
-        self._info_pub = self.create_publisher(CameraInfo, self.info_topic, STREAM_QOS)
+        try:
+            self._image_pub = self.create_publisher(CompressedImage, self.image_topic,
+                                                    STREAM_QOS)
+            self._info_pub = self.create_publisher(CameraInfo, self.info_topic, STREAM_QOS)
+        except NameValidationException as exc:
+            raise ValueError(f'image_topic {p.image_topic!r}: {exc}') from exc
         self._lock = threading.Lock()
         self._window = _Window()
         self._connected = False

@@ -19,6 +19,7 @@ import time
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2, PointField, Range
 import serial
@@ -180,9 +181,12 @@ class LinkSensorsNode(Node):
         self.params = LinkSensorsParams.from_values(declare(self, PARAMS))
         self.robot = load_robot_config(self.params.robot_config)
         self.config = load_link_sensors_config(self.params.sensors_config, self.robot)
-        self._boards = {c.address: _Board(self, self.params.topic_prefix, self.config, c,
-                                          self.params.ir_decimation)
-                        for c in self.config.boards}
+        try:
+            self._boards = {c.address: _Board(self, self.params.topic_prefix, self.config, c,
+                                              self.params.ir_decimation)
+                            for c in self.config.boards}
+        except NameValidationException as exc:
+            raise ValueError(f'topic_prefix {self.params.topic_prefix!r}: {exc}') from exc
         self._lock = threading.Lock()
         self._decoder = Decoder()
         self._poll_seq = 0

@@ -47,7 +47,8 @@ class MockLinkBoards(Node):
         self._diag.publish([make_status(
             f'{NAME}: bus', hardware_id=b.slave_name, level=OK, message='serving',
             values={'port_link': str(b.link_path), 'polls': b.polls,
-                    'frames_sent': b.frames_sent, 'write_errors': b.write_errors,
+                    'frames_sent': b.frames_sent, 'frames_corrupted': b.frames_corrupted,
+                    'write_errors': b.write_errors,
                     'scene_time_s': b.scene_time()})])
 
     def destroy_node(self):

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import sys
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
 
@@ -38,10 +39,17 @@ class ParamSpec:
 
 
 def declare(node: Node, specs: tuple[ParamSpec, ...]) -> dict[str, object]:
-    """Declare every spec on ``node``; returns name → current value."""
+    """Declare every spec on ``node``; returns name → current value.
+
+    Raises:
+        ValueError: an override is out of range or of the wrong type (names the parameter).
+    """
     values = {}
     for spec in specs:
-        param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        try:
+            param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        except ParameterException as exc:   # out of range, wrong type: a clear start error
+            raise ValueError(f'parameter {spec.name}: {exc}') from exc
         values[spec.name] = param.value
     return values
 

@@ -41,6 +41,8 @@ class PtyBoards:
         self._clock = clock
         self._t0 = clock()
         self._first = {b.address: True for b in config.boards}
+        self._replies = {b.address: 0 for b in config.boards}
+        self.frames_corrupted = 0
         self._boards = sorted(config.boards, key=lambda b: b.address)
         self._decoder = Decoder()
         self._lock = threading.Lock()
@@ -84,6 +86,7 @@ class PtyBoards:
         out = bytearray()
         with self._lock:
             self.polls += 1
+            out += self.model.line_noise()
             for board in self._boards:
                 if address not in (BROADCAST, board.address):
                     continue
@@ -93,7 +96,14 @@ class PtyBoards:
                 if self._first[board.address]:
                     status |= STATUS_POWER_UP
                     self._first[board.address] = False
-                out += encode_data(board.address, seq, cells, ir, status)
+                frame = encode_data(board.address, seq, cells, ir, status)
+                every = self.model.corrupt_every(board.link, t)
+                self._replies[board.address] += 1
+                if every and self._replies[board.address] % every == 0:
+                    frame = bytearray(frame)
+                    frame[20] ^= 0x10           # a flipped bit in a load-cell reading
+                    self.frames_corrupted += 1
+                out += frame
                 self.frames_sent += 1
         if out:
             try:

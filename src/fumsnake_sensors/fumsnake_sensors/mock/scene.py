@@ -14,6 +14,9 @@ Scene YAML (every key optional)::
         - {link: link5, sensor: ir3, start_m: 0.7, end_m: 0.15, start_s: 1.0, duration_s: 3.0}
       silent:               # the board does not answer polls (gone silent) in [start_s, end_s)
         - {link: link4, start_s: 10.0, end_s: 12.0}
+      corrupt:              # every n-th reply of the board has a flipped bit (CRC fails)
+        - {link: link3, every_n: 10, start_s: 0.0, end_s: .inf}
+      line_noise_bytes: 0   # random bytes (without sync) put on the line before each reply burst
 
 The load cells are radial, so only the force component across the link is seen: the mock
 splits the force between the cell rings by the lever rule on ``x_m`` and within a ring gives
@@ -74,12 +77,22 @@ class Silence:
 
 
 @dataclass(frozen=True)
+class Corruption:
+    link: str
+    every_n: int
+    start_s: float = 0.0
+    end_s: float = math.inf
+
+
+@dataclass(frozen=True)
 class Scene:
     contacts: tuple[Contact, ...] = ()
     obstacles: tuple[Obstacle, ...] = ()
     silent: tuple[Silence, ...] = ()
     noise_counts: float = 0.0
     seed: int = 1
+    corrupt: tuple[Corruption, ...] = ()
+    line_noise_bytes: int = 0
 
 
 def parse_scene(data: Any, config: LinkSensorsConfig, *, source: str = '<memory>') -> Scene:
@@ -128,11 +141,22 @@ def parse_scene(data: Any, config: LinkSensorsConfig, *, source: str = '<memory>
         where = f'scene.silent[{i}]'
         silent.append(Silence(link(item, where), num(item, 'start_s', where, 0.0),
                               num(item, 'end_s', where, math.inf)))
+    corrupt = []
+    for i, item in enumerate(root.get('corrupt', []) or []):
+        where = f'scene.corrupt[{i}]'
+        every = item.get('every_n')
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            fail(f'{where}.every_n', f'must be an integer >= 1, got {every!r}')
+        corrupt.append(Corruption(link(item, where), every, num(item, 'start_s', where, 0.0),
+                                  num(item, 'end_s', where, math.inf)))
     noise = num(root, 'noise_counts', 'scene', 0.0)
     if noise < 0:
         fail('scene.noise_counts', 'must be >= 0')
+    line_noise = root.get('line_noise_bytes', 0)
+    if isinstance(line_noise, bool) or not isinstance(line_noise, int) or line_noise < 0:
+        fail('scene.line_noise_bytes', f'must be an integer >= 0, got {line_noise!r}')
     return Scene(tuple(contacts), tuple(obstacles), tuple(silent), noise,
-                 int(root.get('seed', 1)))
+                 int(root.get('seed', 1)), tuple(corrupt), line_noise)
 
 
 def load_scene(path: str | Path | None, config: LinkSensorsConfig) -> Scene:
@@ -162,6 +186,20 @@ class SceneBoards:
         self._ir_index = {m.name: k for k, m in enumerate(config.ir_sensors)}
         # an empty beam reads below the far end of the curve (ambient light only)
         self._clear_raw = 0.8 * config.ir_curve.raw_counts[0]
+
+    def corrupt_every(self, link: str, t: float) -> int:
+        """0, or n when every n-th reply of ``link`` is to be corrupted at ``t``."""
+        for c in self.scene.corrupt:
+            if c.link == link and c.start_s <= t < c.end_s:
+                return c.every_n
+        return 0
+
+    def line_noise(self) -> bytes:
+        """Random bytes without the first sync byte (so they can never fake a frame)."""
+        n = self.scene.line_noise_bytes
+        if not n:
+            return b''
+        return bytes(self._rng.integers(0, 0xA5, size=n, dtype=np.uint8))
 
     def silent(self, link: str, t: float) -> bool:
         return any(s.link == link and s.start_s <= t < s.end_s for s in self.scene.silent)
