@@ -125,6 +125,35 @@ def test_pass_through_in_order_unplug_and_recovery(colcon_install, tmp_path):
     assert code == 0, node.log_path.read_text()
 
 
+def test_withheld_frames_are_counted_as_dropped(colcon_install, tmp_path):
+    port = free_port()
+    mock = NodeProcess(colcon_install, PKG, 'mock_camera', log_dir=tmp_path,
+                       params={'port': port, 'fps': FPS, 'width': 160, 'height': 120,
+                               'drop_every_n': 10})
+    node = NodeProcess(colcon_install, PKG, 'camera_node', log_dir=tmp_path, params={
+        'url': f'http://127.0.0.1:{port}/stream', 'diagnostics_rate_hz': 2.0})
+    try:
+        with ros_context() as ctx:
+            probe = Node('camera_probe_drops', context=ctx)
+            images = Collector(probe, CompressedImage, IMAGE_TOPIC)
+            diag = Collector(probe, DiagnosticArray, '/diagnostics')
+            with Spinner(ctx, probe):
+                assert wait_for(lambda: len(images.messages) >= 60, 20.0), node.output()
+                got = indices(images)
+                assert all(i % 10 for i in got)                     # the withheld ones
+                expect = [i for i in range(got[0], got[-1] + 1) if i % 10]
+                assert got == expect                                # and nothing else
+                now = time.monotonic()
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.WARN, now), 5.0)
+                kv = {v.key: v.value for v in latest(diag, STATUS, now).values}
+                assert int(kv['dropped_frames']) >= len(got) // 10 - 1
+            probe.destroy_node()
+    finally:
+        mock.stop()
+        code = node.stop()
+    assert code == 0, node.log_path.read_text()
+
+
 def test_rtsp_without_opencv_is_a_clear_start_error(colcon_install, tmp_path):
     try:
         import cv2  # noqa: F401

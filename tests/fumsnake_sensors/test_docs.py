@@ -23,8 +23,12 @@ def _rows(section: str) -> dict[str, tuple[str, str, str, str]]:
     return rows
 
 
+def _num(x) -> str:
+    return str(int(x)) if float(x).is_integer() else f'{x:g}'
+
+
 def _range(spec) -> str:
-    return '—' if spec.low is None else f'[{spec.low:g}, {spec.high:g}]'
+    return '—' if spec.low is None else f'[{_num(spec.low)}, {_num(spec.high)}]'
 
 
 CASES = [
@@ -45,4 +49,4 @@ def test_parameter_tables_match_declarations(repo_root, doc, heading, specs):
         assert default == (repr(spec.default) if isinstance(spec.default, str)
                            else str(spec.default)), spec.name
         assert unit == (spec.unit or '—'), spec.name
-        assert rng.replace('4000000', '4e+06') == _range(spec), spec.name
+        assert rng == _range(spec), spec.name

@@ -26,6 +26,8 @@ PARAMS = (
     ParamSpec('width', 640, 'image width', 'px', 16, 4096),
     ParamSpec('height', 480, 'image height', 'px', 16, 4096),
     ParamSpec('jpeg_quality', 80, 'JPEG quality of the generated frames', '', 1, 100),
+    ParamSpec('drop_every_n', 0, 'withhold every n-th frame (fault injection; 0 = none)', '', 0,
+              1000000),
 )
 
 
@@ -43,7 +45,8 @@ class MockCamera(Node):
         v = self._values
         try:
             self.server = MockCameraServer(port=v['port'], fps=v['fps'], width=v['width'],
-                                           height=v['height'], quality=v['jpeg_quality'])
+                                           height=v['height'], quality=v['jpeg_quality'],
+                                           drop_every_n=v['drop_every_n'])
         except OSError as exc:   # port taken: stay up, report, retry every tick
             if not self._bind_error:
                 self.get_logger().error(f'cannot listen on 127.0.0.1:{v["port"]}: {exc}; '
@@ -67,7 +70,9 @@ class MockCamera(Node):
             status = make_status(
                 f'{NAME}: server', hardware_id=self.url, level=OK, message='serving',
                 values={'clients': s.clients, 'frames_sent': s.frames_sent,
-                        'frames_skipped': s.frames_skipped, 'frame_index': s.frame_index()})
+                        'frames_skipped': s.frames_skipped,
+                        'frames_dropped_on_purpose': s.frames_dropped,
+                        'frame_index': s.frame_index()})
         self._diag.publish([status])
 
     def destroy_node(self):

@@ -4,7 +4,8 @@ No rclpy. Frames follow one clock for the whole server: frame ``n`` is due at ``
 so a client that reconnects sees the frames it missed as a jump in the index. Each JPEG carries a
 COM segment ``fumsnake-frame index=<n> stamp_ns=<unix ns when sent>`` and the part headers
 ``X-Frame-Index`` and ``X-Timestamp`` (seconds, as mjpg-streamer sends it), so tests can check
-order, drops, duplicates and latency from the published bytes alone.
+order, drops, duplicates and latency from the published bytes alone. ``drop_every_n`` withholds
+every n-th frame (fault injection: the receiver must count them as dropped).
 """
 
 from __future__ import annotations
@@ -64,10 +65,15 @@ def make_frames(width: int, height: int, count: int, quality: int, seed: int = 7
 class MockCameraServer:
     """Serves ``multipart/x-mixed-replace`` MJPEG on ``http://127.0.0.1:<port>/stream``."""
 
-    def __init__(self, *, port: int, fps: float, width: int, height: int, quality: int = 80):
+    def __init__(self, *, port: int, fps: float, width: int, height: int, quality: int = 80,
+                 drop_every_n: int = 0):
         if fps <= 0:
             raise ValueError(f'fps must be > 0, got {fps}')
+        if drop_every_n < 0:
+            raise ValueError(f'drop_every_n must be >= 0, got {drop_every_n}')
         self.fps = fps
+        self.drop_every_n = drop_every_n
+        self.frames_dropped = 0
         self.frames = make_frames(width, height, max(1, int(round(fps))), quality)
         self.t0 = time.monotonic()
         self.frames_sent = 0
@@ -121,6 +127,11 @@ class MockCameraServer:
                 if delay > 0:
                     if self._stop.wait(delay):
                         break
+                if self.drop_every_n and index % self.drop_every_n == 0:
+                    with self._lock:
+                        self.frames_dropped += 1   # fault injection: this frame never leaves
+                    index += 1
+                    continue
                 stamp_ns = time.time_ns()
                 jpeg = add_jpeg_comment(self.frames[index % len(self.frames)],
                                         frame_tag(index, stamp_ns))
