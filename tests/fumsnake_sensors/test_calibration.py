@@ -15,6 +15,7 @@ from fumsnake_sensors.calibration import (
     WrenchModel,
     load_link_sensors_config,
     parse_link_sensors_config,
+    sensor_frames,
 )
 from fumsnake_sensors.errors import SensorsConfigError
 
@@ -142,3 +143,35 @@ def test_ir_curve_rejects_bad_tables():
         IrCurve((1.0,), (0.5,))
     with pytest.raises(ValueError):
         IrCurve((1.0, 2.0), (0.5, 0.5))
+
+
+def _rotate(q, v):
+    x, y, z, w = q
+    u = np.array([x, y, z])
+    v = np.asarray(v, dtype=float)
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def test_sensor_frames_point_x_along_each_sensor(robot):
+    config = load_link_sensors_config('', robot)
+    frames = sensor_frames(config)
+    assert len(frames) == robot.links.count * 16
+    by_child = {f.child: f for f in frames}
+    assert by_child['link3_ir2'].parent == 'link3'
+    for board in config.boards:
+        for mount in config.ir_sensors + config.cells:
+            f = by_child[f'{board.link}_{mount.name}']
+            assert f.xyz_m == mount.position_m
+            assert np.linalg.norm(f.quaternion_xyzw) == pytest.approx(1.0)
+            np.testing.assert_allclose(_rotate(f.quaternion_xyzw, [1, 0, 0]), mount.direction,
+                                       atol=1e-12)
+
+
+@pytest.mark.parametrize('direction', [[0, 0, 1], [0, 0, -1], [-1, 0, 0], [1, 1, 1], [0, -1, 0]])
+def test_frame_quaternion_for_any_direction(direction):
+    from fumsnake_sensors.calibration import _quaternion_x_to
+
+    q = _quaternion_x_to(direction)
+    d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    np.testing.assert_allclose(_rotate(q, [1, 0, 0]), d, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(q), 1.0)

@@ -121,6 +121,57 @@ class LinkSensorsConfig:
         return np.array([np.cross(c.position_m, c.direction) for c in self.cells]).T
 
 
+@dataclass(frozen=True)
+class SensorFrame:
+    """A fixed transform ``parent`` → ``child`` (REP-103; quaternion x, y, z, w)."""
+
+    parent: str
+    child: str
+    xyz_m: tuple[float, float, float]
+    quaternion_xyzw: tuple[float, float, float, float]
+
+
+def _quaternion_x_to(direction) -> tuple[float, float, float, float]:
+    """Rotation taking the x axis onto ``direction`` with the new z axis as close to the parent's
+    z as possible (for a sensor looking straight up or down: new y = parent y)."""
+    x = np.asarray(direction, dtype=float)
+    x = x / np.linalg.norm(x)
+    up = np.array([0.0, 0.0, 1.0])
+    y = np.cross(up, x)
+    if np.linalg.norm(y) < 1e-9:
+        y = np.array([0.0, 1.0, 0.0])
+    y = y / np.linalg.norm(y)
+    z = np.cross(x, y)
+    m = np.column_stack([x, y, z])
+    # rotation matrix → quaternion (Shepperd's method, largest diagonal first)
+    trace = np.trace(m)
+    if trace > 0:
+        w = math.sqrt(1.0 + trace) / 2.0
+        q = ((m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w),
+             (m[1, 0] - m[0, 1]) / (4 * w), w)
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        r = math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        v = [0.0, 0.0, 0.0]
+        v[i] = r / 2.0
+        v[j] = (m[j, i] + m[i, j]) / (2 * r)
+        v[k] = (m[k, i] + m[i, k]) / (2 * r)
+        q = (v[0], v[1], v[2], (m[k, j] - m[j, k]) / (2 * r))
+    return tuple(float(c) for c in q)
+
+
+def sensor_frames(config: LinkSensorsConfig) -> list[SensorFrame]:
+    """The fixed frames ``<link>_ir<k>`` (x along the beam) and ``<link>_cell<k>`` (x along the
+    measured force) of every board, for a URDF or a static TF publisher."""
+    frames = []
+    for board in config.boards:
+        for mount in config.ir_sensors + config.cells:
+            frames.append(SensorFrame(board.link, f'{board.link}_{mount.name}', mount.position_m,
+                                      _quaternion_x_to(mount.direction)))
+    return frames
+
+
 class WrenchModel:
     """Precomputed linear maps from raw cell counts to cell forces and the link wrench."""
 
