@@ -33,6 +33,41 @@ scene:
 """
 
 
+RECORDED = {
+    '/fumsnake/link2/contact_wrench': (WrenchStamped, 'geometry_msgs/msg/WrenchStamped'),
+    '/fumsnake/link2/cell_forces': (PointCloud2, 'sensor_msgs/msg/PointCloud2'),
+    '/fumsnake/link5/ir3': (Range, 'sensor_msgs/msg/Range'),
+}
+
+
+def check_bag_round_trip(path, raw):
+    """What ros2 bag record would store: the serialized bytes, read back with rosbags' own CDR
+    decoder (independent of rclpy and of the node's pre-serialized templates)."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        for topic, (_type, name) in RECORDED.items():
+            conn = writer.add_connection(topic, name, typestore=store)
+            for i, data in enumerate(raw[topic][-20:]):
+                writer.write(conn, i + 1, data)
+    seen = {}
+    with Reader(path) as reader:
+        for conn, _t, data in reader.messages():
+            seen.setdefault(conn.topic, []).append(store.deserialize_cdr(data, conn.msgtype))
+    w = seen['/fumsnake/link2/contact_wrench'][-1]
+    assert w.header.frame_id == 'link2'
+    np.testing.assert_allclose([w.wrench.force.x, w.wrench.force.y, w.wrench.force.z],
+                               F_LINK2, atol=0.02)
+    cloud = seen['/fumsnake/link2/cell_forces'][-1]
+    pts = np.frombuffer(bytes(cloud.data), dtype=np.float32).reshape(8, 7)
+    np.testing.assert_allclose(pts[:, 6], [3.6, 0, 0, 1.2, 8.4, 0, 0, 2.8], atol=0.01)
+    r = seen['/fumsnake/link5/ir3'][-1]
+    assert r.header.frame_id == 'link5_ir3' and r.radiation_type == Range.INFRARED
+    assert len(seen['/fumsnake/link5/ir3']) == min(20, len(raw['/fumsnake/link5/ir3']))
+
+
 def latest(diag: Collector, name: str, since: float = 0.0) -> DiagnosticStatus | None:
     with diag._lock:
         pairs = list(zip(diag.messages, diag.receive_times, strict=True))
@@ -75,6 +110,10 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
             ir3 = Collector(probe, Range, '/fumsnake/link5/ir3')
             ir1 = Collector(probe, Range, '/fumsnake/link5/ir1')
             diag = Collector(probe, DiagnosticArray, '/diagnostics')
+            raw = {t: [] for t in RECORDED}
+            for topic, (msg_type, _name) in RECORDED.items():
+                probe.create_subscription(msg_type, topic,
+                                          lambda data, t=topic: raw[t].append(data), 10, raw=True)
             with Spinner(ctx, probe):
                 # --- the scene comes out as scripted ---
                 assert wait_for(lambda: len(w2.messages) > 50, 20.0), node.output()
@@ -106,6 +145,7 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
                 assert r.header.frame_id == 'link5_ir3' and r.radiation_type == Range.INFRARED
                 assert (r.min_range, r.max_range) == pytest.approx((0.10, 0.80))
                 assert ir1.snapshot()[-1].range == math.inf      # nothing in front of ir1
+                check_bag_round_trip(tmp_path / 'bag', raw)
                 # rate: 100 Hz per board
                 n0, i0 = len(w1.messages), len(ir1.messages)
                 time.sleep(2.0)
