@@ -8,6 +8,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2, Range
 
@@ -212,6 +214,17 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
     assert code == 0, node.log_path.read_text()
 
 
+def set_parameters(probe, params):
+    client = probe.create_client(SetParameters, '/link_sensors_node/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+    results = []
+    for param in params:   # one by one: a set is atomic, we want each verdict
+        future = client.call_async(SetParameters.Request(parameters=[param]))
+        assert wait_for(future.done, 10.0)
+        results += future.result().results
+    return results
+
+
 def test_comes_up_without_hardware_and_reports_error(colcon_install, tmp_path):
     node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
                        params={'port': str(tmp_path / 'no_such_port'),
@@ -226,6 +239,17 @@ def test_comes_up_without_hardware_and_reports_error(colcon_install, tmp_path):
                     node.output()
                 assert 'cannot open' in latest(diag, 'link_sensors_node: bus').message
                 assert node.alive()
+                # the executor answers parameter services while the port keeps failing
+                results = set_parameters(probe, [
+                    Parameter(name='silent_timeout_s', value=ParameterValue(
+                        type=ParameterType.PARAMETER_DOUBLE, double_value=2.0)),
+                    Parameter(name='silent_timeout_s', value=ParameterValue(
+                        type=ParameterType.PARAMETER_DOUBLE, double_value=-1.0)),
+                    Parameter(name='rate_hz', value=ParameterValue(
+                        type=ParameterType.PARAMETER_DOUBLE, double_value=50.0)),
+                ])
+                assert [r.successful for r in results] == [True, False, False]
+                assert 'read-only' in results[2].reason or 'read only' in results[2].reason
             probe.destroy_node()
     finally:
         code = node.stop()
