@@ -109,7 +109,7 @@ def wait_until(pred, timeout_s):
     return pred()
 
 
-def bench_link_boards(seconds: float, tmp: Path, node):
+def bench_link_boards(seconds: float, tmp: Path, node, ir_rate_hz: float):
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import PointCloud2, Range
 
@@ -137,7 +137,8 @@ def bench_link_boards(seconds: float, tmp: Path, node):
                  for k in range(1, 9)]
     mock = start('mock_link_boards', {'robot_config': robot, 'scene': scene, 'port_link': bus},
                  tmp / 'mock_link_boards.log')
-    sensors = start('link_sensors_node', {'robot_config': robot, 'port': bus},
+    sensors = start('link_sensors_node', {'robot_config': robot, 'port': bus,
+                                          'ir_rate_hz': ir_rate_hz},
                     tmp / 'link_sensors_node.log')
     try:
         if not wait_until(lambda: counts['wrench'] > 400, 30.0):
@@ -269,6 +270,9 @@ def spinning_node(name: str):
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=10.0, help='measuring window per part')
+    parser.add_argument('--ir-rate-hz', type=float, default=25.0,
+                        help='link_sensors_node ir_rate_hz (default 25 = the node default; 100 '
+                             'publishes every Range with every frame)')
     args = parser.parse_args()
 
     rows = []
@@ -276,7 +280,7 @@ def main() -> int:
         # each part with a DDS participant of its own, so one part's endpoints going away do
         # not disturb the next part's timing
         with spinning_node('bench_sensors_link') as node:
-            link = bench_link_boards(args.seconds, Path(tmp), node)
+            link = bench_link_boards(args.seconds, Path(tmp), node, args.ir_rate_hz)
         time.sleep(1.0)
         with spinning_node('bench_sensors_camera') as node:
             cam = bench_camera(args.seconds, Path(tmp), node)
@@ -289,7 +293,7 @@ def main() -> int:
     row('  wrench messages received per board', f'{link["wrench_hz"] / 8:.1f} Hz', '100 Hz',
         link['wrench_hz'] / 8 >= 95.0)
     row('  Range messages received per IR sensor', f'{link["range_hz"] / 64:.1f} Hz',
-        '25 Hz (ir_rate_hz)', link['range_hz'] / 64 >= 23.0)
+        f'{args.ir_rate_hz:g} Hz (ir_rate_hz)', link['range_hz'] / 64 >= 0.92 * args.ir_rate_hz)
     row('  messages received (all topics)', f'{link["msgs_per_s"]:.0f} /s', '(info)', True)
     row('  mock_link_boards CPU (not part of the figure)',
         f'{100 * link["mock_cpu_share"]:.1f} %', '(info)', True)
