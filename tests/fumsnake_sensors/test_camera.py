@@ -86,7 +86,7 @@ def test_not_an_mjpeg_stream(ctype):
         camera.boundary_from_content_type(ctype)
 
 
-def _serve_once(response: bytes):
+def _serve_once(response: bytes, requests: list | None = None):
     srv = socket.socket()
     srv.bind(('127.0.0.1', 0))
     srv.listen(1)
@@ -95,7 +95,9 @@ def _serve_once(response: bytes):
 
     def run():
         conn, _ = srv.accept()
-        conn.recv(4096)
+        request = conn.recv(4096)
+        if requests is not None:
+            requests.append(request)
         conn.sendall(response)
         conn.close()
         srv.close()
@@ -120,8 +122,25 @@ def test_open_mjpeg_reads_header_and_first_bytes():
         sock.close()
 
 
+def test_credentials_are_sent_as_basic_auth_and_never_shown():
+    requests = []
+    port = _serve_once(b'HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; '
+                       b'boundary=frame\r\n\r\n', requests)
+    url = camera.StreamUrl.parse(f'http://admin:p%40ss@127.0.0.1:{port}/video.cgi?res=vga')
+    assert (url.username, url.password, url.path) == ('admin', 'p@ss', '/video.cgi?res=vga')
+    assert 'p@ss' not in url.redacted() and 'p%40ss' not in url.redacted()
+    assert url.redacted() == f'http://admin:***@127.0.0.1:{port}/video.cgi?res=vga'
+    sock, _parser, _rest = camera.open_mjpeg(url, timeout_s=2.0)
+    sock.close()
+    head = requests[0].decode()
+    assert head.startswith('GET /video.cgi?res=vga HTTP/1.0\r\n')
+    assert 'Authorization: Basic YWRtaW46cEBzcw==\r\n' in head      # base64('admin:p@ss')
+
+
 @pytest.mark.parametrize('response, match', [
     (b'HTTP/1.0 404 Not Found\r\n\r\n', '404'),
+    (b'HTTP/1.1 200 OK\r\nTransfer-Encoding: chunked\r\nContent-Type: multipart/x-mixed-replace;'
+     b' boundary=f\r\n\r\n', 'chunked'),
     (b'HTTP/1.0 200 OK\r\nContent-Type: image/jpeg\r\n\r\n', 'multipart'),
     (b'', 'closed'),
 ])

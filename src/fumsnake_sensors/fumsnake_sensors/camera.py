@@ -6,13 +6,14 @@ socket, a file or test data alike. :func:`open_mjpeg` does the HTTP request on a
 
 from __future__ import annotations
 
+import base64
 from dataclasses import dataclass
 import math
 from pathlib import Path
 import re
 import socket
 from typing import Any, NamedTuple
-from urllib.parse import urlsplit
+from urllib.parse import unquote, urlsplit
 
 import yaml
 
@@ -158,10 +159,26 @@ def boundary_from_content_type(content_type: str) -> str:
 
 @dataclass(frozen=True)
 class StreamUrl:
+    """A camera URL; ``user:password@`` (HTTP Basic auth) is kept out of :meth:`redacted`."""
+
     scheme: str
     host: str
     port: int
     path: str
+    username: str = ''
+    password: str = ''
+
+    def redacted(self) -> str:
+        """The URL for logs and diagnostics: the password replaced by ``***``."""
+        auth = f'{self.username}:***@' if self.username else ''
+        return f'{self.scheme}://{auth}{self.host}:{self.port}{self.path}'
+
+    def authorization(self) -> str:
+        """An ``Authorization: Basic`` header line, or '' without credentials."""
+        if not self.username:
+            return ''
+        token = base64.b64encode(f'{self.username}:{self.password}'.encode()).decode('ascii')
+        return f'Authorization: Basic {token}\r\n'
 
     @classmethod
     def parse(cls, url: str) -> StreamUrl:
@@ -178,7 +195,8 @@ class StreamUrl:
         path = parts.path or '/'
         if parts.query:
             path += '?' + parts.query
-        return cls(scheme, parts.hostname, port, path)
+        return cls(scheme, parts.hostname, port, path, unquote(parts.username or ''),
+                   unquote(parts.password or ''))
 
 
 def open_mjpeg(url: StreamUrl, *, timeout_s: float) -> tuple[socket.socket, MjpegParser, bytes]:
@@ -188,9 +206,10 @@ def open_mjpeg(url: StreamUrl, *, timeout_s: float) -> tuple[socket.socket, Mjpe
     except OSError as exc:
         raise CameraError(f'cannot connect to {url.host}:{url.port}: {exc}') from exc
     try:
-        sock.sendall(f'GET {url.path} HTTP/1.1\r\nHost: {url.host}:{url.port}\r\n'
-                     'Accept: multipart/x-mixed-replace, image/jpeg\r\n'
-                     'Connection: keep-alive\r\n\r\n'.encode('latin-1'))
+        # HTTP/1.0: the answer is the raw multipart body, never chunked
+        sock.sendall(f'GET {url.path} HTTP/1.0\r\nHost: {url.host}:{url.port}\r\n'
+                     f'{url.authorization()}'
+                     'Accept: multipart/x-mixed-replace, image/jpeg\r\n\r\n'.encode('latin-1'))
         data = b''
         while b'\r\n\r\n' not in data:
             chunk = sock.recv(4096)
@@ -205,6 +224,8 @@ def open_mjpeg(url: StreamUrl, *, timeout_s: float) -> tuple[socket.socket, Mjpe
         if len(status) < 2 or not status[0].startswith('HTTP/') or status[1] != '200':
             raise CameraError(f'camera answered {lines[0]!r}')
         headers = _parse_headers('\n'.join(lines[1:]).encode('latin-1'))
+        if 'chunked' in headers.get('transfer-encoding', '').lower():
+            raise CameraStreamError('chunked transfer encoding is not supported')
         parser = MjpegParser(boundary_from_content_type(headers.get('content-type', '')))
         return sock, parser, rest
     except (OSError, CameraError) as exc:

@@ -133,7 +133,7 @@ class CameraNode(Node):
             try:
                 self._cv2 = require_opencv_ffmpeg()
             except BackendUnavailableError as exc:
-                raise ValueError(f'url {p.url}: {exc}') from exc
+                raise ValueError(f'url {self._url.redacted()}: {exc}') from exc
         info = load_camera_info(p.camera_info)
         self._info_msg = camera_info_msg(info, p.frame_id)
         self.image_topic = f'{p.image_topic}/compressed'
@@ -163,7 +163,7 @@ class CameraNode(Node):
         self._thread = threading.Thread(target=self._reader_main, name='camera', daemon=True)
         self._thread.start()
         self.create_timer(1.0 / p.diagnostics_rate_hz, self._publish_diagnostics)
-        self.get_logger().info(f'{p.url} → {self.image_topic}, {self.info_topic}')
+        self.get_logger().info(f'{self._url.redacted()} → {self.image_topic}, {self.info_topic}')
 
     def _on_set(self, params) -> SetParametersResult:
         values = {spec.name: getattr(self.params, spec.name) for spec in PARAMS}
@@ -232,7 +232,7 @@ class CameraNode(Node):
         cap = cv2.VideoCapture(self.params.url, cv2.CAP_FFMPEG)
         try:
             if not cap.isOpened():
-                raise CameraError(f'OpenCV/FFmpeg cannot open {self.params.url}')
+                raise CameraError(f'OpenCV/FFmpeg cannot open {self._url.redacted()}')
             self._mark_connected(backoff)
             params = [cv2.IMWRITE_JPEG_QUALITY, self.params.jpeg_quality]
             while not self._stop.is_set():
@@ -313,7 +313,8 @@ class CameraNode(Node):
                       'connection_losses': self._losses}
         fps = w.frames / dt
         lat = sorted(w.latencies_s)
-        values = {'url': p.url, 'state': state, 'fps': fps, 'expected_fps': p.expected_fps,
+        url = self._url.redacted()
+        values = {'url': url, 'state': state, 'fps': fps, 'expected_fps': p.expected_fps,
                   'dropped_in_period': w.dropped, **totals}
         if lat:
             values['latency_p50_ms'] = 1e3 * lat[len(lat) // 2]
@@ -328,7 +329,7 @@ class CameraNode(Node):
             level, message = WARN, f'{fps:.1f} fps, {w.dropped} dropped'
         else:
             level, message = OK, f'{fps:.1f} fps'
-        self._diag.publish([make_status(f'{NAME}: head camera', hardware_id=p.url, level=level,
+        self._diag.publish([make_status(f'{NAME}: head camera', hardware_id=url, level=level,
                                         message=message, values=values)])
 
     def destroy_node(self):
