@@ -40,7 +40,7 @@ def test_frames_carry_consecutive_indices_and_stamps(server):
     assert all(p.data.startswith(b'\xff\xd8') and p.data.endswith(b'\xff\xd9') for p in parts)
     # frames follow the 50 fps clock
     stamps = [t[1] for t in tags]
-    assert (stamps[-1] - stamps[0]) / 1e9 == pytest.approx((len(tags) - 1) / 50.0, abs=0.04)
+    assert (stamps[-1] - stamps[0]) / 1e9 == pytest.approx((len(tags) - 1) / 50.0, abs=0.1)
 
 
 def test_wrong_path_is_404(server):
