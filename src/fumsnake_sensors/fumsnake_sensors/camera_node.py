@@ -192,6 +192,10 @@ class CameraNode(Node):
                         if self._connected:
                             self._losses += 1
                             self.get_logger().warning(f'camera stream lost: {exc}')
+                        elif backoff.failures == 0:   # once per outage, not once per retry
+                            self.get_logger().error(
+                                f'camera {self._url.redacted()}: {exc}; retrying with back-off '
+                                f'up to {self.params.reconnect_max_s:g} s')
                         self._connected = False
                         self._state = str(exc)
                     self._stop.wait(backoff.fail())

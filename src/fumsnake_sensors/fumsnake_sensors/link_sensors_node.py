@@ -242,6 +242,9 @@ class LinkSensorsNode(Node):
             try:
                 port = self._open(p)
             except LinkPortError as exc:
+                if backoff.failures == 0:   # once per outage, not once per retry
+                    self.get_logger().error(f'{exc}; retrying with back-off up to '
+                                            f'{p.reconnect_max_s:g} s')
                 self._set_port(False, str(exc))
                 self._stop.wait(backoff.fail())
                 continue

@@ -112,6 +112,12 @@ class PtyBoards:
                 self.write_errors += 1
 
     def close(self):
+        # unpublish the path first, so nobody opens a pty that is about to disappear
+        try:
+            if self.link_path.is_symlink() and os.readlink(self.link_path) == self.slave_name:
+                self.link_path.unlink()
+        except OSError:
+            pass
         self._stop.set()
         self._thread.join(timeout=2.0)
         for fd in (self._master, self._slave):
@@ -119,8 +125,3 @@ class PtyBoards:
                 os.close(fd)
             except OSError:
                 pass
-        try:
-            if self.link_path.is_symlink() and os.readlink(self.link_path) == self.slave_name:
-                self.link_path.unlink()
-        except OSError:
-            pass
