@@ -18,8 +18,10 @@ from support.workspace import PACKAGES, REPO, SRC, NodeProcess
 
 #: Command-line tools (run and exit); every other executable is a long-running node.
 CLI_TOOLS = {'check_config', 'simulate', 'analyze'}
-#: Modules allowed to import rclpy: ROS adapters. Everything else is a pure core.
-ROS_ADAPTER = re.compile(r'(_node|node_support|^launch|_launch)$')
+#: Modules allowed to import rclpy, besides the modules of the node executables: ROS adapter
+#: helpers (parameter tables, pre-serialised messages, shared node support). Everything else,
+#: command-line tools included, is a pure core and must import without rclpy.
+ROS_ADAPTER = re.compile(r'(_node|node_support|params|raw_cdr)$')
 
 
 def entry_points(package: str) -> dict[str, str]:
@@ -139,10 +141,12 @@ def declared_parameters(node_names) -> dict[str, set[str]]:
 
 
 def core_modules():
+    node_modules = {entry_points(pkg)[exe].split(':')[0] for pkg, exe in ALL_EXECUTABLES
+                    if exe not in CLI_TOOLS}
     for package in PACKAGES:
         for path in sorted((SRC / package / package).rglob('*.py')):
             module = '.'.join(path.relative_to(SRC / package).with_suffix('').parts)
-            if not ROS_ADAPTER.search(module.rsplit('.', 1)[-1]) and '.ros.' not in module:
+            if module not in node_modules and not ROS_ADAPTER.search(module.rsplit('.', 1)[-1]):
                 yield module
 
 
@@ -184,20 +188,40 @@ def test_launch_files_are_declarative_and_name_what_exists(path):
                 assert name.split('.')[0] in _LAUNCH_IMPORTS, f'{path.name} imports {name}'
     functions = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
     assert 'generate_launch_description' in functions
+    constants = {t.id: n.value.value for n in tree.body if isinstance(n, ast.Assign)
+                 and isinstance(n.value, ast.Constant) for t in n.targets
+                 if isinstance(t, ast.Name)}
+
+    def const(expr):
+        if isinstance(expr, ast.Constant):
+            return expr.value
+        return constants.get(getattr(expr, 'id', None))
+
     launched = 0
     for call in (n for n in ast.walk(tree) if isinstance(n, ast.Call)):
-        if getattr(call.func, 'id', None) != 'Node':
-            continue
+        name = getattr(call.func, 'id', None)
         kwargs = {k.arg: k.value for k in call.keywords}
-        package, executable = kwargs['package'].value, kwargs['executable'].value
+        if name == 'Node':
+            package, executable = const(kwargs['package']), const(kwargs['executable'])
+            assert package and executable, 'Node(package=..., executable=...) must be constants'
+            if 'name' in kwargs:
+                assert const(kwargs['name']) == executable  # node name = executable name
+        elif name == 'node' and len(call.args) >= 2:
+            package, executable = const(call.args[0]), const(call.args[1])  # a local helper
+        elif name == 'IncludeLaunchDescription':
+            launched += 1
+            continue
+        else:
+            continue
         assert executable in entry_points(package), f'{package}/{executable} does not exist'
-        if 'name' in kwargs:
-            assert kwargs['name'].value == executable  # node name = executable name
         launched += 1
     assert launched
-    for const in (n for n in ast.walk(tree) if isinstance(n, ast.Constant)):
-        if isinstance(const.value, str) and const.value.endswith('.yaml'):
-            assert (REPO / 'config' / const.value).is_file(), const.value
+    for node in (n for n in ast.walk(tree) if isinstance(n, ast.Constant)):
+        if isinstance(node.value, str) and node.value.endswith('.launch.py'):
+            assert any(SRC.glob(f'*/launch/{node.value}')), node.value
+    for node in (n for n in ast.walk(tree) if isinstance(n, ast.Constant)):
+        if isinstance(node.value, str) and node.value.endswith('.yaml'):
+            assert (REPO / 'config' / node.value).is_file(), node.value
 
 
 @pytest.mark.integration

@@ -1,4 +1,4 @@
-"""docs/interfaces.md and docs/sensors.md list every parameter as declared (one source)."""
+"""docs/interfaces.md lists every parameter as declared, with type, default, unit, range."""
 
 import re
 
@@ -34,8 +34,8 @@ def _range(spec) -> str:
 CASES = [
     ('interfaces.md', '## link_sensors_node (fumsnake_sensors)', link_sensors_node.PARAMS),
     ('interfaces.md', '## camera_node (fumsnake_sensors)', camera_node.PARAMS),
-    ('sensors.md', '### mock_link_boards', mock_link_boards.PARAMS),
-    ('sensors.md', '### mock_camera', mock_camera.PARAMS),
+    ('interfaces.md', '## mock_link_boards (fumsnake_sensors)', mock_link_boards.PARAMS),
+    ('interfaces.md', '## mock_camera (fumsnake_sensors)', mock_camera.PARAMS),
 ]
 
 
