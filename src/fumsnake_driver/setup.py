@@ -21,6 +21,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'driver_node = fumsnake_driver.driver_node:main',
+            'mock_bus = fumsnake_driver.mock_bus_node:main',
         ],
     },
 )

@@ -1,0 +1,547 @@
+"""The driver's control logic, free of ROS: start-up checks, the bus cycle, watchdog, alarms,
+reconnection. Every method that depends on time takes ``now_s`` (monotonic seconds).
+
+One :class:`Controller` owns one :class:`~fumsnake_driver.bus.Rx64Bus`. ``cycle(now_s)`` is
+called repeatedly from one thread (the node's bus thread); inputs (commands, torque requests) and
+outputs (:class:`JointSample`, :meth:`Controller.health`) cross threads under a lock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+import math
+import threading
+
+from fumsnake_description.robot_config import RobotConfig, ServoSpec
+from fumsnake_driver import rx64
+from fumsnake_driver.bus import SLOW_ADDRESS, SLOW_LENGTH, STATE_ADDRESS, STATE_LENGTH, Rx64Bus
+from fumsnake_driver.errors import (
+    BusError,
+    CommandRejectedError,
+    CorruptReplyError,
+    GoalOutOfRangeError,
+    NoReplyError,
+    PortError,
+    ServoCheckError,
+    ServoRejectedError,
+)
+from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
+from fumsnake_driver.rx64 import Addr
+
+
+@dataclass(frozen=True)
+class DriverSettings:
+    """Tunable behaviour of the driver (validated; the node fills it from its parameters)."""
+
+    command_timeout_s: float = 0.5
+    loop_rate_hz: float = 100.0
+    slow_read_period_s: float = 0.5
+    min_speed_rad_s: float = 0.3
+    speed_margin: float = 1.2
+    resume_speed_rad_s: float = 0.5
+    return_delay_us: int = 0
+    max_torque_fraction: float = 1.0
+    alarm_shutdown: int = int(ErrorBit.OVERLOAD | ErrorBit.OVERHEATING)
+    alarm_clear_s: float = 0.5
+    reconnect_min_s: float = 0.2
+    reconnect_max_s: float = 5.0
+    stuck_error_rad: float = 0.1
+    stuck_timeout_s: float = 0.5
+    torque_on_start: bool = True
+
+    def __post_init__(self):
+        for name in ('command_timeout_s', 'slow_read_period_s', 'min_speed_rad_s',
+                     'speed_margin', 'resume_speed_rad_s', 'alarm_clear_s', 'reconnect_min_s',
+                     'reconnect_max_s', 'stuck_error_rad', 'stuck_timeout_s'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f'{name} must be a finite number > 0, got {value}')
+        if not (math.isfinite(self.loop_rate_hz) and self.loop_rate_hz >= 0):
+            raise ValueError(f'loop_rate_hz must be >= 0 (0 = as fast as the bus allows), '
+                             f'got {self.loop_rate_hz}')
+        if not 0 <= self.return_delay_us <= 508 or self.return_delay_us % 2:
+            raise ValueError(f'return_delay_us must be even, 0..508, got {self.return_delay_us}')
+        if not 0 < self.max_torque_fraction <= 1:
+            raise ValueError(f'max_torque_fraction must be in (0, 1], got '
+                             f'{self.max_torque_fraction}')
+        if not 0 <= self.alarm_shutdown <= 127:
+            raise ValueError(f'alarm_shutdown must be 0..127, got {self.alarm_shutdown}')
+        if self.reconnect_max_s < self.reconnect_min_s:
+            raise ValueError('reconnect_max_s must be >= reconnect_min_s')
+
+    @property
+    def max_torque_register(self) -> int:
+        return round(self.max_torque_fraction * rx64.LOAD_FULL_SCALE)
+
+
+@dataclass(frozen=True)
+class JointCommand:
+    """A validated command in robot-config joint order (rad, rad/s)."""
+
+    positions: tuple[float, ...]
+    velocities: tuple[float, ...]
+
+
+def validate_command(joint_names: Sequence[str], names: Sequence[str],
+                     positions: Sequence[float], velocities: Sequence[float]) -> JointCommand:
+    """Check a JointTrajectory point against the configured joints; reorder to config order.
+
+    The command must name every configured joint exactly once. Velocities may be empty (then 0).
+
+    Raises:
+        CommandRejectedError: unknown or duplicate joint names, missing joints, wrong lengths,
+            NaN or infinite values.
+    """
+    names = list(names)
+    unknown = [n for n in names if n not in joint_names]
+    if unknown:
+        raise CommandRejectedError(f'unknown joint names {unknown}')
+    if len(set(names)) != len(names):
+        raise CommandRejectedError('duplicate joint names')
+    if len(names) != len(joint_names):
+        missing = [n for n in joint_names if n not in names]
+        raise CommandRejectedError(f'{len(names)} joints named, expected {len(joint_names)} '
+                                   f'(missing {missing})')
+    if len(positions) != len(names):
+        raise CommandRejectedError(f'{len(positions)} positions for {len(names)} joints')
+    if len(velocities) not in (0, len(names)):
+        raise CommandRejectedError(f'{len(velocities)} velocities for {len(names)} joints')
+    values = list(positions) + list(velocities)
+    if not all(math.isfinite(v) for v in values):
+        raise CommandRejectedError('NaN or infinite value in the command')
+    index = {n: i for i, n in enumerate(names)}
+    q = tuple(float(positions[index[n]]) for n in joint_names)
+    qd = tuple(float(velocities[index[n]]) if velocities else 0.0 for n in joint_names)
+    return JointCommand(q, qd)
+
+
+@dataclass
+class ServoChannel:
+    """What the driver knows about one servo."""
+
+    spec: ServoSpec
+    mapping: rx64.JointMapping
+    position_reg: int | None = None
+    speed_reg: int = 0
+    load_reg: int = 0
+    torque_limit_reg: int = 0
+    voltage_v: float = math.nan
+    temperature_c: float = math.nan
+    error: int = 0
+    last_ok_s: float | None = None
+    comm_errors: dict = field(default_factory=lambda: {'no_reply': 0, 'corrupt': 0,
+                                                       'rejected': 0})
+    alarm: bool = False
+    alarm_clear_since_s: float | None = None
+    alarms: int = 0
+    recoveries: int = 0
+    resuming: bool = True
+    goal_rad: float | None = None
+    goal_reg: int | None = None
+    stuck: bool = False
+    stuck_since_s: float | None = None
+    last_error_text: str = ''
+
+
+@dataclass(frozen=True)
+class JointSample:
+    """Measured joint state in config order; NaN for a servo never read."""
+
+    stamp_s: float
+    names: tuple[str, ...]
+    positions: tuple[float, ...]
+    velocities: tuple[float, ...]
+    efforts: tuple[float, ...]
+
+
+class Controller:
+    """Start-up verification, the cycle, watchdog, alarm recovery and reconnection."""
+
+    def __init__(self, config: RobotConfig, settings: DriverSettings, bus: Rx64Bus):
+        self.config = config
+        self.settings = settings
+        self.bus = bus
+        self.joint_names = config.joint_names
+        by_joint = {s.joint: s for s in config.servos}
+        missing = [j for j in self.joint_names if j not in by_joint]
+        if missing:
+            raise ValueError(f'robot config has no servo for joints {missing}')
+        self.channels = [ServoChannel(by_joint[j], rx64.JointMapping(
+            by_joint[j].sign, by_joint[j].zero_offset_rad, config.joint_limit_rad))
+            for j in self.joint_names]
+        self.stall_torque_nm = config.servo_model.available_stall_torque_nm
+        self._lock = threading.Lock()
+        self._command: JointCommand | None = None
+        self._command_s: float | None = None
+        self._torque_request: bool | None = None
+        self.torque_wanted = settings.torque_on_start
+        self.connected = False
+        self.state = 'disconnected'
+        self.last_error = ''
+        self._next_attempt_s = 0.0
+        self._backoff_s = settings.reconnect_min_s
+        self._last_cycle_s: float | None = None
+        self._cycle_times: list[float] = []
+        self._slow_index = 0
+        self._next_slow_s = 0.0
+        self.counters = {'cycles': 0, 'commands': 0, 'rejected_commands': 0,
+                         'clamped_commands': 0, 'clamped_joints': 0, 'reconnects': 0,
+                         'port_errors': 0, 'connect_failures': 0, 'refused_goals': 0,
+                         'watchdog_holds': 0}
+        self.holding = True
+        self.sample: JointSample | None = None
+
+    # -- inputs (any thread) -------------------------------------------------------------------
+    def submit_command(self, names, positions, velocities, now_s: float) -> JointCommand:
+        """Validate and store a command. Raises CommandRejectedError (counted)."""
+        try:
+            command = validate_command(self.joint_names, names, positions, velocities)
+        except CommandRejectedError:
+            with self._lock:
+                self.counters['rejected_commands'] += 1
+            raise
+        with self._lock:
+            self._command, self._command_s = command, now_s
+            self.counters['commands'] += 1
+        return command
+
+    def request_torque(self, enabled: bool) -> None:
+        """Ask the bus thread to torque every servo on/off at its next cycle."""
+        with self._lock:
+            self._torque_request = enabled
+            self.torque_wanted = enabled
+
+    # -- connection ----------------------------------------------------------------------------
+    def _disconnect(self, now_s: float, reason: str) -> None:
+        self.bus.close()
+        was = self.connected
+        self.connected = False
+        self.state = 'disconnected'
+        self.last_error = reason
+        if was:
+            self._backoff_s = self.settings.reconnect_min_s
+        self._next_attempt_s = now_s + self._backoff_s
+        self._backoff_s = min(self._backoff_s * 2, self.settings.reconnect_max_s)
+        for ch in self.channels:
+            ch.resuming = True
+
+    def connect(self, now_s: float) -> None:
+        """Open the port, verify and configure every servo. Raises BusError subclasses."""
+        self.bus.open()
+        try:
+            self._verify_models()
+            for ch in self.channels:
+                self._configure(ch)
+            for ch in self.channels:
+                self._read_state(ch, now_s)
+                ch.goal_rad = ch.mapping.to_joint(ch.position_reg)
+                ch.goal_reg = ch.position_reg
+                ch.resuming = True
+                ch.alarm = False
+                ch.alarm_clear_since_s = None
+            self._apply_torque(self.torque_wanted)
+        except BusError:
+            self.bus.close()
+            raise
+        self.connected = True
+        self.state = 'running'
+        self.last_error = ''
+        self._backoff_s = self.settings.reconnect_min_s
+        self._last_cycle_s = None
+
+    def _verify_models(self) -> None:
+        missing, wrong = [], []
+        for ch in self.channels:
+            try:
+                model = self.bus.ping(ch.spec.id)
+            except (NoReplyError, CorruptReplyError):
+                missing.append(ch.spec.id)
+                continue
+            if model != self.config.servo_model.model_number:
+                wrong.append(f'{ch.spec.id} (model {model})')
+        if missing or wrong:
+            parts = []
+            if missing:
+                parts.append(f'no reply from IDs {missing}')
+            if wrong:
+                parts.append(f'wrong model at IDs {wrong}, expected '
+                             f'{self.config.servo_model.model_number}')
+            raise ServoCheckError('; '.join(parts))
+
+    def desired_eeprom(self, ch: ServoChannel) -> dict[int, int]:
+        """EEPROM settings the stack relies on, per address (2-byte registers as values)."""
+        cw, ccw = ch.mapping.register_limits
+        return {
+            Addr.RETURN_DELAY_TIME: self.settings.return_delay_us // 2,
+            Addr.CW_ANGLE_LIMIT: cw,
+            Addr.CCW_ANGLE_LIMIT: ccw,
+            Addr.MAX_TORQUE: self.settings.max_torque_register,
+            Addr.STATUS_RETURN_LEVEL: 2,
+            Addr.ALARM_SHUTDOWN: self.settings.alarm_shutdown,
+        }
+
+    def _configure(self, ch: ServoChannel) -> None:
+        sid = ch.spec.id
+        want = self.desired_eeprom(ch)
+        current = self.bus.read_block(sid, 0, 19)
+
+        def value(status, address):
+            size = rx64.REGISTER_AT[address].size
+            return status.u16(address) if size == 2 else status.u8(address)
+
+        for address, wanted in want.items():
+            if value(current, address) != wanted:  # EEPROM: write only what differs
+                size = rx64.REGISTER_AT[address].size
+                self.bus.write(sid, address, u16(wanted) if size == 2 else bytes((wanted,)))
+        readback = self.bus.read_block(sid, 0, 19)
+        bad = {rx64.REGISTER_AT[a].name: value(readback, a) for a, w in want.items()
+               if value(readback, a) != w}
+        if bad:
+            raise ServoCheckError(f'settings did not read back: {bad}', servo_id=sid)
+        # RAM: Torque Limit back to Max Torque (it may be 0 after an alarm shutdown).
+        self.bus.write(sid, Addr.TORQUE_LIMIT, u16(self.settings.max_torque_register))
+
+    def _apply_torque(self, enabled: bool) -> None:
+        if enabled:
+            # Goal := present position first, so enabling torque never makes a servo jump.
+            for ch in self.channels:
+                if ch.position_reg is not None and not ch.alarm:
+                    goal = min(max(ch.position_reg, ch.mapping.register_limits[0]),
+                               ch.mapping.register_limits[1])
+                    self.bus.write(ch.spec.id, Addr.GOAL_POSITION, u16(goal))
+                    ch.goal_reg, ch.goal_rad = goal, ch.mapping.to_joint(goal)
+                    ch.resuming = True
+        self.bus.write_broadcast(Addr.TORQUE_ENABLE, bytes((int(enabled),)))
+
+    def shutdown(self) -> None:
+        """Torque off (broadcast) and close the port; errors are ignored (best effort)."""
+        if self.bus.is_open:
+            try:
+                self.bus.write_broadcast(Addr.TORQUE_ENABLE, b'\x00')
+            except BusError:
+                pass
+        self.bus.close()
+        self.connected = False
+
+    # -- the cycle -----------------------------------------------------------------------------
+    def cycle(self, now_s: float) -> None:
+        """One control cycle (or one reconnection attempt). Never raises BusError."""
+        if not self.connected:
+            if now_s < self._next_attempt_s:
+                return
+            try:
+                self.connect(now_s)
+                self.counters['reconnects'] += 1
+            except BusError as exc:
+                self.counters['connect_failures'] += 1
+                self._disconnect(now_s, str(exc))
+            return
+        try:
+            self._cycle_connected(now_s)
+        except PortError as exc:
+            self.counters['port_errors'] += 1
+            self._disconnect(now_s, str(exc))
+
+    def _cycle_connected(self, now_s: float) -> None:
+        with self._lock:
+            request, self._torque_request = self._torque_request, None
+            command, command_s = self._command, self._command_s
+        if request is not None:
+            self._apply_torque(request)
+        dt = 0.0 if self._last_cycle_s is None else min(now_s - self._last_cycle_s, 0.1)
+        if self._last_cycle_s is not None:
+            self._cycle_times.append(now_s)
+            if len(self._cycle_times) > 200:
+                del self._cycle_times[:-200]
+        self._last_cycle_s = now_s
+        fresh = command is not None and now_s - command_s <= self.settings.command_timeout_s
+        if not fresh and not self.holding:
+            self.counters['watchdog_holds'] += 1
+        self.holding = not fresh
+        if self.torque_wanted:
+            self._write_goals(command if fresh else None, dt)
+        for ch in self.channels:
+            self._read_state(ch, now_s)
+        if now_s >= self._next_slow_s:
+            self._next_slow_s = now_s + self.settings.slow_read_period_s / len(self.channels)
+            ch = self.channels[self._slow_index % len(self.channels)]
+            self._slow_index += 1
+            self._read_slow(ch, now_s)
+        for ch in self.channels:
+            self._supervise(ch, now_s)
+        self.counters['cycles'] += 1
+        self._publish_sample(now_s)
+
+    def _write_goals(self, command: JointCommand | None, dt: float) -> None:
+        items = {}
+        clamped_any = False
+        for i, ch in enumerate(self.channels):
+            if ch.alarm or ch.position_reg is None:
+                continue
+            if command is not None:
+                target, velocity = command.positions[i], command.velocities[i]
+            else:  # watchdog: hold where the joint is (the last goal, not drifting)
+                target = ch.goal_rad if ch.goal_rad is not None else \
+                    ch.mapping.to_joint(ch.position_reg)
+                velocity = 0.0
+            limit = self.config.joint_limit_rad
+            if abs(target) > limit:
+                clamped_any = True
+                self.counters['clamped_joints'] += 1
+                target = math.copysign(limit, target)
+            speed = max(abs(velocity) * self.settings.speed_margin, self.settings.min_speed_rad_s)
+            if ch.resuming and ch.goal_rad is not None:
+                step = self.settings.resume_speed_rad_s * max(dt, 1e-3)
+                delta = target - ch.goal_rad
+                if abs(delta) <= step:
+                    ch.resuming = False
+                else:
+                    target = ch.goal_rad + math.copysign(step, delta)
+                speed = min(speed, self.settings.resume_speed_rad_s)
+            goal_reg, _ = ch.mapping.to_register(target)
+            if not ch.mapping.in_limits(goal_reg):  # third line of defence
+                raise GoalOutOfRangeError(f'servo {ch.spec.id}: goal {goal_reg} outside '
+                                          f'{ch.mapping.register_limits}')
+            speed_reg = rx64.speed_register(min(speed, self.config.servo_model
+                                                .no_load_speed_rad_s))
+            items[ch.spec.id] = u16(goal_reg) + u16(speed_reg)
+            ch.goal_reg, ch.goal_rad = goal_reg, target
+        if clamped_any:
+            self.counters['clamped_commands'] += 1
+        if items:
+            self.bus.sync_write(Addr.GOAL_POSITION, 4, items)
+
+    def _read_state(self, ch: ServoChannel, now_s: float) -> None:
+        try:
+            status = self.bus.read_state(ch.spec.id, STATE_ADDRESS, STATE_LENGTH)
+        except NoReplyError as exc:
+            ch.comm_errors['no_reply'] += 1
+            ch.last_error_text = str(exc)
+            return
+        except CorruptReplyError as exc:
+            ch.comm_errors['corrupt'] += 1
+            ch.last_error_text = str(exc)
+            return
+        except ServoRejectedError as exc:
+            ch.comm_errors['rejected'] += 1
+            ch.last_error_text = str(exc)
+            return
+        ch.torque_limit_reg = status.u16(0)
+        ch.position_reg = status.u16(2)
+        ch.speed_reg = status.u16(4)
+        ch.load_reg = status.u16(6)
+        ch.error = status.error
+        ch.last_ok_s = now_s
+
+    def _read_slow(self, ch: ServoChannel, now_s: float) -> None:
+        try:
+            status = self.bus.read_state(ch.spec.id, SLOW_ADDRESS, SLOW_LENGTH)
+        except (NoReplyError, CorruptReplyError, ServoRejectedError) as exc:
+            key = 'no_reply' if isinstance(exc, NoReplyError) else \
+                'corrupt' if isinstance(exc, CorruptReplyError) else 'rejected'
+            ch.comm_errors[key] += 1
+            ch.last_error_text = str(exc)
+            return
+        ch.voltage_v = status.u8(0) / 10.0
+        ch.temperature_c = float(status.u8(1))
+        ch.error = status.error
+
+    def _supervise(self, ch: ServoChannel, now_s: float) -> None:
+        """Alarm detection and recovery, stuck detection."""
+        shutdown_bits = ch.error & self.settings.alarm_shutdown
+        if ch.last_ok_s != now_s:
+            return  # nothing new from this servo this cycle
+        tripped = self.torque_wanted and (ch.torque_limit_reg == 0 or shutdown_bits)
+        if not ch.alarm and tripped and ch.torque_limit_reg == 0:
+            ch.alarm = True
+            ch.alarms += 1
+            ch.alarm_clear_since_s = None
+            ch.last_error_text = f'alarm shutdown: {"+".join(error_names(ch.error)) or "?"}'
+        if ch.alarm:
+            if shutdown_bits:
+                ch.alarm_clear_since_s = None
+            elif ch.alarm_clear_since_s is None:
+                ch.alarm_clear_since_s = now_s
+            elif now_s - ch.alarm_clear_since_s >= self.settings.alarm_clear_s:
+                self._recover(ch)
+        # Stuck: torque on, goal far from the measured position, and not moving.
+        if (self.torque_wanted and not ch.alarm and ch.goal_reg is not None
+                and ch.position_reg is not None):
+            err = abs(ch.goal_reg - ch.position_reg) * rx64.POSITION_UNIT_RAD
+            if err > self.settings.stuck_error_rad and rx64.decode_directional(ch.speed_reg) == 0:
+                if ch.stuck_since_s is None:
+                    ch.stuck_since_s = now_s
+                elif now_s - ch.stuck_since_s >= self.settings.stuck_timeout_s:
+                    ch.stuck = True
+            else:
+                ch.stuck_since_s = None
+                ch.stuck = False
+
+    def _recover(self, ch: ServoChannel) -> None:
+        """Re-enable a servo after its alarm cleared, starting from its measured position."""
+        sid = ch.spec.id
+        try:
+            goal = min(max(ch.position_reg, ch.mapping.register_limits[0]),
+                       ch.mapping.register_limits[1])
+            self.bus.write(sid, Addr.GOAL_POSITION, u16(goal))
+            self.bus.write(sid, Addr.TORQUE_LIMIT, u16(self.settings.max_torque_register))
+            self.bus.write(sid, Addr.TORQUE_ENABLE, b'\x01')
+        except (NoReplyError, CorruptReplyError, ServoRejectedError) as exc:
+            ch.last_error_text = f'recovery failed: {exc}'
+            return
+        ch.goal_reg, ch.goal_rad = goal, ch.mapping.to_joint(goal)
+        ch.alarm = False
+        ch.alarm_clear_since_s = None
+        ch.resuming = True
+        ch.recoveries += 1
+        ch.torque_limit_reg = self.settings.max_torque_register
+
+    # -- outputs -------------------------------------------------------------------------------
+    def _publish_sample(self, now_s: float) -> None:
+        pos, vel, eff = [], [], []
+        for ch in self.channels:
+            if ch.position_reg is None:
+                pos.append(math.nan)
+                vel.append(math.nan)
+                eff.append(math.nan)
+                continue
+            pos.append(ch.mapping.to_joint(ch.position_reg))
+            vel.append(ch.mapping.speed_to_joint(ch.speed_reg))
+            eff.append(ch.mapping.load_to_effort(ch.load_reg, self.stall_torque_nm))
+        sample = JointSample(now_s, self.joint_names, tuple(pos), tuple(vel), tuple(eff))
+        with self._lock:
+            self.sample = sample
+
+    def latest_sample(self) -> JointSample | None:
+        with self._lock:
+            return self.sample
+
+    def loop_rate_hz(self) -> float:
+        times = self._cycle_times[-100:]
+        if len(times) < 2 or times[-1] == times[0]:
+            return 0.0
+        return (len(times) - 1) / (times[-1] - times[0])
+
+    def health(self, now_s: float) -> dict:
+        """A snapshot for diagnostics (plain data)."""
+        with self._lock:
+            counters = dict(self.counters)
+        servos = []
+        for ch in self.channels:
+            age = math.inf if ch.last_ok_s is None else max(0.0, now_s - ch.last_ok_s)
+            servos.append({
+                'id': ch.spec.id, 'joint': ch.spec.joint, 'alarm': ch.alarm,
+                'stuck': ch.stuck, 'error_flags': '+'.join(error_names(ch.error)) or 'none',
+                'error': ch.error, 'temperature_c': ch.temperature_c,
+                'voltage_v': ch.voltage_v, 'age_s': age, 'alarms': ch.alarms,
+                'recoveries': ch.recoveries, 'comm_errors': dict(ch.comm_errors),
+                'position_rad': (ch.mapping.to_joint(ch.position_reg)
+                                 if ch.position_reg is not None else math.nan),
+                'goal_register': ch.goal_reg, 'last_error': ch.last_error_text,
+                'resuming': ch.resuming,
+            })
+        return {'state': self.state, 'connected': self.connected, 'last_error': self.last_error,
+                'loop_rate_hz': self.loop_rate_hz(), 'counters': counters,
+                'torque_wanted': self.torque_wanted, 'holding': self.holding,
+                'servos': servos}

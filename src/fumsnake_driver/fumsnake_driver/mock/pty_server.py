@@ -1,0 +1,153 @@
+"""Serves a :class:`MockBus` on a pseudo-terminal, published under a symlink path.
+
+A daemon thread reads the master side, hands bytes to the bus and writes each reply when its wire
+time has passed. The slave is put in raw mode before the path is published, and one slave fd is
+kept open so reading the master never fails with EIO between client sessions.
+``set_present(False)`` emulates an unplugged adapter: the pty is closed (clients see an I/O
+error) and the symlink removed.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import os
+from pathlib import Path
+import select
+import threading
+import time
+import tty
+
+from fumsnake_driver.mock.bus import MockBus
+
+_LOG = logging.getLogger('fumsnake_driver.mock')
+IDLE_POLL_S = 0.005
+
+
+def sleep_until(deadline_s: float) -> None:
+    """Sleep to a monotonic deadline; the last 0.3 ms are spun for sub-millisecond accuracy."""
+    while True:
+        remaining = deadline_s - time.monotonic()
+        if remaining <= 0:
+            return
+        if remaining > 0.0004:
+            time.sleep(remaining - 0.0003)
+
+
+class PtyServer:
+    """The mock bus on a pty whose slave is reachable as ``link_path``."""
+
+    def __init__(self, bus: MockBus, link_path: str | Path):
+        self.bus = bus
+        self.link_path = Path(link_path)
+        self._lock = threading.Lock()
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._want_present = True
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name='mock-bus-pty', daemon=True)
+        self.errors = 0
+        self.last_error = ''
+
+    # -- lifecycle -----------------------------------------------------------------------------
+    def start(self) -> None:
+        self._open()
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._close()
+
+    def set_present(self, present: bool) -> None:
+        """Plug (True) or unplug (False) the emulated adapter."""
+        with self._lock:
+            self._want_present = present
+        if present:
+            self._open()
+        else:
+            self._close()
+
+    @property
+    def present(self) -> bool:
+        return self._master is not None
+
+    @property
+    def slave_name(self) -> str:
+        return os.ttyname(self._slave) if self._slave is not None else ''
+
+    def _open(self) -> None:
+        with self._lock:
+            if self._master is not None:
+                return
+            master, slave = os.openpty()
+            tty.setraw(slave)  # before anyone can open it: no line discipline, no echo
+            os.set_blocking(master, False)
+            self._master, self._slave = master, slave
+            name = os.ttyname(slave)
+            tmp = self.link_path.with_name(self.link_path.name + f'.{os.getpid()}.tmp')
+            tmp.unlink(missing_ok=True)
+            os.symlink(name, tmp)
+            os.replace(tmp, self.link_path)
+            self.bus.reset_wire()
+            _LOG.info('mock bus on %s -> %s', self.link_path, name)
+
+    def _close(self) -> None:
+        with self._lock:
+            if self._master is None:
+                return
+            try:
+                if self.link_path.is_symlink() and os.readlink(self.link_path) == \
+                        os.ttyname(self._slave):
+                    self.link_path.unlink()
+            except OSError:
+                pass
+            for fd in (self._master, self._slave):
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+            self._master = self._slave = None
+
+    # -- the serving thread --------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._serve_once()
+            except Exception as exc:  # thread top level: log, count, keep serving
+                self.errors += 1
+                self.last_error = f'{type(exc).__name__}: {exc}'
+                _LOG.exception('mock bus thread error')
+                time.sleep(0.01)
+
+    def _serve_once(self) -> None:
+        master = self._master
+        if master is None:
+            self.bus.advance(time.monotonic())
+            time.sleep(IDLE_POLL_S)
+            return
+        try:
+            ready, _, _ = select.select([master], [], [], IDLE_POLL_S)
+        except (OSError, ValueError):
+            return  # closed under us by set_present(False)
+        now = time.monotonic()
+        if not ready:
+            self.bus.advance(now)
+            return
+        try:
+            data = os.read(master, 4096)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            if exc.errno in (errno.EIO, errno.EBADF):
+                time.sleep(IDLE_POLL_S)
+                return
+            raise
+        for reply in self.bus.transact(data, now):
+            sleep_until(reply.due_s)
+            if self._master != master:
+                return
+            try:
+                os.write(master, reply.data)
+            except OSError:
+                return

@@ -1,0 +1,308 @@
+"""One emulated RX-64: control table with access rights and ranges, instructions, physics.
+
+The emulator answers Protocol 1.0 instruction packets as the servo's firmware does (see
+docs/driver.md, "Mock bus"): status return level, broadcast silence, the seven error bits, the
+angle-limit rejection of goals, REG_WRITE/ACTION, RESET to factory values, Lock. ``step`` advances
+the physics: position toward the goal at the moving speed (capped by the no-load speed, reduced by
+load), present speed and load, temperature and the overload alarm shutdown. Pure: no I/O, no rclpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+from fumsnake_driver import rx64
+from fumsnake_driver.protocol1 import BROADCAST_ID, ErrorBit, Instruction, Packet
+from fumsnake_driver.rx64 import Access, Addr
+
+
+@dataclass(frozen=True)
+class ServoPhysics:
+    """Electromechanical constants of the emulated servo (SI)."""
+
+    stall_torque_nm: float = 5.3 * 14.8 / 18.5   # available at the supply voltage
+    no_load_speed_rad_s: float = 64.0 * 14.8 / 18.5 * 2 * math.pi / 60
+    supply_voltage_v: float = 14.8
+    ambient_c: float = 25.0
+    #: Steady-state temperature rise at stall torque, K (temperature rises with load squared).
+    heating_k_at_stall: float = 70.0
+    thermal_time_constant_s: float = 60.0
+    #: How long the load must exceed the torque limit before the overload alarm acts.
+    overload_trip_s: float = 0.5
+
+
+@dataclass
+class GoalWrite:
+    """Ground truth: one goal position value written to a servo (accepted or not)."""
+
+    t_s: float
+    servo_id: int
+    value: int
+    accepted: bool
+
+
+class ServoEmulator:
+    """One RX-64. ``handle`` takes a packet addressed to it (or broadcast) and returns reply bytes
+    (a status packet's fields) or None; ``step`` advances the physics."""
+
+    def __init__(self, servo_id: int, physics: ServoPhysics | None = None, *,
+                 initial_position: int = rx64.POSITION_CENTRE):
+        self.physics = physics or ServoPhysics()
+        self.table = bytearray(rx64.CONTROL_TABLE_SIZE)
+        self._factory_reset()
+        self._set(Addr.ID, servo_id)
+        self._set(Addr.BAUD_RATE, 1)  # configured for the 1 Mbps bus (factory would be 34)
+        self.position = float(initial_position)
+        self._set(Addr.GOAL_POSITION, initial_position)
+        self._set(Addr.PRESENT_POSITION, initial_position)
+        self.pending_write: tuple[int, bytes] | None = None
+        self.external_torque_nm = 0.0   # torque the joint must exert (CCW positive, servo frame)
+        self.stuck = False
+        self.temperature_c = self.physics.ambient_c
+        self.supply_voltage_v = self.physics.supply_voltage_v
+        self._overload_s = 0.0
+        self.overload_condition = False
+        self.goal_writes: list[GoalWrite] = []
+        self.now_s = 0.0
+        self._update_sensors(0.0, 0.0)
+
+    # -- control table -------------------------------------------------------------------------
+    def _factory_reset(self):
+        for reg in rx64.CONTROL_TABLE:
+            self._set(reg.address, reg.init, reg.size)
+
+    def _set(self, address: int, value: int, size: int | None = None):
+        size = size or rx64.REGISTER_AT[address].size
+        self.table[address] = value & 0xFF
+        if size == 2:
+            self.table[address + 1] = (value >> 8) & 0xFF
+
+    def get(self, address: int) -> int:
+        reg = rx64.REGISTER_AT[address]
+        if reg.size == 2:
+            return self.table[address] | (self.table[address + 1] << 8)
+        return self.table[address]
+
+    @property
+    def id(self) -> int:
+        return self.table[Addr.ID]
+
+    @property
+    def baud_bps(self) -> float:
+        return rx64.baud_from_register(self.table[Addr.BAUD_RATE])
+
+    @property
+    def status_return_level(self) -> int:
+        return self.table[Addr.STATUS_RETURN_LEVEL]
+
+    @property
+    def return_delay_s(self) -> float:
+        return self.table[Addr.RETURN_DELAY_TIME] * rx64.RETURN_DELAY_UNIT_S
+
+    @property
+    def torque_enabled(self) -> bool:
+        return bool(self.table[Addr.TORQUE_ENABLE])
+
+    @property
+    def wheel_mode(self) -> bool:
+        return self.get(Addr.CW_ANGLE_LIMIT) == 0 and self.get(Addr.CCW_ANGLE_LIMIT) == 0
+
+    def condition_bits(self) -> int:
+        bits = 0
+        volts = self.supply_voltage_v * 10
+        if not self.table[Addr.MIN_VOLTAGE_LIMIT] <= volts <= self.table[Addr.MAX_VOLTAGE_LIMIT]:
+            bits |= ErrorBit.INPUT_VOLTAGE
+        if self.temperature_c > self.table[Addr.TEMPERATURE_LIMIT]:
+            bits |= ErrorBit.OVERHEATING
+        if self.overload_condition:
+            bits |= ErrorBit.OVERLOAD
+        return int(bits)
+
+    # -- instructions --------------------------------------------------------------------------
+    def handle(self, packet: Packet) -> tuple[int, bytes] | None:
+        """Execute ``packet`` (addressed to this servo or broadcast); return (error, params) of
+        the status packet to send, or None for silence."""
+        broadcast = packet.servo_id == BROADCAST_ID
+        inst = packet.code
+        srl = self.status_return_level
+        if inst == Instruction.PING:
+            answer = not broadcast
+        elif inst == Instruction.READ:
+            answer = not broadcast and srl >= 1
+        else:
+            answer = not broadcast and srl == 2
+        if not packet.checksum_ok:
+            if inst == Instruction.PING or not answer:
+                return None
+            return self._status(ErrorBit.CHECKSUM)
+        if inst == Instruction.SYNC_WRITE:
+            return None if broadcast else self._status(ErrorBit.INSTRUCTION) if answer else None
+        handler = {
+            Instruction.PING: lambda p: (0, b''),
+            Instruction.READ: self._read,
+            Instruction.WRITE: self._write,
+            Instruction.REG_WRITE: self._reg_write,
+            Instruction.ACTION: self._action,
+            Instruction.RESET: self._reset,
+        }.get(inst)
+        if handler is None:
+            error, params = int(ErrorBit.INSTRUCTION), b''
+        else:
+            error, params = handler(packet.params)
+        return self._status(error, params) if answer else None
+
+    def _status(self, error: int, params: bytes = b'') -> tuple[int, bytes]:
+        return (int(error) | self.condition_bits()) & 0x7F, params
+
+    def _read(self, params: bytes) -> tuple[int, bytes]:
+        if len(params) != 2:
+            return int(ErrorBit.INSTRUCTION), b''
+        address, length = params
+        if length == 0 or address + length > rx64.CONTROL_TABLE_SIZE:
+            return int(ErrorBit.RANGE), b''
+        return 0, bytes(self.table[address:address + length])
+
+    def apply_sync_slice(self, address: int, data: bytes) -> None:
+        """This servo's slice of a SYNC_WRITE (no status either way)."""
+        self._write(bytes((address,)) + data)
+
+    def _write(self, params: bytes) -> tuple[int, bytes]:
+        if len(params) < 2:
+            return int(ErrorBit.INSTRUCTION), b''
+        address, data = params[0], params[1:]
+        end = address + len(data)
+        if end > rx64.CONTROL_TABLE_SIZE:
+            return int(ErrorBit.RANGE), b''
+        locked = bool(self.table[Addr.LOCK])
+        new = bytearray(self.table)
+        new[address:end] = data
+        touched = []
+        for a in range(address, end):
+            reg = rx64.REGISTER_AT[a]
+            if reg is None or reg.access is not Access.RW:
+                return int(ErrorBit.RANGE), b''
+            if locked and a not in rx64.LOCKED_WRITABLE:
+                return int(ErrorBit.RANGE), b''
+            if reg not in touched:
+                touched.append(reg)
+        for reg in touched:
+            value = new[reg.address] | ((new[reg.address + 1] << 8) if reg.size == 2 else 0)
+            if not reg.low <= value <= reg.high:
+                return int(ErrorBit.RANGE), b''
+        error = 0
+        goal_reg = rx64.REGISTER_AT[Addr.GOAL_POSITION]
+        if goal_reg in touched:
+            goal = new[Addr.GOAL_POSITION] | (new[Addr.GOAL_POSITION + 1] << 8)
+            cw, ccw = self.get(Addr.CW_ANGLE_LIMIT), self.get(Addr.CCW_ANGLE_LIMIT)
+            accepted = self.wheel_mode or cw <= goal <= ccw
+            self.goal_writes.append(GoalWrite(self.now_s, self.id, goal, accepted))
+            if not accepted:
+                # The real servo refuses the goal (Angle Limit bit) and keeps the old one.
+                new[Addr.GOAL_POSITION:Addr.GOAL_POSITION + 2] = \
+                    self.table[Addr.GOAL_POSITION:Addr.GOAL_POSITION + 2]
+                error |= ErrorBit.ANGLE_LIMIT
+        was_enabled = self.torque_enabled
+        self.table[:] = new
+        if Addr.TORQUE_ENABLE in range(address, end) and self.torque_enabled and not was_enabled:
+            self._overload_s = 0.0
+        return int(error), b''
+
+    def _reg_write(self, params: bytes) -> tuple[int, bytes]:
+        if len(params) < 2:
+            return int(ErrorBit.INSTRUCTION), b''
+        address, data = params[0], params[1:]
+        if address + len(data) > rx64.CONTROL_TABLE_SIZE:
+            return int(ErrorBit.RANGE), b''
+        self.pending_write = (address, bytes(data))
+        self.table[Addr.REGISTERED] = 1
+        return 0, b''
+
+    def _action(self, params: bytes) -> tuple[int, bytes]:
+        if self.pending_write is None:
+            return int(ErrorBit.INSTRUCTION), b''
+        address, data = self.pending_write
+        self.pending_write = None
+        self.table[Addr.REGISTERED] = 0
+        return self._write(bytes((address,)) + data)
+
+    def _reset(self, params: bytes) -> tuple[int, bytes]:
+        # The status of a RESET is sent by the servo before the reset, under its old ID; the
+        # caller builds the reply from the error we return, then the table changes.
+        self._reset_pending = True
+        return 0, b''
+
+    def finish_instruction(self) -> None:
+        """Apply effects that take place after the status was sent (RESET)."""
+        if getattr(self, '_reset_pending', False):
+            self._reset_pending = False
+            position = self.position
+            self._factory_reset()
+            self.pending_write = None
+            self.position = position
+            self._set(Addr.GOAL_POSITION, round(position))
+            self._update_sensors(0.0, 0.0)
+
+    # -- physics -------------------------------------------------------------------------------
+    def step(self, dt_s: float) -> None:
+        """Advance ``dt_s`` seconds."""
+        self.now_s += dt_s
+        if dt_s <= 0:
+            return
+        ph = self.physics
+        capacity = ph.stall_torque_nm * self.get(Addr.TORQUE_LIMIT) / rx64.LOAD_FULL_SCALE
+        max_capacity = ph.stall_torque_nm * self.get(Addr.MAX_TORQUE) / rx64.LOAD_FULL_SCALE
+        need = self.external_torque_nm
+        velocity = 0.0
+        applied = 0.0
+        shutdown = self.table[Addr.ALARM_SHUTDOWN]
+        if self.torque_enabled and capacity > 0:
+            overloaded = abs(need) > capacity
+            if overloaded:
+                self._overload_s += dt_s
+                applied = math.copysign(capacity, need)
+            else:
+                self._overload_s = 0.0
+                applied = need
+            self.overload_condition = overloaded and self._overload_s >= ph.overload_trip_s
+            if not overloaded and not self.stuck:
+                goal = self.get(Addr.GOAL_POSITION)
+                speed_cap = ph.no_load_speed_rad_s * max(0.0, 1.0 - abs(need) / ph.stall_torque_nm)
+                speed_reg = self.get(Addr.MOVING_SPEED)
+                speed = speed_cap if speed_reg == 0 else min(
+                    speed_reg * rx64.SPEED_UNIT_RAD_S, speed_cap)
+                step_units = speed * dt_s / rx64.POSITION_UNIT_RAD
+                error = goal - self.position
+                if abs(error) <= step_units:
+                    moved = error
+                else:
+                    moved = math.copysign(step_units, error)
+                self.position += moved
+                velocity = moved * rx64.POSITION_UNIT_RAD / dt_s
+        else:
+            # No drive: the condition lasts while the load is more than Max Torque could hold.
+            self.overload_condition = (self.overload_condition
+                                       and abs(need) > max_capacity)
+            self._overload_s = 0.0
+        # Temperature: first order toward ambient + rise proportional to (torque/stall)^2.
+        ratio = applied / ph.stall_torque_nm
+        target = ph.ambient_c + ph.heating_k_at_stall * ratio * ratio
+        alpha = min(1.0, dt_s / ph.thermal_time_constant_s)
+        self.temperature_c += (target - self.temperature_c) * alpha
+        if self.condition_bits() & shutdown and self.torque_enabled \
+                and self.get(Addr.TORQUE_LIMIT) > 0:
+            # Alarm shutdown: output to 0 % by setting Torque Limit to 0 (e-Manual RX-64).
+            self._set(Addr.TORQUE_LIMIT, 0)
+        self._update_sensors(velocity, applied)
+
+    def _update_sensors(self, velocity_rad_s: float, applied_nm: float) -> None:
+        position = min(max(round(self.position), 0), rx64.POSITION_MAX)
+        self._set(Addr.PRESENT_POSITION, position)
+        self._set(Addr.PRESENT_SPEED,
+                  rx64.encode_directional(round(velocity_rad_s / rx64.SPEED_UNIT_RAD_S)))
+        load = round(applied_nm / self.physics.stall_torque_nm * rx64.LOAD_FULL_SCALE)
+        self._set(Addr.PRESENT_LOAD, rx64.encode_directional(load))
+        self.table[Addr.PRESENT_VOLTAGE] = min(255, max(0, round(self.supply_voltage_v * 10)))
+        self.table[Addr.PRESENT_TEMPERATURE] = min(255, max(0, round(self.temperature_c)))
+        moving = self.torque_enabled and abs(self.get(Addr.GOAL_POSITION) - self.position) > 0.5
+        self.table[Addr.MOVING] = int(bool(moving) and not self.stuck)

@@ -1,0 +1,287 @@
+"""``mock_bus``: eight (or any number of) emulated RX-64s on a pseudo-terminal, as a ROS 2 node.
+
+The node creates a pty, links it at ``port`` and serves Protocol 1.0 on it from a thread (see
+:mod:`fumsnake_driver.mock.pty_server`). Its external load input is ``/fumsnake/predicted_effort``;
+fault switches are parameters that may be changed at runtime; ground truth (every goal register
+value written) goes to a JSON-lines file and the ``~/ground_truth`` service. See docs/driver.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from fumsnake_description.node_support import (
+    ERROR,
+    OK,
+    STREAM_QOS,
+    WARN,
+    DiagnosticsPublisher,
+    make_status,
+    run_node,
+)
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_driver import rx64
+from fumsnake_driver.mock.bus import Faults, MockBus
+from fumsnake_driver.mock.loads import gravity_joint_torques
+from fumsnake_driver.mock.pty_server import PtyServer
+from fumsnake_driver.mock.servo import ServoPhysics
+from fumsnake_driver.params import Param, declare
+
+NODE_NAME = 'fumsnake_mock_bus'
+PREDICTED_EFFORT_TOPIC = '/fumsnake/predicted_effort'
+DEFAULT_PORT = '/tmp/fumsnake_servo_bus'
+
+FAULT_PARAMS = (
+    Param('absent_ids', [], 'int[]: servo IDs that do not answer at all (as if unplugged)',
+          read_only=False, dynamic=True),
+    Param('drop_reply_rate', 0.0, 'double, 0..1: probability that a status packet is not sent',
+          read_only=False),
+    Param('corrupt_checksum_rate', 0.0,
+          'double, 0..1: probability that a status packet is sent with a wrong checksum',
+          read_only=False),
+    Param('extra_latency_s', 0.0, 'double, s, 0..1: added before every status packet',
+          read_only=False),
+    Param('stuck_ids', [], 'int[]: servos whose output shaft does not move (jammed)',
+          read_only=False, dynamic=True),
+    Param('overload_ids', [], 'int[]: servos loaded with 1.5 x their stall torque (trips the '
+          'overload alarm shutdown after overload_trip_s)', read_only=False, dynamic=True),
+    Param('port_present', True, 'bool: false unplugs the emulated adapter (pty closed, symlink '
+          'removed); true plugs it back in', read_only=False),
+    Param('supply_voltage_v', 14.8, 'double, V: supply voltage the servos see (outside their '
+          '6.0-19.0 V limits sets the Input Voltage error)', read_only=False),
+)
+PARAMS = (
+    Param('port', DEFAULT_PORT, 'string: path of the symlink created to the pty'),
+    Param('servo_ids', list(range(1, 9)), 'int[]: IDs of the emulated servos (default 1-8)'),
+    Param('robot_config', '', "string: robot file for the loads and initial positions; '' = "
+          'fumsnake5.yaml'),
+    Param('baud', 1_000_000, 'int, bps: bus baud rate (the servos are set to it)'),
+    Param('wire_timing', True, "bool: replies wait for their bytes' wire time (10 bits a byte) "
+          'plus the return delay'),
+    Param('ground_truth_path', '', "string: JSON-lines file of every goal write; '' = none"),
+    Param('external_load_timeout_s', 0.5, 'double, s, > 0: predicted_effort older than this is '
+          'stale; the gravity-only estimate is used instead'),
+    Param('overload_trip_s', 0.5, 'double, s, > 0: sustained overload before the alarm acts'),
+    Param('seed', 0, 'int: seed of the fault dice (drop/corrupt)'),
+) + FAULT_PARAMS
+
+
+def _ids(value, name: str) -> frozenset[int]:
+    if value is None:
+        return frozenset()
+    ids = list(value)
+    if not all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i <= 253 for i in ids):
+        raise ValueError(f'{name} must be a list of integer IDs 0..253, got {ids}')
+    return frozenset(ids)
+
+
+class MockBusNode(Node):
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        values = declare(self, PARAMS)
+        self.config = load_robot_config(values['robot_config'] or None)
+        servo_ids = [int(i) for i in values['servo_ids']]
+        if not servo_ids or len(set(servo_ids)) != len(servo_ids):
+            raise ValueError(f'servo_ids must be distinct IDs, got {servo_ids}')
+        for name in ('external_load_timeout_s', 'overload_trip_s'):
+            if not (math.isfinite(values[name]) and values[name] > 0):
+                raise ValueError(f'{name} must be > 0, got {values[name]}')
+        model = self.config.servo_model
+        physics = ServoPhysics(stall_torque_nm=model.available_stall_torque_nm,
+                               no_load_speed_rad_s=model.no_load_speed_rad_s,
+                               supply_voltage_v=model.supply_voltage_v,
+                               overload_trip_s=values['overload_trip_s'])
+        self.by_id = {s.id: s for s in self.config.servos}
+        initial = {}
+        for sid in servo_ids:
+            spec = self.by_id.get(sid)
+            if spec is not None:
+                initial[sid] = round(rx64.POSITION_CENTRE
+                                     + spec.zero_offset_rad / rx64.POSITION_UNIT_RAD)
+        self.bus = MockBus(servo_ids, baud=int(values['baud']),
+                           wire_timing=bool(values['wire_timing']), physics=physics,
+                           seed=int(values['seed']), initial_positions=initial)
+        self.fault_values = {p.name: values[p.name] for p in FAULT_PARAMS}
+        self._apply_faults(self.fault_values)
+        self.server = PtyServer(self.bus, values['port'])
+        self.server.start()
+        if not self.fault_values['port_present']:
+            self.server.set_present(False)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.load_timeout_s = values['external_load_timeout_s']
+        self._effort_lock = threading.Lock()
+        self._effort: dict[str, float] = {}
+        self._effort_s: float | None = None
+        self.load_source = 'gravity'
+        self.goal_writes = 0
+        self.refused_goals = 0
+        self.goal_min: dict[int, int] = {}
+        self.goal_max: dict[int, int] = {}
+        self.max_abs_goal_deg: dict[int, float] = {}
+        path = values['ground_truth_path']
+        self._truth_file = open(path, 'a', encoding='utf-8') if path else None
+
+        self.create_subscription(JointState, PREDICTED_EFFORT_TOPIC, self._on_effort,
+                                 STREAM_QOS)
+        self.create_service(Trigger, '~/ground_truth', self._on_ground_truth)
+        self.diagnostics = DiagnosticsPublisher(self)
+        self.create_timer(0.02, self._update_loads)
+        self.create_timer(0.1, self._collect_ground_truth)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.get_logger().info(f'mock RX-64 bus, IDs {servo_ids}, on {values["port"]} -> '
+                               f'{self.server.slave_name} (wire timing '
+                               f'{"on" if values["wire_timing"] else "off"})')
+
+    # -- faults --------------------------------------------------------------------------------
+    def _faults_from(self, v: dict) -> Faults:
+        return Faults(absent_ids=_ids(v['absent_ids'], 'absent_ids'),
+                      drop_reply_rate=float(v['drop_reply_rate']),
+                      corrupt_checksum_rate=float(v['corrupt_checksum_rate']),
+                      extra_latency_s=float(v['extra_latency_s']),
+                      stuck_ids=_ids(v['stuck_ids'], 'stuck_ids'),
+                      overload_ids=_ids(v['overload_ids'], 'overload_ids'))
+
+    def _apply_faults(self, v: dict) -> None:
+        self.bus.set_faults(self._faults_from(v))
+        volts = float(v['supply_voltage_v'])
+        for servo in self.bus.servos:
+            servo.supply_voltage_v = volts
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        fault_names = {p.name for p in FAULT_PARAMS}
+        new = dict(self.fault_values)
+        for param in params:
+            if param.name not in fault_names:
+                return SetParametersResult(successful=False,
+                                           reason=f'{param.name} is read-only: restart the node')
+            new[param.name] = param.value
+        try:
+            faults = self._faults_from(new)
+            volts = float(new['supply_voltage_v'])
+            if not 0 <= volts <= 25.5:
+                raise ValueError(f'supply_voltage_v must be 0..25.5, got {volts}')
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        present_changed = bool(new['port_present']) != bool(self.fault_values['port_present'])
+        self.fault_values = new
+        self._apply_faults(new)
+        if present_changed:
+            self.server.set_present(bool(new['port_present']))
+        self.get_logger().info(f'faults now {faults}, port_present={new["port_present"]}')
+        return SetParametersResult(successful=True)
+
+    # -- loads ---------------------------------------------------------------------------------
+    def _on_effort(self, msg: JointState) -> None:
+        if len(msg.effort) != len(msg.name):
+            return
+        values = {n: e for n, e in zip(msg.name, msg.effort, strict=True) if math.isfinite(e)}
+        with self._effort_lock:
+            self._effort = values
+            self._effort_s = time.monotonic()
+
+    def _update_loads(self) -> None:
+        now = time.monotonic()
+        with self._effort_lock:
+            effort, effort_s = dict(self._effort), self._effort_s
+        fresh = effort_s is not None and now - effort_s <= self.load_timeout_s
+        if fresh:
+            self.load_source = 'predicted_effort'
+            joint_torques = effort
+        else:
+            self.load_source = 'gravity'
+            positions = {}
+            for servo in self.bus.servos:
+                spec = self.by_id.get(servo.id)
+                if spec is not None:
+                    angle = (servo.position - rx64.POSITION_CENTRE) * rx64.POSITION_UNIT_RAD
+                    positions[spec.joint] = spec.sign * (angle - spec.zero_offset_rad)
+            joint_torques = gravity_joint_torques(self.config, positions)
+        torques = {}
+        for servo in self.bus.servos:
+            spec = self.by_id.get(servo.id)
+            if spec is not None and spec.joint in joint_torques:
+                torques[servo.id] = spec.sign * joint_torques[spec.joint]
+        self.bus.set_external_torques(torques)
+
+    # -- ground truth --------------------------------------------------------------------------
+    def _collect_ground_truth(self) -> None:
+        writes = self.bus.take_goal_writes()
+        for w in writes:
+            self.goal_writes += 1
+            self.refused_goals += not w.accepted
+            self.goal_min[w.servo_id] = min(self.goal_min.get(w.servo_id, w.value), w.value)
+            self.goal_max[w.servo_id] = max(self.goal_max.get(w.servo_id, w.value), w.value)
+            spec = self.by_id.get(w.servo_id)
+            zero = (rx64.POSITION_CENTRE if spec is None else
+                    rx64.POSITION_CENTRE + spec.zero_offset_rad / rx64.POSITION_UNIT_RAD)
+            deg = abs(w.value - zero) * 300.0 / 1023.0
+            self.max_abs_goal_deg[w.servo_id] = max(self.max_abs_goal_deg.get(w.servo_id, 0.0),
+                                                    deg)
+        if self._truth_file is not None and writes:
+            for w in writes:
+                self._truth_file.write(json.dumps({'t_s': round(w.t_s, 6), 'id': w.servo_id,
+                                                   'value': w.value,
+                                                   'accepted': w.accepted}) + '\n')
+            self._truth_file.flush()
+
+    def ground_truth(self) -> dict:
+        return {'goal_writes': self.goal_writes, 'refused_goals': self.refused_goals,
+                'goal_min': self.goal_min, 'goal_max': self.goal_max,
+                'max_abs_goal_deg': {k: round(v, 4) for k, v in self.max_abs_goal_deg.items()},
+                'max_abs_goal_deg_all': round(max(self.max_abs_goal_deg.values(), default=0.0),
+                                              4),
+                'present_position': {s.id: s.get(rx64.Addr.PRESENT_POSITION)
+                                     for s in self.bus.servos},
+                'goal_position': {s.id: s.get(rx64.Addr.GOAL_POSITION) for s in self.bus.servos},
+                'torque_enable': {s.id: s.get(rx64.Addr.TORQUE_ENABLE) for s in self.bus.servos},
+                'torque_limit': {s.id: s.get(rx64.Addr.TORQUE_LIMIT) for s in self.bus.servos},
+                'load_source': self.load_source,
+                'stats': {k: v for k, v in vars(self.bus.stats).items()}}
+
+    def _on_ground_truth(self, request, response):
+        self._collect_ground_truth()
+        response.success = True
+        response.message = json.dumps(self.ground_truth())
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        stats = self.bus.stats
+        level = OK if self.server.present else WARN
+        if self.server.errors:
+            level = ERROR
+        message = ('serving' if self.server.present else 'adapter unplugged (port_present=false)')
+        values = {'port': str(self.server.link_path), 'pty': self.server.slave_name,
+                  'packets': stats.packets, 'replies': stats.replies,
+                  'dropped_replies': stats.dropped_replies,
+                  'corrupted_replies': stats.corrupted_replies,
+                  'skipped_bytes': stats.skipped_bytes, 'goal_writes': self.goal_writes,
+                  'refused_goals': self.refused_goals, 'load_source': self.load_source,
+                  'max_abs_goal_deg': max(self.max_abs_goal_deg.values(), default=0.0),
+                  'thread_errors': self.server.errors, 'last_thread_error': self.server.last_error}
+        self.diagnostics.publish([make_status(f'{NODE_NAME}: bus',
+                                              hardware_id=str(self.server.link_path),
+                                              level=level, message=message, values=values)])
+
+    def destroy_node(self):
+        self.server.stop()
+        self._collect_ground_truth()
+        if self._truth_file is not None:
+            self._truth_file.close()
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run_node(MockBusNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
