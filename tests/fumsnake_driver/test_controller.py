@@ -1,0 +1,207 @@
+"""Controller (start-up, cycle, watchdog, alarms, reconnection) against the mock bus on a pty,
+in-process and without ROS. Expected register values are computed here from the RX-64 units."""
+
+import math
+import time
+
+import pytest
+
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_driver import rx64
+from fumsnake_driver.bus import Rx64Bus
+from fumsnake_driver.controller import Controller, DriverSettings, validate_command
+from fumsnake_driver.errors import CommandRejectedError, GoalOutOfRangeError, ServoCheckError
+from fumsnake_driver.mock.bus import Faults, MockBus
+from fumsnake_driver.mock.pty_server import PtyServer
+from fumsnake_driver.mock.servo import ServoPhysics
+
+CONFIG = load_robot_config('fumsnake5.yaml')
+NAMES = CONFIG.joint_names
+LIMIT_REGS = (410, 614)  # 512 -+ floor(30 / (300/1023)) = 512 -+ 102
+
+
+def test_validate_command_reorders_and_rejects():
+    cmd = validate_command(NAMES, list(reversed(NAMES)), list(range(8)), [])
+    assert cmd.positions == tuple(float(7 - i) for i in range(8))
+    assert cmd.velocities == (0.0,) * 8
+    with pytest.raises(CommandRejectedError, match='NaN'):
+        validate_command(NAMES, NAMES, [math.nan] + [0.0] * 7, [])
+    with pytest.raises(CommandRejectedError, match='NaN'):
+        validate_command(NAMES, NAMES, [0.0] * 8, [math.inf] + [0.0] * 7)
+    with pytest.raises(CommandRejectedError, match='unknown'):
+        validate_command(NAMES, list(NAMES[:7]) + ['tail'], [0.0] * 8, [])
+    with pytest.raises(CommandRejectedError, match='expected 8'):
+        validate_command(NAMES, NAMES[:7], [0.0] * 7, [])
+    with pytest.raises(CommandRejectedError, match='positions'):
+        validate_command(NAMES, NAMES, [0.0] * 7, [])
+    with pytest.raises(CommandRejectedError, match='duplicate'):
+        validate_command(NAMES, list(NAMES[:7]) + ['joint1_h'], [0.0] * 8, [])
+
+
+def test_settings_validate():
+    with pytest.raises(ValueError, match='command_timeout_s'):
+        DriverSettings(command_timeout_s=0.0)
+    with pytest.raises(ValueError, match='return_delay_us'):
+        DriverSettings(return_delay_us=3)
+
+
+@pytest.fixture
+def rig(tmp_path):
+    physics = ServoPhysics(stall_torque_nm=CONFIG.servo_model.available_stall_torque_nm,
+                           no_load_speed_rad_s=CONFIG.servo_model.no_load_speed_rad_s,
+                           overload_trip_s=0.2)
+    mock = MockBus(CONFIG.servo_ids, wire_timing=True, physics=physics)
+    for servo in mock.servos:  # factory-like settings the driver must change
+        servo.table[rx64.Addr.RETURN_DELAY_TIME] = 250
+    server = PtyServer(mock, tmp_path / 'bus')
+    server.start()
+    settings = DriverSettings(alarm_clear_s=0.2, reconnect_min_s=0.05, reconnect_max_s=0.2,
+                              resume_speed_rad_s=2.0, stuck_timeout_s=0.2,
+                              min_speed_rad_s=1.5)
+    ctrl = Controller(CONFIG, settings, Rx64Bus(str(tmp_path / 'bus'), 1_000_000))
+    try:
+        yield mock, server, ctrl
+    finally:
+        ctrl.shutdown()
+        server.stop()
+
+
+def run(ctrl, seconds, command=None, period_s=0.01):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        now = time.monotonic()
+        if command is not None:
+            ctrl.submit_command(NAMES, command, [0.0] * 8, now)
+        ctrl.cycle(now)
+        time.sleep(max(0.0, period_s - (time.monotonic() - now)))
+
+
+def test_start_up_writes_and_verifies_settings(rig):
+    mock, _, ctrl = rig
+    ctrl.connect(time.monotonic())
+    time.sleep(0.05)  # the torque-on broadcast has no reply: let the mock take it
+    for servo in mock.servos:
+        assert (servo.get(rx64.Addr.CW_ANGLE_LIMIT), servo.get(rx64.Addr.CCW_ANGLE_LIMIT)) == \
+            LIMIT_REGS
+        assert servo.get(rx64.Addr.RETURN_DELAY_TIME) == 0
+        assert servo.get(rx64.Addr.STATUS_RETURN_LEVEL) == 2
+        assert servo.get(rx64.Addr.ALARM_SHUTDOWN) == 0x24
+        assert servo.get(rx64.Addr.MAX_TORQUE) == 1023
+        assert servo.get(rx64.Addr.TORQUE_ENABLE) == 1
+        assert servo.get(rx64.Addr.GOAL_POSITION) == servo.get(rx64.Addr.PRESENT_POSITION)
+    assert 'RESET' not in mock.stats.per_instruction
+
+
+def test_missing_and_wrong_servos_are_named(rig):
+    mock, _, ctrl = rig
+    mock.set_faults(Faults(absent_ids=frozenset({3, 5})))
+    mock.servo(7).table[0] = 28  # an RX-28 at ID 7
+    with pytest.raises(ServoCheckError) as info:
+        ctrl.connect(time.monotonic())
+    assert 'no reply from IDs [3, 5]' in str(info.value)
+    assert "wrong model at IDs ['7 (model 28)']" in str(info.value)
+    assert not ctrl.bus.is_open
+
+
+def test_command_is_clamped_and_followed(rig):
+    mock, _, ctrl = rig
+    run(ctrl, 0.1)
+    assert ctrl.connected
+    command = [math.radians(45.0), -math.radians(45.0), 0.2] + [0.0] * 5
+    mock.take_goal_writes()
+    run(ctrl, 1.0, command)
+    writes = mock.take_goal_writes()
+    assert max(w.value for w in writes if w.servo_id == 1) == 614
+    assert min(w.value for w in writes if w.servo_id == 2) == 410
+    assert all(w.accepted and LIMIT_REGS[0] <= w.value <= LIMIT_REGS[1] for w in writes)
+    assert ctrl.counters['clamped_commands'] > 0
+    sample = ctrl.latest_sample()
+    assert math.degrees(sample.positions[0]) == pytest.approx(102 * 300 / 1023, abs=0.01)
+    assert sample.positions[2] == pytest.approx(0.2, abs=rx64.POSITION_UNIT_RAD)
+    assert ctrl.loop_rate_hz() == pytest.approx(100, rel=0.2)
+
+
+def test_goal_outside_limit_is_never_written(rig, monkeypatch):
+    mock, _, ctrl = rig
+    run(ctrl, 0.1)
+    mock.take_goal_writes()
+    monkeypatch.setattr(rx64.JointMapping, 'to_register', lambda self, q: (700, False))
+    with pytest.raises(GoalOutOfRangeError, match='700'):
+        ctrl._write_goals(None, 0.01)
+    time.sleep(0.05)
+    assert all(w.value != 700 for w in mock.take_goal_writes())
+
+
+def test_watchdog_holds_position(rig):
+    mock, _, ctrl = rig
+    run(ctrl, 0.6, [0.3] + [0.0] * 7)
+    assert not ctrl.holding
+    run(ctrl, 0.7)  # command_timeout_s = 0.5
+    assert ctrl.holding and ctrl.counters['watchdog_holds'] == 1
+    held = mock.servo(1).get(rx64.Addr.GOAL_POSITION)
+    run(ctrl, 0.2)
+    assert mock.servo(1).get(rx64.Addr.GOAL_POSITION) == held
+
+
+def test_alarm_shutdown_recovery_without_jump(rig):
+    mock, _, ctrl = rig
+    run(ctrl, 0.1)
+    mock.set_faults(Faults(overload_ids=frozenset({2})))
+    run(ctrl, 0.6, [0.0, 0.2] + [0.1] * 6)
+    ch = ctrl.channels[1]
+    assert ch.alarm and ch.alarms == 1
+    assert ctrl.channels[2].position_reg == round(512 + 0.1 / rx64.POSITION_UNIT_RAD)  # others go
+    assert mock.servo(2).get(rx64.Addr.TORQUE_LIMIT) == 0
+    mock.set_faults(Faults())
+    mock.servo(2).external_torque_nm = 0.0
+    mock.take_goal_writes()
+    measured = mock.servo(2).get(rx64.Addr.PRESENT_POSITION)
+    run(ctrl, 0.5, [0.0, 0.2] + [0.1] * 6)
+    assert not ch.alarm and ch.recoveries == 1
+    writes = [w.value for w in mock.take_goal_writes() if w.servo_id == 2]
+    assert writes[0] == measured                                   # restart where it is
+    steps = [abs(b - a) for a, b in zip(writes, writes[1:], strict=False)]
+    assert max(steps) * rx64.POSITION_UNIT_RAD <= 2.0 * 0.02 + 2 * rx64.POSITION_UNIT_RAD
+    assert mock.servo(2).get(rx64.Addr.TORQUE_LIMIT) == 1023
+
+
+def test_port_loss_reconnect_and_resume(rig):
+    mock, server, ctrl = rig
+    run(ctrl, 0.2, [0.2] * 8)
+    server.set_present(False)
+    run(ctrl, 0.3, [0.2] * 8)
+    assert not ctrl.connected and ctrl.counters['port_errors'] >= 1
+    assert ctrl.last_error
+    server.set_present(True)
+    run(ctrl, 0.5, [0.2] * 8)
+    assert ctrl.connected and ctrl.counters['reconnects'] == 2
+    assert ctrl.latest_sample().positions[0] == pytest.approx(0.2, abs=0.05)
+
+
+def test_estop_torques_off_every_servo(rig):
+    mock, _, ctrl = rig
+    run(ctrl, 0.1)
+    ctrl.request_torque(False)
+    run(ctrl, 0.05)
+    assert [s.get(rx64.Addr.TORQUE_ENABLE) for s in mock.servos] == [0] * 8
+    ctrl.request_torque(True)
+    run(ctrl, 0.05)
+    assert [s.get(rx64.Addr.TORQUE_ENABLE) for s in mock.servos] == [1] * 8
+
+
+def test_dropped_and_corrupt_replies_are_counted_not_fatal(rig):
+    mock, _, ctrl = rig
+    run(ctrl, 0.1)
+    mock.set_faults(Faults(drop_reply_rate=0.2, corrupt_checksum_rate=0.2))
+    run(ctrl, 0.5, [0.1] * 8)
+    errors = [ch.comm_errors for ch in ctrl.channels]
+    assert sum(e['no_reply'] for e in errors) > 0 and sum(e['corrupt'] for e in errors) > 0
+    assert ctrl.connected
+
+
+def test_stuck_servo_is_flagged(rig):
+    mock, _, ctrl = rig
+    run(ctrl, 0.1)
+    mock.set_faults(Faults(stuck_ids=frozenset({4})))
+    run(ctrl, 0.8, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
+    assert ctrl.channels[3].stuck and not ctrl.channels[2].stuck
