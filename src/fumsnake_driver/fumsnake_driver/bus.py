@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import os
 import select
+import termios
 import time
 
 import dynamixel_sdk as sdk
@@ -37,6 +38,10 @@ from fumsnake_driver.protocol1 import (
 from fumsnake_driver.rx64 import Addr
 
 PROTOCOL_VERSION = 1.0  # a float: the SDK compares numbers; the string '1.0' selects Protocol 2
+#: What a vanished port raises inside pyserial / the SDK: OSError (EIO), SerialException,
+#: termios.error from tcflush (not an OSError), TypeError/AttributeError once pyserial's fd
+#: is None.
+PORT_FAILURES = (OSError, serial.SerialException, termios.error, TypeError, AttributeError)
 
 
 @dataclass(frozen=True)
@@ -92,7 +97,7 @@ class Rx64Bus:
             if not port.setBaudRate(self.baud):
                 port.closePort()
                 raise PortError(f'{self.port_path}: baud {self.baud} not supported by the SDK')
-        except (OSError, serial.SerialException, ValueError) as exc:
+        except (*PORT_FAILURES, ValueError) as exc:
             raise PortError(f'cannot open {self.port_path}: {exc}') from exc
         self._port = port
         self._sync.clear()
@@ -103,7 +108,7 @@ class Rx64Bus:
         if port is not None:
             try:
                 port.closePort()
-            except (OSError, serial.SerialException):
+            except PORT_FAILURES:
                 pass
 
     def _require_port(self) -> sdk.PortHandler:
@@ -116,8 +121,7 @@ class Rx64Bus:
         port = self._require_port()
         try:
             return fn(port, *args)
-        except (OSError, serial.SerialException, TypeError, AttributeError) as exc:
-            # TypeError/AttributeError: pyserial after the fd vanished (fd None)
+        except PORT_FAILURES as exc:
             port.is_using = False  # the SDK leaves its busy flag set when an exception escapes
             raise PortError(f'{self.port_path}: {exc}') from exc
 
@@ -182,7 +186,7 @@ class Rx64Bus:
             group.addParam(servo_id, list(data))
         try:
             result = group.txPacket()
-        except (OSError, serial.SerialException, TypeError, AttributeError) as exc:
+        except PORT_FAILURES as exc:
             self._require_port().is_using = False
             raise PortError(f'{self.port_path}: {exc}') from exc
         self.wire_bytes += 8 + len(items) * (data_length + 1)
@@ -238,7 +242,7 @@ class Rx64Bus:
                             f'READ {address}+{length} returned {len(packet.params)} bytes',
                             servo_id=servo_id)
                     return Status(servo_id, error, packet.params)
-        except (OSError, serial.SerialException, TypeError, AttributeError) as exc:
+        except PORT_FAILURES as exc:
             raise PortError(f'{self.port_path}: {exc}') from exc
 
 

@@ -116,17 +116,21 @@ class DriverNode(Node):
     def _bus_loop(self) -> None:
         next_publish = 0.0
         last_stamp = None
-        while not self._stop.is_set():
+        while not self._stop.is_set() and self.context.ok():
             start = time.monotonic()
             try:
                 self.controller.cycle(start)
                 sample = self.controller.latest_sample()
-                if sample is not None and sample.stamp_s != last_stamp and start >= next_publish:
+                # (a quarter period of slack, so timer jitter never halves the rate)
+                if (sample is not None and sample.stamp_s != last_stamp
+                        and start >= next_publish - 0.25 * self.publish_period_s):
                     last_stamp = sample.stamp_s
-                    next_publish = start + self.publish_period_s
+                    next_publish = max(next_publish + self.publish_period_s, start)
                     self._publish_joint_state(sample)
                 self._log_state_changes()
             except Exception as exc:  # thread top level: log with context, count, keep going
+                if self._stop.is_set() or not self.context.ok():
+                    break  # shutting down: the context went away under a publish
                 self.thread_errors += 1
                 self.last_thread_error = f'{type(exc).__name__}: {exc}'
                 self.get_logger().error(f'bus cycle failed: {self.last_thread_error}')

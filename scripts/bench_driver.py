@@ -1,0 +1,190 @@
+#!/usr/bin/env python3
+"""Benchmark: driver_node against mock_bus (8 RX-64s, 1 Mbps, wire timing on), as processes.
+
+Builds the workspace with colcon into a temporary folder, starts both installed executables, feeds
+a 100 Hz sidewinding-like command stream and lets the driver cycle as fast as the bus allows
+(``loop_rate_hz:=0``). Measures the full-state cycle rate (driver's cycle counter on /diagnostics
+over wall time), the driver process's CPU time per cycle (/proc/<pid>/stat), and compares with
+the wire-time limit computed from the packet sizes of one cycle.
+
+Usage: .venv/bin/python scripts/bench_driver.py [--seconds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from pathlib import Path
+import sys
+import tempfile
+import threading
+import time
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / 'tests'))
+sys.path.insert(0, str(REPO / 'src' / 'fumsnake_driver'))
+sys.path.insert(0, str(REPO / 'src' / 'fumsnake_description'))
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(215 + os.getpid() % 18))
+
+from support.workspace import Install, NodeProcess, colcon_build, wait_for  # noqa: E402
+
+N_SERVOS = 8
+BAUD = 1_000_000
+
+
+def wire_limit_hz(*, n_servos: int, baud: int, state_len: int, slow_len: int,
+                  slow_period_s: float, return_delay_s: float) -> tuple[float, dict]:
+    """The cycle rate the wire alone allows, from the packet sizes of one cycle."""
+    from fumsnake_driver.protocol1 import wire_time_s
+    sync_write = 4 + 3 + n_servos * (1 + 4)          # FF FF ID LEN INST addr L + slices + CHK
+    read_request = 8                                   # FF FF ID 04 02 addr len CHK
+    read_reply = 6 + state_len
+    per_cycle = sync_write + n_servos * (read_request + read_reply)
+    t = wire_time_s(per_cycle, baud) + n_servos * return_delay_s
+    # the slow round-robin adds one 2-byte read per slow_period_s / n_servos
+    slow_bytes = 8 + 6 + slow_len
+    slow_rate_hz = n_servos / slow_period_s
+    # solve f * t + slow_rate * t_slow = 1 for f
+    t_slow = wire_time_s(slow_bytes, baud) + return_delay_s
+    f = (1.0 - slow_rate_hz * t_slow) / t
+    return f, {'sync_write_bytes': sync_write, 'read_bytes': read_request + read_reply,
+               'bytes_per_cycle': per_cycle, 'wire_s_per_cycle': t}
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    ticks = os.sysconf('SC_CLK_TCK')
+    return (int(fields[11]) + int(fields[12])) / ticks  # utime + stime
+
+
+def process_tree_cpu(pid: int) -> float:
+    """CPU of the process and its children (the venv python re-executes itself once)."""
+    total = 0.0
+    pids = [pid]
+    for p in Path('/proc').iterdir():
+        if p.name.isdigit():
+            try:
+                ppid = int((p / 'stat').read_text().rsplit(')', 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            if ppid == pid:
+                pids.append(int(p.name))
+    for p in pids:
+        try:
+            total += cpu_seconds(p)
+        except OSError:
+            pass
+    return total
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=10.0, help='measurement window, s')
+    args = parser.parse_args()
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from fumsnake_description.robot_config import load_robot_config
+    from fumsnake_driver.bus import SLOW_LENGTH, STATE_LENGTH
+    from fumsnake_driver.controller import DriverSettings
+    from support.rclpy_helpers import Collector, Spinner, ros_context
+
+    names = load_robot_config('fumsnake5.yaml').joint_names
+    slow_period_s = DriverSettings().slow_read_period_s
+    with tempfile.TemporaryDirectory(prefix='bench_driver_') as tmp:
+        tmp = Path(tmp)
+        print('building the workspace (colcon) ...', flush=True)
+        install = Install(colcon_build(tmp / 'ws'))
+        port = str(tmp / 'servo_bus')
+        mock = NodeProcess(install, 'fumsnake_driver', 'mock_bus', log_dir=tmp,
+                           params={'port': port, 'wire_timing': True, 'baud': BAUD})
+        driver = NodeProcess(install, 'fumsnake_driver', 'driver_node', log_dir=tmp,
+                             params={'port': port, 'baud': BAUD, 'loop_rate_hz': 0.0,
+                                     'return_delay_us': 0, 'diagnostics_rate_hz': 2.0})
+        try:
+            with ros_context() as context:
+                node = rclpy.create_node('bench_driver_probe', context=context)
+                diag = Collector(node, DiagnosticArray, '/diagnostics')
+                pub = node.create_publisher(JointTrajectory, '/fumsnake/joint_commands', 10)
+                stop = threading.Event()
+
+                def command_stream():
+                    t0 = time.monotonic()
+                    while not stop.is_set():
+                        t = time.monotonic() - t0
+                        msg = JointTrajectory()
+                        msg.joint_names = list(names)
+                        point = JointTrajectoryPoint()
+                        point.positions = [0.4 * math.sin(2.0 * t + 0.8 * i)
+                                           for i in range(len(names))]
+                        point.velocities = [0.8 * math.cos(2.0 * t + 0.8 * i)
+                                            for i in range(len(names))]
+                        msg.points = [point]
+                        pub.publish(msg)
+                        time.sleep(0.01)
+
+                def bus_value(key):
+                    for array in reversed(diag.snapshot()):
+                        for s in array.status:
+                            if s.name == 'fumsnake_driver: bus':
+                                return next(kv.value for kv in s.values if kv.key == key)
+                    return None
+
+                feeder = threading.Thread(target=command_stream, daemon=True)
+                with Spinner(context, node):
+                    feeder.start()
+                    if not wait_for(lambda: bus_value('state') == 'running', 30.0):
+                        print(driver.output()[-3000:])
+                        raise SystemExit('driver did not reach the running state')
+                    time.sleep(2.0)  # warm-up
+                    diag.messages.clear()
+                    assert wait_for(lambda: bus_value('cycles') is not None, 5.0)
+                    c0, w0 = int(bus_value('cycles')), time.monotonic()
+                    cpu0 = process_tree_cpu(driver.proc.pid)
+                    time.sleep(args.seconds)
+                    n = len(diag.messages)
+                    wait_for(lambda: len(diag.messages) > n, 2.0)
+                    c1, w1 = int(bus_value('cycles')), time.monotonic()
+                    cpu1 = process_tree_cpu(driver.proc.pid)
+                    errors = {k: bus_value(k) for k in ('port_errors', 'reconnects')}
+                    stop.set()
+                    feeder.join(timeout=2)
+                node.destroy_node()
+        finally:
+            driver.stop()
+            mock.stop()
+    # the cycle counter on /diagnostics lags by up to one diagnostics period at each end:
+    # both ends lag alike, so the rate over the window is unbiased
+    rate = (c1 - c0) / (w1 - w0)
+    cpu_ms = (cpu1 - cpu0) / max(c1 - c0, 1) * 1e3
+    limit, parts = wire_limit_hz(n_servos=N_SERVOS, baud=BAUD, state_len=STATE_LENGTH,
+                                 slow_len=SLOW_LENGTH, slow_period_s=slow_period_s,
+                                 return_delay_s=0.0)
+    ratio = rate / limit
+    rows = [
+        ('full-state cycle rate (8 servos, 1 Mbps)', f'{rate:.1f} Hz', '>= 100 Hz',
+         rate >= 100),
+        ('wire-time limit from packet sizes', f'{limit:.1f} Hz', '-', None),
+        ('achieved / wire-time limit', f'{ratio * 100:.1f} %', '>= 70 %', ratio >= 0.7),
+        ('driver CPU time per cycle (process total)', f'{cpu_ms:.3f} ms', '-', None),
+    ]
+    print()
+    print(f'cycle on the wire: SYNC_WRITE {parts["sync_write_bytes"]} B + {N_SERVOS} x READ '
+          f'{parts["read_bytes"]} B = {parts["bytes_per_cycle"]} B = '
+          f'{parts["wire_s_per_cycle"] * 1e3:.3f} ms at {BAUD} bps (return delay 0); '
+          f'{errors}')
+    width = max(len(r[0]) for r in rows)
+    print(f'{"figure":<{width}} | {"measured":>10} | {"target":>9} | pass/fail')
+    print('-' * (width + 38))
+    for figure, measured, target, ok in rows:
+        verdict = '-' if ok is None else ('pass' if ok else 'FAIL')
+        print(f'{figure:<{width}} | {measured:>10} | {target:>9} | {verdict}')
+    return 0 if rate >= 100 and ratio >= 0.7 else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,74 @@
+"""Rx64Bus: SDK and hot-path transactions against the mock on a pty, errors as exceptions."""
+
+import pytest
+
+from fumsnake_driver.bus import Rx64Bus
+from fumsnake_driver.errors import (
+    CorruptReplyError,
+    NoReplyError,
+    PortError,
+    ServoRejectedError,
+)
+from fumsnake_driver.mock.bus import Faults, MockBus
+from fumsnake_driver.mock.pty_server import PtyServer
+from fumsnake_driver.protocol1 import ErrorBit
+
+
+@pytest.fixture
+def rig(tmp_path):
+    mock = MockBus([1, 2], wire_timing=True)
+    server = PtyServer(mock, tmp_path / 'bus')
+    server.start()
+    bus = Rx64Bus(str(tmp_path / 'bus'), 1_000_000, reply_timeout_s=0.005)
+    bus.open()
+    try:
+        yield mock, server, bus
+    finally:
+        bus.close()
+        server.stop()
+
+
+def test_ping_read_write_sync(rig):
+    mock, _, bus = rig
+    assert bus.ping(1) == 64
+    status = bus.read_state(2, 34, 8)
+    assert status.u16(0) == 1023 and status.u16(2) == 512 and status.error == 0
+    bus.write(1, 25, b'\x01')
+    assert bus.read_block(1, 25, 1).data == b'\x01'
+    bus.sync_write(30, 4, {1: bytes((0x00, 0x02, 10, 0)), 2: bytes((0x10, 0x02, 20, 0))})
+    assert bus.read_state(2, 30, 4).data == bytes((0x10, 0x02, 20, 0))
+    with pytest.raises(ValueError):
+        bus.sync_write(30, 4, {1: b'\x00'})
+
+
+def test_errors_become_exceptions(rig):
+    mock, _, bus = rig
+    with pytest.raises(NoReplyError, match='servo 7'):
+        bus.read_state(7, 36, 2)
+    with pytest.raises(NoReplyError):
+        bus.ping(7)
+    with pytest.raises(ServoRejectedError) as info:
+        bus.read_state(1, 45, 10)  # past address 49
+    assert info.value.error & ErrorBit.RANGE
+    with pytest.raises(ServoRejectedError, match='RANGE'):
+        bus.write(1, 36, b'\x00\x00')  # read-only
+    mock.set_faults(Faults(corrupt_checksum_rate=1.0))
+    with pytest.raises(CorruptReplyError):
+        bus.read_state(1, 36, 2)
+    with pytest.raises(CorruptReplyError):
+        bus.read_block(1, 36, 2)
+    mock.set_faults(Faults())
+    mock.servo(1).supply_voltage_v = 25.0  # a condition, not a refusal: returned, not raised
+    status = bus.read_state(1, 36, 2)
+    assert status.conditions == ErrorBit.INPUT_VOLTAGE
+
+
+def test_vanished_port_is_a_port_error(rig):
+    _, server, bus = rig
+    server.set_present(False)
+    for _ in range(5):  # whatever pyserial/termios raise inside, the caller sees PortError
+        with pytest.raises(PortError):
+            bus.read_state(1, 36, 2)
+    bus.close()
+    with pytest.raises(PortError, match='cannot open'):
+        bus.open()
