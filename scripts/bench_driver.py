@@ -3,9 +3,10 @@
 
 Builds the workspace with colcon into a temporary folder, starts both installed executables, feeds
 a 100 Hz sidewinding-like command stream and lets the driver cycle as fast as the bus allows
-(``loop_rate_hz:=0``). Measures the full-state cycle rate (driver's cycle counter on /diagnostics
-over wall time), the driver process's CPU time per cycle (/proc/<pid>/stat), and compares with
-the wire-time limit computed from the packet sizes of one cycle.
+(``loop_rate_hz:=0``); then runs the same driver core (Controller + Rx64Bus) in this process
+without a ROS executor against the same mock. Measures the full-state cycle rate (the driver's
+cycle counter on /diagnostics over wall time), the driver process's CPU time per cycle
+(/proc/<pid>/stat), and compares with the wire-time limit computed from the packet sizes.
 
 Usage: .venv/bin/python scripts/bench_driver.py [--seconds 10]
 """
@@ -38,7 +39,7 @@ def wire_limit_hz(*, n_servos: int, baud: int, state_len: int, slow_len: int,
                   slow_period_s: float, return_delay_s: float) -> tuple[float, dict]:
     """The cycle rate the wire alone allows, from the packet sizes of one cycle."""
     from fumsnake_driver.protocol1 import wire_time_s
-    sync_write = 4 + 3 + n_servos * (1 + 4)          # FF FF ID LEN INST addr L + slices + CHK
+    sync_write = 8 + n_servos * (1 + 4)              # FF FF ID LEN INST addr L CHK + slices
     read_request = 8                                   # FF FF ID 04 02 addr len CHK
     read_reply = 6 + state_len
     per_cycle = sync_write + n_servos * (read_request + read_reply)
@@ -79,6 +80,36 @@ def process_tree_cpu(pid: int) -> float:
     return total
 
 
+def measure_core(port: str, names, seconds: float) -> tuple[float, float]:
+    """Cycle rate and CPU per cycle of Controller.cycle in a loop, with a 100 Hz command."""
+    from fumsnake_description.robot_config import load_robot_config
+    from fumsnake_driver.bus import Rx64Bus
+    from fumsnake_driver.controller import Controller, DriverSettings
+    config = load_robot_config('fumsnake5.yaml')
+    ctrl = Controller(config, DriverSettings(loop_rate_hz=0.0), Rx64Bus(port, BAUD))
+    try:
+        assert wait_for(lambda: ctrl.cycle(time.monotonic()) or ctrl.connected, 10.0), \
+            ctrl.last_error
+        t0 = time.monotonic()
+        end = t0 + seconds
+        cycles, cpu0, next_command = 0, time.process_time(), 0.0
+        while time.monotonic() < end:
+            now = time.monotonic()
+            if now >= next_command:
+                t = now - t0
+                ctrl.submit_command(names, [0.4 * math.sin(2.0 * t + 0.8 * i)
+                                            for i in range(len(names))],
+                                    [0.8 * math.cos(2.0 * t + 0.8 * i)
+                                     for i in range(len(names))], now)
+                next_command = now + 0.01
+            ctrl.cycle(now)
+            cycles += 1
+        elapsed = time.monotonic() - t0
+        return cycles / elapsed, (time.process_time() - cpu0) / cycles * 1e3
+    finally:
+        ctrl.shutdown()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=10.0, help='measurement window, s')
@@ -98,6 +129,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix='bench_driver_') as tmp:
         tmp = Path(tmp)
         print('building the workspace (colcon) ...', flush=True)
+        (tmp / 'ws').mkdir()
         install = Install(colcon_build(tmp / 'ws'))
         port = str(tmp / 'servo_bus')
         mock = NodeProcess(install, 'fumsnake_driver', 'mock_bus', log_dir=tmp,
@@ -124,7 +156,8 @@ def main() -> int:
                         point.velocities = [0.8 * math.cos(2.0 * t + 0.8 * i)
                                             for i in range(len(names))]
                         msg.points = [point]
-                        pub.publish(msg)
+                        if not os.environ.get('BENCH_NO_COMMANDS'):
+                            pub.publish(msg)
                         time.sleep(0.01)
 
                 def bus_value(key):
@@ -154,6 +187,10 @@ def main() -> int:
                     stop.set()
                     feeder.join(timeout=2)
                 node.destroy_node()
+            driver.stop()
+            # the same driver core (Controller + Rx64Bus) in this process, without a ROS
+            # executor competing for the GIL, against the same mock_bus process
+            core = measure_core(port, names, args.seconds)
         finally:
             driver.stop()
             mock.stop()
@@ -165,12 +202,19 @@ def main() -> int:
                                  slow_len=SLOW_LENGTH, slow_period_s=slow_period_s,
                                  return_delay_s=0.0)
     ratio = rate / limit
+    core_rate, core_cpu_ms = core
+    core_ratio = core_rate / limit
     rows = [
-        ('full-state cycle rate (8 servos, 1 Mbps)', f'{rate:.1f} Hz', '>= 100 Hz',
-         rate >= 100),
         ('wire-time limit from packet sizes', f'{limit:.1f} Hz', '-', None),
-        ('achieved / wire-time limit', f'{ratio * 100:.1f} %', '>= 70 %', ratio >= 0.7),
-        ('driver CPU time per cycle (process total)', f'{cpu_ms:.3f} ms', '-', None),
+        ('driver_node: full-state cycle rate', f'{rate:.1f} Hz', '>= 100 Hz', rate >= 100),
+        ('driver_node: achieved / wire-time limit', f'{ratio * 100:.1f} %', '>= 70 %',
+         ratio >= 0.7),
+        ('driver_node: CPU time per cycle (process)', f'{cpu_ms:.3f} ms', '-', None),
+        ('driver core: full-state cycle rate', f'{core_rate:.1f} Hz', '>= 100 Hz',
+         core_rate >= 100),
+        ('driver core: achieved / wire-time limit', f'{core_ratio * 100:.1f} %', '>= 70 %',
+         core_ratio >= 0.7),
+        ('driver core: CPU time per cycle', f'{core_cpu_ms:.3f} ms', '-', None),
     ]
     print()
     print(f'cycle on the wire: SYNC_WRITE {parts["sync_write_bytes"]} B + {N_SERVOS} x READ '
@@ -183,6 +227,8 @@ def main() -> int:
     for figure, measured, target, ok in rows:
         verdict = '-' if ok is None else ('pass' if ok else 'FAIL')
         print(f'{figure:<{width}} | {measured:>10} | {target:>9} | {verdict}')
+    print(f'load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs '
+          '(other processes on the machine lower both ratios)')
     return 0 if rate >= 100 and ratio >= 0.7 else 1
 
 

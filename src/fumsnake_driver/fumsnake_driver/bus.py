@@ -71,16 +71,22 @@ class Rx64Bus:
         port_path: serial device (``/dev/ttyUSB0``) or the mock bus's symlink.
         baud: line rate, one the SDK accepts (1 000 000 for the stack).
         reply_timeout_s: how long a state read waits for its status packet, beyond its wire time.
+        spin_s: a state read polls without blocking until this long after its reply is due
+            (its wire time), then blocks in select() for the rest of the timeout.
     """
 
-    def __init__(self, port_path: str, baud: int, *, reply_timeout_s: float = 0.01):
+    def __init__(self, port_path: str, baud: int, *, reply_timeout_s: float = 0.01,
+                 spin_s: float = 0.0):
         self.port_path = port_path
         self.baud = baud
         self.reply_timeout_s = reply_timeout_s
+        self.spin_s = spin_s
         self._port: sdk.PortHandler | None = None
         self._ph = sdk.PacketHandler(PROTOCOL_VERSION)
         self._sync: dict[tuple[int, int], sdk.GroupSyncWrite] = {}
         self.wire_bytes = 0  # bytes sent plus bytes received, for the wire-time figures
+        self._requests: dict[tuple[int, int, int], bytes] = {}
+        self._flush_next = True
 
     # -- port ----------------------------------------------------------------------------------
     @property
@@ -200,31 +206,55 @@ class Rx64Bus:
         CorruptReplyError, ServoRejectedError or PortError.
         """
         port = self._require_port()
-        request = encode_read(servo_id, address, length)
+        key = (servo_id, address, length)
+        request = self._requests.get(key)
+        if request is None:
+            request = self._requests[key] = encode_read(servo_id, address, length)
         expected = 6 + length
         deadline = (time.monotonic() + wire_time_s(len(request) + expected, self.baud)
                     + self.reply_timeout_s)
         parser = PacketParser()
         try:
             fd = port.ser.fd
-            port.ser.reset_input_buffer()
+            if self._flush_next:  # only after a failed read: a late reply may still come in
+                port.ser.reset_input_buffer()
+                self._flush_next = False
+            sent = time.monotonic()
             os.write(fd, request)
             self.wire_bytes += len(request)
+            # Poll (non-blocking reads) around the moment the reply is due, then block: a
+            # select() wake-up costs ~50 us, a quarter of the whole transaction at 1 Mbps.
+            due = sent + wire_time_s(len(request) + expected, self.baud)
+            spin_from, spin_until = due - SPIN_LEAD_S, due + self.spin_s
             while True:
-                remaining = deadline - time.monotonic()
+                now = time.monotonic()
+                remaining = deadline - now
                 if remaining <= 0:
                     if parser.pending:
                         raise CorruptReplyError(f'truncated reply to READ {address}+{length}',
                                                 servo_id=servo_id)
                     raise NoReplyError(f'no reply to READ {address}+{length}',
                                        servo_id=servo_id)
-                ready, _, _ = select.select([fd], [], [], remaining)
-                if not ready:
-                    continue
-                chunk = os.read(fd, 256)
+                if now < spin_from:  # block until shortly before the reply is due
+                    ready, _, _ = select.select([fd], [], [], spin_from - now)
+                    if not ready:
+                        continue
+                    chunk = os.read(fd, 256)
+                elif now < spin_until:
+                    try:
+                        chunk = os.read(fd, 256)
+                    except BlockingIOError:
+                        continue
+                    if not chunk:  # VMIN 0: nothing yet (EOF is only told by select below)
+                        continue
+                else:
+                    ready, _, _ = select.select([fd], [], [], remaining)
+                    if not ready:
+                        continue
+                    chunk = os.read(fd, 256)
                 if not chunk:
                     raise PortError(f'{self.port_path}: device disconnected')
-                for packet in parser.feed(chunk, time.monotonic()):
+                for packet in parser.feed(chunk):
                     if packet.servo_id != servo_id:
                         continue
                     self.wire_bytes += packet.length
@@ -244,7 +274,14 @@ class Rx64Bus:
                     return Status(servo_id, error, packet.params)
         except PORT_FAILURES as exc:
             raise PortError(f'{self.port_path}: {exc}') from exc
+        except (NoReplyError, CorruptReplyError):
+            self._flush_next = True
+            raise
 
+
+#: A state read starts polling this long before its reply is due (a select() timeout wakes a
+#: little late).
+SPIN_LEAD_S = 50e-6
 
 #: The cycle's state block: Torque Limit (34) .. Present Load (40), 8 bytes.
 STATE_ADDRESS = Addr.TORQUE_LIMIT

@@ -7,6 +7,7 @@ only moves messages (commands in, diagnostics out) and answers the services. See
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 
@@ -29,7 +30,7 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.bus import Rx64Bus
 from fumsnake_driver.controller import Controller, DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
-from fumsnake_driver.params import Param, declare, reject_read_only
+from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare, reject_read_only
 
 NODE_NAME = 'fumsnake_driver'
 COMMAND_TOPIC = '/fumsnake/joint_commands'
@@ -258,6 +259,9 @@ class DriverNode(Node):
 
 
 def main(args=None) -> int:
+    # The bus thread wakes for every status packet (~0.3 ms apart); with the default 5 ms GIL
+    # switch interval it could wait that long behind an executor callback.
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     return run_node(DriverNode, args)
 
 

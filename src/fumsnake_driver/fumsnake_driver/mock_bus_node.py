@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import threading
 import time
 
@@ -33,7 +34,7 @@ from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.loads import gravity_joint_torques
 from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.mock.servo import ServoPhysics
-from fumsnake_driver.params import Param, declare
+from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare
 
 NODE_NAME = 'fumsnake_mock_bus'
 PREDICTED_EFFORT_TOPIC = '/fumsnake/predicted_effort'
@@ -280,6 +281,9 @@ class MockBusNode(Node):
 
 
 def main(args=None) -> int:
+    # The bus thread wakes for every status packet (~0.3 ms apart); with the default 5 ms GIL
+    # switch interval it could wait that long behind an executor callback.
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     return run_node(MockBusNode, args)
 
 

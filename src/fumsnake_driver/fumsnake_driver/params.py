@@ -9,6 +9,9 @@ from dataclasses import dataclass
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
+#: GIL switch interval of both nodes (Python's default is 5 ms), s.
+GIL_SWITCH_INTERVAL_S = 0.0002
+
 
 @dataclass(frozen=True)
 class Param:

@@ -22,6 +22,10 @@ from fumsnake_driver.protocol1 import (
 
 #: Longest physics step; longer idle gaps are integrated in steps of this size.
 MAX_STEP_S = 0.01
+#: Shortest physics step: transactions closer together see the same sensor values (the real
+#: servo's control loop also updates its registers at a finite rate). Keeps the emulator's CPU
+#: per transaction small, so its replies are not late.
+MIN_STEP_S = 0.002
 
 
 @dataclass
@@ -128,7 +132,7 @@ class MockBus:
             if self._last_step_s is None:
                 self._last_step_s = now_s
             dt = now_s - self._last_step_s
-            if dt <= 0:
+            if dt < MIN_STEP_S:
                 return
             self._last_step_s = now_s
             dt = min(dt, 1.0)

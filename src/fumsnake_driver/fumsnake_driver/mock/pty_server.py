@@ -37,8 +37,13 @@ def sleep_until(deadline_s: float) -> None:
 class PtyServer:
     """The mock bus on a pty whose slave is reachable as ``link_path``."""
 
-    def __init__(self, bus: MockBus, link_path: str | Path):
+    def __init__(self, bus: MockBus, link_path: str | Path, *, spin_s: float = 0.0):
+        """``spin_s``: after each packet the thread polls without blocking for this long, so the
+        next instruction is seen when it arrives, not a select() wake-up (~50 us) later; the
+        reply's wire time is counted from that moment."""
         self.bus = bus
+        self.spin_s = spin_s
+        self._last_activity_s = 0.0
         self.link_path = Path(link_path)
         self._lock = threading.Lock()
         self._master: int | None = None
@@ -126,23 +131,25 @@ class PtyServer:
             self.bus.advance(time.monotonic())
             time.sleep(IDLE_POLL_S)
             return
-        try:
-            ready, _, _ = select.select([master], [], [], IDLE_POLL_S)
-        except (OSError, ValueError):
-            return  # closed under us by set_present(False)
+        if time.monotonic() - self._last_activity_s > self.spin_s:
+            try:
+                ready, _, _ = select.select([master], [], [], IDLE_POLL_S)
+            except (OSError, ValueError):
+                return  # closed under us by set_present(False)
+            if not ready:
+                self.bus.advance(time.monotonic())
+                return
         now = time.monotonic()
-        if not ready:
-            self.bus.advance(now)
-            return
         try:
             data = os.read(master, 4096)
         except BlockingIOError:
-            return
+            return  # polling right after a transaction: nothing yet
         except OSError as exc:
             if exc.errno in (errno.EIO, errno.EBADF):
                 time.sleep(IDLE_POLL_S)
                 return
             raise
+        self._last_activity_s = now
         for reply in self.bus.transact(data, now):
             sleep_until(reply.due_s)
             if self._master != master:
@@ -151,3 +158,4 @@ class PtyServer:
                 os.write(master, reply.data)
             except OSError:
                 return
+            self._last_activity_s = time.monotonic()
