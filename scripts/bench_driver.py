@@ -163,7 +163,7 @@ def main() -> int:
                 def bus_value(key):
                     for array in reversed(diag.snapshot()):
                         for s in array.status:
-                            if s.name == 'fumsnake_driver: bus':
+                            if s.name == 'driver_node: bus':
                                 return next(kv.value for kv in s.values if kv.key == key)
                     return None
 

@@ -28,8 +28,8 @@ pytestmark = pytest.mark.integration
 NAMES = load_robot_config('fumsnake5.yaml').joint_names
 UNIT_DEG = 300.0 / 1023.0
 LIMIT_DEG = 102 * UNIT_DEG  # the largest register step inside +-30 deg: 29.91 deg
-MOCK = '/fumsnake_mock_bus'
-DRIVER = '/fumsnake_driver'
+MOCK = '/mock_bus'
+DRIVER = '/driver_node'
 
 
 class Commander:
@@ -98,7 +98,7 @@ class Probe:
     def status(self, name_part: str) -> DiagnosticStatus | None:
         for array in reversed(self.diag.snapshot()):
             for status in array.status:
-                if status.name.startswith('fumsnake_driver') and name_part in status.name:
+                if status.name.startswith('driver_node') and name_part in status.name:
                     return status
         return None
 
@@ -333,7 +333,7 @@ def test_driver_alone_reports_error_and_keeps_running(colcon_install, tmp_path):
             def bus_error():
                 for array in diag.snapshot():
                     for s in array.status:
-                        if s.name == 'fumsnake_driver: bus' and level(s) == ERROR \
+                        if s.name == 'driver_node: bus' and level(s) == ERROR \
                                 and 'nothing_here' in s.message:
                             return True
                 return False

@@ -32,7 +32,7 @@ from fumsnake_driver.controller import Controller, DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare, reject_read_only
 
-NODE_NAME = 'fumsnake_driver'
+NODE_NAME = 'driver_node'
 COMMAND_TOPIC = '/fumsnake/joint_commands'
 JOINT_STATES_TOPIC = '/joint_states'
 _D = DriverSettings()

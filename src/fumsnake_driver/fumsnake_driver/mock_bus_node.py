@@ -36,7 +36,7 @@ from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare
 
-NODE_NAME = 'fumsnake_mock_bus'
+NODE_NAME = 'mock_bus'
 PREDICTED_EFFORT_TOPIC = '/fumsnake/predicted_effort'
 DEFAULT_PORT = '/tmp/fumsnake_servo_bus'
 
