@@ -56,7 +56,8 @@ PARAMS = (
           'double, rad/s, > 0: lowest Moving Speed sent (0 in the register would mean full '
           'speed)'),
     Param('speed_margin', _D.speed_margin,
-          'double, > 0: Moving Speed = margin x |commanded velocity| (at least min_speed_rad_s)'),
+          'double, > 0: Moving Speed = margin x abs(commanded velocity), at least '
+          'min_speed_rad_s'),
     Param('resume_speed_rad_s', _D.resume_speed_rad_s,
           'double, rad/s, > 0: goal ramp after start-up, recovery, torque-on and reconnect'),
     Param('return_delay_us', _D.return_delay_us,
