@@ -10,7 +10,12 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
 from fumsnake_driver.bus import Rx64Bus
 from fumsnake_driver.controller import Controller, DriverSettings, validate_command
-from fumsnake_driver.errors import CommandRejectedError, GoalOutOfRangeError, ServoCheckError
+from fumsnake_driver.errors import (
+    BusError,
+    CommandRejectedError,
+    GoalOutOfRangeError,
+    ServoCheckError,
+)
 from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.mock.servo import ServoPhysics
@@ -205,3 +210,21 @@ def test_stuck_servo_is_flagged(rig):
     mock.set_faults(Faults(stuck_ids=frozenset({4})))
     run(ctrl, 0.8, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
     assert ctrl.channels[3].stuck and not ctrl.channels[2].stuck
+
+
+def test_start_up_with_lost_replies_fails_cleanly_or_succeeds(rig):
+    mock, _, ctrl = rig
+    mock.set_faults(Faults(drop_reply_rate=0.3))
+    outcomes = set()
+    for _ in range(6):
+        try:
+            ctrl.connect(time.monotonic())
+            outcomes.add('connected')
+            assert all(ch.position_reg is not None for ch in ctrl.channels)
+        except BusError:  # never a TypeError from a missing first reading
+            outcomes.add('failed')
+        ctrl.bus.close()
+    assert outcomes
+    mock.set_faults(Faults())
+    run(ctrl, 0.3)
+    assert ctrl.connected

@@ -307,7 +307,7 @@ def test_ground_truth_never_outside_the_limit(rig):
     assert truth['goal_writes'] > 1000
     assert truth['refused_goals'] == 0
     assert truth['max_abs_goal_deg_all'] <= 30.0
-    lines = (tmp / 'goals.jsonl').read_text().splitlines()
+    lines = (tmp / 'goals.jsonl').read_text().split('\n')[:-1]  # the last may be partial
     values = [json.loads(line)['value'] for line in lines]
     assert values and all(410 <= v <= 614 for v in values)
 

@@ -206,6 +206,10 @@ class Controller:
             self.counters['commands'] += 1
         return command
 
+    def torque_request_pending(self) -> bool:
+        with self._lock:
+            return self._torque_request is not None
+
     def request_torque(self, enabled: bool) -> None:
         """Ask the bus thread to torque every servo on/off at its next cycle."""
         with self._lock:
@@ -234,7 +238,7 @@ class Controller:
             for ch in self.channels:
                 self._configure(ch)
             for ch in self.channels:
-                self._read_state(ch, now_s)
+                self._read_state_strict(ch, now_s)
                 ch.goal_rad = ch.mapping.to_joint(ch.position_reg)
                 ch.goal_reg = ch.position_reg
                 ch.resuming = True
@@ -427,6 +431,23 @@ class Controller:
             ch.comm_errors['rejected'] += 1
             ch.last_error_text = str(exc)
             return
+        self._take_state(ch, status, now_s)
+
+    def _read_state_strict(self, ch: ServoChannel, now_s: float, attempts: int = 3) -> None:
+        """State read at start-up: retried, and raised if it keeps failing (the position is
+        needed before the torque goes on)."""
+        for attempt in range(attempts):
+            try:
+                status = self.bus.read_state(ch.spec.id, STATE_ADDRESS, STATE_LENGTH)
+            except (NoReplyError, CorruptReplyError):
+                if attempt == attempts - 1:
+                    raise
+                continue
+            self._take_state(ch, status, now_s)
+            return
+
+    @staticmethod
+    def _take_state(ch: ServoChannel, status, now_s: float) -> None:
         ch.torque_limit_reg = status.u16(0)
         ch.position_reg = status.u16(2)
         ch.speed_reg = status.u16(4)

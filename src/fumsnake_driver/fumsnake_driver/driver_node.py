@@ -177,7 +177,7 @@ class DriverNode(Node):
     def _wait_applied(self, timeout_s: float = 0.2) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if self.controller.connected and self.controller._torque_request is None:
+            if self.controller.connected and not self.controller.torque_request_pending():
                 return True
             time.sleep(0.002)
         return False
