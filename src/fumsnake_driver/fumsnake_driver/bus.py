@@ -84,7 +84,6 @@ class Rx64Bus:
         self._port: sdk.PortHandler | None = None
         self._ph = sdk.PacketHandler(PROTOCOL_VERSION)
         self._sync: dict[tuple[int, int], sdk.GroupSyncWrite] = {}
-        self.wire_bytes = 0  # bytes sent plus bytes received, for the wire-time figures
         self._requests: dict[tuple[int, int, int], bytes] = {}
         self._flush_next = True
 
@@ -150,14 +149,12 @@ class Rx64Bus:
     def ping(self, servo_id: int) -> int:
         """PING (and the SDK's follow-up READ of the model number); returns the model number."""
         model, result, error = self._sdk_call(self._ph.ping, servo_id)
-        self.wire_bytes += 12 + 8 + 8
         self._check(servo_id, result, error, 'PING')
         return model
 
     def read_block(self, servo_id: int, address: int, length: int) -> Status:
         """READ through the SDK (start-up, read-backs)."""
         data, result, error = self._sdk_call(self._ph.readTxRx, servo_id, address, length)
-        self.wire_bytes += 8 + 6 + length
         self._check(servo_id, result, error, f'READ {address}+{length}')
         if len(data) != length:
             raise CorruptReplyError(f'READ {address}+{length} returned {len(data)} bytes',
@@ -168,14 +165,12 @@ class Rx64Bus:
         """WRITE with status (SRL 2); returns the error byte (conditions only)."""
         result, error = self._sdk_call(self._ph.writeTxRx, servo_id, address, len(data),
                                        list(data))
-        self.wire_bytes += 7 + len(data) + 6
         return self._check(servo_id, result, error, f'WRITE {address}')
 
     def write_broadcast(self, address: int, data: bytes) -> None:
         """WRITE to the broadcast ID (every servo at once, no reply)."""
         result = self._sdk_call(self._ph.writeTxOnly, BROADCAST_ID, address, len(data),
                                 list(data))
-        self.wire_bytes += 7 + len(data)
         self._check(None, result, 0, f'broadcast WRITE {address}')
 
     def sync_write(self, address: int, data_length: int, items: dict[int, bytes]) -> None:
@@ -195,7 +190,6 @@ class Rx64Bus:
         except PORT_FAILURES as exc:
             self._require_port().is_using = False
             raise PortError(f'{self.port_path}: {exc}') from exc
-        self.wire_bytes += 8 + len(items) * (data_length + 1)
         self._check(None, result, 0, 'SYNC_WRITE')
 
     # -- the hot path --------------------------------------------------------------------------
@@ -221,7 +215,6 @@ class Rx64Bus:
                 self._flush_next = False
             sent = time.monotonic()
             os.write(fd, request)
-            self.wire_bytes += len(request)
             # Poll (non-blocking reads) around the moment the reply is due, then block: a
             # select() wake-up costs ~50 us, a quarter of the whole transaction at 1 Mbps.
             due = sent + wire_time_s(len(request) + expected, self.baud)
@@ -257,7 +250,6 @@ class Rx64Bus:
                 for packet in parser.feed(chunk):
                     if packet.servo_id != servo_id:
                         continue
-                    self.wire_bytes += packet.length
                     if not packet.checksum_ok:
                         raise CorruptReplyError('status checksum wrong', servo_id=servo_id)
                     error = packet.code
