@@ -291,6 +291,36 @@ def test_fault_overload_alarm_and_recovery(rig):
     wait_joint(probe, 1, 0.1)
 
 
+def test_fault_supply_voltage(rig):
+    probe, *_ = rig
+    probe.set_mock(supply_voltage_v=20.0)        # above Max Voltage Limit 19.0 V
+    status = probe.wait_status('servo 1 ', lambda s: 'INPUT_VOLTAGE' in value(s, 'error_flags'))
+    assert level(status) == WARN
+    probe.set_mock(supply_voltage_v=14.8)
+    probe.wait_status('servo 1 ', lambda s: level(s) == OK)
+
+
+def test_predicted_effort_is_the_load_and_goes_stale(rig):
+    probe, *_ = rig
+    pub = probe.node.create_publisher(JointState, '/fumsnake/predicted_effort', 10)
+    stall_nm = 5.3 * 14.8 / 18.5
+    deadline = time.monotonic() + 6.0
+    seen = False
+    while time.monotonic() < deadline and not seen:
+        msg = JointState()
+        msg.name = list(NAMES)
+        msg.effort = [0.0, 0.0, 2.0, 0.0, -1.0, 0.0, 0.0, 0.0]
+        pub.publish(msg)
+        time.sleep(0.05)
+        joints = probe.latest_joints()
+        seen = (abs(joints.effort[2] - 2.0) <= stall_nm / 1023
+                and abs(joints.effort[4] + 1.0) <= stall_nm / 1023)
+    assert seen, probe.latest_joints().effort
+    # no more predictions: after external_load_timeout_s the gravity-only estimate (0 for _h)
+    assert wait_for(lambda: abs(probe.latest_joints().effort[2]) < 0.01, 3.0)
+    probe.node.destroy_publisher(pub)
+
+
 def test_estop_and_torque_enable(rig):
     probe, *_ = rig
     response = probe.call(probe.estop, Trigger.Request())
