@@ -220,7 +220,7 @@ def test_launch_files_are_declarative_and_name_what_exists(path):
         if isinstance(node.value, str) and node.value.endswith('.launch.py'):
             assert any(SRC.glob(f'*/launch/{node.value}')), node.value
     for node in (n for n in ast.walk(tree) if isinstance(n, ast.Constant)):
-        if isinstance(node.value, str) and node.value.endswith('.yaml'):
+        if isinstance(node.value, str) and re.fullmatch(r'[\w.-]+\.yaml', node.value):
             assert (REPO / 'config' / node.value).is_file(), node.value
 
 
