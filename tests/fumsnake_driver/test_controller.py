@@ -126,6 +126,22 @@ def test_command_is_clamped_and_followed(rig):
     assert ctrl.loop_rate_hz() == pytest.approx(100, rel=0.2)
 
 
+def test_moving_speed_adds_catch_up_on_the_position_error(rig):
+    mock, _, ctrl = rig
+    run(ctrl, 0.1)  # connected, holding the start pose (0 rad)
+    target = 0.3
+    now = time.monotonic()
+    ctrl.submit_command(NAMES, [target] + [0.0] * 7, [0.05] + [0.0] * 7, now)
+    ctrl.cycle(now)
+    time.sleep(0.01)
+    # 1.2 x 0.05 rad/s feed-forward + 8 /s x 0.3 rad error = 2.46 rad/s (above min 1.5 rad/s);
+    # 0.111 rpm per Moving Speed unit, rounded up
+    unit_rad_s = 0.111 * 2 * math.pi / 60
+    expected = math.ceil((1.2 * 0.05 + 8.0 * target) / unit_rad_s)
+    assert mock.servo(1).get(rx64.Addr.MOVING_SPEED) == pytest.approx(expected, abs=1)
+    assert mock.servo(2).get(rx64.Addr.MOVING_SPEED) == math.ceil(1.5 / unit_rad_s)
+
+
 def test_goal_outside_limit_is_never_written(rig, monkeypatch):
     mock, _, ctrl = rig
     run(ctrl, 0.1)

@@ -106,6 +106,8 @@ def test_figures_match_the_construction(bag):
     t = np.array([k * 0.02 for k in range(250) if not 3.0 < k * 0.02 < 3.5])
     error = 0.3 * (np.sin(W * (t - LAG_S)) - np.sin(W * t))
     assert track['rms_rad'] == pytest.approx(np.sqrt(np.mean(error ** 2)), rel=1e-3)
+    steady = t >= 3.0
+    assert track['steady_max_abs_rad'] == pytest.approx(np.max(np.abs(error[steady])), rel=1e-3)
     assert track['lag_s'] == pytest.approx(LAG_S, abs=1e-9)
     assert track['rms_after_lag_rad'] < 1e-3
     assert summary['tracking']['joint1_v']['rms_rad'] == pytest.approx(0.0, abs=1e-12)

@@ -39,6 +39,7 @@ class DriverSettings:
     slow_read_period_s: float = 0.5
     min_speed_rad_s: float = 0.3
     speed_margin: float = 1.2
+    tracking_gain_per_s: float = 8.0
     resume_speed_rad_s: float = 0.5
     return_delay_us: int = 0
     max_torque_fraction: float = 1.0
@@ -52,7 +53,8 @@ class DriverSettings:
 
     def __post_init__(self):
         for name in ('command_timeout_s', 'slow_read_period_s', 'min_speed_rad_s',
-                     'speed_margin', 'resume_speed_rad_s', 'alarm_clear_s', 'reconnect_min_s',
+                     'speed_margin', 'tracking_gain_per_s', 'resume_speed_rad_s',
+                     'alarm_clear_s', 'reconnect_min_s',
                      'reconnect_max_s', 'stuck_error_rad', 'stuck_timeout_s'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -394,7 +396,12 @@ class Controller:
                 clamped_any = True
                 self.counters['clamped_joints'] += 1
                 target = math.copysign(limit, target)
-            speed = max(abs(velocity) * self.settings.speed_margin, self.settings.min_speed_rad_s)
+            # Feed-forward of the commanded velocity plus catch-up on the measured position
+            # error: a servo that lags (load, its own dynamics) is allowed to close the gap.
+            error = abs(target - ch.mapping.to_joint(ch.position_reg))
+            speed = max(abs(velocity) * self.settings.speed_margin
+                        + self.settings.tracking_gain_per_s * error,
+                        self.settings.min_speed_rad_s)
             if ch.resuming and ch.goal_rad is not None:
                 step = self.settings.resume_speed_rad_s * max(dt, 1e-3)
                 delta = target - ch.goal_rad

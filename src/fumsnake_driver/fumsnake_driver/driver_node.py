@@ -56,8 +56,10 @@ PARAMS = (
           'double, rad/s, > 0: lowest Moving Speed sent (0 in the register would mean full '
           'speed)'),
     Param('speed_margin', _D.speed_margin,
-          'double, > 0: Moving Speed = margin x abs(commanded velocity), at least '
-          'min_speed_rad_s'),
+          'double, > 0: Moving Speed = margin x abs(commanded velocity) + tracking gain x '
+          'abs(position error), at least min_speed_rad_s'),
+    Param('tracking_gain_per_s', _D.tracking_gain_per_s,
+          'double, 1/s, > 0: Moving Speed added per rad of measured position error (catch-up)'),
     Param('resume_speed_rad_s', _D.resume_speed_rad_s,
           'double, rad/s, > 0: goal ramp after start-up, recovery, torque-on and reconnect'),
     Param('return_delay_us', _D.return_delay_us,
@@ -85,9 +87,9 @@ class DriverNode(Node):
         self.add_on_set_parameters_callback(reject_read_only(PARAMS))
         settings = DriverSettings(**{k: values[k] for k in (
             'command_timeout_s', 'loop_rate_hz', 'slow_read_period_s', 'min_speed_rad_s',
-            'speed_margin', 'resume_speed_rad_s', 'return_delay_us', 'max_torque_fraction',
-            'alarm_clear_s', 'reconnect_min_s', 'reconnect_max_s', 'stuck_error_rad',
-            'stuck_timeout_s', 'torque_on_start')})
+            'speed_margin', 'tracking_gain_per_s', 'resume_speed_rad_s', 'return_delay_us',
+            'max_torque_fraction', 'alarm_clear_s', 'reconnect_min_s', 'reconnect_max_s',
+            'stuck_error_rad', 'stuck_timeout_s', 'torque_on_start')})
         for name in ('publish_rate_hz', 'diagnostics_rate_hz', 'reply_timeout_s'):
             if not (math.isfinite(values[name]) and values[name] > 0):
                 raise ValueError(f'{name} must be > 0, got {values[name]}')

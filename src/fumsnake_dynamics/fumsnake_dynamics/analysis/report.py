@@ -15,6 +15,9 @@ LEVEL_NAMES = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 GAP_FACTOR = 3.0
 #: Lags searched when estimating the servo's tracking delay (s).
 MAX_LAG_S = 0.3
+#: Tracking is also judged after this warm-up (s after the first measurement): the driver's
+#: start-up ramp and the gait's ramp-in are over by then.
+WARMUP_S = 3.0
 
 
 def topic_figures(run: Run) -> dict:
@@ -74,8 +77,13 @@ def tracking_figures(run: Run) -> dict:
                 rms = float(np.sqrt(np.mean(shifted[good] ** 2)))
                 if rms < best_rms:
                     best_lag, best_rms = float(lag), rms
+        steady = ok & (t >= t[0] + WARMUP_S)
         out[name] = {'rms_rad': float(np.sqrt(np.mean(error[ok] ** 2))),
                      'max_abs_rad': float(np.max(np.abs(error[ok]))),
+                     'steady_rms_rad': float(np.sqrt(np.mean(error[steady] ** 2)))
+                     if np.any(steady) else float('nan'),
+                     'steady_max_abs_rad': float(np.max(np.abs(error[steady])))
+                     if np.any(steady) else float('nan'),
                      'lag_s': best_lag, 'rms_after_lag_rad': best_rms,
                      'max_abs_commanded_rad': float(np.nanmax(np.abs(
                          run.commands.position[:, c]))),
@@ -146,11 +154,14 @@ def summary_text(summary: dict) -> str:
         lines.append(f'  {topic:44} {f["type"]:36} {f["count"]:7d} {f["rate_hz"]:8.1f} '
                      f'{f["max_interval_s"]:9.3f} {f["gaps"]:4d}')
     if summary['tracking']:
-        lines += ['', 'Joint tracking (measured - commanded)',
-                  f'  {"joint":10} {"rms deg":>8} {"max deg":>8} {"lag ms":>7} '
-                  f'{"rms after lag":>13}']
+        lines += ['', f'Joint tracking (measured - commanded; "steady": after the first '
+                      f'{WARMUP_S:g} s)',
+                  f'  {"joint":10} {"rms deg":>8} {"max deg":>8} {"steady rms":>10} '
+                  f'{"steady max":>10} {"lag ms":>7} {"rms after lag":>13}']
         for joint, f in summary['tracking'].items():
             lines.append(f'  {joint:10} {f["rms_rad"] * deg:8.2f} {f["max_abs_rad"] * deg:8.2f} '
+                         f'{f["steady_rms_rad"] * deg:10.2f} '
+                         f'{f["steady_max_abs_rad"] * deg:10.2f} '
                          f'{f["lag_s"] * 1e3:7.0f} {f["rms_after_lag_rad"] * deg:13.2f}')
     if summary['effort']:
         lines += ['', 'Effort (N·m)',
