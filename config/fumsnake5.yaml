@@ -20,6 +20,8 @@ robot:
     no_load_speed_rpm: 64.0       # at rated_voltage_v
     continuous_torque_fraction: 0.2   # ROBOTIS: design for <= 1/5 of stall torque continuously
     peak_torque_fraction: 0.8         # short peaks above this fraction of stall are an error
+    thermal_time_constant_s: 60.0     # servo heating time constant (I²t over-current estimate;
+                                      # the mock bus's temperature model uses the same 60 s)
   # One entry per servo. `joint` is the joint it drives (tail = 1; `_h` bends in the ground plane,
   # `_v` lifts; DH order puts _h first). `sign` maps joint angle to servo angle (+1 or -1);
   # `zero_offset_deg` is the servo angle, relative to its 150 deg centre, at joint angle zero.

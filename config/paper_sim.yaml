@@ -19,6 +19,7 @@ robot:
     no_load_speed_rpm: 64.0
     continuous_torque_fraction: 0.2
     peak_torque_fraction: 0.8
+    thermal_time_constant_s: 60.0
   servos:
     - {id: 1, joint: joint1_h, sign: 1, zero_offset_deg: 0.0}
     - {id: 2, joint: joint1_v, sign: 1, zero_offset_deg: 0.0}

@@ -22,6 +22,7 @@ setup(
     entry_points={
         'console_scripts': [
             'simulate = fumsnake_dynamics.simulate:main',
+            'dynamics_node = fumsnake_dynamics.dynamics_node:main',
         ],
     },
 )

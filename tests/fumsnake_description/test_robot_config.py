@@ -27,6 +27,7 @@ def test_fumsnake5_is_eight_rx64_on_four_universal_joints():
     assert robot.servo_model.stall_torque_nm == 5.3
     # 5.3 N·m at 18.5 V scaled to the 14.8 V supply
     assert robot.servo_model.available_stall_torque_nm == pytest.approx(5.3 * 14.8 / 18.5)
+    assert robot.servo_model.thermal_time_constant_s == 60.0
     assert robot.servo_for_joint('joint3_v').id == 6
     assert robot.link_names == ('link1', 'link2', 'link3', 'link4', 'link5')
 
@@ -91,6 +92,10 @@ _DELETE = object()
     (('robot', 'servos', 3, 'sign'), 0, 'robot.servos[3].sign', 'must be one of [-1, 1]'),
     (('robot', 'servos', 3, 'joint'), 'joint1_h', 'robot.servos[3].joint', 'already driven'),
     (('robot', 'servos'), [], 'robot.servos', 'expected a non-empty list'),
+    (('robot', 'servo_model', 'thermal_time_constant_s'), 0.0,
+     'robot.servo_model.thermal_time_constant_s', 'must be > 0'),
+    (('robot', 'servo_model', 'thermal_time_constant_s'), _DELETE,
+     'robot.servo_model.thermal_time_constant_s', 'missing required key'),
     (('robot', 'servo_model', 'peak_torque_fraction'), 0.1,
      'robot.servo_model.peak_torque_fraction', '>= continuous_torque_fraction'),
     (('robot', 'ground', 'stiffness_n_m'), -1.0, 'robot.ground.stiffness_n_m', 'must be >= 0'),

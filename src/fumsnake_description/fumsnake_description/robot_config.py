@@ -49,6 +49,7 @@ class ServoModel:
     no_load_speed_rpm: float
     continuous_torque_fraction: float
     peak_torque_fraction: float
+    thermal_time_constant_s: float   # first-order heating of the servo (I²t model), s
 
     @property
     def available_stall_torque_nm(self) -> float:
@@ -241,6 +242,8 @@ def parse_robot_config(data: Any, *, source: str = '<memory>') -> RobotConfig:
             'continuous_torque_fraction', low=0.0, high=1.0, low_exclusive=True),
         peak_torque_fraction=model_reader.float(
             'peak_torque_fraction', low=0.0, high=1.0, low_exclusive=True),
+        thermal_time_constant_s=model_reader.float('thermal_time_constant_s', low=0.0,
+                                                   low_exclusive=True),
     )
     model_reader.done()
     if servo_model.peak_torque_fraction < servo_model.continuous_torque_fraction:

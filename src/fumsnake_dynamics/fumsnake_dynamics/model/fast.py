@@ -402,7 +402,7 @@ def _stage(dh, prism, lf, par, base, y, qa, qda, qdda, q, qd, mass, h, g, f, con
     return solve_mixed(mass, h, g, f, qdda, qdd_vsop, tau, chol)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rk4_run(dh, prism, lf, par, base, y0, qa, qda, qdda, dt, pivot_tol, rechart_roll, out_y,
             out_tau, out_contact, q, qd, mass, h, g, f, contact, rot, pos, axes, vel, acc, fvec,
             chol):

@@ -4,9 +4,10 @@ The RX-64 has no current sensor; motor current is proportional to torque, so the
 on torque against what the servo can give at its supply voltage
 (``available = stall_torque * supply_voltage / rated_voltage``):
 
-- instantaneous: ``|tau| > continuous_torque_fraction * available`` is WARN (ROBOTIS: design for
-  at most a fifth of stall torque under continuous load), ``|tau| > peak_torque_fraction *
-  available`` is ERROR;
+- torque: the largest ``|tau|`` since the last report (:meth:`OverCurrentMonitor.reset_window`,
+  so no crossing between two reports is missed) above ``continuous_torque_fraction *
+  available`` is WARN (ROBOTIS: design for at most a fifth of stall torque under continuous
+  load), above ``peak_torque_fraction * available`` ERROR;
 - heating (I²t): a first-order thermal state ``x`` driven by ``(tau / tau_continuous)^2`` with time
   constant ``T``: ``dx/dt = ((tau / tau_c)^2 - x) / T``. ``x = 1`` is the steady heat of running
   exactly at the continuous rating; WARN at ``x >= thermal_warn``, ERROR at
@@ -90,8 +91,12 @@ class OverCurrentMonitor:
         self.window_peak_nm = np.zeros(n)
         self.lookahead_peak_nm = np.full(n, np.nan)
 
-    def update(self, torques_nm, dt_s: float) -> None:
-        """Feed the torques that act over the next ``dt_s`` seconds (N·m, s)."""
+    def update(self, torques_nm, dt_s: float, *, peak_nm=None) -> None:
+        """Feed the torques that act over the next ``dt_s`` seconds (N·m, s).
+
+        ``peak_nm``: the largest ``|tau|`` per joint on the way (e.g. over the integrator's
+        substeps); default ``|torques_nm|``.
+        """
         tau = np.asarray(torques_nm, dtype=float)
         if tau.shape != self.torque_nm.shape or not np.all(np.isfinite(tau)):
             raise ValueError(f'expected {len(self.joint_names)} finite torques, got {tau!r}')
@@ -101,7 +106,10 @@ class OverCurrentMonitor:
         drive = (tau / self.thresholds.continuous_torque_nm) ** 2
         self.thermal = self.thermal * decay + drive * (1.0 - decay)
         self.torque_nm = tau
-        self.window_peak_nm = np.maximum(self.window_peak_nm, np.abs(tau))
+        peak = np.abs(tau) if peak_nm is None else np.abs(np.asarray(peak_nm, dtype=float))
+        if peak.shape != tau.shape or not np.all(np.isfinite(peak)):
+            raise ValueError(f'expected {len(self.joint_names)} finite peak torques')
+        self.window_peak_nm = np.maximum(self.window_peak_nm, peak)
 
     def set_lookahead(self, peaks_nm) -> None:
         """Peak |torque| per joint over the coming gait period (N·m), from the model."""
@@ -111,7 +119,11 @@ class OverCurrentMonitor:
         self.lookahead_peak_nm = peaks
 
     def reset_window(self) -> None:
+        """Start a new report window (call after publishing an assessment)."""
         self.window_peak_nm = np.abs(self.torque_nm)
+
+    def clear_lookahead(self) -> None:
+        self.lookahead_peak_nm = np.full(len(self.joint_names), np.nan)
 
     def assess(self) -> list[JointRisk]:
         """The risk of every joint now."""
@@ -119,9 +131,10 @@ class OverCurrentMonitor:
         out = []
         for i, joint in enumerate(self.joint_names):
             tau = abs(float(self.torque_nm[i]))
+            peak = float(self.window_peak_nm[i])
             heat = float(self.thermal[i])
             ahead = float(self.lookahead_peak_nm[i])
-            checks = [(tau, th.continuous_torque_nm, th.peak_torque_nm, 'torque'),
+            checks = [(peak, th.continuous_torque_nm, th.peak_torque_nm, 'torque'),
                       (heat, th.thermal_warn, th.thermal_error, 'heating (I²t)')]
             if math.isfinite(ahead):
                 checks.append((ahead, th.continuous_torque_nm, th.peak_torque_nm,

@@ -1,0 +1,561 @@
+"""``ros2 run fumsnake_dynamics dynamics_node``: live torque prediction and over-current risk.
+
+A thin ROS adapter over the pure pieces: :mod:`.tracking` (the model in lock-step with
+``/fumsnake/joint_commands``), :mod:`.lookahead` (what the gait node will command after a
+parameter change), :mod:`.monitor` (over-current grading, unexpected load) and :mod:`.body`
+(poses for odometry and markers). Settling and look-ahead run in one worker thread with its own
+:class:`Dynamics` (the compiled integrator releases the GIL); results come back to the executor
+through a guard condition. See docs/interfaces.md and docs/dynamics.md ("The dynamics node").
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+import math
+import queue
+import time
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Point, Quaternion, Vector3
+from nav_msgs.msg import Odometry
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent
+from rcl_interfaces.srv import GetParameters
+from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import qos_profile_parameter_events
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import Marker, MarkerArray
+
+from fumsnake_description.node_support import (
+    STREAM_QOS,
+    DiagnosticsPublisher,
+    make_status,
+    run_node,
+)
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_dynamics.body import body_pose, quaternion
+from fumsnake_dynamics.lookahead import (
+    WATCHED,
+    BlendedWaves,
+    gait_values_after,
+    params_from_values,
+)
+from fumsnake_dynamics.model import Dynamics, DynamicsError, SnakeModel
+from fumsnake_dynamics.model import simulation as sim
+from fumsnake_dynamics.monitor import (  # levels: ints, the values of DiagnosticStatus
+    ERROR,
+    OK,
+    WARN,
+    OverCurrentMonitor,
+    RiskThresholds,
+    UnexpectedLoadDetector,
+)
+from fumsnake_dynamics.tracking import (
+    BadCommand,
+    CommandTracker,
+    Outcome,
+    check_command,
+    start_state,
+)
+
+NODE_NAME = 'dynamics_node'
+COMMAND_TOPIC = '/fumsnake/joint_commands'
+JOINT_STATES_TOPIC = '/joint_states'
+PREDICTED_EFFORT_TOPIC = '/fumsnake/predicted_effort'
+RESIDUAL_TOPIC = '/fumsnake/effort_residual'
+ODOMETRY_TOPIC = '/fumsnake/model/odometry'
+MARKERS_TOPIC = '/fumsnake/model/markers'
+WORLD_FRAME = 'odom'
+DIAGNOSTICS_PERIOD_S = 1.0
+FETCH_PERIOD_S = 1.0
+#: gait_node's default blend and rate, used until its parameters are known (its own defaults).
+GAIT_DEFAULTS = {'blend_s': 1.0, 'rate_hz': 100.0}
+
+
+@dataclass(frozen=True)
+class DynamicsNodeSettings:
+    """The node's parameters, validated. The torque fractions default to the robot config's."""
+
+    robot_config: str = ''
+    max_command_gap_s: float = 0.1
+    settle_s: float = 3.0
+    continuous_torque_fraction: float = math.nan   # NaN: the robot config's
+    peak_torque_fraction: float = math.nan         # NaN: the robot config's
+    thermal_warn: float = 1.0
+    thermal_error: float = 2.0
+    residual_threshold_nm: float = 0.5
+    residual_hold_s: float = 0.5
+    lookahead_periods: float = 1.0
+    gait_node: str = '/gait_node'
+    marker_rate_hz: float = 10.0
+
+    def __post_init__(self):
+        for name in ('max_command_gap_s', 'settle_s', 'continuous_torque_fraction',
+                     'peak_torque_fraction', 'thermal_warn', 'thermal_error',
+                     'residual_threshold_nm', 'residual_hold_s', 'lookahead_periods',
+                     'marker_rate_hz'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f'{name} must be a number, got {value!r}')
+            value = float(value)
+            object.__setattr__(self, name, value)
+            if math.isnan(value) and name.endswith('_fraction'):
+                continue
+            low_ok = value >= 0.0 if name == 'residual_hold_s' else value > 0.0
+            if not (math.isfinite(value) and low_ok):
+                raise ValueError(f'{name} must be a finite number > 0, got {value}')
+        for name in ('continuous_torque_fraction', 'peak_torque_fraction'):
+            if getattr(self, name) > 1.0:
+                raise ValueError(f'{name} must be <= 1, got {getattr(self, name)}')
+        if not self.gait_node:
+            raise ValueError('gait_node must name a node')
+
+
+_DESCRIPTIONS = {
+    'robot_config': 'robot config file or installed name; "" = fumsnake5.yaml',
+    'max_command_gap_s': 's; > 0; a longer interval between commands re-settles the model',
+    'settle_s': 's; > 0; settling time of the model at start-up and after a gap',
+    'continuous_torque_fraction': 'fraction of the available stall torque above which the '
+                                  'torque is WARN; default: robot config servo_model',
+    'peak_torque_fraction': 'fraction of the available stall torque above which the torque is '
+                            'ERROR; default: robot config servo_model',
+    'thermal_warn': 'I2t heating load (1 = running at the continuous rating) for WARN; > 0',
+    'thermal_error': 'I2t heating load for ERROR; >= thermal_warn',
+    'residual_threshold_nm': 'N m; > 0; |measured - predicted| effort for unexpected load',
+    'residual_hold_s': 's; >= 0; how long the residual must stay above the threshold',
+    'lookahead_periods': 'gait periods predicted after a change has blended in; > 0',
+    'gait_node': 'the gait node whose parameters are watched (fully qualified name)',
+    'marker_rate_hz': 'Hz; > 0; link markers published at most this often (model time)',
+}
+
+
+def _stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class DynamicsNode(Node):
+    """ROS adapter: commands in, predictions, odometry, markers, residuals and risk out."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__(NODE_NAME, **node_kwargs)
+        defaults = DynamicsNodeSettings()
+        self.declare_parameter('robot_config', defaults.robot_config, ParameterDescriptor(
+            description=_DESCRIPTIONS['robot_config'], read_only=True))
+        self.robot = load_robot_config(self.get_parameter('robot_config').value)
+        servo = self.robot.servo_model
+        config_defaults = {'continuous_torque_fraction': servo.continuous_torque_fraction,
+                           'peak_torque_fraction': servo.peak_torque_fraction}
+        values = {'robot_config': self.get_parameter('robot_config').value}
+        for name, description in _DESCRIPTIONS.items():
+            if name == 'robot_config':
+                continue
+            default = config_defaults.get(name, getattr(defaults, name))
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=True,
+                dynamic_typing=isinstance(default, float)))
+            values[name] = self.get_parameter(name).value
+        self.settings = DynamicsNodeSettings(**values)
+        s = self.settings
+        available = servo.available_stall_torque_nm
+        self.thresholds = RiskThresholds(
+            available_torque_nm=available,
+            continuous_torque_nm=s.continuous_torque_fraction * available,
+            peak_torque_nm=s.peak_torque_fraction * available,
+            thermal_time_constant_s=servo.thermal_time_constant_s,
+            thermal_warn=s.thermal_warn, thermal_error=s.thermal_error)
+
+        self.joint_names = list(self.robot.joint_names)
+        self.model = SnakeModel.from_config(self.robot)
+        self.dyn = Dynamics(self.model)
+        self.dyn.terms(np.zeros(self.model.n_dof), np.zeros(self.model.n_dof))  # load code
+        self.tracker = CommandTracker(self.dyn, max_gap_s=s.max_command_gap_s)
+        self.monitor = OverCurrentMonitor(self.joint_names, self.thresholds)
+        self.detector = UnexpectedLoadDetector(self.joint_names,
+                                               threshold_nm=s.residual_threshold_nm,
+                                               hold_s=s.residual_hold_s)
+        self._servo_of = {spec.joint: spec.id for spec in self.robot.servos}
+        self._epoch_ns: int | None = None
+        self._predictions: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
+        self._last_marker_s = -math.inf
+        self.commands = 0
+        self.stepped = 0
+        self.step_time_s = 0.0
+        self.joint_state_problems = 0
+
+        # gait node watching and look-ahead
+        self._gait_node = s.gait_node if s.gait_node.startswith('/') else '/' + s.gait_node
+        self.gait_values: dict | None = None
+        self._fetching = False
+        self._waiting_lookahead = None
+        self.lookaheads = 0
+        self.lookahead_failures = 0
+        self.last_lookahead: dict = {}
+
+        # worker: settling and look-ahead, its own Dynamics; results back via a guard condition
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix='dynamics_worker')
+        self._worker_dyn = None
+        self._results: queue.SimpleQueue = queue.SimpleQueue()
+        self._guard = self.create_guard_condition(self._on_worker_results)
+
+        self.effort_pub = self.create_publisher(JointState, PREDICTED_EFFORT_TOPIC, STREAM_QOS)
+        self.residual_pub = self.create_publisher(JointState, RESIDUAL_TOPIC, STREAM_QOS)
+        self.odom_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, STREAM_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STREAM_QOS)
+        self.diagnostics = DiagnosticsPublisher(self)
+        self.create_subscription(JointTrajectory, COMMAND_TOPIC, self._on_command, STREAM_QOS)
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_states,
+                                 STREAM_QOS)
+        self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
+                                 qos_profile_parameter_events)
+        self._get_params = self.create_client(GetParameters,
+                                              f'{self._gait_node}/get_parameters')
+        self.create_timer(FETCH_PERIOD_S, self._fetch_gait_parameters)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self.get_logger().info(
+            f'{self.robot.name}: {len(self.joint_names)} joints; torque WARN above '
+            f'{self.thresholds.continuous_torque_nm:.3g} N m, ERROR above '
+            f'{self.thresholds.peak_torque_nm:.3g} N m; watching {self._gait_node}')
+
+    # -- time ---------------------------------------------------------------------------------
+    def _t(self, stamp) -> float:
+        """Seconds since the first stamp seen (float64 keeps ns resolution near the epoch)."""
+        ns = _stamp_ns(stamp)
+        if self._epoch_ns is None:
+            self._epoch_ns = ns
+        return (ns - self._epoch_ns) * 1e-9
+
+    # -- commands -----------------------------------------------------------------------------
+    def _on_command(self, msg: JointTrajectory) -> None:
+        self.commands += 1
+        try:
+            if len(msg.points) != 1:
+                raise BadCommand(f'expected one trajectory point, got {len(msg.points)}')
+            names = list(msg.joint_names)
+            if sorted(names) != sorted(self.joint_names):
+                raise BadCommand(f"joint names {names} are not the robot's {self.joint_names}")
+            order = [names.index(n) for n in self.joint_names]
+            point = msg.points[0]
+            arrays = []
+            for field in (point.positions, point.velocities, point.accelerations):
+                values = list(field)
+                if len(values) != len(names):
+                    raise BadCommand(f'expected {len(names)} positions, velocities and '
+                                     f'accelerations, got {len(values)}')
+                arrays.append([values[i] for i in order])
+            command = check_command(len(self.joint_names), self._t(msg.header.stamp), *arrays,
+                                    stamp=msg.header.stamp)
+        except BadCommand as exc:
+            self.tracker.reject(str(exc))
+            self.get_logger().warning(f'command rejected: {exc}', throttle_duration_sec=1.0)
+            return
+        self._feed(command)
+
+    def _feed(self, command) -> None:
+        try:
+            began = time.perf_counter()
+            outcome, result = self.tracker.on_command(command)
+        except BadCommand as exc:
+            self.get_logger().warning(f'command rejected: {exc}', throttle_duration_sec=1.0)
+            return
+        if outcome is Outcome.SETTLE:
+            if self.tracker.last_problem:
+                self.get_logger().warning(self.tracker.last_problem,
+                                          throttle_duration_sec=1.0)
+            self._submit(self._settle_job, command)
+        elif outcome is Outcome.STEPPED:
+            self.step_time_s = time.perf_counter() - began
+            self._publish_step(command, result.tau, result.peak_abs_nm,
+                               command.t_s - self.tracker.history[-2][0].t_s
+                               if len(self.tracker.history) > 1 else 0.0)
+
+    def _publish_step(self, command, tau, peak, dt_s) -> None:
+        stamp = command.stamp
+        self.stepped += 1
+        self.monitor.update(tau, dt_s, peak_nm=peak)
+        self._predictions.append((command.t_s, tau))
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.name = self.joint_names
+        msg.effort = tau.tolist()
+        self.effort_pub.publish(msg)
+        state = self.tracker.state
+        pose = body_pose(self.model, state.q, state.qd, state.base)
+        self._publish_odometry(stamp, pose)
+        if command.t_s - self._last_marker_s >= 1.0 / self.settings.marker_rate_hz - 1e-9:
+            self._last_marker_s = command.t_s
+            self._publish_markers(stamp, pose)
+
+    def _publish_odometry(self, stamp, pose) -> None:
+        msg = Odometry()
+        msg.header.stamp = stamp
+        msg.header.frame_id = WORLD_FRAME
+        msg.child_frame_id = self.robot.link_names[0]
+        p = pose.link_origins[0]
+        msg.pose.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+        q = _quat(pose.link_rotations[0])
+        msg.pose.pose.orientation = q
+        linear, angular = pose.tail_twist_in_link1()
+        msg.twist.twist.linear = Vector3(x=float(linear[0]), y=float(linear[1]),
+                                         z=float(linear[2]))
+        msg.twist.twist.angular = Vector3(x=float(angular[0]), y=float(angular[1]),
+                                          z=float(angular[2]))
+        self.odom_pub.publish(msg)
+
+    def _publish_markers(self, stamp, pose) -> None:
+        out = MarkerArray()
+        quats = pose.cylinder_orientations()
+        for k, name in enumerate(self.robot.link_names):
+            m = Marker()
+            m.header.stamp = stamp
+            m.header.frame_id = WORLD_FRAME
+            m.ns = 'fumsnake_model_links'
+            m.id = k
+            m.type = Marker.CYLINDER
+            m.action = Marker.ADD
+            c = pose.link_centres[k]
+            m.pose.position = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
+            x, y, z, w = (float(v) for v in quats[k])
+            m.pose.orientation = Quaternion(x=x, y=y, z=z, w=w)
+            d = 2.0 * self.model.radius_m
+            m.scale = Vector3(x=d, y=d, z=self.model.length_m)
+            m.color = ColorRGBA(r=0.2, g=0.6 if k % 2 else 0.4, b=0.9, a=0.8)
+            m.text = name
+            out.markers.append(m)
+        self.marker_pub.publish(out)
+
+    # -- worker -------------------------------------------------------------------------------
+    def _submit(self, job, *args) -> None:
+        def run():
+            try:
+                if self._worker_dyn is None:
+                    self._worker_dyn = Dynamics(self.model)
+                self._results.put(job(*args))
+            except Exception as exc:  # a worker thread's top level: handed back, logged
+                self._results.put(('failed', job.__name__, exc))
+            self._guard.trigger()
+        self._pool.submit(run)
+
+    def _settle_job(self, command):
+        state = start_state(self._worker_dyn, command, settle_s=self.settings.settle_s)
+        tau = self._worker_dyn.mixed(state.q, state.qd, command.qdd, state.base).tau
+        return ('settled', command, state, tau)
+
+    def _lookahead_job(self, request):
+        began = time.perf_counter()
+        state, source, duration = request['state'], request['source'], request['duration_s']
+        ahead = sim.look_ahead(self._worker_dyn, state, source, duration_s=duration)
+        return ('lookahead', request, ahead, time.perf_counter() - began)
+
+    def _on_worker_results(self) -> None:
+        while True:
+            try:
+                item = self._results.get_nowait()
+            except queue.Empty:
+                return
+            kind = item[0]
+            if kind == 'settled':
+                _, command, state, tau = item
+                if self.tracker.settling is not command:
+                    continue  # superseded
+                backlog = self.tracker.started(state)
+                self._publish_step(command, tau, np.abs(tau), 0.0)
+                for cmd in backlog:
+                    self._feed(cmd)
+                if self._waiting_lookahead is not None:
+                    request, self._waiting_lookahead = self._waiting_lookahead, None
+                    self._request_lookahead(*request)
+            elif kind == 'lookahead':
+                self._lookahead_done(*item[1:])
+            else:
+                _, job, exc = item
+                self.get_logger().error(f'{job} failed: {exc}')
+                if job == '_settle_job':
+                    self.tracker.settle_failed(str(exc))
+                else:
+                    self.lookahead_failures += 1
+                    self.last_lookahead = {'error': str(exc)}
+
+    # -- gait parameters and look-ahead --------------------------------------------------------
+    def _fetch_gait_parameters(self) -> None:
+        if self.gait_values is not None or self._fetching:
+            return
+        if not self._get_params.service_is_ready():
+            return
+        self._fetching = True
+        future = self._get_params.call_async(GetParameters.Request(names=list(WATCHED)))
+        future.add_done_callback(self._on_gait_parameters)
+
+    def _on_gait_parameters(self, future) -> None:
+        self._fetching = False
+        try:
+            reply = future.result()
+            values = {name: parameter_value_to_python(v)
+                      for name, v in zip(WATCHED, reply.values, strict=True)}
+            params = params_from_values(values)
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:
+            self.get_logger().warning(f'cannot read {self._gait_node} parameters: {exc}')
+            return
+        for name, default in GAIT_DEFAULTS.items():
+            if not isinstance(values.get(name), (int, float)):
+                values[name] = default
+        if self.gait_values is not None:
+            return  # an event came first
+        self.gait_values = values
+        now = self._t(self.get_clock().now().to_msg())
+        self._request_lookahead(params, params, now, float(values['blend_s']))
+
+    def _on_parameter_event(self, msg: ParameterEvent) -> None:
+        if msg.node != self._gait_node:
+            return
+        changes = {p.name: parameter_value_to_python(p.value)
+                   for p in list(msg.new_parameters) + list(msg.changed_parameters)
+                   if p.name in WATCHED}
+        if not changes or self.gait_values is None:
+            return
+        try:
+            old = params_from_values(self.gait_values)
+            values = gait_values_after(self.gait_values, changes)
+            new = params_from_values(values)
+        except (ValueError, KeyError) as exc:
+            self.get_logger().warning(f'{self._gait_node} parameters not understood: {exc}')
+            return
+        self.gait_values = values
+        if new != old:
+            self._request_lookahead(old, new, self._t(msg.stamp), float(values['blend_s']))
+
+    def _request_lookahead(self, old, new, t_change_s: float, blend_s: float) -> None:
+        picked = self.tracker.state_before(t_change_s)
+        if picked is None or self.tracker.state is None:
+            self._waiting_lookahead = (old, new, t_change_s, blend_s)
+            return
+        state, command = picked
+        try:
+            source = BlendedWaves.change(
+                old, new, self.robot.n_universal_joints, t_fit_s=command.t_s, q_fit=command.q,
+                qd_fit=command.qd, t_change_s=t_change_s, blend_s=blend_s)
+            joints = state.joints
+            source = source.starting_at(state.t_s, joints[0], joints[1])
+            duration = source.horizon_s(state.t_s, self.settings.lookahead_periods)
+        except (DynamicsError, ValueError) as exc:
+            self.lookahead_failures += 1
+            self.last_lookahead = {'error': str(exc)}
+            return
+        request = {'state': state, 'source': source, 'duration_s': duration,
+                   't_change_s': t_change_s, 'requested_wall_s': time.monotonic()}
+        self._submit(self._lookahead_job, request)
+
+    def _lookahead_done(self, request, ahead, compute_s) -> None:
+        self.lookaheads += 1
+        self.monitor.set_lookahead(ahead.peak_abs_nm)
+        worst = int(np.argmax(ahead.peak_abs_nm))
+        self.last_lookahead = {
+            'computed_in_s': compute_s, 'horizon_s': float(ahead.t[-1] - ahead.t[0]),
+            'from_t_s': float(ahead.t[0]), 'worst_joint': self.joint_names[worst],
+            'peak_times_s': ahead.peak_time_s}
+        self._publish_diagnostics(reset=False)
+
+    # -- measured effort ----------------------------------------------------------------------
+    def _on_joint_states(self, msg: JointState) -> None:
+        if not self._predictions:
+            return
+        if len(msg.effort) != len(msg.name):
+            self.joint_state_problems += 1
+            return
+        t = self._t(msg.header.stamp)
+        predicted = self._predictions[-1][1]
+        for t_p, tau in reversed(self._predictions):
+            if t_p <= t:
+                predicted = tau
+                break
+        measured = np.full(len(self.joint_names), np.nan)
+        index = {n: i for i, n in enumerate(self.joint_names)}
+        for name, effort in zip(msg.name, msg.effort, strict=True):
+            if name in index and math.isfinite(effort):
+                measured[index[name]] = effort
+        residual = self.detector.update(t, measured, predicted)
+        out = JointState()
+        out.header.stamp = msg.header.stamp
+        out.name = self.joint_names
+        out.effort = residual.tolist()
+        self.residual_pub.publish(out)
+
+    # -- diagnostics --------------------------------------------------------------------------
+    def _publish_diagnostics(self, reset: bool = True) -> None:
+        statuses = [self._model_status()]
+        flagged = self.detector.flagged()
+        for i, risk in enumerate(self.monitor.assess()):
+            level, reasons = risk.level, list(risk.reasons)
+            if flagged[i]:
+                level = max(level, WARN)
+                reasons.append('unexpected load: measured effort departs from the prediction')
+            servo = self._servo_of.get(risk.joint)
+            values = {
+                'torque_nm': risk.torque_nm, 'peak_torque_nm': risk.peak_torque_nm,
+                'torque_fraction': risk.torque_fraction, 'thermal_load': risk.thermal_load,
+                'lookahead_peak_nm': risk.lookahead_peak_nm,
+                'continuous_torque_nm': self.thresholds.continuous_torque_nm,
+                'peak_torque_threshold_nm': self.thresholds.peak_torque_nm,
+                'available_torque_nm': self.thresholds.available_torque_nm,
+                'residual_nm': float(self.detector.residual_nm[i]),
+                'unexpected_load': bool(flagged[i])}
+            if 'peak_times_s' in self.last_lookahead:
+                values['lookahead_peak_at_s'] = float(self.last_lookahead['peak_times_s'][i])
+            statuses.append(make_status(
+                f'{NODE_NAME}: {risk.joint}', level=bytes([level]),
+                hardware_id=f'servo {servo}' if servo is not None else risk.joint,
+                message='; '.join(reasons) or 'ok', values=values))
+        self.diagnostics.publish(statuses)
+        if reset:
+            self.monitor.reset_window()
+
+    def _model_status(self) -> DiagnosticStatus:
+        tr = self.tracker
+        if tr.state is not None:
+            phase = 'tracking'
+        elif tr.settling is not None:
+            phase = 'settling'
+        else:
+            phase = 'waiting for commands'
+        level = OK
+        message = phase
+        if tr.last_problem:
+            level, message = WARN, f'{phase}; last problem: {tr.last_problem}'
+        if tr.model_failures:
+            level = max(level, WARN)
+        values = {'state': phase, 'commands': self.commands, 'stepped': self.stepped,
+                  'rejected_commands': tr.rejected, 'gaps': tr.gaps,
+                  'model_failures': tr.model_failures, 'last_problem': tr.last_problem,
+                  'step_time_s': self.step_time_s, 'lookaheads': self.lookaheads,
+                  'lookahead_failures': self.lookahead_failures,
+                  'gait_parameters_known': self.gait_values is not None,
+                  'joint_state_problems': self.joint_state_problems}
+        for key in ('computed_in_s', 'horizon_s', 'worst_joint', 'error'):
+            if key in self.last_lookahead:
+                values[f'lookahead_{key}'] = self.last_lookahead[key]
+        if tr.state is None and tr.settling is None and self.commands:
+            level = max(level, ERROR if tr.model_failures else WARN)
+        return make_status(f'{NODE_NAME}: model', hardware_id=self.robot.name,
+                           level=bytes([level]),
+                           message=message, values=values)
+
+    def destroy_node(self):
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        super().destroy_node()
+
+
+def _quat(rot) -> Quaternion:
+    x, y, z, w = (float(v) for v in quaternion(rot))
+    return Quaternion(x=x, y=y, z=z, w=w)
+
+
+def main(args=None):
+    return run_node(DynamicsNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

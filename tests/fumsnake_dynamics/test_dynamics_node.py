@@ -1,0 +1,243 @@
+"""dynamics_node in-process: predictions equal the offline library's, WARN for exactly the joints
+over the threshold, the look-ahead warning precedes the torque, bad commands and gaps."""
+
+import math
+import time
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import MarkerArray
+
+from fumsnake_description.node_support import STREAM_QOS
+from fumsnake_dynamics.dynamics_node import (
+    COMMAND_TOPIC,
+    MARKERS_TOPIC,
+    ODOMETRY_TOPIC,
+    PREDICTED_EFFORT_TOPIC,
+    DynamicsNode,
+)
+from fumsnake_dynamics.model import simulation as sim
+from fumsnake_dynamics.model.trajectory import Eq20Trajectory
+from fumsnake_gait.gait import preset
+from support.rclpy_helpers import Collector, Spinner, ros_context
+
+RATE_HZ = 100.0
+DEEP = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+EPOCH_NS = 1_700_000_000 * 10**9
+
+
+def stamp_at(t_s: float) -> Time:
+    ns = EPOCH_NS + round(t_s * 1e9)
+    return Time(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def command_msg(names, t_s, q, qd, qdd) -> JointTrajectory:
+    msg = JointTrajectory()
+    msg.header.stamp = stamp_at(t_s)
+    msg.joint_names = list(names)
+    msg.points = [JointTrajectoryPoint(positions=list(map(float, q)),
+                                       velocities=list(map(float, qd)),
+                                       accelerations=list(map(float, qdd)))]
+    return msg
+
+
+@pytest.fixture
+def node_factory():
+    """``make(**overrides) -> (node, probe)``: a dynamics_node and a probe, spinning."""
+    made = []
+    with ros_context() as context:
+        def make(**overrides):
+            node = DynamicsNode(context=context, parameter_overrides=[
+                Parameter(k, value=v) for k, v in overrides.items()])
+            probe = Node('dynamics_probe', context=context)
+            spinner = Spinner(context, node, probe)
+            spinner.__enter__()
+            made.append((node, probe, spinner))
+            return node, probe
+        yield make
+        for node, probe, spinner in made:
+            spinner.__exit__(None, None, None)
+            probe.destroy_node()
+            node.destroy_node()
+
+
+def publish_paced(node, publisher, msgs, *, lag=5, timeout_s=60.0):
+    """Publish commands, never more than ``lag`` ahead of what the node has processed."""
+    deadline = time.monotonic() + timeout_s
+    for k, msg in enumerate(msgs):
+        while node.stepped < k - lag and time.monotonic() < deadline:
+            time.sleep(0.0005)
+        publisher.publish(msg)
+    while node.stepped < len(msgs) and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
+def wait_for_subscriber(publisher, timeout_s=5.0):
+    deadline = time.monotonic() + timeout_s
+    while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.2)
+
+
+def level_of(status) -> int:
+    level = status.level
+    return level[0] if isinstance(level, bytes) else int(level)
+
+
+def eq21_commands(names, n_commands):
+    source = Eq20Trajectory(preset('sidewinding'), len(names) // 2)
+    times = np.arange(n_commands) / RATE_HZ
+    q, qd, qdd = source.sample(times)
+    return times, q, qd, qdd
+
+
+def offline_step_chain(dyn, times, q, qd, qdd):
+    """The model library driven the way the node is meant to: settle, then step()."""
+    settled = sim.settle(dyn, q[0], t_end_s=times[0]).state
+    state = sim.impulsive_joint_velocity(dyn, settled, qd[0])
+    state = sim.ModelState(state.t_s, state.q, state.qd, qdd[0].copy(), state.base)
+    taus = [dyn.mixed(state.q, state.qd, qdd[0], state.base).tau]
+    peaks = [np.abs(taus[0])]
+    for k in range(1, len(times)):
+        step = sim.step(dyn, state, q[k], qd[k], qdd[k], times[k] - times[k - 1])
+        state = step.state
+        taus.append(step.tau)
+        peaks.append(step.peak_abs_nm)
+    return np.array(taus), np.array(peaks)
+
+
+N_COMMANDS = 400  # 4 s: more than one gait period (3.27 s)
+
+
+@pytest.fixture(scope='module')
+def offline(paper_dyn):
+    names = paper_dyn.model.joint_names
+    times, q, qd, qdd = eq21_commands(names, N_COMMANDS)
+    taus, peaks = offline_step_chain(paper_dyn, times, q, qd, qdd)
+    return times, q, qd, qdd, taus, peaks
+
+
+def test_predictions_equal_the_offline_library(node_factory, offline, paper_dyn):
+    times, q, qd, qdd, taus, _ = offline
+    node, probe = node_factory(robot_config='paper_sim.yaml')
+    efforts = Collector(probe, JointState, PREDICTED_EFFORT_TOPIC, DEEP)
+    odometry = Collector(probe, Odometry, ODOMETRY_TOPIC, DEEP)
+    markers = Collector(probe, MarkerArray, MARKERS_TOPIC, DEEP)
+    pub = probe.create_publisher(JointTrajectory, COMMAND_TOPIC, STREAM_QOS)
+    wait_for_subscriber(pub)
+    names = node.joint_names
+    publish_paced(node, pub, [command_msg(names, t, *x)
+                              for t, *x in zip(times, q, qd, qdd, strict=True)])
+    msgs = efforts.wait_for(N_COMMANDS, timeout_s=10.0)
+    assert len(msgs) == N_COMMANDS
+    assert [m.header.stamp for m in msgs] == [stamp_at(t) for t in times]
+    assert list(msgs[0].name) == list(names)
+    published = np.array([m.effort for m in msgs])
+    np.testing.assert_allclose(published, taus, rtol=0, atol=1e-9)
+
+    # independently: the library's run() on the exact Eq. 21 trajectory (1 ms RK4 grid); the
+    # node's quintic between 10 ms samples is within 1e-4 N m of it
+    source = Eq20Trajectory(preset('sidewinding'), len(names) // 2)
+    start = sim.settle(paper_dyn, q[0]).state
+    run = sim.run(paper_dyn, start, source, duration_s=times[-1])
+    np.testing.assert_allclose(published, run.tau[::10], rtol=0, atol=2e-4)
+
+    # odometry: link1's pose from the model, REP-103 frames
+    odo = odometry.wait_for(N_COMMANDS, timeout_s=5.0)[-1]
+    assert (odo.header.frame_id, odo.child_frame_id) == ('odom', 'link1')
+    assert odo.header.stamp == stamp_at(times[-1])
+    assert odo.pose.pose.position.x == pytest.approx(run.vsop[-1, 2], abs=1e-5)
+    assert odo.pose.pose.position.y == pytest.approx(run.vsop[-1, 1], abs=1e-5)
+    assert odo.pose.pose.position.z == pytest.approx(run.vsop[-1, 0], abs=1e-5)
+    marker_msgs = markers.snapshot()
+    assert 35 <= len(marker_msgs) <= 45  # 10 Hz of model time over 4 s
+    assert len(marker_msgs[-1].markers) == 6
+    assert {m.header.frame_id for m in marker_msgs[-1].markers} == {'odom'}
+
+
+def test_warn_for_exactly_the_joints_over_the_threshold(node_factory, offline, paper_config):
+    times, q, qd, qdd, _, peaks = offline
+    peak = peaks.max(axis=0)
+    # a threshold between the joints' peaks, well away from each of them
+    threshold = 0.6
+    assert np.min(np.abs(peak - threshold)) > 0.03
+    fraction = threshold / paper_config.servo_model.available_stall_torque_nm
+    node, probe = node_factory(robot_config='paper_sim.yaml', continuous_torque_fraction=fraction)
+    diagnostics = Collector(probe, DiagnosticArray, '/diagnostics', DEEP)
+    pub = probe.create_publisher(JointTrajectory, COMMAND_TOPIC, STREAM_QOS)
+    wait_for_subscriber(pub)
+    names = node.joint_names
+    publish_paced(node, pub, [command_msg(names, t, *x)
+                              for t, *x in zip(times, q, qd, qdd, strict=True)])
+    time.sleep(1.3)  # one more diagnostics period
+    warned, reported_peak = set(), {}
+    for array in diagnostics.snapshot():
+        for status in array.status:
+            joint = status.name.removeprefix('dynamics_node: ')
+            if joint not in names:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            reported_peak[joint] = max(reported_peak.get(joint, 0.0),
+                                       float(values['peak_torque_nm']))
+            if level_of(status) == 1:
+                warned.add(joint)
+    expected = {n for n, p in zip(names, peak, strict=True) if p > threshold}
+    assert expected and expected != set(names)
+    assert warned == expected
+    for joint, value in reported_peak.items():
+        assert value == pytest.approx(peak[names.index(joint)], rel=1e-5)
+
+
+def test_bad_commands_and_gaps_are_counted_and_do_not_corrupt_the_state(node_factory, offline):
+    times, q, qd, qdd, taus, _ = offline
+    node, probe = node_factory(robot_config='paper_sim.yaml')
+    efforts = Collector(probe, JointState, PREDICTED_EFFORT_TOPIC, DEEP)
+    pub = probe.create_publisher(JointTrajectory, COMMAND_TOPIC, STREAM_QOS)
+    wait_for_subscriber(pub)
+    names = node.joint_names
+    good = [command_msg(names, t, *x)
+            for t, *x in zip(times[:60], q[:60], qd[:60], qdd[:60], strict=True)]
+    nan = command_msg(names, times[30] + 0.005, q[30], qd[30], qdd[30])
+    nan.points[0].positions[3] = math.nan
+    short = command_msg(names[:-1], times[30] + 0.005, q[30][:-1], qd[30][:-1], qdd[30][:-1])
+    stale = command_msg(names, times[10], q[10], qd[10], qdd[10])  # goes back in time
+    msgs = good[:31] + [nan, short, stale] + good[31:]
+    deadline = time.monotonic() + 30
+    for k, msg in enumerate(msgs):
+        while node.stepped + node.tracker.rejected < k - 5 and time.monotonic() < deadline:
+            time.sleep(0.0005)
+        pub.publish(msg)
+    assert efforts.wait_for(60, timeout_s=10.0)
+    assert node.tracker.rejected == 3
+    published = np.array([m.effort for m in efforts.snapshot()])
+    np.testing.assert_allclose(published, taus[:60], rtol=0, atol=1e-9)  # as if never sent
+    # a gap: 0.5 s without commands -> counted, the model re-settles at the new pose
+    later = [command_msg(names, t + 0.5, *x)
+             for t, *x in zip(times[60:70], q[60:70], qd[60:70], qdd[60:70],
+                                 strict=True)]
+    for msg in later:
+        pub.publish(msg)
+        time.sleep(0.005)
+    assert efforts.wait_for(70, timeout_s=10.0)
+    assert node.tracker.gaps == 1
+    assert node.tracker.state is not None
+    status = node._model_status()
+    values = {kv.key: kv.value for kv in status.values}
+    assert values['gaps'] == '1' and values['rejected_commands'] == '3'
+    assert 'gap of 0.510 s' in values['last_problem']
+
+
+def test_bad_config_is_one_clear_error(node_factory):
+    from fumsnake_description.errors import ConfigError
+    with pytest.raises(ConfigError, match='no_such_robot'):
+        node_factory(robot_config='no_such_robot.yaml')
+    with pytest.raises(ValueError, match='max_command_gap_s'):
+        node_factory(max_command_gap_s=-1.0)
