@@ -241,3 +241,80 @@ def test_bad_config_is_one_clear_error(node_factory):
         node_factory(robot_config='no_such_robot.yaml')
     with pytest.raises(ValueError, match='max_command_gap_s'):
         node_factory(max_command_gap_s=-1.0)
+
+
+def test_lookahead_warns_before_the_torque_arrives(paper_config):
+    """gait_node and dynamics_node in one process: a risky parameter change is warned about
+    (look-ahead) before the predicted torque crosses the threshold."""
+    from fumsnake_gait.gait_node import GaitNode
+    threshold = 1.0  # N m: Eq. 21 peaks at 0.81 on this robot
+    fraction = threshold / paper_config.servo_model.available_stall_torque_nm
+    with ros_context() as context:
+        gait = GaitNode(context=context, parameter_overrides=[
+            Parameter('robot_config', value='paper_sim.yaml'), Parameter('ramp_s', value=0.5)])
+        node = DynamicsNode(context=context, parameter_overrides=[
+            Parameter('robot_config', value='paper_sim.yaml'),
+            Parameter('continuous_torque_fraction', value=fraction)])
+        probe = Node('dynamics_probe', context=context)
+        efforts = Collector(probe, JointState, PREDICTED_EFFORT_TOPIC, DEEP)
+        diagnostics = Collector(probe, DiagnosticArray, '/diagnostics', DEEP)
+        try:
+            with Spinner(context, gait, node, probe):
+                deadline = time.monotonic() + 10.0
+                while time.monotonic() < deadline and not (
+                        node.lookaheads >= 1 and node.tracker.state is not None):
+                    time.sleep(0.05)
+                assert node.lookaheads >= 1, 'no start-up look-ahead'
+                time.sleep(0.5)
+                steady = node.monitor.lookahead_peak_nm.copy()
+                assert np.all(steady < threshold)  # Eq. 21 on the paper's robot: OK
+                n_before = len(efforts.snapshot())
+                result = gait.set_parameters_atomically([  # one `ros2 param set` each
+                    Parameter('amplitude_h_deg', value=30.0),
+                    Parameter('amplitude_v_deg', value=30.0),
+                    Parameter('omega_h_deg_s', value=200.0),
+                    Parameter('omega_v_deg_s', value=200.0)])
+                assert result.successful
+                time.sleep(4.0)
+        finally:
+            probe.destroy_node()
+            node.destroy_node()
+            gait.destroy_node()
+    names = list(node.joint_names)
+    warn_stamp = {}
+    for array in diagnostics.snapshot():
+        for status in array.status:
+            joint = status.name.removeprefix('dynamics_node: ')
+            if joint in names and 'look-ahead peak torque above' in status.message:
+                warn_stamp.setdefault(joint, _ns(array.header.stamp))
+    crossing = {}
+    for msg in efforts.snapshot()[n_before:]:
+        for joint, tau in zip(msg.name, msg.effort, strict=True):
+            if abs(tau) > threshold:
+                crossing.setdefault(joint, _ns(msg.header.stamp))
+    assert node.tracker.gaps == 0, node.tracker.last_problem
+    assert set(crossing) <= set(warn_stamp)
+    for joint, t_cross in crossing.items():
+        lead_s = (t_cross - warn_stamp[joint]) * 1e-9
+        assert lead_s > 0.0, f'{joint}: warned {lead_s:.3f} s after the torque crossed'
+    assert node.last_lookahead['computed_in_s'] < 0.5
+    # the look-ahead predicted what then happened: its torques at the published stamps. The
+    # rebuilt gait matches the commands to ~1e-4 rad (the event is stamped just before the gait
+    # node applies the change); that shifts a link's touch-down (Eq. 5's force jump) slightly,
+    # so a few samples near landings differ, the rest and the peaks agree.
+    ahead = node.lookahead_result
+    inside = [((_ns(m.header.stamp) - node._epoch_ns) * 1e-9, m.effort)
+              for m in efforts.snapshot()]
+    inside = [(t, e) for t, e in inside if ahead.t[0] <= t <= ahead.t[-1]]
+    assert len(inside) > 200
+    published = np.array([e for _, e in inside])
+    predicted = np.array([[np.interp(t, ahead.t, ahead.tau[:, j]) for j in range(len(names))]
+                          for t, _ in inside])
+    close = np.all(np.abs(published - predicted) < 0.02, axis=1)
+    assert np.mean(close) > 0.9
+    np.testing.assert_allclose(np.max(np.abs(published), axis=0),
+                               np.max(np.abs(predicted), axis=0), rtol=0.05)
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 10**9 + stamp.nanosec

@@ -56,6 +56,7 @@ from fumsnake_dynamics.monitor import (  # levels: ints, the values of Diagnosti
     UnexpectedLoadDetector,
 )
 from fumsnake_dynamics.tracking import (
+    DEFAULT_MAX_GAP_S,
     BadCommand,
     CommandTracker,
     Outcome,
@@ -75,6 +76,8 @@ DIAGNOSTICS_PERIOD_S = 1.0
 FETCH_PERIOD_S = 1.0
 #: gait_node's default blend and rate, used until its parameters are known (its own defaults).
 GAIT_DEFAULTS = {'blend_s': 1.0, 'rate_hz': 100.0}
+#: The rebuilt gait must match the commands to this (rad), else its phase is fitted again.
+MIRROR_TOL_RAD = 1e-3
 
 
 @dataclass(frozen=True)
@@ -82,7 +85,7 @@ class DynamicsNodeSettings:
     """The node's parameters, validated. The torque fractions default to the robot config's."""
 
     robot_config: str = ''
-    max_command_gap_s: float = 0.1
+    max_command_gap_s: float = DEFAULT_MAX_GAP_S
     settle_s: float = 3.0
     continuous_torque_fraction: float = math.nan   # NaN: the robot config's
     peak_torque_fraction: float = math.nan         # NaN: the robot config's
@@ -192,6 +195,11 @@ class DynamicsNode(Node):
         self.gait_values: dict | None = None
         self._fetching = False
         self._waiting_lookahead = None
+        self._mirror: BlendedWaves | None = None   # what the gait node runs, rebuilt
+        self.mirror_refits = 0
+        self._lookahead_seq = 0
+        self.lookaheads_superseded = 0
+        self.lookahead_result = None    # the last LookAhead (t, tau, peaks), for inspection
         self.lookaheads = 0
         self.lookahead_failures = 0
         self.last_lookahead: dict = {}
@@ -346,6 +354,8 @@ class DynamicsNode(Node):
         return ('settled', command, state, tau)
 
     def _lookahead_job(self, request):
+        if request['seq'] != self._lookahead_seq:
+            return ('superseded',)  # a newer change is queued: predict that one only
         began = time.perf_counter()
         state, source, duration = request['state'], request['source'], request['duration_s']
         ahead = sim.look_ahead(self._worker_dyn, state, source, duration_s=duration)
@@ -371,6 +381,8 @@ class DynamicsNode(Node):
                     self._request_lookahead(*request)
             elif kind == 'lookahead':
                 self._lookahead_done(*item[1:])
+            elif kind == 'superseded':
+                self.lookaheads_superseded += 1
             else:
                 _, job, exc = item
                 self.get_logger().error(f'{job} failed: {exc}')
@@ -434,23 +446,34 @@ class DynamicsNode(Node):
             self._waiting_lookahead = (old, new, t_change_s, blend_s)
             return
         state, command = picked
+        n_uj = self.robot.n_universal_joints
         try:
-            source = BlendedWaves.change(
-                old, new, self.robot.n_universal_joints, t_fit_s=command.t_s, q_fit=command.q,
-                qd_fit=command.qd, t_change_s=t_change_s, blend_s=blend_s)
+            mirror = None
+            if self._mirror is not None:
+                mirror = self._mirror.then(new, t_change_s=t_change_s, blend_s=blend_s)
+                if mirror.mismatch_rad(command.t_s, command.q) > MIRROR_TOL_RAD:
+                    mirror = None  # the gait did something else (stop, start): fit again
+            if mirror is None:
+                self.mirror_refits += 1
+                mirror = BlendedWaves.change(old, new, n_uj, t_fit_s=command.t_s,
+                                             q_fit=command.q, qd_fit=command.qd,
+                                             t_change_s=t_change_s, blend_s=blend_s)
+            self._mirror = mirror
             joints = state.joints
-            source = source.starting_at(state.t_s, joints[0], joints[1])
+            source = mirror.starting_at(state.t_s, joints[0], joints[1])
             duration = source.horizon_s(state.t_s, self.settings.lookahead_periods)
         except (DynamicsError, ValueError) as exc:
             self.lookahead_failures += 1
             self.last_lookahead = {'error': str(exc)}
             return
+        self._lookahead_seq += 1
         request = {'state': state, 'source': source, 'duration_s': duration,
-                   't_change_s': t_change_s, 'requested_wall_s': time.monotonic()}
+                   't_change_s': t_change_s, 'seq': self._lookahead_seq}
         self._submit(self._lookahead_job, request)
 
     def _lookahead_done(self, request, ahead, compute_s) -> None:
         self.lookaheads += 1
+        self.lookahead_result = ahead
         self.monitor.set_lookahead(ahead.peak_abs_nm)
         worst = int(np.argmax(ahead.peak_abs_nm))
         self.last_lookahead = {
@@ -532,6 +555,7 @@ class DynamicsNode(Node):
                   'model_failures': tr.model_failures, 'last_problem': tr.last_problem,
                   'step_time_s': self.step_time_s, 'lookaheads': self.lookaheads,
                   'lookahead_failures': self.lookahead_failures,
+                  'lookahead_gait_refits': self.mirror_refits,
                   'gait_parameters_known': self.gait_values is not None,
                   'joint_state_problems': self.joint_state_problems}
         for key in ('computed_in_s', 'horizon_s', 'worst_joint', 'error'):

@@ -118,7 +118,7 @@ class BlendedWaves:
     the smoothstep over :data:`CORRECTION_S` (see :meth:`starting_at`).
     """
 
-    old: Eq20Trajectory
+    old: Eq20Trajectory | BlendedWaves
     new: Eq20Trajectory
     t_change_s: float
     blend_s: float
@@ -139,6 +139,27 @@ class BlendedWaves:
                              theta_h0_rad=th + old_params.omega_h_rad_s * dt,
                              theta_v0_rad=tv + old_params.omega_v_rad_s * dt)
         return cls(old, new, t_change_s, blend_s)
+
+    def then(self, new_params: GaitParams, *, t_change_s: float,
+             blend_s: float) -> BlendedWaves:
+        """The next change, as the gait generator makes it: from whatever runs at
+        ``t_change_s`` (this blend, or its target once finished) to ``new_params``, continuing
+        the target wave's phase, over ``max(blend_s, the rest of this blend)``."""
+        end = self.t_change_s + self.blend_s
+        running = BlendedWaves(self.old, self.new, self.t_change_s, self.blend_s) \
+            if t_change_s < end else self.new
+        target = self.new
+        dt = t_change_s - target.t0_s
+        new = Eq20Trajectory(
+            new_params, target.n_universal_joints, t0_s=t_change_s,
+            theta_h0_rad=target.theta_h0_rad + target.params.omega_h_rad_s * dt,
+            theta_v0_rad=target.theta_v0_rad + target.params.omega_v_rad_s * dt)
+        return BlendedWaves(running, new, t_change_s, max(blend_s, end - t_change_s))
+
+    def mismatch_rad(self, t_s: float, q_joints) -> float:
+        """Largest joint position difference from a command ``q_joints`` at ``t_s``."""
+        q, _, _ = self._blend(np.array([t_s]))
+        return float(np.max(np.abs(q[0] - np.asarray(q_joints, dtype=float))))
 
     @property
     def n_joints(self) -> int:

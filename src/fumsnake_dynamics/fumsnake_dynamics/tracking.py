@@ -31,7 +31,7 @@ from fumsnake_dynamics.model.dynamics import Dynamics
 from fumsnake_dynamics.model.errors import DynamicsError
 
 #: Default largest accepted interval between two commands before the model re-settles, s.
-DEFAULT_MAX_GAP_S = 0.1
+DEFAULT_MAX_GAP_S = 0.25
 #: Commands kept while a settle runs (at 100 Hz: 2 s).
 MAX_PENDING = 200
 
