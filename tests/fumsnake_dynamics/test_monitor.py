@@ -110,3 +110,68 @@ def test_unexpected_load_ignores_missing_measurements():
     residual = detector.update(0.0, [np.nan, 2.0, 0.0], [0.0, 0.0, 0.0])
     assert np.isnan(residual[0])
     assert detector.flagged_joints() == ['joint1_v']
+
+
+# The mock bus (fumsnake_driver/mock/servo.py) emulates the servo's own protections: overload
+# alarm when |load| exceeds the torque capacity (the available stall torque at Torque Limit 100 %)
+# for 0.5 s; temperature first order towards 25 C + 70 K (tau / stall)^2 with a 60 s time
+# constant, overheating alarm at the RX-64's default limit of 80 C. Re-implemented here from
+# those stated constants, independently of both packages' code.
+MOCK_TRIP_S, MOCK_TAU_TH_S, AMBIENT_C, RISE_K, LIMIT_C = 0.5, 60.0, 25.0, 70.0, 80.0
+
+
+def mock_alarm_time(fraction_of_stall: float, dt: float, t_end: float) -> float:
+    over_s, temp, t = 0.0, AMBIENT_C, 0.0
+    while t < t_end:
+        t += dt
+        over_s = over_s + dt if fraction_of_stall > 1.0 else 0.0
+        temp += (AMBIENT_C + RISE_K * fraction_of_stall ** 2 - temp) * dt / MOCK_TAU_TH_S
+        if over_s >= MOCK_TRIP_S or temp >= LIMIT_C:
+            return t
+    return math.inf
+
+
+@pytest.mark.parametrize('fraction', [0.15, 0.5, 0.9, 0.95, 1.3])
+def test_warnings_come_before_the_servos_own_shutdown(fraction):
+    servo = load_robot_config('fumsnake5.yaml').servo_model
+    th = RiskThresholds.from_servo_model(
+        servo, thermal_time_constant_s=servo.thermal_time_constant_s)
+    assert th.thermal_time_constant_s == MOCK_TAU_TH_S   # aligned with the mock's heating
+    dt, t_end = 0.01, 300.0
+    alarm = mock_alarm_time(fraction, dt, t_end)
+    monitor = OverCurrentMonitor(['j'], th)
+    tau = [fraction * th.available_torque_nm]
+    t, first_warn, first_error, first_heat_warn = 0.0, math.inf, math.inf, math.inf
+    while t < min(alarm, t_end):
+        monitor.update(tau, dt)
+        t += dt
+        level = monitor.assess()[0].level
+        if level >= WARN:
+            first_warn = min(first_warn, t)
+        if level >= ERROR:
+            first_error = min(first_error, t)
+        if monitor.thermal[0] >= th.thermal_warn:
+            first_heat_warn = min(first_heat_warn, t)
+            break
+    if fraction <= servo.continuous_torque_fraction:
+        assert first_warn == math.inf and alarm == math.inf   # within the rating: silent
+        return
+    assert first_warn <= dt                    # the torque itself is graded at once
+    if fraction > 1.0:
+        # overload: a torque condition (0.5 s above capacity), caught by the torque grade at
+        # once (ERROR above the peak fraction < 1); heating is far too slow for it
+        assert alarm == pytest.approx(MOCK_TRIP_S, abs=2 * dt)
+        assert first_error <= dt
+    elif alarm < math.inf:
+        # overheating: the 60 s I²t warns long before the mock's temperature limit
+        assert first_heat_warn < 0.1 * alarm
+
+
+def test_peak_since_the_last_report_is_graded():
+    monitor = OverCurrentMonitor(JOINTS, thresholds())
+    monitor.update([0.1, 0.1, 0.1], 0.01, peak_nm=[0.1, 1.0, 0.1])  # a substep peak
+    monitor.update([0.1, 0.1, 0.1], 0.01)
+    assert [r.level for r in monitor.assess()] == [OK, WARN, OK]
+    assert monitor.assess()[1].peak_torque_nm == 1.0
+    monitor.reset_window()
+    assert [r.level for r in monitor.assess()] == [OK, OK, OK]
