@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fumsnake_dynamics.body import body_pose, quaternion
+from fumsnake_dynamics.body import TailPose, body_pose, quaternion
 from fumsnake_dynamics.model import simulation as sim
 from fumsnake_dynamics.model.chart import rotation_zxy
 from fumsnake_dynamics.model.trajectory import Eq20Trajectory
@@ -110,6 +110,12 @@ def test_quaternion_and_body_pose(paper_model, paper_dyn, eq21):
     skew = (ahead.link_rotations[0] - pose.link_rotations[0]) / h @ pose.link_rotations[0].T
     omega = np.array([skew[2, 1], skew[0, 2], skew[1, 0]])
     np.testing.assert_allclose(omega, pose.tail_angular_velocity, atol=1e-4)
+    # the cheap tail pose equals the chain's
+    position, rot, linear, angular = TailPose(paper_model)(state.q, state.qd, state.base)
+    np.testing.assert_allclose(position, pose.link_origins[0], atol=1e-12)
+    np.testing.assert_allclose(rot, pose.link_rotations[0], atol=1e-12)
+    for got, want in zip((linear, angular), pose.tail_twist_in_link1(), strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-12)
     # cylinder markers: z axis along the link
     for quat, rot in zip(pose.cylinder_orientations(), pose.link_rotations, strict=True):
         x, y, z, w = quat

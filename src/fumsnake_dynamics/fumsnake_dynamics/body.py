@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fumsnake_dynamics.model.chart import angular_velocity
+from fumsnake_dynamics.model.chart import angular_velocity, rotation_zxy
 from fumsnake_dynamics.model.kinematics import forward_kinematics
 from fumsnake_dynamics.model.robot import SnakeModel
 
@@ -73,3 +73,22 @@ def body_pose(model: SnakeModel, q: np.ndarray, qd: np.ndarray,
     linear = np.array([qd[2], qd[1], qd[0]])   # VSOP slides: q1 along z, q2 along y, q3 along x
     angular = angular_velocity(chart, q[3:6], qd[3:6])
     return BodyPose(rot, origins, centres, linear, angular)
+
+
+class TailPose:
+    """The tail link's (``link1``, the virtual base's) pose and twist, cheaply: without the
+    whole chain's kinematics (``R = B Rz(q4) Rx(q5) Ry(q6) R(0)``, origin = the VSOP slides)."""
+
+    def __init__(self, model: SnakeModel):
+        zero = np.zeros(model.n_dof)
+        self._r0 = forward_kinematics(model, zero)[model.link_frames[0], :3, :3].copy()
+
+    def __call__(self, q, qd, base=None) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  np.ndarray]:
+        """``(position, rotation, linear, angular)``; velocities in link1's frame."""
+        chart = np.eye(3) if base is None else np.asarray(base, dtype=float)
+        rot = chart @ rotation_zxy(q[3], q[4], q[5]) @ self._r0
+        position = np.array([q[2], q[1], q[0]])
+        linear = np.array([qd[2], qd[1], qd[0]])
+        angular = angular_velocity(chart, q[3:6], qd[3:6])
+        return position, rot, rot.T @ linear, rot.T @ angular

@@ -23,6 +23,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent
 from rcl_interfaces.srv import GetParameters
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
@@ -38,7 +39,7 @@ from fumsnake_description.node_support import (
     run_node,
 )
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_dynamics.body import body_pose, quaternion
+from fumsnake_dynamics.body import TailPose, body_pose, quaternion
 from fumsnake_dynamics.lookahead import (
     WATCHED,
     BlendedWaves,
@@ -73,7 +74,6 @@ ODOMETRY_TOPIC = '/fumsnake/model/odometry'
 MARKERS_TOPIC = '/fumsnake/model/markers'
 WORLD_FRAME = 'odom'
 DIAGNOSTICS_PERIOD_S = 1.0
-FETCH_PERIOD_S = 1.0
 #: gait_node's default blend and rate, used until its parameters are known (its own defaults).
 GAIT_DEFAULTS = {'blend_s': 1.0, 'rate_hz': 100.0}
 #: The rebuilt gait must match the commands to this (rad), else its phase is fitted again.
@@ -96,12 +96,13 @@ class DynamicsNodeSettings:
     lookahead_periods: float = 1.0
     gait_node: str = '/gait_node'
     marker_rate_hz: float = 10.0
+    odometry_rate_hz: float = 50.0
 
     def __post_init__(self):
         for name in ('max_command_gap_s', 'settle_s', 'continuous_torque_fraction',
                      'peak_torque_fraction', 'thermal_warn', 'thermal_error',
                      'residual_threshold_nm', 'residual_hold_s', 'lookahead_periods',
-                     'marker_rate_hz'):
+                     'marker_rate_hz', 'odometry_rate_hz'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f'{name} must be a number, got {value!r}')
@@ -134,6 +135,7 @@ _DESCRIPTIONS = {
     'lookahead_periods': 'gait periods predicted after a change has blended in; > 0',
     'gait_node': 'the gait node whose parameters are watched (fully qualified name)',
     'marker_rate_hz': 'Hz; > 0; link markers published at most this often (model time)',
+    'odometry_rate_hz': 'Hz; > 0; odometry published at most this often (model time)',
 }
 
 
@@ -181,10 +183,12 @@ class DynamicsNode(Node):
         self.detector = UnexpectedLoadDetector(self.joint_names,
                                                threshold_nm=s.residual_threshold_nm,
                                                hold_s=s.residual_hold_s)
+        self._tail_pose = TailPose(self.model)
         self._servo_of = {spec.joint: spec.id for spec in self.robot.servos}
         self._epoch_ns: int | None = None
         self._predictions: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
         self._last_marker_s = -math.inf
+        self._last_odometry_s = -math.inf
         self.commands = 0
         self.stepped = 0
         self.step_time_s = 0.0
@@ -210,20 +214,26 @@ class DynamicsNode(Node):
         self._results: queue.SimpleQueue = queue.SimpleQueue()
         self._guard = self.create_guard_condition(self._on_worker_results)
 
-        self.effort_pub = self.create_publisher(JointState, PREDICTED_EFFORT_TOPIC, STREAM_QOS)
-        self.residual_pub = self.create_publisher(JointState, RESIDUAL_TOPIC, STREAM_QOS)
-        self.odom_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, STREAM_QOS)
-        self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STREAM_QOS)
+        # Output publishers without QoS-event handlers: each handler is one more entity in every
+        # executor wait (measured: a third of the node's CPU at 100 Hz); a subscriber with an
+        # incompatible QoS still gets the warning on its side.
+        quiet = {'event_callbacks': PublisherEventCallbacks(use_default_callbacks=False)}
+        self.effort_pub = self.create_publisher(JointState, PREDICTED_EFFORT_TOPIC, STREAM_QOS,
+                                                **quiet)
+        self.residual_pub = self.create_publisher(JointState, RESIDUAL_TOPIC, STREAM_QOS,
+                                                  **quiet)
+        self.odom_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, STREAM_QOS, **quiet)
+        self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STREAM_QOS, **quiet)
         self.diagnostics = DiagnosticsPublisher(self)
         self.create_subscription(JointTrajectory, COMMAND_TOPIC, self._on_command, STREAM_QOS)
+        quiet_sub = {'event_callbacks': SubscriptionEventCallbacks(use_default_callbacks=False)}
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_states,
                                  STREAM_QOS)
         self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
-                                 qos_profile_parameter_events)
+                                 qos_profile_parameter_events, **quiet_sub)
         self._get_params = self.create_client(GetParameters,
                                               f'{self._gait_node}/get_parameters')
-        self.create_timer(FETCH_PERIOD_S, self._fetch_gait_parameters)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_timer)
         self.get_logger().info(
             f'{self.robot.name}: {len(self.joint_names)} joints; torque WARN above '
             f'{self.thresholds.continuous_torque_nm:.3g} N m, ERROR above '
@@ -292,22 +302,21 @@ class DynamicsNode(Node):
         msg.effort = tau.tolist()
         self.effort_pub.publish(msg)
         state = self.tracker.state
-        pose = body_pose(self.model, state.q, state.qd, state.base)
-        self._publish_odometry(stamp, pose)
+        if command.t_s - self._last_odometry_s >= 1.0 / self.settings.odometry_rate_hz - 1e-9:
+            self._last_odometry_s = command.t_s
+            self._publish_odometry(stamp, state)
         if command.t_s - self._last_marker_s >= 1.0 / self.settings.marker_rate_hz - 1e-9:
             self._last_marker_s = command.t_s
-            self._publish_markers(stamp, pose)
+            self._publish_markers(stamp, body_pose(self.model, state.q, state.qd, state.base))
 
-    def _publish_odometry(self, stamp, pose) -> None:
+    def _publish_odometry(self, stamp, state) -> None:
+        p, rot, linear, angular = self._tail_pose(state.q, state.qd, state.base)
         msg = Odometry()
         msg.header.stamp = stamp
         msg.header.frame_id = WORLD_FRAME
         msg.child_frame_id = self.robot.link_names[0]
-        p = pose.link_origins[0]
         msg.pose.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-        q = _quat(pose.link_rotations[0])
-        msg.pose.pose.orientation = q
-        linear, angular = pose.tail_twist_in_link1()
+        msg.pose.pose.orientation = _quat(rot)
         msg.twist.twist.linear = Vector3(x=float(linear[0]), y=float(linear[1]),
                                          z=float(linear[2]))
         msg.twist.twist.angular = Vector3(x=float(angular[0]), y=float(angular[1]),
@@ -393,6 +402,10 @@ class DynamicsNode(Node):
                     self.last_lookahead = {'error': str(exc)}
 
     # -- gait parameters and look-ahead --------------------------------------------------------
+    def _on_timer(self) -> None:
+        self._fetch_gait_parameters()
+        self._publish_diagnostics()
+
     def _fetch_gait_parameters(self) -> None:
         if self.gait_values is not None or self._fetching:
             return

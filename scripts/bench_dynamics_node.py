@@ -1,0 +1,181 @@
+#!/usr/bin/env python3
+"""Benchmark of the dynamics node (config/paper_sim.yaml, Eq. 21 commands).
+
+Prints, as a table (figure | measured | target | pass/fail):
+- the CPU share of a dynamics_node process fed 100 Hz joint commands (user + system time of the
+  node's process over a 10 s window after it settled, from /proc/<pid>/stat);
+- the look-ahead time (the node's path: the rebuilt gait as :class:`BlendedWaves`, vectorised
+  Eq. 20, RK4 at 1 ms) for one gait period and for the node's horizon after a change (rest of
+  the 1 s blend + one period), against the generator-copy path of the model library.
+
+Usage: .venv/bin/python scripts/bench_dynamics_node.py [--seconds S] [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+REPO = Path(__file__).resolve().parents[1]
+PATHS = [str(p) for p in sorted((REPO / 'src').iterdir()) if (p / 'package.xml').is_file()]
+sys.path[:0] = PATHS
+
+import numpy as np  # noqa: E402
+
+from fumsnake_description.robot_config import load_robot_config  # noqa: E402
+from fumsnake_dynamics.lookahead import BlendedWaves  # noqa: E402
+from fumsnake_dynamics.model import Dynamics, SnakeModel  # noqa: E402
+from fumsnake_dynamics.model import simulation as sim  # noqa: E402
+from fumsnake_dynamics.model.trajectory import Eq20Trajectory  # noqa: E402
+from fumsnake_gait.gait import (  # noqa: E402
+    GaitGenerator,
+    GaitParams,
+    GeneratorSettings,
+    preset,
+    preset_degrees,
+)
+
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime, stime
+
+
+def bench_cpu(seconds: float) -> tuple[float, int]:
+    """CPU share of a dynamics_node process at 100 Hz commands; (share, commands sent)."""
+    import rclpy
+    from rclpy.node import Node
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from fumsnake_description.node_support import STREAM_QOS
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(PATHS))
+    prefix = os.environ.get('BENCH_NODE_PROFILE')
+    profile = ['-m', 'cProfile', '-o', prefix] if prefix else []
+    proc = subprocess.Popen([sys.executable, *profile, '-m', 'fumsnake_dynamics.dynamics_node',
+                             '--ros-args', '-p', 'robot_config:=paper_sim.yaml'],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)
+    rclpy.init()
+    node = Node('bench_dynamics_node_commands')
+    pub = node.create_publisher(JointTrajectory, '/fumsnake/joint_commands', STREAM_QOS)
+    config = load_robot_config('paper_sim.yaml')
+    source = Eq20Trajectory(preset('sidewinding'), config.n_universal_joints)
+    names = list(config.joint_names)
+    try:
+        deadline = time.monotonic() + 20.0
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        t0 = time.monotonic()
+        start_cpu = None
+        k = 0
+        warmup_s = 3.0
+        while True:
+            now = time.monotonic()
+            elapsed = now - t0
+            if start_cpu is None and elapsed >= warmup_s:
+                start_cpu, start_wall = cpu_seconds(proc.pid), now
+            if elapsed >= warmup_s + seconds:
+                break
+            q, qd, qdd = (x[0] for x in source.sample(np.array([elapsed])))
+            msg = JointTrajectory()
+            msg.header.stamp = node.get_clock().now().to_msg()
+            msg.joint_names = names
+            msg.points = [JointTrajectoryPoint(positions=q.tolist(), velocities=qd.tolist(),
+                                               accelerations=qdd.tolist())]
+            pub.publish(msg)
+            k += 1
+            time.sleep(max(0.0, t0 + k * 0.01 - time.monotonic()))
+        share = (cpu_seconds(proc.pid) - start_cpu) / (time.monotonic() - start_wall)
+        if os.environ.get('BENCH_THREADS'):
+            for task in sorted(Path(f'/proc/{proc.pid}/task').iterdir()):
+                stat = (task / 'stat').read_text()
+                name = stat[stat.index('(') + 1:stat.rindex(')')]
+                fields = stat.rsplit(')', 1)[1].split()
+                print(name, (int(fields[11]) + int(fields[12])) / CLK_TCK)
+    finally:
+        os.killpg(proc.pid, 2)
+        out, _ = proc.communicate(timeout=10)
+        node.destroy_node()
+        rclpy.shutdown()
+    if proc.returncode != 0:
+        raise RuntimeError(f'dynamics_node exited {proc.returncode}:\n{out}')
+    return share, k
+
+
+def bench_lookahead(repeat: int) -> dict:
+    config = load_robot_config('paper_sim.yaml')
+    model = SnakeModel.from_config(config)
+    dyn = Dynamics(model)
+    n_uj = config.n_universal_joints
+    old = preset('sidewinding')
+    new = GaitParams.from_degrees(**{**preset_degrees('sidewinding'), 'amplitude_h_deg': 30.0,
+                                     'amplitude_v_deg': 30.0})
+    q0, qd0, qdd0 = (x[0] for x in Eq20Trajectory(old, n_uj).sample(np.array([0.0])))
+    state = sim.settle(dyn, q0).state
+    state = sim.impulsive_joint_velocity(dyn, state, qd0)
+    state = sim.ModelState(state.t_s, state.q, state.qd, qdd0, state.base)
+    mirror = BlendedWaves.change(old, new, n_uj, t_fit_s=0.0, q_fit=q0, qd_fit=qd0,
+                                 t_change_s=0.0, blend_s=1.0).starting_at(0.0, q0, qd0)
+    period = mirror.period_s
+    horizon = mirror.horizon_s(0.0, 1.0)
+    gen = GaitGenerator(GeneratorSettings(n_universal_joints=n_uj,
+                                          joint_limit_rad=config.joint_limit_rad,
+                                          max_speed_rad_s=6.0), old)
+    out = {}
+    for name, source, duration in (('period', mirror, period), ('horizon', mirror, horizon),
+                                   ('generator', gen, period)):
+        times = []
+        for _ in range(repeat):
+            began = time.perf_counter()
+            if name == 'generator':
+                straight = sim.settle(dyn, np.zeros(model.n_joints)).state
+                began = time.perf_counter()
+                sim.look_ahead(dyn, straight, source, duration_s=duration)
+            else:
+                sim.look_ahead(dyn, state, source, duration_s=duration)
+            times.append(time.perf_counter() - began)
+        out[name] = (float(np.median(times)), float(np.max(times)), duration)
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=10.0, help='CPU window, s')
+    parser.add_argument('--repeat', type=int, default=7, help='look-ahead repetitions')
+    args = parser.parse_args(argv)
+    ahead = bench_lookahead(args.repeat)
+    share, sent = bench_cpu(args.seconds)
+    rows = [
+        ('CPU share of dynamics_node at 100 Hz commands (one core = 100 %)', f'{share:.1%}',
+         '<= 10 %', share <= 0.10),
+        ('commands sent in the run', f'{sent}', '', None),
+    ]
+    for key, label in (('period', 'look-ahead, one gait period'),
+                       ('horizon', 'look-ahead, node horizon (blend 1 s + one period)'),
+                       ('generator', 'look-ahead, one period, GaitGenerator copy (library)')):
+        median, worst, duration = ahead[key]
+        target = '<= 50 ms' if key == 'period' else ''
+        rows.append((f'{label} ({duration:.2f} s)',
+                     f'{median * 1e3:.1f} ms (max {worst * 1e3:.1f})', target,
+                     median <= 0.05 if key == 'period' else None))
+    width = max(len(r[0]) for r in rows)
+    print(f'dynamics_node benchmark: paper_sim, {os.cpu_count()} CPUs')
+    print(f'{"figure":<{width}} | {"measured":>24} | {"target":<10} | pass/fail')
+    print('-' * (width + 52))
+    for name, measured, target, ok in rows:
+        verdict = '' if ok is None else ('PASS' if ok else 'FAIL')
+        print(f'{name:<{width}} | {measured:>24} | {target:<10} | {verdict}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
