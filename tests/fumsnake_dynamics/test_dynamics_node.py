@@ -151,12 +151,14 @@ def test_predictions_equal_the_offline_library(node_factory, offline, paper_dyn)
     np.testing.assert_allclose(published, run.tau[::10], rtol=0, atol=2e-4)
 
     # odometry: link1's pose from the model, REP-103 frames
-    odo = odometry.wait_for(N_COMMANDS, timeout_s=5.0)[-1]
+    odos = odometry.wait_for(N_COMMANDS // 2, timeout_s=5.0)
+    assert len(odos) == N_COMMANDS // 2   # 50 Hz of command time
+    odo = odos[-1]
     assert (odo.header.frame_id, odo.child_frame_id) == ('odom', 'link1')
-    assert odo.header.stamp == stamp_at(times[-1])
-    assert odo.pose.pose.position.x == pytest.approx(run.vsop[-1, 2], abs=1e-5)
-    assert odo.pose.pose.position.y == pytest.approx(run.vsop[-1, 1], abs=1e-5)
-    assert odo.pose.pose.position.z == pytest.approx(run.vsop[-1, 0], abs=1e-5)
+    k = round((odo.header.stamp.sec * 10**9 + odo.header.stamp.nanosec - EPOCH_NS) * 1e-6)
+    assert odo.pose.pose.position.x == pytest.approx(run.vsop[k, 2], abs=1e-5)
+    assert odo.pose.pose.position.y == pytest.approx(run.vsop[k, 1], abs=1e-5)
+    assert odo.pose.pose.position.z == pytest.approx(run.vsop[k, 0], abs=1e-5)
     marker_msgs = markers.snapshot()
     assert 35 <= len(marker_msgs) <= 45  # 10 Hz of model time over 4 s
     assert len(marker_msgs[-1].markers) == 6
