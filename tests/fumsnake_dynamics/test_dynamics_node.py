@@ -320,3 +320,38 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config):
 
 def _ns(stamp) -> int:
     return stamp.sec * 10**9 + stamp.nanosec
+
+
+def test_residual_flags_unexpected_load_on_exactly_the_loaded_joint(node_factory, offline):
+    """A measured effort that departs from the prediction on one joint (a jammed servo pushing
+    against its goal) for longer than residual_hold_s is flagged there and nowhere else."""
+    times, q, qd, qdd, taus, _ = offline
+    node, probe = node_factory(robot_config='paper_sim.yaml')
+    residuals = Collector(probe, JointState, '/fumsnake/effort_residual', DEEP)
+    pub = probe.create_publisher(JointTrajectory, COMMAND_TOPIC, STREAM_QOS)
+    measured_pub = probe.create_publisher(JointState, '/joint_states', STREAM_QOS)
+    wait_for_subscriber(pub)
+    wait_for_subscriber(measured_pub)
+    names = list(node.joint_names)
+    n = 120
+    publish_paced(node, pub, [command_msg(names, t, *x) for t, *x in
+                              zip(times[:n], q[:n], qd[:n], qdd[:n], strict=True)])
+    stuck = names.index('joint3_v')
+    for k in range(40, n):   # 0.8 s of measurements, the driver's order reversed
+        effort = taus[k].copy()
+        effort[stuck] += 1.2   # N m more than the model predicts
+        msg = JointState(name=names[::-1], effort=effort[::-1].tolist())
+        msg.header.stamp = stamp_at(times[k])
+        measured_pub.publish(msg)
+        time.sleep(0.002)
+    got = residuals.wait_for(n - 40, timeout_s=5.0)
+    assert len(got) == n - 40
+    last = np.array(got[-1].effort)
+    assert last[stuck] == pytest.approx(1.2, abs=1e-9)
+    np.testing.assert_allclose(np.delete(last, stuck), 0.0, atol=1e-9)
+    assert node.detector.flagged_joints() == ['joint3_v']
+    statuses = {s.name: s for s in node._joint_statuses()}
+    assert level_of(statuses['dynamics_node: joint3_v']) == 1
+    assert 'unexpected load' in statuses['dynamics_node: joint3_v'].message
+    others = [s for name, s in statuses.items() if name != 'dynamics_node: joint3_v']
+    assert all('unexpected load' not in s.message for s in others)

@@ -522,7 +522,12 @@ class DynamicsNode(Node):
 
     # -- diagnostics --------------------------------------------------------------------------
     def _publish_diagnostics(self, reset: bool = True) -> None:
-        statuses = [self._model_status()]
+        self.diagnostics.publish([self._model_status(), *self._joint_statuses()])
+        if reset:
+            self.monitor.reset_window()
+
+    def _joint_statuses(self) -> list[DiagnosticStatus]:
+        statuses = []
         flagged = self.detector.flagged()
         for i, risk in enumerate(self.monitor.assess()):
             level, reasons = risk.level, list(risk.reasons)
@@ -545,9 +550,7 @@ class DynamicsNode(Node):
                 f'{NODE_NAME}: {risk.joint}', level=bytes([level]),
                 hardware_id=f'servo {servo}' if servo is not None else risk.joint,
                 message='; '.join(reasons) or 'ok', values=values))
-        self.diagnostics.publish(statuses)
-        if reset:
-            self.monitor.reset_window()
+        return statuses
 
     def _model_status(self) -> DiagnosticStatus:
         tr = self.tracker
