@@ -184,6 +184,8 @@ class DynamicsNode(Node):
                                                threshold_nm=s.residual_threshold_nm,
                                                hold_s=s.residual_hold_s)
         self._tail_pose = TailPose(self.model)
+        self._markers = self._link_markers()
+        self._effort_msg = JointState(name=self.joint_names)
         self._servo_of = {spec.joint: spec.id for spec in self.robot.servos}
         self._epoch_ns: int | None = None
         self._predictions: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
@@ -254,17 +256,20 @@ class DynamicsNode(Node):
             if len(msg.points) != 1:
                 raise BadCommand(f'expected one trajectory point, got {len(msg.points)}')
             names = list(msg.joint_names)
-            if sorted(names) != sorted(self.joint_names):
-                raise BadCommand(f"joint names {names} are not the robot's {self.joint_names}")
-            order = [names.index(n) for n in self.joint_names]
             point = msg.points[0]
-            arrays = []
-            for field in (point.positions, point.velocities, point.accelerations):
-                values = list(field)
-                if len(values) != len(names):
-                    raise BadCommand(f'expected {len(names)} positions, velocities and '
-                                     f'accelerations, got {len(values)}')
-                arrays.append([values[i] for i in order])
+            if names == self.joint_names:      # the gait node's order: no reordering
+                arrays = (point.positions, point.velocities, point.accelerations)
+            else:
+                if sorted(names) != sorted(self.joint_names):
+                    raise BadCommand(f"joint names {names} are not the robot's "
+                                     f'{self.joint_names}')
+                order = [names.index(n) for n in self.joint_names]
+                arrays = []
+                for field in (point.positions, point.velocities, point.accelerations):
+                    if len(field) != len(names):
+                        raise BadCommand(f'expected {len(names)} positions, velocities and '
+                                         f'accelerations, got {len(field)}')
+                    arrays.append([field[i] for i in order])
             command = check_command(len(self.joint_names), self._t(msg.header.stamp), *arrays,
                                     stamp=msg.header.stamp)
         except BadCommand as exc:
@@ -296,9 +301,8 @@ class DynamicsNode(Node):
         self.stepped += 1
         self.monitor.update(tau, dt_s, peak_nm=peak)
         self._predictions.append((command.t_s, tau))
-        msg = JointState()
+        msg = self._effort_msg     # reused: publish() serialises it at once
         msg.header.stamp = stamp
-        msg.name = self.joint_names
         msg.effort = tau.tolist()
         self.effort_pub.publish(msg)
         state = self.tracker.state
@@ -323,27 +327,32 @@ class DynamicsNode(Node):
                                           z=float(angular[2]))
         self.odom_pub.publish(msg)
 
-    def _publish_markers(self, stamp, pose) -> None:
+    def _link_markers(self) -> MarkerArray:
+        """The marker array, built once; each publish only updates stamps and poses."""
         out = MarkerArray()
-        quats = pose.cylinder_orientations()
+        d = 2.0 * self.model.radius_m
         for k, name in enumerate(self.robot.link_names):
             m = Marker()
-            m.header.stamp = stamp
             m.header.frame_id = WORLD_FRAME
             m.ns = 'fumsnake_model_links'
             m.id = k
             m.type = Marker.CYLINDER
             m.action = Marker.ADD
-            c = pose.link_centres[k]
-            m.pose.position = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
-            x, y, z, w = (float(v) for v in quats[k])
-            m.pose.orientation = Quaternion(x=x, y=y, z=z, w=w)
-            d = 2.0 * self.model.radius_m
             m.scale = Vector3(x=d, y=d, z=self.model.length_m)
             m.color = ColorRGBA(r=0.2, g=0.6 if k % 2 else 0.4, b=0.9, a=0.8)
             m.text = name
             out.markers.append(m)
-        self.marker_pub.publish(out)
+        return out
+
+    def _publish_markers(self, stamp, pose) -> None:
+        quats = pose.cylinder_orientations()
+        for k, m in enumerate(self._markers.markers):
+            m.header.stamp = stamp
+            c = pose.link_centres[k]
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in c)
+            o = m.pose.orientation
+            o.x, o.y, o.z, o.w = (float(v) for v in quats[k])
+        self.marker_pub.publish(self._markers)
 
     # -- worker -------------------------------------------------------------------------------
     def _submit(self, job, *args) -> None:

@@ -65,14 +65,16 @@ def check_command(n_joints: int, t_s: float, q, qd, qdd, *, stamp=None) -> Comma
     """
     if not math.isfinite(t_s):
         raise BadCommand(f'command time is not finite: {t_s}')
-    arrays = []
-    for name, x in (('positions', q), ('velocities', qd), ('accelerations', qdd)):
-        a = np.asarray(x, dtype=float)
-        if a.shape != (n_joints,):
-            raise BadCommand(f'{name}: expected {n_joints} values, got {a.size}')
-        if not np.all(np.isfinite(a)):
-            raise BadCommand(f'{name} hold NaN or infinity: {a.tolist()}')
-        arrays.append(a)
+    names = ('positions', 'velocities', 'accelerations')
+    lengths = [len(x) for x in (q, qd, qdd)]
+    for name, length in zip(names, lengths, strict=True):
+        if length != n_joints:
+            raise BadCommand(f'{name}: expected {n_joints} values, got {length}')
+    block = np.array((q, qd, qdd), dtype=float)
+    if not np.isfinite(block).all():
+        bad = next(n for n, row in zip(names, block, strict=True) if not np.isfinite(row).all())
+        raise BadCommand(f'{bad} hold NaN or infinity: {block[names.index(bad)].tolist()}')
+    arrays = block
     return Command(float(t_s), *arrays, stamp=stamp)
 
 
