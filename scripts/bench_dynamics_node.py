@@ -3,7 +3,8 @@
 
 Prints, as a table (figure | measured | target | pass/fail):
 - the CPU share of a dynamics_node process fed 100 Hz joint commands (user + system time of the
-  node's process over a 10 s window after it settled, from /proc/<pid>/stat);
+  process over a window after it settled, from /proc/<pid>/stat), next to the share of a bare
+  rclpy node (one subscription, one publisher) fed the same stream;
 - the look-ahead time (the node's path: the rebuilt gait as :class:`BlendedWaves`, vectorised
   Eq. 20, RK4 at 1 ms) for one gait period and for the node's horizon after a change (rest of
   the 1 s blend + one period), against the generator-copy path of the model library.
@@ -42,6 +43,25 @@ from fumsnake_gait.gait import (  # noqa: E402
 )
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
+#: The reference: an rclpy node doing the least a node can with the same stream (one
+#: subscription, one JointState published per command): rclpy's own share.
+BARE_NODE = """
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+from fumsnake_description.node_support import STREAM_QOS, run_node
+class BareNode(Node):
+    def __init__(self):
+        super().__init__('bench_bare_node')
+        self.pub = self.create_publisher(JointState, '/bench/bare', STREAM_QOS)
+        self.create_subscription(JointTrajectory, '/fumsnake/joint_commands', self.cb,
+                                 STREAM_QOS)
+    def cb(self, msg):
+        self.pub.publish(JointState(header=msg.header, name=msg.joint_names,
+                                    effort=msg.points[0].positions))
+raise SystemExit(run_node(BareNode))
+"""
 
 
 def cpu_seconds(pid: int) -> float:
@@ -49,7 +69,7 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime, stime
 
 
-def bench_cpu(seconds: float) -> tuple[float, int]:
+def bench_cpu(seconds: float, argv: list[str]) -> tuple[float, int]:
     """CPU share of a dynamics_node process at 100 Hz commands; (share, commands sent)."""
     import rclpy
     from rclpy.node import Node
@@ -58,12 +78,8 @@ def bench_cpu(seconds: float) -> tuple[float, int]:
     from fumsnake_description.node_support import STREAM_QOS
 
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(PATHS))
-    prefix = os.environ.get('BENCH_NODE_PROFILE')
-    profile = ['-m', 'cProfile', '-o', prefix] if prefix else []
-    proc = subprocess.Popen([sys.executable, *profile, '-m', 'fumsnake_dynamics.dynamics_node',
-                             '--ros-args', '-p', 'robot_config:=paper_sim.yaml'],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+    proc = subprocess.Popen([sys.executable, *argv], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
     rclpy.init()
     node = Node('bench_dynamics_node_commands')
     pub = node.create_publisher(JointTrajectory, '/fumsnake/joint_commands', STREAM_QOS)
@@ -95,12 +111,6 @@ def bench_cpu(seconds: float) -> tuple[float, int]:
             k += 1
             time.sleep(max(0.0, t0 + k * 0.01 - time.monotonic()))
         share = (cpu_seconds(proc.pid) - start_cpu) / (time.monotonic() - start_wall)
-        if os.environ.get('BENCH_THREADS'):
-            for task in sorted(Path(f'/proc/{proc.pid}/task').iterdir()):
-                stat = (task / 'stat').read_text()
-                name = stat[stat.index('(') + 1:stat.rindex(')')]
-                fields = stat.rsplit(')', 1)[1].split()
-                print(name, (int(fields[11]) + int(fields[12])) / CLK_TCK)
     finally:
         os.killpg(proc.pid, 2)
         out, _ = proc.communicate(timeout=10)
@@ -153,10 +163,13 @@ def main(argv=None) -> int:
     parser.add_argument('--repeat', type=int, default=7, help='look-ahead repetitions')
     args = parser.parse_args(argv)
     ahead = bench_lookahead(args.repeat)
-    share, sent = bench_cpu(args.seconds)
+    share, sent = bench_cpu(args.seconds, ['-m', 'fumsnake_dynamics.dynamics_node',
+                                           '--ros-args', '-p', 'robot_config:=paper_sim.yaml'])
+    bare, _ = bench_cpu(args.seconds, ['-c', BARE_NODE])
     rows = [
         ('CPU share of dynamics_node at 100 Hz commands (one core = 100 %)', f'{share:.1%}',
          '<= 10 %', share <= 0.10),
+        ('  reference: bare rclpy node, 1 subscription + 1 publisher', f'{bare:.1%}', '', None),
         ('commands sent in the run', f'{sent}', '', None),
     ]
     for key, label in (('period', 'look-ahead, one gait period'),
