@@ -23,6 +23,7 @@ setup(
         'console_scripts': [
             'simulate = fumsnake_dynamics.simulate:main',
             'dynamics_node = fumsnake_dynamics.dynamics_node:main',
+            'analyze = fumsnake_dynamics.analyze:main',
         ],
     },
 )
