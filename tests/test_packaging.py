@@ -220,7 +220,9 @@ def test_launch_files_are_declarative_and_name_what_exists(path):
         if isinstance(node.value, str) and node.value.endswith('.launch.py'):
             assert any(SRC.glob(f'*/launch/{node.value}')), node.value
     for node in (n for n in ast.walk(tree) if isinstance(n, ast.Constant)):
-        if isinstance(node.value, str) and node.value.endswith('.yaml'):
+        # a file name (no spaces), not a description that ends with one
+        if isinstance(node.value, str) and node.value.endswith('.yaml') \
+                and ' ' not in node.value:
             assert (REPO / 'config' / node.value).is_file(), node.value
 
 
