@@ -220,3 +220,19 @@ def test_stuck_servo_does_not_move():
     ask(bus, pkt(1, 5, 3, 30, 0x66, 0x02), now_s=0.0)
     bus.advance(1.0)
     assert bus.servo(1).get(rx64.Addr.PRESENT_POSITION) == 512
+
+
+def test_stuck_servo_drives_into_the_jam_over_its_compliance_slope():
+    bus = MockBus([1], wire_timing=False, physics=PHYSICS)
+    bus.set_faults(Faults(stuck_ids=frozenset({1})))
+    ask(bus, pkt(1, 4, 3, 24, 1), now_s=0.0)                       # torque on
+    ask(bus, pkt(1, 5, 3, 30, 528 & 0xFF, 528 >> 8), now_s=0.0)     # goal 16 units ahead
+    bus.advance(0.1)  # (absolute times)
+    load = bus.servo(1).get(rx64.Addr.PRESENT_LOAD)
+    # 16 of the 32-unit compliance slope: half of the torque limit, CCW (bit 10 clear)
+    assert load & 0x400 == 0
+    assert load & 0x3FF == pytest.approx(1023 * 16 / 32, abs=2)
+    ask(bus, pkt(1, 5, 3, 30, 0x66, 0x02), now_s=0.1)              # goal 614: far past the slope
+    bus.advance(0.2)
+    assert bus.servo(1).get(rx64.Addr.PRESENT_LOAD) & 0x3FF >= 1020
+    assert bus.servo(1).get(rx64.Addr.PRESENT_POSITION) == 512     # and it still does not move

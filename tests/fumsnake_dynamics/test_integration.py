@@ -1,6 +1,7 @@
 """gait_node, mock_bus, driver_node and dynamics_node as installed processes: the measured
-effort follows the prediction, and a load the model does not know on one servo is flagged as
-unexpected load on that joint and nowhere else."""
+effort follows the prediction, and a load the model does not know on one servo (an external
+overload, or a stuck servo driving into its jam) is flagged as unexpected load on that joint and
+nowhere else."""
 
 import time
 
@@ -58,7 +59,11 @@ def robot(colcon_install, tmp_path):
     assert codes == [0, 0, 0, 0], '\n'.join(p.output()[-2000:] for p in procs)
 
 
-def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint_only(robot):
+@pytest.mark.parametrize('fault', [
+    'overload_ids',  # 1.5 x stall torque hung on the servo
+    'stuck_ids',     # the output shaft jammed: the servo drives into the jam
+])
+def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint_only(robot, fault):
     residuals, diagnostics, mock_params, procs = robot
     assert wait_for(lambda: len(residuals.snapshot()) > 100, 30.0), \
         '\n'.join(p.output()[-1500:] for p in procs)
@@ -74,7 +79,7 @@ def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint_only(robot):
 
     servo = next(s for s in ROBOT.servos if s.joint == 'joint3_v')
     request = SetParameters.Request(parameters=[
-        Parameter('overload_ids', Parameter.Type.INTEGER_ARRAY, [servo.id]).to_parameter_msg()])
+        Parameter(fault, Parameter.Type.INTEGER_ARRAY, [servo.id]).to_parameter_msg()])
     assert mock_params.wait_for_service(timeout_sec=5.0)
     future = mock_params.call_async(request)
     assert wait_for(future.done, 5.0) and future.result().results[0].successful

@@ -257,6 +257,8 @@ class ServoEmulator:
         applied = 0.0
         shutdown = self.table[Addr.ALARM_SHUTDOWN]
         if self.torque_enabled and capacity > 0:
+            if self.stuck:
+                need += self.jam_torque_nm(capacity)
             overloaded = abs(need) > capacity
             if overloaded:
                 self._overload_s += dt_s
@@ -294,6 +296,15 @@ class ServoEmulator:
             # Alarm shutdown: output to 0 % by setting Torque Limit to 0 (e-Manual RX-64).
             self._set(Addr.TORQUE_LIMIT, 0)
         self._update_sensors(velocity, applied)
+
+    def jam_torque_nm(self, capacity_nm: float) -> float:
+        """Torque a jammed servo puts into the jam: its position controller drives against it,
+        output rising from 0 to full (``capacity_nm``) over the compliance slope (position units
+        of goal error, registers 28/29), as the RX-64's compliance curve does."""
+        error = self.get(Addr.GOAL_POSITION) - self.position
+        slope = max(1, self.get(Addr.CCW_COMPLIANCE_SLOPE if error > 0
+                                else Addr.CW_COMPLIANCE_SLOPE))
+        return capacity_nm * max(-1.0, min(1.0, error / slope))
 
     def _update_sensors(self, velocity_rad_s: float, applied_nm: float) -> None:
         position = min(max(round(self.position), 0), rx64.POSITION_MAX)
