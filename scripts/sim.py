@@ -1,32 +1,141 @@
-"""The simulated robot: build, start the installed nodes, show a live status line, stop cleanly.
+"""The simulated FUM-Snake 5: the whole stack on mock hardware, recorded and analysed.
 
-Run through ``scripts/run_sim`` (which sets up the venv and the local-only ROS discovery).
+Run through ``scripts/run_sim`` (which sets up the venv and keeps ROS discovery on localhost).
+It colcon-builds ``src/`` into ``.ws/``, starts the installed executables exactly as
+``ros2 launch fumsnake_bringup sim.launch.py`` would (same parameter file,
+``config/sim.params.yaml``): the mock servo bus (Protocol 1.0 on a pty, wire timing, loads from
+the dynamics prediction), the mock link boards (``config/sim_scene.yaml``) and the mock camera,
+then the robot's own nodes (driver, link sensors, camera, gait, dynamics). It records every topic
+to a rosbag2 (MCAP), shows a live status line, and on exit (Ctrl-C or ``--duration``) writes
+into the run folder: ``bag/``, ``goals.jsonl`` (every goal register value the mock bus
+received), ``summary.txt`` and plots (``ros2 run fumsnake_dynamics analyze`` on the bag).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 from pathlib import Path
+import shutil
 import signal
+import socket
+import subprocess
 import sys
 import threading
 import time
+
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
 from workspace import REPO, Install, NodeProcess, colcon_build
 
+#: The simulated robot, in start order: (package, executable). Mocks first, so the nodes find
+#: their hardware at once. Mirrors src/fumsnake_bringup/launch/robot.launch.py (use_mock:=true).
+SIM_NODES = (
+    ('fumsnake_driver', 'mock_bus'),
+    ('fumsnake_sensors', 'mock_link_boards'),
+    ('fumsnake_sensors', 'mock_camera'),
+    ('fumsnake_driver', 'driver_node'),
+    ('fumsnake_sensors', 'link_sensors_node'),
+    ('fumsnake_sensors', 'camera_node'),
+    ('fumsnake_gait', 'gait_node'),
+    ('fumsnake_dynamics', 'dynamics_node'),
+)
+#: Nodes of the robot side (they run on the ARM board; the memory budget is for these).
+ROBOT_SIDE = ('driver_node', 'link_sensors_node', 'camera_node', 'gait_node')
+
 
 def parse_args(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--duration', type=float, default=0.0,
                         help='stop after this many seconds (default: run until Ctrl-C)')
     parser.add_argument('--config', default='fumsnake5.yaml', help='robot config file or name')
     parser.add_argument('--gait', default='sidewinding', help='gait preset')
     parser.add_argument('--out', type=Path, default=REPO / 'runs',
-                        help='folder for logs of the run (default: %(default)s)')
+                        help='parent folder of the run folder (default: %(default)s)')
+    parser.add_argument('--no-record', action='store_true', help='no bag, no analysis')
+    parser.add_argument('--quiet', action='store_true', help='no live status line')
+    parser.add_argument('--set', action='append', default=[], metavar='NODE:NAME:=VALUE',
+                        help='extra parameter for one node, e.g. mock_bus:stuck_ids:=[4]')
     return parser.parse_args(argv)
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def node_parameters(args, run_dir: Path, install: Install) -> dict[str, dict]:
+    """Per-node overrides on top of config/sim.params.yaml: this run's ports and files."""
+    share = install.package_prefix('fumsnake_description') / 'share' / 'fumsnake_description'
+    servo_port, boards_port = run_dir / 'servo_bus', run_dir / 'link_boards'
+    camera_port = free_tcp_port()
+    params = {exe: {'robot_config': args.config} for _, exe in SIM_NODES}
+    params['mock_bus'].update(port=servo_port, ground_truth_path=run_dir / 'goals.jsonl')
+    params['driver_node'].update(port=servo_port)
+    params['mock_link_boards'].update(port_link=boards_port,
+                                      scene=share / 'config' / 'sim_scene.yaml')
+    params['link_sensors_node'].update(port=boards_port)
+    params['mock_camera'].update(port=camera_port)
+    params['camera_node'].update(url=f'http://127.0.0.1:{camera_port}/stream')
+    params['gait_node'].update(gait=args.gait)
+    for item in args.set:
+        node, _, assignment = item.partition(':')
+        name, _, value = assignment.partition(':=')
+        if node not in params or not name or not value:
+            raise SystemExit(f'sim: bad --set {item!r} (NODE:NAME:=VALUE, NODE one of '
+                             f'{sorted(params)})')
+        params[node][name] = value
+    return params
+
+
+def warm_up_model(install: Install, config: str) -> None:
+    """Compile the dynamics model once (numba caches it in the install) before the stack starts.
+
+    A first start after a fresh build otherwise compiles inside dynamics_node while the other
+    seven nodes start on the same two cores, and every stream stalls for a moment.
+    """
+    subprocess.run([str(install.executable('fumsnake_dynamics', 'simulate')), '--config',
+                    config, '--duration', '0.05', '--settle', '0.05', '--no-progress'],
+                   env=install.env(), capture_output=True, timeout=600, check=True)
+
+
+def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
+    """Start every node with the shipped sim.params.yaml, then this run's own parameter file.
+
+    The run's values go in a second file under each node's name: ROS gives a node-specific
+    entry precedence over ``-p`` (a ``/**`` entry), and a later file over an earlier one.
+    """
+    share = install.package_prefix('fumsnake_description') / 'share' / 'fumsnake_description'
+    overrides = node_parameters(args, run_dir, install)
+    run_params = run_dir / 'run.params.yaml'
+    run_params.write_text(yaml.safe_dump(
+        {exe: {'ros__parameters': {k: _param_value(v) for k, v in values.items()}}
+         for exe, values in overrides.items()}, sort_keys=False))
+    files = ['--params-file', str(share / 'config' / 'sim.params.yaml'),
+             '--params-file', str(run_params)]
+    nodes = []
+    for package, exe in SIM_NODES:
+        nodes.append(NodeProcess(install, package, exe, log_dir=run_dir / 'logs',
+                                 args=['--ros-args', *files]))
+        if exe in ('mock_bus', 'mock_link_boards'):
+            time.sleep(0.3)  # let the pty symlinks appear before their clients start
+    return nodes
+
+
+def _param_value(value):
+    """A YAML-ready parameter value: paths as strings, '--set' text parsed as YAML."""
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, str):
+        parsed = yaml.safe_load(value)
+        return parsed if parsed is not None else value
+    return value
 
 
 def main(argv=None) -> int:
@@ -36,82 +145,146 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     run_dir = args.out / time.strftime('%Y%m%d-%H%M%S')
-    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     print(f'sim: building the workspace (colcon) into {REPO / ".ws"} ...', file=sys.stderr)
     install = Install(colcon_build(REPO / '.ws'))
-    common = {'robot_config': args.config}
-    nodes = [
-        NodeProcess(install, 'fumsnake_gait', 'gait_node', log_dir=run_dir,
-                    params={**common, 'gait': args.gait}),
-    ]
-    print(f'sim: started {", ".join(Path(n.argv[0]).name for n in nodes)}; '
-          f'ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID")}; logs in {run_dir}', file=sys.stderr)
+    share_config = install.package_prefix('fumsnake_description') / 'share' / \
+        'fumsnake_description' / 'config'
+    robot_file = Path(args.config) if Path(args.config).is_file() else share_config / args.config
+    if not robot_file.is_file():
+        print(f'sim: no robot config {args.config!r} (not a file, not in {share_config})',
+              file=sys.stderr)
+        return 2
+    shutil.copy(robot_file, run_dir / 'robot.yaml')  # the run folder says what robot it was
+    warm_up_model(install, args.config)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    nodes = start_stack(install, args, run_dir)
+    print(f'sim: {len(nodes)} nodes up (ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID")}); '
+          f'run folder {run_dir}', file=sys.stderr)
     try:
-        return monitor(nodes, args.duration, stop)
+        status = monitor(nodes, args, run_dir, stop)
     finally:
-        for node in nodes:
-            node.stop()
-        print('\nsim: stopped', file=sys.stderr)
+        # robot nodes first, mocks last: the driver never sees its bus vanish on the way out
+        codes = {Path(n.argv[0]).name: n.stop() for n in reversed(nodes)}
+    bad = {name: code for name, code in codes.items() if code not in (0, None)}
+    if bad:
+        print(f'sim: nodes exited with errors: {bad} (logs in {run_dir / "logs"})',
+              file=sys.stderr)
+        status = status or 1
+    if not args.no_record:
+        status = finish(install, run_dir) or status
+    (run_dir / 'exit_codes.json').write_text(json.dumps(codes))
+    return status
 
 
-def monitor(nodes, duration_s: float, stop: threading.Event) -> int:
-    """Subscribe to the stack's topics and print one status line a second."""
-    from diagnostic_msgs.msg import DiagnosticArray
+def monitor(nodes, args, run_dir: Path, stop: threading.Event) -> int:
+    """Record every topic and print a status line a second until the duration or Ctrl-C."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from trajectory_msgs.msg import JointTrajectory
 
+    from recorder import BagRecorder
+    from status import StackStatus
+
+    try:  # the recorder is a Python stand-in for ros2 bag: let it win when the CPUs are busy
+        os.setpriority(os.PRIO_PROCESS, 0, -5)
+    except PermissionError:
+        pass
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = Node('sim_monitor')
-    state = {'commands': 0, 'last': None, 'diag': {}}
-
-    def on_command(msg):
-        state['commands'] += 1
-        state['last'] = msg
-
-    def on_diagnostics(msg):
-        for status in msg.status:
-            state['diag'][status.name] = {kv.key: kv.value for kv in status.values}
-
-    node.create_subscription(JointTrajectory, '/fumsnake/joint_commands', on_command, 10)
-    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    status = StackStatus(node)
+    recorder = None if args.no_record else BagRecorder(node, run_dir / 'bag')
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     start = time.monotonic()
-    next_print, last_count = start + 1.0, 0
+    next_print = start + 1.0
+    result = 0
     try:
         while not stop.is_set():
             executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
-            if duration_s and now - start >= duration_s:
+            if args.duration and now - start >= args.duration:
                 break
             if now >= next_print:
-                rate = state['commands'] - last_count
-                last_count, next_print = state['commands'], now + 1.0
-                print('\r' + status_line(state, rate, now - start), end='', flush=True)
+                next_print = now + 1.0
+                line = status.line(now - start)
+                if not args.quiet:
+                    print('\r' + line + ' ' * 4, end='', flush=True)
+                (run_dir / 'status.txt').write_text(line + '\n')
             dead = [n for n in nodes if not n.alive()]
             if dead:
-                print(f'\nsim: {Path(dead[0].argv[0]).name} exited:\n{dead[0].output()}',
+                print(f'\nsim: {Path(dead[0].argv[0]).name} exited:\n{dead[0].output()[-3000:]}',
                       file=sys.stderr)
-                return 1
+                result = 1
+                break
     finally:
+        if not args.quiet:
+            print()
+        if recorder is not None:
+            counts = recorder.close()
+            (run_dir / 'recorded.json').write_text(json.dumps(
+                {'counts': counts, 'skipped': recorder.skipped_types}, indent=1))
+        status.close()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+    return result
+
+
+def finish(install: Install, run_dir: Path) -> int:
+    """Analyse the bag with the installed ``analyze``; add the bus ground truth to the summary."""
+    result = subprocess.run(
+        [str(install.executable('fumsnake_dynamics', 'analyze')), str(run_dir / 'bag'),
+         '--out', str(run_dir)], env=install.env(), capture_output=True, text=True,
+        timeout=300)
+    if result.returncode != 0:
+        print(f'sim: analysis failed:\n{result.stderr}', file=sys.stderr)
+        return 1
+    goals = [json.loads(line) for line in (run_dir / 'goals.jsonl').read_text().splitlines()
+             if line.strip().endswith('}')] if (run_dir / 'goals.jsonl').exists() else []
+    sys.path[:0] = install.env()['PYTHONPATH'].split(os.pathsep)
+    from fumsnake_description.robot_config import load_robot_config
+    robot = load_robot_config(str(run_dir / 'robot.yaml'))
+    extra = ground_truth_text(goals, robot)
+    with open(run_dir / 'summary.txt', 'a') as summary:
+        summary.write('\n' + extra)
+    print(result.stdout + '\n' + extra, end='')
     return 0
 
 
-def status_line(state, command_rate_hz: int, elapsed_s: float) -> str:
-    gait = state['diag'].get('gait_node: gait', {})
-    last = state['last']
-    peak = max((abs(p) for p in last.points[0].positions), default=0.0) if last else 0.0
-    return (f't={elapsed_s:6.1f}s | gait {gait.get("gait", "?")} ({gait.get("state", "?")}) | '
-            f'commands {command_rate_hz:3d} Hz | max |q| {peak * 57.29578:5.1f} deg | '
-            f'clamps {gait.get("clamped_positions_total", "?")}')
+def goal_joint_angles_deg(goals: list[dict], robot) -> dict[int, float]:
+    """Largest |joint angle| (deg) each servo was ever told to go to, from its goal registers.
+
+    Register 0..1023 spans 0..300 deg with 512 at the centre; the joint angle is
+    ``sign * (servo angle - zero offset)`` (robot config).
+    """
+    servos = {s.id: s for s in robot.servos}
+    worst: dict[int, float] = {}
+    for write in goals:
+        servo = servos[write['id']]
+        servo_deg = (write['value'] - 512) * 300.0 / 1023.0
+        joint_deg = servo.sign * (servo_deg - math.degrees(servo.zero_offset_rad))
+        worst[write['id']] = max(worst.get(write['id'], 0.0), abs(joint_deg))
+    return worst
+
+
+def ground_truth_text(goals: list[dict], robot) -> str:
+    """What reached the servos: goal writes and the largest |goal| per servo (deg)."""
+    if not goals:
+        return 'Mock bus ground truth: no goal writes recorded\n'
+    per_servo = goal_joint_angles_deg(goals, robot)
+    limit = math.degrees(robot.joint_limit_rad)
+    lines = [f'Mock bus ground truth: {len(goals)} goal writes; largest |joint goal| '
+             f'{max(per_servo.values()):.2f} deg (limit {limit:g})']
+    lines += [f'  servo {sid} ({servos_joint(robot, sid)}): {deg:.2f} deg'
+              for sid, deg in sorted(per_servo.items())]
+    return '\n'.join(lines) + '\n'
+
+
+def servos_joint(robot, servo_id: int) -> str:
+    return next(s.joint for s in robot.servos if s.id == servo_id)
 
 
 if __name__ == '__main__':

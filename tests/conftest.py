@@ -8,6 +8,7 @@ import pytest
 TESTS = Path(__file__).resolve().parent
 sys.path.insert(0, str(TESTS))
 sys.path.insert(0, str(TESTS.parent / 'scripts' / 'lib'))  # recorder, workspace
+sys.path.insert(0, str(TESTS.parent / 'scripts'))  # sim
 
 from support import ros_env  # noqa: E402
 from support.workspace import SRC, Install, colcon_build  # noqa: E402

@@ -20,6 +20,7 @@ PACKAGES = tuple(sorted(p.name for p in SRC.iterdir() if (p / 'package.xml').is_
 
 def colcon_build(base: Path) -> Path:
     """``colcon build`` every package under src/ into ``base``; returns the install folder."""
+    base.mkdir(parents=True, exist_ok=True)
     colcon = Path(sys.executable).with_name('colcon')
     cmd = [str(colcon), '--log-base', str(base / 'log'), 'build', '--base-paths', str(SRC),
            '--build-base', str(base / 'build'), '--install-base', str(base / 'install')]

@@ -24,9 +24,11 @@ WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
 STALE = DiagnosticStatus.STALE
 
-#: QoS of every command and state stream: reliable, volatile, depth 10 (what ``ros2 bag record``
-#: and ``ros2 topic echo`` subscribe with by default).
-STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: QoS of every command and state stream: reliable, volatile, keep-last 100 (what
+#: ``ros2 bag record`` and ``ros2 topic echo`` match). The depth is a second of a 100 Hz stream:
+#: a reliable reader that falls behind for a moment (a recorder on a loaded board, a base
+#: station over Wi-Fi) catches up instead of losing messages; a live reader sees no delay.
+STREAM_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_TOPIC = '/diagnostics'
 
 

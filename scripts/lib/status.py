@@ -1,0 +1,65 @@
+"""The live status line of the simulated robot: gait, driver cycle rate, torque, risk flags."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+LEVEL = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+
+
+class StackStatus:
+    """Subscribes to /diagnostics and /fumsnake/predicted_effort on ``node``."""
+
+    def __init__(self, node):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+
+        self._lock = threading.Lock()
+        self.statuses: dict[str, tuple[int, str, dict]] = {}
+        self._peaks: dict[str, float] = {}
+        self._subs = [
+            node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50),
+            node.create_subscription(JointState, '/fumsnake/predicted_effort',
+                                     self._on_effort, 50)]
+        self._node = node
+
+    def _on_diagnostics(self, msg):
+        with self._lock:
+            for s in msg.status:
+                level = s.level if isinstance(s.level, int) else s.level[0]
+                self.statuses[s.name] = (level, s.message, {kv.key: kv.value for kv in s.values})
+
+    def _on_effort(self, msg):
+        with self._lock:
+            for name, effort in zip(msg.name, msg.effort, strict=False):
+                if math.isfinite(effort):
+                    self._peaks[name] = max(self._peaks.get(name, 0.0), abs(effort))
+
+    def line(self, elapsed_s: float) -> str:
+        """One line; the torque peaks are those since the previous line."""
+        with self._lock:
+            peaks, self._peaks = self._peaks, {}
+            statuses = dict(self.statuses)
+        gait = statuses.get('gait_node: gait', (0, '', {}))[2]
+        bus = statuses.get('driver_node: bus', (3, 'no report', {}))
+        rate = bus[2].get('loop_rate_hz', '?')
+        try:
+            rate = f'{float(rate):.0f}'
+        except ValueError:
+            pass
+        flags = [f'{name.split(": ", 1)[1]} {LEVEL.get(level, level)}'
+                 for name, (level, _, _) in sorted(statuses.items())
+                 if name.startswith('dynamics_node: joint') and level >= 1]
+        errors = sorted(name for name, (level, _, _) in statuses.items()
+                        if level >= 2 and not name.startswith('dynamics_node: joint'))
+        torque = ' '.join(f'{name.replace("joint", "")}={peak:.2f}'
+                          for name, peak in sorted(peaks.items()))
+        return (f't={elapsed_s:5.0f}s | {gait.get("gait", "?")} ({gait.get("state", "?")}) | '
+                f'driver {rate} Hz {LEVEL.get(bus[0], "?")} | peak N·m {torque or "-"} | '
+                f'risk {", ".join(flags) or "none"}'
+                + (f' | ERROR: {", ".join(errors)}' if errors else ''))
+
+    def close(self):
+        for sub in self._subs:
+            self._node.destroy_subscription(sub)

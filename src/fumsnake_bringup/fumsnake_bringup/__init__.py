@@ -1,0 +1,1 @@
+"""Bring-up of the whole FUM-Snake 5: launch files and their parameter files."""

@@ -1,0 +1,51 @@
+"""Bring-up: the launch files, the parameter files and scripts/sim.py describe the same robot."""
+
+import ast
+from pathlib import Path
+
+import pytest
+import yaml
+
+import sim
+from support.interfaces_doc import documented_parameters
+from support.workspace import REPO, SRC
+
+PARAM_FILES = ['robot.params.yaml', 'sim.params.yaml', 'gait_node.yaml']
+
+
+def launched_by(path: Path) -> set[str]:
+    """Executables started by the local ``node(package, executable, ...)`` helper calls."""
+    tree = ast.parse(path.read_text())
+    return {call.args[1].value for call in ast.walk(tree) if isinstance(call, ast.Call)
+            and getattr(call.func, 'id', None) == 'node' and len(call.args) >= 2}
+
+
+def test_sim_script_starts_what_the_launch_file_launches():
+    robot_launch = SRC / 'fumsnake_bringup' / 'launch' / 'robot.launch.py'
+    assert launched_by(robot_launch) == {exe for _, exe in sim.SIM_NODES}
+    assert set(sim.ROBOT_SIDE) <= {exe for _, exe in sim.SIM_NODES}
+
+
+@pytest.mark.parametrize('name', PARAM_FILES)
+def test_parameter_files_set_only_parameters_the_nodes_declare(name):
+    """A misspelt key in a ROS parameter file is silently ignored: catch it here."""
+    documented = documented_parameters()
+    data = yaml.safe_load((REPO / 'config' / name).read_text())
+    every_node = set().union(*documented.values())
+    for node, section in data.items():
+        keys = set(section['ros__parameters'])
+        if node == '/**':
+            assert keys <= every_node, keys - every_node
+        else:
+            assert node in documented, f'{name}: no node {node!r}'
+            assert keys <= documented[node], f'{name}: {node}: {keys - documented[node]}'
+
+
+def test_sim_params_point_the_nodes_at_the_mocks():
+    params = {node: section['ros__parameters'] for node, section in
+              yaml.safe_load((REPO / 'config' / 'sim.params.yaml').read_text()).items()}
+    assert params['driver_node']['port'] == params['mock_bus']['port']
+    assert params['link_sensors_node']['port'] == params['mock_link_boards']['port_link']
+    assert params['camera_node']['url'] == \
+        f'http://127.0.0.1:{params["mock_camera"]["port"]}/stream'
+    assert params['mock_bus']['wire_timing'] is True

@@ -1,0 +1,203 @@
+"""End to end: 10 s of the simulated robot from the installed executables (scripts/sim.py, the
+README's run command), recorded, analysed, and checked against the run itself.
+
+Stated bounds: after a 3 s warm-up every joint tracks its command within 2 deg RMS and 10 deg at
+worst (the RX-64 position loop lags the 100 Hz stream by 20-30 ms; 110 deg/s x 25 deg waves).
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+
+from fumsnake_description.robot_config import load_robot_config
+import sim
+from support.workspace import REPO
+
+pytestmark = pytest.mark.integration
+
+STEADY_RMS_DEG = 2.0
+STEADY_MAX_DEG = 10.0
+ROBOT = load_robot_config('fumsnake5.yaml')
+LINKS = ROBOT.link_names
+
+
+def expected_topics():
+    topics = {'/fumsnake/joint_commands', '/joint_states', '/diagnostics',
+              '/fumsnake/predicted_effort', '/fumsnake/effort_residual',
+              '/fumsnake/model/odometry', '/fumsnake/model/markers',
+              '/fumsnake/head_camera/image_raw/compressed', '/fumsnake/head_camera/camera_info'}
+    for link in LINKS:
+        topics |= {f'/fumsnake/{link}/contact_wrench', f'/fumsnake/{link}/cell_forces'}
+        topics |= {f'/fumsnake/{link}/ir{k}' for k in range(1, 9)}
+    return topics
+
+
+def expected_statuses():
+    names = {'gait_node: gait', 'driver_node: bus', 'link_sensors_node: bus',
+             'camera_node: head camera', 'dynamics_node: model', 'mock_bus: bus',
+             'mock_link_boards: bus', 'mock_camera: server'}
+    names |= {f'driver_node: servo {s.id} ({s.joint})' for s in ROBOT.servos}
+    names |= {f'dynamics_node: {joint}' for joint in ROBOT.joint_names}
+    names |= {f'link_sensors_node: {link} board' for link in LINKS}
+    return names
+
+
+@pytest.fixture(scope='module')
+def run(colcon_install, tmp_path_factory):
+    out = tmp_path_factory.mktemp('sim')
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'sim.py'), '--duration', '10',
+                             '--quiet', '--out', str(out)], env=env, capture_output=True,
+                            text=True, timeout=300)
+    run_dirs = sorted(out.iterdir())
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert len(run_dirs) == 1
+    return run_dirs[0], result.stdout
+
+
+def test_every_node_ran_and_exited_cleanly(run):
+    run_dir, _ = run
+    codes = json.loads((run_dir / 'exit_codes.json').read_text())
+    assert set(codes) == {exe for _, exe in sim.SIM_NODES}
+    assert all(code == 0 for code in codes.values()), codes
+
+
+def test_no_goal_beyond_the_limit_ever_reached_the_bus(run):
+    run_dir, _ = run
+    goals = [json.loads(line) for line in (run_dir / 'goals.jsonl').read_text().splitlines()
+             if line.strip()]
+    assert len(goals) > 8 * 500  # ~100 Hz x 8 servos
+    worst = sim.goal_joint_angles_deg(goals, ROBOT)
+    assert set(worst) == set(ROBOT.servo_ids)
+    assert max(worst.values()) <= math.degrees(ROBOT.joint_limit_rad) + 1e-9
+    assert max(worst.values()) > 20.0  # the gait did reach the servos (25 deg waves)
+    assert all(g['accepted'] for g in goals)
+
+
+def _diagnostic_values(run_dir, name):
+    """(stamp s since the bag start, key-values) of every report of status ``name``."""
+    from fumsnake_dynamics.analysis.bag import read_run
+    return [(d.t, d.values) for d in read_run(run_dir / 'bag').diagnostics if d.name == name]
+
+
+def test_the_bag_holds_every_topic_without_gaps(run):
+    run_dir, _ = run
+    summary = json.loads((run_dir / 'summary.json').read_text())
+    recorded = json.loads((run_dir / 'recorded.json').read_text())['counts']
+    topics = summary['topics']
+    assert expected_topics() <= set(topics), expected_topics() - set(topics)
+    for topic in expected_topics():
+        assert topics[topic]['count'] == recorded[topic]  # the analysis read every message
+    assert topics['/fumsnake/joint_commands']['rate_hz'] == pytest.approx(100, rel=0.1)
+    assert topics['/joint_states']['rate_hz'] > 80
+    # After the start-up (8 processes importing on 2 cores), no stream stalls (/diagnostics
+    # gathers 1-2 Hz reports of many nodes: not one periodic stream).
+    for topic in expected_topics() - {'/diagnostics'}:
+        t = np.array(_receive_times(run_dir, topic))
+        steady = t[t > 3.0]
+        if topics[topic]['rate_hz'] >= 5.0 and steady.size > 2:
+            assert np.max(np.diff(steady)) < 0.5, topic
+
+
+def _receive_times(run_dir, topic):
+    from fumsnake_dynamics.analysis.bag import read_run
+    if not hasattr(_receive_times, 'cache'):
+        _receive_times.cache = read_run(run_dir / 'bag')
+    return _receive_times.cache.topics[topic].receive_s
+
+
+def test_no_command_published_between_two_reports_is_missing_from_the_bag(run):
+    """gait_node counts what it publishes: between any two of its reports the bag has exactly
+    that many commands (the recorder lost none)."""
+    from fumsnake_dynamics.analysis.bag import read_run
+
+    run_dir, _ = run
+    bag = read_run(run_dir / 'bag')
+    reports = [(d.t, int(d.values['published'])) for d in bag.diagnostics
+               if d.name == 'gait_node: gait']
+    assert len(reports) >= 5
+    (t1, n1), (t2, n2) = reports[1], reports[-1]
+    stamps = bag.commands.t
+    assert np.count_nonzero((stamps > t1) & (stamps <= t2)) == n2 - n1
+
+
+def test_camera_frames_in_order_and_only_the_reported_drops_missing(run):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    run_dir, _ = run
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    indices = []
+    with Reader(run_dir / 'bag') as reader:
+        conns = [c for c in reader.connections
+                 if c.topic == '/fumsnake/head_camera/image_raw/compressed']
+        for conn, _, raw in reader.messages(connections=conns):
+            data = bytes(typestore.deserialize_cdr(raw, conn.msgtype).data)
+            marker = data.index(b'fumsnake-frame index=') + len(b'fumsnake-frame index=')
+            indices.append(int(data[marker:data.index(b' ', marker)]))
+    assert len(indices) > 200
+    steps = np.diff(indices)
+    assert np.all(steps >= 1), 'frames out of order or repeated'
+    # every frame missing from the bag is one the camera path reported as dropped (the mock
+    # camera skips frames when it falls behind, like a real one); the recorder lost none
+    reports = _diagnostic_values(run_dir, 'camera_node: head camera')
+    dropped = int(reports[-1][1]['dropped_frames'])
+    assert int(np.sum(steps - 1)) <= dropped
+
+
+def test_predicted_torques_and_every_diagnostic_are_present(run):
+    run_dir, _ = run
+    summary = json.loads((run_dir / 'summary.json').read_text())
+    assert expected_statuses() <= set(summary['diagnostics']), \
+        expected_statuses() - set(summary['diagnostics'])
+    for joint in ROBOT.joint_names:
+        peak = summary['effort'][joint]['peak_abs_predicted_nm']
+        assert math.isfinite(peak) and 0.01 < peak < ROBOT.servo_model.stall_torque_nm
+    # the predictions cover the run once the model has settled
+    assert summary['topics']['/fumsnake/predicted_effort']['count'] > 0.5 * \
+        summary['topics']['/fumsnake/joint_commands']['count']
+
+
+def test_joint_tracking_within_the_stated_bound(run):
+    run_dir, _ = run
+    tracking = json.loads((run_dir / 'summary.json').read_text())['tracking']
+    assert set(tracking) == set(ROBOT.joint_names)
+    for joint, figures in tracking.items():
+        assert math.degrees(figures['steady_rms_rad']) <= STEADY_RMS_DEG, (joint, figures)
+        assert math.degrees(figures['steady_max_abs_rad']) <= STEADY_MAX_DEG, (joint, figures)
+
+
+def test_analysis_figures_match_the_bag(run):
+    """Recompute one figure straight from the bag with rclpy's deserialiser."""
+    from rosbags.rosbag2 import Reader
+
+    run_dir, printed = run
+    summary = json.loads((run_dir / 'summary.json').read_text())
+    peaks = {name: 0.0 for name in ROBOT.joint_names}
+    with Reader(run_dir / 'bag') as reader:
+        conns = [c for c in reader.connections if c.topic == '/joint_states']
+        for _, _, raw in reader.messages(connections=conns):
+            msg = deserialize_message(raw, JointState)
+            for name, position in zip(msg.name, msg.position, strict=True):
+                peaks[name] = max(peaks[name], abs(position))
+    for joint, peak in peaks.items():
+        assert summary['tracking'][joint]['max_abs_measured_rad'] == pytest.approx(peak)
+    for name in ('summary.txt', 'tracking.png', 'effort.png', 'risk.png'):
+        assert (run_dir / name).stat().st_size > 0
+    assert 'Mock bus ground truth' in (run_dir / 'summary.txt').read_text()
+    assert 'Joint tracking' in printed
+
+
+def test_status_line_showed_the_stack(run):
+    run_dir, _ = run
+    line = (run_dir / 'status.txt').read_text()
+    assert 'sidewinding (walking)' in line
+    assert 'driver' in line and 'Hz OK' in line
+    assert 'peak N·m 1_h=' in line
