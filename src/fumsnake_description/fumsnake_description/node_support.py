@@ -36,12 +36,19 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) ->
     """Jazzy ``main()``: init, spin until Ctrl-C / SIGTERM, destroy the node, shut down.
 
     A :class:`ConfigError` or ``ValueError`` raised while the node is constructed (bad robot file,
-    invalid parameter overrides) is printed as one clear error and the exit code is 2.
+    invalid parameter overrides) is printed as one clear error and the exit code is 2. Errors
+    raised later, inside callbacks, are not start-up errors: they propagate with their traceback.
     """
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     try:
-        node = node_factory()
+        try:
+            node = node_factory()
+        except (ConfigError, ValueError) as exc:
+            name = getattr(node_factory, '__name__', 'node')
+            logging.getLogger(name).error('%s: cannot start: %s', name, exc)
+            print(f'[FATAL] {name}: cannot start: {exc}', file=sys.stderr)
+            return 2
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -49,11 +56,6 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) ->
         # A signal shut the context down while a callback was publishing: a clean stop.
         if rclpy.ok():
             raise
-    except (ConfigError, ValueError) as exc:
-        name = getattr(node_factory, '__name__', 'node')
-        logging.getLogger(name).error('%s: cannot start: %s', name, exc)
-        print(f'[FATAL] {name}: cannot start: {exc}', file=sys.stderr)
-        return 2
     finally:
         if node is not None:
             node.destroy_node()
