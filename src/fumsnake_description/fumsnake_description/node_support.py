@@ -12,7 +12,6 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -52,8 +51,12 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) ->
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
-        # A signal shut the context down while a callback was publishing: a clean stop.
+    except RuntimeError:
+        # rclpy's RCLError is a RuntimeError. When a signal shuts the context down while the
+        # executor is publishing or taking a message, rclpy raises from inside spin (an RCLError
+        # from publish, "Unable to convert call argument" from take_message; seen under load,
+        # ros/joint_state_publisher#117): that is a clean stop. With the context still up, the
+        # error is real and keeps its traceback.
         if rclpy.ok():
             raise
     finally:

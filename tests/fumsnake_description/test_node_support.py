@@ -1,0 +1,66 @@
+"""run_node: the shared Jazzy main() — start-up errors, clean stops, real errors.
+
+Runs in a subprocess each: run_node owns rclpy's default context (init, spin, shutdown), which the
+other in-process tests of this session leave to their own contexts.
+"""
+
+import subprocess
+import sys
+import textwrap
+
+from support.workspace import SRC
+
+PRELUDE = textwrap.dedent(f"""
+    import sys
+    sys.path.insert(0, {str(SRC / 'fumsnake_description')!r})
+    import rclpy
+    from rclpy.node import Node
+    from fumsnake_description.errors import ConfigError
+    from fumsnake_description.node_support import run_node
+""")
+
+
+def run_script(body: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-c', PRELUDE + textwrap.dedent(body)],
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_an_error_raised_while_a_signal_shuts_the_context_down_is_a_clean_stop():
+    # What rclpy does when SIGINT lands while the executor takes a message under load
+    # (ros/joint_state_publisher#117): the context is already shut down, take_message raises.
+    result = run_script("""
+        class Racing(Node):
+            def __init__(self):
+                super().__init__('racing')
+                self.create_timer(0.01, self.tick)
+            def tick(self):
+                rclpy.shutdown()
+                raise RuntimeError("Unable to convert call argument '0' to Python object")
+        sys.exit(run_node(Racing, []))
+    """)
+    assert result.returncode == 0, result.stderr
+
+
+def test_an_error_in_a_callback_of_a_running_node_keeps_its_traceback():
+    result = run_script("""
+        class Broken(Node):
+            def __init__(self):
+                super().__init__('broken')
+                self.create_timer(0.01, self.tick)
+            def tick(self):
+                raise RuntimeError('the model diverged')
+        sys.exit(run_node(Broken, []))
+    """)
+    assert result.returncode == 1
+    assert 'Traceback' in result.stderr and 'the model diverged' in result.stderr
+
+
+def test_a_bad_configuration_at_start_up_is_one_clear_error_and_exit_code_2():
+    result = run_script("""
+        def BadRobot():
+            raise ConfigError("links.count: must be at least 2, got 1")
+        sys.exit(run_node(BadRobot, []))
+    """)
+    assert result.returncode == 2
+    assert 'cannot start: links.count: must be at least 2' in result.stderr
+    assert 'Traceback' not in result.stderr
