@@ -156,6 +156,8 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     shutil.copy(robot_file, run_dir / 'robot.yaml')  # the run folder says what robot it was
+    # what robot.launch.py does: reliable streams repair a lost sample within 0.1 s, not 3 s
+    os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(share_config / 'fastdds.xml'))
     warm_up_model(install, args.config)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())

@@ -49,3 +49,28 @@ def test_sim_params_point_the_nodes_at_the_mocks():
     assert params['camera_node']['url'] == \
         f'http://127.0.0.1:{params["mock_camera"]["port"]}/stream'
     assert params['mock_bus']['wire_timing'] is True
+
+
+def test_the_dds_profile_shortens_the_heartbeat_and_every_way_of_starting_the_robot_loads_it():
+    """config/fastdds.xml: reliable writers heartbeat every 0.1 s (Fast DDS default 3 s, the
+    longest a lost sample holds up its stream); robot.launch.py and scripts/sim.py export it."""
+    import xml.etree.ElementTree as ET
+
+    ns = {'dds': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    root = ET.parse(REPO / 'config' / 'fastdds.xml').getroot()
+    writers = root.findall('dds:profiles/dds:data_writer', ns)
+    assert [w.get('is_default_profile') for w in writers] == ['true']
+    period = writers[0].find('dds:times/dds:heartbeatPeriod', ns)
+    seconds = int(period.find('dds:sec', ns).text) + \
+        int(period.find('dds:nanosec', ns).text) * 1e-9
+    assert seconds == pytest.approx(0.1)
+    assert root.find('.//dds:transport_descriptors', ns) is None  # transports stay the defaults
+
+    launch_text = (SRC / 'fumsnake_bringup' / 'launch' / 'robot.launch.py').read_text()
+    tree = ast.parse(launch_text)
+    set_env = [c for c in ast.walk(tree) if isinstance(c, ast.Call)
+               and getattr(c.func, 'id', None) == 'SetEnvironmentVariable']
+    assert [c.args[0].value for c in set_env] == ['FASTRTPS_DEFAULT_PROFILES_FILE']
+    assert "'fastdds.xml'" in launch_text
+    sim_text = (REPO / 'scripts' / 'sim.py').read_text()
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' in sim_text and "'fastdds.xml'" in sim_text

@@ -80,8 +80,7 @@ def test_colcon_installs_every_executable_where_ros2_run_finds_it(colcon_install
             assert os.access(path, os.X_OK)
     shared = colcon_install.package_prefix('fumsnake_description') / 'share' / \
         'fumsnake_description' / 'config'
-    assert {p.name for p in (REPO / 'config').glob('*.yaml')} <= {p.name for p in
-                                                                  shared.glob('*.yaml')}
+    assert {p.name for p in (REPO / 'config').iterdir()} <= {p.name for p in shared.iterdir()}
 
 
 @pytest.mark.integration

@@ -12,7 +12,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         # config/ is a link to the repository's top-level config/: one copy of every robot file.
-        ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/config',
+         sorted(glob('config/*.yaml')) + sorted(glob('config/*.xml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

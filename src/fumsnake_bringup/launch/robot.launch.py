@@ -7,13 +7,15 @@ the hardware by the mock bus, mock link boards and mock camera (that is ``sim.la
 Arguments: ``use_mock`` (false), ``robot_config`` (fumsnake5.yaml), ``gait`` (sidewinding),
 ``port`` (servo bus, /dev/ttyUSB0), ``sensors_port`` (link-board bus, /dev/ttyUSB1),
 ``camera_url``, ``use_dynamics`` (true; false to run dynamics_node on a base station),
-``params_file`` (default: the installed config/robot.params.yaml).
+``params_file`` (default: the installed config/robot.params.yaml), ``dds_profile`` (the Fast DDS
+profile every node loads: ``$FASTRTPS_DEFAULT_PROFILES_FILE`` when set, else the installed
+config/fastdds.xml, which makes reliable streams repair a lost sample within 0.1 s).
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
@@ -44,6 +46,11 @@ def generate_launch_description():
                               description='run dynamics_node here (false: on a base station)'),
         DeclareLaunchArgument('params_file', default_value=PathJoinSubstitution(
             [config_dir, 'robot.params.yaml'])),
+        DeclareLaunchArgument('dds_profile', default_value=EnvironmentVariable(
+            'FASTRTPS_DEFAULT_PROFILES_FILE',
+            default_value=PathJoinSubstitution([config_dir, 'fastdds.xml']))),
+        SetEnvironmentVariable('FASTRTPS_DEFAULT_PROFILES_FILE',
+                               LaunchConfiguration('dds_profile')),
         # mock hardware (simulated robot only)
         node('fumsnake_driver', 'mock_bus', {'port': LaunchConfiguration('port')}, use_mock),
         node('fumsnake_sensors', 'mock_link_boards',
