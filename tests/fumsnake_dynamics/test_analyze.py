@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -138,3 +139,28 @@ def test_not_a_bag(tmp_path):
     with pytest.raises(BagError, match='not a readable rosbag2'):
         read_run(tmp_path)
     assert main([str(tmp_path / 'missing')]) == 2
+
+
+def test_the_tracking_warm_up_counts_from_the_first_command_not_the_first_measurement():
+    """The driver reports joint states before the gait starts; the warm-up begins with the
+    first measurement that has a command to compare with."""
+    from fumsnake_dynamics.analysis.bag import JointSeries, Run
+    from fumsnake_dynamics.analysis.report import WARMUP_S, tracking_figures
+
+    def series(t, position):
+        position = np.asarray(position, dtype=float).reshape(-1, 1)
+        return JointSeries(t=t, names=('joint1_h',), position=position,
+                           velocity=np.full_like(position, np.nan),
+                           effort=np.full_like(position, np.nan))
+
+    t_states = np.arange(0.0, 10.0, 0.01)
+    t_commands = np.arange(2.0, 10.0, 0.01)       # the gait starts 2 s after the driver
+    # the joint is 0.2 rad off for the first 2 s of the gait, 0.01 rad off after that
+    measured = np.where(t_states < 4.0, 0.2, 0.01)
+    run = Run(path=Path('synthetic'), t0_ns=0, duration_s=10.0, topics={},
+              commands=series(t_commands, np.zeros_like(t_commands)),
+              joint_states=series(t_states, measured), predicted=None, diagnostics=[])
+    figures = tracking_figures(run)['joint1_h']
+    assert figures['max_abs_rad'] == pytest.approx(0.2)
+    assert 2.0 + WARMUP_S > 4.0  # the off seconds lie inside the warm-up
+    assert figures['steady_max_abs_rad'] == pytest.approx(0.01)

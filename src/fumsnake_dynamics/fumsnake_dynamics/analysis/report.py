@@ -15,8 +15,9 @@ LEVEL_NAMES = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 GAP_FACTOR = 3.0
 #: Lags searched when estimating the servo's tracking delay (s).
 MAX_LAG_S = 0.3
-#: Tracking is also judged after this warm-up (s after the first measurement): the driver's
-#: start-up ramp and the gait's ramp-in are over by then.
+#: Tracking is also judged after this warm-up (s after the first measurement that has a command
+#: to compare with: the driver usually reports before the gait starts): the driver's start-up
+#: ramp and the gait's ramp-in are over by then.
 WARMUP_S = 3.0
 
 
@@ -77,7 +78,7 @@ def tracking_figures(run: Run) -> dict:
                 rms = float(np.sqrt(np.mean(shifted[good] ** 2)))
                 if rms < best_rms:
                     best_lag, best_rms = float(lag), rms
-        steady = ok & (t >= t[0] + WARMUP_S)
+        steady = ok & (t >= t[ok][0] + WARMUP_S)
         out[name] = {'rms_rad': float(np.sqrt(np.mean(error[ok] ** 2))),
                      'max_abs_rad': float(np.max(np.abs(error[ok]))),
                      'steady_rms_rad': float(np.sqrt(np.mean(error[steady] ** 2)))
