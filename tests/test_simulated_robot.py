@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
+import yaml
 
 from fumsnake_description.robot_config import load_robot_config
 import sim
@@ -87,7 +88,50 @@ def _diagnostic_values(run_dir, name):
     return [(d.t, d.values) for d in read_run(run_dir / 'bag').diagnostics if d.name == name]
 
 
-def test_the_bag_holds_every_topic_without_gaps(run):
+#: Once every stream flows (the last node to start is the dynamics node, about 3.5 s into the
+#: bag on 2 cores), streams settle for this long before gaps count.
+SETTLE_S = 1.0
+#: Largest hole between two samples a node produced (header stamps) of a >= 5 Hz stream.
+MAX_STAMP_GAP_S = 0.25
+#: Largest hole in what reached the recorder: a sample lost on the way holds up its reliable
+#: stream until repaired, at the next DDS heartbeat (0.1 s with config/fastdds.xml).
+MAX_RECEIVE_GAP_S = 0.5
+
+
+class _Stream:
+    def __init__(self):
+        self.receive_s, self.stamp_s = [], []
+
+
+@pytest.fixture(scope='module')
+def streams(run) -> dict:
+    """Every topic's receive times and header stamps (s since the bag's first message), read
+    straight from the bag with rosbags (not through the analysis under test)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    run_dir, _ = run
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    streams = {}
+    with Reader(run_dir / 'bag') as reader:
+        t0_ns = reader.start_time
+        for conn, receive_ns, raw in reader.messages():
+            msg = typestore.deserialize_cdr(raw, conn.msgtype)
+            header = getattr(msg, 'header', None)
+            if header is None and getattr(msg, 'markers', None):
+                header = msg.markers[0].header
+            stream = streams.setdefault(conn.topic, _Stream())
+            stream.receive_s.append((receive_ns - t0_ns) * 1e-9)
+            if header is not None:
+                stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+                stream.stamp_s.append((stamp_ns - t0_ns) * 1e-9)
+    for stream in streams.values():
+        stream.receive_s = np.sort(stream.receive_s)
+        stream.stamp_s = np.sort(stream.stamp_s)
+    return streams
+
+
+def test_the_bag_holds_every_topic_without_gaps(run, streams):
     run_dir, _ = run
     summary = json.loads((run_dir / 'summary.json').read_text())
     recorded = json.loads((run_dir / 'recorded.json').read_text())['counts']
@@ -97,20 +141,23 @@ def test_the_bag_holds_every_topic_without_gaps(run):
         assert topics[topic]['count'] == recorded[topic]  # the analysis read every message
     assert topics['/fumsnake/joint_commands']['rate_hz'] == pytest.approx(100, rel=0.1)
     assert topics['/joint_states']['rate_hz'] > 80
-    # After the start-up (8 processes importing on 2 cores), no stream stalls (/diagnostics
-    # gathers 1-2 Hz reports of many nodes: not one periodic stream).
-    for topic in expected_topics() - {'/diagnostics'}:
-        t = np.array(_receive_times(run_dir, topic))
-        steady = t[t > 3.0]
-        if topics[topic]['rate_hz'] >= 5.0 and steady.size > 2:
-            assert np.max(np.diff(steady)) < 0.5, topic
-
-
-def _receive_times(run_dir, topic):
-    from fumsnake_dynamics.analysis.bag import read_run
-    if not hasattr(_receive_times, 'cache'):
-        _receive_times.cache = read_run(run_dir / 'bag')
-    return _receive_times.cache.topics[topic].receive_s
+    # /diagnostics gathers 1-2 Hz reports of many nodes: not one periodic stream
+    streams = {topic: stream for topic, stream in streams.items()
+               if topic in expected_topics() - {'/diagnostics'}}
+    steady_from = max(stream.receive_s[0] for stream in streams.values()) + SETTLE_S
+    assert steady_from < 6.0, 'the stack took too long to start'
+    for topic, stream in streams.items():
+        if topics[topic]['rate_hz'] < 5.0:
+            continue
+        stamps = stream.stamp_s[stream.stamp_s > steady_from]
+        received = stream.receive_s[stream.receive_s > steady_from]
+        assert stamps.size > 10 and received.size > 10, topic
+        gap = np.diff(stamps)
+        assert gap.max() < MAX_STAMP_GAP_S, \
+            f'{topic}: no sample stamped for {gap.max():.3f} s after {stamps[gap.argmax()]:.2f} s'
+        gap = np.diff(received)
+        assert gap.max() < MAX_RECEIVE_GAP_S, \
+            f'{topic}: nothing received for {gap.max():.3f} s after {received[gap.argmax()]:.2f} s'
 
 
 def test_no_command_published_between_two_reports_is_missing_from_the_bag(run):
@@ -134,15 +181,20 @@ def test_camera_frames_in_order_and_only_the_reported_drops_missing(run):
 
     run_dir, _ = run
     typestore = get_typestore(Stores.ROS2_JAZZY)
-    indices = []
+    indices, received_ns = [], []
     with Reader(run_dir / 'bag') as reader:
         conns = [c for c in reader.connections
                  if c.topic == '/fumsnake/head_camera/image_raw/compressed']
-        for conn, _, raw in reader.messages(connections=conns):
+        for conn, receive_ns, raw in reader.messages(connections=conns):
             data = bytes(typestore.deserialize_cdr(raw, conn.msgtype).data)
             marker = data.index(b'fumsnake-frame index=') + len(b'fumsnake-frame index=')
             indices.append(int(data[marker:data.index(b' ', marker)]))
-    assert len(indices) > 200
+            received_ns.append(receive_ns)
+    streamed_s = (received_ns[-1] - received_ns[0]) * 1e-9
+    assert streamed_s > 4.0  # the camera streamed for most of the 10 s
+    fps = yaml.safe_load((REPO / 'config' / 'sim.params.yaml').read_text())[
+        'camera_node']['ros__parameters']['expected_fps']
+    assert len(indices) > 0.8 * fps * streamed_s
     steps = np.diff(indices)
     assert np.all(steps >= 1), 'frames out of order or repeated'
     # every frame missing from the bag is one the camera path reported as dropped (the mock
