@@ -1,4 +1,4 @@
-"""Reads docs/interfaces.md: per node section, the parameter names its tables document."""
+"""Reads docs/interfaces.md: per node section (``## <node> (<package>)``), its parameter tables."""
 
 from __future__ import annotations
 
@@ -7,20 +7,21 @@ import re
 
 DOC = Path(__file__).resolve().parents[2] / 'docs' / 'interfaces.md'
 _SECTION = re.compile(r'^## (\w+) \((\w+)\)\s*$')
+_NAME = re.compile(r'`([A-Za-z_][\w.]*)`')
 #: parameters every rclpy node has, not documented per node
 IMPLICIT = {'use_sim_time', 'start_type_description_service'}
 
 
-def documented_parameters(doc: Path = DOC) -> dict[str, set[str]]:
-    """node name -> the names in the first column of its 'parameter' table(s)."""
-    out: dict[str, set[str]] = {}
+def parameter_rows(doc: Path = DOC) -> dict[str, list[list[str]]]:
+    """node name -> the rows (stripped cells) of the table(s) whose first header is 'parameter'."""
+    out: dict[str, list[list[str]]] = {}
     node = None
     in_table = False
     for line in doc.read_text().splitlines():
         match = _SECTION.match(line)
         if match:
             node, in_table = match.group(1), False
-            out[node] = set()
+            out[node] = []
             continue
         if line.startswith('## '):
             node = None
@@ -28,11 +29,17 @@ def documented_parameters(doc: Path = DOC) -> dict[str, set[str]]:
         if node is None:
             continue
         if line.startswith('|'):
-            cells = [c.strip() for c in line.strip('|').split('|')]
+            cells = [c.strip() for c in line.strip().strip('|').split('|')]
             if cells[0].lower() == 'parameter':
                 in_table = True
             elif in_table and not set(cells[0]) <= set('-: '):
-                out[node].update(re.findall(r'`([A-Za-z_][\w.]*)`', cells[0]))
+                out[node].append(cells)
         else:
             in_table = False
     return out
+
+
+def documented_parameters(doc: Path = DOC) -> dict[str, set[str]]:
+    """node name -> the parameter names in the first column of its parameter table(s)."""
+    return {node: {name for row in rows for name in _NAME.findall(row[0])}
+            for node, rows in parameter_rows(doc).items()}
