@@ -8,8 +8,10 @@ from fumsnake_driver.errors import ProtocolError
 from fumsnake_driver.protocol1 import (
     ErrorBit,
     Instruction,
+    Packet,
     PacketParser,
     checksum,
+    decode_packet,
     encode_instruction,
     encode_read,
     encode_status,
@@ -111,3 +113,32 @@ def test_parser_round_trip_random_packets():
 def test_wire_time():
     assert wire_time_s(48, 1_000_000) == pytest.approx(480e-6)
     assert wire_time_s(6, 57_600) == pytest.approx(60 / 57_600)
+
+
+def test_decode_packet_agrees_with_the_parser():
+    assert decode_packet(h('FF FF 01 03 00 20 DB')) == Packet(1, 0, b'\x20', True)
+    assert decode_packet(h('FF FF 01 03 00 20 DC')).checksum_ok is False
+    for not_one in ('FF FF 01 03 00 20', 'FF FF 01 03 00 20 DB FF', '00 FF FF 01 02 00 FC',
+                    'FF FF FF 01 02 00 FC', 'FF FF 01 01 00 FD', ''):
+        assert decode_packet(h(not_one)) is None, not_one
+    rng = random.Random(5)
+    for _ in range(3000):
+        raw = bytearray(encode_status(rng.randrange(0, 254), rng.randrange(0, 0x80),
+                                      bytes(rng.randrange(256) for _ in range(rng.randrange(9)))))
+        for _ in range(rng.randrange(3)):  # damage some: flip, drop or add a byte
+            k = rng.randrange(len(raw))
+            choice = rng.randrange(3)
+            if choice == 0:
+                raw[k] ^= 1 << rng.randrange(8)
+            elif choice == 1:
+                del raw[k]
+            else:
+                raw.insert(k, rng.randrange(256))
+        packet = decode_packet(bytes(raw))
+        parser = PacketParser()
+        packets = parser.feed(bytes(raw))
+        exactly_one = len(packets) == 1 and not parser.skipped_bytes and not parser.pending
+        # the fast path accepts exactly the inputs the parser reads as one whole packet
+        assert (packet is not None) == exactly_one
+        if packet is not None:
+            assert packets == [packet] and packet.length == len(raw)

@@ -3,11 +3,13 @@
 Everything the driver says to the servos goes through :class:`Rx64Bus`, which turns the SDK's
 ``(result, error)`` tuples into exceptions (:mod:`fumsnake_driver.errors`) and decodes every
 status packet's error byte. Start-up, configuration and torque writes use the SDK's
-``PacketHandler(1.0)``; the cycle's goal write uses ``GroupSyncWrite``. The per-servo state read
-of the control loop (one READ per servo and cycle) is encoded with :mod:`fumsnake_driver.protocol1`
-and received with a blocking ``select`` wait on the SDK port's file descriptor, because the SDK's
-``rxPacket`` busy-polls a ``timeout=0`` port (about 0.28 ms of CPU per read) and always waits
-its fixed ~34 ms before it reports a missing reply. No rclpy here.
+``PacketHandler(1.0)``. The control loop's two transactions, the goal SYNC_WRITE and the per-servo
+state READ, are encoded with :mod:`fumsnake_driver.protocol1` and go straight to the SDK port's
+file descriptor: one ``write()`` per transaction (the cycle's SYNC_WRITE travels in the same
+``write()`` as the first READ), then one blocking ``select()`` and one ``read()`` for the status
+packet. The SDK's ``rxPacket`` busy-polls a ``timeout=0`` port (about 0.28 ms of CPU per read)
+and always waits its fixed ~34 ms before it reports a missing reply; its ``txPacket`` flushes the
+input buffer and pyserial's ``write`` adds a ``select()`` before every send. No rclpy here.
 """
 
 from __future__ import annotations
@@ -31,7 +33,10 @@ from fumsnake_driver.protocol1 import (
     BROADCAST_ID,
     INSTRUCTION_BITS,
     PacketParser,
+    ProtocolError,
+    decode_packet,
     encode_read,
+    encode_sync_write,
     error_names,
     wire_time_s,
 )
@@ -71,20 +76,17 @@ class Rx64Bus:
         port_path: serial device (``/dev/ttyUSB0``) or the mock bus's symlink.
         baud: line rate, one the SDK accepts (1 000 000 for the stack).
         reply_timeout_s: how long a state read waits for its status packet, beyond its wire time.
-        spin_s: a state read polls without blocking until this long after its reply is due
-            (its wire time), then blocks in select() for the rest of the timeout.
     """
 
-    def __init__(self, port_path: str, baud: int, *, reply_timeout_s: float = 0.01,
-                 spin_s: float = 0.0):
+    def __init__(self, port_path: str, baud: int, *, reply_timeout_s: float = 0.01):
         self.port_path = port_path
         self.baud = baud
         self.reply_timeout_s = reply_timeout_s
-        self.spin_s = spin_s
         self._port: sdk.PortHandler | None = None
         self._ph = sdk.PacketHandler(PROTOCOL_VERSION)
-        self._sync: dict[tuple[int, int], sdk.GroupSyncWrite] = {}
         self._requests: dict[tuple[int, int, int], bytes] = {}
+        #: A deferred SYNC_WRITE (see :meth:`sync_write`), sent before the next transaction.
+        self._tx_pending = b''
         self._flush_next = True
 
     # -- port ----------------------------------------------------------------------------------
@@ -105,11 +107,11 @@ class Rx64Bus:
         except (*PORT_FAILURES, ValueError) as exc:
             raise PortError(f'cannot open {self.port_path}: {exc}') from exc
         self._port = port
-        self._sync.clear()
+        self._tx_pending = b''
 
     def close(self) -> None:
         port, self._port = self._port, None
-        self._sync.clear()
+        self._tx_pending = b''
         if port is not None:
             try:
                 port.closePort()
@@ -124,6 +126,7 @@ class Rx64Bus:
     def _sdk_call(self, fn, *args):
         """Run one SDK call; an I/O exception inside it becomes PortError."""
         port = self._require_port()
+        self.flush()
         try:
             return fn(port, *args)
         except PORT_FAILURES as exc:
@@ -173,81 +176,92 @@ class Rx64Bus:
                                 list(data))
         self._check(None, result, 0, f'broadcast WRITE {address}')
 
-    def sync_write(self, address: int, data_length: int, items: dict[int, bytes]) -> None:
-        """SYNC_WRITE ``items`` (servo ID -> exactly ``data_length`` bytes); no reply."""
-        key = (address, data_length)
-        group = self._sync.get(key)
-        if group is None:
-            group = sdk.GroupSyncWrite(self._require_port(), self._ph, address, data_length)
-            self._sync[key] = group
-        group.clearParam()
-        for servo_id, data in items.items():
-            if len(data) != data_length:  # the SDK would silently send a malformed packet
-                raise ValueError(f'sync slice for {servo_id}: {len(data)} != {data_length}')
-            group.addParam(servo_id, list(data))
+    def sync_write(self, address: int, data_length: int, items: dict[int, bytes], *,
+                   defer: bool = False) -> None:
+        """SYNC_WRITE ``items`` (servo ID -> exactly ``data_length`` bytes); no reply.
+
+        ``defer``: hold the packet and send it in the same ``write()`` as the next transaction's
+        request (one system call, and on a USB adapter one transfer, fewer per control cycle; on
+        the wire the bytes follow each other either way). :meth:`flush` sends it alone.
+
+        Raises:
+            ValueError: a slice is not ``data_length`` bytes long or the packet is too long
+                (nothing is sent).
+            PortError: the port failed.
+        """
         try:
-            result = group.txPacket()
+            packet = encode_sync_write(address, data_length, items)
+        except ProtocolError as exc:
+            raise ValueError(str(exc)) from exc
+        self._require_port()
+        self._tx_pending += packet
+        if not defer:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send a deferred SYNC_WRITE now (if any). Raises PortError."""
+        if self._tx_pending:
+            data, self._tx_pending = self._tx_pending, b''
+            self._send(data)
+
+    def _send(self, data: bytes) -> None:
+        port = self._require_port()
+        try:
+            fd = port.ser.fd
+            while data:
+                try:
+                    written = os.write(fd, data)
+                except BlockingIOError:  # the adapter's transmit buffer is full: wait
+                    select.select([], [fd], [], self.reply_timeout_s)
+                    continue
+                data = data[written:]
         except PORT_FAILURES as exc:
-            self._require_port().is_using = False
             raise PortError(f'{self.port_path}: {exc}') from exc
-        self._check(None, result, 0, 'SYNC_WRITE')
 
     # -- the hot path --------------------------------------------------------------------------
     def read_state(self, servo_id: int, address: int, length: int) -> Status:
         """One READ, sent and received with the package's own codec (see the module docs).
 
-        Status packets from other IDs (late replies) are skipped. Raises NoReplyError,
-        CorruptReplyError, ServoRejectedError or PortError.
+        A deferred SYNC_WRITE goes out in the same ``write()``. Status packets from other IDs
+        (late replies) are skipped. Raises NoReplyError, CorruptReplyError, ServoRejectedError or
+        PortError.
         """
         port = self._require_port()
         key = (servo_id, address, length)
         request = self._requests.get(key)
         if request is None:
             request = self._requests[key] = encode_read(servo_id, address, length)
-        expected = 6 + length
-        deadline = (time.monotonic() + wire_time_s(len(request) + expected, self.baud)
-                    + self.reply_timeout_s)
-        parser = PacketParser()
+        what = f'READ {address}+{length}'
+        parser = None
         try:
             fd = port.ser.fd
             if self._flush_next:  # only after a failed read: a late reply may still come in
                 port.ser.reset_input_buffer()
                 self._flush_next = False
-            sent = time.monotonic()
-            os.write(fd, request)
-            # Poll (non-blocking reads) around the moment the reply is due, then block: a
-            # select() wake-up costs ~50 us, a quarter of the whole transaction at 1 Mbps.
-            due = sent + wire_time_s(len(request) + expected, self.baud)
-            spin_from, spin_until = due - SPIN_LEAD_S, due + self.spin_s
+            data, self._tx_pending = self._tx_pending + request, b''
+            self._send(data)
+            deadline = (time.monotonic() + wire_time_s(len(data) + 6 + length, self.baud)
+                        + self.reply_timeout_s)
             while True:
-                now = time.monotonic()
-                remaining = deadline - now
-                if remaining <= 0:
-                    if parser.pending:
-                        raise CorruptReplyError(f'truncated reply to READ {address}+{length}',
-                                                servo_id=servo_id)
-                    raise NoReplyError(f'no reply to READ {address}+{length}',
-                                       servo_id=servo_id)
-                if now < spin_from:  # block until shortly before the reply is due
-                    ready, _, _ = select.select([fd], [], [], spin_from - now)
-                    if not ready:
-                        continue
-                    chunk = os.read(fd, 256)
-                elif now < spin_until:
-                    try:
-                        chunk = os.read(fd, 256)
-                    except BlockingIOError:
-                        continue
-                    if not chunk:  # VMIN 0: nothing yet (EOF is only told by select below)
-                        continue
-                else:
-                    ready, _, _ = select.select([fd], [], [], remaining)
-                    if not ready:
-                        continue
-                    chunk = os.read(fd, 256)
+                # One blocking wait per status packet: the thread sleeps (CPU and GIL free)
+                # until the reply is there, and wakes once.
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or not select.select([fd], [], [], remaining)[0]:
+                    if parser is not None and parser.pending:
+                        raise CorruptReplyError(f'truncated reply to {what}', servo_id=servo_id)
+                    raise NoReplyError(f'no reply to {what}', servo_id=servo_id)
+                chunk = os.read(fd, 256)
                 if not chunk:
                     raise PortError(f'{self.port_path}: device disconnected')
-                for packet in parser.feed(chunk):
+                # fast path: the chunk is exactly one whole packet (the usual case)
+                packet = decode_packet(chunk) if parser is None else None
+                if packet is not None:
+                    packets = (packet,)
+                else:
+                    if parser is None:
+                        parser = PacketParser()
+                    packets = parser.feed(chunk)
+                for packet in packets:
                     if packet.servo_id != servo_id:
                         continue
                     if not packet.checksum_ok:
@@ -257,12 +271,11 @@ class Rx64Bus:
                         raise CorruptReplyError('error byte bit 7 set', servo_id=servo_id)
                     if error & INSTRUCTION_BITS:
                         raise ServoRejectedError(
-                            f'READ {address}+{length} refused: {"+".join(error_names(error))}',
+                            f'{what} refused: {"+".join(error_names(error))}',
                             servo_id=servo_id, error=error)
                     if len(packet.params) != length:
                         raise CorruptReplyError(
-                            f'READ {address}+{length} returned {len(packet.params)} bytes',
-                            servo_id=servo_id)
+                            f'{what} returned {len(packet.params)} bytes', servo_id=servo_id)
                     return Status(servo_id, error, packet.params)
         except PORT_FAILURES as exc:
             raise PortError(f'{self.port_path}: {exc}') from exc
@@ -270,10 +283,6 @@ class Rx64Bus:
             self._flush_next = True
             raise
 
-
-#: A state read starts polling this long before its reply is due (a select() timeout wakes a
-#: little late).
-SPIN_LEAD_S = 50e-6
 
 #: The cycle's state block: Torque Limit (34) .. Present Load (40), 8 bytes.
 STATE_ADDRESS = Addr.TORQUE_LIMIT

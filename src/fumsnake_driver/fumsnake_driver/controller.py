@@ -420,8 +420,8 @@ class Controller:
             ch.goal_reg, ch.goal_rad = goal_reg, target
         if clamped_any:
             self.counters['clamped_commands'] += 1
-        if items:
-            self.bus.sync_write(Addr.GOAL_POSITION, 4, items)
+        if items:  # sent together with the cycle's first state read (one write())
+            self.bus.sync_write(Addr.GOAL_POSITION, 4, items, defer=True)
 
     def _read_state(self, ch: ServoChannel, now_s: float) -> None:
         try:

@@ -151,6 +151,21 @@ class Packet:
         return len(self.params) + 6
 
 
+def decode_packet(data: bytes) -> Packet | None:
+    """``data`` as exactly one whole packet, header to checksum; None if it is not exactly one.
+
+    The receiver's fast path for a chunk that holds just the expected reply; anything else
+    (garbage, a partial packet, several packets) is for :class:`PacketParser`, which agrees
+    with this function on every input this accepts.
+    """
+    n = len(data)
+    if (n < 6 or data[0] != 0xFF or data[1] != 0xFF or data[2] == 0xFF
+            or data[3] + 4 != n):
+        return None
+    return Packet(servo_id=data[2], code=data[4], params=bytes(data[5:-1]),
+                  checksum_ok=~sum(data[2:-1]) & 0xFF == data[-1])
+
+
 class PacketParser:
     """Splits a byte stream into packets, as a servo's receiver does.
 
