@@ -31,6 +31,7 @@ from fumsnake_driver.bus import Rx64Bus
 from fumsnake_driver.controller import Controller, DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare, reject_read_only
+from fumsnake_driver.timing import TIMER_SLACK_NS, set_timer_slack
 
 NODE_NAME = 'driver_node'
 COMMAND_TOPIC = '/fumsnake/joint_commands'
@@ -118,6 +119,8 @@ class DriverNode(Node):
 
     # -- bus thread ----------------------------------------------------------------------------
     def _bus_loop(self) -> None:
+        if not set_timer_slack(TIMER_SLACK_NS):  # the GIL wait after each status packet
+            self.get_logger().warning('cannot set the timer slack of the bus thread')
         next_publish = 0.0
         last_stamp = None
         while not self._stop.is_set() and self.context.ok():

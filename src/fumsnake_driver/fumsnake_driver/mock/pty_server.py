@@ -9,7 +9,6 @@ error) and the symlink removed.
 
 from __future__ import annotations
 
-import ctypes
 import errno
 import logging
 import os
@@ -20,37 +19,10 @@ import time
 import tty
 
 from fumsnake_driver.mock.bus import MockBus
+from fumsnake_driver.timing import TIMER_SLACK_NS, set_timer_slack, sleep_until
 
 _LOG = logging.getLogger('fumsnake_driver.mock')
 IDLE_POLL_S = 0.005
-#: A sleep of the serving thread ends up to about this late (the wake-up latency with a 1 us
-#: timer slack, p90 on the 2-CPU development VM); the rest of a wait is spun.
-WAKE_MARGIN_S = 60e-6
-#: Timer slack of the serving thread, ns (Linux's default is 50 us: every sleep would end up to
-#: 50 us late, so the last 0.3 ms of each reply had to be spun, holding a CPU and the GIL).
-TIMER_SLACK_NS = 1000
-_PR_SET_TIMERSLACK = 29
-
-
-def set_timer_slack(slack_ns: int) -> bool:
-    """Set the calling thread's timer slack (Linux ``prctl``); False where that is unavailable."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(slack_ns), 0, 0, 0) == 0
-    except (OSError, AttributeError):
-        return False
-
-
-def sleep_until(deadline_s: float) -> None:
-    """Sleep to a monotonic deadline: a real sleep (CPU and GIL free) to WAKE_MARGIN_S before
-    it, then spin the rest for microsecond accuracy."""
-    remaining = deadline_s - time.monotonic()
-    if remaining > WAKE_MARGIN_S:
-        time.sleep(remaining - WAKE_MARGIN_S)
-    while time.monotonic() < deadline_s:
-        pass
-
-
 class PtyServer:
     """The mock bus on a pty whose slave is reachable as ``link_path``."""
 

@@ -1,0 +1,41 @@
+"""Precise timing for the threads that serve the bus (the driver's bus thread, the mock's
+serving thread): timer slack and a sleep to a deadline. Pure (no rclpy); Linux-specific parts
+degrade to a no-op elsewhere.
+
+Linux lets a thread's timers expire up to its *timer slack* late, 50 us by default. That slack
+applies to ``time.sleep``, ``select`` timeouts and the timed wait with which a Python thread asks
+for the GIL (``sys.setswitchinterval``), so with the default a thread that wakes for a status
+packet could wait 50 us beyond the switch interval for the GIL, and a mock reply would leave up to
+50 us after its wire time.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+
+#: A sleep of a thread with :data:`TIMER_SLACK_NS` ends up to about this late (the wake-up
+#: latency, p90 on the 2-CPU development VM); :func:`sleep_until` spins the rest of a wait.
+WAKE_MARGIN_S = 60e-6
+#: Timer slack of the bus-serving threads, ns (Linux's default is 50 000).
+TIMER_SLACK_NS = 1000
+_PR_SET_TIMERSLACK = 29
+
+
+def set_timer_slack(slack_ns: int) -> bool:
+    """Set the calling thread's timer slack (Linux ``prctl``); False where that is unavailable."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(slack_ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def sleep_until(deadline_s: float) -> None:
+    """Sleep to a monotonic deadline: a real sleep (CPU and GIL free) to WAKE_MARGIN_S before
+    it, then spin the rest for microsecond accuracy."""
+    remaining = deadline_s - time.monotonic()
+    if remaining > WAKE_MARGIN_S:
+        time.sleep(remaining - WAKE_MARGIN_S)
+    while time.monotonic() < deadline_s:
+        pass
