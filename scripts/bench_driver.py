@@ -61,18 +61,20 @@ def cpu_seconds(pid: int) -> float:
 
 
 def process_tree_cpu(pid: int) -> float:
-    """CPU of the process and its children (the venv python re-executes itself once)."""
-    total = 0.0
-    pids = [pid]
+    """CPU of the process and all its descendants (the venv python re-executes itself once;
+    driver_node runs its bus loop in a child process)."""
+    children: dict[int, list[int]] = {}
     for p in Path('/proc').iterdir():
         if p.name.isdigit():
             try:
                 ppid = int((p / 'stat').read_text().rsplit(')', 1)[1].split()[1])
             except (OSError, ValueError, IndexError):
                 continue
-            if ppid == pid:
-                pids.append(int(p.name))
-    for p in pids:
+            children.setdefault(ppid, []).append(int(p.name))
+    total, todo = 0.0, [pid]
+    while todo:
+        p = todo.pop()
+        todo.extend(children.get(p, ()))
         try:
             total += cpu_seconds(p)
         except OSError:

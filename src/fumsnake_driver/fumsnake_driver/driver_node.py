@@ -1,14 +1,15 @@
 """``driver_node``: the RX-64 servo driver as a ROS 2 node (thin adapter over Controller).
 
-A dedicated bus thread runs :meth:`Controller.cycle` and publishes ``/joint_states``; the executor
-only moves messages (commands in, diagnostics out) and answers the services. See docs/driver.md.
+The bus loop (:class:`~fumsnake_driver.controller.Controller` and its port) runs in a child
+process (:mod:`fumsnake_driver.bus_process`), so no executor callback ever delays a status
+packet; a receiver thread publishes its samples on ``/joint_states``. The executor only moves
+messages (commands in, diagnostics out) and answers the services. See docs/driver.md.
 """
 
 from __future__ import annotations
 
 import math
 import sys
-import threading
 import time
 
 from rclpy.node import Node
@@ -27,11 +28,10 @@ from fumsnake_description.node_support import (
     run_node,
 )
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_driver.bus import Rx64Bus
-from fumsnake_driver.controller import Controller, DriverSettings
+from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
+from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare, reject_read_only
-from fumsnake_driver.timing import TIMER_SLACK_NS, set_timer_slack
 
 NODE_NAME = 'driver_node'
 COMMAND_TOPIC = '/fumsnake/joint_commands'
@@ -96,67 +96,35 @@ class DriverNode(Node):
                 raise ValueError(f'{name} must be > 0, got {values[name]}')
         self.config = load_robot_config(values['robot_config'] or None)
         self.port = values['port']
-        bus = Rx64Bus(self.port, int(values['baud']), reply_timeout_s=values['reply_timeout_s'])
-        self.controller = Controller(self.config, settings, bus)
-        self.publish_period_s = 1.0 / values['publish_rate_hz']
-        self.loop_period_s = 1.0 / settings.loop_rate_hz if settings.loop_rate_hz > 0 else 0.0
-        self.thread_errors = 0
-        self.last_thread_error = ''
+        loop = BusLoopSettings(port=self.port, baud=int(values['baud']),
+                               reply_timeout_s=values['reply_timeout_s'],
+                               publish_period_s=1.0 / values['publish_rate_hz'],
+                               health_period_s=min(0.5, 0.5 / values['diagnostics_rate_hz']))
         self._last_logged_error = ''
 
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM_QOS)
         self.diagnostics = DiagnosticsPublisher(self)
+        self.bus = BusProcess(self.config, settings, loop, on_sample=self._publish_joint_state,
+                              on_event=self._on_bus_event)
         self.create_subscription(JointTrajectory, COMMAND_TOPIC, self._on_command, STREAM_QOS)
         self.create_service(Trigger, '~/estop', self._on_estop)
         self.create_service(SetBool, '~/torque_enable', self._on_torque_enable)
         self.create_timer(1.0 / values['diagnostics_rate_hz'], self._publish_diagnostics)
-
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._bus_loop, name='rx64-bus', daemon=True)
-        self._thread.start()
         self.get_logger().info(f'driving {len(self.config.servos)} servos on {self.port} '
                                f'at {values["baud"]} bps')
 
-    # -- bus thread ----------------------------------------------------------------------------
-    def _bus_loop(self) -> None:
-        if not set_timer_slack(TIMER_SLACK_NS):  # the GIL wait after each status packet
-            self.get_logger().warning('cannot set the timer slack of the bus thread')
-        next_publish = 0.0
-        last_stamp = None
-        while not self._stop.is_set() and self.context.ok():
-            start = time.monotonic()
-            try:
-                self.controller.cycle(start)
-                sample = self.controller.latest_sample()
-                # (a quarter period of slack, so timer jitter never halves the rate)
-                if (sample is not None and sample.stamp_s != last_stamp
-                        and start >= next_publish - 0.25 * self.publish_period_s):
-                    last_stamp = sample.stamp_s
-                    next_publish = max(next_publish + self.publish_period_s, start)
-                    self._publish_joint_state(sample)
-                self._log_state_changes()
-            except Exception as exc:  # thread top level: log with context, count, keep going
-                if self._stop.is_set() or not self.context.ok():
-                    break  # shutting down: the context went away under a publish
-                self.thread_errors += 1
-                self.last_thread_error = f'{type(exc).__name__}: {exc}'
-                self.get_logger().error(f'bus cycle failed: {self.last_thread_error}')
-                self._stop.wait(0.1)
-                continue
-            if not self.controller.connected:
-                self._stop.wait(0.02)
-            elif self.loop_period_s:
-                remaining = self.loop_period_s - (time.monotonic() - start)
-                if remaining > 0:
-                    self._stop.wait(remaining)
-
-    def _log_state_changes(self) -> None:
-        err = self.controller.last_error
-        if err and err != self._last_logged_error:
-            self.get_logger().error(f'servo bus {self.port}: {err}; retrying')
-        self._last_logged_error = err
+    # -- bus process (receiver thread) ---------------------------------------------------------
+    def _on_bus_event(self, kind: str, text: str) -> None:
+        if kind == 'error':
+            if text and text != self._last_logged_error:
+                self.get_logger().error(f'servo bus {self.port}: {text}; retrying')
+            self._last_logged_error = text
+        else:  # 'failed' (a cycle raised) or 'exited' (the bus process died, restarted)
+            self.get_logger().error(f'bus cycle failed: {text}')
 
     def _publish_joint_state(self, sample) -> None:
+        if not self.context.ok():
+            return  # shutting down
         msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.name = list(sample.names)
@@ -168,28 +136,20 @@ class DriverNode(Node):
     # -- executor callbacks --------------------------------------------------------------------
     def _on_command(self, msg: JointTrajectory) -> None:
         if len(msg.points) != 1:
-            self.controller.counters['rejected_commands'] += 1
+            self.bus.reject()
             self.get_logger().warning(f'command rejected: {len(msg.points)} points, expected 1',
                                       throttle_duration_sec=1.0)
             return
         point = msg.points[0]
         try:
-            self.controller.submit_command(msg.joint_names, list(point.positions),
-                                           list(point.velocities), time.monotonic())
+            self.bus.submit_command(msg.joint_names, point.positions, point.velocities,
+                                    time.monotonic())
         except CommandRejectedError as exc:
             self.get_logger().warning(f'command rejected: {exc}', throttle_duration_sec=1.0)
 
-    def _wait_applied(self, timeout_s: float = 0.2) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.controller.connected and not self.controller.torque_request_pending():
-                return True
-            time.sleep(0.002)
-        return False
-
     def _on_estop(self, request, response):
-        self.controller.request_torque(False)
-        applied = self._wait_applied()
+        self.bus.request_torque(False)
+        applied = self.bus.wait_applied(0.2)
         response.success = applied
         response.message = ('torque off on every servo (broadcast)' if applied else
                             'bus not connected: torque stays off when it reconnects')
@@ -197,8 +157,8 @@ class DriverNode(Node):
         return response
 
     def _on_torque_enable(self, request, response):
-        self.controller.request_torque(bool(request.data))
-        applied = self._wait_applied()
+        self.bus.request_torque(bool(request.data))
+        applied = self.bus.wait_applied(0.2)
         state = 'on' if request.data else 'off'
         response.success = applied
         response.message = (f'torque {state}' if applied else
@@ -207,7 +167,7 @@ class DriverNode(Node):
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
-        health = self.controller.health(now)
+        health = self.bus.health(now)
         counters = health['counters']
         statuses = []
         if health['connected']:
@@ -216,11 +176,11 @@ class DriverNode(Node):
                 level, message = OK, 'running, holding (no fresh command)'
         else:
             level, message = ERROR, f'disconnected: {health["last_error"] or "connecting"}'
-        if self.thread_errors:
+        if self.bus.failures:
             level = max(level, WARN)
         values = {'port': self.port, 'state': health['state'],
                   'loop_rate_hz': health['loop_rate_hz'], 'torque_wanted': health['torque_wanted'],
-                  'thread_errors': self.thread_errors, 'last_thread_error': self.last_thread_error,
+                  'thread_errors': self.bus.failures, 'last_thread_error': self.bus.last_failure,
                   'last_error': health['last_error'], **counters}
         statuses.append(make_status(f'{NODE_NAME}: bus', hardware_id=self.port, level=level,
                                     message=message, values=values))
@@ -258,15 +218,12 @@ class DriverNode(Node):
         self.diagnostics.publish(statuses)
 
     def destroy_node(self):
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self.controller.shutdown()  # torque off
+        self.bus.stop()  # the bus loop torques off and closes the port
         super().destroy_node()
 
 
 def main(args=None) -> int:
-    # The bus thread wakes for every status packet (~0.3 ms apart); with the default 5 ms GIL
-    # switch interval it could wait that long behind an executor callback.
+    # The receiver thread publishes /joint_states next to the executor thread.
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     return run_node(DriverNode, args)
 

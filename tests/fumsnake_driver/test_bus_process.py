@@ -1,0 +1,130 @@
+"""BusProcess: the bus loop in a child process against the mock bus on a pty (this process),
+without ROS: samples, commands, torque requests, rejected input, stop, a dead child restarted."""
+
+import math
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_driver import rx64
+from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
+from fumsnake_driver.controller import DriverSettings
+from fumsnake_driver.errors import CommandRejectedError
+from fumsnake_driver.mock.bus import MockBus
+from fumsnake_driver.mock.pty_server import PtyServer
+from support.workspace import wait_for
+
+CONFIG = load_robot_config('fumsnake5.yaml')
+NAMES = CONFIG.joint_names
+
+
+class Received:
+    def __init__(self):
+        self.samples = []
+        self.events = []
+        self._lock = threading.Lock()
+
+    def sample(self, sample):
+        with self._lock:
+            self.samples.append(sample)
+
+    def event(self, kind, text):
+        with self._lock:
+            self.events.append((kind, text))
+
+    def last(self):
+        with self._lock:
+            return self.samples[-1] if self.samples else None
+
+
+@pytest.fixture
+def rig(tmp_path):
+    mock = MockBus(CONFIG.servo_ids, wire_timing=True)
+    server = PtyServer(mock, tmp_path / 'bus')
+    server.start()
+    got = Received()
+    proc = BusProcess(CONFIG, DriverSettings(loop_rate_hz=0.0, command_timeout_s=5.0),
+                      BusLoopSettings(port=str(tmp_path / 'bus'), baud=1_000_000,
+                                      health_period_s=0.1),
+                      on_sample=got.sample, on_event=got.event)
+    try:
+        assert wait_for(lambda: proc.health(time.monotonic())['connected'], 15.0), \
+            proc.health(time.monotonic())['last_error']
+        yield mock, proc, got
+    finally:
+        proc.stop()
+        server.stop()
+
+
+def test_samples_follow_a_command_and_stop_torques_off(rig):
+    mock, proc, got = rig
+    target = [0.2 * (-1) ** i for i in range(len(NAMES))]
+    proc.submit_command(NAMES, target, [0.0] * len(NAMES), time.monotonic())
+    assert wait_for(lambda: got.last() is not None
+                    and all(abs(p - t) < 0.02 for p, t in zip(got.last().positions, target,
+                                                              strict=True)), 10.0)
+    assert got.last().names == NAMES
+    # the servos hold the commanded goal registers (computed from the units, not the driver)
+    for spec, t in zip(sorted(CONFIG.servos, key=lambda s: NAMES.index(s.joint)), target,
+                       strict=True):
+        zero = rx64.POSITION_CENTRE + spec.zero_offset_rad / rx64.POSITION_UNIT_RAD
+        expected = round(zero + spec.sign * t / rx64.POSITION_UNIT_RAD)
+        assert mock.servo(spec.id).get(rx64.Addr.GOAL_POSITION) == expected
+    health = proc.health(time.monotonic())
+    assert health['counters']['commands'] == 1 and health['counters']['cycles'] > 10
+    # publication is rate-limited to publish_period_s (100 Hz) although the loop runs faster
+    t0, n0 = time.monotonic(), len(got.samples)
+    time.sleep(1.0)
+    rate = (len(got.samples) - n0) / (time.monotonic() - t0)
+    cycles = proc.health(time.monotonic())['loop_rate_hz']
+    assert 70 <= rate <= 105 and cycles > rate
+    proc.stop()
+    assert not any(s.torque_enabled for s in mock.servos)
+
+
+def test_bad_commands_rejected_counted_not_sent(rig):
+    mock, proc, _ = rig
+    before = [s.get(rx64.Addr.GOAL_POSITION) for s in mock.servos]
+    with pytest.raises(CommandRejectedError, match='NaN'):
+        proc.submit_command(NAMES, [math.nan] + [0.3] * 7, [], time.monotonic())
+    with pytest.raises(CommandRejectedError, match='unknown'):
+        proc.submit_command(list(NAMES[:7]) + ['tail'], [0.3] * 8, [], time.monotonic())
+    proc.reject()  # e.g. a trajectory with two points, refused by the node
+    assert wait_for(lambda: proc.health(time.monotonic())['counters']['rejected_commands']
+                    == 3, 2.0)
+    time.sleep(0.2)
+    assert [s.get(rx64.Addr.GOAL_POSITION) for s in mock.servos] == before
+    assert proc.health(time.monotonic())['counters']['commands'] == 0
+
+
+def test_torque_request_is_applied_and_acknowledged(rig):
+    mock, proc, _ = rig
+    assert all(s.torque_enabled for s in mock.servos)
+    proc.request_torque(False)
+    assert proc.wait_applied(2.0)
+    assert not any(s.torque_enabled for s in mock.servos)
+    assert proc.health(time.monotonic())['torque_wanted'] is False
+    proc.request_torque(True)
+    assert proc.wait_applied(2.0)
+    assert all(s.torque_enabled for s in mock.servos)
+
+
+def test_a_dead_bus_process_is_reported_and_restarted(rig):
+    mock, proc, got = rig
+    proc.request_torque(False)
+    assert proc.wait_applied(2.0)
+    old_pid = proc._proc.pid
+    os.kill(old_pid, signal.SIGKILL)
+    assert wait_for(lambda: proc.failures == 1, 5.0)
+    assert 'exited' in proc.last_failure
+    assert ('exited', proc.last_failure) in got.events
+    assert wait_for(lambda: proc._proc.pid != old_pid and proc._proc.is_alive(), 5.0)
+    n = len(got.samples)
+    assert wait_for(lambda: len(got.samples) > n + 10, 15.0)
+    # the new loop keeps what was asked last: torque off
+    time.sleep(0.3)
+    assert not any(s.torque_enabled for s in mock.servos)
