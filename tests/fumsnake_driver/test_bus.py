@@ -1,5 +1,7 @@
 """Rx64Bus: SDK and hot-path transactions against the mock on a pty, errors as exceptions."""
 
+import time
+
 import pytest
 
 from fumsnake_driver.bus import Rx64Bus
@@ -72,3 +74,18 @@ def test_vanished_port_is_a_port_error(rig):
     bus.close()
     with pytest.raises(PortError, match='cannot open'):
         bus.open()
+
+
+def test_split_read_and_deferred_sync_write(rig):
+    mock, _, bus = rig
+    bus.sync_write(30, 4, {1: bytes((0x20, 0x02, 10, 0))}, defer=True)
+    time.sleep(0.02)
+    assert mock.servo(1).get(30) != 0x220  # held back ...
+    bus.send_read(1, 30, 4)  # ... and sent in front of the READ, in one write()
+    time.sleep(0.005)  # work while the reply is on the wire
+    assert bus.receive_read().data == bytes((0x20, 0x02, 10, 0))
+    with pytest.raises(RuntimeError):
+        bus.receive_read()
+    bus.sync_write(30, 4, {2: bytes((0x30, 0x02, 0, 0))}, defer=True)
+    bus.write(1, 25, b'\x01')  # any SDK transaction sends a deferred packet first
+    assert bus.read_state(2, 30, 2).data == bytes((0x30, 0x02))

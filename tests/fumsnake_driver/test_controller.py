@@ -244,3 +244,21 @@ def test_start_up_with_lost_replies_fails_cleanly_or_succeeds(rig):
     mock.set_faults(Faults())
     run(ctrl, 0.3)
     assert ctrl.connected
+
+
+def test_while_waiting_runs_once_per_cycle_with_the_first_reply_on_the_wire(rig):
+    mock, _, ctrl = rig
+    calls = []
+
+    def while_waiting():
+        # the cycle's SYNC_WRITE and first READ are out; no reply has been taken yet
+        calls.append((ctrl.counters['cycles'], ctrl.bus._pending_read is not None))
+
+    ctrl.cycle(time.monotonic(), while_waiting)  # connecting: no cycle, not called
+    assert ctrl.connected and calls == []
+    for _ in range(20):
+        ctrl.cycle(time.monotonic(), while_waiting)
+    assert calls == [(k, True) for k in range(20)]
+    assert ctrl.counters['cycles'] == 20
+    assert all(ch.comm_errors == {'no_reply': 0, 'corrupt': 0, 'rejected': 0}
+               for ch in ctrl.channels)

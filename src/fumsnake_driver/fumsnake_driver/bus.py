@@ -87,6 +87,8 @@ class Rx64Bus:
         self._requests: dict[tuple[int, int, int], bytes] = {}
         #: A deferred SYNC_WRITE (see :meth:`sync_write`), sent before the next transaction.
         self._tx_pending = b''
+        #: The READ sent by send_read() and not yet received: (id, address, length, deadline).
+        self._pending_read: tuple[int, int, int, float] | None = None
         self._flush_next = True
 
     # -- port ----------------------------------------------------------------------------------
@@ -108,6 +110,8 @@ class Rx64Bus:
             raise PortError(f'cannot open {self.port_path}: {exc}') from exc
         self._port = port
         self._tx_pending = b''
+        self._pending_read = None
+        self._flush_next = True
 
     def close(self) -> None:
         port, self._port = self._port, None
@@ -127,6 +131,7 @@ class Rx64Bus:
         """Run one SDK call; an I/O exception inside it becomes PortError."""
         port = self._require_port()
         self.flush()
+        self._pending_read = None  # (none in practice) the SDK clears the input before sending
         try:
             return fn(port, *args)
         except PORT_FAILURES as exc:
@@ -212,7 +217,9 @@ class Rx64Bus:
                 try:
                     written = os.write(fd, data)
                 except BlockingIOError:  # the adapter's transmit buffer is full: wait
-                    select.select([], [fd], [], self.reply_timeout_s)
+                    if not select.select([], [fd], [], self.reply_timeout_s)[1]:
+                        raise PortError(f'{self.port_path}: transmit buffer full for '
+                                        f'{self.reply_timeout_s} s') from None
                     continue
                 data = data[written:]
         except PORT_FAILURES as exc:
@@ -226,22 +233,48 @@ class Rx64Bus:
         (late replies) are skipped. Raises NoReplyError, CorruptReplyError, ServoRejectedError or
         PortError.
         """
+        self.send_read(servo_id, address, length)
+        return self.receive_read()
+
+    def send_read(self, servo_id: int, address: int, length: int) -> None:
+        """The first half of :meth:`read_state`: send the READ (and a deferred SYNC_WRITE).
+
+        Until :meth:`receive_read` the reply is on the wire: the caller may do work that does
+        not use the bus (its reply cannot come before its wire time). Raises PortError.
+        """
         port = self._require_port()
         key = (servo_id, address, length)
         request = self._requests.get(key)
         if request is None:
             request = self._requests[key] = encode_read(servo_id, address, length)
+        if self._pending_read is not None:  # a read abandoned: its reply may still come in
+            self._flush_next = True
+        self._pending_read = None
+        try:
+            if self._flush_next:  # only after a failed read: a late reply may still come in
+                port.ser.reset_input_buffer()
+                self._flush_next = False
+        except PORT_FAILURES as exc:
+            raise PortError(f'{self.port_path}: {exc}') from exc
+        data, self._tx_pending = self._tx_pending + request, b''
+        self._send(data)
+        deadline = (time.monotonic() + wire_time_s(len(data) + 6 + length, self.baud)
+                    + self.reply_timeout_s)
+        self._pending_read = (servo_id, address, length, deadline)
+
+    def receive_read(self) -> Status:
+        """The second half of :meth:`read_state`: wait for the status packet of the READ sent
+        last and decode it. Raises NoReplyError, CorruptReplyError, ServoRejectedError or
+        PortError."""
+        if self._pending_read is None:
+            raise RuntimeError('receive_read() without send_read()')
+        servo_id, address, length, deadline = self._pending_read
+        self._pending_read = None
+        port = self._require_port()
         what = f'READ {address}+{length}'
         parser = None
         try:
             fd = port.ser.fd
-            if self._flush_next:  # only after a failed read: a late reply may still come in
-                port.ser.reset_input_buffer()
-                self._flush_next = False
-            data, self._tx_pending = self._tx_pending + request, b''
-            self._send(data)
-            deadline = (time.monotonic() + wire_time_s(len(data) + 6 + length, self.baud)
-                        + self.reply_timeout_s)
             while True:
                 # One blocking wait per status packet: the thread sleeps (CPU and GIL free)
                 # until the reply is there, and wakes once.

@@ -84,6 +84,7 @@ class _Loop:
         self.last_stamp: float | None = None
         self.last_error = ''
         self.stopped = False
+        self.reported = False
 
     def take_input(self) -> None:
         msg = self.rx.recv()
@@ -114,19 +115,26 @@ class _Loop:
             self.wait(0.0)
             if self.stopped:
                 return
+            self.reported = False
             try:
-                self.ctrl.cycle(start)
+                # the previous cycle's outputs go out while this cycle's first reply is on the
+                # wire (or after the cycle, if it did not get that far)
+                self.ctrl.cycle(start, while_waiting=self.report)
             except Exception as exc:  # top level of the bus loop: report, keep going
                 self.tx.send(('failed', f'{type(exc).__name__}: {exc}'))
                 self.wait(0.1)
                 continue
-            self.report(start)
+            if not self.reported:
+                self.report()
             if not self.ctrl.connected:
                 self.wait(0.02)
             elif self.period_s:
                 self.wait(self.period_s - (time.monotonic() - start))
 
-    def report(self, now_s: float) -> None:
+    def report(self) -> None:
+        """Outputs: torque acknowledgement, the latest sample, errors, health."""
+        self.reported = True
+        now_s = time.monotonic()
         ctrl = self.ctrl
         if (self.applied_seq != self.torque_seq and ctrl.connected
                 and not ctrl.torque_request_pending()):
@@ -144,7 +152,7 @@ class _Loop:
             self.tx.send(('error', self.last_error))
         if now_s >= self.next_health_s:
             self.next_health_s = now_s + self.loop.health_period_s
-            self.tx.send(('health', ctrl.health(time.monotonic())))
+            self.tx.send(('health', ctrl.health(now_s)))
 
 
 def run_bus_loop(config: RobotConfig, settings: DriverSettings, loop: BusLoopSettings,

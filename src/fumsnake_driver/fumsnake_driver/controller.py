@@ -8,7 +8,7 @@ outputs (:class:`JointSample`, :meth:`Controller.health`) cross threads under a 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 import math
 import threading
@@ -331,8 +331,14 @@ class Controller:
         self.connected = False
 
     # -- the cycle -----------------------------------------------------------------------------
-    def cycle(self, now_s: float) -> None:
-        """One control cycle (or one reconnection attempt). Never raises BusError."""
+    def cycle(self, now_s: float, while_waiting: Callable[[], None] | None = None) -> None:
+        """One control cycle (or one reconnection attempt). Never raises BusError.
+
+        ``while_waiting`` (optional) is called once per connected cycle while the first status
+        packet is on the wire (after the SYNC_WRITE and the first READ went out: at least
+        their wire time, 0.7 ms for eight servos at 1 Mbps): work that does not use the bus,
+        such as sending out the previous cycle's sample, costs the cycle no time there.
+        """
         if not self.connected:
             if now_s < self._next_attempt_s:
                 return
@@ -344,12 +350,12 @@ class Controller:
                 self._disconnect(now_s, str(exc))
             return
         try:
-            self._cycle_connected(now_s)
+            self._cycle_connected(now_s, while_waiting)
         except PortError as exc:
             self.counters['port_errors'] += 1
             self._disconnect(now_s, str(exc))
 
-    def _cycle_connected(self, now_s: float) -> None:
+    def _cycle_connected(self, now_s: float, while_waiting: Callable[[], None] | None) -> None:
         with self._lock:
             request, self._torque_request = self._torque_request, None
             command, command_s = self._command, self._command_s
@@ -368,7 +374,8 @@ class Controller:
         if self.torque_wanted:
             self._write_goals(command if fresh else None, dt)
         for ch in self.channels:
-            self._read_state(ch, now_s)
+            self._read_state(ch, now_s, while_waiting)
+            while_waiting = None
         if now_s >= self._next_slow_s:
             self._next_slow_s = now_s + self.settings.slow_read_period_s / len(self.channels)
             ch = self.channels[self._slow_index % len(self.channels)]
@@ -423,9 +430,13 @@ class Controller:
         if items:  # sent together with the cycle's first state read (one write())
             self.bus.sync_write(Addr.GOAL_POSITION, 4, items, defer=True)
 
-    def _read_state(self, ch: ServoChannel, now_s: float) -> None:
+    def _read_state(self, ch: ServoChannel, now_s: float,
+                    while_waiting: Callable[[], None] | None = None) -> None:
         try:
-            status = self.bus.read_state(ch.spec.id, STATE_ADDRESS, STATE_LENGTH)
+            self.bus.send_read(ch.spec.id, STATE_ADDRESS, STATE_LENGTH)
+            if while_waiting is not None:
+                while_waiting()
+            status = self.bus.receive_read()
         except NoReplyError as exc:
             ch.comm_errors['no_reply'] += 1
             ch.last_error_text = str(exc)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import enum
+import functools
 import math
 
 MODEL_NUMBER = 64
@@ -192,11 +193,12 @@ class JointMapping:
             raise ValueError('joint range does not fit the servo range 0..1023 '
                              f'(zero offset {math.degrees(self.zero_offset_rad):.1f} deg)')
 
-    @property
+    # cached: the control loop asks for these several times per servo and cycle
+    @functools.cached_property
     def _zero_register(self) -> float:
         return POSITION_CENTRE + self.zero_offset_rad / POSITION_UNIT_RAD
 
-    @property
+    @functools.cached_property
     def register_limits(self) -> tuple[int, int]:
         """(CW limit, CCW limit): the lowest and highest allowed goal registers."""
         half = self.limit_rad / POSITION_UNIT_RAD
