@@ -6,7 +6,9 @@ a 100 Hz sidewinding-like command stream and lets the driver cycle as fast as th
 (``loop_rate_hz:=0``); then runs the same driver core (Controller + Rx64Bus) in this process
 without a ROS executor against the same mock. Measures the full-state cycle rate (the driver's
 cycle counter on /diagnostics over wall time), the driver process's CPU time per cycle
-(/proc/<pid>/stat), and compares with the wire-time limit computed from the packet sizes.
+(/proc/<pid>/stat), and compares with the wire-time limit computed from the packet sizes. For
+reference it first measures the same transactions between two minimal processes on a pty (the
+ceiling this machine's pty and scheduler leave for any driver against the mock).
 
 Usage: .venv/bin/python scripts/bench_driver.py [--seconds 10]
 """
@@ -82,6 +84,58 @@ def process_tree_cpu(pid: int) -> float:
     return total
 
 
+def bare_pty_ceiling_hz(n_servos: int, baud: int, seconds: float) -> float:
+    """The cycle rate of the same transactions between two minimal processes on a pty.
+
+    A forked child answers like the mock (it waits for each instruction's and reply's wire
+    time from when it sees the instruction, with the mock's sleep_until, then writes the
+    reply) but does nothing else; the parent writes the cycle's SYNC_WRITE + first READ in one
+    write(), then the other READs, and waits for each reply in select(). What this reaches is
+    what any driver can reach against the mock on this machine: wire time plus the pty's and
+    the scheduler's latencies, without the driver's and the mock's own work.
+    """
+    import select
+    import tty
+
+    from fumsnake_driver.protocol1 import wire_time_s
+    from fumsnake_driver.timing import TIMER_SLACK_NS, set_timer_slack, sleep_until
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    first, request, reply = bytes(8 + n_servos * 5 + 8), bytes(8), bytes(14)
+    pid = os.fork()
+    if pid == 0:  # the answering side
+        try:
+            os.close(slave)
+            set_timer_slack(TIMER_SLACK_NS)
+            while True:
+                select.select([master], [], [])
+                now = time.monotonic()
+                data = os.read(master, 256)
+                if not data or data == b'q':
+                    break
+                sleep_until(now + wire_time_s(len(data) + len(reply), baud))
+                os.write(master, reply)
+        finally:
+            os._exit(0)
+    os.close(master)
+    set_timer_slack(TIMER_SLACK_NS)
+    cycles, t0 = 0, time.monotonic()
+    try:
+        while time.monotonic() - t0 < seconds:
+            for k in range(n_servos):
+                os.write(slave, first if k == 0 else request)
+                got = 0
+                while got < len(reply):
+                    select.select([slave], [], [])
+                    got += len(os.read(slave, 256))
+            cycles += 1
+        return cycles / (time.monotonic() - t0)
+    finally:
+        os.write(slave, b'q')
+        os.waitpid(pid, 0)
+        os.close(slave)
+
+
 def measure_core(port: str, names, seconds: float) -> tuple[float, float]:
     """Cycle rate and CPU per cycle of Controller.cycle in a loop, with a 100 Hz command."""
     from fumsnake_description.robot_config import load_robot_config
@@ -116,6 +170,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=10.0, help='measurement window, s')
     args = parser.parse_args()
+    # first, before rclpy starts threads in this process (it forks)
+    ceiling = bare_pty_ceiling_hz(N_SERVOS, BAUD, min(args.seconds, 5.0))
 
     from diagnostic_msgs.msg import DiagnosticArray
     import rclpy
@@ -217,6 +273,8 @@ def main() -> int:
         ('driver core: achieved / wire-time limit', f'{core_ratio * 100:.1f} %', '>= 70 %',
          core_ratio >= 0.7),
         ('driver core: CPU time per cycle', f'{core_cpu_ms:.3f} ms', '-', None),
+        ('bare pty ceiling (same transactions)', f'{ceiling:.1f} Hz', '-', None),
+        ('bare pty ceiling / wire-time limit', f'{ceiling / limit * 100:.1f} %', '-', None),
     ]
     print()
     print(f'cycle on the wire: SYNC_WRITE {parts["sync_write_bytes"]} B + {N_SERVOS} x READ '
