@@ -14,7 +14,8 @@ bus loop -> node
     ``('sample', JointSample)`` at most at the publish rate, ``('health', dict)`` every
     ``health_period_s``, ``('applied', seq)`` once a torque request went out on the bus,
     ``('error', text)`` when the controller's last error changes ('' once it clears),
-    ``('failed', text)`` for an unexpected exception in a cycle (the loop goes on).
+    ``('failed', text)`` for an unexpected exception in a cycle (the loop goes on),
+    ``('warning', text)`` (e.g. its priority could not be raised).
 
 The loop reads its inputs once per cycle (one non-blocking ``poll``). It ignores SIGINT/SIGTERM
 (the node's process group gets them; the node decides) and ends on ``('stop',)`` or when the
@@ -38,9 +39,12 @@ from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver.bus import Rx64Bus
 from fumsnake_driver.controller import Controller, DriverSettings, JointSample, validate_command
 from fumsnake_driver.errors import CommandRejectedError
-from fumsnake_driver.timing import TIMER_SLACK_NS, set_timer_slack
+from fumsnake_driver.timing import TIMER_SLACK_NS, set_thread_nice, set_timer_slack
 
 _LOG = logging.getLogger('fumsnake_driver.bus_process')
+#: Niceness of the bus loop process: it runs ahead of the node's other work and of other
+#: processes when a status packet wakes it (on the robot: the camera and sensor nodes).
+BUS_LOOP_NICE = -10
 #: A child that died is restarted after this long, s.
 RESTART_DELAY_S = 1.0
 #: How long stop() waits for the child to torque off and exit before it is terminated, s.
@@ -56,8 +60,11 @@ class BusLoopSettings:
     reply_timeout_s: float = 0.01
     publish_period_s: float = 0.01
     health_period_s: float = 0.5
+    nice: int = BUS_LOOP_NICE
 
     def __post_init__(self):
+        if not -20 <= self.nice <= 19:
+            raise ValueError(f'nice must be -20..19, got {self.nice}')
         for name in ('reply_timeout_s', 'publish_period_s', 'health_period_s'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -161,6 +168,9 @@ def run_bus_loop(config: RobotConfig, settings: DriverSettings, loop: BusLoopSet
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     set_timer_slack(TIMER_SLACK_NS)  # select() and sleep timeouts to the microsecond
+    if not set_thread_nice(loop.nice):
+        tx.send(('warning', f'cannot set the niceness of the bus loop to {loop.nice} (needs '
+                            'CAP_SYS_NICE): it runs at normal priority'))
     ctrl = make_controller(config, settings, loop)
     try:
         _Loop(ctrl, loop, rx, tx).run()
@@ -177,7 +187,7 @@ class BusProcess:
         on_sample: called (from a receiver thread) with each :class:`JointSample`.
         on_event: called (from a receiver thread) with ``(kind, text)`` for ``'error'`` (the
             bus's last error changed; '' when it cleared), ``'failed'`` (an exception in a
-            cycle) and ``'exited'`` (the child died; a new one is started).
+            cycle), ``'exited'`` (the child died; a new one is started) and ``'warning'``.
     """
 
     def __init__(self, config: RobotConfig, settings: DriverSettings, loop: BusLoopSettings, *,
@@ -273,7 +283,7 @@ class BusProcess:
                 self.failures += 1
                 self.last_failure = msg[1]
             self._on_event(kind, msg[1])
-        elif kind == 'error':
+        elif kind in ('error', 'warning'):
             self._on_event(kind, msg[1])
 
     def stop(self) -> None:

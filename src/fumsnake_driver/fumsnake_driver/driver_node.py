@@ -28,7 +28,7 @@ from fumsnake_description.node_support import (
     run_node,
 )
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
+from fumsnake_driver.bus_process import BUS_LOOP_NICE, BusLoopSettings, BusProcess
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare, reject_read_only
@@ -51,6 +51,10 @@ PARAMS = (
     Param('diagnostics_rate_hz', 2.0, 'double, Hz, > 0: /diagnostics publication rate'),
     Param('reply_timeout_s', 0.01, 'double, s, > 0: wait for a state reply beyond its wire time '
           '(raise to >= 0.02 on an FTDI adapter whose latency timer is not 1 ms)'),
+    Param('bus_loop_nice', BUS_LOOP_NICE,
+          'int, -20..19: niceness of the bus loop process (lower = runs ahead of other work '
+          'when a status packet arrives); below 0 needs CAP_SYS_NICE, else a warning and '
+          'normal priority'),
     Param('slow_read_period_s', _D.slow_read_period_s,
           'double, s, > 0: every servo has its voltage and temperature read once per period'),
     Param('min_speed_rad_s', _D.min_speed_rad_s,
@@ -99,7 +103,8 @@ class DriverNode(Node):
         loop = BusLoopSettings(port=self.port, baud=int(values['baud']),
                                reply_timeout_s=values['reply_timeout_s'],
                                publish_period_s=1.0 / values['publish_rate_hz'],
-                               health_period_s=min(0.5, 0.5 / values['diagnostics_rate_hz']))
+                               health_period_s=min(0.5, 0.5 / values['diagnostics_rate_hz']),
+                               nice=int(values['bus_loop_nice']))
         self._last_logged_error = ''
 
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM_QOS)
@@ -119,6 +124,8 @@ class DriverNode(Node):
             if text and text != self._last_logged_error:
                 self.get_logger().error(f'servo bus {self.port}: {text}; retrying')
             self._last_logged_error = text
+        elif kind == 'warning':
+            self.get_logger().warning(text)
         else:  # 'failed' (a cycle raised) or 'exited' (the bus process died, restarted)
             self.get_logger().error(f'bus cycle failed: {text}')
 

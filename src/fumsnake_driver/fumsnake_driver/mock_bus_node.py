@@ -32,7 +32,7 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
 from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.loads import gravity_joint_torques
-from fumsnake_driver.mock.pty_server import PtyServer
+from fumsnake_driver.mock.pty_server import SERVE_NICE, PtyServer
 from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare
 
@@ -72,6 +72,9 @@ PARAMS = (
           'stale; the gravity-only estimate is used instead'),
     Param('overload_trip_s', 0.5, 'double, s, > 0: sustained overload before the alarm acts'),
     Param('seed', 0, 'int: seed of the fault dice (drop/corrupt)'),
+    Param('serve_nice', SERVE_NICE, 'int, -20..19: niceness of the thread serving the pty, so '
+          'the emulated servos answer on time on a busy host as real ones do; below 0 needs '
+          'CAP_SYS_NICE, else a warning and normal priority'),
 ) + FAULT_PARAMS
 
 
@@ -112,7 +115,9 @@ class MockBusNode(Node):
                            seed=int(values['seed']), initial_positions=initial)
         self.fault_values = {p.name: values[p.name] for p in FAULT_PARAMS}
         self._apply_faults(self.fault_values)
-        self.server = PtyServer(self.bus, values['port'])
+        if not -20 <= values['serve_nice'] <= 19:
+            raise ValueError(f'serve_nice must be -20..19, got {values["serve_nice"]}')
+        self.server = PtyServer(self.bus, values['port'], nice=int(values['serve_nice']))
         self.server.start()
         if not self.fault_values['port_present']:
             self.server.set_present(False)

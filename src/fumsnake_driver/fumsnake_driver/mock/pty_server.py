@@ -19,19 +19,24 @@ import time
 import tty
 
 from fumsnake_driver.mock.bus import MockBus
-from fumsnake_driver.timing import TIMER_SLACK_NS, set_timer_slack, sleep_until
+from fumsnake_driver.timing import TIMER_SLACK_NS, set_thread_nice, set_timer_slack, sleep_until
 
 _LOG = logging.getLogger('fumsnake_driver.mock')
 IDLE_POLL_S = 0.005
+#: Niceness of the serving thread: real servos answer on time whatever the host is doing.
+SERVE_NICE = -10
 class PtyServer:
     """The mock bus on a pty whose slave is reachable as ``link_path``."""
 
-    def __init__(self, bus: MockBus, link_path: str | Path, *, spin_s: float = 0.0):
+    def __init__(self, bus: MockBus, link_path: str | Path, *, spin_s: float = 0.0,
+                 nice: int = 0):
         """``spin_s``: after each packet the thread polls without blocking for this long, so the
         next instruction is seen when it arrives, not a select() wake-up (~50 us) later; the
-        reply's wire time is counted from that moment."""
+        reply's wire time is counted from that moment. ``nice``: niceness of the serving thread
+        (0 = unchanged; the node uses :data:`SERVE_NICE`)."""
         self.bus = bus
         self.spin_s = spin_s
+        self.nice = nice
         self._last_activity_s = 0.0
         self.link_path = Path(link_path)
         self._lock = threading.Lock()
@@ -107,6 +112,9 @@ class PtyServer:
     def _run(self) -> None:
         if not set_timer_slack(TIMER_SLACK_NS):
             _LOG.warning('cannot set the timer slack: replies may be up to 50 us late')
+        if self.nice and not set_thread_nice(self.nice):
+            _LOG.warning('cannot set the niceness of the serving thread to %d (needs '
+                         'CAP_SYS_NICE): it runs at normal priority', self.nice)
         while not self._stop.is_set():
             try:
                 self._serve_once()
