@@ -9,6 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -58,7 +59,8 @@ def node_factory():
             node = DynamicsNode(context=context, parameter_overrides=[
                 Parameter(k, value=v) for k, v in overrides.items()])
             probe = Node('dynamics_probe', context=context)
-            spinner = Spinner(context, node, probe)
+            # the executor dynamics_node's main() spins in
+            spinner = Spinner(context, node, probe, executor_class=EventsExecutor)
             spinner.__enter__()
             made.append((node, probe, spinner))
             return node, probe
@@ -261,6 +263,8 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config):
         efforts = Collector(probe, JointState, PREDICTED_EFFORT_TOPIC, DEEP)
         diagnostics = Collector(probe, DiagnosticArray, '/diagnostics', DEEP)
         try:
+            # SingleThreadedExecutor (Spinner's default): the worker's results come back
+            # through the executor's tasks with either executor
             with Spinner(context, gait, node, probe):
                 deadline = time.monotonic() + 10.0
                 while time.monotonic() < deadline and not (

@@ -24,10 +24,13 @@ def ros_context():
 
 
 class Spinner:
-    """Spins nodes of one context in a background thread."""
+    """Spins nodes of one context in a background thread.
 
-    def __init__(self, context: Context, *nodes: Node):
-        self.executor = SingleThreadedExecutor(context=context)
+    ``executor_class``: called with ``context=``; e.g. rclpy's experimental EventsExecutor.
+    """
+
+    def __init__(self, context: Context, *nodes: Node, executor_class=SingleThreadedExecutor):
+        self.executor = executor_class(context=context)
         for node in nodes:
             self.executor.add_node(node)
         self._stop = threading.Event()

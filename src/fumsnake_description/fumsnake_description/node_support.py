@@ -13,7 +13,7 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -30,10 +30,18 @@ STALE = DiagnosticStatus.STALE
 #: station over Wi-Fi) catches up instead of losing messages; a live reader sees no delay.
 STREAM_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_TOPIC = '/diagnostics'
+#: Longest wait of an executor spun by :func:`run_node` with ``executor_factory`` (s): the
+#: latency of a Ctrl-C / SIGTERM stop.
+SPIN_POLL_S = 0.1
 
 
-def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
+             executor_factory: Callable[[], Executor] | None = None) -> int:
     """Jazzy ``main()``: init, spin until Ctrl-C / SIGTERM, destroy the node, shut down.
+
+    ``executor_factory``: the executor to spin in (called after init, e.g. rclpy's
+    ``EventsExecutor``), spun with a bounded wait (:data:`SPIN_POLL_S`); default: ``rclpy.spin``
+    with rclpy's global SingleThreadedExecutor.
 
     A :class:`ConfigError` or ``ValueError`` raised while the node is constructed (bad robot file,
     invalid parameter overrides) is printed as one clear error and the exit code is 2. Errors
@@ -49,7 +57,10 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) ->
             logging.getLogger(name).error('%s: cannot start: %s', name, exc)
             print(f'[FATAL] {name}: cannot start: {exc}', file=sys.stderr)
             return 2
-        rclpy.spin(node)
+        if executor_factory is None:
+            rclpy.spin(node)
+        else:
+            _spin_polling(node, executor_factory())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
@@ -61,6 +72,18 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) ->
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _spin_polling(node: Node, executor: Executor) -> None:
+    """Spin until the context is shut down, never waiting longer than :data:`SPIN_POLL_S`:
+    rclpy's EventsExecutor does not wake from an unbounded wait when a signal shuts the
+    context down (measured, rclpy 7.1.6), a bounded one sees it."""
+    executor.add_node(node)
+    try:
+        while executor.context.ok():
+            executor.spin_once(timeout_sec=SPIN_POLL_S)
+    finally:
+        executor.remove_node(node)
 
 
 def key_values(values: Mapping[str, object]) -> list[KeyValue]:

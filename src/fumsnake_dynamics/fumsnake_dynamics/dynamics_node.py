@@ -24,6 +24,7 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent
 from rcl_interfaces.srv import GetParameters
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
@@ -214,7 +215,6 @@ class DynamicsNode(Node):
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix='dynamics_worker')
         self._worker_dyn = None
         self._results: queue.SimpleQueue = queue.SimpleQueue()
-        self._guard = self.create_guard_condition(self._on_worker_results)
 
         # Output publishers without QoS-event handlers: each handler is one more entity in every
         # executor wait (measured: a third of the node's CPU at 100 Hz); a subscriber with an
@@ -363,8 +363,15 @@ class DynamicsNode(Node):
                 self._results.put(job(*args))
             except Exception as exc:  # a worker thread's top level: handed back, logged
                 self._results.put(('failed', job.__name__, exc))
-            self._guard.trigger()
+            self._hand_back()
         self._pool.submit(run)
+
+    def _hand_back(self) -> None:
+        """Wake the executor to take the worker's results (thread-safe). A task of the executor
+        instead of a guard condition: rclpy's EventsExecutor supports no guard conditions."""
+        executor = self.executor
+        if executor is not None:
+            executor.create_task(self._on_worker_results)
 
     def _settle_job(self, command):
         state = start_state(self._worker_dyn, command, settle_s=self.settings.settle_s)
@@ -603,7 +610,7 @@ def _quat(rot) -> Quaternion:
 
 
 def main(args=None):
-    return run_node(DynamicsNode, args)
+    return run_node(DynamicsNode, args, executor_factory=EventsExecutor)
 
 
 if __name__ == '__main__':
