@@ -4,7 +4,8 @@
 Prints, as a table (figure | measured | target | pass/fail):
 - the CPU share of a dynamics_node process fed 100 Hz joint commands (user + system time of the
   process over a window after it settled, from /proc/<pid>/stat), next to the share of a bare
-  rclpy node (one subscription, one publisher) fed the same stream;
+  rclpy node (one subscription, one publisher) fed the same stream, spun by rclpy's default
+  SingleThreadedExecutor and by the EventsExecutor dynamics_node spins in;
 - the look-ahead time (the node's path: the rebuilt gait as :class:`BlendedWaves`, vectorised
   Eq. 20, RK4 at 1 ms) for one gait period and for the node's horizon after a change (rest of
   the 1 s blend + one period), against the generator-copy path of the model library.
@@ -51,6 +52,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from fumsnake_description.node_support import STREAM_QOS, run_node
+EXECUTOR = None
+if {events}:
+    from rclpy.experimental import EventsExecutor as EXECUTOR
 class BareNode(Node):
     def __init__(self):
         super().__init__('bench_bare_node')
@@ -60,7 +64,7 @@ class BareNode(Node):
     def cb(self, msg):
         self.pub.publish(JointState(header=msg.header, name=msg.joint_names,
                                     effort=msg.points[0].positions))
-raise SystemExit(run_node(BareNode))
+raise SystemExit(run_node(BareNode, executor_factory=EXECUTOR))
 """
 
 
@@ -165,11 +169,14 @@ def main(argv=None) -> int:
     ahead = bench_lookahead(args.repeat)
     share, sent = bench_cpu(args.seconds, ['-m', 'fumsnake_dynamics.dynamics_node',
                                            '--ros-args', '-p', 'robot_config:=paper_sim.yaml'])
-    bare, _ = bench_cpu(args.seconds, ['-c', BARE_NODE])
+    bare, _ = bench_cpu(args.seconds, ['-c', BARE_NODE.replace('{events}', 'False')])
+    bare_events, _ = bench_cpu(args.seconds, ['-c', BARE_NODE.replace('{events}', 'True')])
     rows = [
         ('CPU share of dynamics_node at 100 Hz commands (one core = 100 %)', f'{share:.1%}',
          '<= 10 %', share <= 0.10),
         ('  reference: bare rclpy node, 1 subscription + 1 publisher', f'{bare:.1%}', '', None),
+        ('  reference: the same bare node in the EventsExecutor (as dynamics_node)',
+         f'{bare_events:.1%}', '', None),
         ('commands sent in the run', f'{sent}', '', None),
     ]
     for key, label in (('period', 'look-ahead, one gait period'),

@@ -7,10 +7,15 @@ The paper's case: config/paper_sim.yaml (Table 2) following Eq. 21 (preset 'side
 import numpy as np
 import pytest
 
-from fumsnake_dynamics.model import Dynamics, TrajectoryMismatch
+from fumsnake_dynamics.model import Dynamics, DynamicsError, TrajectoryMismatch, fast
 from fumsnake_dynamics.model import simulation as sim
 from fumsnake_dynamics.model.kinematics import link_motion
-from fumsnake_dynamics.model.trajectory import Eq20Trajectory, GeneratorTrajectory
+from fumsnake_dynamics.model.trajectory import (
+    Eq20Trajectory,
+    GeneratorTrajectory,
+    QuinticSegment,
+    half_step_times,
+)
 from fumsnake_gait.gait import GaitGenerator, GeneratorSettings, preset
 
 PERIOD_S = 360.0 / 110.0
@@ -178,3 +183,69 @@ def test_rk4_converges_at_one_millisecond(paper_dyn, settled, source):
     assert errors[1e-3][1] < 1e-5
     assert errors[1e-3][0] < errors[4e-3][0]
     assert errors[1e-3][1] < errors[4e-3][1]
+
+
+def test_compiled_quintic_samples_equal_the_numpy_segment():
+    rng = np.random.default_rng(11)
+    for n_sub in (1, 7, 10, 13):
+        t0, dt = rng.uniform(-5.0, 50.0), rng.uniform(1e-3, 0.05)
+        start, end = rng.normal(size=(3, 10)), rng.normal(size=(3, 10))
+        h = dt / n_sub
+        expected = QuinticSegment(t0, t0 + dt, tuple(start), tuple(end)).sample(
+            half_step_times(t0, h, n_sub))
+        got = [np.empty((2 * n_sub + 1, 10)) for _ in range(3)]
+        fast.quintic_samples(t0, dt, n_sub, *start, *end, *got)
+        for a, b in zip(got, expected, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_lock_stepper_equals_step(paper_dyn, settled, source):
+    """The node's compiled path gives step()'s numbers to the last bit, for jittered command
+    intervals (9 to 13 substeps)."""
+    rng = np.random.default_rng(5)
+    times = np.cumsum(np.r_[0.0, rng.uniform(0.0085, 0.0125, 150)])
+    qa, qda, qdda = source.sample(times)
+    start = sim.impulsive_joint_velocity(paper_dyn, settled.state, qda[0])
+    start = sim.ModelState(0.0, start.q, start.qd, qdda[0].copy(), start.base)
+    stepper = sim.LockStepper(paper_dyn)
+    a = b = start
+    for k in range(1, len(times)):
+        ref = sim.step(paper_dyn, a, qa[k], qda[k], qdda[k], times[k] - a.t_s)
+        got = stepper.step(b, qa[k], qda[k], qdda[k], times[k] - b.t_s)
+        a, b = ref.state, got.state
+        np.testing.assert_array_equal(got.tau, ref.tau)
+        np.testing.assert_array_equal(got.peak_abs_nm, ref.peak_abs_nm)
+        np.testing.assert_array_equal(b.q, a.q)
+        np.testing.assert_array_equal(b.qd, a.qd)
+        np.testing.assert_array_equal(b.qdd_joints, a.qdd_joints)
+        assert b.t_s == a.t_s
+    assert stepper.fallbacks == 0
+
+
+def test_lock_stepper_hands_chart_changes_and_failures_to_step(paper_dyn, paper_model,
+                                                              settled, source):
+    q_j, qd_j, qdd_j = (x[0] for x in source.sample(np.array([0.01])))
+    stepper = sim.LockStepper(paper_dyn)
+    rolled = settled.state.q.copy()
+    rolled[4] = np.radians(70.0)   # past the re-chart roll: step() changes chart on the way
+    state = sim.ModelState(0.0, rolled, settled.state.qd, np.zeros(paper_model.n_joints))
+    ref = sim.step(paper_dyn, state, q_j, qd_j, qdd_j, 0.01)
+    got = stepper.step(state, q_j, qd_j, qdd_j, 0.01)
+    assert stepper.fallbacks == 1 and ref.state.base is not None
+    np.testing.assert_array_equal(got.tau, ref.tau)
+    np.testing.assert_array_equal(got.state.base, ref.state.base)
+    locked = settled.state.q.copy()
+    locked[4] = np.radians(90.0)   # gimbal lock, and no re-chart: the VSOP block is singular
+    state = sim.ModelState(0.0, locked, settled.state.qd, np.zeros(paper_model.n_joints))
+    with pytest.raises(DynamicsError) as expected:
+        sim.step(paper_dyn, state, q_j, qd_j, qdd_j, 0.01)
+    with pytest.raises(type(expected.value), match='VSOP block'):
+        stepper.step(state, q_j, qd_j, qdd_j, 0.01)
+    with pytest.raises(DynamicsError, match='dt must be finite'):
+        stepper.step(settled.state, q_j, qd_j, qdd_j, 0.0)
+    numpy_stepper = sim.LockStepper(Dynamics(paper_model, backend='numpy'))
+    state = sim.ModelState(0.0, settled.state.q, settled.state.qd, np.zeros_like(q_j))
+    got = numpy_stepper.step(state, q_j, qd_j, qdd_j, 0.01)
+    assert numpy_stepper.fallbacks == 1
+    np.testing.assert_allclose(got.tau, sim.step(paper_dyn, state, q_j, qd_j, qdd_j, 0.01).tau,
+                               atol=1e-10)

@@ -95,6 +95,7 @@ class CommandTracker:
         if not (math.isfinite(max_gap_s) and max_gap_s > 0.0):
             raise ValueError(f'max_gap_s must be a finite number > 0, got {max_gap_s}')
         self.dyn = dyn
+        self._stepper = sim.LockStepper(dyn)   # sim.step, compiled into kept arrays
         self.max_gap_s = max_gap_s
         self.history_s = history_s
         self.state: sim.ModelState | None = None
@@ -137,7 +138,7 @@ class CommandTracker:
                                  f'{self.max_gap_s:g} s): re-settling at the new pose')
             return self._need_settle(command)
         try:
-            result = sim.step(self.dyn, self.state, command.q, command.qd, command.qdd, dt)
+            result = self._stepper.step(self.state, command.q, command.qd, command.qdd, dt)
         except DynamicsError as exc:
             self.model_failures += 1
             self.last_problem = f'model failed at t = {command.t_s:.3f} s: {exc}; re-settling'

@@ -120,6 +120,20 @@ class Dynamics:
                       self._h, self._g, self._f, self._contact, self._rot, self._pos,
                       self._axes, self._vel, self._acc, self._fvec)
 
+    def rk4_into(self, y0: np.ndarray, qa: np.ndarray, qda: np.ndarray, qdda: np.ndarray,
+                 dt_s: float, base, out_y: np.ndarray, out_tau: np.ndarray,
+                 out_contact: np.ndarray, rechart_roll_rad: float = DEFAULT_RECHART_ROLL_RAD
+                 ) -> tuple[int, int, float]:
+        """One compiled RK4 run into the given arrays (no checks, no copies, no chart change:
+        :class:`~.simulation.LockStepper`); ``(kind, k, pivot)`` of :func:`fast.rk4_run`.
+        :meth:`integrate` is the checked API."""
+        chart = self._identity if base is None else base
+        return fast.rk4_run(
+            self._dh, self._prism, self._lf, self._par, chart, y0, qa, qda, qdda, dt_s,
+            self.pivot_tol, rechart_roll_rad, out_y, out_tau, out_contact, self._q, self._qd,
+            self._mass, self._h, self._g, self._f, self._contact, self._rot, self._pos,
+            self._axes, self._vel, self._acc, self._fvec, self._chol)
+
     def mixed(self, q, qd, qdd_joints, base=None) -> Mixed:
         """Eqs. 16-19 at one state: VSOP accelerations and joint torques.
 

@@ -487,3 +487,28 @@ def rk4_run(dh, prism, lf, par, base, y0, qa, qda, qdda, dt, pivot_tol, rechart_
         if not finite:
             return 1, k + 1, math.nan
     return 0, -1, worst
+
+
+@njit(cache=True, nogil=True)
+def quintic_samples(t0, dt, n_sub, q0, v0, a0, q1, v1, a1, qa, qda, qdda):
+    """The quintic of :class:`~.trajectory.QuinticSegment` from ``(q0, v0, a0)`` at ``t0`` to
+    ``(q1, v1, a1)`` at ``t0 + dt``, sampled on the RK4 half-step grid of ``n_sub`` substeps
+    (``2 n_sub + 1`` rows, :func:`~.trajectory.half_step_times`) into ``qa, qda, qdda``: the
+    same arithmetic in the same order as the numpy version (the two agree to the last bit)."""
+    h = (t0 + dt) - t0
+    hs = 0.5 * (dt / n_sub)
+    for j in range(q0.shape[0]):
+        c0 = q0[j]
+        c1 = v0[j] * h
+        c2 = 0.5 * a0[j] * h * h
+        dq = q1[j] - q0[j] - v0[j] * h - 0.5 * a0[j] * h * h
+        dv = (v1[j] - v0[j] - a0[j] * h) * h
+        da = (a1[j] - a0[j]) * h * h
+        c3 = 10.0 * dq - 4.0 * dv + 0.5 * da
+        c4 = -15.0 * dq + 7.0 * dv - da
+        c5 = 6.0 * dq - 3.0 * dv + 0.5 * da
+        for i in range(2 * n_sub + 1):
+            s = ((t0 + hs * i) - t0) / h
+            qa[i, j] = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
+            qda[i, j] = (c1 + s * (2 * c2 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))) / h
+            qdda[i, j] = (2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))) / (h * h)

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from fumsnake_dynamics.model import fast
 from fumsnake_dynamics.model.chart import paper_angles
 from fumsnake_dynamics.model.dynamics import Dynamics, Trajectory
 from fumsnake_dynamics.model.errors import DynamicsError, TrajectoryMismatch
@@ -245,3 +246,62 @@ def step(dyn: Dynamics, state: ModelState, q_joints, qd_joints, qdd_joints, dt_s
                      np.concatenate((trajectory.vsop_rate[-1], end[1])), end[2].copy(),
                      _final_chart(trajectory))
     return Step(new, trajectory.tau[-1].copy(), np.max(np.abs(trajectory.tau), axis=0))
+
+
+class LockStepper:
+    """:func:`step` for a command stream, cheaply: the quintic is sampled and the RK4 run in
+    compiled code into arrays kept between calls (the dynamics node's 100 Hz path).
+
+    The results equal :func:`step`'s to the last bit (the same arithmetic, tested); a step the
+    fast path does not cover (a chart change on the way, a failing VSOP block, a non-finite
+    state, the numpy backend) is handed to :func:`step` itself, which raises or re-charts.
+    One instance per :class:`Dynamics` (and thread).
+    """
+
+    def __init__(self, dyn: Dynamics, *, max_substep_s: float = DEFAULT_DT_S):
+        self.dyn = dyn
+        self.max_substep_s = max_substep_s
+        self._buffers: dict[int, tuple[np.ndarray, ...]] = {}
+        self.fallbacks = 0   # steps handed to step()
+
+    def _arrays(self, n_sub: int) -> tuple[np.ndarray, ...]:
+        arrays = self._buffers.get(n_sub)
+        if arrays is None:
+            n, nl = self.dyn.model.n_joints, self.dyn.model.n_links
+            rows = 2 * n_sub + 1
+            arrays = (np.empty((rows, n)), np.empty((rows, n)), np.empty((rows, n)),
+                      np.empty((n_sub + 1, 12)), np.empty((n_sub + 1, n)),
+                      np.empty((n_sub + 1, nl, 3)), np.empty((n_sub + 1, n)), np.empty(12))
+            self._buffers[n_sub] = arrays
+        return arrays
+
+    def step(self, state: ModelState, q_joints: np.ndarray, qd_joints: np.ndarray,
+             qdd_joints: np.ndarray, dt_s: float) -> Step:
+        """:func:`step` (same arguments, same result, same errors); the joint arrays are
+        float arrays of the model's joint count (e.g. a validated command's)."""
+        n = self.dyn.model.n_joints
+        if (self.dyn.backend != 'compiled' or not (math.isfinite(dt_s) and dt_s > 0.0)
+                or any(not isinstance(x, np.ndarray) or x.shape != (n,) or x.dtype != float
+                       for x in (q_joints, qd_joints, qdd_joints))):
+            return self._fallback(state, q_joints, qd_joints, qdd_joints, dt_s)
+        n_sub = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
+        qa, qda, qdda, out_y, out_tau, out_contact, magnitude, y0 = self._arrays(n_sub)
+        q0, v0, a0 = state.joints
+        fast.quintic_samples(state.t_s, dt_s, n_sub, q0, v0, a0, q_joints, qd_joints,
+                             qdd_joints, qa, qda, qdda)
+        y0[:N_VSOP] = state.q[:N_VSOP]
+        y0[N_VSOP:] = state.qd[:N_VSOP]
+        kind, _, _ = self.dyn.rk4_into(y0, qa, qda, qdda, dt_s / n_sub, state.base, out_y,
+                                       out_tau, out_contact)
+        if kind != 0:
+            return self._fallback(state, q_joints, qd_joints, qdd_joints, dt_s)
+        np.abs(out_tau, out=magnitude)
+        new = ModelState(state.t_s + dt_s, np.concatenate((out_y[-1, :N_VSOP], q_joints)),
+                         np.concatenate((out_y[-1, N_VSOP:], qd_joints)), qdd_joints.copy(),
+                         state.base)
+        return Step(new, out_tau[-1].copy(), magnitude.max(axis=0))
+
+    def _fallback(self, state, q_joints, qd_joints, qdd_joints, dt_s) -> Step:
+        self.fallbacks += 1
+        return step(self.dyn, state, q_joints, qd_joints, qdd_joints, dt_s,
+                    max_substep_s=self.max_substep_s)
