@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fumsnake_dynamics.body import TailPose, body_pose, quaternion
+from fumsnake_dynamics.body import CompiledPoses, TailPose, body_pose, quaternion
 from fumsnake_dynamics.model import simulation as sim
 from fumsnake_dynamics.model.chart import rotation_zxy
 from fumsnake_dynamics.model.trajectory import Eq20Trajectory
@@ -121,3 +121,23 @@ def test_quaternion_and_body_pose(paper_model, paper_dyn, eq21):
         x, y, z, w = quat
         z_axis = np.array([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)])
         np.testing.assert_allclose(z_axis, rot[:, 0], atol=1e-12)
+
+
+def test_compiled_poses_equal_the_numpy_ones(paper_model):
+    """What the node publishes (CompiledPoses) equals TailPose and body_pose, in any chart and
+    through every branch of the quaternion (random orientations)."""
+    poses = CompiledPoses(paper_model)
+    tail = TailPose(paper_model)
+    rng = np.random.default_rng(8)
+    for k in range(100):
+        q = rng.uniform(-3.0, 3.0, paper_model.n_dof)
+        qd = rng.normal(0.0, 2.0, paper_model.n_dof)
+        base = rotation_zxy(*rng.uniform(-3, 3, 3)) if k % 2 else None
+        position, rot, linear, angular = tail(q, qd, base)
+        np.testing.assert_allclose(
+            poses.tail(q, qd, base), np.concatenate((position, quaternion(rot), linear, angular)),
+            atol=1e-12)
+        pose = body_pose(paper_model, q, qd, base)
+        np.testing.assert_allclose(
+            poses.links(q, base), np.hstack((pose.link_centres, pose.cylinder_orientations())),
+            atol=1e-12)

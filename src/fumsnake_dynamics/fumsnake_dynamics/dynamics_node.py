@@ -18,7 +18,7 @@ import queue
 import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import Point, Quaternion, Vector3
+from geometry_msgs.msg import Vector3
 from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent
@@ -40,7 +40,7 @@ from fumsnake_description.node_support import (
     run_node,
 )
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_dynamics.body import TailPose, body_pose, quaternion
+from fumsnake_dynamics.body import CompiledPoses
 from fumsnake_dynamics.lookahead import (
     WATCHED,
     BlendedWaves,
@@ -184,8 +184,13 @@ class DynamicsNode(Node):
         self.detector = UnexpectedLoadDetector(self.joint_names,
                                                threshold_nm=s.residual_threshold_nm,
                                                hold_s=s.residual_hold_s)
-        self._tail_pose = TailPose(self.model)
+        self._poses = CompiledPoses(self.model)
+        self._poses.tail(np.zeros(self.model.n_dof), np.zeros(self.model.n_dof))  # load code
+        self._poses.links(np.zeros(self.model.n_dof))
         self._markers = self._link_markers()
+        self._odom_msg = Odometry()
+        self._odom_msg.header.frame_id = WORLD_FRAME
+        self._odom_msg.child_frame_id = self.robot.link_names[0]
         self._effort_msg = JointState(name=self.joint_names)
         self._servo_of = {spec.joint: spec.id for spec in self.robot.servos}
         self._epoch_ns: int | None = None
@@ -311,20 +316,19 @@ class DynamicsNode(Node):
             self._publish_odometry(stamp, state)
         if command.t_s - self._last_marker_s >= 1.0 / self.settings.marker_rate_hz - 1e-9:
             self._last_marker_s = command.t_s
-            self._publish_markers(stamp, body_pose(self.model, state.q, state.qd, state.base))
+            self._publish_markers(stamp, state)
 
     def _publish_odometry(self, stamp, state) -> None:
-        p, rot, linear, angular = self._tail_pose(state.q, state.qd, state.base)
-        msg = Odometry()
+        x, y, z, qx, qy, qz, qw, vx, vy, vz, wx, wy, wz = self._poses.tail(
+            state.q, state.qd, state.base).tolist()
+        msg = self._odom_msg     # reused: publish() serialises it at once
         msg.header.stamp = stamp
-        msg.header.frame_id = WORLD_FRAME
-        msg.child_frame_id = self.robot.link_names[0]
-        msg.pose.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-        msg.pose.pose.orientation = _quat(rot)
-        msg.twist.twist.linear = Vector3(x=float(linear[0]), y=float(linear[1]),
-                                         z=float(linear[2]))
-        msg.twist.twist.angular = Vector3(x=float(angular[0]), y=float(angular[1]),
-                                          z=float(angular[2]))
+        pose, twist = msg.pose.pose, msg.twist.twist
+        p, o, v, w = pose.position, pose.orientation, twist.linear, twist.angular
+        p.x, p.y, p.z = x, y, z
+        o.x, o.y, o.z, o.w = qx, qy, qz, qw
+        v.x, v.y, v.z = vx, vy, vz
+        w.x, w.y, w.z = wx, wy, wz
         self.odom_pub.publish(msg)
 
     def _link_markers(self) -> MarkerArray:
@@ -344,14 +348,13 @@ class DynamicsNode(Node):
             out.markers.append(m)
         return out
 
-    def _publish_markers(self, stamp, pose) -> None:
-        quats = pose.cylinder_orientations()
-        for k, m in enumerate(self._markers.markers):
+    def _publish_markers(self, stamp, state) -> None:
+        links = self._poses.links(state.q, state.base).tolist()
+        for m, (x, y, z, qx, qy, qz, qw) in zip(self._markers.markers, links, strict=True):
             m.header.stamp = stamp
-            c = pose.link_centres[k]
-            m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in c)
-            o = m.pose.orientation
-            o.x, o.y, o.z, o.w = (float(v) for v in quats[k])
+            p, o = m.pose.position, m.pose.orientation
+            p.x, p.y, p.z = x, y, z
+            o.x, o.y, o.z, o.w = qx, qy, qz, qw
         self.marker_pub.publish(self._markers)
 
     # -- worker -------------------------------------------------------------------------------
@@ -602,11 +605,6 @@ class DynamicsNode(Node):
     def destroy_node(self):
         self._pool.shutdown(wait=True, cancel_futures=True)
         super().destroy_node()
-
-
-def _quat(rot) -> Quaternion:
-    x, y, z, w = (float(v) for v in quaternion(rot))
-    return Quaternion(x=x, y=y, z=z, w=w)
 
 
 def main(args=None):
