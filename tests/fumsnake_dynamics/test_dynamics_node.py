@@ -9,6 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -247,9 +248,12 @@ def test_bad_config_is_one_clear_error(node_factory):
         node_factory(max_command_gap_s=-1.0)
 
 
-def test_lookahead_warns_before_the_torque_arrives(paper_config):
+@pytest.mark.parametrize('executor_class', [EventsExecutor, SingleThreadedExecutor])
+def test_lookahead_warns_before_the_torque_arrives(paper_config, executor_class):
     """gait_node and dynamics_node in one process: a risky parameter change is warned about
-    (look-ahead) before the predicted torque crosses the threshold."""
+    (look-ahead) before the predicted torque crosses the threshold. In the EventsExecutor
+    (dynamics_node's main) and rclpy's default executor: the parameter client, the parameter
+    events and the worker's results handed back as executor tasks work in both."""
     from fumsnake_gait.gait_node import GaitNode
     threshold = 1.0  # N m: Eq. 21 peaks at 0.81 on this robot
     fraction = threshold / paper_config.servo_model.available_stall_torque_nm
@@ -263,9 +267,7 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config):
         efforts = Collector(probe, JointState, PREDICTED_EFFORT_TOPIC, DEEP)
         diagnostics = Collector(probe, DiagnosticArray, '/diagnostics', DEEP)
         try:
-            # SingleThreadedExecutor (Spinner's default): the worker's results come back
-            # through the executor's tasks with either executor
-            with Spinner(context, gait, node, probe):
+            with Spinner(context, gait, node, probe, executor_class=executor_class):
                 deadline = time.monotonic() + 10.0
                 while time.monotonic() < deadline and not (
                         node.lookaheads >= 1 and node.tracker.state is not None):
@@ -313,13 +315,21 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config):
               for m in efforts.snapshot()]
     inside = [(t, e) for t, e in inside if ahead.t[0] <= t <= ahead.t[-1]]
     assert len(inside) > 200
-    published = np.array([e for _, e in inside])
-    predicted = np.array([[np.interp(t, ahead.t, ahead.tau[:, j]) for j in range(len(names))]
-                          for t, _ in inside])
+    published = np.abs(np.array([e for _, e in inside]))
+    times = np.array([t for t, _ in inside])
+    predicted = np.abs(np.array([np.interp(times, ahead.t, ahead.tau[:, j])
+                                 for j in range(len(names))]).T)
     close = np.all(np.abs(published - predicted) < 0.02, axis=1)
     assert np.mean(close) > 0.9
-    np.testing.assert_allclose(np.max(np.abs(published), axis=0),
-                               np.max(np.abs(predicted), axis=0), rtol=0.05)
+    # Per-joint peaks: a touch-down spike is ~1 ms wide, so a 100 Hz sample that lands on one
+    # lies between the look-ahead's 1 ms samples (linear interpolation undercuts it) and their
+    # largest value within +-1 ms: the published peak is bracketed by the two, within 5 %.
+    near = np.abs(ahead.t[None, :] - times[:, None]) <= 1.0e-3 + 1e-9
+    envelope = np.array([[np.max(np.abs(ahead.tau[row, j])) for j in range(len(names))]
+                         for row in near])
+    peak_published = published.max(axis=0)
+    assert np.all(peak_published >= 0.95 * predicted.max(axis=0)), (peak_published, predicted)
+    assert np.all(peak_published <= 1.05 * envelope.max(axis=0)), (peak_published, envelope)
 
 
 def _ns(stamp) -> int:

@@ -5,7 +5,9 @@ A thin ROS adapter over the pure pieces: :mod:`.tracking` (the model in lock-ste
 parameter change), :mod:`.monitor` (over-current grading, unexpected load) and :mod:`.body`
 (poses for odometry and markers). Settling and look-ahead run in one worker thread with its own
 :class:`Dynamics` (the compiled integrator releases the GIL); results come back to the executor
-through a guard condition. See docs/interfaces.md and docs/dynamics.md ("The dynamics node").
+as a task of the executor (:meth:`DynamicsNode._hand_back`). ``main()`` spins in rclpy's
+EventsExecutor, which takes a third of the default executor's CPU per message and supports no
+guard conditions. See docs/interfaces.md and docs/dynamics.md ("The dynamics node").
 """
 
 from __future__ import annotations
@@ -216,7 +218,7 @@ class DynamicsNode(Node):
         self.lookahead_failures = 0
         self.last_lookahead: dict = {}
 
-        # worker: settling and look-ahead, its own Dynamics; results back via a guard condition
+        # worker: settling and look-ahead, its own Dynamics; results back as executor tasks
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix='dynamics_worker')
         self._worker_dyn = None
         self._results: queue.SimpleQueue = queue.SimpleQueue()
