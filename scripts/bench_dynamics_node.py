@@ -5,7 +5,9 @@ Prints, as a table (figure | measured | target | pass/fail):
 - the CPU share of a dynamics_node process fed 100 Hz joint commands (user + system time of the
   process over a window after it settled, from /proc/<pid>/stat), next to the share of a bare
   rclpy node (one subscription, one publisher) fed the same stream, spun by rclpy's default
-  SingleThreadedExecutor and by the EventsExecutor dynamics_node spins in;
+  SingleThreadedExecutor and by the EventsExecutor dynamics_node spins in; and the share once
+  more with a subscriber on each of the node's outputs, whose received rates are printed (the
+  outputs are published at their documented rates while measured);
 - the look-ahead time (the node's path: the rebuilt gait as :class:`BlendedWaves`, vectorised
   Eq. 20, RK4 at 1 ms) for one gait period and for the node's horizon after a change (rest of
   the 1 s blend + one period), against the generator-copy path of the model library.
@@ -73,9 +75,25 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime, stime
 
 
-def bench_cpu(seconds: float, argv: list[str]) -> tuple[float, int]:
-    """CPU share of a dynamics_node process at 100 Hz commands; (share, commands sent)."""
+#: The dynamics node's outputs, listened to in the ``listen`` run: (topic, type module, type).
+OUTPUTS = (('/fumsnake/predicted_effort', 'sensor_msgs.msg', 'JointState'),
+           ('/fumsnake/model/odometry', 'nav_msgs.msg', 'Odometry'),
+           ('/fumsnake/model/markers', 'visualization_msgs.msg', 'MarkerArray'),
+           ('/diagnostics', 'diagnostic_msgs.msg', 'DiagnosticArray'))
+
+
+def bench_cpu(seconds: float, argv: list[str], *, listen: bool = False
+              ) -> tuple[float, int, dict[str, float]]:
+    """CPU share of a node process at 100 Hz commands; (share, commands sent, rates).
+
+    ``listen``: subscribe to the dynamics node's outputs (:data:`OUTPUTS`) as rviz, a recorder
+    and the mock bus would, and return each one's received rate over the window (Hz).
+    """
+    import importlib
+    import threading
+
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -90,6 +108,22 @@ def bench_cpu(seconds: float, argv: list[str]) -> tuple[float, int]:
     config = load_robot_config('paper_sim.yaml')
     source = Eq20Trajectory(preset('sidewinding'), config.n_universal_joints)
     names = list(config.joint_names)
+    received = {topic: [] for topic, _, _ in OUTPUTS} if listen else {}
+    executor = SingleThreadedExecutor()
+    stop = threading.Event()
+    for topic, module, type_name in OUTPUTS if listen else ():
+        msg_type = getattr(importlib.import_module(module), type_name)
+        node.create_subscription(msg_type, topic,
+                                 lambda _msg, seen=received[topic]: seen.append(time.monotonic()),
+                                 STREAM_QOS if topic != '/diagnostics' else 10)
+    executor.add_node(node)
+
+    def spin():
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
     try:
         deadline = time.monotonic() + 20.0
         while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
@@ -114,15 +148,22 @@ def bench_cpu(seconds: float, argv: list[str]) -> tuple[float, int]:
             pub.publish(msg)
             k += 1
             time.sleep(max(0.0, t0 + k * 0.01 - time.monotonic()))
-        share = (cpu_seconds(proc.pid) - start_cpu) / (time.monotonic() - start_wall)
+        end_wall = time.monotonic()
+        share = (cpu_seconds(proc.pid) - start_cpu) / (end_wall - start_wall)
+        time.sleep(0.2)  # the last messages in flight
+        rates = {topic: sum(start_wall <= t < end_wall for t in seen) / (end_wall - start_wall)
+                 for topic, seen in received.items()}
     finally:
         os.killpg(proc.pid, 2)
         out, _ = proc.communicate(timeout=10)
+        stop.set()
+        spinner.join(timeout=5)
+        executor.shutdown()
         node.destroy_node()
         rclpy.shutdown()
     if proc.returncode != 0:
         raise RuntimeError(f'dynamics_node exited {proc.returncode}:\n{out}')
-    return share, k
+    return share, k, rates
 
 
 def bench_lookahead(repeat: int) -> dict:
@@ -167,10 +208,12 @@ def main(argv=None) -> int:
     parser.add_argument('--repeat', type=int, default=7, help='look-ahead repetitions')
     args = parser.parse_args(argv)
     ahead = bench_lookahead(args.repeat)
-    share, sent = bench_cpu(args.seconds, ['-m', 'fumsnake_dynamics.dynamics_node',
-                                           '--ros-args', '-p', 'robot_config:=paper_sim.yaml'])
-    bare, _ = bench_cpu(args.seconds, ['-c', BARE_NODE.replace('{events}', 'False')])
-    bare_events, _ = bench_cpu(args.seconds, ['-c', BARE_NODE.replace('{events}', 'True')])
+    node_argv = ['-m', 'fumsnake_dynamics.dynamics_node', '--ros-args', '-p',
+                 'robot_config:=paper_sim.yaml']
+    share, sent, _ = bench_cpu(args.seconds, node_argv)
+    heard, _, rates = bench_cpu(args.seconds, node_argv, listen=True)
+    bare, _, _ = bench_cpu(args.seconds, ['-c', BARE_NODE.replace('{events}', 'False')])
+    bare_events, _, _ = bench_cpu(args.seconds, ['-c', BARE_NODE.replace('{events}', 'True')])
     rows = [
         ('CPU share of dynamics_node at 100 Hz commands (one core = 100 %)', f'{share:.1%}',
          '<= 10 %', share <= 0.10),
@@ -178,6 +221,11 @@ def main(argv=None) -> int:
         ('  reference: the same bare node in the EventsExecutor (as dynamics_node)',
          f'{bare_events:.1%}', '', None),
         ('commands sent in the run', f'{sent}', '', None),
+        ('  the same with a subscriber on each output (rates received below)', f'{heard:.1%}',
+         '', None),
+    ]
+    rows += [(f'    {topic}', f'{rate:.1f} Hz', '', None) for topic, rate in rates.items()]
+    rows += [
     ]
     for key, label in (('period', 'look-ahead, one gait period'),
                        ('horizon', 'look-ahead, node horizon (blend 1 s + one period)'),
