@@ -224,8 +224,8 @@ class DynamicsNode(Node):
         self._results: queue.SimpleQueue = queue.SimpleQueue()
 
         # Output publishers without QoS-event handlers: each handler is one more entity in every
-        # executor wait (measured: a third of the node's CPU at 100 Hz); a subscriber with an
-        # incompatible QoS still gets the warning on its side.
+        # wait of rclpy's default executor (measured: a third of the node's CPU at 100 Hz); a
+        # subscriber with an incompatible QoS still gets the warning on its side.
         quiet = {'event_callbacks': PublisherEventCallbacks(use_default_callbacks=False)}
         self.effort_pub = self.create_publisher(JointState, PREDICTED_EFFORT_TOPIC, STREAM_QOS,
                                                 **quiet)
@@ -424,6 +424,7 @@ class DynamicsNode(Node):
 
     # -- gait parameters and look-ahead --------------------------------------------------------
     def _on_timer(self) -> None:
+        self._on_worker_results()   # normally empty: each result wakes the executor itself
         self._fetch_gait_parameters()
         self._publish_diagnostics()
 
