@@ -321,15 +321,17 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config, executor_class)
                                  for j in range(len(names))]).T)
     close = np.all(np.abs(published - predicted) < 0.02, axis=1)
     assert np.mean(close) > 0.9
-    # Per-joint peaks: a touch-down spike is ~1 ms wide, so a 100 Hz sample that lands on one
-    # lies between the look-ahead's 1 ms samples (linear interpolation undercuts it) and their
-    # largest value within +-1 ms: the published peak is bracketed by the two, within 5 %.
-    near = np.abs(ahead.t[None, :] - times[:, None]) <= 1.0e-3 + 1e-9
-    envelope = np.array([[np.max(np.abs(ahead.tau[row, j])) for j in range(len(names))]
-                         for row in near])
+    # Per-joint peaks. A touch-down spike is ~1 ms wide and the 1e-4 rad difference shifts it by
+    # a fraction of a step, so a 100 Hz sample may land on it in the prediction and not in the
+    # run, or the other way round: at each published stamp the look-ahead gives a range, its
+    # smallest and largest 1 ms sample within +-2 ms; the published peak lies within 5 % of
+    # the peaks of the two ends.
+    near = np.abs(ahead.t[None, :] - times[:, None]) <= 2.0e-3 + 1e-9
+    low = np.array([np.abs(ahead.tau[row]).min(axis=0) for row in near])
+    high = np.array([np.abs(ahead.tau[row]).max(axis=0) for row in near])
     peak_published = published.max(axis=0)
-    assert np.all(peak_published >= 0.95 * predicted.max(axis=0)), (peak_published, predicted)
-    assert np.all(peak_published <= 1.05 * envelope.max(axis=0)), (peak_published, envelope)
+    assert np.all(peak_published >= 0.95 * low.max(axis=0)), (peak_published, low.max(axis=0))
+    assert np.all(peak_published <= 1.05 * high.max(axis=0)), (peak_published, high.max(axis=0))
 
 
 def _ns(stamp) -> int:
