@@ -9,6 +9,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -58,7 +60,8 @@ def node_factory():
             node = DynamicsNode(context=context, parameter_overrides=[
                 Parameter(k, value=v) for k, v in overrides.items()])
             probe = Node('dynamics_probe', context=context)
-            spinner = Spinner(context, node, probe)
+            # the executor dynamics_node's main() spins in
+            spinner = Spinner(context, node, probe, executor_class=EventsExecutor)
             spinner.__enter__()
             made.append((node, probe, spinner))
             return node, probe
@@ -245,9 +248,12 @@ def test_bad_config_is_one_clear_error(node_factory):
         node_factory(max_command_gap_s=-1.0)
 
 
-def test_lookahead_warns_before_the_torque_arrives(paper_config):
+@pytest.mark.parametrize('executor_class', [EventsExecutor, SingleThreadedExecutor])
+def test_lookahead_warns_before_the_torque_arrives(paper_config, executor_class):
     """gait_node and dynamics_node in one process: a risky parameter change is warned about
-    (look-ahead) before the predicted torque crosses the threshold."""
+    (look-ahead) before the predicted torque crosses the threshold. In the EventsExecutor
+    (dynamics_node's main) and rclpy's default executor: the parameter client, the parameter
+    events and the worker's results handed back as executor tasks work in both."""
     from fumsnake_gait.gait_node import GaitNode
     threshold = 1.0  # N m: Eq. 21 peaks at 0.81 on this robot
     fraction = threshold / paper_config.servo_model.available_stall_torque_nm
@@ -261,7 +267,7 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config):
         efforts = Collector(probe, JointState, PREDICTED_EFFORT_TOPIC, DEEP)
         diagnostics = Collector(probe, DiagnosticArray, '/diagnostics', DEEP)
         try:
-            with Spinner(context, gait, node, probe):
+            with Spinner(context, gait, node, probe, executor_class=executor_class):
                 deadline = time.monotonic() + 10.0
                 while time.monotonic() < deadline and not (
                         node.lookaheads >= 1 and node.tracker.state is not None):
@@ -309,13 +315,23 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config):
               for m in efforts.snapshot()]
     inside = [(t, e) for t, e in inside if ahead.t[0] <= t <= ahead.t[-1]]
     assert len(inside) > 200
-    published = np.array([e for _, e in inside])
-    predicted = np.array([[np.interp(t, ahead.t, ahead.tau[:, j]) for j in range(len(names))]
-                          for t, _ in inside])
+    published = np.abs(np.array([e for _, e in inside]))
+    times = np.array([t for t, _ in inside])
+    predicted = np.abs(np.array([np.interp(times, ahead.t, ahead.tau[:, j])
+                                 for j in range(len(names))]).T)
     close = np.all(np.abs(published - predicted) < 0.02, axis=1)
     assert np.mean(close) > 0.9
-    np.testing.assert_allclose(np.max(np.abs(published), axis=0),
-                               np.max(np.abs(predicted), axis=0), rtol=0.05)
+    # Per-joint peaks. A touch-down spike is ~1 ms wide and the 1e-4 rad difference shifts it by
+    # a fraction of a step, so a 100 Hz sample may land on it in the prediction and not in the
+    # run, or the other way round: at each published stamp the look-ahead gives a range, its
+    # smallest and largest 1 ms sample within +-2 ms; the published peak lies within 5 % of
+    # the peaks of the two ends.
+    near = np.abs(ahead.t[None, :] - times[:, None]) <= 2.0e-3 + 1e-9
+    low = np.array([np.abs(ahead.tau[row]).min(axis=0) for row in near])
+    high = np.array([np.abs(ahead.tau[row]).max(axis=0) for row in near])
+    peak_published = published.max(axis=0)
+    assert np.all(peak_published >= 0.95 * low.max(axis=0)), (peak_published, low.max(axis=0))
+    assert np.all(peak_published <= 1.05 * high.max(axis=0)), (peak_published, high.max(axis=0))
 
 
 def _ns(stamp) -> int:

@@ -5,7 +5,9 @@ A thin ROS adapter over the pure pieces: :mod:`.tracking` (the model in lock-ste
 parameter change), :mod:`.monitor` (over-current grading, unexpected load) and :mod:`.body`
 (poses for odometry and markers). Settling and look-ahead run in one worker thread with its own
 :class:`Dynamics` (the compiled integrator releases the GIL); results come back to the executor
-through a guard condition. See docs/interfaces.md and docs/dynamics.md ("The dynamics node").
+as a task of the executor (:meth:`DynamicsNode._hand_back`). ``main()`` spins in rclpy's
+EventsExecutor, which takes a third of the default executor's CPU per message and supports no
+guard conditions. See docs/interfaces.md and docs/dynamics.md ("The dynamics node").
 """
 
 from __future__ import annotations
@@ -18,12 +20,13 @@ import queue
 import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import Point, Quaternion, Vector3
+from geometry_msgs.msg import Vector3
 from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent
 from rcl_interfaces.srv import GetParameters
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
@@ -39,7 +42,7 @@ from fumsnake_description.node_support import (
     run_node,
 )
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_dynamics.body import TailPose, body_pose, quaternion
+from fumsnake_dynamics.body import CompiledPoses
 from fumsnake_dynamics.lookahead import (
     WATCHED,
     BlendedWaves,
@@ -183,8 +186,13 @@ class DynamicsNode(Node):
         self.detector = UnexpectedLoadDetector(self.joint_names,
                                                threshold_nm=s.residual_threshold_nm,
                                                hold_s=s.residual_hold_s)
-        self._tail_pose = TailPose(self.model)
+        self._poses = CompiledPoses(self.model)
+        self._poses.tail(np.zeros(self.model.n_dof), np.zeros(self.model.n_dof))  # load code
+        self._poses.links(np.zeros(self.model.n_dof))
         self._markers = self._link_markers()
+        self._odom_msg = Odometry()
+        self._odom_msg.header.frame_id = WORLD_FRAME
+        self._odom_msg.child_frame_id = self.robot.link_names[0]
         self._effort_msg = JointState(name=self.joint_names)
         self._servo_of = {spec.joint: spec.id for spec in self.robot.servos}
         self._epoch_ns: int | None = None
@@ -210,15 +218,14 @@ class DynamicsNode(Node):
         self.lookahead_failures = 0
         self.last_lookahead: dict = {}
 
-        # worker: settling and look-ahead, its own Dynamics; results back via a guard condition
+        # worker: settling and look-ahead, its own Dynamics; results back as executor tasks
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix='dynamics_worker')
         self._worker_dyn = None
         self._results: queue.SimpleQueue = queue.SimpleQueue()
-        self._guard = self.create_guard_condition(self._on_worker_results)
 
         # Output publishers without QoS-event handlers: each handler is one more entity in every
-        # executor wait (measured: a third of the node's CPU at 100 Hz); a subscriber with an
-        # incompatible QoS still gets the warning on its side.
+        # wait of rclpy's default executor (measured: a third of the node's CPU at 100 Hz); a
+        # subscriber with an incompatible QoS still gets the warning on its side.
         quiet = {'event_callbacks': PublisherEventCallbacks(use_default_callbacks=False)}
         self.effort_pub = self.create_publisher(JointState, PREDICTED_EFFORT_TOPIC, STREAM_QOS,
                                                 **quiet)
@@ -311,20 +318,19 @@ class DynamicsNode(Node):
             self._publish_odometry(stamp, state)
         if command.t_s - self._last_marker_s >= 1.0 / self.settings.marker_rate_hz - 1e-9:
             self._last_marker_s = command.t_s
-            self._publish_markers(stamp, body_pose(self.model, state.q, state.qd, state.base))
+            self._publish_markers(stamp, state)
 
     def _publish_odometry(self, stamp, state) -> None:
-        p, rot, linear, angular = self._tail_pose(state.q, state.qd, state.base)
-        msg = Odometry()
+        x, y, z, qx, qy, qz, qw, vx, vy, vz, wx, wy, wz = self._poses.tail(
+            state.q, state.qd, state.base).tolist()
+        msg = self._odom_msg     # reused: publish() serialises it at once
         msg.header.stamp = stamp
-        msg.header.frame_id = WORLD_FRAME
-        msg.child_frame_id = self.robot.link_names[0]
-        msg.pose.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-        msg.pose.pose.orientation = _quat(rot)
-        msg.twist.twist.linear = Vector3(x=float(linear[0]), y=float(linear[1]),
-                                         z=float(linear[2]))
-        msg.twist.twist.angular = Vector3(x=float(angular[0]), y=float(angular[1]),
-                                          z=float(angular[2]))
+        pose, twist = msg.pose.pose, msg.twist.twist
+        p, o, v, w = pose.position, pose.orientation, twist.linear, twist.angular
+        p.x, p.y, p.z = x, y, z
+        o.x, o.y, o.z, o.w = qx, qy, qz, qw
+        v.x, v.y, v.z = vx, vy, vz
+        w.x, w.y, w.z = wx, wy, wz
         self.odom_pub.publish(msg)
 
     def _link_markers(self) -> MarkerArray:
@@ -344,14 +350,13 @@ class DynamicsNode(Node):
             out.markers.append(m)
         return out
 
-    def _publish_markers(self, stamp, pose) -> None:
-        quats = pose.cylinder_orientations()
-        for k, m in enumerate(self._markers.markers):
+    def _publish_markers(self, stamp, state) -> None:
+        links = self._poses.links(state.q, state.base).tolist()
+        for m, (x, y, z, qx, qy, qz, qw) in zip(self._markers.markers, links, strict=True):
             m.header.stamp = stamp
-            c = pose.link_centres[k]
-            m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in c)
-            o = m.pose.orientation
-            o.x, o.y, o.z, o.w = (float(v) for v in quats[k])
+            p, o = m.pose.position, m.pose.orientation
+            p.x, p.y, p.z = x, y, z
+            o.x, o.y, o.z, o.w = qx, qy, qz, qw
         self.marker_pub.publish(self._markers)
 
     # -- worker -------------------------------------------------------------------------------
@@ -363,8 +368,15 @@ class DynamicsNode(Node):
                 self._results.put(job(*args))
             except Exception as exc:  # a worker thread's top level: handed back, logged
                 self._results.put(('failed', job.__name__, exc))
-            self._guard.trigger()
+            self._hand_back()
         self._pool.submit(run)
+
+    def _hand_back(self) -> None:
+        """Wake the executor to take the worker's results (thread-safe). A task of the executor
+        instead of a guard condition: rclpy's EventsExecutor supports no guard conditions."""
+        executor = self.executor
+        if executor is not None:
+            executor.create_task(self._on_worker_results)
 
     def _settle_job(self, command):
         state = start_state(self._worker_dyn, command, settle_s=self.settings.settle_s)
@@ -412,6 +424,7 @@ class DynamicsNode(Node):
 
     # -- gait parameters and look-ahead --------------------------------------------------------
     def _on_timer(self) -> None:
+        self._on_worker_results()   # normally empty: each result wakes the executor itself
         self._fetch_gait_parameters()
         self._publish_diagnostics()
 
@@ -597,13 +610,8 @@ class DynamicsNode(Node):
         super().destroy_node()
 
 
-def _quat(rot) -> Quaternion:
-    x, y, z, w = (float(v) for v in quaternion(rot))
-    return Quaternion(x=x, y=y, z=z, w=w)
-
-
 def main(args=None):
-    return run_node(DynamicsNode, args)
+    return run_node(DynamicsNode, args, executor_factory=EventsExecutor)
 
 
 if __name__ == '__main__':
