@@ -8,6 +8,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 from support.workspace import SRC
 
 PRELUDE = textwrap.dedent(f"""
@@ -20,12 +22,20 @@ PRELUDE = textwrap.dedent(f"""
 """)
 
 
-def run_script(body: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-c', PRELUDE + textwrap.dedent(body)],
-                          capture_output=True, text=True, timeout=60)
+#: run_node spins in rclpy.spin (the default) or in an executor of the node's choosing
+EXECUTORS = {'rclpy.spin': 'None',
+             'EventsExecutor': 'rclpy.experimental.EventsExecutor'}
 
 
-def test_an_error_raised_while_a_signal_shuts_the_context_down_is_a_clean_stop():
+def run_script(body: str, executor: str = 'None') -> subprocess.CompletedProcess:
+    source = PRELUDE + 'import rclpy.experimental\n' + \
+        textwrap.dedent(body).replace('EXECUTOR', executor)
+    return subprocess.run([sys.executable, '-c', source], capture_output=True, text=True,
+                          timeout=60)
+
+
+@pytest.mark.parametrize('executor', EXECUTORS.values(), ids=EXECUTORS)
+def test_an_error_raised_while_a_signal_shuts_the_context_down_is_a_clean_stop(executor):
     # What rclpy does when SIGINT lands while the executor takes a message under load
     # (ros/joint_state_publisher#117): the context is already shut down, take_message raises.
     result = run_script("""
@@ -36,12 +46,13 @@ def test_an_error_raised_while_a_signal_shuts_the_context_down_is_a_clean_stop()
             def tick(self):
                 rclpy.shutdown()
                 raise RuntimeError("Unable to convert call argument '0' to Python object")
-        sys.exit(run_node(Racing, []))
-    """)
+        sys.exit(run_node(Racing, [], executor_factory=EXECUTOR))
+    """, executor)
     assert result.returncode == 0, result.stderr
 
 
-def test_an_error_in_a_callback_of_a_running_node_keeps_its_traceback():
+@pytest.mark.parametrize('executor', EXECUTORS.values(), ids=EXECUTORS)
+def test_an_error_in_a_callback_of_a_running_node_keeps_its_traceback(executor):
     result = run_script("""
         class Broken(Node):
             def __init__(self):
@@ -49,8 +60,8 @@ def test_an_error_in_a_callback_of_a_running_node_keeps_its_traceback():
                 self.create_timer(0.01, self.tick)
             def tick(self):
                 raise RuntimeError('the model diverged')
-        sys.exit(run_node(Broken, []))
-    """)
+        sys.exit(run_node(Broken, [], executor_factory=EXECUTOR))
+    """, executor)
     assert result.returncode == 1
     assert 'Traceback' in result.stderr and 'the model diverged' in result.stderr
 
