@@ -59,6 +59,7 @@ from fumsnake_dynamics.monitor import (  # levels: ints, the values of Diagnosti
     RiskThresholds,
     UnexpectedLoadDetector,
 )
+from fumsnake_dynamics.pacing import RateGate
 from fumsnake_dynamics.tracking import (
     DEFAULT_MAX_GAP_S,
     BadCommand,
@@ -137,8 +138,8 @@ _DESCRIPTIONS = {
     'residual_hold_s': 's; >= 0; how long the residual must stay above the threshold',
     'lookahead_periods': 'gait periods predicted after a change has blended in; > 0',
     'gait_node': 'the gait node whose parameters are watched (fully qualified name)',
-    'marker_rate_hz': 'Hz; > 0; link markers published at most this often (model time)',
-    'odometry_rate_hz': 'Hz; > 0; odometry published at most this often (model time)',
+    'marker_rate_hz': 'Hz; > 0; link markers published at this rate (model time)',
+    'odometry_rate_hz': 'Hz; > 0; odometry published at this rate (model time)',
 }
 
 
@@ -197,8 +198,8 @@ class DynamicsNode(Node):
         self._servo_of = {spec.joint: spec.id for spec in self.robot.servos}
         self._epoch_ns: int | None = None
         self._predictions: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
-        self._last_marker_s = -math.inf
-        self._last_odometry_s = -math.inf
+        self._marker_gate = RateGate(s.marker_rate_hz)
+        self._odometry_gate = RateGate(s.odometry_rate_hz)
         self.commands = 0
         self.stepped = 0
         self.step_time_s = 0.0
@@ -313,11 +314,9 @@ class DynamicsNode(Node):
         msg.effort = tau.tolist()
         self.effort_pub.publish(msg)
         state = self.tracker.state
-        if command.t_s - self._last_odometry_s >= 1.0 / self.settings.odometry_rate_hz - 1e-9:
-            self._last_odometry_s = command.t_s
+        if self._odometry_gate.due(command.t_s):
             self._publish_odometry(stamp, state)
-        if command.t_s - self._last_marker_s >= 1.0 / self.settings.marker_rate_hz - 1e-9:
-            self._last_marker_s = command.t_s
+        if self._marker_gate.due(command.t_s):
             self._publish_markers(stamp, state)
 
     def _publish_odometry(self, stamp, state) -> None:
