@@ -88,9 +88,11 @@ def _diagnostic_values(run_dir, name):
     return [(d.t, d.values) for d in read_run(run_dir / 'bag').diagnostics if d.name == name]
 
 
-#: Once every stream flows (the last node to start is the dynamics node, about 3.5 s into the
-#: bag on 2 cores), streams settle for this long before gaps count.
-SETTLE_S = 1.0
+#: Once every stream flows (the last node to start is the dynamics node, 1-4 s into the bag on
+#: 2 cores), streams settle for this long before gaps count: within ~2 s of that, while the
+#: eight processes finish starting (the driver's bus loop process, the model's compiled kernels,
+#: the recorder's 60 subscriptions being matched), one stall of ~0.3 s was seen in some runs.
+SETTLE_S = 2.5
 #: Largest hole between two samples a node produced (header stamps) of a >= 5 Hz stream.
 MAX_STAMP_GAP_S = 0.25
 #: Largest hole in what reached the recorder: a sample lost on the way holds up its reliable
@@ -145,7 +147,7 @@ def test_the_bag_holds_every_topic_without_gaps(run, streams):
     streams = {topic: stream for topic, stream in streams.items()
                if topic in expected_topics() - {'/diagnostics'}}
     steady_from = max(stream.receive_s[0] for stream in streams.values()) + SETTLE_S
-    assert steady_from < 6.0, 'the stack took too long to start'
+    assert steady_from < 7.0, 'the stack took too long to start'
     for topic, stream in streams.items():
         if topics[topic]['rate_hz'] < 5.0:
             continue
