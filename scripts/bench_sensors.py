@@ -20,7 +20,6 @@ import contextlib
 import os
 from pathlib import Path
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -32,9 +31,11 @@ SRC_PATHS = [str(ROOT / 'src' / p) for p in ('fumsnake_sensors', 'fumsnake_descr
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(215 + os.getpid() % 17))
 os.environ.pop('ROS_STATIC_PEERS', None)
-sys.path[:0] = SRC_PATHS
+sys.path[:0] = SRC_PATHS + [str(ROOT / 'scripts' / 'lib')]
 
 import yaml  # noqa: E402
+
+from workspace import free_port  # noqa: E402
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 
@@ -167,14 +168,6 @@ def bench_link_boards(seconds: float, tmp: Path, node, ir_rate_hz: float):
         'msgs_per_s': sum(c1[k] - c0[k] for k in c1) / dt,
         'exit': code_sensors,
     }
-
-
-def free_port() -> int:
-    s = socket.socket()
-    s.bind(('127.0.0.1', 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def bench_camera(seconds: float, tmp: Path, node):

@@ -2,7 +2,6 @@
 in order with none lost; a stopped camera is ERROR on /diagnostics; the node reconnects."""
 
 import os
-import socket
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -13,7 +12,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage
 from fumsnake_sensors.camera import add_jpeg_comment, jpeg_comment
 from fumsnake_sensors.mock.camera_server import frame_tag, make_frames, parse_frame_tag
 from support.rclpy_helpers import Collector, Spinner, ros_context
-from support.workspace import NodeProcess, wait_for
+from support.workspace import NodeProcess, free_port, wait_for
 
 pytestmark = pytest.mark.integration
 
@@ -21,14 +20,6 @@ PKG = 'fumsnake_sensors'
 STATUS = 'camera_node: head camera'
 FPS = 30.0
 IMAGE_TOPIC = '/fumsnake/head_camera/image_raw/compressed'
-
-
-def free_port() -> int:
-    s = socket.socket()
-    s.bind(('127.0.0.1', 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def latest(diag, name, since):

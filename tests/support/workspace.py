@@ -12,7 +12,9 @@ from workspace import (
     Install,
     NodeProcess,
     colcon_build,
+    free_port,
     wait_for,
 )
 
-__all__ = ['PACKAGES', 'REPO', 'SRC', 'Install', 'NodeProcess', 'colcon_build', 'wait_for']
+__all__ = ['PACKAGES', 'REPO', 'SRC', 'Install', 'NodeProcess', 'colcon_build', 'free_port',
+           'wait_for']

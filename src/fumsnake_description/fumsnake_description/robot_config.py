@@ -315,15 +315,20 @@ def load_robot_config(path: str | Path | None = None) -> RobotConfig:
         ConfigError: the file is missing, is not YAML, or fails validation.
     """
     resolved = resolve_config_path(path or DEFAULT_ROBOT_CONFIG)
+    return parse_robot_config(read_yaml(resolved), source=str(resolved))
+
+
+def read_yaml(path: Path, error: type[ConfigError] = ConfigError) -> object:
+    """The parsed YAML of a config file; ``error`` (a :class:`ConfigError`) naming the file
+    when it cannot be read or is not YAML."""
     try:
-        text = resolved.read_text(encoding='utf-8')
+        text = path.read_text(encoding='utf-8')
     except OSError as exc:
-        raise ConfigError(f'cannot read: {exc.strerror}', source=str(resolved)) from exc
+        raise error(f'cannot read: {exc.strerror}', source=str(path)) from exc
     try:
-        data = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f'not valid YAML: {exc}', source=str(resolved)) from exc
-    return parse_robot_config(data, source=str(resolved))
+        raise error(f'not valid YAML: {exc}', source=str(path)) from exc
 
 
 def config_dirs() -> list[Path]:

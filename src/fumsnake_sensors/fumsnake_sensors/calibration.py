@@ -20,9 +20,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from fumsnake_description.robot_config import RobotConfig, resolve_config_path
+from fumsnake_description.robot_config import RobotConfig, read_yaml, resolve_config_path
 from fumsnake_sensors.errors import SensorsConfigError
 from fumsnake_sensors.linkboard import MAX_ADDRESS, N_CELLS, N_IR
 
@@ -309,10 +308,5 @@ def parse_link_sensors_config(data: Any, robot: RobotConfig, *,
 def load_link_sensors_config(path: str | Path | None, robot: RobotConfig) -> LinkSensorsConfig:
     """Load ``path`` (a path or a bare name looked up like the robot config; '' = default)."""
     resolved = resolve_config_path(path or DEFAULT_LINK_SENSORS_CONFIG)
-    try:
-        data = yaml.safe_load(resolved.read_text(encoding='utf-8'))
-    except OSError as exc:
-        raise SensorsConfigError(f'cannot read: {exc.strerror}', source=str(resolved)) from exc
-    except yaml.YAMLError as exc:
-        raise SensorsConfigError(f'not valid YAML: {exc}', source=str(resolved)) from exc
+    data = read_yaml(resolved, SensorsConfigError)
     return parse_link_sensors_config(data, robot, source=str(resolved))

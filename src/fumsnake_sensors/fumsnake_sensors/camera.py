@@ -15,9 +15,7 @@ import socket
 from typing import Any, NamedTuple
 from urllib.parse import unquote, urlsplit
 
-import yaml
-
-from fumsnake_description.robot_config import resolve_config_path
+from fumsnake_description.robot_config import read_yaml, resolve_config_path
 from fumsnake_sensors.errors import (
     BackendUnavailableError,
     CameraError,
@@ -363,12 +361,7 @@ def parse_camera_info(data: Any, *, source: str = '<memory>') -> CameraInfoData:
 def load_camera_info(path: str | Path | None) -> CameraInfoData:
     """Load a camera_info YAML (path or bare name looked up in the config folders)."""
     resolved = resolve_config_path(path or DEFAULT_CAMERA_INFO)
-    try:
-        data = yaml.safe_load(resolved.read_text(encoding='utf-8'))
-    except OSError as exc:
-        raise SensorsConfigError(f'cannot read: {exc.strerror}', source=str(resolved)) from exc
-    except yaml.YAMLError as exc:
-        raise SensorsConfigError(f'not valid YAML: {exc}', source=str(resolved)) from exc
+    data = read_yaml(resolved, SensorsConfigError)
     return parse_camera_info(data, source=str(resolved))
 
 

@@ -21,6 +21,21 @@ def _figure(n_panels: int, title: str):
     return plt, fig, axes.ravel()
 
 
+def _save_panels(plt, fig, axes, path: Path) -> Path:
+    """Legend on the first panel, time axis on the bottom row, then :func:`_save`."""
+    axes[0].legend(fontsize=8)
+    for ax in axes[-2:]:
+        ax.set_xlabel('t (s)')
+    return _save(plt, fig, path)
+
+
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def plot_tracking(run: Run, path: Path) -> Path | None:
     """Commanded vs measured joint angle, one panel per joint."""
     if run.commands is None or run.joint_states is None:
@@ -36,13 +51,7 @@ def plot_tracking(run: Run, path: Path) -> Path | None:
                 label='measured')
         ax.set_title(name, fontsize=9)
         ax.set_ylabel('deg')
-    axes[0].legend(fontsize=8)
-    for ax in axes[-2:]:
-        ax.set_xlabel('t (s)')
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save_panels(plt, fig, axes, path)
 
 
 def plot_effort(run: Run, path: Path) -> Path | None:
@@ -61,13 +70,7 @@ def plot_effort(run: Run, path: Path) -> Path | None:
                     alpha=0.8)
         ax.set_title(name, fontsize=9)
         ax.set_ylabel('N·m')
-    axes[0].legend(fontsize=8)
-    for ax in axes[-2:]:
-        ax.set_xlabel('t (s)')
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save_panels(plt, fig, axes, path)
 
 
 def plot_risk(run: Run, path: Path) -> Path | None:
@@ -89,7 +92,4 @@ def plot_risk(run: Run, path: Path) -> Path | None:
     ax.set_yticklabels([n[:48] for n in names], fontsize=7)
     ax.set_xlabel('t (s)')
     ax.set_title('Diagnostics over time (green OK, amber WARN, red ERROR, grey STALE)')
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)

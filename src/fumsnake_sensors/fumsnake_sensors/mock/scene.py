@@ -31,8 +31,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
+from fumsnake_description.robot_config import read_yaml
 from fumsnake_sensors.calibration import BoardCalibration, LinkSensorsConfig
 from fumsnake_sensors.errors import SensorsConfigError
 from fumsnake_sensors.linkboard import STATUS_CELL_SATURATED
@@ -163,12 +163,7 @@ def load_scene(path: str | Path | None, config: LinkSensorsConfig) -> Scene:
     if not path:
         return Scene()
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding='utf-8'))
-    except OSError as exc:
-        raise SensorsConfigError(f'cannot read: {exc.strerror}', source=str(p)) from exc
-    except yaml.YAMLError as exc:
-        raise SensorsConfigError(f'not valid YAML: {exc}', source=str(p)) from exc
+    data = read_yaml(p, SensorsConfigError)
     return parse_scene(data, config, source=str(p))
 
 
