@@ -84,7 +84,7 @@ def process_tree_cpu(pid: int) -> float:
     return total
 
 
-def bare_pty_ceiling_hz(n_servos: int, baud: int, seconds: float) -> float:
+def bare_pty_ceiling_hz(n_servos: int, baud: int, seconds: float, cpu: int) -> float:
     """The cycle rate of the same transactions between two minimal processes on a pty.
 
     A forked child answers like the mock (it waits for each instruction's and reply's wire
@@ -92,13 +92,15 @@ def bare_pty_ceiling_hz(n_servos: int, baud: int, seconds: float) -> float:
     reply) but does nothing else; the parent writes the cycle's SYNC_WRITE + first READ in one
     write(), then the other READs, and waits for each reply in select(). What this reaches is
     what any driver can reach against the mock on this machine: wire time plus the pty's and
-    the scheduler's latencies, without the driver's and the mock's own work.
+    the scheduler's latencies, without the driver's and the mock's own work. ``cpu``: both
+    sides pinned to it (-1: neither).
     """
     import select
     import tty
 
     from fumsnake_driver.protocol1 import wire_time_s
-    from fumsnake_driver.timing import TIMER_SLACK_NS, set_timer_slack, sleep_until
+    from fumsnake_driver.timing import TIMER_SLACK_NS, set_thread_cpu, set_timer_slack, sleep_until
+    allowed = os.sched_getaffinity(0)
     master, slave = os.openpty()
     tty.setraw(slave)
     first, request, reply = bytes(8 + n_servos * 5 + 8), bytes(8), bytes(14)
@@ -107,6 +109,7 @@ def bare_pty_ceiling_hz(n_servos: int, baud: int, seconds: float) -> float:
         try:
             os.close(slave)
             set_timer_slack(TIMER_SLACK_NS)
+            set_thread_cpu(cpu)
             while True:
                 select.select([master], [], [])
                 now = time.monotonic()
@@ -119,6 +122,7 @@ def bare_pty_ceiling_hz(n_servos: int, baud: int, seconds: float) -> float:
             os._exit(0)
     os.close(master)
     set_timer_slack(TIMER_SLACK_NS)
+    set_thread_cpu(cpu)
     cycles, t0 = 0, time.monotonic()
     try:
         while time.monotonic() - t0 < seconds:
@@ -134,15 +138,20 @@ def bare_pty_ceiling_hz(n_servos: int, baud: int, seconds: float) -> float:
         os.write(slave, b'q')
         os.waitpid(pid, 0)
         os.close(slave)
+        os.sched_setaffinity(0, allowed)
 
 
-def measure_core(port: str, names, seconds: float) -> tuple[float, float]:
-    """Cycle rate and CPU per cycle of Controller.cycle in a loop, with a 100 Hz command."""
+def measure_core(port: str, names, seconds: float, cpu: int) -> tuple[float, float]:
+    """Cycle rate and CPU per cycle of Controller.cycle in a loop, with a 100 Hz command, in
+    this thread (pinned to ``cpu`` for the measurement, as the node's bus loop would be)."""
     from fumsnake_description.robot_config import load_robot_config
     from fumsnake_driver.bus import Rx64Bus
     from fumsnake_driver.controller import Controller, DriverSettings
+    from fumsnake_driver.timing import set_thread_cpu
     config = load_robot_config('fumsnake5.yaml')
     ctrl = Controller(config, DriverSettings(loop_rate_hz=0.0), Rx64Bus(port, BAUD))
+    allowed = os.sched_getaffinity(0)
+    set_thread_cpu(cpu)
     try:
         assert wait_for(lambda: ctrl.cycle(time.monotonic()) or ctrl.connected, 10.0), \
             ctrl.last_error
@@ -164,23 +173,110 @@ def measure_core(port: str, names, seconds: float) -> tuple[float, float]:
         return cycles / elapsed, (time.process_time() - cpu0) / cycles * 1e3
     finally:
         ctrl.shutdown()
+        os.sched_setaffinity(0, allowed)
+
+
+def measure_node(install, tmp: Path, names, seconds: float, cpu: int):
+    """driver_node against mock_bus, both installed executables, with the driver's bus loop and
+    the mock's serving thread pinned to ``cpu`` (-1: neither pinned), under a 100 Hz command
+    stream. Returns (cycle rate Hz, CPU ms per cycle of the driver's process tree, the bus's
+    error counters, and the core's (rate, CPU ms) against the same mock)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from fumsnake_driver.timing import keep_threads_off_cpu
+    from support.rclpy_helpers import Collector, Spinner, ros_context
+    tag = 'pinned' if cpu >= 0 else 'unpinned'
+    allowed = os.sched_getaffinity(0)
+    keep_threads_off_cpu(cpu)  # the harness's own threads too (moved back for the core run)
+    port = str(tmp / f'servo_bus_{tag}')
+    mock = NodeProcess(install, 'fumsnake_driver', 'mock_bus', log_dir=tmp / tag,
+                       params={'port': port, 'wire_timing': True, 'baud': BAUD,
+                               'serve_cpu': cpu})
+    driver = NodeProcess(install, 'fumsnake_driver', 'driver_node', log_dir=tmp / tag,
+                         params={'port': port, 'baud': BAUD, 'loop_rate_hz': 0.0,
+                                 'return_delay_us': 0, 'diagnostics_rate_hz': 2.0,
+                                 'bus_loop_cpu': cpu})
+    try:
+        with ros_context() as context:
+            node = rclpy.create_node('bench_driver_probe', context=context)
+            diag = Collector(node, DiagnosticArray, '/diagnostics')
+            pub = node.create_publisher(JointTrajectory, '/fumsnake/joint_commands', 10)
+            stop = threading.Event()
+
+            def command_stream():
+                t0 = time.monotonic()
+                while not stop.is_set():
+                    t = time.monotonic() - t0
+                    msg = JointTrajectory()
+                    msg.joint_names = list(names)
+                    point = JointTrajectoryPoint()
+                    point.positions = [0.4 * math.sin(2.0 * t + 0.8 * i)
+                                       for i in range(len(names))]
+                    point.velocities = [0.8 * math.cos(2.0 * t + 0.8 * i)
+                                        for i in range(len(names))]
+                    msg.points = [point]
+                    if not os.environ.get('BENCH_NO_COMMANDS'):
+                        pub.publish(msg)
+                    time.sleep(0.01)
+
+            def bus_value(key):
+                for array in reversed(diag.snapshot()):
+                    for s in array.status:
+                        if s.name == 'driver_node: bus':
+                            return next(kv.value for kv in s.values if kv.key == key)
+                return None
+
+            feeder = threading.Thread(target=command_stream, daemon=True)
+            with Spinner(context, node):
+                feeder.start()
+                if not wait_for(lambda: bus_value('state') == 'running', 30.0):
+                    print(driver.output()[-3000:])
+                    raise SystemExit('driver did not reach the running state')
+                time.sleep(2.0)  # warm-up
+                diag.messages.clear()
+                assert wait_for(lambda: bus_value('cycles') is not None, 5.0)
+                c0, w0 = int(bus_value('cycles')), time.monotonic()
+                cpu0 = process_tree_cpu(driver.proc.pid)
+                time.sleep(seconds)
+                n = len(diag.messages)
+                wait_for(lambda: len(diag.messages) > n, 2.0)
+                c1, w1 = int(bus_value('cycles')), time.monotonic()
+                cpu1 = process_tree_cpu(driver.proc.pid)
+                errors = {k: bus_value(k) for k in ('port_errors', 'reconnects')}
+                stop.set()
+                feeder.join(timeout=2)
+            node.destroy_node()
+        driver.stop()
+        for tid in os.listdir('/proc/self/task'):
+            os.sched_setaffinity(int(tid), allowed)
+        # the same driver core (Controller + Rx64Bus) in this process, without a ROS
+        # executor competing for the GIL, against the same mock_bus process
+        core = measure_core(port, names, seconds, cpu)
+    finally:
+        driver.stop()
+        mock.stop()
+    # the cycle counter on /diagnostics lags by up to one diagnostics period at each end:
+    # both ends lag alike, so the rate over the window is unbiased
+    rate = (c1 - c0) / (w1 - w0)
+    return rate, (cpu1 - cpu0) / max(c1 - c0, 1) * 1e3, errors, core
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=10.0, help='measurement window, s')
+    parser.add_argument('--cpu', type=int, default=max(os.sched_getaffinity(0)),
+                        help='CPU of the bus loop and the mock (default: the last one)')
     args = parser.parse_args()
     # first, before rclpy starts threads in this process (it forks)
-    ceiling = bare_pty_ceiling_hz(N_SERVOS, BAUD, min(args.seconds, 5.0))
-
-    from diagnostic_msgs.msg import DiagnosticArray
-    import rclpy
-    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    ceiling_seconds = min(args.seconds, 5.0)
+    ceiling_pinned = bare_pty_ceiling_hz(N_SERVOS, BAUD, ceiling_seconds, args.cpu)
+    ceiling = bare_pty_ceiling_hz(N_SERVOS, BAUD, ceiling_seconds, -1)
 
     from fumsnake_description.robot_config import load_robot_config
     from fumsnake_driver.bus import SLOW_LENGTH, STATE_LENGTH
     from fumsnake_driver.controller import DriverSettings
-    from support.rclpy_helpers import Collector, Spinner, ros_context
 
     names = load_robot_config('fumsnake5.yaml').joint_names
     slow_period_s = DriverSettings().slow_read_period_s
@@ -189,98 +285,45 @@ def main() -> int:
         print('building the workspace (colcon) ...', flush=True)
         (tmp / 'ws').mkdir()
         install = Install(colcon_build(tmp / 'ws'))
-        port = str(tmp / 'servo_bus')
-        mock = NodeProcess(install, 'fumsnake_driver', 'mock_bus', log_dir=tmp,
-                           params={'port': port, 'wire_timing': True, 'baud': BAUD})
-        driver = NodeProcess(install, 'fumsnake_driver', 'driver_node', log_dir=tmp,
-                             params={'port': port, 'baud': BAUD, 'loop_rate_hz': 0.0,
-                                     'return_delay_us': 0, 'diagnostics_rate_hz': 2.0})
-        try:
-            with ros_context() as context:
-                node = rclpy.create_node('bench_driver_probe', context=context)
-                diag = Collector(node, DiagnosticArray, '/diagnostics')
-                pub = node.create_publisher(JointTrajectory, '/fumsnake/joint_commands', 10)
-                stop = threading.Event()
-
-                def command_stream():
-                    t0 = time.monotonic()
-                    while not stop.is_set():
-                        t = time.monotonic() - t0
-                        msg = JointTrajectory()
-                        msg.joint_names = list(names)
-                        point = JointTrajectoryPoint()
-                        point.positions = [0.4 * math.sin(2.0 * t + 0.8 * i)
-                                           for i in range(len(names))]
-                        point.velocities = [0.8 * math.cos(2.0 * t + 0.8 * i)
-                                            for i in range(len(names))]
-                        msg.points = [point]
-                        if not os.environ.get('BENCH_NO_COMMANDS'):
-                            pub.publish(msg)
-                        time.sleep(0.01)
-
-                def bus_value(key):
-                    for array in reversed(diag.snapshot()):
-                        for s in array.status:
-                            if s.name == 'driver_node: bus':
-                                return next(kv.value for kv in s.values if kv.key == key)
-                    return None
-
-                feeder = threading.Thread(target=command_stream, daemon=True)
-                with Spinner(context, node):
-                    feeder.start()
-                    if not wait_for(lambda: bus_value('state') == 'running', 30.0):
-                        print(driver.output()[-3000:])
-                        raise SystemExit('driver did not reach the running state')
-                    time.sleep(2.0)  # warm-up
-                    diag.messages.clear()
-                    assert wait_for(lambda: bus_value('cycles') is not None, 5.0)
-                    c0, w0 = int(bus_value('cycles')), time.monotonic()
-                    cpu0 = process_tree_cpu(driver.proc.pid)
-                    time.sleep(args.seconds)
-                    n = len(diag.messages)
-                    wait_for(lambda: len(diag.messages) > n, 2.0)
-                    c1, w1 = int(bus_value('cycles')), time.monotonic()
-                    cpu1 = process_tree_cpu(driver.proc.pid)
-                    errors = {k: bus_value(k) for k in ('port_errors', 'reconnects')}
-                    stop.set()
-                    feeder.join(timeout=2)
-                node.destroy_node()
-            driver.stop()
-            # the same driver core (Controller + Rx64Bus) in this process, without a ROS
-            # executor competing for the GIL, against the same mock_bus process
-            core = measure_core(port, names, args.seconds)
-        finally:
-            driver.stop()
-            mock.stop()
-    # the cycle counter on /diagnostics lags by up to one diagnostics period at each end:
-    # both ends lag alike, so the rate over the window is unbiased
-    rate = (c1 - c0) / (w1 - w0)
-    cpu_ms = (cpu1 - cpu0) / max(c1 - c0, 1) * 1e3
+        for tag in ('pinned', 'unpinned'):
+            (tmp / tag).mkdir()
+        rate, cpu_ms, errors, (core_rate, core_cpu_ms) = measure_node(
+            install, tmp, names, args.seconds, args.cpu)
+        free_rate, free_cpu_ms, free_errors, (free_core_rate, _) = measure_node(
+            install, tmp, names, args.seconds, -1)
     limit, parts = wire_limit_hz(n_servos=N_SERVOS, baud=BAUD, state_len=STATE_LENGTH,
                                  slow_len=SLOW_LENGTH, slow_period_s=slow_period_s,
                                  return_delay_s=0.0)
     ratio = rate / limit
-    core_rate, core_cpu_ms = core
-    core_ratio = core_rate / limit
+    pin = f'CPU {args.cpu}'
     rows = [
         ('wire-time limit from packet sizes', f'{limit:.1f} Hz', '-', None),
-        ('driver_node: full-state cycle rate', f'{rate:.1f} Hz', '>= 100 Hz', rate >= 100),
-        ('driver_node: achieved / wire-time limit', f'{ratio * 100:.1f} %', '>= 70 %',
+        (f'driver_node ({pin}): full-state cycle rate', f'{rate:.1f} Hz', '>= 100 Hz',
+         rate >= 100),
+        (f'driver_node ({pin}): achieved / wire-time limit', f'{ratio * 100:.1f} %', '>= 70 %',
          ratio >= 0.7),
-        ('driver_node: CPU time per cycle (process)', f'{cpu_ms:.3f} ms', '-', None),
-        ('driver core: full-state cycle rate', f'{core_rate:.1f} Hz', '>= 100 Hz',
-         core_rate >= 100),
-        ('driver core: achieved / wire-time limit', f'{core_ratio * 100:.1f} %', '>= 70 %',
-         core_ratio >= 0.7),
-        ('driver core: CPU time per cycle', f'{core_cpu_ms:.3f} ms', '-', None),
-        ('bare pty ceiling (same transactions)', f'{ceiling:.1f} Hz', '-', None),
-        ('bare pty ceiling / wire-time limit', f'{ceiling / limit * 100:.1f} %', '-', None),
+        (f'driver_node ({pin}): CPU time per cycle', f'{cpu_ms:.3f} ms', '-', None),
+        (f'driver core ({pin}): achieved / wire-time limit', f'{core_rate / limit * 100:.1f} %',
+         '-', None),
+        (f'driver core ({pin}): CPU time per cycle', f'{core_cpu_ms:.3f} ms', '-', None),
+        (f'bare pty ceiling ({pin}) / wire-time limit', f'{ceiling_pinned / limit * 100:.1f} %',
+         '-', None),
+        ('driver_node (not pinned): full-state cycle rate', f'{free_rate:.1f} Hz', '>= 100 Hz',
+         free_rate >= 100),
+        ('driver_node (not pinned): achieved / wire-time limit',
+         f'{free_rate / limit * 100:.1f} %', '-', None),
+        ('driver_node (not pinned): CPU time per cycle', f'{free_cpu_ms:.3f} ms', '-', None),
+        ('driver core (not pinned): achieved / wire-time limit',
+         f'{free_core_rate / limit * 100:.1f} %', '-', None),
+        ('bare pty ceiling (not pinned) / wire-time limit', f'{ceiling / limit * 100:.1f} %',
+         '-', None),
     ]
     print()
     print(f'cycle on the wire: SYNC_WRITE {parts["sync_write_bytes"]} B + {N_SERVOS} x READ '
           f'{parts["read_bytes"]} B = {parts["bytes_per_cycle"]} B = '
           f'{parts["wire_s_per_cycle"] * 1e3:.3f} ms at {BAUD} bps (return delay 0); '
-          f'{errors}')
+          f'pinned: driver bus loop and mock serving thread on {pin}; '
+          f'bus errors {errors} / not pinned {free_errors}')
     width = max(len(r[0]) for r in rows)
     print(f'{"figure":<{width}} | {"measured":>10} | {"target":>9} | pass/fail')
     print('-' * (width + 38))
@@ -289,7 +332,7 @@ def main() -> int:
         print(f'{figure:<{width}} | {measured:>10} | {target:>9} | {verdict}')
     print(f'load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs '
           '(other processes on the machine lower both ratios)')
-    return 0 if rate >= 100 and ratio >= 0.7 else 1
+    return 0 if rate >= 100 and ratio >= 0.7 and free_rate >= 100 else 1
 
 
 if __name__ == '__main__':

@@ -89,3 +89,31 @@ def test_split_read_and_deferred_sync_write(rig):
     bus.sync_write(30, 4, {2: bytes((0x30, 0x02, 0, 0))}, defer=True)
     bus.write(1, 25, b'\x01')  # any SDK transaction sends a deferred packet first
     assert bus.read_state(2, 30, 2).data == bytes((0x30, 0x02))
+
+
+def test_pipelined_read_sends_the_next_request_before_decoding(rig):
+    """receive_read(next_read) puts the next READ on the wire as soon as this status packet is
+    in, also when this one fails, and the next receive_read gets the next servo's reply."""
+    mock, _, bus = rig
+    for servo_id, register in ((1, 300), (2, 700)):  # torque off: the servos stay there
+        servo = mock.servo(servo_id)
+        servo.position = float(register)
+        servo._set(30, register)
+        servo._set(36, register)
+    reads_seen = lambda: mock.stats.per_instruction.get('READ', 0)  # noqa: E731
+    before = reads_seen()
+    bus.send_read(1, 36, 2)
+    first = bus.receive_read((2, 36, 2))
+    # the second request is on its way before the caller asks for its reply
+    deadline = time.monotonic() + 1.0
+    while reads_seen() < before + 2 and time.monotonic() < deadline:
+        time.sleep(0.0005)
+    assert reads_seen() == before + 2
+    second = bus.receive_read()
+    assert (first.servo_id, first.u16(0)) == (1, 300)
+    assert (second.servo_id, second.u16(0)) == (2, 700)
+    # a failed read still sends the next one, and its reply is not lost
+    bus.send_read(7, 36, 2)  # absent
+    with pytest.raises(NoReplyError):
+        bus.receive_read((2, 36, 2))
+    assert bus.receive_read().u16(0) == 700

@@ -1,4 +1,4 @@
-"""timing: timer slack, per-thread niceness, sleep_until (never early)."""
+"""timing: timer slack, per-thread niceness and CPU affinity, sleep_until (never early)."""
 
 import ctypes
 import os
@@ -8,7 +8,14 @@ import time
 import pytest
 
 from fumsnake_driver.bus_process import BusLoopSettings
-from fumsnake_driver.timing import set_thread_nice, set_timer_slack, sleep_until
+from fumsnake_driver.timing import (
+    ANY_CPU,
+    keep_threads_off_cpu,
+    set_thread_cpu,
+    set_thread_nice,
+    set_timer_slack,
+    sleep_until,
+)
 
 
 def in_thread(fn):
@@ -58,3 +65,59 @@ def test_sleep_until_never_returns_early():
     lateness = in_thread(body)
     assert lateness[0] >= 0.0
     assert lateness[100] < 0.001  # the median within a millisecond even on a busy CI
+
+
+def cpus_of_thread() -> set[int]:
+    return os.sched_getaffinity(threading.get_native_id())
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason='needs two CPUs')
+def test_thread_cpu_pins_the_calling_thread_only():
+    cpus = sorted(os.sched_getaffinity(0))
+    before = cpus_of_thread()
+
+    def body():
+        assert set_thread_cpu(cpus[-1])
+        return cpus_of_thread()
+    assert in_thread(body) == {cpus[-1]}
+    assert cpus_of_thread() == before
+    assert in_thread(lambda: (set_thread_cpu(ANY_CPU), cpus_of_thread())) == (True, before)
+    assert in_thread(lambda: set_thread_cpu(4096)) is False  # no such CPU: refused, no pinning
+    with pytest.raises(ValueError, match='cpu'):
+        set_thread_cpu(-2)
+    with pytest.raises(ValueError, match='cpu'):
+        BusLoopSettings(port='/dev/null', baud=1_000_000, cpu=-5)
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason='needs two CPUs')
+def test_keep_threads_off_cpu_moves_every_other_thread():
+    cpus = sorted(os.sched_getaffinity(0))
+    target = cpus[-1]
+    release = threading.Event()
+    ids = []
+
+    def worker():
+        ids.append(threading.get_native_id())
+        release.wait(5.0)
+    workers = [threading.Thread(target=worker) for _ in range(2)]
+    for w in workers:
+        w.start()
+    while len(ids) < 2:
+        time.sleep(0.001)
+    try:
+        moved = keep_threads_off_cpu(target, except_ids=(ids[0],))
+        assert moved >= 2  # this thread and the second worker, at least
+        assert target not in cpus_of_thread()
+        assert target not in os.sched_getaffinity(ids[1])
+        assert os.sched_getaffinity(ids[0]) == set(cpus)  # the excepted one keeps its CPUs
+        # a thread started now inherits the mask; it may still pin itself to the CPU
+        assert in_thread(cpus_of_thread) == set(cpus) - {target}
+        assert in_thread(lambda: (set_thread_cpu(target), cpus_of_thread())) == \
+            (True, {target})
+        assert keep_threads_off_cpu(ANY_CPU) == 0
+    finally:
+        release.set()
+        for w in workers:
+            w.join()
+        for tid in os.listdir('/proc/self/task'):
+            os.sched_setaffinity(int(tid), set(cpus))

@@ -262,16 +262,50 @@ class Rx64Bus:
                     + self.reply_timeout_s)
         self._pending_read = (servo_id, address, length, deadline)
 
-    def receive_read(self) -> Status:
+    def receive_read(self, next_read: tuple[int, int, int] | None = None) -> Status:
         """The second half of :meth:`read_state`: wait for the status packet of the READ sent
-        last and decode it. Raises NoReplyError, CorruptReplyError, ServoRejectedError or
-        PortError."""
+        last and decode it.
+
+        ``next_read`` (servo ID, address, length): a READ sent as soon as this status packet is
+        complete (or has failed), before it is decoded. The bus is free then, and the next
+        reply's wire time hides this one's decoding and whatever the caller does with it; its
+        :meth:`receive_read` follows.
+
+        Raises NoReplyError, CorruptReplyError, ServoRejectedError or PortError (for this read;
+        ``next_read`` was sent unless PortError).
+        """
         if self._pending_read is None:
             raise RuntimeError('receive_read() without send_read()')
         servo_id, address, length, deadline = self._pending_read
         self._pending_read = None
-        port = self._require_port()
         what = f'READ {address}+{length}'
+        try:
+            packet = self._await_status(servo_id, deadline, what)
+        except (NoReplyError, CorruptReplyError):
+            self._flush_next = True  # a late or partial reply may still come in
+            if next_read is not None:
+                self.send_read(*next_read)
+            raise
+        if next_read is not None:
+            self.send_read(*next_read)
+        if not packet.checksum_ok:
+            raise CorruptReplyError('status checksum wrong', servo_id=servo_id)
+        error = packet.code
+        if error & 0x80:
+            raise CorruptReplyError('error byte bit 7 set', servo_id=servo_id)
+        if error & INSTRUCTION_BITS:
+            raise ServoRejectedError(f'{what} refused: {"+".join(error_names(error))}',
+                                     servo_id=servo_id, error=error)
+        if len(packet.params) != length:
+            raise CorruptReplyError(f'{what} returned {len(packet.params)} bytes',
+                                    servo_id=servo_id)
+        return Status(servo_id, error, packet.params)
+
+    def _await_status(self, servo_id: int, deadline: float, what: str):
+        """The first whole status packet from ``servo_id`` (others, late replies, are skipped).
+        Raises NoReplyError (nothing by ``deadline``), CorruptReplyError (a partial packet by
+        then) or PortError."""
+        port = self._require_port()
         parser = None
         try:
             fd = port.ser.fd
@@ -295,26 +329,10 @@ class Rx64Bus:
                         parser = PacketParser()
                     packets = parser.feed(chunk)
                 for packet in packets:
-                    if packet.servo_id != servo_id:
-                        continue
-                    if not packet.checksum_ok:
-                        raise CorruptReplyError('status checksum wrong', servo_id=servo_id)
-                    error = packet.code
-                    if error & 0x80:
-                        raise CorruptReplyError('error byte bit 7 set', servo_id=servo_id)
-                    if error & INSTRUCTION_BITS:
-                        raise ServoRejectedError(
-                            f'{what} refused: {"+".join(error_names(error))}',
-                            servo_id=servo_id, error=error)
-                    if len(packet.params) != length:
-                        raise CorruptReplyError(
-                            f'{what} returned {len(packet.params)} bytes', servo_id=servo_id)
-                    return Status(servo_id, error, packet.params)
+                    if packet.servo_id == servo_id:
+                        return packet
         except PORT_FAILURES as exc:
             raise PortError(f'{self.port_path}: {exc}') from exc
-        except (NoReplyError, CorruptReplyError):
-            self._flush_next = True
-            raise
 
 
 #: The cycle's state block: Torque Limit (34) .. Present Load (40), 8 bytes.

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import logging
 import math
 import multiprocessing
+import os
 import signal
 import threading
 import time
@@ -39,7 +40,13 @@ from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver.bus import Rx64Bus
 from fumsnake_driver.controller import Controller, DriverSettings, JointSample, validate_command
 from fumsnake_driver.errors import CommandRejectedError
-from fumsnake_driver.timing import TIMER_SLACK_NS, set_thread_nice, set_timer_slack
+from fumsnake_driver.timing import (
+    ANY_CPU,
+    TIMER_SLACK_NS,
+    set_thread_cpu,
+    set_thread_nice,
+    set_timer_slack,
+)
 
 _LOG = logging.getLogger('fumsnake_driver.bus_process')
 #: Niceness of the bus loop process: it runs ahead of the node's other work and of other
@@ -61,10 +68,14 @@ class BusLoopSettings:
     publish_period_s: float = 0.01
     health_period_s: float = 0.5
     nice: int = BUS_LOOP_NICE
+    #: CPU the loop is pinned to (:data:`~fumsnake_driver.timing.ANY_CPU`: not pinned).
+    cpu: int = ANY_CPU
 
     def __post_init__(self):
         if not -20 <= self.nice <= 19:
             raise ValueError(f'nice must be -20..19, got {self.nice}')
+        if self.cpu < ANY_CPU:
+            raise ValueError(f'cpu must be a CPU index >= 0 or {ANY_CPU} (any), got {self.cpu}')
         for name in ('reply_timeout_s', 'publish_period_s', 'health_period_s'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -171,6 +182,9 @@ def run_bus_loop(config: RobotConfig, settings: DriverSettings, loop: BusLoopSet
     if not set_thread_nice(loop.nice):
         tx.send(('warning', f'cannot set the niceness of the bus loop to {loop.nice} (needs '
                             'CAP_SYS_NICE): it runs at normal priority'))
+    if not set_thread_cpu(loop.cpu):
+        tx.send(('warning', f'cannot pin the bus loop to CPU {loop.cpu} (refused by the system; '
+                            f'the machine has {os.cpu_count()} CPUs): it is not pinned'))
     ctrl = make_controller(config, settings, loop)
     try:
         _Loop(ctrl, loop, rx, tx).run()

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 import math
+import struct
 import threading
 
 from fumsnake_description.robot_config import RobotConfig, ServoSpec
@@ -28,6 +29,11 @@ from fumsnake_driver.errors import (
 )
 from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
 from fumsnake_driver.rx64 import Addr
+
+#: One servo's SYNC_WRITE slice: Goal Position (30) and Moving Speed (32), little-endian.
+_GOAL_SLICE = struct.Struct('<HH')
+#: The state block read every cycle (see fumsnake_driver.bus.STATE_ADDRESS): four registers.
+_STATE_BLOCK = struct.Struct(f'<{STATE_LENGTH // 2}H')
 
 
 @dataclass(frozen=True)
@@ -144,6 +150,8 @@ class ServoChannel:
     stuck: bool = False
     stuck_since_s: float | None = None
     last_error_text: str = ''
+    #: (position rad, velocity rad/s, effort N·m) of the last state read; NaN before the first.
+    joint_state: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
 
 @dataclass(frozen=True)
@@ -172,6 +180,8 @@ class Controller:
         self.channels = [ServoChannel(by_joint[j], rx64.JointMapping(
             by_joint[j].sign, by_joint[j].zero_offset_rad, config.joint_limit_rad))
             for j in self.joint_names]
+        self._state_requests = [(ch.spec.id, STATE_ADDRESS, STATE_LENGTH)
+                                for ch in self.channels]
         self.stall_torque_nm = config.servo_model.available_stall_torque_nm
         self._lock = threading.Lock()
         self._command: JointCommand | None = None
@@ -373,83 +383,96 @@ class Controller:
         self.holding = not fresh
         if self.torque_wanted:
             self._write_goals(command if fresh else None, dt)
-        for ch in self.channels:
-            self._read_state(ch, now_s, while_waiting)
-            while_waiting = None
+        recover = self._read_states(now_s, while_waiting)
         if now_s >= self._next_slow_s:
             self._next_slow_s = now_s + self.settings.slow_read_period_s / len(self.channels)
             ch = self.channels[self._slow_index % len(self.channels)]
             self._slow_index += 1
             self._read_slow(ch, now_s)
-        for ch in self.channels:
-            self._supervise(ch, now_s)
+        for ch in recover:
+            self._recover(ch)
         self.counters['cycles'] += 1
         self._publish_sample(now_s)
 
     def _write_goals(self, command: JointCommand | None, dt: float) -> None:
         items = {}
-        clamped_any = False
+        clamped_joints = 0
+        settings = self.settings
+        limit = self.config.joint_limit_rad
+        speed_margin = settings.speed_margin
+        tracking_gain = settings.tracking_gain_per_s
+        min_speed = settings.min_speed_rad_s
+        max_speed = self.config.servo_model.no_load_speed_rad_s
         for i, ch in enumerate(self.channels):
             if ch.alarm or ch.position_reg is None:
                 continue
+            mapping = ch.mapping
+            measured = mapping.to_joint(ch.position_reg)
             if command is not None:
                 target, velocity = command.positions[i], command.velocities[i]
             else:  # watchdog: hold where the joint is (the last goal, not drifting)
-                target = ch.goal_rad if ch.goal_rad is not None else \
-                    ch.mapping.to_joint(ch.position_reg)
+                target = ch.goal_rad if ch.goal_rad is not None else measured
                 velocity = 0.0
-            limit = self.config.joint_limit_rad
             if abs(target) > limit:
-                clamped_any = True
-                self.counters['clamped_joints'] += 1
+                clamped_joints += 1
                 target = math.copysign(limit, target)
             # Feed-forward of the commanded velocity plus catch-up on the measured position
             # error: a servo that lags (load, its own dynamics) is allowed to close the gap.
-            error = abs(target - ch.mapping.to_joint(ch.position_reg))
-            speed = max(abs(velocity) * self.settings.speed_margin
-                        + self.settings.tracking_gain_per_s * error,
-                        self.settings.min_speed_rad_s)
+            speed = max(abs(velocity) * speed_margin + tracking_gain * abs(target - measured),
+                        min_speed)
             if ch.resuming and ch.goal_rad is not None:
-                step = self.settings.resume_speed_rad_s * max(dt, 1e-3)
+                step = settings.resume_speed_rad_s * max(dt, 1e-3)
                 delta = target - ch.goal_rad
                 if abs(delta) <= step:
                     ch.resuming = False
                 else:
                     target = ch.goal_rad + math.copysign(step, delta)
-                speed = min(speed, self.settings.resume_speed_rad_s)
-            goal_reg, _ = ch.mapping.to_register(target)
-            if not ch.mapping.in_limits(goal_reg):  # third line of defence
+                speed = min(speed, settings.resume_speed_rad_s)
+            goal_reg, _ = mapping.to_register(target)
+            if not mapping.in_limits(goal_reg):  # third line of defence
                 raise GoalOutOfRangeError(f'servo {ch.spec.id}: goal {goal_reg} outside '
-                                          f'{ch.mapping.register_limits}')
-            speed_reg = rx64.speed_register(min(speed, self.config.servo_model
-                                                .no_load_speed_rad_s))
-            items[ch.spec.id] = u16(goal_reg) + u16(speed_reg)
+                                          f'{mapping.register_limits}')
+            items[ch.spec.id] = _GOAL_SLICE.pack(goal_reg,
+                                                 rx64.speed_register(min(speed, max_speed)))
             ch.goal_reg, ch.goal_rad = goal_reg, target
-        if clamped_any:
+        if clamped_joints:
+            self.counters['clamped_joints'] += clamped_joints
             self.counters['clamped_commands'] += 1
         if items:  # sent together with the cycle's first state read (one write())
             self.bus.sync_write(Addr.GOAL_POSITION, 4, items, defer=True)
 
-    def _read_state(self, ch: ServoChannel, now_s: float,
-                    while_waiting: Callable[[], None] | None = None) -> None:
-        try:
-            self.bus.send_read(ch.spec.id, STATE_ADDRESS, STATE_LENGTH)
-            if while_waiting is not None:
-                while_waiting()
-            status = self.bus.receive_read()
-        except NoReplyError as exc:
-            ch.comm_errors['no_reply'] += 1
-            ch.last_error_text = str(exc)
-            return
-        except CorruptReplyError as exc:
-            ch.comm_errors['corrupt'] += 1
-            ch.last_error_text = str(exc)
-            return
-        except ServoRejectedError as exc:
-            ch.comm_errors['rejected'] += 1
-            ch.last_error_text = str(exc)
-            return
-        self._take_state(ch, status, now_s)
+    def _read_states(self, now_s: float,
+                     while_waiting: Callable[[], None] | None) -> list[ServoChannel]:
+        """The cycle's state READs, one per servo, pipelined: each READ goes out as soon as the
+        previous status packet is in, and that packet is decoded, stored and supervised while
+        the next one is on the wire. Returns the servos whose alarm cleared (their recovery
+        writes wait until the bus is free)."""
+        channels = self.channels
+        requests = self._state_requests
+        recover = []
+        self.bus.send_read(*requests[0])
+        if while_waiting is not None:
+            while_waiting()
+        for k, ch in enumerate(channels):
+            try:
+                status = self.bus.receive_read(requests[k + 1] if k + 1 < len(requests)
+                                               else None)
+            except NoReplyError as exc:
+                ch.comm_errors['no_reply'] += 1
+                ch.last_error_text = str(exc)
+                continue
+            except CorruptReplyError as exc:
+                ch.comm_errors['corrupt'] += 1
+                ch.last_error_text = str(exc)
+                continue
+            except ServoRejectedError as exc:
+                ch.comm_errors['rejected'] += 1
+                ch.last_error_text = str(exc)
+                continue
+            self._take_state(ch, status, now_s)
+            if self._supervise(ch, now_s):
+                recover.append(ch)
+        return recover
 
     def _read_state_strict(self, ch: ServoChannel, now_s: float, attempts: int = 3) -> None:
         """State read at start-up: retried, and raised if it keeps failing (the position is
@@ -464,14 +487,16 @@ class Controller:
             self._take_state(ch, status, now_s)
             return
 
-    @staticmethod
-    def _take_state(ch: ServoChannel, status, now_s: float) -> None:
-        ch.torque_limit_reg = status.u16(0)
-        ch.position_reg = status.u16(2)
-        ch.speed_reg = status.u16(4)
-        ch.load_reg = status.u16(6)
+    def _take_state(self, ch: ServoChannel, status, now_s: float) -> None:
+        """Store a state block (Torque Limit .. Present Load) and its joint-space values."""
+        (ch.torque_limit_reg, ch.position_reg, ch.speed_reg,
+         ch.load_reg) = _STATE_BLOCK.unpack(status.data)
         ch.error = status.error
         ch.last_ok_s = now_s
+        mapping = ch.mapping
+        ch.joint_state = (mapping.to_joint(ch.position_reg),
+                          mapping.speed_to_joint(ch.speed_reg),
+                          mapping.load_to_effort(ch.load_reg, self.stall_torque_nm))
 
     def _read_slow(self, ch: ServoChannel, now_s: float) -> None:
         try:
@@ -486,11 +511,12 @@ class Controller:
         ch.temperature_c = float(status.u8(1))
         ch.error = status.error
 
-    def _supervise(self, ch: ServoChannel, now_s: float) -> None:
-        """Alarm detection and recovery, stuck detection."""
+    def _supervise(self, ch: ServoChannel, now_s: float) -> bool:
+        """Alarm and stuck detection on the state just read; True when the servo's alarm has
+        stayed clear long enough for :meth:`_recover` (which the caller runs once the bus is
+        free)."""
         shutdown_bits = ch.error & self.settings.alarm_shutdown
-        if ch.last_ok_s != now_s:
-            return  # nothing new from this servo this cycle
+        recover = False
         tripped = self.torque_wanted and (ch.torque_limit_reg == 0 or shutdown_bits)
         if not ch.alarm and tripped and ch.torque_limit_reg == 0:
             ch.alarm = True
@@ -503,7 +529,7 @@ class Controller:
             elif ch.alarm_clear_since_s is None:
                 ch.alarm_clear_since_s = now_s
             elif now_s - ch.alarm_clear_since_s >= self.settings.alarm_clear_s:
-                self._recover(ch)
+                recover = True
         # Stuck: torque on, goal far from the measured position, and not moving.
         if (self.torque_wanted and not ch.alarm and ch.goal_reg is not None
                 and ch.position_reg is not None):
@@ -516,6 +542,7 @@ class Controller:
             else:
                 ch.stuck_since_s = None
                 ch.stuck = False
+        return recover
 
     def _recover(self, ch: ServoChannel) -> None:
         """Re-enable a servo after its alarm cleared, starting from its measured position."""
@@ -538,17 +565,8 @@ class Controller:
 
     # -- outputs -------------------------------------------------------------------------------
     def _publish_sample(self, now_s: float) -> None:
-        pos, vel, eff = [], [], []
-        for ch in self.channels:
-            if ch.position_reg is None:
-                pos.append(math.nan)
-                vel.append(math.nan)
-                eff.append(math.nan)
-                continue
-            pos.append(ch.mapping.to_joint(ch.position_reg))
-            vel.append(ch.mapping.speed_to_joint(ch.speed_reg))
-            eff.append(ch.mapping.load_to_effort(ch.load_reg, self.stall_torque_nm))
-        sample = JointSample(now_s, self.joint_names, tuple(pos), tuple(vel), tuple(eff))
+        pos, vel, eff = zip(*(ch.joint_state for ch in self.channels), strict=True)
+        sample = JointSample(now_s, self.joint_names, pos, vel, eff)
         with self._lock:
             self.sample = sample
 

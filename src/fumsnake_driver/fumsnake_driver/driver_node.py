@@ -32,6 +32,7 @@ from fumsnake_driver.bus_process import BUS_LOOP_NICE, BusLoopSettings, BusProce
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare, reject_read_only
+from fumsnake_driver.timing import ANY_CPU, keep_threads_off_cpu
 
 NODE_NAME = 'driver_node'
 COMMAND_TOPIC = '/fumsnake/joint_commands'
@@ -55,6 +56,9 @@ PARAMS = (
           'int, -20..19: niceness of the bus loop process (lower = runs ahead of other work '
           'when a status packet arrives); below 0 needs CAP_SYS_NICE, else a warning and '
           'normal priority'),
+    Param('bus_loop_cpu', ANY_CPU,
+          'int: CPU the bus loop process is pinned to; -1 = not pinned. A CPU the node may '
+          'not run on gives a warning and no pinning'),
     Param('slow_read_period_s', _D.slow_read_period_s,
           'double, s, > 0: every servo has its voltage and temperature read once per period'),
     Param('min_speed_rad_s', _D.min_speed_rad_s,
@@ -104,11 +108,15 @@ class DriverNode(Node):
                                reply_timeout_s=values['reply_timeout_s'],
                                publish_period_s=1.0 / values['publish_rate_hz'],
                                health_period_s=min(0.5, 0.5 / values['diagnostics_rate_hz']),
-                               nice=int(values['bus_loop_nice']))
+                               nice=int(values['bus_loop_nice']),
+                               cpu=int(values['bus_loop_cpu']))
         self._last_logged_error = ''
 
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM_QOS)
         self.diagnostics = DiagnosticsPublisher(self)
+        # the bus loop has its CPU to itself: none of this process's threads (executor, DDS,
+        # the receiver started below) is woken onto it; the loop's process still starts there
+        keep_threads_off_cpu(loop.cpu)
         self.bus = BusProcess(self.config, settings, loop, on_sample=self._publish_joint_state,
                               on_event=self._on_bus_event)
         self.create_subscription(JointTrajectory, COMMAND_TOPIC, self._on_command, STREAM_QOS)

@@ -1,7 +1,9 @@
 """``mock_bus``: eight (or any number of) emulated RX-64s on a pseudo-terminal, as a ROS 2 node.
 
-The node creates a pty, links it at ``port`` and serves Protocol 1.0 on it from a thread (see
-:mod:`fumsnake_driver.mock.pty_server`). Its external load input is ``/fumsnake/predicted_effort``;
+The emulated servos run in a child process (:mod:`fumsnake_driver.mock.serve_process`), which
+creates a pty, links it at ``port`` and serves Protocol 1.0 on it from a thread (see
+:mod:`fumsnake_driver.mock.pty_server`): their timing shares no GIL with the node's executor and
+DDS. The node is the ROS adapter. Its external load input is ``/fumsnake/predicted_effort``;
 fault switches are parameters that may be changed at runtime; ground truth (every goal register
 value written) goes to a JSON-lines file and the ``~/ground_truth`` service. See docs/driver.md.
 """
@@ -12,9 +14,9 @@ import json
 import math
 import sys
 import threading
-import time
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -30,11 +32,12 @@ from fumsnake_description.node_support import (
 )
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
-from fumsnake_driver.mock.bus import Faults, MockBus
-from fumsnake_driver.mock.loads import gravity_joint_torques
-from fumsnake_driver.mock.pty_server import SERVE_NICE, PtyServer
+from fumsnake_driver.mock.bus import Faults
+from fumsnake_driver.mock.pty_server import SERVE_NICE
+from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
 from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare
+from fumsnake_driver.timing import ANY_CPU
 
 NODE_NAME = 'mock_bus'
 PREDICTED_EFFORT_TOPIC = '/fumsnake/predicted_effort'
@@ -75,6 +78,9 @@ PARAMS = (
     Param('serve_nice', SERVE_NICE, 'int, -20..19: niceness of the thread serving the pty, so '
           'the emulated servos answer on time on a busy host as real ones do; below 0 needs '
           'CAP_SYS_NICE, else a warning and normal priority'),
+    Param('serve_cpu', ANY_CPU, "int: CPU the pty-serving thread is pinned to; -1 = not "
+          "pinned. The driver's bus_loop_cpu is the one to choose: the bus's two sides then wake "
+          'each other on one CPU. A CPU the node may not run on gives a warning'),
 ) + FAULT_PARAMS
 
 
@@ -110,24 +116,17 @@ class MockBusNode(Node):
             if spec is not None:
                 initial[sid] = round(rx64.POSITION_CENTRE
                                      + spec.zero_offset_rad / rx64.POSITION_UNIT_RAD)
-        self.bus = MockBus(servo_ids, baud=int(values['baud']),
-                           wire_timing=bool(values['wire_timing']), physics=physics,
-                           seed=int(values['seed']), initial_positions=initial)
-        self.fault_values = {p.name: values[p.name] for p in FAULT_PARAMS}
-        self._apply_faults(self.fault_values)
         if not -20 <= values['serve_nice'] <= 19:
             raise ValueError(f'serve_nice must be -20..19, got {values["serve_nice"]}')
-        self.server = PtyServer(self.bus, values['port'], nice=int(values['serve_nice']))
-        self.server.start()
-        if not self.fault_values['port_present']:
-            self.server.set_present(False)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-
-        self.load_timeout_s = values['external_load_timeout_s']
-        self._effort_lock = threading.Lock()
-        self._effort: dict[str, float] = {}
-        self._effort_s: float | None = None
-        self.load_source = 'gravity'
+        self.fault_values = {p.name: values[p.name] for p in FAULT_PARAMS}
+        faults = self._faults_from(self.fault_values)
+        spec = MockBusSpec(config=self.config, servo_ids=tuple(servo_ids),
+                           link_path=values['port'], baud=int(values['baud']),
+                           wire_timing=bool(values['wire_timing']), physics=physics,
+                           seed=int(values['seed']), initial_positions=initial,
+                           external_load_timeout_s=values['external_load_timeout_s'],
+                           nice=int(values['serve_nice']), cpu=int(values['serve_cpu']))
+        self._truth_lock = threading.Lock()
         self.goal_writes = 0
         self.refused_goals = 0
         self.goal_min: dict[int, int] = {}
@@ -135,17 +134,22 @@ class MockBusNode(Node):
         self.max_abs_goal_deg: dict[int, float] = {}
         path = values['ground_truth_path']
         self._truth_file = open(path, 'a', encoding='utf-8') if path else None
+        self.link_path = values['port']
+        self.server = MockBusProcess(spec, faults, float(self.fault_values['supply_voltage_v']),
+                                     bool(self.fault_values['port_present']),
+                                     on_goal_writes=self._take_goal_writes,
+                                     on_exit=self._on_server_exit)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.create_subscription(JointState, PREDICTED_EFFORT_TOPIC, self._on_effort,
                                  STREAM_QOS)
         self.create_service(Trigger, '~/ground_truth', self._on_ground_truth)
         self.diagnostics = DiagnosticsPublisher(self)
-        self.create_timer(0.02, self._update_loads)
-        self.create_timer(0.1, self._collect_ground_truth)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f'mock RX-64 bus, IDs {servo_ids}, on {values["port"]} -> '
-                               f'{self.server.slave_name} (wire timing '
-                               f'{"on" if values["wire_timing"] else "off"})')
+                               f'{self.server.status["pty"]} (wire timing '
+                               f'{"on" if values["wire_timing"] else "off"}; served from '
+                               f'process {self.server.pid})')
 
     # -- faults --------------------------------------------------------------------------------
     def _faults_from(self, v: dict) -> Faults:
@@ -155,12 +159,6 @@ class MockBusNode(Node):
                       extra_latency_s=float(v['extra_latency_s']),
                       stuck_ids=_ids(v['stuck_ids'], 'stuck_ids'),
                       overload_ids=_ids(v['overload_ids'], 'overload_ids'))
-
-    def _apply_faults(self, v: dict) -> None:
-        self.bus.set_faults(self._faults_from(v))
-        volts = float(v['supply_voltage_v'])
-        for servo in self.bus.servos:
-            servo.supply_voltage_v = volts
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         fault_names = {p.name for p in FAULT_PARAMS}
@@ -179,7 +177,7 @@ class MockBusNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         present_changed = bool(new['port_present']) != bool(self.fault_values['port_present'])
         self.fault_values = new
-        self._apply_faults(new)
+        self.server.set_faults(faults, volts)
         if present_changed:
             self.server.set_present(bool(new['port_present']))
         self.get_logger().info(f'faults now {faults}, port_present={new["port_present"]}')
@@ -189,107 +187,99 @@ class MockBusNode(Node):
     def _on_effort(self, msg: JointState) -> None:
         if len(msg.effort) != len(msg.name):
             return
-        values = {n: e for n, e in zip(msg.name, msg.effort, strict=True) if math.isfinite(e)}
-        with self._effort_lock:
-            self._effort = values
-            self._effort_s = time.monotonic()
-
-    def _update_loads(self) -> None:
-        now = time.monotonic()
-        with self._effort_lock:
-            effort, effort_s = dict(self._effort), self._effort_s
-        fresh = effort_s is not None and now - effort_s <= self.load_timeout_s
-        if fresh:
-            self.load_source = 'predicted_effort'
-            joint_torques = effort
-        else:
-            self.load_source = 'gravity'
-            positions = {}
-            for servo in self.bus.servos:
-                spec = self.by_id.get(servo.id)
-                if spec is not None:
-                    angle = (servo.position - rx64.POSITION_CENTRE) * rx64.POSITION_UNIT_RAD
-                    positions[spec.joint] = spec.sign * (angle - spec.zero_offset_rad)
-            joint_torques = gravity_joint_torques(self.config, positions)
-        torques = {}
-        for servo in self.bus.servos:
-            spec = self.by_id.get(servo.id)
-            if spec is not None and spec.joint in joint_torques:
-                torques[servo.id] = spec.sign * joint_torques[spec.joint]
-        self.bus.set_external_torques(torques)
+        self.server.set_effort({n: e for n, e in zip(msg.name, msg.effort, strict=True)
+                                if math.isfinite(e)})
 
     # -- ground truth --------------------------------------------------------------------------
-    def _collect_ground_truth(self) -> None:
-        writes = self.bus.take_goal_writes()
-        for w in writes:
-            self.goal_writes += 1
-            self.refused_goals += not w.accepted
-            self.goal_min[w.servo_id] = min(self.goal_min.get(w.servo_id, w.value), w.value)
-            self.goal_max[w.servo_id] = max(self.goal_max.get(w.servo_id, w.value), w.value)
-            spec = self.by_id.get(w.servo_id)
-            zero = (rx64.POSITION_CENTRE if spec is None else
-                    rx64.POSITION_CENTRE + spec.zero_offset_rad / rx64.POSITION_UNIT_RAD)
-            deg = abs(w.value - zero) * 300.0 / 1023.0
-            self.max_abs_goal_deg[w.servo_id] = max(self.max_abs_goal_deg.get(w.servo_id, 0.0),
-                                                    deg)
-        if self._truth_file is not None and writes:
+    def _take_goal_writes(self, writes) -> None:
+        """A batch of goal writes from the server (receiver thread)."""
+        with self._truth_lock:
             for w in writes:
-                self._truth_file.write(json.dumps({'t_s': round(w.t_s, 6), 'id': w.servo_id,
-                                                   'value': w.value,
-                                                   'accepted': w.accepted}) + '\n')
-            self._truth_file.flush()
+                self.goal_writes += 1
+                self.refused_goals += not w.accepted
+                self.goal_min[w.servo_id] = min(self.goal_min.get(w.servo_id, w.value),
+                                                w.value)
+                self.goal_max[w.servo_id] = max(self.goal_max.get(w.servo_id, w.value),
+                                                w.value)
+                spec = self.by_id.get(w.servo_id)
+                zero = (rx64.POSITION_CENTRE if spec is None else
+                        rx64.POSITION_CENTRE + spec.zero_offset_rad / rx64.POSITION_UNIT_RAD)
+                deg = abs(w.value - zero) * 300.0 / 1023.0
+                self.max_abs_goal_deg[w.servo_id] = max(
+                    self.max_abs_goal_deg.get(w.servo_id, 0.0), deg)
+            if self._truth_file is not None and not self._truth_file.closed:
+                for w in writes:
+                    self._truth_file.write(json.dumps({'t_s': round(w.t_s, 6),
+                                                       'id': w.servo_id, 'value': w.value,
+                                                       'accepted': w.accepted}) + '\n')
+                self._truth_file.flush()
+
+    def _on_server_exit(self, text: str) -> None:
+        self.get_logger().error(f'{text}: the emulated servos are gone')
 
     def ground_truth(self) -> dict:
+        """Every goal write so far and the servos' registers now. Raises TimeoutError."""
+        registers = self.server.snapshot()  # delivers the goal writes before it first
+        status = self.server.status
+        with self._truth_lock:
+            return self._ground_truth(registers, status)
+
+    def _ground_truth(self, registers: dict, status: dict) -> dict:
         return {'goal_writes': self.goal_writes, 'refused_goals': self.refused_goals,
                 'goal_min': self.goal_min, 'goal_max': self.goal_max,
                 'max_abs_goal_deg': {k: round(v, 4) for k, v in self.max_abs_goal_deg.items()},
                 'max_abs_goal_deg_all': round(max(self.max_abs_goal_deg.values(), default=0.0),
                                               4),
-                'present_position': {s.id: s.get(rx64.Addr.PRESENT_POSITION)
-                                     for s in self.bus.servos},
-                'goal_position': {s.id: s.get(rx64.Addr.GOAL_POSITION) for s in self.bus.servos},
-                'torque_enable': {s.id: s.get(rx64.Addr.TORQUE_ENABLE) for s in self.bus.servos},
-                'torque_limit': {s.id: s.get(rx64.Addr.TORQUE_LIMIT) for s in self.bus.servos},
-                'load_source': self.load_source,
-                'stats': {k: v for k, v in vars(self.bus.stats).items()}}
+                **registers,
+                'load_source': status['load_source'],
+                'stats': status['stats']}
 
     def _on_ground_truth(self, request, response):
-        self._collect_ground_truth()
-        response.success = True
-        response.message = json.dumps(self.ground_truth())
+        try:
+            response.message = json.dumps(self.ground_truth())
+            response.success = True
+        except TimeoutError as exc:
+            response.success = False
+            response.message = str(exc)
         return response
 
     def _publish_diagnostics(self) -> None:
-        stats = self.bus.stats
-        level = OK if self.server.present else WARN
-        if self.server.errors:
+        status = self.server.status
+        stats = status['stats']
+        level = OK if status['present'] else WARN
+        if status['thread_errors'] or not self.server.alive:
             level = ERROR
-        message = ('serving' if self.server.present else 'adapter unplugged (port_present=false)')
-        values = {'port': str(self.server.link_path), 'pty': self.server.slave_name,
-                  'packets': stats.packets, 'replies': stats.replies,
-                  'dropped_replies': stats.dropped_replies,
-                  'corrupted_replies': stats.corrupted_replies,
-                  'skipped_bytes': stats.skipped_bytes, 'goal_writes': self.goal_writes,
-                  'refused_goals': self.refused_goals, 'load_source': self.load_source,
-                  'max_abs_goal_deg': max(self.max_abs_goal_deg.values(), default=0.0),
-                  'thread_errors': self.server.errors, 'last_thread_error': self.server.last_error}
-        self.diagnostics.publish([make_status(f'{NODE_NAME}: bus',
-                                              hardware_id=str(self.server.link_path),
+        message = ('serving' if status['present'] else 'adapter unplugged (port_present=false)')
+        if not self.server.alive:
+            message = self.server.exit_text or 'mock bus server not running'
+        with self._truth_lock:
+            values = {'port': self.link_path, 'pty': status['pty'],
+                      'packets': stats.get('packets', 0), 'replies': stats.get('replies', 0),
+                      'dropped_replies': stats.get('dropped_replies', 0),
+                      'corrupted_replies': stats.get('corrupted_replies', 0),
+                      'skipped_bytes': stats.get('skipped_bytes', 0),
+                      'goal_writes': self.goal_writes, 'refused_goals': self.refused_goals,
+                      'load_source': status['load_source'],
+                      'max_abs_goal_deg': max(self.max_abs_goal_deg.values(), default=0.0),
+                      'thread_errors': status['thread_errors'],
+                      'last_thread_error': status['last_thread_error']}
+        self.diagnostics.publish([make_status(f'{NODE_NAME}: bus', hardware_id=self.link_path,
                                               level=level, message=message, values=values)])
 
     def destroy_node(self):
-        self.server.stop()
-        self._collect_ground_truth()
-        if self._truth_file is not None:
-            self._truth_file.close()
+        self.server.stop()  # delivers the last goal writes
+        with self._truth_lock:
+            if self._truth_file is not None:
+                self._truth_file.close()
         super().destroy_node()
 
 
 def main(args=None) -> int:
     # The bus thread wakes for every status packet (~0.3 ms apart); with the default 5 ms GIL
-    # switch interval it could wait that long behind an executor callback.
+    # switch interval it could wait that long behind an executor callback. The EventsExecutor
+    # holds the GIL for a fraction of the default executor's time per timer or message.
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    return run_node(MockBusNode, args)
+    return run_node(MockBusNode, args, executor_factory=EventsExecutor)
 
 
 if __name__ == '__main__':

@@ -55,10 +55,12 @@ class ErrorBit(enum.IntFlag):
 
 
 #: Error bits that are conditions of the servo (present in every status while they last).
-CONDITION_BITS = ErrorBit.INPUT_VOLTAGE | ErrorBit.OVERHEATING | ErrorBit.OVERLOAD
+#: (Plain ints: the control loop tests every status packet, and IntFlag arithmetic costs
+#: microseconds there.)
+CONDITION_BITS = int(ErrorBit.INPUT_VOLTAGE | ErrorBit.OVERHEATING | ErrorBit.OVERLOAD)
 #: Error bits that say the instruction just sent was refused, fully or in part.
-INSTRUCTION_BITS = (ErrorBit.ANGLE_LIMIT | ErrorBit.RANGE | ErrorBit.CHECKSUM
-                    | ErrorBit.INSTRUCTION)
+INSTRUCTION_BITS = int(ErrorBit.ANGLE_LIMIT | ErrorBit.RANGE | ErrorBit.CHECKSUM
+                       | ErrorBit.INSTRUCTION)
 
 
 def error_names(error: int) -> list[str]:

@@ -1,6 +1,6 @@
 """Precise timing for the threads that serve the bus (the driver's bus loop, the mock's
-serving thread): timer slack, scheduling priority and a sleep to a deadline. Pure (no rclpy);
-Linux-specific parts degrade to a no-op elsewhere.
+serving thread): timer slack, scheduling priority, CPU affinity and a sleep to a deadline. Pure
+(no rclpy); Linux-specific parts degrade to a no-op elsewhere.
 
 Linux lets a thread's timers expire up to its *timer slack* late, 50 us by default. That slack
 applies to ``time.sleep``, ``select`` timeouts and the timed wait with which a Python thread asks
@@ -11,6 +11,7 @@ packet could wait 50 us beyond the switch interval for the GIL, and a mock reply
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 import ctypes
 import os
 import threading
@@ -22,6 +23,8 @@ WAKE_MARGIN_S = 60e-6
 #: Timer slack of the bus-serving threads, ns (Linux's default is 50 000).
 TIMER_SLACK_NS = 1000
 _PR_SET_TIMERSLACK = 29
+#: A ``cpu`` setting that leaves the thread wherever the scheduler puts it.
+ANY_CPU = -1
 
 
 def set_timer_slack(slack_ns: int) -> bool:
@@ -46,6 +49,78 @@ def set_thread_nice(nice: int) -> bool:
     except (OSError, AttributeError):
         return False
     return True
+
+
+def allowed_cpus() -> list[int]:
+    """The CPUs the calling thread may run on ([] where the platform cannot tell)."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except (OSError, AttributeError):
+        return []
+
+
+def _check_cpu(cpu: int) -> None:
+    if cpu < ANY_CPU:
+        raise ValueError(f'cpu must be a CPU index >= 0 or {ANY_CPU} (any), got {cpu}')
+
+
+def set_thread_cpu(cpu: int) -> bool:
+    """Pin the calling thread (Linux: affinity is per thread) to one CPU.
+
+    Two threads that hand a packet back and forth (a bus loop and the device answering it) wake
+    each other twice per transaction; when they sit on different CPUs each wake-up is an
+    inter-processor interrupt, which in a virtual machine costs tens of microseconds. On the
+    robot, pinning the bus loop keeps it on a CPU of its own choosing.
+
+    The CPU may be one the thread is not on now (a process kept off it with
+    :func:`keep_threads_off_cpu` still starts a child there), if the system allows it.
+
+    Returns True when pinned (or ``cpu`` is :data:`ANY_CPU`), False when the system refuses that
+    CPU (it does not exist, or is outside the process's cpuset) or has no CPU affinity.
+
+    Raises:
+        ValueError: ``cpu`` is below :data:`ANY_CPU`.
+    """
+    _check_cpu(cpu)
+    if cpu == ANY_CPU:
+        return True
+    try:
+        os.sched_setaffinity(threading.get_native_id(), {cpu})
+    except (OSError, AttributeError, OverflowError):
+        return False
+    return True
+
+
+def keep_threads_off_cpu(cpu: int, *, except_ids: Iterable[int] = ()) -> int:
+    """Move every thread of this process (but ``except_ids``, native thread IDs) off ``cpu``.
+
+    What a pinned bus thread needs besides its own CPU: the rest of its process (the ROS
+    executor, DDS threads, the pipe to the node) not woken onto that CPU, where it would take
+    the CPU from the bus thread for a whole scheduler slice when a status packet is due. Threads
+    started later inherit the mask of the thread that starts them. Nothing happens when
+    ``cpu`` is :data:`ANY_CPU` or is the only CPU the process has.
+
+    Returns how many threads were moved (0 where the platform has no CPU affinity).
+    """
+    _check_cpu(cpu)
+    others = set(allowed_cpus()) - {cpu}
+    if cpu == ANY_CPU or not others:
+        return 0
+    keep = set(except_ids)
+    moved = 0
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        return 0
+    for tid in tids:
+        if tid in keep:
+            continue
+        try:
+            os.sched_setaffinity(tid, others)
+            moved += 1
+        except OSError:  # the thread ended meanwhile
+            pass
+    return moved
 
 
 def sleep_until(deadline_s: float) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from fumsnake_description.robot_config import RobotConfig
+from fumsnake_driver import rx64
 
 
 def gravity_joint_torques(config: RobotConfig,
@@ -27,3 +28,31 @@ def gravity_joint_torques(config: RobotConfig,
         else:
             out[name] = 0.0
     return out
+
+
+def servo_torques(config: RobotConfig, positions_reg: dict[int, float],
+                  effort_nm: dict[str, float] | None) -> tuple[dict[int, float], str]:
+    """External torque on each servo (servo frame, by ID) and where it comes from.
+
+    ``positions_reg``: each servo's present position register (by ID). ``effort_nm``: the
+    latest fresh ``predicted_effort`` by joint, or None: then the gravity-only estimate of
+    :func:`gravity_joint_torques` at the servos' positions. Returns ``(torques, source)`` with
+    source ``'predicted_effort'`` or ``'gravity'``.
+    """
+    by_id = {s.id: s for s in config.servos}
+    if effort_nm is not None:
+        joint_torques, source = effort_nm, 'predicted_effort'
+    else:
+        positions = {}
+        for servo_id, register in positions_reg.items():
+            spec = by_id.get(servo_id)
+            if spec is not None:
+                angle = (register - rx64.POSITION_CENTRE) * rx64.POSITION_UNIT_RAD
+                positions[spec.joint] = spec.sign * (angle - spec.zero_offset_rad)
+        joint_torques, source = gravity_joint_torques(config, positions), 'gravity'
+    torques = {}
+    for servo_id in positions_reg:
+        spec = by_id.get(servo_id)
+        if spec is not None and spec.joint in joint_torques:
+            torques[servo_id] = spec.sign * joint_torques[spec.joint]
+    return torques, source

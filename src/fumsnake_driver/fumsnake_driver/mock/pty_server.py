@@ -19,7 +19,14 @@ import time
 import tty
 
 from fumsnake_driver.mock.bus import MockBus
-from fumsnake_driver.timing import TIMER_SLACK_NS, set_thread_nice, set_timer_slack, sleep_until
+from fumsnake_driver.timing import (
+    ANY_CPU,
+    TIMER_SLACK_NS,
+    set_thread_cpu,
+    set_thread_nice,
+    set_timer_slack,
+    sleep_until,
+)
 
 _LOG = logging.getLogger('fumsnake_driver.mock')
 IDLE_POLL_S = 0.005
@@ -29,14 +36,20 @@ class PtyServer:
     """The mock bus on a pty whose slave is reachable as ``link_path``."""
 
     def __init__(self, bus: MockBus, link_path: str | Path, *, spin_s: float = 0.0,
-                 nice: int = 0):
+                 nice: int = 0, cpu: int = ANY_CPU):
         """``spin_s``: after each packet the thread polls without blocking for this long, so the
         next instruction is seen when it arrives, not a select() wake-up (~50 us) later; the
         reply's wire time is counted from that moment. ``nice``: niceness of the serving thread
-        (0 = unchanged; the node uses :data:`SERVE_NICE`)."""
+        (0 = unchanged; the node uses :data:`SERVE_NICE`). ``cpu``: the CPU the serving thread
+        is pinned to (:data:`~fumsnake_driver.timing.ANY_CPU`: not pinned); on the CPU of the
+        driver's bus loop, a request and its reply wake the other side without an
+        inter-processor interrupt, as a real servo's UART sees its bytes when they arrive."""
+        if cpu < ANY_CPU:
+            raise ValueError(f'cpu must be a CPU index >= 0 or {ANY_CPU} (any), got {cpu}')
         self.bus = bus
         self.spin_s = spin_s
         self.nice = nice
+        self.cpu = cpu
         self._last_activity_s = 0.0
         self.link_path = Path(link_path)
         self._lock = threading.Lock()
@@ -66,6 +79,11 @@ class PtyServer:
             self._open()
         else:
             self._close()
+
+    @property
+    def thread_id(self) -> int | None:
+        """Native ID of the serving thread (None before :meth:`start`)."""
+        return self._thread.native_id
 
     @property
     def present(self) -> bool:
@@ -115,6 +133,9 @@ class PtyServer:
         if self.nice and not set_thread_nice(self.nice):
             _LOG.warning('cannot set the niceness of the serving thread to %d (needs '
                          'CAP_SYS_NICE): it runs at normal priority', self.nice)
+        if not set_thread_cpu(self.cpu):
+            _LOG.warning('cannot pin the serving thread to CPU %d (refused by the system; the '
+                         'machine has %s CPUs): it is not pinned', self.cpu, os.cpu_count())
         while not self._stop.is_set():
             try:
                 self._serve_once()

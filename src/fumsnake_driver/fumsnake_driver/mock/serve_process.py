@@ -1,0 +1,303 @@
+"""The mock bus served from a child process: the emulated servos share no GIL with rclpy.
+
+:class:`MockBusProcess` (in the ``mock_bus`` node's process) starts :func:`run_mock_bus` in a
+child process (``spawn``: a fresh interpreter, no DDS threads) that owns the
+:class:`~fumsnake_driver.mock.bus.MockBus`, its :class:`~fumsnake_driver.mock.pty_server.PtyServer`
+and the external loads. In the node's process the serving thread waited for the GIL behind the
+ROS executor and DDS callbacks at every wake-up: a status packet then left up to a few hundred
+microseconds after its wire time (p90 ~100 us, p97 ~230 us measured), where a real servo answers
+on time whatever the host does. This is the same split as the driver's bus loop
+(:mod:`fumsnake_driver.bus_process`). Two one-way pipes carry tuples:
+
+node -> server
+    ``('faults', Faults, supply_voltage_v)``, ``('present', bool)``,
+    ``('effort', {joint: N·m})`` (a predicted_effort message), ``('snapshot', seq)``,
+    ``('stop',)``.
+server -> node
+    ``('started', pty name)`` or ``('failed', text)`` once, ``('goal_writes', [GoalWrite])``
+    every :data:`REPORT_PERIOD_S`, ``('status', dict)`` likewise, ``('snapshot', seq, dict)``
+    (registers of every servo, after the goal writes before it), ``('stopped',)`` last.
+
+The server ignores SIGINT/SIGTERM (the node's process group gets them; the node stops it) and
+ends on ``('stop',)`` or when the node's end of the pipe closes. No rclpy here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+import logging
+import multiprocessing
+import signal
+import threading
+import time
+
+from fumsnake_description.robot_config import RobotConfig
+from fumsnake_driver import rx64
+from fumsnake_driver.mock.bus import Faults, MockBus
+from fumsnake_driver.mock.loads import servo_torques
+from fumsnake_driver.mock.pty_server import PtyServer
+from fumsnake_driver.mock.servo import GoalWrite, ServoPhysics
+from fumsnake_driver.timing import ANY_CPU, keep_threads_off_cpu
+
+_LOG = logging.getLogger('fumsnake_driver.mock')
+#: Period of the external-load update, s.
+LOAD_PERIOD_S = 0.02
+#: Period of the goal-write batches and status reports to the node, s.
+REPORT_PERIOD_S = 0.1
+#: How long the node waits for the server to start, answer a snapshot or stop, s.
+REPLY_TIMEOUT_S = 5.0
+
+
+@dataclass(frozen=True)
+class MockBusSpec:
+    """Everything the serving process needs to build the bus."""
+
+    config: RobotConfig
+    servo_ids: tuple[int, ...]
+    link_path: str
+    baud: int = 1_000_000
+    wire_timing: bool = True
+    physics: ServoPhysics = field(default_factory=ServoPhysics)
+    seed: int = 0
+    initial_positions: dict = field(default_factory=dict)
+    #: predicted_effort older than this is stale: the gravity-only estimate is used, s.
+    external_load_timeout_s: float = 0.5
+    nice: int = 0
+    cpu: int = ANY_CPU
+
+
+class _Server:
+    """The child's side: the bus, its pty, the loads, the pipe to the node."""
+
+    def __init__(self, spec: MockBusSpec, rx, tx):
+        self.spec = spec
+        self.rx, self.tx = rx, tx
+        self.bus = MockBus(list(spec.servo_ids), baud=spec.baud, wire_timing=spec.wire_timing,
+                           physics=spec.physics, seed=spec.seed,
+                           initial_positions=spec.initial_positions)
+        self.by_id = {s.id: s for s in spec.config.servos}
+        self.server = PtyServer(self.bus, spec.link_path, nice=spec.nice, cpu=spec.cpu)
+        self.effort: dict[str, float] = {}
+        self.effort_s: float | None = None
+        self.load_source = 'gravity'
+        self.stopped = False
+
+    def handle(self, msg: tuple) -> None:
+        kind = msg[0]
+        if kind == 'faults':
+            faults, volts = msg[1], msg[2]
+            self.bus.set_faults(faults)
+            for servo in self.bus.servos:
+                servo.supply_voltage_v = volts
+        elif kind == 'present':
+            self.server.set_present(msg[1])
+        elif kind == 'effort':
+            self.effort, self.effort_s = msg[1], time.monotonic()
+        elif kind == 'snapshot':
+            self.tx.send(('goal_writes', self.bus.take_goal_writes()))
+            self.tx.send(('snapshot', msg[1], self.snapshot()))
+        elif kind == 'stop':
+            self.stopped = True
+
+    def update_loads(self) -> None:
+        fresh = (self.effort_s is not None
+                 and time.monotonic() - self.effort_s <= self.spec.external_load_timeout_s)
+        positions = {s.id: s.position for s in self.bus.servos}
+        torques, self.load_source = servo_torques(self.spec.config, positions,
+                                                  self.effort if fresh else None)
+        self.bus.set_external_torques(torques)
+
+    def snapshot(self) -> dict:
+        servos = self.bus.servos
+        return {'present_position': {s.id: s.get(rx64.Addr.PRESENT_POSITION) for s in servos},
+                'goal_position': {s.id: s.get(rx64.Addr.GOAL_POSITION) for s in servos},
+                'torque_enable': {s.id: s.get(rx64.Addr.TORQUE_ENABLE) for s in servos},
+                'torque_limit': {s.id: s.get(rx64.Addr.TORQUE_LIMIT) for s in servos}}
+
+    def status(self) -> dict:
+        return {'present': self.server.present, 'pty': self.server.slave_name,
+                'stats': dict(vars(self.bus.stats)), 'thread_errors': self.server.errors,
+                'last_thread_error': self.server.last_error, 'load_source': self.load_source}
+
+    def run(self) -> None:
+        next_load = next_report = time.monotonic()
+        while not self.stopped:
+            now = time.monotonic()
+            if now >= next_load:
+                next_load = now + LOAD_PERIOD_S
+                self.update_loads()
+            if now >= next_report:
+                next_report = now + REPORT_PERIOD_S
+                self.tx.send(('goal_writes', self.bus.take_goal_writes()))
+                self.tx.send(('status', self.status()))
+            if self.rx.poll(max(0.0, min(next_load, next_report) - time.monotonic())):
+                self.handle(self.rx.recv())
+
+
+def run_mock_bus(spec: MockBusSpec, faults: Faults, supply_voltage_v: float, present: bool,
+                 rx, tx) -> None:
+    """The serving process's main: serve until told to stop or the node's pipe closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    logging.basicConfig(level=logging.WARNING, format='[mock_bus server] %(message)s')
+    try:
+        server = _Server(spec, rx, tx)
+        server.handle(('faults', faults, supply_voltage_v))
+        server.server.start()
+        # the serving thread has its CPU (if pinned) to itself within this process
+        keep_threads_off_cpu(spec.cpu, except_ids=(server.server.thread_id,))
+        if not present:
+            server.server.set_present(False)
+    except Exception as exc:
+        tx.send(('failed', f'{type(exc).__name__}: {exc}'))
+        return
+    try:
+        tx.send(('started', server.server.slave_name))
+        server.run()
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        pass  # the node is gone
+    finally:
+        server.server.stop()  # the symlink goes with it
+        try:
+            tx.send(('goal_writes', server.bus.take_goal_writes()))
+            tx.send(('stopped',))
+        except (BrokenPipeError, ConnectionResetError, OSError):
+            pass
+
+
+class MockBusProcess:
+    """The node's handle on the serving process.
+
+    Args:
+        on_goal_writes: called (from a receiver thread) with each batch of goal writes.
+        on_exit: called (from the receiver thread) with a text if the server dies.
+
+    Raises:
+        RuntimeError: the server did not start (its reason in the message).
+    """
+
+    def __init__(self, spec: MockBusSpec, faults: Faults, supply_voltage_v: float,
+                 present: bool, *, on_goal_writes: Callable[[Sequence[GoalWrite]], None],
+                 on_exit: Callable[[str], None]):
+        self.spec = spec
+        self._on_goal_writes = on_goal_writes
+        self._on_exit = on_exit
+        ctx = multiprocessing.get_context('spawn')
+        to_child_rx, self._tx = ctx.Pipe(duplex=False)
+        self._rx, from_child_tx = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=run_mock_bus, name='rx64-mock-bus', daemon=True,
+                                 args=(spec, faults, supply_voltage_v, present, to_child_rx,
+                                       from_child_tx))
+        self._proc.start()
+        to_child_rx.close()
+        from_child_tx.close()
+        self._lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)
+        self._status: dict = {'present': present, 'pty': '', 'stats': {}, 'thread_errors': 0,
+                              'last_thread_error': '', 'load_source': 'gravity'}
+        self._snapshots: dict[int, dict] = {}
+        self._seq = 0
+        self._stopping = False
+        self.stopped = False
+        self.exit_text = ''
+        if not self._rx.poll(REPLY_TIMEOUT_S):
+            self._proc.kill()
+            raise RuntimeError(f'mock bus server did not start within {REPLY_TIMEOUT_S} s')
+        first = self._rx.recv()
+        if first[0] != 'started':
+            self._proc.join(timeout=1.0)
+            raise RuntimeError(f'mock bus server failed: {first[1]}')
+        self._status['pty'] = first[1]
+        self._receiver = threading.Thread(target=self._receive, name='mock-bus-rx', daemon=True)
+        self._receiver.start()
+
+    # -- inputs --------------------------------------------------------------------------------
+    def _send(self, msg: tuple) -> None:
+        with self._lock:
+            try:
+                self._tx.send(msg)
+            except (BrokenPipeError, ConnectionResetError, OSError):
+                pass  # the receiver reports a dead server
+
+    def set_faults(self, faults: Faults, supply_voltage_v: float) -> None:
+        self._send(('faults', faults, supply_voltage_v))
+
+    def set_present(self, present: bool) -> None:
+        self._send(('present', present))
+
+    def set_effort(self, effort_nm: dict[str, float]) -> None:
+        self._send(('effort', effort_nm))
+
+    # -- outputs -------------------------------------------------------------------------------
+    @property
+    def status(self) -> dict:
+        """The server's last status report (present, pty, bus stats, thread errors, loads)."""
+        with self._lock:
+            return self._status
+
+    @property
+    def alive(self) -> bool:
+        return self._proc.is_alive()
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid
+
+    def snapshot(self, timeout_s: float = REPLY_TIMEOUT_S) -> dict:
+        """The registers of every servo now; the goal writes before it have been delivered to
+        ``on_goal_writes`` when this returns. Raises TimeoutError."""
+        with self._lock:
+            self._seq += 1
+            seq = self._seq
+        self._send(('snapshot', seq))
+        deadline = time.monotonic() + timeout_s
+        with self._changed:
+            while seq not in self._snapshots:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or self.stopped:
+                    raise TimeoutError('the mock bus server did not answer a snapshot request')
+                self._changed.wait(remaining)
+            return self._snapshots.pop(seq)
+
+    def _receive(self) -> None:
+        while True:
+            try:
+                msg = self._rx.recv()
+            except (EOFError, OSError):
+                break
+            kind = msg[0]
+            try:
+                if kind == 'goal_writes':
+                    if msg[1]:
+                        self._on_goal_writes(msg[1])
+                elif kind == 'status':
+                    with self._lock:
+                        self._status = msg[1]
+                elif kind == 'snapshot':
+                    with self._changed:
+                        self._snapshots[msg[1]] = msg[2]
+                        self._changed.notify_all()
+                elif kind == 'stopped':
+                    break
+            except Exception:  # thread top level: log, keep receiving
+                _LOG.exception('mock bus server message %r failed', kind)
+        with self._changed:
+            self.stopped = True
+            self._changed.notify_all()
+        if not self._stopping:
+            self._proc.join(timeout=1.0)
+            self.exit_text = f'mock bus server exited (code {self._proc.exitcode})'
+            self._on_exit(self.exit_text)
+
+    def stop(self) -> None:
+        """Stop the server (its pty and symlink go) and wait for its last goal writes."""
+        self._stopping = True
+        self._send(('stop',))
+        self._receiver.join(timeout=REPLY_TIMEOUT_S)
+        self._proc.join(timeout=2.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(timeout=1.0)
+        with self._lock:
+            self._tx.close()
