@@ -128,3 +128,27 @@ def test_a_dead_bus_process_is_reported_and_restarted(rig):
     # the new loop keeps what was asked last: torque off
     time.sleep(0.3)
     assert not any(s.torque_enabled for s in mock.servos)
+
+
+def test_a_rate_limited_loop_sends_each_sample_right_after_its_cycle(tmp_path):
+    """At loop_rate_hz the wait to the next cycle is idle: a sample leaves when its cycle ends,
+    not one period later (the flat-out loop sends it in the next cycle's first wire wait)."""
+    mock = MockBus(CONFIG.servo_ids, wire_timing=True)
+    server = PtyServer(mock, tmp_path / 'bus')
+    server.start()
+    ages = []
+
+    def on_sample(sample):
+        ages.append(time.monotonic() - sample.stamp_s)
+    period_s = 0.1
+    proc = BusProcess(CONFIG, DriverSettings(loop_rate_hz=1 / period_s),
+                      BusLoopSettings(port=str(tmp_path / 'bus'), baud=1_000_000),
+                      on_sample=on_sample, on_event=lambda kind, text: None)
+    try:
+        assert wait_for(lambda: len(ages) >= 12, 20.0)
+    finally:
+        proc.stop()
+        server.stop()
+    # a cycle of eight servos takes ~3 ms; a sample held to the next cycle would be >= 0.1 s old
+    steady = sorted(ages[2:])
+    assert steady[len(steady) // 2] < period_s / 2, steady

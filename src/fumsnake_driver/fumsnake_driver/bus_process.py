@@ -142,7 +142,9 @@ class _Loop:
                 self.tx.send(('failed', f'{type(exc).__name__}: {exc}'))
                 self.wait(0.1)
                 continue
-            if not self.reported:
+            if not self.reported or self.period_s:
+                # flat out, this cycle's outputs go out in the next one's first wire wait (a
+                # few ms later); rate-limited, now: the wait to the next cycle is idle anyway
                 self.report()
             if not self.ctrl.connected:
                 self.wait(0.02)
