@@ -2,6 +2,9 @@
 
 import ctypes
 import os
+from pathlib import Path
+import subprocess
+import sys
 import threading
 import time
 
@@ -11,6 +14,7 @@ from fumsnake_driver.bus_process import BusLoopSettings
 from fumsnake_driver.timing import (
     ANY_CPU,
     keep_threads_off_cpu,
+    set_group_nice,
     set_thread_cpu,
     set_thread_nice,
     set_timer_slack,
@@ -121,3 +125,24 @@ def test_keep_threads_off_cpu_moves_every_other_thread():
             w.join()
         for tid in os.listdir('/proc/self/task'):
             os.sched_setaffinity(int(tid), set(cpus))
+
+
+AUTOGROUP = Path('/proc/sys/kernel/sched_autogroup_enabled')
+
+
+@pytest.mark.skipif(not AUTOGROUP.exists() or AUTOGROUP.read_text().strip() != '1',
+                    reason='needs Linux autogroup scheduling')
+def test_group_nice_gives_the_process_a_session_and_autogroup_of_its_own():
+    """Run in a child: it leaves this process's session and its autogroup gets the niceness
+    (raising it needs no privilege)."""
+    code = ('import os; from pathlib import Path; from fumsnake_driver.timing import '
+            'set_group_nice; ok = set_group_nice(7); '
+            "print(ok, os.getsid(0) == os.getpid(), Path('/proc/self/autogroup').read_text())")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=30, check=True, env=env).stdout.split()
+    assert out[:2] == ['True', 'True'], out
+    assert out[-2:] == ['nice', '7'], out  # "/autogroup-<n> nice 7"
+    assert Path('/proc/self/autogroup').read_text().split()[-1] != '7'  # this one untouched
+    with pytest.raises(ValueError):
+        set_group_nice(25)

@@ -12,7 +12,7 @@ node -> bus loop
     ``('torque', enabled, seq)``, ``('stop',)``.
 bus loop -> node
     ``('sample', JointSample)`` at most at the publish rate, ``('health', dict)`` every
-    ``health_period_s``, ``('applied', seq)`` once a torque request went out on the bus,
+    ``health_period_s``, ``('applied', seq)`` after the cycle whose start sent a torque request,
     ``('error', text)`` when the controller's last error changes ('' once it clears),
     ``('failed', text)`` for an unexpected exception in a cycle (the loop goes on),
     ``('warning', text)`` (e.g. its priority could not be raised).
@@ -43,6 +43,7 @@ from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.timing import (
     ANY_CPU,
     TIMER_SLACK_NS,
+    set_group_nice,
     set_thread_cpu,
     set_thread_nice,
     set_timer_slack,
@@ -142,6 +143,7 @@ class _Loop:
                 self.tx.send(('failed', f'{type(exc).__name__}: {exc}'))
                 self.wait(0.1)
                 continue
+            self.acknowledge_torque()
             if not self.reported or self.period_s:
                 # flat out, this cycle's outputs go out in the next one's first wire wait (a
                 # few ms later); rate-limited, now: the wait to the next cycle is idle anyway
@@ -151,15 +153,21 @@ class _Loop:
             elif self.period_s:
                 self.wait(self.period_s - (time.monotonic() - start))
 
-    def report(self) -> None:
-        """Outputs: torque acknowledgement, the latest sample, errors, health."""
-        self.reported = True
-        now_s = time.monotonic()
+    def acknowledge_torque(self) -> None:
+        """After a cycle: the torque request taken at its start went out before the cycle's
+        READs, so on a working bus the servos have had it by now (the bus is in order; the
+        broadcast itself has no reply)."""
         ctrl = self.ctrl
         if (self.applied_seq != self.torque_seq and ctrl.connected
                 and not ctrl.torque_request_pending()):
             self.applied_seq = self.torque_seq
             self.tx.send(('applied', self.applied_seq))
+
+    def report(self) -> None:
+        """Outputs: the latest sample, errors, health."""
+        self.reported = True
+        now_s = time.monotonic()
+        ctrl = self.ctrl
         sample = ctrl.latest_sample()
         # (a quarter period of slack, so timer jitter never halves the rate)
         if (sample is not None and sample.stamp_s != self.last_stamp
@@ -181,7 +189,7 @@ def run_bus_loop(config: RobotConfig, settings: DriverSettings, loop: BusLoopSet
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     set_timer_slack(TIMER_SLACK_NS)  # select() and sleep timeouts to the microsecond
-    if not set_thread_nice(loop.nice):
+    if not (set_group_nice(loop.nice) and set_thread_nice(loop.nice)):
         tx.send(('warning', f'cannot set the niceness of the bus loop to {loop.nice} (needs '
                             'CAP_SYS_NICE): it runs at normal priority'))
     if not set_thread_cpu(loop.cpu):

@@ -37,7 +37,7 @@ from fumsnake_driver.mock.pty_server import SERVE_NICE
 from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
 from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare
-from fumsnake_driver.timing import ANY_CPU
+from fumsnake_driver.timing import ANY_CPU, keep_threads_off_cpu
 
 NODE_NAME = 'mock_bus'
 PREDICTED_EFFORT_TOPIC = '/fumsnake/predicted_effort'
@@ -135,6 +135,9 @@ class MockBusNode(Node):
         path = values['ground_truth_path']
         self._truth_file = open(path, 'a', encoding='utf-8') if path else None
         self.link_path = values['port']
+        # the serving thread has its CPU to itself: none of this process's threads (executor,
+        # DDS, the receiver started below) is woken onto it; the server still pins itself there
+        keep_threads_off_cpu(spec.cpu)
         self.server = MockBusProcess(spec, faults, float(self.fault_values['supply_voltage_v']),
                                      bool(self.fault_values['port_present']),
                                      on_goal_writes=self._take_goal_writes,

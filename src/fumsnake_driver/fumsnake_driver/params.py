@@ -9,11 +9,9 @@ from dataclasses import dataclass
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
-#: GIL switch interval of both nodes (Python's default is 5 ms), s. A bus thread that wakes for a
-#: status packet (or to send a reply) while the executor thread runs Python waits this long for
-#: the GIL (the executor spends ~0.5 ms of Python on each 100 Hz command): 200 us put a p90 of
-#: ~250 us on the driver's reply pick-up, 20 us ~150 us (with the default timer slack).
-GIL_SWITCH_INTERVAL_S = 20e-6
+from fumsnake_driver.timing import GIL_SWITCH_INTERVAL_S
+
+__all__ = ['GIL_SWITCH_INTERVAL_S', 'Param', 'declare', 'reject_read_only']
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 import ctypes
 import os
+from pathlib import Path
 import threading
 import time
 
@@ -23,6 +24,12 @@ WAKE_MARGIN_S = 60e-6
 #: Timer slack of the bus-serving threads, ns (Linux's default is 50 000).
 TIMER_SLACK_NS = 1000
 _PR_SET_TIMERSLACK = 29
+#: GIL switch interval of the processes with a bus-serving thread (Python's default is 5 ms), s.
+#: A bus thread that wakes for a status packet (or to send a reply) while another thread runs
+#: Python waits this long for the GIL (rclpy's executor spends ~0.5 ms of Python on each 100 Hz
+#: command): 200 us put a p90 of ~250 us on the driver's reply pick-up, 20 us ~150 us (with the
+#: default timer slack).
+GIL_SWITCH_INTERVAL_S = 20e-6
 #: A ``cpu`` setting that leaves the thread wherever the scheduler puts it.
 ANY_CPU = -1
 
@@ -47,6 +54,37 @@ def set_thread_nice(nice: int) -> bool:
     try:
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
     except (OSError, AttributeError):
+        return False
+    return True
+
+
+def set_group_nice(nice: int) -> bool:
+    """Give the calling process a scheduling group of its own at ``nice`` (Linux autogroup).
+
+    With ``kernel.sched_autogroup_enabled`` (the default of many distributions' kernels) the
+    scheduler shares the CPU between sessions first and between the threads of a session
+    second: a thread's own niceness then counts only against threads of its session, and a bus
+    thread at -10 waits like any other behind a busy process of another session. This makes the
+    calling process the leader of a new session (it leaves its parent's process group: the
+    caller must not rely on the group's signals) and sets that session's autogroup niceness.
+    Nothing happens (True) where autogroup is off: the threads' niceness works as it is.
+
+    Returns False when the system refuses (below 0 needs CAP_SYS_NICE) or has no autogroup.
+    """
+    if not -20 <= nice <= 19:
+        raise ValueError(f'niceness must be -20..19, got {nice}')
+    try:
+        if Path('/proc/sys/kernel/sched_autogroup_enabled').read_text().strip() != '1':
+            return True
+    except OSError:
+        return False
+    try:
+        os.setsid()
+    except OSError:
+        pass  # already a session leader
+    try:
+        Path('/proc/self/autogroup').write_text(str(nice))
+    except OSError:
         return False
     return True
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import logging
 import multiprocessing
 import signal
+import sys
 import threading
 import time
 
@@ -38,7 +39,13 @@ from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.loads import servo_torques
 from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.mock.servo import GoalWrite, ServoPhysics
-from fumsnake_driver.timing import ANY_CPU, keep_threads_off_cpu
+from fumsnake_driver.timing import (
+    ANY_CPU,
+    GIL_SWITCH_INTERVAL_S,
+    keep_threads_off_cpu,
+    set_group_nice,
+    set_thread_nice,
+)
 
 _LOG = logging.getLogger('fumsnake_driver.mock')
 #: Period of the external-load update, s.
@@ -141,6 +148,12 @@ def run_mock_bus(spec: MockBusSpec, faults: Faults, supply_voltage_v: float, pre
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     logging.basicConfig(level=logging.WARNING, format='[mock_bus server] %(message)s')
+    # This thread (loads, reports) shares the GIL with the serving thread: it must never keep
+    # it long, and never while it waits for a CPU behind other processes' threads.
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    if spec.nice and not (set_group_nice(spec.nice) and set_thread_nice(spec.nice)):
+        _LOG.warning('cannot set the niceness of the mock bus server to %d (needs '
+                     'CAP_SYS_NICE): it runs at normal priority', spec.nice)
     try:
         server = _Server(spec, rx, tx)
         server.handle(('faults', faults, supply_voltage_v))
