@@ -43,6 +43,7 @@ from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.timing import (
     ANY_CPU,
     TIMER_SLACK_NS,
+    check_cpu,
     set_group_nice,
     set_thread_cpu,
     set_thread_nice,
@@ -75,8 +76,7 @@ class BusLoopSettings:
     def __post_init__(self):
         if not -20 <= self.nice <= 19:
             raise ValueError(f'nice must be -20..19, got {self.nice}')
-        if self.cpu < ANY_CPU:
-            raise ValueError(f'cpu must be a CPU index >= 0 or {ANY_CPU} (any), got {self.cpu}')
+        check_cpu(self.cpu)
         for name in ('reply_timeout_s', 'publish_period_s', 'health_period_s'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):

@@ -31,8 +31,8 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.bus_process import BUS_LOOP_NICE, BusLoopSettings, BusProcess
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
-from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare, reject_read_only
-from fumsnake_driver.timing import ANY_CPU, keep_threads_off_cpu
+from fumsnake_driver.params import Param, declare, reject_read_only
+from fumsnake_driver.timing import ANY_CPU, GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 
 NODE_NAME = 'driver_node'
 COMMAND_TOPIC = '/fumsnake/joint_commands'

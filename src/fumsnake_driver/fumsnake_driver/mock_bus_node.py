@@ -36,8 +36,8 @@ from fumsnake_driver.mock.bus import Faults
 from fumsnake_driver.mock.pty_server import SERVE_NICE
 from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
 from fumsnake_driver.mock.servo import ServoPhysics
-from fumsnake_driver.params import GIL_SWITCH_INTERVAL_S, Param, declare
-from fumsnake_driver.timing import ANY_CPU, keep_threads_off_cpu
+from fumsnake_driver.params import Param, declare
+from fumsnake_driver.timing import ANY_CPU, GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 
 NODE_NAME = 'mock_bus'
 PREDICTED_EFFORT_TOPIC = '/fumsnake/predicted_effort'

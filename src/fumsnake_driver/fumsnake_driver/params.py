@@ -9,10 +9,6 @@ from dataclasses import dataclass
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
-from fumsnake_driver.timing import GIL_SWITCH_INTERVAL_S
-
-__all__ = ['GIL_SWITCH_INTERVAL_S', 'Param', 'declare', 'reject_read_only']
-
 
 @dataclass(frozen=True)
 class Param:

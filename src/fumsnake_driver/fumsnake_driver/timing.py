@@ -97,7 +97,8 @@ def allowed_cpus() -> list[int]:
         return []
 
 
-def _check_cpu(cpu: int) -> None:
+def check_cpu(cpu: int) -> None:
+    """Raise ValueError unless ``cpu`` is a CPU index or :data:`ANY_CPU`."""
     if cpu < ANY_CPU:
         raise ValueError(f'cpu must be a CPU index >= 0 or {ANY_CPU} (any), got {cpu}')
 
@@ -119,7 +120,7 @@ def set_thread_cpu(cpu: int) -> bool:
     Raises:
         ValueError: ``cpu`` is below :data:`ANY_CPU`.
     """
-    _check_cpu(cpu)
+    check_cpu(cpu)
     if cpu == ANY_CPU:
         return True
     try:
@@ -140,7 +141,7 @@ def keep_threads_off_cpu(cpu: int, *, except_ids: Iterable[int] = ()) -> int:
 
     Returns how many threads were moved (0 where the platform has no CPU affinity).
     """
-    _check_cpu(cpu)
+    check_cpu(cpu)
     others = set(allowed_cpus()) - {cpu}
     if cpu == ANY_CPU or not others:
         return 0

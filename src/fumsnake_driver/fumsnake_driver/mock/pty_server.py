@@ -22,6 +22,7 @@ from fumsnake_driver.mock.bus import MockBus
 from fumsnake_driver.timing import (
     ANY_CPU,
     TIMER_SLACK_NS,
+    check_cpu,
     set_thread_cpu,
     set_thread_nice,
     set_timer_slack,
@@ -44,8 +45,7 @@ class PtyServer:
         is pinned to (:data:`~fumsnake_driver.timing.ANY_CPU`: not pinned); on the CPU of the
         driver's bus loop, a request and its reply wake the other side without an
         inter-processor interrupt, as a real servo's UART sees its bytes when they arrive."""
-        if cpu < ANY_CPU:
-            raise ValueError(f'cpu must be a CPU index >= 0 or {ANY_CPU} (any), got {cpu}')
+        check_cpu(cpu)
         self.bus = bus
         self.spin_s = spin_s
         self.nice = nice

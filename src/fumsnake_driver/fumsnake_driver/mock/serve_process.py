@@ -83,7 +83,6 @@ class _Server:
         self.bus = MockBus(list(spec.servo_ids), baud=spec.baud, wire_timing=spec.wire_timing,
                            physics=spec.physics, seed=spec.seed,
                            initial_positions=spec.initial_positions)
-        self.by_id = {s.id: s for s in spec.config.servos}
         self.server = PtyServer(self.bus, spec.link_path, nice=spec.nice, cpu=spec.cpu)
         self.effort: dict[str, float] = {}
         self.effort_s: float | None = None
