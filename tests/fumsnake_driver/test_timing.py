@@ -143,6 +143,8 @@ def test_group_nice_gives_the_process_a_session_and_autogroup_of_its_own():
                          timeout=30, check=True, env=env).stdout.split()
     assert out[:2] == ['True', 'True'], out
     assert out[-2:] == ['nice', '7'], out  # "/autogroup-<n> nice 7"
-    assert Path('/proc/self/autogroup').read_text().split()[-1] != '7'  # this one untouched
+    # this one untouched; it reads empty when this process sits in the kernel's root autogroup
+    # (a session that never called setsid, as under some CI runners)
+    assert Path('/proc/self/autogroup').read_text().split()[-2:] != ['nice', '7']
     with pytest.raises(ValueError):
         set_group_nice(25)
