@@ -58,7 +58,12 @@ class Install:
 
 
 class NodeProcess:
-    """An installed executable started in its own session, stopped with SIGINT to its group."""
+    """An installed executable in a process group of its own, stopped with SIGINT to the group.
+
+    The group stays in this process's session, as ``ros2 launch`` keeps its nodes in its own:
+    with Linux autogroup scheduling a session is one scheduling group, and two nodes that hand
+    packets back and forth (driver_node and mock_bus) pay for every wake-up across groups.
+    """
 
     def __init__(self, install: Install, package: str, name: str, *, args=(), params=None,
                  log_dir: Path, env: dict | None = None):
@@ -70,8 +75,10 @@ class NodeProcess:
         self.argv = argv
         self.log_path = Path(log_dir) / f'{name}.log'
         self._log = open(self.log_path, 'w')
-        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT,
-                                     env=install.env(env), start_new_session=True)
+        # stdin closed: a background process group reading the terminal would be stopped
+        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=self._log,
+                                     stderr=subprocess.STDOUT, env=install.env(env),
+                                     process_group=0)
 
     def alive(self) -> bool:
         return self.proc.poll() is None

@@ -152,3 +152,39 @@ def test_a_rate_limited_loop_sends_each_sample_right_after_its_cycle(tmp_path):
     # a cycle of eight servos takes ~3 ms; a sample held to the next cycle would be >= 0.1 s old
     steady = sorted(ages[2:])
     assert steady[len(steady) // 2] < period_s / 2, steady
+
+
+AUTOGROUP = '/proc/sys/kernel/sched_autogroup_enabled'
+
+
+def _autogroup_on() -> bool:
+    try:
+        with open(AUTOGROUP) as f:
+            return f.read().strip() == '1'
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize('own_session', [False, True])
+def test_the_bus_loop_leaves_the_session_only_when_asked(tmp_path, own_session):
+    """Default: the loop stays in the session the node was launched in (one scheduling group
+    with a mock launched alongside). own_session: a session of its own whose autogroup has the
+    loop's niceness (5 here: raising it needs no privilege)."""
+    if own_session and not _autogroup_on():
+        pytest.skip('needs Linux autogroup scheduling')
+    proc = BusProcess(CONFIG, DriverSettings(loop_rate_hz=50.0),
+                      BusLoopSettings(port=str(tmp_path / 'absent'), baud=1_000_000,
+                                      health_period_s=0.05, nice=5, own_session=own_session),
+                      on_sample=lambda sample: None, on_event=lambda kind, text: None)
+    try:  # a health report: the child is past its set-up
+        assert wait_for(lambda: proc._health_s is not None, 15.0)
+        pid = proc._proc.pid
+        assert os.getpriority(os.PRIO_PROCESS, pid) == 5
+        if own_session:
+            assert os.getsid(pid) == pid
+            with open(f'/proc/{pid}/autogroup') as f:
+                assert f.read().split()[-2:] == ['nice', '5']
+        else:
+            assert os.getsid(pid) == os.getsid(0)
+    finally:
+        proc.stop()

@@ -182,6 +182,30 @@ def test_moves_at_the_moving_speed_capped_by_no_load_speed():
     assert bus.servo(1).get(rx64.Addr.PRESENT_SPEED) & 0x400        # CW
 
 
+def test_each_servo_is_integrated_to_the_moment_it_is_addressed():
+    """A READ steps only the servo it asks (the bus's CPU per READ stays small); what the other
+    servo reports when it is asked, or after a broadcast, is the same motion regardless."""
+    bus = MockBus([1, 2], wire_timing=False, physics=PHYSICS)
+    for servo_id in (1, 2):
+        ask(bus, pkt(servo_id, 4, 3, 24, 1), now_s=0.0)                        # torque on
+        ask(bus, pkt(servo_id, 7, 3, 30, 0x66, 0x02, 100, 0), now_s=0.0)       # goal 614
+    speed = 100 * 0.111 * 2 * math.pi / 60                                      # rad/s
+    units_per_s = speed / math.radians(300 / 1023)
+
+    def present_position(servo_id, now_s):
+        reply = ask(bus, pkt(servo_id, 4, 2, 36, 2), now_s=now_s)
+        return reply[5] | reply[6] << 8
+
+    for k in range(1, 51):                                   # servo 1 read every 5 ms
+        t = 0.005 * k
+        assert present_position(1, t) == round(512 + units_per_s * t)
+    assert bus.servo(2).position == 512                      # not asked yet: not stepped
+    assert present_position(2, 0.25) == round(512 + units_per_s * 0.25)
+    ask(bus, pkt(0xFE, 4, 3, 25, 1), now_s=0.3)              # broadcast LED on: all stepped
+    for servo_id in (1, 2):
+        assert bus.servo(servo_id).position == pytest.approx(512 + units_per_s * 0.3, rel=1e-9)
+
+
 def test_load_and_overload_alarm_shutdown_and_clearing():
     bus = MockBus([1], wire_timing=False, physics=PHYSICS)
     ask(bus, pkt(1, 4, 3, 24, 1), now_s=0.0)

@@ -93,3 +93,16 @@ def test_stop_removes_the_link_and_a_bad_start_is_an_error(server, tmp_path):
                        link_path=str(tmp_path / 'no_such_dir' / 'bus'))
     with pytest.raises(RuntimeError, match='mock bus server failed'):
         MockBusProcess(spec, Faults(), 14.8, True, on_goal_writes=print, on_exit=print)
+
+
+def test_the_server_stays_in_the_session_of_its_node(tmp_path):
+    """Launched with the driver, the two share one scheduling group (docs/driver.md); the
+    niceness applies to the server's threads (5 here: raising it needs no privilege)."""
+    spec = MockBusSpec(config=load_robot_config('fumsnake5.yaml'), servo_ids=(1,),
+                       link_path=str(tmp_path / 'bus'), nice=5)
+    proc = MockBusProcess(spec, Faults(), 14.8, True, on_goal_writes=print, on_exit=print)
+    try:
+        assert os.getsid(proc.pid) == os.getsid(0)
+        assert os.getpriority(os.PRIO_PROCESS, proc.pid) == 5
+    finally:
+        proc.stop()

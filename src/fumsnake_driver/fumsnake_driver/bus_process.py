@@ -72,6 +72,10 @@ class BusLoopSettings:
     nice: int = BUS_LOOP_NICE
     #: CPU the loop is pinned to (:data:`~fumsnake_driver.timing.ANY_CPU`: not pinned).
     cpu: int = ANY_CPU
+    #: Leave the node's session for one of its own, whose scheduling group (Linux autogroup)
+    #: gets ``nice`` (:func:`~fumsnake_driver.timing.set_group_nice`). Off: the loop stays in the
+    #: session it was launched in, and ``nice`` ranks it among that session's threads.
+    own_session: bool = False
 
     def __post_init__(self):
         if not -20 <= self.nice <= 19:
@@ -189,7 +193,8 @@ def run_bus_loop(config: RobotConfig, settings: DriverSettings, loop: BusLoopSet
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     set_timer_slack(TIMER_SLACK_NS)  # select() and sleep timeouts to the microsecond
-    if not (set_group_nice(loop.nice) and set_thread_nice(loop.nice)):
+    if not ((not loop.own_session or set_group_nice(loop.nice))
+            and set_thread_nice(loop.nice)):
         tx.send(('warning', f'cannot set the niceness of the bus loop to {loop.nice} (needs '
                             'CAP_SYS_NICE): it runs at normal priority'))
     if not set_thread_cpu(loop.cpu):

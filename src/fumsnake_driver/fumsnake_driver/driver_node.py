@@ -56,6 +56,10 @@ PARAMS = (
           'int, -20..19: niceness of the bus loop process (lower = runs ahead of other work '
           'when a status packet arrives); below 0 needs CAP_SYS_NICE, else a warning and '
           'normal priority'),
+    Param('bus_loop_own_session', False,
+          'bool: the bus loop process gets a session of its own, whose scheduling group (Linux '
+          'autogroup) has bus_loop_nice, to run ahead of other sessions; false = it stays in '
+          'the session the node was launched in, bus_loop_nice ranking it among its threads'),
     Param('bus_loop_cpu', ANY_CPU,
           'int: CPU the bus loop process is pinned to; -1 = not pinned. A CPU the node may '
           'not run on gives a warning and no pinning'),
@@ -109,7 +113,8 @@ class DriverNode(Node):
                                publish_period_s=1.0 / values['publish_rate_hz'],
                                health_period_s=min(0.5, 0.5 / values['diagnostics_rate_hz']),
                                nice=int(values['bus_loop_nice']),
-                               cpu=int(values['bus_loop_cpu']))
+                               cpu=int(values['bus_loop_cpu']),
+                               own_session=bool(values['bus_loop_own_session']))
         self._last_logged_error = ''
 
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM_QOS)

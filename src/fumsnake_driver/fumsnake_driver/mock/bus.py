@@ -26,6 +26,7 @@ MAX_STEP_S = 0.01
 #: servo's control loop also updates its registers at a finite rate). Keeps the emulator's CPU
 #: per transaction small, so its replies are not late.
 MIN_STEP_S = 0.002
+_INSTRUCTION_NAMES = {int(i): i.name for i in Instruction}
 
 
 @dataclass
@@ -86,7 +87,8 @@ class MockBus:
         self._rng = random.Random(seed)
         self._lock = threading.RLock()
         self._wire_free_s = 0.0
-        self._last_step_s: float | None = None
+        #: Monotonic time each servo's physics has been integrated to (None: not started).
+        self._stepped_s: list[float] | None = None
 
     # -- configuration from the node -----------------------------------------------------------
     def set_faults(self, faults: Faults) -> None:
@@ -129,27 +131,35 @@ class MockBus:
     def advance(self, now_s: float) -> None:
         """Step the physics of every servo up to ``now_s`` (monotonic seconds)."""
         with self._lock:
-            if self._last_step_s is None:
-                self._last_step_s = now_s
-            dt = now_s - self._last_step_s
-            if dt < MIN_STEP_S:
-                return
-            self._last_step_s = now_s
-            dt = min(dt, 1.0)
-            while dt > 1e-9:
-                h = min(dt, MAX_STEP_S)
-                for servo in self.servos:
-                    if servo.id in self.faults.overload_ids:
-                        servo.external_torque_nm = (self.faults.overload_factor
-                                                    * servo.physics.stall_torque_nm)
-                    servo.step(h)
-                dt -= h
+            for k in range(len(self.servos)):
+                self._advance_servo(k, now_s)
+
+    def _advance_servo(self, k: int, now_s: float) -> None:
+        """Step servo ``k`` up to ``now_s``. The servos are independent (each has its own
+        load, temperature and alarm), so each is integrated when it is addressed and the rest
+        wait: a READ costs one servo's step, not eight (the bus, when idle, and every
+        broadcast step them all)."""
+        if self._stepped_s is None:  # the bus's time starts for every servo at once
+            self._stepped_s = [now_s] * len(self.servos)
+        dt = now_s - self._stepped_s[k]
+        if dt < MIN_STEP_S:
+            return
+        self._stepped_s[k] = now_s
+        dt = min(dt, 1.0)
+        servo = self.servos[k]
+        overloaded = servo.id in self.faults.overload_ids
+        while dt > 1e-9:
+            h = min(dt, MAX_STEP_S)
+            if overloaded:
+                servo.external_torque_nm = (self.faults.overload_factor
+                                            * servo.physics.stall_torque_nm)
+            servo.step(h)
+            dt -= h
 
     # -- the wire ------------------------------------------------------------------------------
     def transact(self, data: bytes, now_s: float) -> list[Reply]:
         """Feed host bytes received at ``now_s``; return the replies in order."""
         with self._lock:
-            self.advance(now_s)
             replies = []
             packets = self._parser.feed(data, now_s)
             self.stats.skipped_bytes = self._parser.skipped_bytes
@@ -157,7 +167,7 @@ class MockBus:
             for packet in packets:
                 end_rx = start + (wire_time_s(packet.length, self.baud) if self.wire_timing
                                   else 0.0)
-                reply = self._handle(packet)
+                reply = self._handle(packet, now_s)
                 if reply is None:
                     start = end_rx
                     continue
@@ -170,16 +180,19 @@ class MockBus:
             self._wire_free_s = start
             return replies
 
-    def _handle(self, packet: Packet) -> tuple[ServoEmulator, bytes] | None:
+    def _present(self, servo: ServoEmulator) -> bool:
+        """On the bus: not switched absent, and listening at the bus's baud rate."""
+        return servo.id not in self.faults.absent_ids and servo.baud_bps == self.baud
+
+    def _handle(self, packet: Packet, now_s: float) -> tuple[ServoEmulator, bytes] | None:
         self.stats.packets += 1
-        name = Instruction(packet.code).name if packet.code in Instruction._value2member_map_ \
-            else hex(packet.code)
+        name = _INSTRUCTION_NAMES.get(packet.code) or hex(packet.code)
         self.stats.per_instruction[name] = self.stats.per_instruction.get(name, 0) + 1
         if not packet.checksum_ok:
             self.stats.bad_checksum_packets += 1
-        present = [s for s in self.servos
-                   if s.id not in self.faults.absent_ids and s.baud_bps == self.baud]
         if packet.servo_id == BROADCAST_ID:
+            self.advance(now_s)
+            present = [s for s in self.servos if self._present(s)]
             if packet.code == Instruction.SYNC_WRITE and packet.checksum_ok:
                 self._sync_write(packet, present)
             elif packet.code != Instruction.SYNC_WRITE:
@@ -187,7 +200,12 @@ class MockBus:
                     servo.handle(packet)
                     servo.finish_instruction()
             return None
-        servo = next((s for s in present if s.id == packet.servo_id), None)
+        servo = None
+        for k, candidate in enumerate(self.servos):
+            if candidate.id == packet.servo_id:
+                self._advance_servo(k, now_s)  # absent or not: its physics goes on
+                if servo is None and self._present(candidate):
+                    servo = candidate
         if servo is None:
             return None
         old_id = servo.id

@@ -43,7 +43,6 @@ from fumsnake_driver.timing import (
     ANY_CPU,
     GIL_SWITCH_INTERVAL_S,
     keep_threads_off_cpu,
-    set_group_nice,
     set_thread_nice,
 )
 
@@ -150,7 +149,9 @@ def run_mock_bus(spec: MockBusSpec, faults: Faults, supply_voltage_v: float, pre
     # This thread (loads, reports) shares the GIL with the serving thread: it must never keep
     # it long, and never while it waits for a CPU behind other processes' threads.
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    if spec.nice and not (set_group_nice(spec.nice) and set_thread_nice(spec.nice)):
+    # The server stays in the node's session (launched with the driver, one scheduling group:
+    # see docs/driver.md); the niceness ranks its threads within it.
+    if spec.nice and not set_thread_nice(spec.nice):
         _LOG.warning('cannot set the niceness of the mock bus server to %d (needs '
                      'CAP_SYS_NICE): it runs at normal priority', spec.nice)
     try:
