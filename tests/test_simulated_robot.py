@@ -25,6 +25,10 @@ pytestmark = pytest.mark.integration
 
 STEADY_RMS_DEG = 2.0
 STEADY_MAX_DEG = 10.0
+#: Length of the simulated run, s, and the steady stretch at its end the gap checks need: the
+#: last stream starts 1-5 s into the bag on 2 cores (the dynamics node compiles its kernels).
+RUN_S = 12
+STEADY_WINDOW_S = 3.0
 ROBOT = load_robot_config('fumsnake5.yaml')
 LINKS = ROBOT.link_names
 
@@ -54,9 +58,9 @@ def expected_statuses():
 def run(colcon_install, tmp_path_factory):
     out = tmp_path_factory.mktemp('sim')
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'sim.py'), '--duration', '10',
-                             '--quiet', '--out', str(out)], env=env, capture_output=True,
-                            text=True, timeout=300)
+    result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'sim.py'),
+                             '--duration', str(RUN_S), '--quiet', '--out', str(out)],
+                            env=env, capture_output=True, text=True, timeout=300)
     run_dirs = sorted(out.iterdir())
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert len(run_dirs) == 1
@@ -88,7 +92,7 @@ def _diagnostic_values(run_dir, name):
     return [(d.t, d.values) for d in read_run(run_dir / 'bag').diagnostics if d.name == name]
 
 
-#: Once every stream flows (the last node to start is the dynamics node, 1-4 s into the bag on
+#: Once every stream flows (the last node to start is the dynamics node, 1-5 s into the bag on
 #: 2 cores), streams settle for this long before gaps count: within ~2 s of that, while the
 #: eight processes finish starting (the driver's bus loop process, the model's compiled kernels,
 #: the recorder's 60 subscriptions being matched), one stall of ~0.3 s was seen in some runs.
@@ -147,7 +151,7 @@ def test_the_bag_holds_every_topic_without_gaps(run, streams):
     streams = {topic: stream for topic, stream in streams.items()
                if topic in expected_topics() - {'/diagnostics'}}
     steady_from = max(stream.receive_s[0] for stream in streams.values()) + SETTLE_S
-    assert steady_from < 7.0, 'the stack took too long to start'
+    assert steady_from < RUN_S - STEADY_WINDOW_S, 'the stack took too long to start'
     for topic, stream in streams.items():
         if topics[topic]['rate_hz'] < 5.0:
             continue
