@@ -75,3 +75,25 @@ def test_a_bad_configuration_at_start_up_is_one_clear_error_and_exit_code_2():
     assert result.returncode == 2
     assert 'cannot start: links.count: must be at least 2' in result.stderr
     assert 'Traceback' not in result.stderr
+
+
+class _FrozenClock:
+    """An rclpy-like clock stopped at 100.2 s."""
+
+    def now(self):
+        from rclpy.time import Time
+        return Time(seconds=100, nanoseconds=200_000_000)
+
+
+@pytest.mark.parametrize('age_s, sec, nanosec', [
+    (0.25, 99, 950_000_000),           # 100.2 s - 0.25 s
+    (3e-3, 100, 197_000_000),
+    (0.0, 100, 200_000_000),
+    (-0.5, 100, 200_000_000),          # a clock step: never a stamp in the future
+    (float('nan'), 100, 200_000_000),
+])
+def test_stamp_before_now_is_the_time_of_the_measurement(age_s, sec, nanosec):
+    sys.path.insert(0, str(SRC / 'fumsnake_description'))
+    from fumsnake_description.node_support import stamp_before_now
+    stamp = stamp_before_now(_FrozenClock(), age_s)
+    assert (stamp.sec, stamp.nanosec) == (sec, nanosec)

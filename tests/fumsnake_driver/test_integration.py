@@ -176,6 +176,11 @@ def test_joint_states_follow_commands(rig):
     assert level(status) == OK
     times = probe.joints.receive_times[-50:]
     assert (len(times) - 1) / (times[-1] - times[0]) > 70  # published at ~100 Hz
+    # stamped with the time of each cycle's reads: strictly increasing, what the dynamics node
+    # (which refuses a stamp not after the previous one) needs
+    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+              for m in probe.joints.snapshot()[-50:]]
+    assert all(later > earlier for earlier, later in zip(stamps[:-1], stamps[1:], strict=True))
 
 
 def test_45_degrees_reaches_the_bus_as_30(rig):

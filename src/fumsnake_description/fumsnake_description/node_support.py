@@ -12,6 +12,7 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -120,6 +121,15 @@ class DiagnosticsPublisher:
         msg.header.stamp = self._node.get_clock().now().to_msg()
         msg.status = list(statuses)
         self._pub.publish(msg)
+
+
+def stamp_before_now(clock, age_s: float):
+    """The header stamp (``builtin_interfaces/Time``) of a measurement taken ``age_s`` seconds
+    ago on ``clock`` (an rclpy Clock): a header says when the data was measured, not when it
+    was published. The age comes from the monotonic clock of the process that measured; a
+    negative or non-finite age counts as 0 (never a stamp in the future)."""
+    age_ns = round(age_s * 1e9) if math.isfinite(age_s) and age_s > 0 else 0
+    return (clock.now() - Duration(nanoseconds=age_ns)).to_msg()
 
 
 def require_finite(name: str, value: float) -> float:

@@ -26,6 +26,7 @@ from fumsnake_description.node_support import (
     DiagnosticsPublisher,
     make_status,
     run_node,
+    stamp_before_now,
 )
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.bus_process import BUS_LOOP_NICE, BusLoopSettings, BusProcess
@@ -146,7 +147,9 @@ class DriverNode(Node):
         if not self.context.ok():
             return  # shutting down
         msg = JointState()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        # measured when its cycle began (the READs follow within ~3 ms), not when published
+        msg.header.stamp = stamp_before_now(self.get_clock(),
+                                            time.monotonic() - sample.stamp_s)
         msg.name = list(sample.names)
         msg.position = list(sample.positions)
         msg.velocity = list(sample.velocities)
