@@ -52,6 +52,24 @@ def test_an_error_raised_while_a_signal_shuts_the_context_down_is_a_clean_stop(e
 
 
 @pytest.mark.parametrize('executor', EXECUTORS.values(), ids=EXECUTORS)
+def test_an_error_just_before_a_signal_shuts_the_context_down_is_a_clean_stop(executor):
+    # The same race the other way round (seen once in CI, dynamics node on Ctrl-C): the error
+    # comes first, the signal's shutdown reaches the context 0.1 s later.
+    result = run_script("""
+        import threading
+        class Racing(Node):
+            def __init__(self):
+                super().__init__('racing')
+                self.create_timer(0.01, self.tick)
+            def tick(self):
+                threading.Timer(0.1, rclpy.shutdown).start()
+                raise RuntimeError("Unable to convert call argument '0' to Python object")
+        sys.exit(run_node(Racing, [], executor_factory=EXECUTOR))
+    """, executor)
+    assert result.returncode == 0, result.stderr
+
+
+@pytest.mark.parametrize('executor', EXECUTORS.values(), ids=EXECUTORS)
 def test_an_error_in_a_callback_of_a_running_node_keeps_its_traceback(executor):
     result = run_script("""
         class Broken(Node):

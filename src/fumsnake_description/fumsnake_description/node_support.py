@@ -9,6 +9,7 @@ from collections.abc import Callable, Iterable, Mapping
 import logging
 import math
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
@@ -33,6 +34,9 @@ DIAGNOSTICS_TOPIC = '/diagnostics'
 #: Longest wait of an executor spun by :func:`run_node` with ``executor_factory`` (s): the
 #: latency of a Ctrl-C / SIGTERM stop.
 SPIN_POLL_S = 0.1
+#: How long an error raised inside spin waits for a signal's shutdown to reach the context
+#: before it counts as a real error (s).
+SHUTDOWN_GRACE_S = 0.5
 
 
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
@@ -67,15 +71,27 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
         # rclpy's RCLError is a RuntimeError. When a signal shuts the context down while the
         # executor is publishing or taking a message, rclpy raises from inside spin (an RCLError
         # from publish, "Unable to convert call argument" from take_message; seen under load,
-        # ros/joint_state_publisher#117): that is a clean stop. With the context still up, the
-        # error is real and keeps its traceback.
-        if rclpy.ok():
+        # ros/joint_state_publisher#117): that is a clean stop. The signal's shutdown can reach
+        # the context a moment after the error (seen once in CI: the dynamics node exited 1 on
+        # a Ctrl-C), so it gets SHUTDOWN_GRACE_S to arrive. With the context still up after
+        # that, the error is real and keeps its traceback.
+        if not _context_goes_down(SHUTDOWN_GRACE_S):
             raise
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _context_goes_down(grace_s: float) -> bool:
+    """True if rclpy's default context is shut down, or is within ``grace_s``."""
+    deadline = time.monotonic() + grace_s
+    while rclpy.ok():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def _spin_polling(node: Node, executor: Executor) -> None:
