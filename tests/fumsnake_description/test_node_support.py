@@ -34,35 +34,28 @@ def run_script(body: str, executor: str = 'None') -> subprocess.CompletedProcess
                           timeout=60)
 
 
-@pytest.mark.parametrize('executor', EXECUTORS.values(), ids=EXECUTORS)
-def test_an_error_raised_while_a_signal_shuts_the_context_down_is_a_clean_stop(executor):
-    # What rclpy does when SIGINT lands while the executor takes a message under load
-    # (ros/joint_state_publisher#117): the context is already shut down, take_message raises.
-    result = run_script("""
-        class Racing(Node):
-            def __init__(self):
-                super().__init__('racing')
-                self.create_timer(0.01, self.tick)
-            def tick(self):
-                rclpy.shutdown()
-                raise RuntimeError("Unable to convert call argument '0' to Python object")
-        sys.exit(run_node(Racing, [], executor_factory=EXECUTOR))
-    """, executor)
-    assert result.returncode == 0, result.stderr
+#: When a signal's shutdown reaches the context, relative to the error rclpy raises inside spin
+SHUTDOWN_ORDERS = {
+    # the context is already down, take_message raises (under load,
+    # ros/joint_state_publisher#117)
+    'shutdown first': 'rclpy.shutdown()',
+    # the error comes first, the shutdown 0.1 s later (seen once in CI: the dynamics node on
+    # the simulation's Ctrl-C)
+    'error first': 'threading.Timer(0.1, rclpy.shutdown).start()',
+}
 
 
+@pytest.mark.parametrize('shutdown', SHUTDOWN_ORDERS.values(), ids=SHUTDOWN_ORDERS)
 @pytest.mark.parametrize('executor', EXECUTORS.values(), ids=EXECUTORS)
-def test_an_error_just_before_a_signal_shuts_the_context_down_is_a_clean_stop(executor):
-    # The same race the other way round (seen once in CI, dynamics node on Ctrl-C): the error
-    # comes first, the signal's shutdown reaches the context 0.1 s later.
-    result = run_script("""
+def test_an_error_raised_as_a_signal_shuts_the_context_down_is_a_clean_stop(executor, shutdown):
+    result = run_script(f"""
         import threading
         class Racing(Node):
             def __init__(self):
                 super().__init__('racing')
                 self.create_timer(0.01, self.tick)
             def tick(self):
-                threading.Timer(0.1, rclpy.shutdown).start()
+                {shutdown}
                 raise RuntimeError("Unable to convert call argument '0' to Python object")
         sys.exit(run_node(Racing, [], executor_factory=EXECUTOR))
     """, executor)
