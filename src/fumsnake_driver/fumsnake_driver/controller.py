@@ -153,6 +153,11 @@ class ServoChannel:
     #: (position rad, velocity rad/s, effort N·m) of the last state read; NaN before the first.
     joint_state: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
+    @property
+    def position_rad(self) -> float:
+        """Joint position of the last state read, rad (NaN before the first)."""
+        return self.joint_state[0]
+
 
 @dataclass(frozen=True)
 class JointSample:
@@ -251,7 +256,7 @@ class Controller:
                 self._configure(ch)
             for ch in self.channels:
                 self._read_state_strict(ch, now_s)
-                ch.goal_rad = ch.mapping.to_joint(ch.position_reg)
+                ch.goal_rad = ch.position_rad
                 ch.goal_reg = ch.position_reg
                 ch.resuming = True
                 ch.alarm = False
@@ -407,7 +412,7 @@ class Controller:
             if ch.alarm or ch.position_reg is None:
                 continue
             mapping = ch.mapping
-            measured = mapping.to_joint(ch.position_reg)
+            measured = ch.position_rad
             if command is not None:
                 target, velocity = command.positions[i], command.velocities[i]
             else:  # watchdog: hold where the joint is (the last goal, not drifting)
@@ -593,8 +598,7 @@ class Controller:
                 'error': ch.error, 'temperature_c': ch.temperature_c,
                 'voltage_v': ch.voltage_v, 'age_s': age, 'alarms': ch.alarms,
                 'recoveries': ch.recoveries, 'comm_errors': dict(ch.comm_errors),
-                'position_rad': (ch.mapping.to_joint(ch.position_reg)
-                                 if ch.position_reg is not None else math.nan),
+                'position_rad': ch.position_rad,
                 'goal_register': ch.goal_reg, 'last_error': ch.last_error_text,
                 'resuming': ch.resuming,
             })
