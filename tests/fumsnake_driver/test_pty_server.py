@@ -1,5 +1,6 @@
 """The mock bus on a real pty: raw bytes through the symlink, the SDK, unplugging."""
 
+import errno
 import os
 import select
 import time
@@ -84,3 +85,22 @@ def test_unplug_and_replug(server):
     finally:
         os.close(fd)
     assert first  # the old pty name was valid
+
+
+def test_every_unplug_fails_the_next_write(server):
+    """Once set_present(False) returns, the client's next write fails with EIO. (CI caught the
+    old server letting about 1 unplug in 100 through: it closed the pty from the caller's thread
+    while the serving thread sat in select() on it, which defers the hang-up.)"""
+    ping = bytes.fromhex('FF FF 01 02 01 FB')
+    for cycle in range(300):
+        fd = os.open(server.link_path, os.O_RDWR | os.O_NOCTTY)
+        try:
+            time.sleep(0.001 * (cycle % 4))  # the serving thread in select(), or not
+            server.set_present(False)
+            with pytest.raises(OSError) as raised:
+                os.write(fd, ping)
+            assert raised.value.errno == errno.EIO, f'cycle {cycle}'
+        finally:
+            os.close(fd)
+        server.set_present(True)
+    assert server.errors == 0

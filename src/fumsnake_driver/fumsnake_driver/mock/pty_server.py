@@ -5,6 +5,12 @@ time has passed. The slave is put in raw mode before the path is published, and 
 kept open so reading the master never fails with EIO between client sessions.
 ``set_present(False)`` emulates an unplugged adapter: the pty is closed (clients see an I/O
 error) and the symlink removed.
+
+While the thread runs, only the thread opens and closes the pty: ``set_present`` hands it the
+change through a wake-up pipe and waits until it is done. Closing the master while the thread
+sits in select() on it would defer the pty's hang-up until select() returns (the poll holds a
+reference to the file), so a client could still write to an "unplugged" adapter; and a reply
+written after another thread closed the fd could land in whatever file reused its number.
 """
 
 from __future__ import annotations
@@ -33,6 +39,10 @@ _LOG = logging.getLogger('fumsnake_driver.mock')
 IDLE_POLL_S = 0.005
 #: Niceness of the serving thread: real servos answer on time whatever the host is doing.
 SERVE_NICE = -10
+#: How long ``set_present`` waits for the serving thread to plug or unplug the pty.
+PRESENCE_TIMEOUT_S = 2.0
+
+
 class PtyServer:
     """The mock bus on a pty whose slave is reachable as ``link_path``."""
 
@@ -55,7 +65,8 @@ class PtyServer:
         self._lock = threading.Lock()
         self._master: int | None = None
         self._slave: int | None = None
-        self._want_present = True
+        self._presence_request: tuple[bool, threading.Event] | None = None
+        self._wake_r, self._wake_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='mock-bus-pty', daemon=True)
         self.errors = 0
@@ -68,17 +79,32 @@ class PtyServer:
 
     def stop(self) -> None:
         self._stop.set()
+        self._wake()
         self._thread.join(timeout=2.0)
         self._close()
+        for fd in (self._wake_r, self._wake_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._wake_r = self._wake_w = -1
 
     def set_present(self, present: bool) -> None:
-        """Plug (True) or unplug (False) the emulated adapter."""
+        """Plug (True) or unplug (False) the emulated adapter; returns once it is done, so a
+        client's next write after an unplug fails."""
+        if not self._thread.is_alive():
+            self._apply_presence(present)
+            return
+        done = threading.Event()
         with self._lock:
-            self._want_present = present
-        if present:
-            self._open()
-        else:
-            self._close()
+            self._presence_request = (present, done)
+        self._wake()
+        if not done.wait(PRESENCE_TIMEOUT_S):
+            if self._thread.is_alive():
+                raise TimeoutError(f'mock bus on {self.link_path}: the serving thread did not '
+                                   f'{"plug" if present else "unplug"} the pty within '
+                                   f'{PRESENCE_TIMEOUT_S} s')
+            self._apply_presence(present)  # the thread stopped meanwhile
 
     @property
     def thread_id(self) -> int | None:
@@ -91,7 +117,36 @@ class PtyServer:
 
     @property
     def slave_name(self) -> str:
-        return os.ttyname(self._slave) if self._slave is not None else ''
+        with self._lock:
+            return os.ttyname(self._slave) if self._slave is not None else ''
+
+    def _wake(self) -> None:
+        try:
+            os.write(self._wake_w, b'\0')
+        except (BlockingIOError, OSError):
+            pass  # the pipe is full (a wake-up is pending) or closed by stop()
+
+    def _take_presence_request(self) -> None:
+        """On the serving thread: carry out a pending ``set_present``."""
+        try:
+            while os.read(self._wake_r, 64):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+        with self._lock:
+            request, self._presence_request = self._presence_request, None
+        if request is not None:
+            present, done = request
+            try:
+                self._apply_presence(present)
+            finally:
+                done.set()
+
+    def _apply_presence(self, present: bool) -> None:
+        if present:
+            self._open()
+        else:
+            self._close()
 
     def _open(self) -> None:
         with self._lock:
@@ -146,17 +201,16 @@ class PtyServer:
                 time.sleep(0.01)
 
     def _serve_once(self) -> None:
+        if self._presence_request is not None:
+            self._take_presence_request()
         master = self._master
-        if master is None:
-            self.bus.advance(time.monotonic())
-            time.sleep(IDLE_POLL_S)
-            return
-        if time.monotonic() - self._last_activity_s > self.spin_s:
-            try:
-                ready, _, _ = select.select([master], [], [], IDLE_POLL_S)
-            except (OSError, ValueError):
-                return  # closed under us by set_present(False)
-            if not ready:
+        if master is None or time.monotonic() - self._last_activity_s > self.spin_s:
+            watched = [self._wake_r] if master is None else [master, self._wake_r]
+            ready, _, _ = select.select(watched, [], [], IDLE_POLL_S)
+            if self._wake_r in ready:
+                self._take_presence_request()  # a presence change (or stop) first
+                return
+            if not ready or master is None:
                 self.bus.advance(time.monotonic())
                 return
         now = time.monotonic()
@@ -165,17 +219,15 @@ class PtyServer:
         except BlockingIOError:
             return  # polling right after a transaction: nothing yet
         except OSError as exc:
-            if exc.errno in (errno.EIO, errno.EBADF):
+            if exc.errno == errno.EIO:
                 time.sleep(IDLE_POLL_S)
                 return
             raise
         self._last_activity_s = now
         for reply in self.bus.transact(data, now):
             sleep_until(reply.due_s)
-            if self._master != master:
-                return
             try:
                 os.write(master, reply.data)
-            except OSError:
-                return
+            except BlockingIOError:
+                pass  # the client has not read 4 KiB of replies: lost, as on a wire
             self._last_activity_s = time.monotonic()
