@@ -16,6 +16,7 @@ from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.mock.bus import MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
+from support.sched import autogroup_enabled
 from support.workspace import wait_for
 
 CONFIG = load_robot_config('fumsnake5.yaml')
@@ -154,23 +155,12 @@ def test_a_rate_limited_loop_sends_each_sample_right_after_its_cycle(tmp_path):
     assert steady[len(steady) // 2] < period_s / 2, steady
 
 
-AUTOGROUP = '/proc/sys/kernel/sched_autogroup_enabled'
-
-
-def _autogroup_on() -> bool:
-    try:
-        with open(AUTOGROUP) as f:
-            return f.read().strip() == '1'
-    except OSError:
-        return False
-
-
 @pytest.mark.parametrize('own_session', [False, True])
 def test_the_bus_loop_leaves_the_session_only_when_asked(tmp_path, own_session):
     """Default: the loop stays in the session the node was launched in (one scheduling group
     with a mock launched alongside). own_session: a session of its own whose autogroup has the
     loop's niceness (5 here: raising it needs no privilege)."""
-    if own_session and not _autogroup_on():
+    if own_session and not autogroup_enabled():
         pytest.skip('needs Linux autogroup scheduling')
     proc = BusProcess(CONFIG, DriverSettings(loop_rate_hz=50.0),
                       BusLoopSettings(port=str(tmp_path / 'absent'), baud=1_000_000,

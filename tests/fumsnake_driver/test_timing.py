@@ -20,6 +20,7 @@ from fumsnake_driver.timing import (
     set_timer_slack,
     sleep_until,
 )
+from support.sched import autogroup_enabled
 
 
 def in_thread(fn):
@@ -127,11 +128,7 @@ def test_keep_threads_off_cpu_moves_every_other_thread():
             os.sched_setaffinity(int(tid), set(cpus))
 
 
-AUTOGROUP = Path('/proc/sys/kernel/sched_autogroup_enabled')
-
-
-@pytest.mark.skipif(not AUTOGROUP.exists() or AUTOGROUP.read_text().strip() != '1',
-                    reason='needs Linux autogroup scheduling')
+@pytest.mark.skipif(not autogroup_enabled(), reason='needs Linux autogroup scheduling')
 def test_group_nice_gives_the_process_a_session_and_autogroup_of_its_own():
     """Run in a child: it leaves this process's session and its autogroup gets the niceness
     (raising it needs no privilege)."""
