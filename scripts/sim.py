@@ -3,9 +3,10 @@
 Run through ``scripts/run_sim`` (which sets up the venv and keeps ROS discovery on localhost).
 It colcon-builds ``src/`` into ``.ws/``, starts the installed executables exactly as
 ``ros2 launch fumsnake_bringup sim.launch.py`` would (same parameter file,
-``config/sim.params.yaml``): the mock servo bus (Protocol 1.0 on a pty, wire timing, loads from
-the dynamics prediction), the mock link boards (``config/sim_scene.yaml``) and the mock camera,
-then the robot's own nodes (driver, link sensors, camera, gait, dynamics). It records every topic
+``config/sim.params.yaml``): the dynamics node (first: the slowest to start), the mock servo bus
+(Protocol 1.0 on a pty, wire timing, loads from the dynamics prediction), the mock link boards
+(``config/sim_scene.yaml``) and the mock camera, then the robot's own nodes (driver, link
+sensors, camera, gait). It records every topic
 to a rosbag2 (MCAP), shows a live status line, and on exit (Ctrl-C or ``--duration``) writes
 into the run folder: ``bag/``, ``goals.jsonl`` (every goal register value the mock bus
 received), ``summary.txt`` and plots (``ros2 run fumsnake_dynamics analyze`` on the bag).
@@ -32,9 +33,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
 from workspace import REPO, Install, NodeProcess, colcon_build
 
-#: The simulated robot, in start order: (package, executable). Mocks first, so the nodes find
-#: their hardware at once. Mirrors src/fumsnake_bringup/launch/robot.launch.py (use_mock:=true).
+#: The simulated robot, in start order: (package, executable). The dynamics node first: it
+#: needs nothing from the others and has the longest start-up (numba, its compiled kernels, the
+#: model), which behind seven starting nodes and a running bus took up to 6 s on 2 cores. Then
+#: the mocks, so the nodes find their hardware at once. The same nodes as
+#: src/fumsnake_bringup/launch/robot.launch.py (use_mock:=true).
 SIM_NODES = (
+    ('fumsnake_dynamics', 'dynamics_node'),
     ('fumsnake_driver', 'mock_bus'),
     ('fumsnake_sensors', 'mock_link_boards'),
     ('fumsnake_sensors', 'mock_camera'),
@@ -42,7 +47,6 @@ SIM_NODES = (
     ('fumsnake_sensors', 'link_sensors_node'),
     ('fumsnake_sensors', 'camera_node'),
     ('fumsnake_gait', 'gait_node'),
-    ('fumsnake_dynamics', 'dynamics_node'),
 )
 #: Nodes of the robot side (they run on the ARM board; the memory budget is for these).
 ROBOT_SIDE = ('driver_node', 'link_sensors_node', 'camera_node', 'gait_node')

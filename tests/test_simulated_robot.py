@@ -1,4 +1,4 @@
-"""End to end: 10 s of the simulated robot from the installed executables (scripts/sim.py, the
+"""End to end: 14 s of the simulated robot from the installed executables (scripts/sim.py, the
 README's run command), recorded, analysed, and checked against the run itself.
 
 Stated bounds: after a 3 s warm-up every joint tracks its command within 2 deg RMS and 10 deg at
@@ -26,8 +26,9 @@ pytestmark = pytest.mark.integration
 STEADY_RMS_DEG = 2.0
 STEADY_MAX_DEG = 10.0
 #: Length of the simulated run, s, and the steady stretch at its end the gap checks need: the
-#: last stream starts 1-5 s into the bag on 2 cores (the dynamics node compiles its kernels).
-RUN_S = 12
+#: last stream starts ~3-4 s into the bag on 2 cores (7 s once in CI, when the dynamics node
+#: still started last, behind the seven others).
+RUN_S = 14
 STEADY_WINDOW_S = 3.0
 ROBOT = load_robot_config('fumsnake5.yaml')
 LINKS = ROBOT.link_names
@@ -92,8 +93,8 @@ def _diagnostic_values(run_dir, name):
     return [(d.t, d.values) for d in read_run(run_dir / 'bag').diagnostics if d.name == name]
 
 
-#: Once every stream flows (the last node to start is the dynamics node, 1-5 s into the bag on
-#: 2 cores), streams settle for this long before gaps count: within ~2 s of that, while the
+#: Once every stream flows (~3-4 s into the bag on 2 cores), streams settle for this long
+#: before gaps count: within ~2 s of that, while the
 #: eight processes finish starting (the driver's bus loop process, the model's compiled kernels,
 #: the recorder's 60 subscriptions being matched), one stall of ~0.3 s was seen in some runs.
 SETTLE_S = 2.5
@@ -197,7 +198,7 @@ def test_camera_frames_in_order_and_only_the_reported_drops_missing(run):
             indices.append(int(data[marker:data.index(b' ', marker)]))
             received_ns.append(receive_ns)
     streamed_s = (received_ns[-1] - received_ns[0]) * 1e-9
-    assert streamed_s > 4.0  # the camera streamed for most of the 10 s
+    assert streamed_s > 4.0  # the camera streamed for most of the run
     fps = yaml.safe_load((REPO / 'config' / 'sim.params.yaml').read_text())[
         'camera_node']['ros__parameters']['expected_fps']
     assert len(indices) > 0.8 * fps * streamed_s
