@@ -6,10 +6,10 @@ It colcon-builds ``src/`` into ``.ws/``, starts the installed executables exactl
 ``config/sim.params.yaml``): the dynamics node (first: the slowest to start), the mock servo bus
 (Protocol 1.0 on a pty, wire timing, loads from the dynamics prediction), the mock link boards
 (``config/sim_scene.yaml``) and the mock camera, then the robot's own nodes (driver, link
-sensors, camera, gait). It records every topic
-to a rosbag2 (MCAP), shows a live status line, and on exit (Ctrl-C or ``--duration``) writes
-into the run folder: ``bag/``, ``goals.jsonl`` (every goal register value the mock bus
-received), ``summary.txt`` and plots (``ros2 run fumsnake_dynamics analyze`` on the bag).
+sensors, camera, gait). It records every topic to a rosbag2 (MCAP), shows a live status line,
+and on exit (Ctrl-C or ``--duration``) writes into the run folder: ``bag/``, ``goals.jsonl``
+(every goal register value the mock bus received), ``summary.txt`` and plots
+(``ros2 run fumsnake_dynamics analyze`` on the bag).
 """
 
 from __future__ import annotations

@@ -94,9 +94,9 @@ def _diagnostic_values(run_dir, name):
 
 
 #: Once every stream flows (~3-4 s into the bag on 2 cores), streams settle for this long
-#: before gaps count: within ~2 s of that, while the
-#: eight processes finish starting (the driver's bus loop process, the model's compiled kernels,
-#: the recorder's 60 subscriptions being matched), one stall of ~0.3 s was seen in some runs.
+#: before gaps count: within ~2 s of that, while the eight processes finish starting (the
+#: driver's bus loop process, the model's compiled kernels, the recorder's 60 subscriptions
+#: being matched), one stall of ~0.3 s was seen in some runs.
 SETTLE_S = 2.5
 #: Largest hole between two samples a node produced (header stamps) of a >= 5 Hz stream.
 MAX_STAMP_GAP_S = 0.25
