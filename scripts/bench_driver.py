@@ -10,6 +10,9 @@ cycle counter on /diagnostics over wall time), the driver process's CPU time per
 reference it first measures the same transactions between two minimal processes on a pty (the
 ceiling this machine's pty and scheduler leave for any driver against the mock).
 
+The target rows run the bus loop at ``bus_loop_nice:=0`` (:data:`PTY_BUS_LOOP_NICE`, why there);
+the same pinned run at the node's default niceness is printed next to them.
+
 Usage: .venv/bin/python scripts/bench_driver.py [--seconds 10]
 """
 
@@ -35,6 +38,12 @@ from support.workspace import Install, NodeProcess, colcon_build, wait_for  # no
 
 N_SERVOS = 8
 BAUD = 1_000_000
+#: Niceness of the bus loop against the mock. On a pty the request reaches the mock through a
+#: kernel worker (nice 0) queued on the loop's CPU; a loop at the default -10 keeps that CPU for
+#: its decoding first, so every request arrives late (~4 points of the wire limit, interleaved
+#: runs in docs/driver.md). A USB adapter sends from the writing thread itself, with no worker in
+#: the request's path: the robot keeps the default.
+PTY_BUS_LOOP_NICE = 0
 
 
 def wire_limit_hz(*, n_servos: int, baud: int, state_len: int, slow_len: int,
@@ -176,28 +185,34 @@ def measure_core(port: str, names, seconds: float, cpu: int) -> tuple[float, flo
         os.sched_setaffinity(0, allowed)
 
 
-def measure_node(install, tmp: Path, names, seconds: float, cpu: int):
+def measure_node(install, tmp: Path, names, seconds: float, cpu: int, *,
+                 bus_loop_nice: int | None = None, with_core: bool = True):
     """driver_node against mock_bus, both installed executables, with the driver's bus loop and
     the mock's serving thread pinned to ``cpu`` (-1: neither pinned), under a 100 Hz command
-    stream. Returns (cycle rate Hz, CPU ms per cycle of the driver's process tree, the bus's
-    error counters, and the core's (rate, CPU ms) against the same mock)."""
+    stream; ``bus_loop_nice`` None = the node's default. Returns (cycle rate Hz, CPU ms per cycle
+    of the driver's process tree, the bus's error counters, and the core's (rate, CPU ms)
+    against the same mock, or None without ``with_core``)."""
     from diagnostic_msgs.msg import DiagnosticArray
     import rclpy
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     from fumsnake_driver.timing import keep_threads_off_cpu
     from support.rclpy_helpers import Collector, Spinner, ros_context
-    tag = 'pinned' if cpu >= 0 else 'unpinned'
+    tag = ('pinned' if cpu >= 0 else 'unpinned') + \
+        ('' if bus_loop_nice is None else f'_nice{bus_loop_nice}')
+    (tmp / tag).mkdir()
     allowed = os.sched_getaffinity(0)
     keep_threads_off_cpu(cpu)  # the harness's own threads too (moved back for the core run)
     port = str(tmp / f'servo_bus_{tag}')
     mock = NodeProcess(install, 'fumsnake_driver', 'mock_bus', log_dir=tmp / tag,
                        params={'port': port, 'wire_timing': True, 'baud': BAUD,
                                'serve_cpu': cpu})
+    driver_params = {'port': port, 'baud': BAUD, 'loop_rate_hz': 0.0, 'return_delay_us': 0,
+                     'diagnostics_rate_hz': 2.0, 'bus_loop_cpu': cpu}
+    if bus_loop_nice is not None:
+        driver_params['bus_loop_nice'] = bus_loop_nice
     driver = NodeProcess(install, 'fumsnake_driver', 'driver_node', log_dir=tmp / tag,
-                         params={'port': port, 'baud': BAUD, 'loop_rate_hz': 0.0,
-                                 'return_delay_us': 0, 'diagnostics_rate_hz': 2.0,
-                                 'bus_loop_cpu': cpu})
+                         params=driver_params)
     try:
         with ros_context() as context:
             node = rclpy.create_node('bench_driver_probe', context=context)
@@ -253,7 +268,7 @@ def measure_node(install, tmp: Path, names, seconds: float, cpu: int):
             os.sched_setaffinity(int(tid), allowed)
         # the same driver core (Controller + Rx64Bus) in this process, without a ROS
         # executor competing for the GIL, against the same mock_bus process
-        core = measure_core(port, names, seconds, cpu)
+        core = measure_core(port, names, seconds, cpu) if with_core else None
     finally:
         driver.stop()
         mock.stop()
@@ -276,6 +291,7 @@ def main() -> int:
 
     from fumsnake_description.robot_config import load_robot_config
     from fumsnake_driver.bus import SLOW_LENGTH, STATE_LENGTH
+    from fumsnake_driver.bus_process import BUS_LOOP_NICE
     from fumsnake_driver.controller import DriverSettings
 
     names = load_robot_config('fumsnake5.yaml').joint_names
@@ -285,10 +301,10 @@ def main() -> int:
         print('building the workspace (colcon) ...', flush=True)
         (tmp / 'ws').mkdir()
         install = Install(colcon_build(tmp / 'ws'))
-        for tag in ('pinned', 'unpinned'):
-            (tmp / tag).mkdir()
         rate, cpu_ms, errors, (core_rate, core_cpu_ms) = measure_node(
-            install, tmp, names, args.seconds, args.cpu)
+            install, tmp, names, args.seconds, args.cpu, bus_loop_nice=PTY_BUS_LOOP_NICE)
+        default_rate, default_cpu_ms, _, _ = measure_node(
+            install, tmp, names, args.seconds, args.cpu, with_core=False)
         free_rate, free_cpu_ms, free_errors, (free_core_rate, _) = measure_node(
             install, tmp, names, args.seconds, -1)
     limit, parts = wire_limit_hz(n_servos=N_SERVOS, baud=BAUD, state_len=STATE_LENGTH,
@@ -296,18 +312,23 @@ def main() -> int:
                                  return_delay_s=0.0)
     ratio = rate / limit
     pin = f'CPU {args.cpu}'
+    tuned = f'{pin}, nice {PTY_BUS_LOOP_NICE}'
     rows = [
         ('wire-time limit from packet sizes', f'{limit:.1f} Hz', '-', None),
-        (f'driver_node ({pin}): full-state cycle rate', f'{rate:.1f} Hz', '>= 100 Hz',
+        (f'driver_node ({tuned}): full-state cycle rate', f'{rate:.1f} Hz', '>= 100 Hz',
          rate >= 100),
-        (f'driver_node ({pin}): achieved / wire-time limit', f'{ratio * 100:.1f} %', '>= 70 %',
+        (f'driver_node ({tuned}): achieved / wire-time limit', f'{ratio * 100:.1f} %', '>= 70 %',
          ratio >= 0.7),
-        (f'driver_node ({pin}): CPU time per cycle', f'{cpu_ms:.3f} ms', '-', None),
-        (f'driver core ({pin}): achieved / wire-time limit', f'{core_rate / limit * 100:.1f} %',
+        (f'driver_node ({tuned}): CPU time per cycle', f'{cpu_ms:.3f} ms', '-', None),
+        (f'driver core ({tuned}): achieved / wire-time limit', f'{core_rate / limit * 100:.1f} %',
          '-', None),
-        (f'driver core ({pin}): CPU time per cycle', f'{core_cpu_ms:.3f} ms', '-', None),
+        (f'driver core ({tuned}): CPU time per cycle', f'{core_cpu_ms:.3f} ms', '-', None),
         (f'bare pty ceiling ({pin}) / wire-time limit', f'{ceiling_pinned / limit * 100:.1f} %',
          '-', None),
+        (f'driver_node ({pin}, default nice {BUS_LOOP_NICE}): achieved / wire-time limit',
+         f'{default_rate / limit * 100:.1f} %', '-', None),
+        (f'driver_node ({pin}, default nice {BUS_LOOP_NICE}): CPU time per cycle',
+         f'{default_cpu_ms:.3f} ms', '-', None),
         ('driver_node (not pinned): full-state cycle rate', f'{free_rate:.1f} Hz', '>= 100 Hz',
          free_rate >= 100),
         ('driver_node (not pinned): achieved / wire-time limit',
@@ -322,7 +343,8 @@ def main() -> int:
     print(f'cycle on the wire: SYNC_WRITE {parts["sync_write_bytes"]} B + {N_SERVOS} x READ '
           f'{parts["read_bytes"]} B = {parts["bytes_per_cycle"]} B = '
           f'{parts["wire_s_per_cycle"] * 1e3:.3f} ms at {BAUD} bps (return delay 0); '
-          f'pinned: driver bus loop and mock serving thread on {pin}; '
+          f'pinned: driver bus loop and mock serving thread on {pin}, bus_loop_nice '
+          f'{PTY_BUS_LOOP_NICE} unless marked; not pinned: default nice; '
           f'bus errors {errors} / not pinned {free_errors}')
     width = max(len(r[0]) for r in rows)
     print(f'{"figure":<{width}} | {"measured":>10} | {"target":>9} | pass/fail')
