@@ -40,7 +40,7 @@ N_SERVOS = 8
 BAUD = 1_000_000
 #: Niceness of the bus loop against the mock. On a pty the request reaches the mock through a
 #: kernel worker (nice 0) queued on the loop's CPU; a loop at the default -10 keeps that CPU for
-#: its decoding first, so every request arrives late (~4 points of the wire limit, interleaved
+#: its decoding first, so every request arrives late (~3 points of the wire limit, interleaved
 #: runs in docs/driver.md). A USB adapter sends from the writing thread itself, with no worker in
 #: the request's path: the robot keeps the default.
 PTY_BUS_LOOP_NICE = 0
