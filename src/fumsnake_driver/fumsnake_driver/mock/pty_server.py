@@ -8,9 +8,10 @@ error) and the symlink removed.
 
 While the thread runs, only the thread opens and closes the pty: ``set_present`` hands it the
 change through a wake-up pipe and waits until it is done. Closing the master while the thread
-sits in select() on it would defer the pty's hang-up until select() returns (the poll holds a
-reference to the file), so a client could still write to an "unplugged" adapter; and a reply
-written after another thread closed the fd could land in whatever file reused its number.
+sits in select() on it deferred the pty's hang-up until select() returned (measured; most
+likely the poll's reference to the file), so a client could still write to an "unplugged"
+adapter; and a reply written after another thread closed the fd could land in whatever file
+reused its number.
 """
 
 from __future__ import annotations
