@@ -21,7 +21,10 @@ def rig(tmp_path):
     mock = MockBus([1, 2], wire_timing=True)
     server = PtyServer(mock, tmp_path / 'bus')
     server.start()
-    bus = Rx64Bus(str(tmp_path / 'bus'), 1_000_000, reply_timeout_s=0.005)
+    # 50 ms beyond the wire time: with 5 ms, about 1 run in 10 of tests/fumsnake_description
+    # followed by this file lost a reply to a late serving thread in this process (CI once; the
+    # session-4 server too; cause not found: no leftover thread, no GC pause over 1 ms seen)
+    bus = Rx64Bus(str(tmp_path / 'bus'), 1_000_000, reply_timeout_s=0.05)
     bus.open()
     try:
         yield mock, server, bus
