@@ -193,8 +193,8 @@ def run_bus_loop(config: RobotConfig, settings: DriverSettings, loop: BusLoopSet
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     set_timer_slack(TIMER_SLACK_NS)  # select() and sleep timeouts to the microsecond
-    if not ((not loop.own_session or set_group_nice(loop.nice))
-            and set_thread_nice(loop.nice)):
+    group_ok = set_group_nice(loop.nice) if loop.own_session else True
+    if not (group_ok and set_thread_nice(loop.nice)):
         tx.send(('warning', f'cannot set the niceness of the bus loop to {loop.nice} (needs '
                             'CAP_SYS_NICE): it runs at normal priority'))
     if not set_thread_cpu(loop.cpu):

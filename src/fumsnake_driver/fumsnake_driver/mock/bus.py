@@ -147,12 +147,11 @@ class MockBus:
         self._stepped_s[k] = now_s
         dt = min(dt, 1.0)
         servo = self.servos[k]
-        overloaded = servo.id in self.faults.overload_ids
+        if servo.id in self.faults.overload_ids:
+            servo.external_torque_nm = (self.faults.overload_factor
+                                        * servo.physics.stall_torque_nm)
         while dt > 1e-9:
             h = min(dt, MAX_STEP_S)
-            if overloaded:
-                servo.external_torque_nm = (self.faults.overload_factor
-                                            * servo.physics.stall_torque_nm)
             servo.step(h)
             dt -= h
 
