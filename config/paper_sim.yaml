@@ -37,3 +37,21 @@ robot:
     friction_tangential_s_m: 0.3
     friction_normal_s_m: 0.6
     gravity_m_s2: 9.81
+  # The simulated robot's plant (fumsnake_sim: MuJoCo behind the mock servos and link boards).
+  # Deliberately NOT the paper's ground above: MuJoCo's own soft Coulomb contact between the link
+  # shells (capsules of radius_m) and the floor, so the model is checked against an independent
+  # engine, as it will be against the real ground.
+  sim:
+    timestep_s: 0.001              # physics step (the servos' control loop runs at the same rate)
+    friction_along: 0.3             # Coulomb coefficient sliding along the link axis
+    friction_across: 0.6            # ... across it (the ratio of Table 2: C_n = 2 C_t)
+    obstacle_friction: 0.5         # against the scene's bodies (walls, boxes), isotropic
+    contact_timeconst_s: 0.01      # soft contact (MuJoCo solref): time constant, s
+    contact_dampratio: 1.0         # ... and damping ratio
+    servo:                         # the RX-64 behind its ratings (servo_model above)
+      stall_current_a: 2.6         # at rated_voltage_v (ROBOTIS: 5.3 N·m at 18.5 V, 2.6 A)
+      thermal_resistance_k_w: 20.0 # winding temperature rise per W of I²R heat, steady state:
+                                   # the Temperature Limit (80 °C) is reached at ~0.3 x stall RMS
+      ambient_c: 25.0
+      armature_kg_m2: 0.003        # rotor inertia (coreless Maxon, ~0.8 g·cm²) x 200² gear ratio
+      gear_friction_nm: 0.1        # back-drive friction of the metal gear train, output side

@@ -9,8 +9,13 @@ gait_node:
     autostart: true
     ramp_s: 2.0
     blend_s: 1.0
+plant:
+  ros__parameters:
+    port: /dev/shm/fumsnake_plant
+    scene: sim_scene.yaml
 mock_bus:
   ros__parameters:
+    plant_port: /dev/shm/fumsnake_plant
     port: /tmp/fumsnake_servo_bus
     baud: 1000000
     wire_timing: true
@@ -21,6 +26,8 @@ driver_node:
     command_timeout_s: 0.5
 mock_link_boards:
   ros__parameters:
+    plant_port: /dev/shm/fumsnake_plant
+    scene: sim_scene.yaml
     port_link: /tmp/fumsnake_link_boards
 link_sensors_node:
   ros__parameters:

@@ -3,11 +3,12 @@
 Run through ``scripts/run_sim`` (which sets up the venv and keeps ROS discovery on localhost).
 It colcon-builds ``src/`` into ``.ws/``, starts the installed executables exactly as
 ``ros2 launch fumsnake_bringup sim.launch.py`` would (same parameter file,
-``config/sim.params.yaml``): the dynamics node (first: the slowest to start), the mock servo bus
-(Protocol 1.0 on a pty, wire timing, loads from the dynamics prediction), the mock link boards
-(``config/sim_scene.yaml``) and the mock camera, then the robot's own nodes (driver, link
-sensors, camera, gait). It records every topic to a rosbag2 (MCAP), shows a live status line,
-and on exit (Ctrl-C or ``--duration``) writes into the run folder: ``bag/``, ``goals.jsonl``
+``config/sim.params.yaml``): the plant (one MuJoCo world: the robot, its servos, the floor and
+the bodies of ``config/sim_scene.yaml``), the dynamics node (the slowest to start), the mock
+servo bus (Protocol 1.0 on a pty, wire timing; its servos' shafts are the plant's joints), the
+mock link boards (load cells and IR from the plant) and the mock camera, then the robot's own
+nodes (driver, link sensors, camera, gait). It records every topic to a rosbag2 (MCAP),
+shows a live status line, and on exit (Ctrl-C or ``--duration``) writes into the run folder: ``bag/``, ``goals.jsonl``
 (every goal register value the mock bus received), ``summary.txt`` and plots
 (``ros2 run fumsnake_dynamics analyze`` on the bag).
 """
@@ -31,14 +32,15 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
-from workspace import REPO, Install, NodeProcess, colcon_build
+from workspace import REPO, Install, NodeProcess, colcon_build, wait_for
 
-#: The simulated robot, in start order: (package, executable). The dynamics node first: it
-#: needs nothing from the others and has the longest start-up (numba, its compiled kernels, the
-#: model), which behind seven starting nodes and a running bus took up to 6 s on 2 cores. Then
-#: the mocks, so the nodes find their hardware at once. The same nodes as
-#: src/fumsnake_bringup/launch/robot.launch.py (use_mock:=true).
+#: The simulated robot, in start order: (package, executable). The plant first (the mocks wait
+#: for its port), then the dynamics node: it needs nothing from the others and has the longest
+#: start-up (numba, its compiled kernels, the model), which behind seven starting nodes and a
+#: running bus took up to 6 s on 2 cores. Then the mocks, so the nodes find their hardware at
+#: once. The same nodes as src/fumsnake_bringup/launch/robot.launch.py (use_mock:=true).
 SIM_NODES = (
+    ('fumsnake_sim', 'plant'),
     ('fumsnake_dynamics', 'dynamics_node'),
     ('fumsnake_driver', 'mock_bus'),
     ('fumsnake_sensors', 'mock_link_boards'),
@@ -59,6 +61,13 @@ def parse_args(argv=None):
                         help='stop after this many seconds (default: run until Ctrl-C)')
     parser.add_argument('--config', default='fumsnake5.yaml', help='robot config file or name')
     parser.add_argument('--gait', default='sidewinding', help='gait preset')
+    parser.add_argument('--scene', default='sim_scene.yaml',
+                        help="scene file or name: the plant's bodies and the boards' noise "
+                             '(default: %(default)s)')
+    parser.add_argument('--without', action='append', default=[], metavar='NODE',
+                        choices=('dynamics_node', 'camera_node', 'mock_camera'),
+                        help='leave a node out (e.g. dynamics_node: the plant alone behind '
+                             'the mocks)')
     parser.add_argument('--out', type=Path, default=REPO / 'runs',
                         help='parent folder of the run folder (default: %(default)s)')
     parser.add_argument('--no-record', action='store_true', help='no bag, no analysis')
@@ -78,12 +87,16 @@ def node_parameters(args, run_dir: Path, install: Install) -> dict[str, dict]:
     """Per-node overrides on top of config/sim.params.yaml: this run's ports and files."""
     share = install.package_prefix('fumsnake_description') / 'share' / 'fumsnake_description'
     servo_port, boards_port = run_dir / 'servo_bus', run_dir / 'link_boards'
+    from fumsnake_description.plant_port import default_port_path
+    plant_port = default_port_path(f'fumsnake_plant_{os.getpid()}')
     camera_port = free_tcp_port()
+    scene = Path(args.scene) if Path(args.scene).is_file() else share / 'config' / args.scene
     params = {exe: {'robot_config': args.config} for _, exe in SIM_NODES}
-    params['mock_bus'].update(port=servo_port, ground_truth_path=run_dir / 'goals.jsonl')
+    params['plant'].update(port=plant_port, scene=scene)
+    params['mock_bus'].update(port=servo_port, ground_truth_path=run_dir / 'goals.jsonl',
+                              plant_port=plant_port)
     params['driver_node'].update(port=servo_port)
-    params['mock_link_boards'].update(port_link=boards_port,
-                                      scene=share / 'config' / 'sim_scene.yaml')
+    params['mock_link_boards'].update(port_link=boards_port, scene=scene, plant_port=plant_port)
     params['link_sensors_node'].update(port=boards_port)
     params['mock_camera'].update(port=camera_port)
     params['camera_node'].update(url=f'http://127.0.0.1:{camera_port}/stream')
@@ -124,12 +137,29 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
     files = ['--params-file', str(share / 'config' / 'sim.params.yaml'),
              '--params-file', str(run_params)]
     nodes = []
-    for package, exe in SIM_NODES:
+    for package, exe in sim_nodes(args):
         nodes.append(NodeProcess(install, package, exe, log_dir=run_dir / 'logs',
                                  args=['--ros-args', *files]))
         if exe in ('mock_bus', 'mock_link_boards'):
             time.sleep(0.3)  # let the pty symlinks appear before their clients start
+        if exe == 'plant':
+            wait_for(plant_port_path(overrides).exists, 30.0)  # the mocks attach to its port
     return nodes
+
+
+def run_parameters(run_dir: Path) -> dict:
+    """This run's own parameters (run.params.yaml) by node."""
+    data = yaml.safe_load((run_dir / 'run.params.yaml').read_text())
+    return {node: section['ros__parameters'] for node, section in data.items()}
+
+
+def sim_nodes(args) -> tuple[tuple[str, str], ...]:
+    """:data:`SIM_NODES` without the ones ``--without`` leaves out."""
+    return tuple((package, exe) for package, exe in SIM_NODES if exe not in args.without)
+
+
+def plant_port_path(overrides: dict) -> Path:
+    return Path(overrides['plant']['port'])
 
 
 def _param_value(value):
@@ -152,6 +182,7 @@ def main(argv=None) -> int:
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     print(f'sim: building the workspace (colcon) into {REPO / ".ws"} ...', file=sys.stderr)
     install = Install(colcon_build(REPO / '.ws'))
+    sys.path[:0] = install.env()['PYTHONPATH'].split(os.pathsep)  # the installed packages
     share_config = install.package_prefix('fumsnake_description') / 'share' / \
         'fumsnake_description' / 'config'
     robot_file = Path(args.config) if Path(args.config).is_file() else share_config / args.config
@@ -172,8 +203,9 @@ def main(argv=None) -> int:
     try:
         status = monitor(nodes, args, run_dir, stop)
     finally:
-        # robot nodes first, mocks last: the driver never sees its bus vanish on the way out
+        # robot nodes first, mocks and plant last: the driver never sees its bus vanish
         codes = {Path(n.argv[0]).name: n.stop() for n in reversed(nodes)}
+        Path(run_parameters(run_dir)['plant']['port']).unlink(missing_ok=True)
     bad = {name: code for name, code in codes.items() if code not in (0, None)}
     if bad:
         print(f'sim: nodes exited with errors: {bad} (logs in {run_dir / "logs"})',
@@ -250,7 +282,6 @@ def finish(install: Install, run_dir: Path) -> int:
         return 1
     goals = [json.loads(line) for line in (run_dir / 'goals.jsonl').read_text().splitlines()
              if line.strip().endswith('}')] if (run_dir / 'goals.jsonl').exists() else []
-    sys.path[:0] = install.env()['PYTHONPATH'].split(os.pathsep)
     from fumsnake_description.robot_config import load_robot_config
     robot = load_robot_config(str(run_dir / 'robot.yaml'))
     extra = ground_truth_text(goals, robot)

@@ -51,7 +51,8 @@ def generate_launch_description():
             default_value=PathJoinSubstitution([config_dir, 'fastdds.xml']))),
         SetEnvironmentVariable('FASTRTPS_DEFAULT_PROFILES_FILE',
                                LaunchConfiguration('dds_profile')),
-        # mock hardware (simulated robot only)
+        # the simulated robot: its physics (one MuJoCo world) and the mock hardware in front
+        node('fumsnake_sim', 'plant', None, use_mock),
         node('fumsnake_driver', 'mock_bus', {'port': LaunchConfiguration('port')}, use_mock),
         node('fumsnake_sensors', 'mock_link_boards',
              {'port_link': LaunchConfiguration('sensors_port')}, use_mock),

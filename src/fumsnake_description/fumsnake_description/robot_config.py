@@ -85,6 +85,35 @@ class GroundModel:
 
 
 @dataclass(frozen=True)
+class SimServo:
+    """Electromechanics of one servo in the simulated robot's plant (beyond its ratings)."""
+
+    stall_current_a: float          # at the servo model's rated voltage (torque ∝ current)
+    thermal_resistance_k_w: float   # steady winding temperature rise per watt of I²R heat
+    ambient_c: float
+    armature_kg_m2: float           # rotor inertia seen at the output shaft (× gear ratio²)
+    gear_friction_nm: float         # Coulomb friction of the gear train at the output shaft
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """The simulated robot's plant (fumsnake_sim, MuJoCo): its own contact, not the model's.
+
+    MuJoCo's soft Coulomb contact between the link shells (capsules) and the floor or the
+    scene's bodies, anisotropic along / across each link (``friction_along`` /
+    ``friction_across``), and the servos' motor, heating and gear train.
+    """
+
+    timestep_s: float
+    friction_along: float           # Coulomb coefficient, sliding along the link axis
+    friction_across: float          # Coulomb coefficient, sliding across the link
+    obstacle_friction: float        # Coulomb coefficient against the scene's bodies (isotropic)
+    contact_timeconst_s: float      # soft contact: MuJoCo solref time constant
+    contact_dampratio: float        # soft contact: MuJoCo solref damping ratio
+    servo: SimServo
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     """A validated robot description. Build it with :func:`load_robot_config`."""
 
@@ -95,6 +124,8 @@ class RobotConfig:
     servos: tuple[ServoSpec, ...]
     ground: GroundModel
     source: str = ''
+    #: The simulated robot's plant; None when the file has no ``sim:`` section.
+    sim: SimSpec | None = None
 
     @property
     def n_universal_joints(self) -> int:
@@ -289,6 +320,7 @@ def parse_robot_config(data: Any, *, source: str = '<memory>') -> RobotConfig:
         gravity_m_s2=ground_reader.float('gravity_m_s2', low=0.0),
     )
     ground_reader.done()
+    sim = _parse_sim(robot.child('sim')) if 'sim' in robot.data else None
 
     config = RobotConfig(
         name=robot.str('name'),
@@ -298,9 +330,37 @@ def parse_robot_config(data: Any, *, source: str = '<memory>') -> RobotConfig:
         servos=tuple(servos),
         ground=ground,
         source=source,
+        sim=sim,
     )
     robot.done()
     return config
+
+
+def _parse_sim(reader: _Reader) -> SimSpec:
+    servo_reader = reader.child('servo')
+    servo = SimServo(
+        stall_current_a=servo_reader.float('stall_current_a', low=0.0, low_exclusive=True),
+        thermal_resistance_k_w=servo_reader.float('thermal_resistance_k_w', low=0.0,
+                                                  low_exclusive=True),
+        ambient_c=servo_reader.float('ambient_c', low=-40.0, high=80.0),
+        armature_kg_m2=servo_reader.float('armature_kg_m2', low=0.0),
+        gear_friction_nm=servo_reader.float('gear_friction_nm', low=0.0),
+    )
+    servo_reader.done()
+    sim = SimSpec(
+        timestep_s=reader.float('timestep_s', low=1e-5, high=0.01),
+        friction_along=reader.float('friction_along', low=0.0, high=5.0),
+        friction_across=reader.float('friction_across', low=0.0, high=5.0),
+        obstacle_friction=reader.float('obstacle_friction', low=0.0, high=5.0),
+        contact_timeconst_s=reader.float('contact_timeconst_s', low=0.0, low_exclusive=True),
+        contact_dampratio=reader.float('contact_dampratio', low=0.0, low_exclusive=True),
+        servo=servo,
+    )
+    reader.done()
+    if sim.contact_timeconst_s < 2.0 * sim.timestep_s:
+        reader.fail(f'must be at least 2 x timestep_s ({2.0 * sim.timestep_s} s): MuJoCo '
+                    'cannot resolve a stiffer contact', f'{reader.key}.contact_timeconst_s')
+    return sim
 
 
 def load_robot_config(path: str | Path | None = None) -> RobotConfig:

@@ -3,9 +3,12 @@
 The emulated servos run in a child process (:mod:`fumsnake_driver.mock.serve_process`), which
 creates a pty, links it at ``port`` and serves Protocol 1.0 on it from a thread (see
 :mod:`fumsnake_driver.mock.pty_server`): their timing shares no GIL with the node's executor and
-DDS. The node is the ROS adapter. Its external load input is ``/fumsnake/predicted_effort``;
-fault switches are parameters that may be changed at runtime; ground truth (every goal register
-value written) goes to a JSON-lines file and the ``~/ground_truth`` service. See docs/driver.md.
+DDS. The node is the ROS adapter. With ``plant_port`` the servos' shafts are joints of the
+simulated robot's plant (``fumsnake_sim``: their position, speed, load and temperature are its
+physics); without it each servo runs its own first-order physics under a gravity-only load.
+Nothing here reads the stack's own outputs. Fault switches are parameters that may be changed at
+runtime; ground truth (every goal register value written) goes to a JSON-lines file and the
+``~/ground_truth`` service. See docs/driver.md.
 """
 
 from __future__ import annotations
@@ -18,18 +21,17 @@ import threading
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from fumsnake_description.node_support import (
     ERROR,
     OK,
-    STREAM_QOS,
     WARN,
     DiagnosticsPublisher,
     make_status,
     run_node,
 )
+from fumsnake_description.plant_port import wait_and_attach
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
 from fumsnake_driver.mock.bus import Faults
@@ -40,8 +42,9 @@ from fumsnake_driver.params import Param, declare
 from fumsnake_driver.timing import ANY_CPU, GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 
 NODE_NAME = 'mock_bus'
-PREDICTED_EFFORT_TOPIC = '/fumsnake/predicted_effort'
 DEFAULT_PORT = '/tmp/fumsnake_servo_bus'
+#: The plant's last step older than this: the servo states are stale (ERROR), s.
+PLANT_STALE_S = 0.5
 
 FAULT_PARAMS = (
     Param('absent_ids', [], 'int[]: servo IDs that do not answer at all (as if unplugged)',
@@ -71,8 +74,9 @@ PARAMS = (
     Param('wire_timing', True, "bool: replies wait for their bytes' wire time (10 bits a byte) "
           'plus the return delay'),
     Param('ground_truth_path', '', "string: JSON-lines file of every goal write; '' = none"),
-    Param('external_load_timeout_s', 0.5, 'double, s, > 0: predicted_effort older than this is '
-          'stale; the gravity-only estimate is used instead'),
+    Param('plant_port', '', "string: port file of the simulated robot's plant (the `port` of "
+          "the plant node): the servos' shafts are its joints; '' = each servo's own physics "
+          'with a gravity-only load'),
     Param('overload_trip_s', 0.5, 'double, s, > 0: sustained overload before the alarm acts'),
     Param('seed', 0, 'int: seed of the fault dice (drop/corrupt)'),
     Param('serve_nice', SERVE_NICE, 'int, -20..19: niceness of the thread serving the pty, so '
@@ -101,9 +105,8 @@ class MockBusNode(Node):
         servo_ids = [int(i) for i in values['servo_ids']]
         if not servo_ids or len(set(servo_ids)) != len(servo_ids):
             raise ValueError(f'servo_ids must be distinct IDs, got {servo_ids}')
-        for name in ('external_load_timeout_s', 'overload_trip_s'):
-            if not (math.isfinite(values[name]) and values[name] > 0):
-                raise ValueError(f'{name} must be > 0, got {values[name]}')
+        if not (math.isfinite(values['overload_trip_s']) and values['overload_trip_s'] > 0):
+            raise ValueError(f'overload_trip_s must be > 0, got {values["overload_trip_s"]}')
         model = self.config.servo_model
         physics = ServoPhysics(stall_torque_nm=model.available_stall_torque_nm,
                                no_load_speed_rad_s=model.no_load_speed_rad_s,
@@ -124,7 +127,7 @@ class MockBusNode(Node):
                            link_path=values['port'], baud=int(values['baud']),
                            wire_timing=bool(values['wire_timing']), physics=physics,
                            seed=int(values['seed']), initial_positions=initial,
-                           external_load_timeout_s=values['external_load_timeout_s'],
+                           plant_port=values['plant_port'],
                            nice=int(values['serve_nice']), cpu=int(values['serve_cpu']))
         self._truth_lock = threading.Lock()
         self.goal_writes = 0
@@ -138,14 +141,14 @@ class MockBusNode(Node):
         # the serving thread has its CPU to itself: none of this process's threads (executor,
         # DDS, the receiver started below) is woken onto it; the server still pins itself there
         keep_threads_off_cpu(spec.cpu)
+        if spec.plant_port:  # the plant may still be starting (a launch starts nodes together)
+            wait_and_attach(spec.plant_port).close()
         self.server = MockBusProcess(spec, faults, float(self.fault_values['supply_voltage_v']),
                                      bool(self.fault_values['port_present']),
                                      on_goal_writes=self._take_goal_writes,
                                      on_exit=self._on_server_exit)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.create_subscription(JointState, PREDICTED_EFFORT_TOPIC, self._on_effort,
-                                 STREAM_QOS)
         self.create_service(Trigger, '~/ground_truth', self._on_ground_truth)
         self.diagnostics = DiagnosticsPublisher(self)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -185,13 +188,6 @@ class MockBusNode(Node):
             self.server.set_present(bool(new['port_present']))
         self.get_logger().info(f'faults now {faults}, port_present={new["port_present"]}')
         return SetParametersResult(successful=True)
-
-    # -- loads ---------------------------------------------------------------------------------
-    def _on_effort(self, msg: JointState) -> None:
-        if len(msg.effort) != len(msg.name):
-            return
-        self.server.set_effort({n: e for n, e in zip(msg.name, msg.effort, strict=True)
-                                if math.isfinite(e)})
 
     # -- ground truth --------------------------------------------------------------------------
     def _take_goal_writes(self, writes) -> None:
@@ -253,6 +249,10 @@ class MockBusNode(Node):
         if status['thread_errors'] or not self.server.alive:
             level = ERROR
         message = ('serving' if status['present'] else 'adapter unplugged (port_present=false)')
+        plant_age = status.get('plant_age_s')
+        if plant_age is not None and plant_age > PLANT_STALE_S:
+            level = ERROR
+            message = f'the plant has not stepped for {plant_age:.1f} s: servo states are stale'
         if not self.server.alive:
             message = self.server.exit_text or 'mock bus server not running'
         with self._truth_lock:
@@ -263,6 +263,7 @@ class MockBusNode(Node):
                       'skipped_bytes': stats.get('skipped_bytes', 0),
                       'goal_writes': self.goal_writes, 'refused_goals': self.refused_goals,
                       'load_source': status['load_source'],
+                      'plant_age_s': -1.0 if plant_age is None else plant_age,
                       'max_abs_goal_deg': max(self.max_abs_goal_deg.values(), default=0.0),
                       'thread_errors': status['thread_errors'],
                       'last_thread_error': status['last_thread_error']}

@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 import random
 import threading
 
+from fumsnake_driver import rx64
+from fumsnake_driver.mock.plant_link import PlantLink
 from fumsnake_driver.mock.servo import GoalWrite, ServoEmulator, ServoPhysics
 from fumsnake_driver.protocol1 import (
     BROADCAST_ID,
@@ -72,15 +74,28 @@ class BusStats:
 
 
 class MockBus:
-    """Servos on one bus. Thread-safe: every public method takes the lock."""
+    """Servos on one bus. Thread-safe: every public method takes the lock.
+
+    ``plant``: the servos' shafts are joints of the simulated robot's plant (the servos it
+    covers); without it each servo integrates its own first-order physics (:meth:`ServoEmulator
+    .step`) against the external torques set with :meth:`set_external_torques`.
+    """
 
     def __init__(self, servo_ids, *, baud: int = 1_000_000, wire_timing: bool = True,
                  physics: ServoPhysics | None = None, seed: int = 0,
-                 initial_positions: dict[int, int] | None = None):
+                 initial_positions: dict[int, int] | None = None,
+                 plant: PlantLink | None = None):
         self.baud = baud
         self.wire_timing = wire_timing
-        self.servos = [ServoEmulator(i, physics, initial_position=(initial_positions or {})
-                                     .get(i, 512)) for i in servo_ids]
+        self.plant = plant
+        initial = dict(initial_positions or {})
+        if plant is not None:
+            for i in servo_ids:
+                if plant.covers(i):
+                    initial[i] = round(rx64.POSITION_CENTRE + plant.initial_position_rad(i)
+                                       / rx64.POSITION_UNIT_RAD)
+        self.servos = [ServoEmulator(i, physics, initial_position=initial.get(i, 512))
+                       for i in servo_ids]
         self.faults = Faults()
         self.stats = BusStats()
         self._parser = PacketParser()
@@ -96,6 +111,7 @@ class MockBus:
             self.faults = faults
             for servo in self.servos:
                 servo.stuck = servo.id in faults.stuck_ids
+                servo.registers_changed = True
 
     def set_external_torques(self, torques_nm: dict[int, float]) -> None:
         """External load per servo ID (servo frame, CCW positive)."""
@@ -142,11 +158,21 @@ class MockBus:
         if self._stepped_s is None:  # the bus's time starts for every servo at once
             self._stepped_s = [now_s] * len(self.servos)
         dt = now_s - self._stepped_s[k]
+        servo = self.servos[k]
+        plant = self.plant
+        if plant is not None and plant.covers(servo.id):
+            # the plant steps the shaft: forward new registers at once, take its state at the
+            # servo's sensor rate (as without a plant)
+            if dt < MIN_STEP_S and not servo.registers_changed:
+                return
+            self._stepped_s[k] = now_s
+            servo.registers_changed = False
+            plant.exchange(servo, dt, overloaded=servo.id in self.faults.overload_ids)
+            return
         if dt < MIN_STEP_S:
             return
         self._stepped_s[k] = now_s
         dt = min(dt, 1.0)
-        servo = self.servos[k]
         if servo.id in self.faults.overload_ids:
             servo.external_torque_nm = (self.faults.overload_factor
                                         * servo.physics.stall_torque_nm)

@@ -1,4 +1,9 @@
-"""External loads for the mock servos when no dynamics prediction is available. Pure."""
+"""External loads for the mock servos of a bus without a plant (a crude stand-in). Pure.
+
+With the simulated robot's plant (``mock_bus`` parameter ``plant_port``) the servos' loads are
+physics (:mod:`fumsnake_driver.mock.plant_link`); without it, each servo feels the gravity-only
+estimate below. Nothing here reads the stack's own outputs.
+"""
 
 from __future__ import annotations
 
@@ -15,8 +20,8 @@ def gravity_joint_torques(config: RobotConfig,
     Horizontal joints bend in the ground plane: gravity does no work on them (0). A vertical
     joint that lifts by ``q`` carries one neighbouring link whose far end still rests on the
     ground: half the link's weight at half its length, ``m g L/4 cos q``, directed to lift
-    (sign of ``q``; zero at ``q = 0``, where the ground carries the link). Crude on purpose: it
-    stands in until the dynamics node publishes ``/fumsnake/predicted_effort``.
+    (sign of ``q``; zero at ``q = 0``, where the ground carries the link). Crude on purpose: a
+    load that follows the pose, for driver tests without the plant.
     """
     links = config.links
     weight_moment = links.mass_kg * config.ground.gravity_m_s2 * links.length_m / 4.0
@@ -30,29 +35,20 @@ def gravity_joint_torques(config: RobotConfig,
     return out
 
 
-def servo_torques(config: RobotConfig, positions_reg: dict[int, float],
-                  effort_nm: dict[str, float] | None) -> tuple[dict[int, float], str]:
-    """External torque on each servo (servo frame, by ID) and where it comes from.
+def servo_torques(config: RobotConfig, positions_reg: dict[int, float]) -> dict[int, float]:
+    """External torque on each servo (servo frame, by ID) of a mock bus without a plant: the
+    gravity-only estimate of :func:`gravity_joint_torques` at the servos' positions.
 
-    ``positions_reg``: each servo's present position register (by ID). ``effort_nm``: the
-    latest fresh ``predicted_effort`` by joint, or None: then the gravity-only estimate of
-    :func:`gravity_joint_torques` at the servos' positions. Returns ``(torques, source)`` with
-    source ``'predicted_effort'`` or ``'gravity'``.
+    ``positions_reg``: each servo's present position register (by ID); servos the robot config
+    does not list get nothing.
     """
     by_id = {s.id: s for s in config.servos}
-    if effort_nm is not None:
-        joint_torques, source = effort_nm, 'predicted_effort'
-    else:
-        positions = {}
-        for servo_id, register in positions_reg.items():
-            spec = by_id.get(servo_id)
-            if spec is not None:
-                angle = (register - rx64.POSITION_CENTRE) * rx64.POSITION_UNIT_RAD
-                positions[spec.joint] = spec.sign * (angle - spec.zero_offset_rad)
-        joint_torques, source = gravity_joint_torques(config, positions), 'gravity'
-    torques = {}
-    for servo_id in positions_reg:
+    positions = {}
+    for servo_id, register in positions_reg.items():
         spec = by_id.get(servo_id)
-        if spec is not None and spec.joint in joint_torques:
-            torques[servo_id] = spec.sign * joint_torques[spec.joint]
-    return torques, source
+        if spec is not None:
+            angle = (register - rx64.POSITION_CENTRE) * rx64.POSITION_UNIT_RAD
+            positions[spec.joint] = spec.sign * (angle - spec.zero_offset_rad)
+    joint_torques = gravity_joint_torques(config, positions)
+    return {servo_id: by_id[servo_id].sign * joint_torques[by_id[servo_id].joint]
+            for servo_id in positions_reg if servo_id in by_id}

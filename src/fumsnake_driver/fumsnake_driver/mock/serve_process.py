@@ -10,8 +10,7 @@ on time whatever the host does. This is the same split as the driver's bus loop
 (:mod:`fumsnake_driver.bus_process`). Two one-way pipes carry tuples:
 
 node -> server
-    ``('faults', Faults, supply_voltage_v)``, ``('present', bool)``,
-    ``('effort', {joint: N·m})`` (a predicted_effort message), ``('snapshot', seq)``,
+    ``('faults', Faults, supply_voltage_v)``, ``('present', bool)``, ``('snapshot', seq)``,
     ``('stop',)``.
 server -> node
     ``('started', pty name)`` or ``('failed', text)`` once, ``('goal_writes', [GoalWrite])``
@@ -33,10 +32,12 @@ import sys
 import threading
 import time
 
+from fumsnake_description.plant_port import wait_and_attach
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver import rx64
 from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.loads import servo_torques
+from fumsnake_driver.mock.plant_link import PlantLink
 from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.mock.servo import GoalWrite, ServoPhysics
 from fumsnake_driver.timing import (
@@ -67,10 +68,24 @@ class MockBusSpec:
     physics: ServoPhysics = field(default_factory=ServoPhysics)
     seed: int = 0
     initial_positions: dict = field(default_factory=dict)
-    #: predicted_effort older than this is stale: the gravity-only estimate is used, s.
-    external_load_timeout_s: float = 0.5
     nice: int = 0
     cpu: int = ANY_CPU
+    #: port file of the simulated robot's plant ('' = each servo's own physics, gravity loads)
+    plant_port: str = ''
+    #: load an ``overload_ids`` servo is forced with, as a multiple of its stall torque
+    overload_factor: float = 1.5
+
+
+def plant_link(spec: MockBusSpec) -> PlantLink:
+    """The servos of ``spec`` on the plant's port: each servo ID of the robot config at its
+    joint's row (the plant's joint order). Raises ConfigError when there is no port."""
+    port = wait_and_attach(spec.plant_port)
+    joints = spec.config.joint_names
+    if port.shape.n_servos != len(joints):
+        raise ValueError(f'plant port {spec.plant_port} has {port.shape.n_servos} servos, the '
+                         f'robot config {len(joints)}: plant and mock bus need the same robot')
+    rows = {s.id: joints.index(s.joint) for s in spec.config.servos if s.id in spec.servo_ids}
+    return PlantLink(port, rows, overload_factor=spec.overload_factor)
 
 
 class _Server:
@@ -79,13 +94,12 @@ class _Server:
     def __init__(self, spec: MockBusSpec, rx, tx):
         self.spec = spec
         self.rx, self.tx = rx, tx
+        self.plant = plant_link(spec) if spec.plant_port else None
         self.bus = MockBus(list(spec.servo_ids), baud=spec.baud, wire_timing=spec.wire_timing,
                            physics=spec.physics, seed=spec.seed,
-                           initial_positions=spec.initial_positions)
+                           initial_positions=spec.initial_positions, plant=self.plant)
         self.server = PtyServer(self.bus, spec.link_path, nice=spec.nice, cpu=spec.cpu)
-        self.effort: dict[str, float] = {}
-        self.effort_s: float | None = None
-        self.load_source = 'gravity'
+        self.load_source = 'gravity' if self.plant is None else 'plant'
         self.stopped = False
 
     def handle(self, msg: tuple) -> None:
@@ -97,8 +111,6 @@ class _Server:
                 servo.supply_voltage_v = volts
         elif kind == 'present':
             self.server.set_present(msg[1])
-        elif kind == 'effort':
-            self.effort, self.effort_s = msg[1], time.monotonic()
         elif kind == 'snapshot':
             self.tx.send(('goal_writes', self.bus.take_goal_writes()))
             self.tx.send(('snapshot', msg[1], self.snapshot()))
@@ -106,12 +118,10 @@ class _Server:
             self.stopped = True
 
     def update_loads(self) -> None:
-        fresh = (self.effort_s is not None
-                 and time.monotonic() - self.effort_s <= self.spec.external_load_timeout_s)
-        positions = {s.id: s.position for s in self.bus.servos}
-        torques, self.load_source = servo_torques(self.spec.config, positions,
-                                                  self.effort if fresh else None)
-        self.bus.set_external_torques(torques)
+        """Without a plant: the gravity-only load at the servos' positions."""
+        if self.plant is None:
+            positions = {s.id: s.position for s in self.bus.servos}
+            self.bus.set_external_torques(servo_torques(self.spec.config, positions))
 
     def snapshot(self) -> dict:
         servos = self.bus.servos
@@ -123,7 +133,8 @@ class _Server:
     def status(self) -> dict:
         return {'present': self.server.present, 'pty': self.server.slave_name,
                 'stats': dict(vars(self.bus.stats)), 'thread_errors': self.server.errors,
-                'last_thread_error': self.server.last_error, 'load_source': self.load_source}
+                'last_thread_error': self.server.last_error, 'load_source': self.load_source,
+                'plant_age_s': self.plant.age_s() if self.plant is not None else None}
 
     def run(self) -> None:
         next_load = next_report = time.monotonic()
@@ -172,6 +183,8 @@ def run_mock_bus(spec: MockBusSpec, faults: Faults, supply_voltage_v: float, pre
         pass  # the node is gone
     finally:
         server.server.stop()  # the symlink goes with it
+        if server.plant is not None:  # the servos lose power: a limp body in the plant
+            server.plant.detach(spec.servo_ids)
         try:
             tx.send(('goal_writes', server.bus.take_goal_writes()))
             tx.send(('stopped',))
@@ -208,7 +221,9 @@ class MockBusProcess:
         self._lock = threading.Lock()
         self._changed = threading.Condition(self._lock)
         self._status: dict = {'present': present, 'pty': '', 'stats': {}, 'thread_errors': 0,
-                              'last_thread_error': '', 'load_source': 'gravity'}
+                              'last_thread_error': '',
+                              'load_source': 'plant' if spec.plant_port else 'gravity',
+                              'plant_age_s': None}
         self._snapshots: dict[int, dict] = {}
         self._seq = 0
         self._stopping = False
@@ -238,9 +253,6 @@ class MockBusProcess:
 
     def set_present(self, present: bool) -> None:
         self._send(('present', present))
-
-    def set_effort(self, effort_nm: dict[str, float]) -> None:
-        self._send(('effort', effort_nm))
 
     # -- outputs -------------------------------------------------------------------------------
     @property

@@ -65,6 +65,8 @@ class ServoEmulator:
         self.overload_condition = False
         self.goal_writes: list[GoalWrite] = []
         self.now_s = 0.0
+        #: a write changed the table since the plant last took it (see PlantLink)
+        self.registers_changed = True
         self._update_sensors(0.0, 0.0)
 
     # -- control table -------------------------------------------------------------------------
@@ -204,6 +206,7 @@ class ServoEmulator:
                 error |= ErrorBit.ANGLE_LIMIT
         was_enabled = self.torque_enabled
         self.table[:] = new
+        self.registers_changed = True
         if Addr.TORQUE_ENABLE in range(address, end) and self.torque_enabled and not was_enabled:
             self._overload_s = 0.0
         return int(error), b''
@@ -241,6 +244,7 @@ class ServoEmulator:
             self.pending_write = None
             self.position = position
             self._set(Addr.GOAL_POSITION, round(position))
+            self.registers_changed = True
             self._update_sensors(0.0, 0.0)
 
     # -- physics -------------------------------------------------------------------------------
@@ -291,11 +295,46 @@ class ServoEmulator:
         target = ph.ambient_c + ph.heating_k_at_stall * ratio * ratio
         alpha = min(1.0, dt_s / ph.thermal_time_constant_s)
         self.temperature_c += (target - self.temperature_c) * alpha
-        if self.condition_bits() & shutdown and self.torque_enabled \
+        self._alarm_shutdown(shutdown)
+        self._update_sensors(velocity, applied)
+
+    def _alarm_shutdown(self, shutdown_bits: int) -> None:
+        if self.condition_bits() & shutdown_bits and self.torque_enabled \
                 and self.get(Addr.TORQUE_LIMIT) > 0:
             # Alarm shutdown: output to 0 % by setting Torque Limit to 0 (e-Manual RX-64).
             self._set(Addr.TORQUE_LIMIT, 0)
-        self._update_sensors(velocity, applied)
+
+    # -- driven by the plant ------------------------------------------------------------------
+    def plant_command(self, overload_torque_nm: float) -> tuple[float, ...]:
+        """The registers that drive the shaft, for the plant (servo frame, SI), in the order of
+        :data:`fumsnake_description.plant_port.COMMAND_FIELDS`. ``overload_torque_nm``: the
+        load an ``overload_ids`` fault forces on the shaft (0 when off)."""
+        unit = rx64.POSITION_UNIT_RAD
+        g = self.get
+        return (1.0, float(self.torque_enabled),
+                (g(Addr.GOAL_POSITION) - rx64.POSITION_CENTRE) * unit,
+                g(Addr.MOVING_SPEED) * rx64.SPEED_UNIT_RAD_S,
+                g(Addr.TORQUE_LIMIT) / rx64.LOAD_FULL_SCALE,
+                g(Addr.CW_COMPLIANCE_MARGIN) * unit, g(Addr.CCW_COMPLIANCE_MARGIN) * unit,
+                g(Addr.CW_COMPLIANCE_SLOPE) * unit, g(Addr.CCW_COMPLIANCE_SLOPE) * unit,
+                g(Addr.PUNCH) / rx64.LOAD_FULL_SCALE, float(self.stuck), overload_torque_nm)
+
+    def follow_plant(self, dt_s: float, position_rad: float, velocity_rad_s: float,
+                     torque_nm: float, temperature_c: float, saturated_s: float) -> None:
+        """Take the shaft's state from the plant (servo frame, SI) instead of :meth:`step`'s
+        own physics; the firmware's part stays here: the Overload condition once the output
+        has been saturated for ``overload_trip_s`` (latched while the alarm holds the Torque
+        Limit at 0, until a non-zero limit is written), the alarm shutdown, the registers."""
+        self.now_s += dt_s
+        self.position = rx64.POSITION_CENTRE + position_rad / rx64.POSITION_UNIT_RAD
+        self.temperature_c = temperature_c
+        limit = self.get(Addr.TORQUE_LIMIT)
+        if not self.torque_enabled:
+            self.overload_condition = False
+        elif limit > 0:
+            self.overload_condition = saturated_s >= self.physics.overload_trip_s
+        self._alarm_shutdown(self.table[Addr.ALARM_SHUTDOWN])
+        self._update_sensors(velocity_rad_s, torque_nm)
 
     def jam_torque_nm(self, capacity_nm: float) -> float:
         """Torque a jammed servo puts into the jam: its position controller drives against it,

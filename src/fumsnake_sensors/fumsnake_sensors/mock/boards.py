@@ -34,9 +34,11 @@ class PtyBoards:
     """The boards of every link of the robot, on one emulated RS-485 bus (a pty)."""
 
     def __init__(self, config: LinkSensorsConfig, scene: Scene, link_path: str | Path, *,
-                 clock=time.monotonic):
+                 clock=time.monotonic, model: SceneBoards | None = None):
+        """``model``: where the readings come from (default: the scripted ``scene``; the
+        simulated robot passes :class:`~fumsnake_sensors.mock.plant_source.PlantBoards`)."""
         self.config = config
-        self.model = SceneBoards(config, scene)
+        self.model = model or SceneBoards(config, scene)
         self.link_path = Path(link_path)
         self._clock = clock
         self._t0 = clock()

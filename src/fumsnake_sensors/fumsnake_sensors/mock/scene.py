@@ -32,7 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from fumsnake_description.robot_config import read_yaml
+from fumsnake_description.errors import ConfigError
+from fumsnake_description.robot_config import read_yaml, resolve_config_path
 from fumsnake_sensors.calibration import BoardCalibration, LinkSensorsConfig
 from fumsnake_sensors.errors import SensorsConfigError
 from fumsnake_sensors.linkboard import STATUS_CELL_SATURATED
@@ -160,9 +161,13 @@ def parse_scene(data: Any, config: LinkSensorsConfig, *, source: str = '<memory>
 
 
 def load_scene(path: str | Path | None, config: LinkSensorsConfig) -> Scene:
+    """A scene file by path or installed name (like the robot config); '' = nothing happens."""
     if not path:
         return Scene()
-    p = Path(path)
+    try:
+        p = resolve_config_path(path)
+    except ConfigError as exc:
+        raise SensorsConfigError(str(exc), source=str(path)) from exc
     data = read_yaml(p, SensorsConfigError)
     return parse_scene(data, config, source=str(p))
 

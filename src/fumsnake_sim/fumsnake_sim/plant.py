@@ -1,0 +1,273 @@
+"""The plant: one MuJoCo world with the robot, its servos, the floor and the scene's bodies.
+
+:class:`Plant` is deterministic: it advances by a fixed step (``sim.timestep_s``) when told to,
+and knows no wall clock (the plant process, :mod:`fumsnake_sim.plant_process`, paces it in real
+time). Everything the simulated hardware reports comes from it: the servos' shaft angle, speed,
+motor torque, temperature and saturation (:mod:`fumsnake_sim.servo` on the registers the mock
+bus forwards), the contacts on each link's shell (the mock link boards resolve them into their
+load cells) and the IR rays from each sensor into the world; and the ground truth (link poses
+and twists, contact wrenches, joint torques) for tests and analysis.
+
+Frames: the world is REP-103 (z up, the floor at z = 0). A link's body frame has its origin at
+the joint at the link's tail end, x along the link (the dynamics model's link frames); contact
+points and wrenches are reported in the link frame of the sensors (the same axes, origin at the
+link's centre: ``link_sensors.yaml``). Servo quantities are in the servo frame (see
+:mod:`fumsnake_description.plant_port`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import mujoco
+import numpy as np
+
+from fumsnake_description.plant_port import MAX_CONTACTS_PER_LINK
+from fumsnake_description.robot_config import RobotConfig
+from fumsnake_sim.servo import C_STUCK, ServoBank, ServoElectromechanics, drive_joints
+from fumsnake_sim.world import WORLD_GROUP, SensorMounts, World, mjcf
+
+#: IR rays start this far behind the sensor's window (inside the shell, which they ignore), m.
+RAY_BACKOFF_M = 0.01
+
+
+@dataclass
+class ServoState:
+    """The servos now (arrays over the servos in joint order, servo frame, SI)."""
+
+    position_rad: np.ndarray
+    velocity_rad_s: np.ndarray
+    torque_nm: np.ndarray
+    temperature_c: np.ndarray
+    saturated_s: np.ndarray
+
+
+class Plant:
+    """The robot in its world, stepped at a fixed step.
+
+    Args:
+        robot: the robot config (must have a ``sim:`` section).
+        world: the scene's bodies and the start pose.
+        mounts: where the IR rangers and load cells sit (none: no IR rays).
+        ir_max_range_m: rays longer than this see nothing (inf).
+        initial_joint_rad: joint angles at the start (default: straight); the body is placed on
+            the floor and settles there under gravity (the servos start with torque off).
+        command, state: (n_servos, fields) arrays in the port's layouts for the servos'
+            registers and state (default: arrays of its own); the plant process passes the
+            port's blocks, so the mock bus writes and reads them directly.
+    """
+
+    def __init__(self, robot: RobotConfig, *, world: World | None = None,
+                 mounts: SensorMounts | None = None, ir_max_range_m: float = math.inf,
+                 initial_joint_rad=None, command=None, state=None):
+        self.robot = robot
+        self.world = world = world or World()
+        self.mounts = mounts = mounts or SensorMounts()
+        self.ir_max_range_m = float(ir_max_range_m)
+        self.xml = mjcf(robot, world, mounts)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        self.dt_s = float(self.model.opt.timestep)
+        m = self.model
+        self.joint_names = robot.joint_names
+        self.n_servos = len(self.joint_names)
+        self.n_links = robot.links.count
+        joint_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in self.joint_names]
+        self._qpos = np.array([m.jnt_qposadr[j] for j in joint_ids])
+        self._dof = np.array([m.jnt_dofadr[j] for j in joint_ids])
+        self._eq = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f'lock_{n}')
+                             for n in self.joint_names])
+        self._actuator = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR,
+                                                     f'servo_{n}') for n in self.joint_names])
+        self._link_body = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f'link{k}')
+                                    for k in range(1, self.n_links + 1)])
+        self._robot_geoms = {
+            int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f'shell{k}')): k - 1
+            for k in range(1, self.n_links + 1)}
+        by_joint = {s.joint: s for s in robot.servos}
+        self.sign = np.array([float(by_joint[n].sign) for n in self.joint_names])
+        self.zero_rad = np.array([by_joint[n].zero_offset_rad for n in self.joint_names])
+        self.servo_ids = tuple(by_joint[n].id for n in self.joint_names)
+        self.half_length_m = 0.5 * robot.links.length_m
+        if initial_joint_rad is not None:
+            self.data.qpos[self._qpos] = np.asarray(initial_joint_rad, dtype=float)
+        mujoco.mj_forward(self.model, self.data)
+        self._drop_onto_floor()
+        theta = self.servo_angle()
+        self.em = ServoElectromechanics.from_config(robot)
+        self.servos = ServoBank(self.em, theta, command=command, state=state)
+        self.command = self.servos.command
+        self.stuck = np.zeros(self.n_servos, dtype=bool)
+        self._theta, self._omega = np.zeros(self.n_servos), np.zeros(self.n_servos)
+        self._ray_geomgroup = np.zeros(6, dtype=np.uint8)
+        self._ray_geomgroup[WORLD_GROUP] = 1
+        self._ray_geomid = np.zeros(1, dtype=np.int32)
+        self._force6 = np.zeros(6)
+        self.steps = 0
+
+    # -- set-up --------------------------------------------------------------------------------
+    def _drop_onto_floor(self) -> None:
+        """Lift or lower the body so that its lowest shell point touches the floor."""
+        radius = self.robot.links.radius_m
+        lowest = math.inf
+        for k in range(self.n_links):
+            body = self._link_body[k]
+            rot = self.data.xmat[body].reshape(3, 3)
+            origin = self.data.xpos[body]
+            for x in (radius, 2 * self.half_length_m - radius):
+                lowest = min(lowest, (origin + rot[:, 0] * x)[2] - radius)
+        self.data.qpos[2] -= lowest
+        mujoco.mj_forward(self.model, self.data)
+
+    # -- time ----------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return float(self.data.time)
+
+    def step(self, n_steps: int = 1) -> None:
+        """Advance ``n_steps`` physics steps: the servos' law, then MuJoCo. A change of the
+        commands' ``stuck`` column takes effect first."""
+        stuck = self.command[:, C_STUCK] > 0.5
+        if np.any(stuck != self.stuck):
+            self.set_stuck(stuck)
+        data, model, servos = self.data, self.model, self.servos
+        for _ in range(n_steps):
+            drive_joints(data.qpos, data.qvel, self._qpos, self._dof, self.sign, self.zero_rad,
+                         servos.command, servos.setpoint_rad, servos.was_enabled, servos.state,
+                         servos.par, self.dt_s, data.time, data.ctrl, self._actuator,
+                         self._theta, self._omega)
+            mujoco.mj_step(model, data)
+            self.steps += 1
+
+    # -- inputs --------------------------------------------------------------------------------
+    def set_stuck(self, stuck) -> None:
+        """Jam (True) or free each servo's output shaft: a jammed joint holds its angle."""
+        stuck = np.asarray(stuck, dtype=bool)
+        newly = stuck & ~self.stuck
+        for i in np.flatnonzero(newly):
+            self.model.eq_data[self._eq[i], 0] = self.data.qpos[self._qpos[i]]
+        self.data.eq_active[self._eq] = stuck
+        self.stuck = stuck.copy()
+        self.command[:, C_STUCK] = stuck
+
+    # -- outputs -------------------------------------------------------------------------------
+    def servo_angle(self) -> np.ndarray:
+        return self.sign * self.data.qpos[self._qpos] + self.zero_rad
+
+    def servo_state(self) -> ServoState:
+        s = self.servos
+        return ServoState(self.servo_angle(), self.sign * self.data.qvel[self._dof],
+                          s.torque_nm.copy(), s.temperature_c.copy(), s.saturated_s.copy())
+
+    def set_command(self, field: str, values) -> None:
+        """Set one register column of every servo (servo frame, SI: see the port's
+        COMMAND_FIELDS)."""
+        self.servos.column(field)[:] = values
+
+    def joint_positions(self) -> np.ndarray:
+        return self.data.qpos[self._qpos].copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        return self.data.qvel[self._dof].copy()
+
+    def joint_torques(self) -> np.ndarray:
+        """The torque each servo delivers to its joint (joint frame, N·m)."""
+        return self.sign * self.servos.torque_nm
+
+    def link_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """(origins (n, 3), rotations (n, 3, 3)) of the link frames in the world."""
+        d = self.data
+        return (d.xpos[self._link_body].copy(),
+                d.xmat[self._link_body].reshape(-1, 3, 3).copy())
+
+    def link_twists(self) -> np.ndarray:
+        """(n, 6): linear velocity of each link frame's origin and angular velocity, world."""
+        out = np.zeros((self.n_links, 6))
+        vel = np.zeros(6)
+        for k, body in enumerate(self._link_body):
+            mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_XBODY, body, vel,
+                                     0)
+            out[k, :3], out[k, 3:] = vel[3:], vel[:3]
+        return out
+
+    def contacts(self) -> list[list[tuple[np.ndarray, np.ndarray]]]:
+        """Per link: (point, force on the link) of every contact on its shell, in the link
+        frame with its origin at the link's centre (m, N)."""
+        d, m = self.data, self.model
+        origins = d.xpos[self._link_body]
+        rotations = d.xmat[self._link_body].reshape(-1, 3, 3)
+        out: list[list] = [[] for _ in range(self.n_links)]
+        for i in range(d.ncon):
+            contact = d.contact[i]
+            g1, g2 = int(contact.geom[0]), int(contact.geom[1])
+            k, sign = (self._robot_geoms[g2], 1.0) if g2 in self._robot_geoms else (
+                (self._robot_geoms[g1], -1.0) if g1 in self._robot_geoms else (None, 0.0))
+            if k is None:
+                continue
+            mujoco.mj_contactForce(m, d, i, self._force6)
+            frame = contact.frame.reshape(3, 3)
+            force_world = sign * (frame.T @ self._force6[:3])   # on the robot's geom
+            rot = rotations[k]
+            point = rot.T @ (contact.pos - origins[k])
+            point[0] -= self.half_length_m
+            out[k].append((point, rot.T @ force_world))
+        return out
+
+    def contact_wrenches(self, contacts=None) -> np.ndarray:
+        """(n, 6): resultant contact force and torque about the centre of each link, link
+        frame (N, N·m)."""
+        contacts = self.contacts() if contacts is None else contacts
+        out = np.zeros((self.n_links, 6))
+        for k, items in enumerate(contacts):
+            for point, force in items:
+                out[k, :3] += force
+                out[k, 3:] += np.cross(point, force)
+        return out
+
+    def ir_ranges(self) -> np.ndarray:
+        """(n_links, n_ir): distance along each IR ranger's beam to the world (floor and scene
+        bodies, not the robot), m; inf when nothing is within ``ir_max_range_m``."""
+        n_ir = len(self.mounts.ir)
+        out = np.full((self.n_links, n_ir), np.inf)
+        if not n_ir:
+            return out
+        d = self.data
+        for k, body in enumerate(self._link_body):
+            rot = d.xmat[body].reshape(3, 3)
+            origin = d.xpos[body]
+            for j, (position, direction) in enumerate(self.mounts.ir):
+                local = np.array([self.half_length_m + position[0], position[1], position[2]])
+                vec = rot @ np.asarray(direction, dtype=float)
+                # from just inside the shell: a sensor lying on the floor sees it at ~0
+                point = origin + rot @ local - RAY_BACKOFF_M * vec
+                dist = mujoco.mj_ray(self.model, d, point, vec, self._ray_geomgroup, 1, -1,
+                                     self._ray_geomid) - RAY_BACKOFF_M
+                if -RAY_BACKOFF_M <= dist <= self.ir_max_range_m:
+                    out[k, j] = max(0.0, dist)
+        return out
+
+    def total_mass_kg(self) -> float:
+        return float(sum(self.model.body_mass[b] for b in self._link_body))
+
+
+def contacts_array(contacts) -> tuple[np.ndarray, np.ndarray]:
+    """Pack :meth:`Plant.contacts` into the port's fixed arrays: counts (n,) and
+    (n, MAX_CONTACTS_PER_LINK, 6); extra contacts of a link merge into its last slot at their
+    force-weighted point."""
+    n = len(contacts)
+    counts = np.zeros(n)
+    packed = np.zeros((n, MAX_CONTACTS_PER_LINK, 6))
+    for k, items in enumerate(contacts):
+        kept = items[:MAX_CONTACTS_PER_LINK]
+        if len(items) > MAX_CONTACTS_PER_LINK:
+            rest = items[MAX_CONTACTS_PER_LINK - 1:]
+            force = sum(f for _, f in rest)
+            weights = np.array([np.linalg.norm(f) for _, f in rest])
+            point = (sum(w * p for w, (p, _) in zip(weights, rest, strict=True))
+                     / max(weights.sum(), 1e-12))
+            kept = items[:MAX_CONTACTS_PER_LINK - 1] + [(point, force)]
+        counts[k] = len(kept)
+        for j, (point, force) in enumerate(kept):
+            packed[k, j, :3], packed[k, j, 3:] = point, force
+    return counts, packed

@@ -1,0 +1,201 @@
+"""``plant``: the simulated robot's physics (MuJoCo) behind the mock hardware, as a ROS 2 node.
+
+One world at one clock behind every mock: the plant process (:mod:`fumsnake_sim.plant_process`)
+steps the robot, its servos, the floor and the scene's bodies in real time and shares them
+through its port file (``port``, :mod:`fumsnake_description.plant_port`) with ``mock_bus``
+(servo state) and ``mock_link_boards`` (load cells, IR ranges), which take the same path as
+their ``plant_port`` parameter. Nothing of the plant reads the stack's own outputs.
+
+The node publishes the plant's ground truth, for tests, analysis and rviz (frame ``world``):
+``/fumsnake/plant/joint_states`` (the joints' true angle, speed and the torque each servo
+delivers), ``/fumsnake/plant/odometry`` (the tail link), ``/fumsnake/plant/link_poses`` and
+``/fumsnake/plant/<link>/contact_wrench`` (every contact on the link's shell, about its
+centre), and its health on ``/diagnostics``. Start it before the mocks.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from geometry_msgs.msg import Pose, PoseArray, WrenchStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from fumsnake_description.node_support import (
+    ERROR,
+    OK,
+    STREAM_QOS,
+    WARN,
+    DiagnosticsPublisher,
+    make_status,
+    run_node,
+    stamp_before_now,
+)
+from fumsnake_description.plant_port import PlantPort, default_port_path
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
+from fumsnake_sim.plant_process import PlantProcess, PlantSpec
+
+NAME = 'plant'
+TOPIC_PREFIX = '/fumsnake/plant'
+#: The plant's clock is behind the wall clock by more than this: WARN on /diagnostics, s.
+LAG_WARN_S = 0.05
+
+PARAMS = (
+    ParamSpec('robot_config', '', "robot file ('' = fumsnake5.yaml); needs its `sim:` section"),
+    ParamSpec('sensors_config', '', "link-board calibration for the IR and load-cell mounts "
+              "('' = link_sensors.yaml, or none if it does not fit the robot)"),
+    ParamSpec('scene', '', "scene file whose `world:` section lists the bodies on the floor "
+              "and the start pose ('' = an empty floor)"),
+    ParamSpec('port', str(default_port_path()), 'port file shared with the mocks (give it to '
+              'mock_bus and mock_link_boards as `plant_port`)'),
+    ParamSpec('real_time_factor', 1.0, 'simulated seconds per wall-clock second', '',
+              0.05, 4.0),
+    ParamSpec('publish_rate_hz', 50.0, 'rate of the ground-truth topics', 'Hz', 1.0, 500.0),
+    ParamSpec('frame_id', 'world', "frame of the ground truth (the plant's floor, REP-103)"),
+)
+
+
+class PlantNode(Node):
+    def __init__(self, **node_kwargs):
+        super().__init__(NAME, **node_kwargs)
+        values = declare(self, PARAMS)
+        self.robot = load_robot_config(values['robot_config'] or None)
+        if not values['port']:
+            raise ValueError('port must not be empty')
+        self.frame_id = values['frame_id']
+        self.spec = PlantSpec(robot_config=values['robot_config'], port_path=values['port'],
+                              scene=values['scene'], sensors_config=values['sensors_config'],
+                              real_time_factor=float(values['real_time_factor']))
+        self.process = PlantProcess(self.spec, on_exit=self._on_exit)
+        try:
+            self.port = PlantPort.attach(values['port'])
+        except Exception:
+            self.process.stop()
+            raise
+        self.links = self.robot.link_names
+        self.joints = self.robot.joint_names
+        self.joint_pub = self.create_publisher(JointState, f'{TOPIC_PREFIX}/joint_states',
+                                               STREAM_QOS)
+        self.odom_pub = self.create_publisher(Odometry, f'{TOPIC_PREFIX}/odometry', STREAM_QOS)
+        self.poses_pub = self.create_publisher(PoseArray, f'{TOPIC_PREFIX}/link_poses',
+                                               STREAM_QOS)
+        self.wrench_pubs = [self.create_publisher(WrenchStamped,
+                                                  f'{TOPIC_PREFIX}/{link}/contact_wrench',
+                                                  STREAM_QOS) for link in self.links]
+        self.diagnostics = DiagnosticsPublisher(self)
+        self.create_timer(1.0 / values['publish_rate_hz'], self._publish_truth)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._last_status_wall = (time.monotonic(), 0.0)
+        self.get_logger().info(
+            f'plant of {self.robot.name}: {len(self.joints)} servos, {len(self.links)} links, '
+            f'port {values["port"]}, step {self.process.info["dt_s"] * 1e3:g} ms, real-time '
+            f'factor {values["real_time_factor"]:g} (process {self.process.pid})')
+
+    def _on_exit(self, text: str) -> None:
+        self.get_logger().error(f'{text}: the simulated robot has no physics any more')
+
+    # -- ground truth --------------------------------------------------------------------------
+    def _publish_truth(self) -> None:
+        port = self.port
+        stamp = stamp_before_now(self.get_clock(), port.age_s(time.monotonic()))
+        joints = JointState()
+        joints.header.stamp = stamp
+        joints.name = list(self.joints)
+        joints.position = port.joint_position_rad.tolist()
+        joints.velocity = port.joint_velocity_rad_s.tolist()
+        joints.effort = port.joint_torque_nm.tolist()
+        self.joint_pub.publish(joints)
+        poses = PoseArray()
+        poses.header.stamp = stamp
+        poses.header.frame_id = self.frame_id
+        pose_rows = port.link_pose.copy()
+        poses.poses = [_pose(row) for row in pose_rows]
+        self.poses_pub.publish(poses)
+        odom = Odometry()
+        odom.header.stamp = stamp
+        odom.header.frame_id = self.frame_id
+        odom.child_frame_id = self.links[0]
+        odom.pose.pose = poses.poses[0]
+        twist = port.link_twist[0].copy()
+        # nav_msgs/Odometry: the twist in the child frame
+        rot = _rotation(pose_rows[0, 3:])
+        linear, angular = rot.T @ twist[:3], rot.T @ twist[3:]
+        odom.twist.twist.linear.x, odom.twist.twist.linear.y, odom.twist.twist.linear.z = \
+            (float(v) for v in linear)
+        odom.twist.twist.angular.x, odom.twist.twist.angular.y, odom.twist.twist.angular.z = \
+            (float(v) for v in angular)
+        self.odom_pub.publish(odom)
+        wrenches = port.contact_wrench.copy()
+        for link, pub, row in zip(self.links, self.wrench_pubs, wrenches, strict=True):
+            msg = WrenchStamped()
+            msg.header.stamp = stamp
+            msg.header.frame_id = link
+            f, t = msg.wrench.force, msg.wrench.torque
+            f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in row)
+            pub.publish(msg)
+
+    # -- health --------------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        status = self.process.status
+        now = time.monotonic()
+        lag = self.port.age_s(now)
+        wall0, sim0 = self._last_status_wall
+        sim = float(status.get('sim_time_s', 0.0))
+        rtf = (sim - sim0) / (now - wall0) if now > wall0 and sim0 else float('nan')
+        self._last_status_wall = (now, sim)
+        weight = self.process.info['mass_kg'] * self.robot.ground.gravity_m_s2
+        level, message = OK, 'stepping'
+        if not self.process.alive:
+            level, message = ERROR, self.process.exit_text or 'plant process not running'
+        elif lag > LAG_WARN_S:
+            level, message = WARN, f'plant {lag:.2f} s behind the wall clock'
+        values = {'sim_time_s': sim, 'real_time_factor': rtf,
+                  'slipped_s': float(status.get('slipped_s', 0.0)),
+                  'overruns': status.get('overruns', 0),
+                  'step_cpu_s': float(status.get('step_cpu_s', 0.0)),
+                  'servos_attached': status.get('attached', 0),
+                  'contact_force_z_n': float(status.get('contact_force_z_n', math.nan)),
+                  'weight_n': weight, 'port': str(self.port.path)}
+        for servo_id, temperature, saturated in zip(
+                (s.id for s in self.robot.servos), status.get('temperature_c', []),
+                status.get('saturated_s', []), strict=False):
+            values[f'servo{servo_id}_temperature_c'] = float(temperature)
+            values[f'servo{servo_id}_saturated_s'] = float(saturated)
+        self.diagnostics.publish([make_status(f'{NAME}: world', hardware_id=str(self.port.path),
+                                              level=level, message=message, values=values)])
+
+    def destroy_node(self):
+        self.process.stop()
+        self.port.close()
+        super().destroy_node()
+
+
+def _pose(row) -> Pose:
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in row[:3])
+    w, x, y, z = (float(v) for v in row[3:])
+    pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = w, x, y, z
+    return pose
+
+
+def _rotation(quat_wxyz) -> np.ndarray:
+    w, x, y, z = quat_wxyz
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def main(args=None):
+    if wants_help(args):
+        print_help(NAME, __doc__.strip().splitlines()[0], PARAMS)
+        return 0
+    return run_node(PlantNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,274 @@
+"""The plant's world as MJCF: the robot of the robot config on a floor, with the scene's bodies.
+
+Pure text (no mujoco import), built from one description:
+
+- **links** (robot config ``links``): ``link1`` (tail) carries a free joint; link ``k`` lies along
+  its body's x axis from the body origin (the joint at its tail end) to ``x = length_m``, as in
+  the dynamics model (docs/dynamics.md, Sect. 1). Mass at the centre, solid-cylinder inertia of
+  ``radius_m``; the shell is a capsule of ``radius_m`` spanning the link (its caps end at the
+  joints).
+- **universal joints**: link ``k+1`` hangs at ``x = length_m`` of link ``k`` on two hinges in DH
+  order, ``joint<k>_h`` about z (bends in the ground plane; positive bends the head left) then
+  ``joint<k>_v`` about the rotated y (positive lowers the head), each with the ``±joint_limit``
+  stop, the servo's rotor inertia (armature) and its gears' friction (``sim.servo``). Each has a
+  motor actuator (the plant computes the servo's torque, :mod:`fumsnake_sim.servo`) and an
+  equality constraint that locks it when the servo is jammed (``stuck_ids``), off by default.
+- **contact**: MuJoCo's own soft Coulomb contact. Shell on floor: an explicit capsule-plane pair
+  per link whose friction is ``friction_along`` / ``friction_across`` (capsule-plane contacts
+  have their first tangent along the capsule axis, so the anisotropy follows each link); shell
+  on a scene body: ``obstacle_friction``. No self-collision (the ±30° joints keep the links apart).
+- **sensors**: a site per IR ranger and load cell (``link_sensors.yaml``: positions from the
+  link's centre) and the head camera at the head's front end, looking along +x.
+- **scene bodies** (the scene file's ``world:`` section, :func:`parse_world`): boxes and
+  cylinders, fixed or free (with a mass), that the shell touches and the IR rays see.
+
+Geom groups: 0 = the world (floor, scene bodies), 1 = the robot's shell; the IR rays look at
+group 0 only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import Any
+
+from fumsnake_description.robot_config import RobotConfig
+from fumsnake_sim.errors import SimConfigError
+
+WORLD_GROUP, ROBOT_GROUP = 0, 1
+#: contype / conaffinity bits: robot shells touch scene bodies, the floor only through pairs.
+_ROBOT_BITS, _BODY_BITS = (1, 2), (2, 1)
+
+
+@dataclass(frozen=True)
+class SceneBody:
+    """A body of the scene: a box (``size_m`` = full extents) or an upright cylinder."""
+
+    name: str
+    shape: str                              # 'box' | 'cylinder'
+    position_m: tuple[float, float, float]  # centre, world frame
+    yaw_deg: float = 0.0
+    size_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    radius_m: float = 0.0
+    height_m: float = 0.0
+    mass_kg: float = 0.0                    # 0 = fixed in the world
+
+
+@dataclass(frozen=True)
+class StartPose:
+    """Where the tail link lies at the start (the body straight, along the yaw)."""
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    yaw_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class World:
+    """The scene file's ``world:`` section."""
+
+    bodies: tuple[SceneBody, ...] = ()
+    start: StartPose = field(default_factory=StartPose)
+
+
+def parse_world(data: Any, *, source: str = '<memory>') -> World:
+    """The ``scene.world`` section of a scene file (None or absent: an empty floor).
+
+    Format::
+
+        scene:
+          world:
+            start: {x_m: 0.0, y_m: 0.0, yaw_deg: 0.0}
+            bodies:
+              - {name: wall, shape: box, size_m: [0.1, 2.0, 0.3], position_m: [1.0, 0.0, 0.15]}
+              - {name: post, shape: cylinder, radius_m: 0.05, height_m: 0.4,
+                 position_m: [0.5, 0.6, 0.2], mass_kg: 0.0}
+
+    Raises:
+        SimConfigError: naming the key and the reason.
+    """
+    root = data.get('scene') if isinstance(data, dict) else None
+    world = root.get('world') if isinstance(root, dict) else None
+    if world is None:
+        return World()
+
+    def fail(key: str, message: str):
+        raise SimConfigError(message, source=source,
+                             key=f'scene.world.{key}' if key else 'scene.world')
+
+    if not isinstance(world, dict):
+        fail('', 'must be a mapping')
+    unknown = set(world) - {'start', 'bodies'}
+    if unknown:
+        fail('', f'unknown key(s) {sorted(unknown)}')
+
+    def number(item, key, where, default=None, *, positive=False):
+        value = item.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
+            fail(f'{where}.{key}', f'must be a finite number, got {value!r}')
+        if positive and value <= 0:
+            fail(f'{where}.{key}', f'must be > 0, got {value}')
+        return float(value)
+
+    def vector(item, key, where, *, positive=False):
+        value = item.get(key)
+        if not isinstance(value, list) or len(value) != 3:
+            fail(f'{where}.{key}', f'must be a list of 3 numbers, got {value!r}')
+        return tuple(number({'v': v}, 'v', f'{where}.{key}[{i}]', positive=positive)
+                     for i, v in enumerate(value))
+
+    start_data = world.get('start') or {}
+    if not isinstance(start_data, dict) or set(start_data) - {'x_m', 'y_m', 'yaw_deg'}:
+        fail('start', 'must be a mapping of x_m, y_m, yaw_deg')
+    start = StartPose(number(start_data, 'x_m', 'start', 0.0),
+                      number(start_data, 'y_m', 'start', 0.0),
+                      number(start_data, 'yaw_deg', 'start', 0.0))
+    bodies, names = [], set()
+    for i, item in enumerate(world.get('bodies') or []):
+        where = f'bodies[{i}]'
+        if not isinstance(item, dict):
+            fail(where, 'must be a mapping')
+        name = item.get('name')
+        if not isinstance(name, str) or not name.isidentifier() or name in names:
+            fail(f'{where}.name', f'must be a unique identifier, got {name!r}')
+        names.add(name)
+        shape = item.get('shape')
+        common = {'name', 'shape', 'position_m', 'yaw_deg', 'mass_kg'}
+        allowed = common | ({'size_m'} if shape == 'box' else {'radius_m', 'height_m'})
+        if shape not in ('box', 'cylinder'):
+            fail(f'{where}.shape', f"must be 'box' or 'cylinder', got {shape!r}")
+        if set(item) - allowed:
+            fail(where, f'unknown key(s) {sorted(set(item) - allowed)} for a {shape}')
+        mass = number(item, 'mass_kg', where, 0.0)
+        if mass < 0:
+            fail(f'{where}.mass_kg', 'must be >= 0 (0 = fixed)')
+        body = SceneBody(name=name, shape=shape, position_m=vector(item, 'position_m', where),
+                         yaw_deg=number(item, 'yaw_deg', where, 0.0), mass_kg=mass)
+        if shape == 'box':
+            body = SceneBody(**{**vars(body), 'size_m': vector(item, 'size_m', where,
+                                                               positive=True)})
+        else:
+            body = SceneBody(**{**vars(body),
+                                'radius_m': number(item, 'radius_m', where, positive=True),
+                                'height_m': number(item, 'height_m', where, positive=True)})
+        bodies.append(body)
+    return World(tuple(bodies), start)
+
+
+@dataclass(frozen=True)
+class SensorMounts:
+    """Where the link boards' sensors sit, from each link's centre (link frame, m)."""
+
+    ir: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = ()
+    cells: tuple[tuple[float, float, float], ...] = ()
+
+
+def _f(values) -> str:
+    return ' '.join(f'{float(v):.9g}' for v in values)
+
+
+def mjcf(robot: RobotConfig, world: World | None = None,
+         mounts: SensorMounts | None = None) -> str:
+    """The MJCF text of the plant (see the module docstring)."""
+    world = world or World()
+    mounts = mounts or SensorMounts()
+    if robot.sim is None:
+        raise SimConfigError('no `sim:` section, so no plant', source=robot.source or robot.name,
+                             key='robot.sim')
+    sim, links = robot.sim, robot.links
+    length, radius, mass = links.length_m, links.radius_m, links.mass_kg
+    axial = 0.5 * mass * radius * radius
+    transverse = mass * (3.0 * radius * radius + length * length) / 12.0
+    limit_deg = math.degrees(robot.joint_limit_rad)
+    gravity = robot.ground.gravity_m_s2
+    solref = f'{sim.contact_timeconst_s:.9g} {sim.contact_dampratio:.9g}'
+    yaw = math.radians(world.start.yaw_deg)
+    start_quat = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+    lines = [
+        f'<mujoco model="{robot.name}_plant">',
+        '  <compiler angle="degree" autolimits="true"/>',
+        f'  <option timestep="{sim.timestep_s:.9g}" gravity="0 0 {-gravity:.9g}" '
+        'integrator="implicitfast" cone="elliptic"/>',
+        '  <visual><global offwidth="640" offheight="480"/></visual>',
+        '  <default>',
+        f'    <geom solref="{solref}" friction="{sim.obstacle_friction:.9g} 0.005 0.0001"/>',
+        '  </default>',
+        '  <worldbody>',
+        '    <light pos="0 0 3" dir="0 0 -1" directional="true"/>',
+        f'    <geom name="floor" type="plane" size="0 0 0.05" group="{WORLD_GROUP}" '
+        'contype="0" conaffinity="2" rgba="0.6 0.6 0.55 1"/>',
+    ]
+    for body in world.bodies:
+        lines += _scene_body(body)
+    indent = '    '
+    for k in range(1, links.count + 1):
+        if k == 1:
+            start = (world.start.x_m, world.start.y_m, radius)
+            lines.append(f'{indent}<body name="link1" pos="{_f(start)}" '
+                         f'quat="{_f(start_quat)}">')
+            lines.append(f'{indent}  <freejoint name="base"/>')
+        else:
+            lines.append(f'{indent}<body name="link{k}" pos="{length:.9g} 0 0">')
+            for axis_name, axis in (('h', '0 0 1'), ('v', '0 1 0')):
+                lines.append(
+                    f'{indent}  <joint name="joint{k - 1}_{axis_name}" type="hinge" '
+                    f'axis="{axis}" range="{-limit_deg:.9g} {limit_deg:.9g}" '
+                    f'armature="{sim.servo.armature_kg_m2:.9g}" '
+                    f'frictionloss="{sim.servo.gear_friction_nm:.9g}"/>')
+        lines.append(f'{indent}  <inertial pos="{length / 2:.9g} 0 0" mass="{mass:.9g}" '
+                     f'diaginertia="{_f((axial, transverse, transverse))}"/>')
+        lines.append(f'{indent}  <geom name="shell{k}" type="capsule" '
+                     f'fromto="{_f((radius, 0, 0, length - radius, 0, 0))}" '
+                     f'size="{radius:.9g}" group="{ROBOT_GROUP}" contype="{_ROBOT_BITS[0]}" '
+                     f'conaffinity="{_ROBOT_BITS[1]}" rgba="0.2 0.4 0.8 1"/>')
+        centre = length / 2
+        for j, (position, _) in enumerate(mounts.ir, start=1):
+            p = (centre + position[0], position[1], position[2])
+            lines.append(f'{indent}  <site name="link{k}_ir{j}" pos="{_f(p)}" size="0.005"/>')
+        for j, position in enumerate(mounts.cells, start=1):
+            p = (centre + position[0], position[1], position[2])
+            lines.append(f'{indent}  <site name="link{k}_cell{j}" pos="{_f(p)}" size="0.004"/>')
+        if k == links.count:
+            # looking along +x (MuJoCo cameras look along their -z): x -> -z, z -> y
+            lines.append(f'{indent}  <camera name="head_camera" pos="{length:.9g} 0 0" '
+                         'xyaxes="0 -1 0 0 0 1" fovy="47"/>')
+        indent += '  '
+    for _ in range(links.count):
+        indent = indent[:-2]
+        lines.append(f'{indent}</body>')
+    lines.append('  </worldbody>')
+    lines.append('  <contact>')
+    for k in range(1, links.count + 1):
+        lines.append(f'    <pair name="floor{k}" geom1="shell{k}" geom2="floor" condim="3" '
+                     f'friction="{sim.friction_along:.9g} {sim.friction_across:.9g} 0.005 '
+                     f'0.0001 0.0001" solref="{solref}"/>')
+    lines.append('  </contact>')
+    lines.append('  <equality>')
+    for name in robot.joint_names:
+        lines.append(f'    <joint name="lock_{name}" joint1="{name}" active="false"/>')
+    lines.append('  </equality>')
+    lines.append('  <actuator>')
+    for name in robot.joint_names:
+        lines.append(f'    <motor name="servo_{name}" joint="{name}"/>')
+    lines.append('  </actuator>')
+    lines.append('</mujoco>')
+    return '\n'.join(lines) + '\n'
+
+
+def _scene_body(body: SceneBody) -> list[str]:
+    yaw = math.radians(body.yaw_deg)
+    quat = _f((math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)))
+    if body.shape == 'box':
+        geom = f'type="box" size="{_f(s / 2 for s in body.size_m)}"'
+    else:
+        geom = f'type="cylinder" size="{body.radius_m:.9g} {body.height_m / 2:.9g}"'
+    lines = [f'    <body name="{body.name}" pos="{_f(body.position_m)}" quat="{quat}">']
+    if body.mass_kg > 0:
+        lines.append(f'      <freejoint name="{body.name}_free"/>')
+    mass = f' mass="{body.mass_kg:.9g}"' if body.mass_kg > 0 else ''
+    lines.append(f'      <geom name="{body.name}" {geom}{mass} group="{WORLD_GROUP}" '
+                 f'contype="{_BODY_BITS[0]}" conaffinity="{_BODY_BITS[1]}" '
+                 'rgba="0.7 0.4 0.3 1"/>')
+    lines.append('    </body>')
+    return lines

@@ -1,0 +1,29 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>fumsnake_sim</name>
+  <version>0.1.0</version>
+  <description>
+    The simulated FUM-Snake 5's physics: one MuJoCo world (the robot of the robot config, its RX-64 servos, the floor, the scene's bodies) behind the mock servo bus and the mock link boards, and the ground truth it publishes. Development machines and CI only; the robot does not need it.
+  </description>
+  <maintainer email="fumsnake@example.org">FUM-Snake 5 developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>fumsnake_description</exec_depend>
+  <exec_depend>fumsnake_sensors</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <!-- rosdep key python3-numba: see fumsnake_dynamics/package.xml (pip numba==0.68.1) -->
+  <exec_depend>python3-numba</exec_depend>
+  <!-- MuJoCo has no rosdep key: pip install mujoco==4.0.1 (requirements.txt) -->
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
