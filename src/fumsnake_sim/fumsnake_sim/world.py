@@ -183,6 +183,9 @@ def mjcf(robot: RobotConfig, world: World | None = None,
     limit_deg = math.degrees(robot.joint_limit_rad)
     gravity = robot.ground.gravity_m_s2
     solref = f'{sim.contact_timeconst_s:.9g} {sim.contact_dampratio:.9g}'
+    # the joints' metal stops, a jammed gear train and the gears' friction: as stiff as the
+    # step resolves (MuJoCo needs a time constant of at least two steps)
+    stiff = f'{2.0 * sim.timestep_s:.9g} 1'
     yaw = math.radians(world.start.yaw_deg)
     start_quat = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
     lines = [
@@ -215,7 +218,8 @@ def mjcf(robot: RobotConfig, world: World | None = None,
                     f'{indent}  <joint name="joint{k - 1}_{axis_name}" type="hinge" '
                     f'axis="{axis}" range="{-limit_deg:.9g} {limit_deg:.9g}" '
                     f'armature="{sim.servo.armature_kg_m2:.9g}" '
-                    f'frictionloss="{sim.servo.gear_friction_nm:.9g}"/>')
+                    f'frictionloss="{sim.servo.gear_friction_nm:.9g}" '
+                    f'solreflimit="{stiff}" solreffriction="{stiff}"/>')
         lines.append(f'{indent}  <inertial pos="{length / 2:.9g} 0 0" mass="{mass:.9g}" '
                      f'diaginertia="{_f((axial, transverse, transverse))}"/>')
         lines.append(f'{indent}  <geom name="shell{k}" type="capsule" '
@@ -246,7 +250,8 @@ def mjcf(robot: RobotConfig, world: World | None = None,
     lines.append('  </contact>')
     lines.append('  <equality>')
     for name in robot.joint_names:
-        lines.append(f'    <joint name="lock_{name}" joint1="{name}" active="false"/>')
+        lines.append(f'    <joint name="lock_{name}" joint1="{name}" active="false" '
+                     f'solref="{stiff}"/>')
     lines.append('  </equality>')
     lines.append('  <actuator>')
     for name in robot.joint_names:
