@@ -8,9 +8,9 @@ the bodies of ``config/sim_scene.yaml``), the dynamics node (the slowest to star
 servo bus (Protocol 1.0 on a pty, wire timing; its servos' shafts are the plant's joints), the
 mock link boards (load cells and IR from the plant) and the mock camera, then the robot's own
 nodes (driver, link sensors, camera, gait). It records every topic to a rosbag2 (MCAP),
-shows a live status line, and on exit (Ctrl-C or ``--duration``) writes into the run folder: ``bag/``, ``goals.jsonl``
-(every goal register value the mock bus received), ``summary.txt`` and plots
-(``ros2 run fumsnake_dynamics analyze`` on the bag).
+shows a live status line, and on exit (Ctrl-C or ``--duration``) writes into the run folder:
+``bag/``, ``goals.jsonl`` (every goal register value the mock bus received), ``summary.txt``
+and plots (``ros2 run fumsnake_dynamics analyze`` on the bag).
 """
 
 from __future__ import annotations

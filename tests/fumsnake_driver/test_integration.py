@@ -305,24 +305,30 @@ def test_fault_supply_voltage(rig):
     probe.wait_status('servo 1 ', lambda s: level(s) == OK)
 
 
-def test_predicted_effort_is_the_load_and_goes_stale(rig):
+def test_without_a_plant_the_load_is_gravity_and_nothing_of_the_stack_reaches_it(rig):
+    """The standalone mock bus (no plant) loads a lifted vertical joint with half a link's
+    weight at half its length (m g L/4 cos q); a predicted_effort published beside it is
+    not an input of the mocks any more (the plant issue removed that path)."""
     probe, *_ = rig
     pub = probe.node.create_publisher(JointState, '/fumsnake/predicted_effort', 10)
-    stall_nm = 5.3 * 14.8 / 18.5
-    deadline = time.monotonic() + 6.0
-    seen = False
-    while time.monotonic() < deadline and not seen:
+    lifted = 0.3
+    probe.commander.positions = [0.0, 0.0, 0.0, lifted, 0.0, 0.0, 0.0, 0.0]
+    wait_joint(probe, 3, lifted)
+    config = load_robot_config('fumsnake5.yaml')
+    links = config.links
+    expected = links.mass_kg * config.ground.gravity_m_s2 * links.length_m / 4 * math.cos(lifted)
+    stall_nm = config.servo_model.available_stall_torque_nm
+    tolerance = 2 * stall_nm / 1023 + expected * 0.02    # Present Load resolution, position
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline:
         msg = JointState()
         msg.name = list(NAMES)
-        msg.effort = [0.0, 0.0, 2.0, 0.0, -1.0, 0.0, 0.0, 0.0]
+        msg.effort = [3.0] * len(NAMES)
         pub.publish(msg)
         time.sleep(0.05)
         joints = probe.latest_joints()
-        seen = (abs(joints.effort[2] - 2.0) <= stall_nm / 1023
-                and abs(joints.effort[4] + 1.0) <= stall_nm / 1023)
-    assert seen, probe.latest_joints().effort
-    # no more predictions: after external_load_timeout_s the gravity-only estimate (0 for _h)
-    assert wait_for(lambda: abs(probe.latest_joints().effort[2]) < 0.01, 3.0)
+        assert abs(joints.effort[3] - expected) <= tolerance, joints.effort
+        assert abs(joints.effort[2]) <= tolerance          # horizontal: no gravity work
     probe.node.destroy_publisher(pub)
 
 

@@ -20,8 +20,7 @@ def test_gravity_estimate_at_the_servos_positions():
     angles = {s.joint: (0.3 if s.joint.endswith('_v') else 0.2) * (1 if s.id % 2 else -1)
               for s in CONFIG.servos}
     positions = {s.id: register_of(s, angles[s.joint]) for s in CONFIG.servos}
-    torques, source = servo_torques(CONFIG, positions, None)
-    assert source == 'gravity'
+    torques = servo_torques(CONFIG, positions)
     m, g, length = CONFIG.links.mass_kg, CONFIG.ground.gravity_m_s2, CONFIG.links.length_m
     for s in CONFIG.servos:
         q = angles[s.joint]
@@ -32,9 +31,8 @@ def test_gravity_estimate_at_the_servos_positions():
         assert torques[s.id] == pytest.approx(s.sign * joint_nm, rel=1e-9, abs=1e-12), s.joint
 
 
-def test_predicted_effort_wins_and_unknown_servos_get_nothing():
+def test_servos_the_robot_does_not_list_get_nothing():
     positions = {s.id: 512.0 for s in CONFIG.servos} | {99: 512.0}
-    effort = {s.joint: 0.1 * s.id for s in CONFIG.servos}
-    torques, source = servo_torques(CONFIG, positions, effort)
-    assert source == 'predicted_effort'
-    assert torques == {s.id: pytest.approx(s.sign * 0.1 * s.id) for s in CONFIG.servos}
+    torques = servo_torques(CONFIG, positions)
+    assert set(torques) == set(CONFIG.servo_ids)
+    assert all(t == 0.0 for t in torques.values())   # straight: the ground carries every link

@@ -3,6 +3,7 @@
 import pytest
 
 from fumsnake_sensors import camera_node, link_sensors_node, mock_camera, mock_link_boards
+from fumsnake_sim import plant_node
 from support.interfaces_doc import parameter_rows
 
 
@@ -19,6 +20,7 @@ CASES = [
     ('camera_node', camera_node.PARAMS),
     ('mock_link_boards', mock_link_boards.PARAMS),
     ('mock_camera', mock_camera.PARAMS),
+    ('plant', plant_node.PARAMS),   # fumsnake_sim: the same ParamSpec tables
 ]
 
 

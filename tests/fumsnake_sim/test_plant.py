@@ -88,7 +88,7 @@ def test_step_response_follows_the_moving_speed_and_never_beats_the_no_load_spee
     for a moment at the start, catching up), and nothing drives it faster than the motor's
     no-load speed."""
     i = J['joint4_h']
-    for speed, cap in ((1.0, 1.0), (0.0, EM.no_load_speed_rad_s)):
+    for speed in (1.0, 0.0):
         p = plant()
         enable(p)
         speeds = np.full(p.n_servos, 1e-3)

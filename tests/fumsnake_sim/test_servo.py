@@ -47,7 +47,7 @@ def test_compliance_curve_margin_slope_punch_and_limit():
     """Output 0 inside the margin, at least punch outside it, linear over the slope, clipped
     at the Torque Limit (RX-64 e-Manual, compliance)."""
     stall = EM.stall_torque_nm
-    margin, slope, punch = UNIT, 32 * UNIT, 32 / 1023
+    margin, punch = UNIT, 32 / 1023      # factory margin 1, slope 32 units, punch 32
 
     def torque_at(error, limit=1.0):
         b = bank(position=error)          # setpoint at the shaft: then the goal is reached

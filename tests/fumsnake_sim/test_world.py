@@ -12,7 +12,6 @@ from fumsnake_dynamics.model.robot import SnakeModel
 from fumsnake_sim.errors import SimConfigError
 from fumsnake_sim.world import SceneBody, StartPose, World, mjcf, parse_world
 
-
 #: The DH link frame in the REP-103 link frame: x the same, y = -z, z = y (rotation -90 deg
 #: about x), and back.
 DH_FROM_LINK = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])

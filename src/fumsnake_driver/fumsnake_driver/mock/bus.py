@@ -112,6 +112,8 @@ class MockBus:
             for servo in self.servos:
                 servo.stuck = servo.id in faults.stuck_ids
                 servo.registers_changed = True
+            if self.plant is not None:
+                self._push_to_plant()
 
     def set_external_torques(self, torques_nm: dict[int, float]) -> None:
         """External load per servo ID (servo frame, CCW positive)."""
@@ -161,13 +163,13 @@ class MockBus:
         servo = self.servos[k]
         plant = self.plant
         if plant is not None and plant.covers(servo.id):
-            # the plant steps the shaft: forward new registers at once, take its state at the
-            # servo's sensor rate (as without a plant)
-            if dt < MIN_STEP_S and not servo.registers_changed:
-                return
-            self._stepped_s[k] = now_s
-            servo.registers_changed = False
-            plant.exchange(servo, dt, overloaded=servo.id in self.faults.overload_ids)
+            # the plant steps the shaft: its state at the servo's sensor rate (as without a
+            # plant); new registers went out with the packet that wrote them
+            if servo.registers_changed:
+                plant.push(servo, overloaded=servo.id in self.faults.overload_ids)
+            if dt >= MIN_STEP_S:
+                self._stepped_s[k] = now_s
+                plant.pull(servo, dt)
             return
         if dt < MIN_STEP_S:
             return
@@ -203,7 +205,16 @@ class MockBus:
                 replies.append(Reply(raw, due))
                 start = due
             self._wire_free_s = start
+            if self.plant is not None:
+                self._push_to_plant()
             return replies
+
+    def _push_to_plant(self) -> None:
+        """Registers a packet changed go to the plant at once (the firmware acts on them)."""
+        plant, overloaded = self.plant, self.faults.overload_ids
+        for servo in self.servos:
+            if servo.registers_changed and plant.covers(servo.id):
+                plant.push(servo, overloaded=servo.id in overloaded)
 
     def _present(self, servo: ServoEmulator) -> bool:
         """On the bus: not switched absent, and listening at the bus's baud rate."""

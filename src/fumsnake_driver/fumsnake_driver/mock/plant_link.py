@@ -41,12 +41,15 @@ class PlantLink:
     def initial_position_rad(self, servo_id: int) -> float:
         return float(self.port.state[self.rows[servo_id], _STATE['position_rad']])
 
-    def exchange(self, servo: ServoEmulator, dt_s: float, *, overloaded: bool) -> None:
-        """Registers out, shaft state in, for one servo."""
-        row = self.rows[servo.id]
+    def push(self, servo: ServoEmulator, *, overloaded: bool) -> None:
+        """The servo's drive registers (and its shaft faults) out to the plant."""
         load = self.overload_factor * servo.physics.stall_torque_nm if overloaded else 0.0
-        self.port.command[row, :] = servo.plant_command(load)
-        state = self.port.state[row]
+        self.port.command[self.rows[servo.id], :] = servo.plant_command(load)
+        servo.registers_changed = False
+
+    def pull(self, servo: ServoEmulator, dt_s: float) -> None:
+        """The shaft's state in from the plant (the firmware's registers and alarms follow)."""
+        state = self.port.state[self.rows[servo.id]]
         servo.follow_plant(dt_s, float(state[_STATE['position_rad']]),
                            float(state[_STATE['velocity_rad_s']]),
                            float(state[_STATE['torque_nm']]),

@@ -303,6 +303,7 @@ class ServoEmulator:
                 and self.get(Addr.TORQUE_LIMIT) > 0:
             # Alarm shutdown: output to 0 % by setting Torque Limit to 0 (e-Manual RX-64).
             self._set(Addr.TORQUE_LIMIT, 0)
+            self.registers_changed = True
 
     # -- driven by the plant ------------------------------------------------------------------
     def plant_command(self, overload_torque_nm: float) -> tuple[float, ...]:
