@@ -1,7 +1,10 @@
 """link_sensors_node with the mock boards, as installed processes: the scene comes out right,
-a silent board and a pulled plug are ERROR on /diagnostics, and the node recovers by itself."""
+a silent board and a pulled plug are ERROR on /diagnostics, and the node recovers by itself;
+every run-time fault switch of the mock is seen and recovered from; polls keep their spacing."""
 
 import math
+import os
+import signal
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -12,9 +15,10 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2, Range
+import yaml
 
 from support.rclpy_helpers import Collector, Spinner, ros_context
-from support.workspace import NodeProcess, wait_for
+from support.workspace import REPO, NodeProcess, wait_for
 
 pytestmark = pytest.mark.integration
 
@@ -214,8 +218,8 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
     assert code == 0, node.log_path.read_text()
 
 
-def set_parameters(probe, params):
-    client = probe.create_client(SetParameters, '/link_sensors_node/set_parameters')
+def set_parameters(probe, params, node='/link_sensors_node'):
+    client = probe.create_client(SetParameters, f'{node}/set_parameters')
     assert client.wait_for_service(timeout_sec=10.0)
     results = []
     for param in params:   # one by one: a set is atomic, we want each verdict
@@ -274,3 +278,244 @@ def test_bad_parameter_is_a_clear_start_error(colcon_install, tmp_path, params, 
     fatal = [line for line in out.splitlines() if line.startswith('[FATAL]')]
     assert len(fatal) == 1 and match in fatal[0], out
     assert 'Traceback' not in out
+
+
+# --- run-time fault switches of the mock, end to end ------------------------------------------
+
+BOARDS = [f'link_sensors_node: link{i} board' for i in range(1, 6)]
+BUS = 'link_sensors_node: bus'
+
+
+def _param(name, value, kind=None):
+    """A parameter message as `ros2 param set` sends it (kind: force an array type)."""
+    from rclpy.parameter import Parameter as RclpyParameter
+    if kind is None:
+        return RclpyParameter(name, value=value).to_parameter_msg()
+    return RclpyParameter(name, kind, value).to_parameter_msg()
+
+
+def set_mock(probe, *params):
+    results = set_parameters(probe, list(params), node='/mock_link_boards')
+    assert all(r.successful for r in results), [r.reason for r in results]
+
+
+def all_ok(diag, since):
+    return all(level_is(diag, name, DiagnosticStatus.OK, since) for name in [BUS, *BOARDS])
+
+
+def test_runtime_fault_switches_are_seen_on_diagnostics_and_recovered_from(colcon_install,
+                                                                            tmp_path):
+    """Every switch of mock_link_boards, set with the parameter service as `ros2 param set`
+    does, alone and overlapping: link_sensors_node shows it on /diagnostics and is back to OK,
+    by itself, once it is cleared. A one-frame brown-out is WARN for status_hold_s."""
+    from rclpy.parameter import Parameter as RclpyParameter
+
+    link = tmp_path / 'linkbus'
+    mock = NodeProcess(colcon_install, PKG, 'mock_link_boards', log_dir=tmp_path,
+                       params={'port_link': str(link)})
+    node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
+                       params={'port': str(link), 'reconnect_min_s': 0.1,
+                               'reconnect_max_s': 0.4, 'silent_timeout_s': 0.3,
+                               'diagnostics_rate_hz': 5.0, 'status_hold_s': 1.5})
+    try:
+        with ros_context() as ctx:
+            probe = Node('sensors_switch_probe', context=ctx)
+            diag = Collector(probe, DiagnosticArray, '/diagnostics')
+            with Spinner(ctx, probe):
+                start = time.monotonic()
+                assert wait_for(lambda: all_ok(diag, start), 30.0), node.output()
+
+                # --- a one-frame brown-out on link2 ---
+                t = time.monotonic()
+                set_mock(probe, _param('status_events', ['link2:brown_out']))
+                assert wait_for(lambda: level_is(diag, BOARDS[1], DiagnosticStatus.WARN, t),
+                                3.0)
+                s2 = latest(diag, BOARDS[1])
+                v2 = values(s2)
+                assert v2['brown_out_count'] == '1' and 'brown_out' in s2.message, s2.message
+                assert v2['brown_out_last_s'] != 'never' and v2['status_flags'] == '0'
+                assert level_is(diag, BOARDS[0], DiagnosticStatus.OK, t)
+                # held up: still WARN a second later (five 5 Hz reports), OK after 1.5 s
+                time.sleep(1.0)
+                assert latest(diag, BOARDS[1]).level == DiagnosticStatus.WARN
+                t = time.monotonic()
+                assert wait_for(lambda: level_is(diag, BOARDS[1], DiagnosticStatus.OK, t), 3.0)
+                assert values(latest(diag, BOARDS[1]))['brown_out_count'] == '1'
+
+                # --- a board reset on link4 while listening: power-up + IR fault, one frame ---
+                t = time.monotonic()
+                set_mock(probe, _param('status_events', ['link4:power_up', 'link4:ir_fault']))
+                assert wait_for(lambda: level_is(diag, BOARDS[3], DiagnosticStatus.WARN, t),
+                                3.0)
+                v4 = values(latest(diag, BOARDS[3]))
+                # 2: the boards' power-up in the node's first frame was counted (not an event)
+                assert (v4['power_up_count'], v4['ir_fault_count']) == ('2', '1')
+
+                # --- a silent board ---
+                t = time.monotonic()
+                set_mock(probe, _param('silent_links', ['link3']))
+                assert wait_for(lambda: level_is(diag, BOARDS[2], DiagnosticStatus.ERROR, t),
+                                3.0)
+                assert 'silent' in latest(diag, BOARDS[2]).message
+                assert level_is(diag, BOARDS[0], DiagnosticStatus.OK, t)
+                t = time.monotonic()
+                # cleared the way the CLI clears it (`"[]"` arrives as an empty bool array)
+                set_mock(probe, _param('silent_links', [], RclpyParameter.Type.BOOL_ARRAY))
+                assert wait_for(lambda: all_ok(diag, t), 5.0)
+
+                # --- corrupted frames on every board ---
+                crc0 = int(values(latest(diag, BUS))['crc_errors'])
+                t = time.monotonic()
+                set_mock(probe, _param('corrupt_every_n', 5))
+                assert wait_for(lambda: all(level_is(diag, name, DiagnosticStatus.WARN, t)
+                                            for name in BOARDS), 3.0)
+                assert 'CRC errors' in latest(diag, BOARDS[0]).message
+                set_mock(probe, _param('corrupt_every_n', 0))
+                crc1 = int(values(latest(diag, BUS))['crc_errors'])
+                assert crc1 > crc0
+                t = time.monotonic()
+                assert wait_for(lambda: all_ok(diag, t), 5.0)
+
+                # --- unplug and replug the adapter ---
+                opens = int(values(latest(diag, BUS))['port_opens'])
+                t = time.monotonic()
+                set_mock(probe, _param('port_present', False))
+                assert not link.exists()
+                assert wait_for(lambda: level_is(diag, BUS, DiagnosticStatus.ERROR, t), 3.0)
+                assert wait_for(lambda: level_is(diag, BOARDS[0], DiagnosticStatus.ERROR, t),
+                                3.0)
+                time.sleep(0.8)   # a few refused reopens
+                t = time.monotonic()
+                set_mock(probe, _param('port_present', True))
+                assert wait_for(lambda: all_ok(diag, t), 10.0), node.output()
+                bus = values(latest(diag, BUS))
+                assert int(bus['port_opens']) == opens + 1 and int(bus['port_losses']) >= 1
+
+                # --- all at once: silent + corrupt + a brown-out, unplugged meanwhile ---
+                t = time.monotonic()
+                set_mock(probe, _param('silent_links', ['link1']),
+                         _param('corrupt_every_n', 7),
+                         _param('status_events', ['link5:brown_out']))
+                assert wait_for(lambda: level_is(diag, BOARDS[0], DiagnosticStatus.ERROR, t)
+                                and level_is(diag, BOARDS[1], DiagnosticStatus.WARN, t), 3.0)
+                set_mock(probe, _param('port_present', False))
+                t = time.monotonic()
+                assert wait_for(lambda: level_is(diag, BUS, DiagnosticStatus.ERROR, t), 3.0)
+                set_mock(probe, _param('port_present', True))
+                set_mock(probe, _param('silent_links', [], RclpyParameter.Type.STRING_ARRAY),
+                         _param('corrupt_every_n', 0))
+                t = time.monotonic()
+                assert wait_for(lambda: all_ok(diag, t), 10.0), node.output()
+                assert int(values(latest(diag, BOARDS[4]))['brown_out_count']) <= 1
+
+                # --- refused, with the reason, and nothing changed ---
+                results = set_parameters(probe, [
+                    _param('silent_links', ['link9']),
+                    _param('status_events', ['link2:fire']),
+                    _param('silent_links', 3),
+                    _param('corrupt_every_n', -1),
+                    _param('port_present', 'yes'),
+                    _param('scene', '/tmp/other.yaml'),
+                ], node='/mock_link_boards')
+                assert [r.successful for r in results] == [False] * 6
+                assert 'link9' in results[0].reason and '<link>:<bit>' in results[1].reason
+                assert 'list of strings' in results[2].reason
+                assert 'read-only' in results[5].reason or 'read only' in results[5].reason
+                t = time.monotonic()
+                assert wait_for(lambda: all_ok(diag, t), 3.0)
+                assert node.alive() and mock.alive()
+            probe.destroy_node()
+    finally:
+        mock.stop()
+        code = node.stop()
+    assert code == 0, node.log_path.read_text()
+
+
+# --- poll spacing against a mock that records when each poll arrives ---------------------------
+
+def eight_link_robot(tmp_path):
+    """config/fumsnake5.yaml with eight links (boards 1..8: 4.08 ms of reply slots)."""
+    data = yaml.safe_load((REPO / 'config' / 'fumsnake5.yaml').read_text())
+    robot = data['robot']
+    robot['name'] = 'fumsnake8_polls'
+    robot['links']['count'] = 8
+    robot['servos'] = [{'id': 2 * (i - 1) + k + 1, 'joint': f'joint{i}_{axis}', 'sign': 1,
+                        'zero_offset_deg': 0.0}
+                       for i in range(1, 8) for k, axis in enumerate('hv')]
+    path = tmp_path / 'fumsnake8_polls.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_a_late_poll_is_not_followed_closer_than_the_reply_slots_need(colcon_install, tmp_path):
+    """The node is made late on purpose: right after a poll, its process group is stopped
+    (SIGSTOP) past the next grid point by 6..8.5 ms, so that poll goes out 6..8.5 ms late and
+    the 10 ms grid point after it is only 1.5..4 ms away (issue 17: seen 4.01 ms after a late
+    poll). The mock in this process records when each poll arrives.
+
+    The late poll cannot have been written before the node was let go (SIGCONT), and the poll
+    after it arrives no sooner than it was written, so the second arrival after SIGCONT minus
+    the time of SIGCONT is a lower bound of the true gap, whatever the mock's wake-up delays
+    (right after SIGCONT the node's threads all wake at once and the mock may read a poll a
+    millisecond late, which makes plain arrival gaps useless near the limit): it must be at
+    least the eight boards' 4.08 ms. On the old 10 ms grid it is 10 ms - lateness."""
+    from fumsnake_description.robot_config import load_robot_config
+    from fumsnake_sensors.calibration import load_link_sensors_config
+    from fumsnake_sensors.linkboard import min_poll_interval_s
+    from fumsnake_sensors.mock.boards import PtyBoards
+    from fumsnake_sensors.mock.scene import Scene
+
+    robot_path = eight_link_robot(tmp_path)
+    config = load_link_sensors_config('', load_robot_config(str(robot_path)))
+    need_s = min_poll_interval_s(b.address for b in config.boards)
+    assert need_s == pytest.approx(4.08e-3)
+    link = tmp_path / 'linkbus'
+    boards = PtyBoards(config, Scene(), link)
+    node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
+                       params={'port': str(link), 'robot_config': str(robot_path),
+                               'diagnostics_rate_hz': 5.0})
+    rng = np.random.default_rng(17)
+    stops = []   # (arrival of the poll before the stop, time of SIGCONT)
+    try:
+        assert wait_for(lambda: len(boards.poll_log) > 200, 30.0), node.output()
+        first = len(boards.poll_log)
+        for _ in range(30):
+            n = len(boards.poll_log)
+            assert wait_for(lambda n=n: len(boards.poll_log) > n, 1.0, period_s=0.0002)
+            arrived = boards.poll_log[-1][0]
+            hold = arrived + 0.010 + rng.uniform(0.006, 0.0085) - time.monotonic()
+            os.killpg(node.proc.pid, signal.SIGSTOP)
+            try:
+                time.sleep(max(0.0, hold))
+            finally:
+                resumed = time.monotonic()
+                os.killpg(node.proc.pid, signal.SIGCONT)
+            stops.append((arrived, resumed))
+            time.sleep(0.05)
+        log = list(boards.poll_log)[first - 1:]
+        with ros_context() as ctx:
+            probe = Node('sensors_poll_probe', context=ctx)
+            diag = Collector(probe, DiagnosticArray, '/diagnostics')
+            with Spinner(ctx, probe):
+                assert wait_for(lambda: latest(diag, BUS) is not None, 10.0)
+                bus = values(latest(diag, BUS))
+            probe.destroy_node()
+    finally:
+        code = node.stop()
+        boards.close()
+    assert code == 0, node.log_path.read_text()
+    seqs = [seq for _, _, seq in log]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))   # every poll seen, in order
+    arrivals = np.array([t for t, _, _ in log])
+    bounds, late = [], 0
+    for before, resumed in stops:
+        after = arrivals[arrivals > resumed]
+        assert len(after) >= 2
+        bounds.append(after[1] - resumed)
+        late += resumed - before > 0.0155      # the grid point had passed by 5.5 ms or more
+    assert late >= 25, stops                   # the late polls did happen
+    assert min(bounds) >= need_s, np.round(np.sort(bounds)[:10] * 1e3, 3)
+    # the node's own account
+    assert float(bus['min_poll_interval_ms']) == pytest.approx(4.08)
+    assert float(bus['shortest_poll_gap_ms']) >= 4.08
+    assert int(bus['polls_held_back']) >= 15

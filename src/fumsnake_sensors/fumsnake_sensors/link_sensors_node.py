@@ -1,8 +1,10 @@
 """link_sensors_node: the link boards' load cells and IR rangers as standard ROS 2 data.
 
-A reader thread owns the serial port: it broadcasts one POLL per cycle (``rate_hz``), decodes
-the replies (``linkboard.Decoder``), calibrates them (``calibration``) and publishes; a lost port
-is reopened with back-off. The executor only runs the diagnostics timer and parameter callbacks.
+A reader thread owns the serial port: it broadcasts one POLL per cycle (``rate_hz``; never closer
+to the previous poll than the boards' reply slots need, ``poll_schedule``), decodes the replies
+(``linkboard.Decoder``), latches every frame's status bits (``status_latch``), calibrates them
+(``calibration``) and publishes; a lost port is reopened with back-off. The executor only runs
+the diagnostics timer and parameter callbacks.
 """
 
 from __future__ import annotations
@@ -44,9 +46,12 @@ from fumsnake_sensors.linkboard import (
     DataFrame,
     Decoder,
     encode_poll,
+    min_poll_interval_s,
 )
+from fumsnake_sensors.poll_schedule import PollSchedule
 from fumsnake_sensors.raw_cdr import RawCloud, RawRange, RawWrench
 from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
+from fumsnake_sensors.status_latch import EVENT_NAMES, StatusLatch
 
 NAME = 'link_sensors_node'
 _LOG = logging.getLogger(NAME)
@@ -58,8 +63,9 @@ PARAMS = (
               'link_sensors.yaml)'),
     ParamSpec('port', '/dev/ttyUSB1', 'serial device of the RS-485 link-board bus'),
     ParamSpec('baud', BAUD, 'bus baud rate', 'baud', 9600, 4_000_000),
-    ParamSpec('rate_hz', FRAME_RATE_HZ, 'poll rate = frame rate of every board', 'Hz', 1.0,
-              500.0),
+    ParamSpec('rate_hz', FRAME_RATE_HZ, 'poll rate = frame rate of every board; at most what '
+              "the configured boards' reply slots allow (8 boards: 1 / 4.08 ms = 245 Hz)", 'Hz',
+              1.0, 500.0),
     ParamSpec('ir_rate_hz', 25.0, 'Range publish rate per IR sensor (every k-th frame, k = '
               'round(rate_hz / ir_rate_hz)); Sharp-class rangers update every ~38 ms', 'Hz',
               0.1, 500.0),
@@ -70,6 +76,9 @@ PARAMS = (
               60.0),
     ParamSpec('reconnect_max_s', 5.0, 'reopen delay doubles up to this', 's', 0.01, 600.0),
     ParamSpec('diagnostics_rate_hz', 1.0, '/diagnostics publish rate', 'Hz', 0.1, 50.0),
+    ParamSpec('status_hold_s', 5.0, 'a board is WARN for this long after a status bit in one of '
+              'its frames (brown-out, power-up after the first frame, saturation, IR fault)', 's',
+              0.1, 3600.0, read_only=False),
 )
 
 _STAMP_RING = 64   # polls whose stamps are remembered (replies to older polls get receive time)
@@ -89,6 +98,7 @@ class LinkSensorsParams:
     reconnect_min_s: float
     reconnect_max_s: float
     diagnostics_rate_hz: float
+    status_hold_s: float
 
     def __post_init__(self):
         for spec in PARAMS:
@@ -162,6 +172,7 @@ class _Board:
         self.frames_at_tick = 0
         self.last_frame_monotonic: float | None = None
         self.last_status = 0
+        self.latch = StatusLatch()
         self.errors_at_tick = (0, 0)
 
     def publish(self, frame: DataFrame, stamp, ir_range_m) -> None:
@@ -187,6 +198,10 @@ class LinkSensorsNode(Node):
                             for c in self.config.boards}
         except NameValidationException as exc:
             raise ValueError(f'topic_prefix {self.params.topic_prefix!r}: {exc}') from exc
+        self.min_poll_interval_s = min_poll_interval_s(self._boards, self.params.baud)
+        # raises ValueError (a clear start error) when rate_hz is more than the slots allow
+        PollSchedule(1.0 / self.params.rate_hz, self.min_poll_interval_s, 0.0)
+        self._schedule: PollSchedule | None = None
         self._lock = threading.Lock()
         self._decoder = Decoder()
         self._poll_seq = 0
@@ -207,7 +222,8 @@ class LinkSensorsNode(Node):
         self.create_timer(1.0 / self.params.diagnostics_rate_hz, self._publish_diagnostics)
         self.get_logger().info(
             f'{len(self._boards)} link boards ({", ".join(b.link for b in self._boards.values())}'
-            f') on {self.params.port} at {self.params.rate_hz:g} Hz')
+            f') on {self.params.port} at {self.params.rate_hz:g} Hz (polls at least '
+            f'{1e3 * self.min_poll_interval_s:.3g} ms apart)')
 
     # --- parameters ---
     def _on_set(self, params) -> SetParametersResult:
@@ -273,6 +289,8 @@ class LinkSensorsNode(Node):
         with self._lock:
             self._decoder.forget()
             self._reconnects += 1
+        for board in self._boards.values():
+            board.latch.new_session()
         self._set_port(True, f'open at {p.baud} baud')
         if self._reconnects > 1:
             self.get_logger().info(f'link bus {p.port} reopened')
@@ -285,7 +303,9 @@ class LinkSensorsNode(Node):
 
     def _run_port(self, port, period: float):
         fd = port.fileno()
-        next_cycle = time.monotonic()
+        schedule = PollSchedule(period, self.min_poll_interval_s, time.monotonic())
+        with self._lock:
+            self._schedule = schedule
         clock = self.get_clock()
         ir_range_m = self.config.ir_range_m
         while not self._stop.is_set():
@@ -296,13 +316,15 @@ class LinkSensorsNode(Node):
                 port.write(encode_poll(BROADCAST, seq))
             except (serial.SerialException, OSError) as exc:
                 raise LinkPortError(f'write failed: {exc}') from exc
+            # after the write returned: the poll left no later than this, so the next one, not
+            # before sent_s + min_poll_interval_s, is at least that far behind it
+            sent_s = time.monotonic()
             self._polls += 1
-            next_cycle += period
-            now = time.monotonic()
-            if next_cycle < now - period:   # fell behind (stall): restart the schedule
-                next_cycle = now
+            with self._lock:
+                schedule.sent(sent_s)
+                next_poll_s = schedule.due()
             while True:
-                remaining = next_cycle - time.monotonic()
+                remaining = next_poll_s - time.monotonic()
                 if remaining <= 0 or self._stop.is_set():
                     break
                 try:
@@ -329,8 +351,10 @@ class LinkSensorsNode(Node):
                         stamp = clock.now().to_msg()
                     board.publish(frame, stamp, ir_range_m)
                     board.frames += 1
-                    board.last_frame_monotonic = time.monotonic()
+                    now_s = board.last_frame_monotonic = time.monotonic()
                     board.last_status = frame.status
+                    board.latch.record(frame.status, now_s=now_s,
+                                       stamp_s=stamp.sec + 1e-9 * stamp.nanosec)
 
     # --- diagnostics ---
     def _publish_diagnostics(self):
@@ -348,7 +372,14 @@ class LinkSensorsNode(Node):
                 'port_opens': self._reconnects, 'port_losses': self._port_losses,
                 'unknown_addresses': self._unknown_addresses,
                 'unmatched_replies': self._unmatched,
+                'min_poll_interval_ms': round(1e3 * self.min_poll_interval_s, 3),
             }
+            schedule = self._schedule
+            if schedule is not None:
+                gap = schedule.shortest_gap_s
+                bus_values.update(
+                    shortest_poll_gap_ms='none yet' if gap is None else f'{1e3 * gap:.3f}',
+                    polls_held_back=schedule.held_back, poll_grid_restarts=schedule.restarts)
             board_counters = {a: stats.board(a) for a in self._boards}
         statuses = [make_status(
             f'{NAME}: bus', hardware_id=p.port, level=OK if port_open else ERROR,
@@ -361,6 +392,10 @@ class LinkSensorsNode(Node):
             prev = board.errors_at_tick
             board.errors_at_tick = (c.crc_errors, c.lost_frames)
             new_crc, new_lost = c.crc_errors - prev[0], c.lost_frames - prev[1]
+            bits = board.latch.snapshot()
+            recent = board.latch.recent(now, p.status_hold_s)
+            events = ', '.join(f'{name} {age:.1f} s ago ({bits[name].count} in total)'
+                               for name, age in recent)
             if not port_open:
                 level, message = ERROR, f'bus port down: {port_state}'
             elif age is None or age > p.silent_timeout_s:
@@ -370,8 +405,18 @@ class LinkSensorsNode(Node):
                 level = WARN
                 message = (f'{rate:.1f} Hz, {new_crc} CRC errors, {new_lost} lost frames in '
                            'the last period')
+            elif recent:
+                level, message = WARN, f'{rate:.1f} Hz'
             else:
                 level, message = OK, f'{rate:.1f} Hz'
+            if recent:
+                message += f'; status: {events}'
+            status_values = {}
+            for name in EVENT_NAMES:
+                rec = bits[name]
+                status_values[f'{name}_count'] = rec.count
+                status_values[f'{name}_last_s'] = ('never' if rec.last_stamp_s is None
+                                                   else f'{rec.last_stamp_s:.3f}')
             statuses.append(make_status(
                 f'{NAME}: {board.link} board', hardware_id=f'linkboard@{address}',
                 level=level, message=message,
@@ -379,7 +424,8 @@ class LinkSensorsNode(Node):
                         'crc_errors': c.crc_errors, 'lost_frames': c.lost_frames,
                         'duplicates': c.duplicates, 'restarts': c.restarts,
                         'status_flags': board.last_status,
-                        'silent_s': 'never heard' if age is None else f'{age:.3f}'}))
+                        'silent_s': 'never heard' if age is None else f'{age:.3f}',
+                        **status_values}))
         self._diag.publish(statuses)
 
     def destroy_node(self):

@@ -47,6 +47,41 @@ STATUS_CELL_SATURATED = 0x01
 STATUS_IR_FAULT = 0x02
 STATUS_BROWN_OUT = 0x04
 STATUS_POWER_UP = 0x08   # first frame since the board powered up
+STATUS_RESERVED = 0xF0   # "others 0": a board that sets one does not speak this protocol version
+#: The status bits by name (docs/link_board_protocol.md, DATA frame, offset 6), in bit order.
+STATUS_BITS = {
+    'cell_saturated': STATUS_CELL_SATURATED,
+    'ir_fault': STATUS_IR_FAULT,
+    'brown_out': STATUS_BROWN_OUT,
+    'power_up': STATUS_POWER_UP,
+}
+
+#: Bit times per byte on the wire (8N1: start bit, 8 data bits, stop bit).
+BITS_PER_BYTE = 10
+#: Reply slot of one board: board *a* starts answering a broadcast poll (a - 1) x SLOT_S after
+#: the poll's last stop bit (the board's own timer, whatever the baud rate).
+SLOT_S = 500e-6
+
+
+def wire_time_s(n_bytes: int, baud: int = BAUD) -> float:
+    """Time ``n_bytes`` take on the line at ``baud`` (8N1), s."""
+    return n_bytes * BITS_PER_BYTE / baud
+
+
+def min_poll_interval_s(addresses, baud: int = BAUD) -> float:
+    """Shortest time from one broadcast poll to the next that the boards at ``addresses`` need, s.
+
+    The poll's own wire time plus every reply slot up to the end of the highest address's slot
+    (board *a* answers in [(a - 1), a) x ``SLOT_S`` after the poll): eight boards 1..8 at
+    1 Mbaud need 80 us + 8 x 500 us = 4.08 ms. A poll sent sooner lands on the replies of the
+    one before (a collision on the shared pair) and makes every board sample again mid-reply.
+    Address 0 (allowed by the frame format, undefined by the slot rule) is counted as slot 1.
+    """
+    addresses = list(addresses)
+    if not addresses:
+        raise ValueError('no board addresses')
+    slots = max(1, max(int(a) for a in addresses))
+    return wire_time_s(POLL_LEN, baud) + slots * SLOT_S
 
 
 def crc16(data: bytes | bytearray | memoryview) -> int:

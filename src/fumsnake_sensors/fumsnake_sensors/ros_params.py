@@ -7,6 +7,7 @@ the values; docs/interfaces.md is checked against the same rows by the tests.
 
 from __future__ import annotations
 
+import array
 from dataclasses import dataclass
 import sys
 
@@ -24,10 +25,21 @@ class ParamSpec:
     low: float | None = None
     high: float | None = None
     read_only: bool = True
+    #: Element type of a list parameter (e.g. ``str``): rclpy cannot tell an empty list's type,
+    #: so a list parameter is declared with dynamic typing and checked by the node.
+    item_type: type | None = None
+
+    @property
+    def type_name(self) -> str:
+        """``str``, ``int``, ``float``, ``bool``, or ``<item>[]`` for a list (``str[]``)."""
+        if self.item_type is not None:
+            return f'{self.item_type.__name__}[]'
+        return type(self.default).__name__
 
     def descriptor(self) -> ParameterDescriptor:
         text = self.description + (f' [{self.unit}]' if self.unit else '')
-        d = ParameterDescriptor(description=text, read_only=self.read_only)
+        d = ParameterDescriptor(description=text, read_only=self.read_only,
+                                dynamic_typing=self.item_type is not None)
         if self.low is not None and self.high is not None:
             if isinstance(self.default, float):
                 d.floating_point_range = [FloatingPointRange(
@@ -62,8 +74,24 @@ def print_help(executable: str, summary: str, specs: tuple[ParamSpec, ...]) -> N
         rng = f', range [{s.low}, {s.high}]' if s.low is not None else ''
         unit = f' {s.unit}' if s.unit else ''
         ro = '' if s.read_only else ', settable at run time'
-        print(f'  {s.name} ({type(s.default).__name__}; default {s.default!r}{unit}{rng}{ro}): '
+        print(f'  {s.name} ({s.type_name}; default {s.default!r}{unit}{rng}{ro}): '
               f'{s.description}')
+
+
+def string_list(name: str, value) -> list[str]:
+    """A ``str[]`` parameter's value as a list of strings; an empty list of any type is [].
+
+    Raises:
+        ValueError: not a list, or an element is not a non-empty string (names the parameter).
+    """
+    if not isinstance(value, (list, tuple, array.array)):
+        raise ValueError(f'{name} must be a list of strings, got {value!r}')
+    out = []
+    for item in value:
+        if not isinstance(item, str) or not item:
+            raise ValueError(f'{name} must be a list of non-empty strings, got {list(value)!r}')
+        out.append(item)
+    return out
 
 
 def wants_help(argv: list[str] | None = None) -> bool:

@@ -4,8 +4,15 @@ No rclpy. Frames follow one clock for the whole server: frame ``n`` is due at ``
 so a client that reconnects sees the frames it missed as a jump in the index. Each JPEG carries a
 COM segment ``fumsnake-frame index=<n> stamp_ns=<unix ns when sent>`` and the part headers
 ``X-Frame-Index`` and ``X-Timestamp`` (seconds, as mjpg-streamer sends it), so tests can check
-order, drops, duplicates and latency from the published bytes alone. ``drop_every_n`` withholds
-every n-th frame (fault injection: the receiver must count them as dropped).
+order, drops, duplicates and latency from the published bytes alone.
+
+Fault switches, each settable while the server runs: ``drop_every_n`` withholds every n-th
+frame (the receiver must count them as dropped); ``stall`` keeps every connection open (and
+accepts new ones, headers and all) but sends no frame, as a hung encoder does, until it is
+cleared (the frames due meanwhile are never sent: the index jumps); :meth:`set_present` False
+switches the camera off (listening socket closed, every stream cut: connections are refused),
+True boots it again on the same port with its frame index starting over from 0, as a restarted
+camera's does.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ from __future__ import annotations
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import io
 import logging
+import socket
 import threading
 import time
 
@@ -69,19 +77,50 @@ class MockCameraServer:
                  drop_every_n: int = 0):
         if fps <= 0:
             raise ValueError(f'fps must be > 0, got {fps}')
-        if drop_every_n < 0:
-            raise ValueError(f'drop_every_n must be >= 0, got {drop_every_n}')
         self.fps = fps
-        self.drop_every_n = drop_every_n
+        self.drop_every_n = 0
+        self.set_drop_every_n(drop_every_n)
+        self.stall = False
         self.frames_dropped = 0
+        self.frames_stalled = 0
         self.frames = make_frames(width, height, max(1, int(round(fps))), quality)
         self.t0 = time.monotonic()
         self.frames_sent = 0
         self.frames_skipped = 0
         self.clients = 0
+        self.restarts = 0
         self._lock = threading.Lock()
+        self._connections: set[socket.socket] = set()
         self._stop = threading.Event()
+        self._httpd: ThreadingHTTPServer | None = None
+        self._thread: threading.Thread | None = None
+        self._port = port
+        self._start()
+        self.port = self._port
+
+    def set_drop_every_n(self, n: int) -> None:
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f'drop_every_n must be an integer >= 0, got {n!r}')
+        self.drop_every_n = n
+
+    @property
+    def present(self) -> bool:
+        return self._httpd is not None
+
+    def set_present(self, present: bool) -> None:
+        """False: the camera goes off (streams cut, connections refused). True: it boots
+        again on the same port, frame index from 0. Raises OSError when the port is taken."""
+        if present and self._httpd is None:
+            self._stop = threading.Event()
+            self.t0 = time.monotonic()
+            self._start()
+            self.restarts += 1
+        elif not present and self._httpd is not None:
+            self._shutdown()
+
+    def _start(self) -> None:
         server = self
+        stop = self._stop
 
         class Handler(BaseHTTPRequestHandler):
             protocol_version = 'HTTP/1.1'
@@ -98,24 +137,50 @@ class MockCameraServer:
                                  f'multipart/x-mixed-replace; boundary={BOUNDARY}')
                 self.send_header('Cache-Control', 'no-cache')
                 self.end_headers()
-                server._stream(self.wfile)
+                server._stream(self.wfile, self.connection, stop)
 
-        self._httpd = ThreadingHTTPServer((LOOPBACK, port), Handler)
-        self._httpd.daemon_threads = True
-        self.port = self._httpd.server_address[1]
-        self._thread = threading.Thread(target=self._httpd.serve_forever, name='mock-camera',
-                                        daemon=True)
+        httpd = ThreadingHTTPServer((LOOPBACK, self._port), Handler)
+        httpd.daemon_threads = True
+        self._port = httpd.server_address[1]   # port 0: the one it got, kept for restarts
+        self._httpd = httpd
+        self._thread = threading.Thread(target=httpd.serve_forever, kwargs={'poll_interval': 0.05},
+                                        name='mock-camera', daemon=True)
         self._thread.start()
+
+    def _shutdown(self) -> None:
+        httpd, thread = self._httpd, self._thread
+        self._httpd = self._thread = None
+        self._stop.set()
+        with self._lock:
+            connections = list(self._connections)
+        for conn in connections:   # cut the streams now, not at their next frame
+            try:
+                conn.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+        httpd.shutdown()
+        httpd.server_close()
+        thread.join(timeout=2.0)
 
     def frame_index(self, now: float | None = None) -> int:
         return int(((time.monotonic() if now is None else now) - self.t0) * self.fps)
 
-    def _stream(self, wfile):
+    def _stream(self, wfile, connection, stop: threading.Event):
         with self._lock:
             self.clients += 1
+            self._connections.add(connection)
         try:
             index = self.frame_index() + 1
-            while not self._stop.is_set():
+            while not stop.is_set():
+                if self.stall:   # a hung encoder: the connection stays, no frame comes
+                    if stop.wait(min(0.02, 1.0 / self.fps)):
+                        break
+                    now_index = self.frame_index() + 1
+                    if now_index > index:
+                        with self._lock:
+                            self.frames_stalled += now_index - index
+                        index = now_index
+                    continue
                 due = self.t0 + index / self.fps
                 delay = due - time.monotonic()
                 if delay < -2.0 / self.fps:   # the client is too slow: skip, as a camera does
@@ -125,9 +190,12 @@ class MockCameraServer:
                     index += skipped
                     continue
                 if delay > 0:
-                    if self._stop.wait(delay):
+                    if stop.wait(delay):
                         break
-                if self.drop_every_n and index % self.drop_every_n == 0:
+                    if self.stall:
+                        continue
+                drop = self.drop_every_n
+                if drop and index % drop == 0:
                     with self._lock:
                         self.frames_dropped += 1   # fault injection: this frame never leaves
                     index += 1
@@ -148,9 +216,8 @@ class MockCameraServer:
         finally:
             with self._lock:
                 self.clients -= 1
+                self._connections.discard(connection)
 
     def close(self):
-        self._stop.set()
-        self._httpd.shutdown()
-        self._httpd.server_close()
-        self._thread.join(timeout=2.0)
+        if self._httpd is not None:
+            self._shutdown()
