@@ -242,3 +242,126 @@ def test_comes_up_without_camera_and_reports_error(colcon_install, tmp_path):
     finally:
         code = node.stop()
     assert code == 0, node.log_path.read_text()
+
+
+def _set(probe, node, *params):
+    """SetParameters one by one (each verdict), as `ros2 param set` does."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter as RclpyParameter
+
+    client = probe.create_client(SetParameters, f'{node}/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+    results = []
+    for name, value in params:
+        request = SetParameters.Request(
+            parameters=[RclpyParameter(name, value=value).to_parameter_msg()])
+        future = client.call_async(request)
+        assert wait_for(future.done, 10.0)
+        results += future.result().results
+    return results
+
+
+def test_runtime_camera_faults_are_seen_and_recovered_from(colcon_install, tmp_path):
+    """mock_camera's switches set at run time (drop, stall, restart; then stall and drop
+    overlapping a restart): camera_node shows each on /diagnostics and is OK again by itself
+    once it is cleared; invalid sets are refused with the reason."""
+    port = free_port()
+    mock = NodeProcess(colcon_install, PKG, 'mock_camera', log_dir=tmp_path,
+                       params={'port': port, 'fps': FPS, 'width': 160, 'height': 120})
+    node = NodeProcess(colcon_install, PKG, 'camera_node', log_dir=tmp_path, params={
+        'url': f'http://127.0.0.1:{port}/stream', 'expected_fps': FPS,
+        'reconnect_min_s': 0.1, 'reconnect_max_s': 0.4, 'stale_timeout_s': 0.5,
+        'diagnostics_rate_hz': 4.0})
+
+    def kv(since):
+        return {v.key: v.value for v in latest(diag, STATUS, since).values}
+
+    try:
+        with ros_context() as ctx:
+            probe = Node('camera_switch_probe', context=ctx)
+            images = Collector(probe, CompressedImage, IMAGE_TOPIC)
+            diag = Collector(probe, DiagnosticArray, '/diagnostics')
+
+            def mock_status(since):
+                return latest(diag, 'mock_camera: server', since)
+
+            with Spinner(ctx, probe):
+                t = time.monotonic()
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.OK, t), 20.0), \
+                    node.output()
+
+                # --- drop every 5th frame, then stop dropping ---
+                t = time.monotonic()
+                assert all(r.successful for r in _set(probe, '/mock_camera',
+                                                      ('drop_every_n', 5)))
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.WARN, t), 3.0)
+                assert 'dropped' in latest(diag, STATUS, t).message
+                n = len(images.messages)
+                time.sleep(1.0)
+                assert all(i % 5 for i in indices(images, n))
+                assert int(kv(t)['dropped_frames']) > 0
+                assert all(r.successful for r in _set(probe, '/mock_camera',
+                                                      ('drop_every_n', 0)))
+                t = time.monotonic()
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.OK, t), 5.0)
+
+                # --- stall: connected, no frames ---
+                t = time.monotonic()
+                assert all(r.successful for r in _set(probe, '/mock_camera', ('stall', True)))
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.ERROR, t), 3.0)
+                assert wait_for(lambda: (s := mock_status(t)) is not None and
+                                s.level == DiagnosticStatus.WARN and 'stall' in s.message, 3.0)
+                n = len(images.messages)
+                time.sleep(1.0)
+                assert len(images.messages) == n                 # nothing came through
+                assert all(r.successful for r in _set(probe, '/mock_camera', ('stall', False)))
+                t = time.monotonic()
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.OK, t), 5.0), \
+                    node.output()
+                assert len(images.messages) > n
+
+                # --- restart: off (refused), then on again with its index from 0 ---
+                connects = int(kv(0.0)['connects'])
+                t = time.monotonic()
+                assert all(r.successful for r in _set(probe, '/mock_camera',
+                                                      ('camera_present', False)))
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.ERROR, t), 3.0)
+                assert 'disconnected' in latest(diag, STATUS, t).message
+                time.sleep(0.8)
+                n = len(images.messages)
+                assert all(r.successful for r in _set(probe, '/mock_camera',
+                                                      ('camera_present', True)))
+                t = time.monotonic()
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.OK, t), 5.0), \
+                    node.output()
+                assert int(kv(t)['connects']) > connects
+                after = indices(images, n)
+                assert after[0] < 2 * FPS      # a rebooted camera counts from 0 again
+                assert after == list(range(after[0], after[0] + len(after)))
+
+                # --- overlapping: stall and drop, restarted meanwhile, then all cleared ---
+                _set(probe, '/mock_camera', ('stall', True), ('drop_every_n', 3))
+                t = time.monotonic()
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.ERROR, t), 3.0)
+                _set(probe, '/mock_camera', ('camera_present', False), ('camera_present', True))
+                _set(probe, '/mock_camera', ('stall', False))
+                t = time.monotonic()
+                assert wait_for(lambda: len(images.messages) > n + 60, 10.0)
+                n = len(images.messages)
+                time.sleep(0.5)
+                assert all(i % 3 for i in indices(images, n))   # the drop outlived the restart
+                _set(probe, '/mock_camera', ('drop_every_n', 0))
+                t = time.monotonic()
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.OK, t), 5.0)
+
+                # --- refused with the reason ---
+                bad = _set(probe, '/mock_camera', ('drop_every_n', -1), ('stall', 'yes'),
+                           ('port', 9999), ('fps', 10.0))
+                assert [r.successful for r in bad] == [False] * 4, [r.reason for r in bad]
+                assert all(r.reason for r in bad)
+                assert node.alive() and mock.alive()
+            probe.destroy_node()
+    finally:
+        mock.stop()
+        code = node.stop()
+    assert code == 0, node.log_path.read_text()

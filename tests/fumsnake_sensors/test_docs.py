@@ -29,8 +29,27 @@ def test_parameter_tables_match_declarations(node, specs):
     assert list(rows) == [s.name for s in specs]
     for spec in specs:
         typ, default, unit, rng = rows[spec.name]
-        assert typ == type(spec.default).__name__, spec.name
+        assert typ == spec.type_name, spec.name
         assert default == (repr(spec.default) if isinstance(spec.default, str)
                            else str(spec.default)), spec.name
         assert unit == (spec.unit or '—'), spec.name
         assert rng == _range(spec), spec.name
+
+
+def _default_text(value) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    return str(value)
+
+
+SWITCHES = [(mock_link_boards.NAME, s) for s in mock_link_boards.FAULT_PARAMS] + \
+    [(mock_camera.NAME, s) for s in mock_camera.FAULT_PARAMS]
+
+
+@pytest.mark.parametrize('node, spec', SWITCHES, ids=[f'{n}.{s.name}' for n, s in SWITCHES])
+def test_every_fault_switch_is_in_sensors_md_as_name_type_default_meaning(repo_root, node, spec):
+    """docs/sensors.md lists each switch as `name (type; default) – meaning`, and it is
+    settable at run time."""
+    doc = (repo_root / 'docs' / 'sensors.md').read_text()
+    assert f'- `{spec.name}` ({spec.type_name}; {_default_text(spec.default)}) – ' in doc
+    assert not spec.read_only

@@ -1,4 +1,5 @@
-"""The mock camera: loopback only, frames in order carrying index and send time."""
+"""The mock camera: loopback only, frames in order carrying index and send time; its fault
+switches (stall, switched off and on again, drop_every_n) act while it streams."""
 
 import socket
 import time
@@ -54,3 +55,91 @@ def test_closed_server_refuses(server):
     server.close()
     with pytest.raises(OSError):
         socket.create_connection(('127.0.0.1', port), timeout=1.0).close()
+
+
+def _connect(server, timeout_s=3.0):
+    url = camera.StreamUrl.parse(f'http://127.0.0.1:{server.port}/stream')
+    sock, parser, rest = camera.open_mjpeg(url, timeout_s=2.0)
+    sock.settimeout(timeout_s)
+    return sock, parser, rest
+
+
+def _indices(parts):
+    return [parse_frame_tag(camera.jpeg_comment(p.data))[0] for p in parts]
+
+
+def test_stall_keeps_the_connection_but_sends_nothing_until_cleared(server):
+    sock, parser, rest = _connect(server)
+    try:
+        parts = parser.feed(rest)
+        while len(parts) < 3:
+            parts += parser.feed(sock.recv(65536))
+        server.stall = True
+        time.sleep(0.1)                                 # a frame under way may still come
+        sock.settimeout(0.05)
+        try:
+            while True:
+                sock.recv(65536)
+        except TimeoutError:
+            pass
+        sock.settimeout(0.5)
+        with pytest.raises(TimeoutError):               # connected, silent
+            sock.recv(65536)
+        assert server.clients == 1 and server.frames_stalled > 0
+        server.stall = False
+        sock.settimeout(2.0)
+        later = []
+        while len(later) < 3:
+            later += parser.feed(sock.recv(65536))
+        # the frames due during the stall were never sent: the index jumped over them
+        assert _indices(later)[0] - _indices(parts)[-1] > 0.5 * 50
+    finally:
+        sock.close()
+
+
+def test_switched_off_refuses_and_boots_again_from_frame_0(server):
+    port = server.port
+    sock, parser, rest = _connect(server)
+    try:
+        parts = parser.feed(rest)
+        while len(parts) < 2:
+            parts += parser.feed(sock.recv(65536))
+        time.sleep(1.0)
+        server.set_present(False)
+        assert not server.present
+        data = b''
+        try:
+            while chunk := sock.recv(65536):            # the stream is cut, not left open
+                data += chunk
+        except OSError:
+            pass
+        with pytest.raises(OSError):
+            socket.create_connection(('127.0.0.1', port), timeout=1.0).close()
+    finally:
+        sock.close()
+    server.set_present(True)
+    assert server.present and server.port == port and server.restarts == 1
+    sock, parser, rest = _connect(server)
+    try:
+        parts = parser.feed(rest)
+        while len(parts) < 2:
+            parts += parser.feed(sock.recv(65536))
+        assert _indices(parts)[0] <= 5                   # counting from 0 again
+    finally:
+        sock.close()
+
+
+def test_drop_every_n_changes_while_streaming(server):
+    sock, parser, rest = _connect(server)
+    try:
+        server.set_drop_every_n(4)
+        time.sleep(0.1)
+        parts = parser.feed(rest)
+        while len(parts) < 20:
+            parts += parser.feed(sock.recv(65536))
+        got = _indices(parts)[-12:]
+        assert all(i % 4 for i in got) and server.frames_dropped > 0
+        with pytest.raises(ValueError, match='drop_every_n'):
+            server.set_drop_every_n(-1)
+    finally:
+        sock.close()

@@ -64,7 +64,7 @@ PARAMS = (
     ParamSpec('port', '/dev/ttyUSB1', 'serial device of the RS-485 link-board bus'),
     ParamSpec('baud', BAUD, 'bus baud rate', 'baud', 9600, 4_000_000),
     ParamSpec('rate_hz', FRAME_RATE_HZ, 'poll rate = frame rate of every board; at most what '
-              "the configured boards' reply slots allow (8 boards: 1 / 4.08 ms = 245 Hz)", 'Hz',
+              "the configured boards' reply slots allow (8 boards: 1 / 4.08 ms = 245.1 Hz)", 'Hz',
               1.0, 500.0),
     ParamSpec('ir_rate_hz', 25.0, 'Range publish rate per IR sensor (every k-th frame, k = '
               'round(rate_hz / ir_rate_hz)); Sharp-class rangers update every ~38 ms', 'Hz',

@@ -1,6 +1,6 @@
 """A scripted scene for the mock link boards: contact forces, approaching obstacles, silences.
 
-Pure: no rclpy, no I/O. ``Scene.raw_readings(board, t)`` gives the raw counts a real board
+Pure: no rclpy, no I/O. ``SceneBoards.raw_readings(board, t)`` gives the raw counts a real board
 would send at scene time ``t`` (s) so that the node's calibration recovers the scripted values.
 
 Scene YAML (every key optional)::
