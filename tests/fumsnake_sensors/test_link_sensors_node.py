@@ -311,8 +311,9 @@ def test_runtime_fault_switches_are_seen_on_diagnostics_and_recovered_from(colco
     from rclpy.parameter import Parameter as RclpyParameter
 
     link = tmp_path / 'linkbus'
+    # a start value on the command line (-p status_events:=[link1.brown_out]): in the first frame
     mock = NodeProcess(colcon_install, PKG, 'mock_link_boards', log_dir=tmp_path,
-                       params={'port_link': str(link)})
+                       params={'port_link': str(link), 'status_events': ['link1.brown_out']})
     node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
                        params={'port': str(link), 'reconnect_min_s': 0.1,
                                'reconnect_max_s': 0.4, 'silent_timeout_s': 0.3,
@@ -324,10 +325,11 @@ def test_runtime_fault_switches_are_seen_on_diagnostics_and_recovered_from(colco
             with Spinner(ctx, probe):
                 start = time.monotonic()
                 assert wait_for(lambda: all_ok(diag, start), 30.0), node.output()
+                assert values(latest(diag, BOARDS[0]))['brown_out_count'] == '1'
 
                 # --- a one-frame brown-out on link2 ---
                 t = time.monotonic()
-                set_mock(probe, _param('status_events', ['link2:brown_out']))
+                set_mock(probe, _param('status_events', ['link2.brown_out']))
                 assert wait_for(lambda: level_is(diag, BOARDS[1], DiagnosticStatus.WARN, t),
                                 3.0)
                 s2 = latest(diag, BOARDS[1])
@@ -344,7 +346,7 @@ def test_runtime_fault_switches_are_seen_on_diagnostics_and_recovered_from(colco
 
                 # --- a board reset on link4 while listening: power-up + IR fault, one frame ---
                 t = time.monotonic()
-                set_mock(probe, _param('status_events', ['link4:power_up', 'link4:ir_fault']))
+                set_mock(probe, _param('status_events', ['link4.power_up', 'link4.ir_fault']))
                 assert wait_for(lambda: level_is(diag, BOARDS[3], DiagnosticStatus.WARN, t),
                                 3.0)
                 v4 = values(latest(diag, BOARDS[3]))
@@ -395,7 +397,7 @@ def test_runtime_fault_switches_are_seen_on_diagnostics_and_recovered_from(colco
                 t = time.monotonic()
                 set_mock(probe, _param('silent_links', ['link1']),
                          _param('corrupt_every_n', 7),
-                         _param('status_events', ['link5:brown_out']))
+                         _param('status_events', ['link5.brown_out']))
                 assert wait_for(lambda: level_is(diag, BOARDS[0], DiagnosticStatus.ERROR, t)
                                 and level_is(diag, BOARDS[1], DiagnosticStatus.WARN, t), 3.0)
                 set_mock(probe, _param('port_present', False))
@@ -411,14 +413,14 @@ def test_runtime_fault_switches_are_seen_on_diagnostics_and_recovered_from(colco
                 # --- refused, with the reason, and nothing changed ---
                 results = set_parameters(probe, [
                     _param('silent_links', ['link9']),
-                    _param('status_events', ['link2:fire']),
+                    _param('status_events', ['link2.fire']),
                     _param('silent_links', 3),
                     _param('corrupt_every_n', -1),
                     _param('port_present', 'yes'),
                     _param('scene', '/tmp/other.yaml'),
                 ], node='/mock_link_boards')
                 assert [r.successful for r in results] == [False] * 6
-                assert 'link9' in results[0].reason and '<link>:<bit>' in results[1].reason
+                assert 'link9' in results[0].reason and '<link>.<bit>' in results[1].reason
                 assert 'list of strings' in results[2].reason
                 assert 'read-only' in results[5].reason or 'read only' in results[5].reason
                 t = time.monotonic()

@@ -115,6 +115,7 @@ def test_runtime_silent_links_and_corruption(quiet_boards, tmp_path):
         # every 2nd reply of every board: replies 2 and 4 of the boards that answer
         quiet_boards.set_faults(BusFaults(corrupt_every_n=2))
         frames = _poll(fd, decoder, [4, 5, 6], 5)
+        assert _read_frames(fd, decoder, 1, timeout_s=0.3) == []   # poll 6: all corrupted
         by_board = {a: [f.seq for f in frames if f.address == a] for a in range(1, 6)}
         # link1/3/4 have answered 3 polls before (replies 4, 5, 6 corrupted at 4 and 6);
         # link2/5 answered only poll 1 (their replies 2 and 4 are polls 4 and 6)
@@ -150,10 +151,10 @@ def test_an_injected_status_event_is_in_exactly_one_frame(quiet_boards, tmp_path
 
 def test_status_events_parse_and_refuse_with_the_reason():
     links = {'link1', 'link2'}
-    assert parse_status_events(['link2:brown_out', 'link1:ir_fault', 'link2:power_up'],
+    assert parse_status_events(['link2.brown_out', 'link1.ir_fault', 'link2.power_up'],
                                links) == [('link2', 0x0C), ('link1', 0x02)]
-    for bad in ('link2', 'link3:brown_out', 'link2:fire', ':brown_out'):
-        with pytest.raises(ValueError, match='<link>:<bit>'):
+    for bad in ('link2', 'link3.brown_out', 'link2.fire', '.brown_out'):
+        with pytest.raises(ValueError, match='<link>.<bit>'):
             parse_status_events([bad], links)
 
 

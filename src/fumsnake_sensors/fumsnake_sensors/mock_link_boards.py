@@ -41,7 +41,7 @@ FAULT_PARAMS = (
               item_type=str),
     ParamSpec('corrupt_every_n', 0, 'every n-th reply of every board gets a flipped bit (its '
               'CRC fails); 0 = off', '', 0, 1_000_000, read_only=False),
-    ParamSpec('status_events', [], "one-frame status events '<link>:<bit>', <bit> one of "
+    ParamSpec('status_events', [], "one-frame status events '<link>.<bit>', <bit> one of "
               'cell_saturated, ir_fault, brown_out, power_up: each accepted set (and the start '
               "value) puts them into the link's next frame, once", read_only=False,
               item_type=str),

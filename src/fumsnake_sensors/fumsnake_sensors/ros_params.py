@@ -79,11 +79,14 @@ def print_help(executable: str, summary: str, specs: tuple[ParamSpec, ...]) -> N
 
 
 def string_list(name: str, value) -> list[str]:
-    """A ``str[]`` parameter's value as a list of strings; an empty list of any type is [].
+    """A ``str[]`` parameter's value as a list of strings; an empty list of any type is [], and
+    so is None (what ``name: []`` in a parameter file gives: rcl cannot type an empty list).
 
     Raises:
         ValueError: not a list, or an element is not a non-empty string (names the parameter).
     """
+    if value is None:
+        return []
     if not isinstance(value, (list, tuple, array.array)):
         raise ValueError(f'{name} must be a list of strings, got {value!r}')
     out = []

@@ -75,18 +75,18 @@ class BusFaults:
 
 
 def parse_status_events(entries, links) -> list[tuple[str, int]]:
-    """``['link2:brown_out', 'link2:power_up', 'link4:ir_fault']`` -> [(link, bits), ...] with
+    """``['link2.brown_out', 'link2.power_up', 'link4.ir_fault']`` -> [(link, bits), ...] with
     the bits of one link OR-ed together, in the order the links first appear.
 
     Raises:
-        ValueError: an entry is not ``<link>:<bit>``, names a link not in ``links`` or a bit not
+        ValueError: an entry is not ``<link>.<bit>``, names a link not in ``links`` or a bit not
             in ``linkboard.STATUS_BITS``.
     """
     out: dict[str, int] = {}
     for entry in entries:
-        link, sep, bit = str(entry).partition(':')
+        link, sep, bit = str(entry).partition('.')
         if not sep or link not in links or bit not in STATUS_BITS:
-            raise ValueError(f'status_events entry {entry!r} must be <link>:<bit> with <link> '
+            raise ValueError(f'status_events entry {entry!r} must be <link>.<bit> with <link> '
                              f'one of {", ".join(sorted(links))} and <bit> one of '
                              f'{", ".join(STATUS_BITS)}')
         out[link] = out.get(link, 0) | STATUS_BITS[bit]
