@@ -263,6 +263,8 @@ def test_comes_up_without_hardware_and_reports_error(colcon_install, tmp_path):
 @pytest.mark.parametrize('params, match', [
     ({'rate_hz': 0.0}, 'rate_hz'),
     ({'rate_hz': 20.0, 'ir_rate_hz': 25.0}, 'ir_rate_hz'),
+    # five boards need 80 us + 5 x 500 us = 2.58 ms between polls: at most 387.6 Hz
+    ({'rate_hz': 400.0}, 'reply slots of the configured boards allow (2.58 ms, at most 387.6 Hz)'),
     ({'topic_prefix': '/bad prefix'}, 'topic_prefix'),
     ({'sensors_config': 'no_such_calibration.yaml'}, 'no_such_calibration.yaml'),
 ])
