@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'plant = fumsnake_sim.plant_node:main',
+            'run_plant = fumsnake_sim.run_plant:main',
         ],
     },
 )
