@@ -105,6 +105,20 @@ def test_unexpected_load_needs_the_residual_to_persist():
     assert detector.flagged_joints() == []
 
 
+def test_a_short_flag_between_two_reports_stays_in_the_window():
+    """Reported at 1 Hz, a flag that lasted 0.3 s is still seen at the next report."""
+    detector = UnexpectedLoadDetector(JOINTS, threshold_nm=0.5, hold_s=0.1)
+    zero = np.zeros(3)
+    t = 0.0
+    for load in [0.0] * 30 + [1.0] * 40 + [0.0] * 30:     # 0.4 s above, 0.3 s of it flagged
+        detector.update(t, [0.0, load, 0.0], zero)
+        t += 0.01
+    assert not detector.flagged().any()                       # gone by now
+    assert detector.flagged_in_window().tolist() == [False, True, False]
+    detector.reset_window()
+    assert not detector.flagged_in_window().any()
+
+
 def test_unexpected_load_ignores_missing_measurements():
     detector = UnexpectedLoadDetector(JOINTS, threshold_nm=0.5, hold_s=0.0)
     residual = detector.update(0.0, [np.nan, 2.0, 0.0], [0.0, 0.0, 0.0])

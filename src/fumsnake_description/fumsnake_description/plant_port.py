@@ -54,7 +54,9 @@ ATTACH_WAIT_S = 30.0
 DEFAULT_DIR = Path('/dev/shm') if Path('/dev/shm').is_dir() else Path('/tmp')
 
 HEADER_FIELDS = ('magic', 'version', 'n_servos', 'n_links', 'n_ir', 'plant_pid', 'sim_time_s',
-                 'heartbeat_s', 'steps', 'running')
+                 'heartbeat_s', 'steps', 'running',
+                 'sensing_wall_s',   # monotonic time the contacts and IR ranges were written
+                 'truth_wall_s')     # monotonic time the ground truth was written
 #: Written by the mock bus from each servo's control table (servo frame, SI).
 COMMAND_FIELDS = (
     'attached',          # 1 once a mock bus writes this servo's registers (else: torque off)
@@ -217,9 +219,11 @@ class PlantPort:
     def sim_time_s(self) -> float:
         return self.header_value('sim_time_s')
 
-    def age_s(self, now_monotonic_s: float) -> float:
-        """Wall time since the plant's last step (inf before its first)."""
-        beat = self.header_value('heartbeat_s')
+    def age_s(self, now_monotonic_s: float, of: str = 'heartbeat_s') -> float:
+        """Wall time since the plant's last step (``of`` = ``'heartbeat_s'``), or since it
+        wrote its sensing (``'sensing_wall_s'``) or ground truth (``'truth_wall_s'``); inf
+        before the first."""
+        beat = self.header_value(of)
         return now_monotonic_s - beat if beat > 0.0 else float('inf')
 
     # -- servos --------------------------------------------------------------------------------

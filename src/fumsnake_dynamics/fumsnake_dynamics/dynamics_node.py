@@ -546,10 +546,11 @@ class DynamicsNode(Node):
         self.diagnostics.publish([self._model_status(), *self._joint_statuses()])
         if reset:
             self.monitor.reset_window()
+            self.detector.reset_window()
 
     def _joint_statuses(self) -> list[DiagnosticStatus]:
         statuses = []
-        flagged = self.detector.flagged()
+        flagged = self.detector.flagged_in_window()   # every flag since the last report
         for i, risk in enumerate(self.monitor.assess()):
             level, reasons = risk.level, list(risk.reasons)
             if flagged[i]:

@@ -101,7 +101,8 @@ class PlantNode(Node):
     # -- ground truth --------------------------------------------------------------------------
     def _publish_truth(self) -> None:
         port = self.port
-        stamp = stamp_before_now(self.get_clock(), port.age_s(time.monotonic()))
+        # the truth is written every 10 ms: stamped with when it was, not with the last step
+        stamp = stamp_before_now(self.get_clock(), port.age_s(time.monotonic(), 'truth_wall_s'))
         joints = JointState()
         joints.header.stamp = stamp
         joints.name = list(self.joints)

@@ -86,6 +86,7 @@ class PlantRunner:
         port.n_contacts[:] = counts
         port.ir_range_m[:] = self.plant.ir_ranges()
         port.contact_wrench[:] = self.plant.contact_wrenches(contacts)
+        port.set_header(sensing_wall_s=time.monotonic())
 
     def write_truth(self) -> None:
         plant, port = self.plant, self.port
@@ -96,6 +97,7 @@ class PlantRunner:
         port.joint_position_rad[:] = plant.joint_positions()
         port.joint_velocity_rad_s[:] = plant.joint_velocities()
         port.joint_torque_nm[:] = plant.joint_torques()
+        port.set_header(truth_wall_s=time.monotonic())
 
     def advance(self, n_steps: int) -> None:
         """``n_steps`` physics steps with the sensing and truth written on their schedules."""

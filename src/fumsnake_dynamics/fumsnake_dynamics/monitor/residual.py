@@ -2,8 +2,10 @@
 
 ``residual = measured - predicted`` (N·m) per joint. A joint is flagged with unexpected load
 (an obstacle, a stuck joint) when ``|residual|`` has stayed above ``threshold_nm`` for at least
-``hold_s``; the flag clears as soon as the residual falls back below the threshold. Time is an
-argument (seconds on any monotonic clock).
+``hold_s``; the flag clears as soon as the residual falls back below the threshold. A report
+window (:meth:`UnexpectedLoadDetector.flagged_in_window`, :meth:`~UnexpectedLoadDetector
+.reset_window`) keeps every flag raised since the last report, so a report at 1 Hz misses no
+flag that lasted less than a second. Time is an argument (seconds on any monotonic clock).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ class UnexpectedLoadDetector:
         self.residual_nm = np.zeros(n)
         self._above_since = np.full(n, np.nan)
         self._now_s = -math.inf
+        self._window = np.zeros(n, dtype=bool)
 
     def update(self, t_s: float, measured_nm, predicted_nm) -> np.ndarray:
         """Feed one measurement; returns the residuals (N·m)."""
@@ -42,12 +45,21 @@ class UnexpectedLoadDetector:
                                                      self._above_since), np.nan)
         self.residual_nm = np.where(valid, residual, np.nan)
         self._now_s = t_s
+        self._window |= self.flagged()
         return self.residual_nm.copy()
 
     def flagged(self) -> np.ndarray:
         """Boolean per joint: unexpected load held for at least ``hold_s``."""
         held = self._now_s - self._above_since
         return np.where(np.isnan(held), False, held >= self.hold_s)
+
+    def flagged_in_window(self) -> np.ndarray:
+        """Boolean per joint: flagged at any update since :meth:`reset_window`."""
+        return self._window | self.flagged()
+
+    def reset_window(self) -> None:
+        """Start a new report window (call after publishing a report)."""
+        self._window = self.flagged()
 
     def flagged_joints(self) -> list[str]:
         return [name for name, flag in zip(self.joint_names, self.flagged(), strict=True) if flag]

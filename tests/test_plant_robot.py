@@ -1,0 +1,298 @@
+"""The simulated robot on its plant: what the mocks report is physics, checked from the bag.
+
+Two runs of scripts/sim.py (the README's run command) with the installed executables:
+
+- the plant alone behind the mocks (``--without dynamics_node``): the measured efforts are the
+  plant's servo torques and follow the gait; the load cells carry the robot's weight;
+- a wall across the snake's path (a scene file of this test): the IR ranges to it match the
+  geometry of the plant's ground truth, and once the body pushes into it the dynamics node's
+  unexpected-load flag rises on the joints that push, from physics alone (no fault switch).
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_sensors.calibration import load_link_sensors_config
+from support.workspace import REPO
+
+pytestmark = pytest.mark.integration
+
+ROBOT = load_robot_config('fumsnake5.yaml')
+SENSORS = load_link_sensors_config('', ROBOT)
+WEIGHT_N = ROBOT.links.count * ROBOT.links.mass_kg * ROBOT.ground.gravity_m_s2
+GAIT_PERIOD_S = 360.0 / 110.0      # Eq. 21: omega = 110 deg/s
+#: Gait start-up (ramp) and the nodes' start: steady from here on (s into the bag).
+STEADY_FROM_S = 8.0
+
+
+def run_sim(out, *args, duration_s):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'sim.py'),
+                             '--duration', str(duration_s), '--quiet', '--out', str(out),
+                             *args], env=env, capture_output=True, text=True, timeout=400)
+    run_dirs = sorted(out.iterdir())
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return run_dirs[0]
+
+
+class Series:
+    """One topic's messages: header stamps (s since the bag's start) and the messages."""
+
+    def __init__(self):
+        self.t, self.msgs = [], []
+
+
+def read_bag(run_dir, topics) -> dict[str, Series]:
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    out = {}
+    with Reader(run_dir / 'bag') as reader:
+        t0 = reader.start_time
+        conns = [c for c in reader.connections if c.topic in topics]
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = typestore.deserialize_cdr(raw, conn.msgtype)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            series = out.setdefault(conn.topic, Series())
+            series.t.append((stamp - t0) * 1e-9)
+            series.msgs.append(msg)
+    for series in out.values():
+        order = np.argsort(series.t)
+        series.t = np.array(series.t)[order]
+        series.msgs = [series.msgs[i] for i in order]
+    return out
+
+
+def quaternion_matrix(q) -> np.ndarray:
+    w, x, y, z = q.w, q.x, q.y, q.z
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def poses_at(poses: Series, t: float):
+    """The plant's link frames at ``t`` (origins (n, 3), rotations (n, 3, 3)), interpolated
+    between the two samples around it (linear, normalised quaternion), and the interval."""
+    i = int(np.clip(np.searchsorted(poses.t, t), 1, len(poses.t) - 1))
+    t0, t1 = poses.t[i - 1], poses.t[i]
+    a = float(np.clip((t - t0) / (t1 - t0), 0.0, 1.0)) if t1 > t0 else 0.0
+    origins, rotations = [], []
+    for p0, p1 in zip(poses.msgs[i - 1].poses, poses.msgs[i].poses, strict=True):
+        x0 = np.array([p0.position.x, p0.position.y, p0.position.z])
+        x1 = np.array([p1.position.x, p1.position.y, p1.position.z])
+        q0 = np.array([p0.orientation.w, p0.orientation.x, p0.orientation.y, p0.orientation.z])
+        q1 = np.array([p1.orientation.w, p1.orientation.x, p1.orientation.y, p1.orientation.z])
+        q1 = q1 if q0 @ q1 >= 0 else -q1
+        q = (1 - a) * q0 + a * q1
+        q /= np.linalg.norm(q)
+        origins.append((1 - a) * x0 + a * x1)
+        rotations.append(quaternion_matrix(_Quat(*q)))
+    return np.array(origins), np.array(rotations), t1 - t0
+
+
+class _Quat:
+    def __init__(self, w, x, y, z):
+        self.w, self.x, self.y, self.z = w, x, y, z
+
+
+# --- the plant alone behind the mocks -----------------------------------------------------
+
+PLANT_ONLY_S = 16
+
+
+@pytest.fixture(scope='module')
+def plant_only(colcon_install, tmp_path_factory):
+    return run_sim(tmp_path_factory.mktemp('plant_only'), '--without', 'dynamics_node',
+                   duration_s=PLANT_ONLY_S)
+
+
+def test_the_measured_efforts_are_the_plants_torques_and_follow_the_gait(plant_only):
+    bag = read_bag(plant_only, {'/joint_states', '/fumsnake/plant/joint_states'})
+    measured, truth = bag['/joint_states'], bag['/fumsnake/plant/joint_states']
+    assert len(measured.t) > 500 and len(truth.t) > 300
+    names = list(measured.msgs[0].name)
+    assert names == list(ROBOT.joint_names)
+    effort = np.array([m.effort for m in measured.msgs])
+    true = np.array([m.effort for m in truth.msgs])
+    # compare where the truth brackets a measurement within 25 ms (the plant node publishes
+    # every 20 ms; a stalled moment of either stream would be interpolated across, not seen)
+    after = np.clip(np.searchsorted(truth.t, measured.t), 1, len(truth.t) - 1)
+    bracketed = ((truth.t[after] - truth.t[after - 1] < 0.025)
+                 & (measured.t > STEADY_FROM_S) & (measured.t < truth.t[-1]))
+    assert np.count_nonzero(bracketed) > 300
+    t = measured.t[bracketed]
+    for j, name in enumerate(names):
+        seen = effort[bracketed, j]
+        expected = np.interp(t, truth.t, true[:, j])
+        scale = np.sqrt(np.mean(expected ** 2))
+        assert scale > 0.1, f'{name}: the plant hardly loads it ({scale:.3f} N m RMS)'
+        # Present Load (0.1 % of the stall torque) of the same physics, sampled 0-20 ms apart:
+        # the torque has content faster than that (the position loop, stick-slip on the
+        # floor), so the two samplings differ by ~10-20 % RMS and correlate at 0.96-0.99
+        error = np.sqrt(np.mean((seen - expected) ** 2))
+        assert error < 0.3 * scale, (name, error, scale)
+        assert np.corrcoef(seen, expected)[0, 1] > 0.9, name
+        # the load repeats with the gait's period
+        keep = t + GAIT_PERIOD_S <= t[-1]
+        lagged = np.interp(t[keep] + GAIT_PERIOD_S, t, seen)
+        assert np.corrcoef(seen[keep], lagged)[0, 1] > 0.6, name
+
+
+def test_the_load_cells_carry_the_robots_weight(plant_only):
+    links = ROBOT.link_names
+    topics = {f'/fumsnake/{link}/contact_wrench' for link in links}
+    bag = read_bag(plant_only, topics | {'/fumsnake/plant/link_poses'})
+    poses = bag['/fumsnake/plant/link_poses']
+    cells = [bag[f'/fumsnake/{link}/contact_wrench'] for link in links]
+    grid = poses.t[(poses.t > STEADY_FROM_S) & (poses.t < poses.t[-1] - 0.5)]
+    totals = []
+    for t in grid:
+        _, rotations, _ = poses_at(poses, t)
+        total = 0.0
+        for k, series in enumerate(cells):
+            i = min(int(np.searchsorted(series.t, t)), len(series.t) - 1)
+            f = series.msgs[i].wrench.force
+            total += (rotations[k] @ np.array([f.x, f.y, f.z]))[2]
+        totals.append(total)
+    assert len(totals) > 200
+    assert np.mean(totals) == pytest.approx(WEIGHT_N, rel=0.05)
+
+
+def test_the_servos_report_the_plants_temperature_and_every_stream_is_there(plant_only):
+    summary = json.loads((plant_only / 'summary.json').read_text())
+    topics = set(summary['topics'])
+    assert {'/fumsnake/plant/joint_states', '/fumsnake/plant/odometry',
+            '/fumsnake/plant/link_poses'} <= topics
+    assert '/fumsnake/predicted_effort' not in topics          # the model was off
+    assert 'plant: world' in summary['diagnostics']
+    assert summary['diagnostics']['plant: world']['worst'] in ('OK', 'WARN')
+
+
+# --- a wall across the path ---------------------------------------------------------------
+
+#: The wall's face (x of its side towards the snake), its extent, and the run.
+WALL_FACE_X = -0.05
+WALL_HALF_WIDTH_M, WALL_HEIGHT_M = 2.0, 1.0
+WALL_S = 34
+#: The dynamics node's unexpected-load threshold for this run: above what the model and the
+#: plant disagree by in free motion on this gait (max 1.6 N m at joint2_v after the start,
+#: docs/dynamics.md "The model against the plant"), so only something the model does not know
+#: of can raise it.
+RESIDUAL_THRESHOLD_NM = 1.8
+#: Beams further than this from the wall's normal are not compared: at grazing incidence the
+#: range changes by tan(incidence) x range per radian the link turns, and the 6 deg beam of a
+#: real ranger has no single range there.
+MAX_INCIDENCE_DEG = 60.0
+RESIDUAL_HOLD_S = 0.2
+
+
+@pytest.fixture(scope='module')
+def wall_run(colcon_install, tmp_path_factory):
+    folder = tmp_path_factory.mktemp('wall')
+    scene = folder / 'wall_scene.yaml'
+    scene.write_text(yaml.safe_dump({'scene': {'noise_counts': 1.0, 'seed': 3, 'world': {
+        'start': {'x_m': 0.0, 'y_m': 0.0, 'yaw_deg': 0.0},
+        'bodies': [{'name': 'wall', 'shape': 'box',
+                    'size_m': [0.1, 2 * WALL_HALF_WIDTH_M, WALL_HEIGHT_M],
+                    'position_m': [WALL_FACE_X - 0.05, 0.0, WALL_HEIGHT_M / 2]}]}}}))
+    out = folder / 'runs'
+    out.mkdir()
+    return run_sim(out, '--scene', str(scene),
+                   '--set', f'dynamics_node:residual_threshold_nm:={RESIDUAL_THRESHOLD_NM}',
+                   '--set', f'dynamics_node:residual_hold_s:={RESIDUAL_HOLD_S}',
+                   duration_s=WALL_S)
+
+
+def wall_distance(origin, direction) -> float:
+    """Along a ray, the distance to the wall's face (inf if it looks away, passes beside or
+    over the wall, or hits the floor first)."""
+    if direction[0] >= -1e-9:
+        return math.inf
+    d = (WALL_FACE_X - origin[0]) / direction[0]
+    hit = origin + d * direction
+    if abs(hit[1]) > WALL_HALF_WIDTH_M or not 0.0 <= hit[2] <= WALL_HEIGHT_M:
+        return math.inf
+    floor = -origin[2] / direction[2] if direction[2] < -1e-9 else math.inf
+    return d if d < floor else math.inf
+
+
+def test_ir_ranges_to_the_wall_match_the_geometry(wall_run):
+    links = ROBOT.link_names
+    topics = {f'/fumsnake/{link}/ir{k}' for link in links for k in range(1, 9)}
+    bag = read_bag(wall_run, topics | {'/fumsnake/plant/link_poses'})
+    poses = bag['/fumsnake/plant/link_poses']
+    half = ROBOT.links.length_m / 2
+    compared, errors = 0, []
+    for k, link in enumerate(links):
+        for j, mount in enumerate(SENSORS.ir_sensors):
+            series = bag[f'/fumsnake/{link}/ir{j + 1}']
+            for t, msg in zip(series.t, series.msgs, strict=True):
+                if not SENSORS.ir_min_range_m <= msg.range <= SENSORS.ir_max_range_m:
+                    continue
+                origins, rotations, interval = poses_at(poses, t)
+                if interval > 0.03:          # the truth stream stalled here: no reference
+                    continue
+                rot = rotations[k]
+                point = origins[k] + rot @ (np.array(mount.position_m) + [half, 0.0, 0.0])
+                beam = rot @ np.array(mount.direction)
+                if -beam[0] < math.cos(math.radians(MAX_INCIDENCE_DEG)):
+                    continue                 # grazing: the 6 deg beam has no one range
+                expected = wall_distance(point, beam)
+                if SENSORS.ir_min_range_m + 0.01 <= expected <= SENSORS.ir_max_range_m - 0.01:
+                    compared += 1
+                    errors.append(msg.range - expected)
+    assert compared > 100, compared
+    errors = np.abs(errors)
+    assert np.max(errors) < 0.01, f'{np.max(errors):.4f} m (median {np.median(errors):.4f})'
+
+
+def test_pushing_into_the_wall_raises_the_unexpected_load_flag_from_physics(wall_run):
+    from fumsnake_dynamics.analysis.bag import read_run
+
+    run = read_run(wall_run / 'bag')
+    poses = read_bag(wall_run, {'/fumsnake/plant/link_poses'})['/fumsnake/plant/link_poses']
+    radius = ROBOT.links.radius_m
+    # first contact: a shell reaches the wall's face (the plant's ground truth)
+    touching = [t for t, msg in zip(poses.t, poses.msgs, strict=True)
+                if any(p.position.x for p in msg.poses)
+                and _shell_min_x(msg, ROBOT.links.length_m, radius) <= WALL_FACE_X + 2e-3]
+    assert touching, 'the body never reached the wall'
+    contact_s = touching[0]
+    assert contact_s < WALL_S - 6.0
+    flags = {}
+    for d in run.diagnostics:
+        if d.name.startswith('dynamics_node: joint') and d.values.get('unexpected_load') == \
+                'True':
+            flags.setdefault(d.name.split(': ')[1], []).append(d.t)
+    before = {j: ts for j, ts in flags.items() if any(STEADY_FROM_S < t < contact_s for t in ts)}
+    after = {j: ts for j, ts in flags.items() if any(t > contact_s for t in ts)}
+    assert not before, f'flagged before the wall: {before}'
+    assert after, 'no joint flagged after the body reached the wall'
+    # the flagged joints are the ones the wall loads: their measured effort rose
+    states = run.joint_states
+    for joint in after:
+        j = states.names.index(joint)
+        early = (states.t > STEADY_FROM_S) & (states.t < contact_s)
+        late = states.t > contact_s
+        rms_before = np.sqrt(np.nanmean(states.effort[early, j] ** 2))
+        rms_after = np.sqrt(np.nanmean(states.effort[late, j] ** 2))
+        assert rms_after > rms_before, (joint, rms_before, rms_after)
+
+
+def _shell_min_x(msg, length, radius) -> float:
+    out = math.inf
+    for pose in msg.poses:
+        rot = quaternion_matrix(pose.orientation)
+        origin = np.array([pose.position.x, pose.position.y, pose.position.z])
+        for x in (radius, length - radius):
+            out = min(out, (origin + rot[:, 0] * x)[0] - radius)
+    return out
