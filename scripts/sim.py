@@ -152,6 +152,8 @@ def main(argv=None) -> int:
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     print(f'sim: building the workspace (colcon) into {REPO / ".ws"} ...', file=sys.stderr)
     install = Install(colcon_build(REPO / '.ws'))
+    # the recorder's bag writer and the robot config loader come from the install
+    sys.path[:0] = install.env()['PYTHONPATH'].split(os.pathsep)
     share_config = install.package_prefix('fumsnake_description') / 'share' / \
         'fumsnake_description' / 'config'
     robot_file = Path(args.config) if Path(args.config).is_file() else share_config / args.config
@@ -191,7 +193,7 @@ def monitor(nodes, args, run_dir: Path, stop: threading.Event) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    from recorder import BagRecorder
+    from recorder import BagRecorder, RecordingError
     from status import StackStatus
 
     try:  # the recorder is a Python stand-in for ros2 bag: let it win when the CPUs are busy
@@ -229,9 +231,15 @@ def monitor(nodes, args, run_dir: Path, stop: threading.Event) -> int:
         if not args.quiet:
             print()
         if recorder is not None:
-            counts = recorder.close()
+            failure = None
+            try:
+                counts = recorder.close()
+            except RecordingError as exc:  # the bag stays as far as it was written
+                counts, failure = dict(recorder.counts), str(exc)
+                print(f'sim: {exc}', file=sys.stderr)
             (run_dir / 'recorded.json').write_text(json.dumps(
-                {'counts': counts, 'skipped': recorder.skipped_types}, indent=1))
+                {'counts': counts, 'skipped': recorder.skipped_types, 'failure': failure},
+                indent=1))
         status.close()
         executor.shutdown()
         node.destroy_node()
@@ -240,24 +248,43 @@ def monitor(nodes, args, run_dir: Path, stop: threading.Event) -> int:
 
 
 def finish(install: Install, run_dir: Path) -> int:
-    """Analyse the bag with the installed ``analyze``; add the bus ground truth to the summary."""
+    """Analyse the bag with the installed ``analyze``; add the bus ground truth to the summary.
+
+    A bag that is only partly readable (analyze's exit 3: the recorder did not close it, or
+    part of it is damaged) is analysed as far as it reads, then reindexed into a standard bag
+    (the original file kept as ``.orig``); the summary says what was recovered and what was
+    lost, and the status is 3. With nothing to analyse, summary.txt holds analyze's error and
+    the ground truth, and the status is 1. The ground truth is written either way.
+    """
+    from fumsnake_dynamics.analyze import EXIT_PARTIAL
+
+    bag = run_dir / 'bag'
     result = subprocess.run(
-        [str(install.executable('fumsnake_dynamics', 'analyze')), str(run_dir / 'bag'),
-         '--out', str(run_dir)], env=install.env(), capture_output=True, text=True,
-        timeout=300)
-    if result.returncode != 0:
+        [str(install.executable('fumsnake_dynamics', 'analyze')), str(bag), '--out',
+         str(run_dir)], env=install.env(), capture_output=True, text=True, timeout=300)
+    status = 0
+    if result.returncode == EXIT_PARTIAL:
+        print(f'sim: the bag was only partly readable; analysed what was recovered:\n'
+              f'{result.stderr}', file=sys.stderr)
+        repaired = subprocess.run(
+            [str(install.executable('fumsnake_dynamics', 'reindex')), str(bag)],
+            env=install.env(), capture_output=True, text=True, timeout=300)
+        said = (repaired.stdout.strip().splitlines() or [repaired.stderr.strip()])[-1]
+        print(f'sim: reindex (exit {repaired.returncode}): {said}', file=sys.stderr)
+        status = EXIT_PARTIAL
+    elif result.returncode != 0:
         print(f'sim: analysis failed:\n{result.stderr}', file=sys.stderr)
-        return 1
+        (run_dir / 'summary.txt').write_text(f'Analysis of {bag} failed:\n{result.stderr}')
+        status = 1
     goals = [json.loads(line) for line in (run_dir / 'goals.jsonl').read_text().splitlines()
              if line.strip().endswith('}')] if (run_dir / 'goals.jsonl').exists() else []
-    sys.path[:0] = install.env()['PYTHONPATH'].split(os.pathsep)
     from fumsnake_description.robot_config import load_robot_config
     robot = load_robot_config(str(run_dir / 'robot.yaml'))
     extra = ground_truth_text(goals, robot)
     with open(run_dir / 'summary.txt', 'a') as summary:
         summary.write('\n' + extra)
     print(result.stdout + '\n' + extra, end='')
-    return 0
+    return status
 
 
 def goal_joint_angles_deg(goals: list[dict], robot) -> dict[int, float]:

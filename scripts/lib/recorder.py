@@ -2,13 +2,22 @@
 
 On the robot, ``ros2 bag record`` records the same topics (standard types, stamped headers,
 reliable/volatile QoS). Here rosbag2 is not installable, so this recorder subscribes with
-``raw=True`` (the CDR bytes, never deserialised) to every topic it discovers and writes them with
-the pure-Python ``rosbags`` library as a standard rosbag2 bag (MCAP storage, metadata.yaml),
-readable by ``ros2 bag``, rosbags, Foxglove and the ``mcap`` library.
+``raw=True`` (the CDR bytes, never deserialised) to every topic it discovers and writes them as
+a standard rosbag2 bag (MCAP storage ``<bag>_0.mcap``, metadata.yaml), readable by
+``ros2 bag``, rosbags, Foxglove and the ``mcap`` library
+(:mod:`fumsnake_dynamics.analysis.bag_writer`).
 
 Subscriptions match the publishers' QoS (reliable unless a publisher is best-effort;
-transient-local when every publisher is), as ``ros2 bag record`` does. Messages are stamped with
-their receive time and handed to a writer thread, so the executor never waits on the disk.
+transient-local when every publisher is), as ``ros2 bag record`` does, and the publishers'
+QoS profiles go into the bag as ``offered_qos_profiles``.
+
+Everything that touches the bag happens on one writer thread, in the order it was queued: the
+executor thread only queues a new topic (before subscribing to it) and each received message
+with its receive time, so it never waits on the disk and never writes into a chunk the writer
+thread is filling. The writer thread closes the open chunk at least every ``chunk_period_s``
+(and at 1 MiB), flushed and fsynced: a recorder that dies (SIGKILL, power loss) loses at most
+that last chunk and what was still queued, and the rest is read back by
+``ros2 run fumsnake_dynamics analyze`` / ``reindex``.
 """
 
 from __future__ import annotations
@@ -17,9 +26,17 @@ import importlib
 from pathlib import Path
 import queue
 import threading
+import time
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: Longest time a received message waits in the open chunk before it is on disk (s).
+CHUNK_PERIOD_S = 0.5
+
+
+class RecordingError(RuntimeError):
+    """Writing the bag failed (the disk); the bag is left as a crash would leave it."""
 
 
 def message_class(type_name: str):
@@ -28,25 +45,43 @@ def message_class(type_name: str):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
+def _duration(d) -> dict:
+    ns = int(d.nanoseconds)
+    return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
+
+
+def offered_qos(profile) -> dict:
+    """One publisher's QoS as rosbag2 (v9) writes it in ``offered_qos_profiles``."""
+    return {'history': profile.history.name.lower(), 'depth': int(profile.depth),
+            'reliability': profile.reliability.name.lower(),
+            'durability': profile.durability.name.lower(),
+            'deadline': _duration(profile.deadline), 'lifespan': _duration(profile.lifespan),
+            'liveliness': profile.liveliness.name.lower(),
+            'liveliness_lease_duration': _duration(profile.liveliness_lease_duration),
+            'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions)}
+
+
 class BagRecorder:
     """Records every topic (or ``topics``) seen by ``node`` into an MCAP rosbag2 at ``path``."""
 
     def __init__(self, node: Node, path: Path, *, topics: list[str] | None = None,
-                 discovery_period_s: float = 0.25):
-        from rosbags.rosbag2 import StoragePlugin, Writer
+                 discovery_period_s: float = 0.25, chunk_period_s: float = CHUNK_PERIOD_S):
         from rosbags.typesys import Stores, get_typestore
+
+        from fumsnake_dynamics.analysis.bag_writer import BagWriter
 
         self._node = node
         self.path = Path(path)
         self._only = set(topics) if topics else None
         self._typestore = get_typestore(Stores.ROS2_JAZZY)
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
-        self._connections: dict[str, object] = {}
+        self._chunk_period_s = chunk_period_s
+        # created here, used only by the writer thread from now on
+        self._writer = BagWriter(self.path)
         self._subscriptions = {}
         self.counts: dict[str, int] = {}
         self.skipped_types: dict[str, str] = {}
-        self._queue: queue.Queue = queue.Queue()
+        self.failure: OSError | None = None
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._write_loop, name='bag-writer', daemon=True)
         self._thread.start()
         self._timer = node.create_timer(discovery_period_s, self.discover)
@@ -54,6 +89,8 @@ class BagRecorder:
 
     def discover(self) -> None:
         """Subscribe to topics that appeared since the last call."""
+        from fumsnake_dynamics.analysis.bag_writer import TopicInfo
+
         for topic, types in self._node.get_topic_names_and_types():
             if topic in self._subscriptions or (self._only and topic not in self._only):
                 continue
@@ -69,14 +106,17 @@ class BagRecorder:
             except (ImportError, AttributeError) as exc:
                 self.skipped_types[topic] = f'cannot import {type_name}: {exc}'
                 continue
-            self._connections[topic] = self._writer.add_connection(
-                topic, type_name, typestore=self._typestore)
+            publishers = self._node.get_publishers_info_by_topic(topic)
+            info = TopicInfo(topic, type_name, self._typestore.hash_rihs01(type_name),
+                             tuple(offered_qos(p.qos_profile) for p in publishers))
+            msgdef, _ = self._typestore.generate_msgdef(type_name, ros_version=2)
             self.counts[topic] = 0
+            self._queue.put(('topic', info, msgdef))   # queued before any of its messages
             self._subscriptions[topic] = self._node.create_subscription(
-                msg_type, topic, self._callback(topic), self._qos_for(topic), raw=True)
+                msg_type, topic, self._callback(topic), self._qos_for(publishers), raw=True)
 
-    def _qos_for(self, topic: str) -> QoSProfile:
-        publishers = self._node.get_publishers_info_by_topic(topic)
+    @staticmethod
+    def _qos_for(publishers) -> QoSProfile:
         reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE
                        for p in publishers)
         latched = bool(publishers) and all(
@@ -88,25 +128,60 @@ class BagRecorder:
 
     def _callback(self, topic: str):
         def on_message(data: bytes) -> None:
-            self._queue.put((topic, self._node.get_clock().now().nanoseconds, data))
+            self._queue.put(('message', topic, self._node.get_clock().now().nanoseconds, data))
         return on_message
 
     def _write_loop(self) -> None:
+        """The only code that touches the bag: topics, messages and chunk closes, in order."""
+        channels: dict[str, int] = {}
+        chunk_opened = None          # monotonic time of the open chunk's first message
         while True:
-            item = self._queue.get()
+            timeout = None if chunk_opened is None else max(
+                0.0, chunk_opened + self._chunk_period_s - time.monotonic())
+            try:
+                item = self._queue.get(timeout=timeout)
+            except queue.Empty:
+                item = ()
+            if self.failure is None:
+                try:
+                    if item and item[0] == 'topic':
+                        _, info, msgdef = item
+                        channels[info.name] = self._writer.add_topic(info, msgdef)
+                    elif item and item[0] == 'message':
+                        _, topic, stamp_ns, data = item
+                        self._writer.write(channels[topic], stamp_ns, data)
+                        self.counts[topic] += 1
+                        if chunk_opened is None:
+                            chunk_opened = time.monotonic()
+                    if not self._writer.pending:
+                        chunk_opened = None   # written (by size), or nothing open
+                    elif (chunk_opened is not None
+                          and time.monotonic() - chunk_opened >= self._chunk_period_s):
+                        self._writer.close_chunk()
+                        chunk_opened = None
+                    if item is None:
+                        self._writer.close()
+                except OSError as exc:
+                    self.failure = exc   # stop writing; the bag stays as a crash leaves it
+                    chunk_opened = None
             if item is None:
                 return
-            topic, stamp_ns, data = item
-            self._writer.write(self._connections[topic], stamp_ns, data)
-            self.counts[topic] += 1
 
     def close(self) -> dict[str, int]:
-        """Stop recording, flush and close the bag; returns the message count per topic."""
+        """Stop recording, flush and close the bag; returns the message count per topic.
+
+        Raises:
+            RecordingError: writing the bag failed on the way; it is left unclosed (what was
+                written before is read back by ``analyze`` / ``reindex``); ``counts`` says what
+                was written.
+        """
         self._timer.cancel()
         for subscription in self._subscriptions.values():
             self._node.destroy_subscription(subscription)
         self._subscriptions.clear()
         self._queue.put(None)
         self._thread.join()
-        self._writer.close()
+        if self.failure is not None:
+            raise RecordingError(f'{self.path}: writing the bag failed ({self.failure}); it was '
+                                 'left unclosed') from self.failure
         return dict(self.counts)

@@ -24,6 +24,7 @@ setup(
             'simulate = fumsnake_dynamics.simulate:main',
             'dynamics_node = fumsnake_dynamics.dynamics_node:main',
             'analyze = fumsnake_dynamics.analyze:main',
+            'reindex = fumsnake_dynamics.reindex:main',
         ],
     },
 )

@@ -21,10 +21,17 @@ def commanded(t):
     return np.array([0.3 * math.sin(W * t), 0.1])
 
 
-def write_bag(path):
-    """The messages are built and serialised with rosbags' own types (rclpy's
+TOPIC_TYPES = {'cmd': ('/fumsnake/joint_commands', 'trajectory_msgs/msg/JointTrajectory'),
+               'js': ('/joint_states', 'sensor_msgs/msg/JointState'),
+               'pred': ('/fumsnake/predicted_effort', 'sensor_msgs/msg/JointState'),
+               'diag': ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')}
+
+
+def events():
+    """(t, key, CDR bytes) of every message of the synthetic run, in time order.
+
+    The messages are built and serialised with rosbags' own types (rclpy's
     serialize_message pads some types with trailing bytes; DDS traffic does not)."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
@@ -56,35 +63,39 @@ def write_bag(path):
             values=[])
         return types['diagnostic_msgs/msg/DiagnosticArray'](header=header(t), status=[status])
 
+    out = []
+    for k in range(501):  # 5 s of commands at 100 Hz
+        t = k * 0.01
+        out.append((t, 'cmd', JointTrajectory(t, commanded(t))))
+        out.append((t, 'pred', JointState(t, [], [0.5 * math.sin(W * t), 1.0])))
+    for k in range(250):  # measured at 50 Hz, 40 ms behind, with a gap at 3.0-3.5 s
+        t = k * 0.02
+        if 3.0 < t < 3.5:
+            continue
+        out.append((t, 'js', JointState(t, commanded(t - LAG_S),
+                                        [0.5 * math.sin(W * t), 1.2])))
+    for k in range(6):  # 1 Hz; joint1_v at WARN from 2 s to 4 s
+        t = float(k)
+        out.append((t, 'diag', DiagnosticArray(t, 1 if 2 <= k < 4 else 0)))
+    return [(t, key, typestore.serialize_cdr(msg, msg.__msgtype__))
+            for t, key, msg in sorted(out, key=lambda e: e[0])]
+
+
+def receive_ns(t):
+    return T0_NS + round(t * 1e9) + 1000
+
+
+def write_bag(path):
+    """The synthetic run, written by rosbags (one chunk)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conns = {
-            'cmd': writer.add_connection(
-                '/fumsnake/joint_commands', 'trajectory_msgs/msg/JointTrajectory',
-                typestore=typestore),
-            'js': writer.add_connection('/joint_states', 'sensor_msgs/msg/JointState',
-                                        typestore=typestore),
-            'pred': writer.add_connection('/fumsnake/predicted_effort',
-                                          'sensor_msgs/msg/JointState', typestore=typestore),
-            'diag': writer.add_connection('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
-                                          typestore=typestore),
-        }
-        events = []
-        for k in range(501):  # 5 s of commands at 100 Hz
-            t = k * 0.01
-            events.append((t, 'cmd', JointTrajectory(t, commanded(t))))
-            events.append((t, 'pred', JointState(t, [], [0.5 * math.sin(W * t), 1.0])))
-        for k in range(250):  # measured at 50 Hz, 40 ms behind, with a gap at 3.0-3.5 s
-            t = k * 0.02
-            if 3.0 < t < 3.5:
-                continue
-            events.append((t, 'js', JointState(t, commanded(t - LAG_S),
-                                               [0.5 * math.sin(W * t), 1.2])))
-        for k in range(6):  # 1 Hz; joint1_v at WARN from 2 s to 4 s
-            t = float(k)
-            events.append((t, 'diag', DiagnosticArray(t, 1 if 2 <= k < 4 else 0)))
-        for t, key, msg in sorted(events, key=lambda e: e[0]):
-            writer.write(conns[key], T0_NS + round(t * 1e9) + 1000,
-                         typestore.serialize_cdr(msg, msg.__msgtype__))
+        conns = {key: writer.add_connection(topic, msgtype, typestore=typestore)
+                 for key, (topic, msgtype) in TOPIC_TYPES.items()}
+        for t, key, raw in events():
+            writer.write(conns[key], receive_ns(t), raw)
 
 
 @pytest.fixture(scope='module')
@@ -164,3 +175,169 @@ def test_the_tracking_warm_up_counts_from_the_first_command_not_the_first_measur
     assert figures['max_abs_rad'] == pytest.approx(0.2)
     assert 2.0 + WARMUP_S > 4.0  # the off seconds lie inside the warm-up
     assert figures['steady_max_abs_rad'] == pytest.approx(0.01)
+
+
+# --- bags the recorder did not close, or that are damaged (issue 17) ----------------------
+
+CHUNK_S = 0.5
+
+
+def write_chunked_bag(path):
+    """The synthetic run as the recorder writes it: a chunk closed every 0.5 s of receive time
+    (0-0.5 s, 0.5-1 s, ...), metadata.yaml at the close."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from fumsnake_dynamics.analysis.bag_writer import BagWriter, TopicInfo
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    writer = BagWriter(path, fsync=False)
+    ids = {key: writer.add_topic(TopicInfo(topic, msgtype, typestore.hash_rihs01(msgtype)),
+                                 typestore.generate_msgdef(msgtype, ros_version=2)[0])
+           for key, (topic, msgtype) in TOPIC_TYPES.items()}
+    chunk = 0
+    for t, key, raw in events():
+        if t >= (chunk + 1) * CHUNK_S - 1e-9:
+            writer.close_chunk()
+            chunk = int(t / CHUNK_S + 1e-9)
+        writer.write(ids[key], receive_ns(t), raw)
+    writer.close()
+
+
+@pytest.fixture(scope='module')
+def chunked(tmp_path_factory):
+    path = tmp_path_factory.mktemp('chunked') / 'run'
+    write_chunked_bag(path)
+    return path
+
+
+def chunk_at(bag, t):
+    """The mcap library's index entry of the chunk that starts at receive time t."""
+    from mcap.reader import make_reader
+    [mcap] = bag.glob('*.mcap')
+    with mcap.open('rb') as stream:
+        indexes = make_reader(stream).get_summary().chunk_indexes
+    return next(c for c in indexes if c.message_start_time == receive_ns(t))
+
+
+def counts_where(keep):
+    """Messages per topic of the construction whose time t passes ``keep``."""
+    out = {}
+    for t, key, _ in events():
+        if keep(t):
+            topic = TOPIC_TYPES[key][0]
+            out[topic] = out.get(topic, 0) + 1
+    return out
+
+
+def damaged_copy(chunked, tmp_path, damage, *, crashed=False):
+    import shutil
+    bag = tmp_path / 'run'
+    shutil.copytree(chunked, bag)
+    [mcap] = bag.glob('*.mcap')
+    mcap.write_bytes(damage(bytearray(mcap.read_bytes())))
+    if crashed:
+        (bag / 'metadata.yaml').unlink()
+    return bag
+
+
+def test_the_chunked_bag_is_complete_and_reads_as_the_rosbags_one(chunked, bag, capsys):
+    assert main([str(chunked), '--no-plots']) == 0
+    assert 'Bag: complete (every chunk checked)' in capsys.readouterr().out
+    a, b = summarize(read_run(chunked)), summarize(read_run(bag))
+    assert a['topics'] == b['topics'] and a['tracking'] == b['tracking']
+
+
+def test_a_bag_whose_recorder_was_killed_is_analysed_up_to_its_last_complete_chunk(
+        chunked, tmp_path, capsys):
+    index = chunk_at(chunked, 3.0)           # killed while writing the 3.0-3.5 s chunk
+    cut = index.chunk_start_offset + index.chunk_length // 3
+    bag = damaged_copy(chunked, tmp_path, lambda data: data[:cut], crashed=True)
+    out = tmp_path / 'analysis'
+    assert main([str(bag), '--out', str(out), '--no-plots']) == 3
+    printed = capsys.readouterr()
+    [line] = printed.err.splitlines()        # one line, no traceback
+    assert line.startswith(f'analyze: {bag}: partial bag: ')
+    assert 'run_0.mcap was not closed' in line and 'no metadata.yaml' in line
+    assert (f'incomplete chunk in run_0.mcap at byte {index.chunk_start_offset} '
+            f'({cut - index.chunk_start_offset} bytes, 3.00-3.49 s)') in line
+    summary = json.loads((out / 'summary.json').read_text())
+    want = counts_where(lambda t: t < 3.0)
+    assert {t: f['count'] for t, f in summary['topics'].items()} == want
+    assert summary['recording']['complete'] is False
+    assert summary['recording']['lost_messages'] is None    # the file cannot say
+    text = (out / 'summary.txt').read_text()
+    assert 'Bag: PARTIAL' in text and '/joint_states: read up to 2.98 s' in text
+    # the partial analysis: the tracking lag is still there
+    assert summary['tracking']['joint1_h']['lag_s'] == pytest.approx(LAG_S, abs=1e-9)
+
+
+def test_a_damaged_chunk_is_named_and_everything_before_and_after_is_analysed(
+        chunked, tmp_path, capsys):
+    index = chunk_at(chunked, 2.0)
+
+    def flip(data):
+        data[index.chunk_start_offset + index.chunk_length // 2] ^= 0x10
+        return data
+
+    bag = damaged_copy(chunked, tmp_path, flip)
+    out = tmp_path / 'analysis'
+    assert main([str(bag), '--out', str(out)]) == 3
+    [line] = capsys.readouterr().err.splitlines()
+    assert (f'damaged chunk in run_0.mcap at byte {index.chunk_start_offset} '
+            f'({index.chunk_length} bytes, 2.00-2.49 s,') in line
+    assert 'CRC mismatch' in line
+    lost = counts_where(lambda t: 2.0 - 1e-9 <= t < 2.5 - 1e-9)
+    assert f'Lost: {sum(lost.values())} messages on 4 topics' in line
+    summary = json.loads((out / 'summary.json').read_text())
+    want = counts_where(lambda t: not 2.0 - 1e-9 <= t < 2.5 - 1e-9)
+    assert {t: f['count'] for t, f in summary['topics'].items()} == want
+    assert summary['recording']['lost_messages'] == lost
+    # the hole shows in the analysis of what was read: a second gap in the joint states
+    js = [t for t, key, _ in events() if key == 'js' and not 2.0 - 1e-9 <= t < 2.5 - 1e-9]
+    assert summary['topics']['/joint_states']['gaps'] == 2
+    assert summary['topics']['/joint_states']['max_interval_s'] == pytest.approx(
+        max(np.diff(js)), abs=1e-6)
+    for name in ('tracking.png', 'effort.png', 'risk.png'):
+        assert (out / name).stat().st_size > 0
+
+
+def test_read_run_raises_on_a_partial_bag_unless_asked_for_what_can_be_read(chunked, tmp_path):
+    from fumsnake_dynamics.analysis.errors import DamagedBag
+
+    index = chunk_at(chunked, 1.0)
+    bag = damaged_copy(chunked, tmp_path, lambda data: data[:index.chunk_start_offset + 50],
+                       crashed=True)
+    with pytest.raises(DamagedBag, match='was not closed') as raised:
+        read_run(bag)
+    assert raised.value.recovery.message_count == sum(counts_where(lambda t: t < 1.0).values())
+    run = read_run(bag, partial=True)
+    assert run.recovery is not None and not run.recovery.complete
+    assert run.duration_s == pytest.approx(0.99, abs=1e-6)
+
+
+def test_nothing_readable_is_exit_2_with_one_line(chunked, tmp_path, capsys):
+    bag = damaged_copy(chunked, tmp_path, lambda data: b'\0' * len(data))
+    assert main([str(bag)]) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith('analyze: ') and 'not an MCAP file' in line
+
+
+def test_random_damage_never_answers_with_a_traceback(chunked, tmp_path, capsys):
+    """Seeded damage anywhere: exit 0, 2 or 3 and at most one line on stderr, every time."""
+    rng = np.random.default_rng(3)
+    seen = set()
+    for trial in range(40):
+        def damage(data, trial=trial):
+            if trial % 2:
+                at = int(rng.integers(0, len(data)))
+                data[at:at + 32] = rng.integers(0, 256, 32, dtype=np.uint8).tobytes()
+                return data
+            return data[:int(rng.integers(0, len(data)))]
+
+        bag = damaged_copy(chunked, tmp_path / str(trial), damage, crashed=trial % 4 == 0)
+        code = main([str(bag), '--out', str(tmp_path / f'out{trial}'), '--no-plots'])
+        err = capsys.readouterr().err.splitlines()
+        assert code in (0, 2, 3)
+        assert len(err) == (code != 0) and all(e.startswith('analyze: ') for e in err)
+        seen.add(code)
+    assert 3 in seen

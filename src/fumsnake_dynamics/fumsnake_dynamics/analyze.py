@@ -6,6 +6,14 @@ Works on a bag from the robot (``ros2 bag record``) or from the simulated robot.
 joint angles), ``effort.png`` (predicted vs measured effort) and ``risk.png`` (risk flags and
 every other diagnostic status over time). Needs no ROS installation (rosbags, numpy,
 matplotlib).
+
+A bag whose recorder died (no metadata.yaml, no MCAP summary) or whose file is damaged is read
+up to and around the damage: the summary's "Bag" section and one line on stderr say what was
+read and what was lost, and everything readable is analysed.
+
+Exit status: 0 the whole bag was read; 3 partial analysis (the bag was not closed or is
+damaged: see stderr); 2 nothing to analyse (not a rosbag2, not one message readable, or bad
+arguments).
 """
 
 from __future__ import annotations
@@ -19,6 +27,11 @@ from fumsnake_dynamics.analysis.bag import BagError, read_run
 from fumsnake_dynamics.analysis.plots import plot_effort, plot_risk, plot_tracking
 from fumsnake_dynamics.analysis.report import summarize, summary_text
 
+#: Exit status of a partial analysis (a bag that was not closed, or is damaged).
+EXIT_PARTIAL = 3
+#: Exit status when there is nothing to analyse.
+EXIT_UNREADABLE = 2
+
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='analyze', description=__doc__,
@@ -28,12 +41,16 @@ def main(argv=None) -> int:
     parser.add_argument('--no-plots', action='store_true', help='figures only')
     args = parser.parse_args(argv)
     try:
-        run = read_run(args.bag)
+        run = read_run(args.bag, partial=True)
     except BagError as exc:
         print(f'analyze: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_UNREADABLE
     out = args.out or args.bag.with_name(args.bag.name + '_analysis')
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f'analyze: cannot write into {out}: {exc.strerror}', file=sys.stderr)
+        return EXIT_UNREADABLE
     summary = summarize(run)
     text = summary_text(summary)
     (out / 'summary.txt').write_text(text)
@@ -47,6 +64,9 @@ def main(argv=None) -> int:
                 written.append(path)
     print(text, end='')
     print('wrote ' + ', '.join(str(p) for p in written))
+    if not run.recovery.complete:
+        print(f'analyze: {run.recovery.error_line(run.t0_ns)}', file=sys.stderr)
+        return EXIT_PARTIAL
     return 0
 
 

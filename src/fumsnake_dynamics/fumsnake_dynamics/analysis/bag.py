@@ -1,7 +1,10 @@
 """Read a rosbag2 (MCAP or sqlite3) of the stack into plain numpy series.
 
-Uses the pure-Python ``rosbags`` library, so it runs wherever Python does (the robot, a base
-station, CI) without a ROS installation. Times are seconds relative to the bag's first message
+MCAP bags are read record by record with every chunk checked
+(:class:`~fumsnake_dynamics.analysis.recover.BagScan`), so a bag whose recorder died, or whose
+file is damaged, is read up to and around the damage; sqlite3 and file-compressed bags are read
+with the pure-Python ``rosbags`` library. Runs wherever Python does (the robot, a base station,
+CI) without a ROS installation. Times are seconds relative to the bag's first message
 (``t0_ns``), which keeps float64 at sub-microsecond resolution.
 """
 
@@ -12,14 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from fumsnake_dynamics.analysis.errors import BagError, DamagedBag, UnreadableBag
+from fumsnake_dynamics.analysis.recover import BagScan, Loss, Recovery, needs_rosbags
+
+__all__ = ['BagError', 'DamagedBag', 'DiagnosticSample', 'JointSeries', 'Run', 'TopicStats',
+           'UnreadableBag', 'read_run']
+
 COMMAND_TOPIC = '/fumsnake/joint_commands'
 JOINT_STATES_TOPIC = '/joint_states'
 PREDICTED_TOPIC = '/fumsnake/predicted_effort'
 DIAGNOSTICS_TOPIC = '/diagnostics'
-
-
-class BagError(RuntimeError):
-    """The bag cannot be read, or lacks what an analysis needs."""
 
 
 @dataclass
@@ -64,6 +69,7 @@ class Run:
     joint_states: JointSeries | None
     predicted: JointSeries | None
     diagnostics: list                    # [DiagnosticSample]
+    recovery: Recovery | None = None     # what of the bag was read and what was lost
 
 
 def _stamp_ns(header) -> int:
@@ -72,9 +78,9 @@ def _stamp_ns(header) -> int:
 
 class _JointAccumulator:
     def __init__(self):
-        self.t, self.names, self.rows = [], None, []
+        self.t_ns, self.names, self.rows = [], None, []
 
-    def add(self, t_s, names, position, velocity, effort):
+    def add(self, t_ns, names, position, velocity, effort):
         names = tuple(names)
         if self.names is None:
             self.names = names
@@ -87,64 +93,120 @@ class _JointAccumulator:
             for k, values in enumerate((position, velocity, effort)):
                 if i < len(values):
                     row[k, j] = values[i]
-        self.t.append(t_s)
+        self.t_ns.append(t_ns)
         self.rows.append(row)
 
-    def series(self):
-        if not self.t:
+    def series(self, t0_ns: int):
+        if not self.t_ns:
             return None
-        order = np.argsort(self.t, kind='stable')
+        t = (np.array(self.t_ns, dtype=np.int64) - t0_ns) * 1e-9
+        order = np.argsort(t, kind='stable')
         data = np.array(self.rows)[order]
-        return JointSeries(np.array(self.t)[order], self.names, data[:, 0], data[:, 1],
-                           data[:, 2])
+        return JointSeries(t[order], self.names, data[:, 0], data[:, 1], data[:, 2])
 
 
-def read_run(path: str | Path) -> Run:
+class _RunAccumulator:
+    """The messages of one run, as they are read (any order), in nanoseconds."""
+
+    def __init__(self):
+        from rosbags.typesys import Stores, get_typestore
+
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.receive_ns: dict[str, tuple[str, list]] = {}
+        self.commands, self.states = _JointAccumulator(), _JointAccumulator()
+        self.predicted = _JointAccumulator()
+        self.diagnostics: list[tuple[int, object]] = []
+        self.undecodable: dict[str, int] = {}
+
+    def add(self, topic: str, msgtype: str, receive_ns: int, raw: bytes) -> None:
+        from rosbags.serde import SerdeError
+
+        self.receive_ns.setdefault(topic, (msgtype, []))[1].append(receive_ns)
+        if topic not in (COMMAND_TOPIC, JOINT_STATES_TOPIC, PREDICTED_TOPIC,
+                         DIAGNOSTICS_TOPIC):
+            return
+        try:
+            msg = self.typestore.deserialize_cdr(raw, msgtype)
+        except (SerdeError, KeyError):  # damaged bytes, or a type rosbags does not know
+            self.undecodable[topic] = self.undecodable.get(topic, 0) + 1
+            return
+        t_ns = _stamp_ns(msg.header)
+        if topic == COMMAND_TOPIC and msg.points:
+            point = msg.points[0]
+            self.commands.add(t_ns, msg.joint_names, point.positions, point.velocities, [])
+        elif topic == JOINT_STATES_TOPIC:
+            self.states.add(t_ns, msg.name, msg.position, msg.velocity, msg.effort)
+        elif topic == PREDICTED_TOPIC:
+            self.predicted.add(t_ns, msg.name, msg.position, msg.velocity, msg.effort)
+        elif topic == DIAGNOSTICS_TOPIC:
+            for status in msg.status:
+                self.diagnostics.append((t_ns, status))
+
+    def run(self, path: Path, recovery: Recovery) -> Run:
+        starts = [min(times) for _, times in self.receive_ns.values() if times]
+        ends = [max(times) for _, times in self.receive_ns.values() if times]
+        t0_ns = min(starts) if starts else 0
+        topics = {}
+        for topic, (msgtype, times) in self.receive_ns.items():
+            stats = TopicStats(msgtype)
+            stats.receive_s = sorted((t - t0_ns) * 1e-9 for t in times)
+            topics[topic] = stats
+        diagnostics = [DiagnosticSample((t_ns - t0_ns) * 1e-9, status.name, int(status.level),
+                                        status.message,
+                                        {kv.key: kv.value for kv in status.values})
+                       for t_ns, status in self.diagnostics]
+        duration_s = (max(ends) - t0_ns) * 1e-9 if ends else 0.0
+        return Run(path, t0_ns, duration_s, topics, self.commands.series(t0_ns),
+                   self.states.series(t0_ns), self.predicted.series(t0_ns), diagnostics,
+                   recovery)
+
+
+def read_run(path: str | Path, *, partial: bool = False) -> Run:
     """Read the topics of one run.
 
-    Raises:
-        BagError: the path is not a readable rosbag2.
-    """
-    from rosbags.rosbag2 import Reader, ReaderError
-    from rosbags.typesys import Stores, get_typestore
+    Args:
+        path: the bag folder (or one of its ``.mcap`` files).
+        partial: accept a bag that is not complete (its recorder died, or part of it is
+            damaged): return everything readable, ``Run.recovery`` saying what was lost.
 
+    Raises:
+        UnreadableBag: not a rosbag2, or not one message of it can be read.
+        DamagedBag: (unless ``partial``) the bag is not complete; its ``recovery`` says why.
+    """
     path = Path(path)
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    topics: dict[str, TopicStats] = {}
-    commands, states, predicted = _JointAccumulator(), _JointAccumulator(), _JointAccumulator()
-    diagnostics = []
+    run = _RunAccumulator()
+    if needs_rosbags(path):
+        recovery = _read_with_rosbags(path, run)
+    else:
+        bag = BagScan(path)
+        for channel, receive_ns, raw in bag.messages():
+            run.add(channel.topic, channel.msgtype, receive_ns, raw)
+        recovery = bag.recovery
+    recovery.undecodable = dict(run.undecodable)
+    if not recovery.complete:
+        if not recovery.message_count:
+            raise UnreadableBag(f'{path}: not a readable rosbag2: not one message could be '
+                                f'read ({"; ".join(recovery.problems())})')
+        if not partial:
+            raise DamagedBag(recovery.error_line(), recovery)
+    return run.run(path, recovery)
+
+
+def _read_with_rosbags(path: Path, run: _RunAccumulator) -> Recovery:
+    """sqlite3 and file-compressed bags: rosbags reads them (no record-level checks)."""
+    from rosbags.rosbag2 import Reader, ReaderError
+
+    recovery = Recovery(path, checked=False)
     try:
-        reader = Reader(path)
-        reader.open()
+        with Reader(path) as reader:
+            recovery.files = [p.name for p in reader.paths]
+            for connection, receive_ns, raw in reader.messages():
+                recovery.note(connection.topic, connection.msgtype, receive_ns)
+                run.add(connection.topic, connection.msgtype, receive_ns, raw)
     except (ReaderError, OSError) as exc:
-        raise BagError(f'{path}: not a readable rosbag2 ({exc})') from exc
-    try:
-        t0_ns = reader.start_time
-        for connection, receive_ns, raw in reader.messages():
-            stats = topics.setdefault(connection.topic, TopicStats(connection.msgtype))
-            stats.receive_s.append((receive_ns - t0_ns) * 1e-9)
-            topic = connection.topic
-            if topic not in (COMMAND_TOPIC, JOINT_STATES_TOPIC, PREDICTED_TOPIC,
-                             DIAGNOSTICS_TOPIC):
-                continue
-            msg = typestore.deserialize_cdr(raw, connection.msgtype)
-            t_s = (_stamp_ns(msg.header) - t0_ns) * 1e-9
-            if topic == COMMAND_TOPIC and msg.points:
-                point = msg.points[0]
-                commands.add(t_s, msg.joint_names, point.positions, point.velocities, [])
-            elif topic == JOINT_STATES_TOPIC:
-                states.add(t_s, msg.name, msg.position, msg.velocity, msg.effort)
-            elif topic == PREDICTED_TOPIC:
-                predicted.add(t_s, msg.name, msg.position, msg.velocity, msg.effort)
-            elif topic == DIAGNOSTICS_TOPIC:
-                for status in msg.status:
-                    diagnostics.append(DiagnosticSample(
-                        t_s, status.name, int(status.level), status.message,
-                        {kv.key: kv.value for kv in status.values}))
-        duration_s = (reader.end_time - t0_ns) * 1e-9
-    finally:
-        reader.close()
-    for stats in topics.values():
-        stats.receive_s.sort()
-    return Run(path, t0_ns, duration_s, topics, commands.series(), states.series(),
-               predicted.series(), diagnostics)
+        if not recovery.message_count:
+            raise UnreadableBag(f'{path}: not a readable rosbag2 ({exc})') from exc
+        recovery.closed = False
+        recovery.losses.append(Loss(path.name, 0, 0, 'unreadable rest',
+                                    f'rosbags stopped reading: {exc}'))
+    return recovery

@@ -140,7 +140,11 @@ def risk_figures(run: Run) -> dict:
 
 
 def summarize(run: Run) -> dict:
-    return {'bag': str(run.path), 'duration_s': run.duration_s,
+    recording = None
+    if run.recovery is not None:
+        recording = run.recovery.as_dict()
+        recording['text'] = run.recovery.lines(run.t0_ns)
+    return {'bag': str(run.path), 'duration_s': run.duration_s, 'recording': recording,
             'topics': topic_figures(run), 'tracking': tracking_figures(run),
             'effort': effort_figures(run), 'diagnostics': risk_figures(run)}
 
@@ -148,9 +152,11 @@ def summarize(run: Run) -> dict:
 def summary_text(summary: dict) -> str:
     """The human-readable summary of :func:`summarize`."""
     deg = 180.0 / np.pi
-    lines = [f'Run {summary["bag"]}: {summary["duration_s"]:.2f} s', '',
-             'Topics', f'  {"topic":44} {"type":36} {"count":>7} {"rate Hz":>8} '
-             f'{"max gap s":>9} {"gaps":>4}']
+    lines = [f'Run {summary["bag"]}: {summary["duration_s"]:.2f} s']
+    if summary.get('recording'):
+        lines += summary['recording']['text']
+    lines += ['', 'Topics', f'  {"topic":44} {"type":36} {"count":>7} {"rate Hz":>8} '
+              f'{"max gap s":>9} {"gaps":>4}']
     for topic, f in summary['topics'].items():
         lines.append(f'  {topic:44} {f["type"]:36} {f["count"]:7d} {f["rate_hz"]:8.1f} '
                      f'{f["max_interval_s"]:9.3f} {f["gaps"]:4d}')
