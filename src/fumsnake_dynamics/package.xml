@@ -26,6 +26,8 @@
   <!-- rosdep key python3-numba exists (rosdistro python.yaml: debian; ubuntu bionic/focal only
        in the version checked): on Ubuntu noble install numba==0.68.1 with pip if rosdep cannot -->
   <exec_depend>python3-numba</exec_depend>
+  <!-- analyze / reindex read and write rosbag2 bags with rosbags==0.11.9 and mcap==1.6.0
+       (pure Python; installed with pip, README "On the robot") -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 

@@ -1,14 +1,22 @@
-"""The rosbags-based recorder writes a standard rosbag2 (MCAP) bag of every topic."""
+"""The recorder writes a standard rosbag2 (MCAP) bag of every topic, a chunk at least every
+half second, and says so when the disk fails it."""
 
+import errno
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from mcap.reader import make_reader
+import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
+import yaml
 
-from recorder import BagRecorder
+from fumsnake_dynamics.analysis.recover import scan
+from recorder import BagRecorder, RecordingError
+from support.graph_node import GraphNode
 from support.rclpy_helpers import Spinner, ros_context
+from support.workspace import wait_for
 
 
 def test_records_every_topic_and_reads_back(tmp_path):
@@ -43,7 +51,7 @@ def test_records_every_topic_and_reads_back(tmp_path):
     assert counts['/diagnostics'] == 10
     assert counts['/latched'] == 1
     assert (bag / 'metadata.yaml').is_file()
-    assert list(bag.glob('*.mcap'))
+    assert [p.name for p in bag.glob('*.mcap')] == ['bag_0.mcap']   # rosbag2's naming
     positions = []
     with Reader(bag) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
@@ -53,3 +61,64 @@ def test_records_every_topic_and_reads_back(tmp_path):
             if connection.topic == '/joint_states':
                 positions.append(deserialize_message(raw, JointState).position[0])
     assert positions == [i * 0.01 for i in range(200)]  # all of them, in order, no gaps
+    # metadata.yaml has the publishers' QoS (a latched topic replays latched) and type hashes
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    assert [q['durability'] for q in topics['/latched']['topic_metadata'][
+        'offered_qos_profiles']] == ['transient_local']
+    assert topics['/joint_states']['topic_metadata']['type_description_hash'].startswith(
+        'RIHS01_')
+    assert topics['/joint_states']['message_count'] == 200
+    # the mcap library reads it too, checking every chunk's CRC
+    with (bag / 'bag_0.mcap').open('rb') as stream:
+        assert sum(1 for _, c, _ in make_reader(stream, validate_crcs=True).iter_messages()
+                   if c.topic == '/joint_states') == 200
+
+
+def _joint_state(i: int) -> bytes:
+    return serialize_message(JointState(name=['joint1_h'], position=[float(i)]))
+
+
+def test_a_slow_stream_reaches_the_disk_without_filling_a_chunk(tmp_path):
+    """Ten small messages are far from 1 MiB: the chunk is closed by its age, so a reader of
+    the live bag (the recorder neither closed nor stopped) sees all of them."""
+    node = GraphNode()
+    node.topics['/joint_states'] = ['sensor_msgs/msg/JointState']
+    bag = tmp_path / 'bag'
+    recorder = BagRecorder(node, bag, discovery_period_s=3600.0)
+    for i in range(10):
+        node.callbacks['/joint_states'](_joint_state(i))
+
+    def on_disk() -> int:
+        return scan(bag).message_count
+
+    assert wait_for(lambda: on_disk() == 10, timeout_s=10.0), on_disk()
+    live = scan(bag)
+    assert not live.closed and not live.losses
+    assert recorder.close() == {'/joint_states': 10}
+    assert scan(bag).complete
+
+
+def test_a_failing_disk_stops_the_writing_and_close_says_so(tmp_path, monkeypatch):
+    from fumsnake_dynamics.analysis import bag_writer
+
+    write = bag_writer.McapFileWriter.write
+    calls = []
+
+    def failing(self, *args):
+        calls.append(1)
+        if len(calls) > 5:
+            raise OSError(errno.ENOSPC, 'No space left on device')
+        write(self, *args)
+
+    monkeypatch.setattr(bag_writer.McapFileWriter, 'write', failing)
+    node = GraphNode()
+    node.topics['/joint_states'] = ['sensor_msgs/msg/JointState']
+    bag = tmp_path / 'bag'
+    recorder = BagRecorder(node, bag, discovery_period_s=3600.0)
+    for i in range(20):
+        node.callbacks['/joint_states'](_joint_state(i))
+    with pytest.raises(RecordingError, match='No space left on device'):
+        recorder.close()
+    assert recorder.counts == {'/joint_states': 5}   # what was written before the failure
+    assert not (bag / 'metadata.yaml').exists()

@@ -20,57 +20,11 @@ from sensor_msgs.msg import CompressedImage
 from std_msgs.msg import String
 
 from recorder import BagRecorder
+from support.graph_node import GraphNode
 
 STREAM = '/fumsnake/head_camera/image_raw/compressed'
 FRAMES = 400
 LATE_TOPICS = 300
-
-
-class _Publisher:
-    def __init__(self):
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        self.qos_profile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                                      durability=DurabilityPolicy.VOLATILE)
-
-
-class _Clock:
-    def __init__(self):
-        self._ns = 1_700_000_000 * 10**9
-        self._lock = threading.Lock()
-
-    def now(self):
-        with self._lock:
-            self._ns += 1000
-            return type('Time', (), {'nanoseconds': self._ns})()
-
-
-class GraphNode:
-    """The parts of rclpy's Node the recorder uses, over a topic graph the test controls."""
-
-    def __init__(self):
-        self.topics: dict[str, list[str]] = {}
-        self.callbacks: dict[str, object] = {}
-        self._clock = _Clock()
-
-    def get_topic_names_and_types(self):
-        return [(name, list(types)) for name, types in list(self.topics.items())]
-
-    def get_publishers_info_by_topic(self, topic):
-        return [_Publisher()]
-
-    def create_subscription(self, msg_type, topic, callback, qos, *, raw=False):
-        assert raw
-        self.callbacks[topic] = callback
-        return topic
-
-    def destroy_subscription(self, subscription):
-        self.callbacks.pop(subscription, None)
-
-    def create_timer(self, period_s, callback):
-        return type('Timer', (), {'cancel': lambda self: None})()
-
-    def get_clock(self):
-        return self._clock
 
 
 def frame(i: int, rng) -> bytes:
