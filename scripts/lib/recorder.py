@@ -81,6 +81,7 @@ class BagRecorder:
         self.counts: dict[str, int] = {}
         self.skipped_types: dict[str, str] = {}
         self.failure: OSError | None = None
+        self._closed = False          # set by the writer thread once the bag is closed
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._write_loop, name='bag-writer', daemon=True)
         self._thread.start()
@@ -161,6 +162,7 @@ class BagRecorder:
                         chunk_opened = None
                     if item is None:
                         self._writer.close()
+                        self._closed = True
                 except OSError as exc:
                     self.failure = exc   # stop writing; the bag stays as a crash leaves it
                     chunk_opened = None
@@ -184,4 +186,7 @@ class BagRecorder:
         if self.failure is not None:
             raise RecordingError(f'{self.path}: writing the bag failed ({self.failure}); it was '
                                  'left unclosed') from self.failure
+        if not self._closed:
+            raise RecordingError(f'{self.path}: the writer thread died (its traceback is on '
+                                 'stderr); the bag was left unclosed')
         return dict(self.counts)

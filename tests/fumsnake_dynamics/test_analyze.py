@@ -85,13 +85,13 @@ def receive_ns(t):
     return T0_NS + round(t * 1e9) + 1000
 
 
-def write_bag(path):
-    """The synthetic run, written by rosbags (one chunk)."""
+def write_bag(path, storage='MCAP'):
+    """The synthetic run, written by rosbags (MCAP: one chunk, no CRC)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+    with Writer(path, version=9, storage_plugin=StoragePlugin[storage]) as writer:
         conns = {key: writer.add_connection(topic, msgtype, typestore=typestore)
                  for key, (topic, msgtype) in TOPIC_TYPES.items()}
         for t, key, raw in events():
@@ -144,6 +144,17 @@ def test_command_line_writes_summary_and_plots(bag, tmp_path, capsys):
         assert (out / name).stat().st_size > 0
     assert json.loads((out / 'summary.json').read_text())['topics']['/joint_states']['gaps'] == 1
     assert (out / 'tracking.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_a_sqlite3_bag_is_read_by_rosbags(bag, tmp_path, capsys):
+    sqlite = tmp_path / 'sqlite'
+    write_bag(sqlite, storage='SQLITE3')
+    run = read_run(sqlite)
+    assert run.recovery.complete and not run.recovery.checked
+    a, b = summarize(run), summarize(read_run(bag))
+    assert a['topics'] == b['topics'] and a['tracking'] == b['tracking']
+    assert main([str(sqlite), '--no-plots']) == 0
+    assert 'Bag: complete (read by rosbags, not checked)' in capsys.readouterr().out
 
 
 def test_not_a_bag(tmp_path):

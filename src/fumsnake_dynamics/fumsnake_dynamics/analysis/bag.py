@@ -199,7 +199,6 @@ def _read_with_rosbags(path: Path, run: _RunAccumulator) -> Recovery:
     recovery = Recovery(path, checked=False)
     try:
         with Reader(path) as reader:
-            recovery.files = [p.name for p in reader.paths]
             for connection, receive_ns, raw in reader.messages():
                 recovery.note(connection.topic, connection.msgtype, receive_ns)
                 run.add(connection.topic, connection.msgtype, receive_ns, raw)
