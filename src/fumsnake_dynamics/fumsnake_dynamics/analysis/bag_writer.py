@@ -138,6 +138,7 @@ class McapFileWriter:
 
     def add_topic(self, topic: TopicInfo, msgdef: str) -> int:
         """Register a topic; returns its channel id. ``msgdef``: the ros2msg definition text."""
+        before = self._file.tell()
         schema_id = self._schemas.get(topic.msgtype)
         if schema_id is None:
             schema_id = self._writer.register_schema(topic.msgtype, SCHEMA_ENCODING,
@@ -146,6 +147,7 @@ class McapFileWriter:
         channel_id = self._writer.register_channel(topic.name, topic.serialization_format,
                                                    schema_id, topic.channel_metadata())
         self._topics[channel_id] = topic
+        self._written_since(before)
         return channel_id
 
     def write(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
@@ -154,9 +156,7 @@ class McapFileWriter:
         self._writer.add_message(channel_id, log_time_ns, data, log_time_ns)
         self.info.add(self._topics[channel_id].name, log_time_ns)
         self.pending += 1
-        if self._file.tell() != before:   # the chunk outgrew chunk_size and was written
-            self.pending = 0
-            self._flush()
+        self._written_since(before)
 
     def close_chunk(self) -> None:
         """Write the open chunk (if it has messages) and its index, and put them on disk."""
@@ -177,6 +177,12 @@ class McapFileWriter:
     @property
     def topics(self) -> list[TopicInfo]:
         return list(self._topics.values())
+
+    def _written_since(self, before: int) -> None:
+        """The chunk outgrew ``chunk_size`` and the mcap writer wrote it: put it on disk."""
+        if self._file.tell() != before:
+            self.pending = 0
+            self._flush()
 
     def _flush(self) -> None:
         self._file.flush()
