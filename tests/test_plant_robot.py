@@ -180,9 +180,9 @@ def test_the_servos_report_the_plants_temperature_and_every_stream_is_there(plan
 # --- a wall across the path ---------------------------------------------------------------
 
 #: The wall's face (x of its side towards the snake), its extent, and the run.
-WALL_FACE_X = -0.05
+WALL_FACE_X = -0.15
 WALL_HALF_WIDTH_M, WALL_HEIGHT_M = 2.0, 1.0
-WALL_S = 34
+WALL_S = 40
 #: The dynamics node's unexpected-load threshold for this run: above what the model and the
 #: plant disagree by in free motion on this gait (max 1.6 N m at joint2_v after the start,
 #: docs/dynamics.md "The model against the plant"), so only something the model does not know
@@ -225,17 +225,28 @@ def wall_distance(origin, direction) -> float:
     return d if d < floor else math.inf
 
 
-def test_ir_ranges_to_the_wall_match_the_geometry(wall_run):
+def first_contact_s(poses: Series) -> float:
+    """When a shell first reaches the wall's face (the plant's ground truth); inf if never."""
+    for t, msg in zip(poses.t, poses.msgs, strict=True):
+        if _shell_min_x(msg, ROBOT.links.length_m, ROBOT.links.radius_m) <= WALL_FACE_X + 2e-3:
+            return float(t)
+    return math.inf
+
+
+def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
     links = ROBOT.link_names
     topics = {f'/fumsnake/{link}/ir{k}' for link in links for k in range(1, 9)}
     bag = read_bag(wall_run, topics | {'/fumsnake/plant/link_poses'})
     poses = bag['/fumsnake/plant/link_poses']
+    contact_s = first_contact_s(poses)
     half = ROBOT.links.length_m / 2
     compared, errors = 0, []
     for k, link in enumerate(links):
         for j, mount in enumerate(SENSORS.ir_sensors):
             series = bag[f'/fumsnake/{link}/ir{j + 1}']
             for t, msg in zip(series.t, series.msgs, strict=True):
+                if t >= contact_s:
+                    break
                 if not SENSORS.ir_min_range_m <= msg.range <= SENSORS.ir_max_range_m:
                     continue
                 origins, rotations, interval = poses_at(poses, t)
@@ -260,14 +271,9 @@ def test_pushing_into_the_wall_raises_the_unexpected_load_flag_from_physics(wall
 
     run = read_run(wall_run / 'bag')
     poses = read_bag(wall_run, {'/fumsnake/plant/link_poses'})['/fumsnake/plant/link_poses']
-    radius = ROBOT.links.radius_m
-    # first contact: a shell reaches the wall's face (the plant's ground truth)
-    touching = [t for t, msg in zip(poses.t, poses.msgs, strict=True)
-                if any(p.position.x for p in msg.poses)
-                and _shell_min_x(msg, ROBOT.links.length_m, radius) <= WALL_FACE_X + 2e-3]
-    assert touching, 'the body never reached the wall'
-    contact_s = touching[0]
-    assert contact_s < WALL_S - 6.0
+    contact_s = first_contact_s(poses)
+    assert contact_s < WALL_S - 6.0, 'the body did not reach the wall in time'
+    assert contact_s > STEADY_FROM_S + 2.0
     flags = {}
     for d in run.diagnostics:
         if d.name.startswith('dynamics_node: joint') and d.values.get('unexpected_load') == \

@@ -1,8 +1,12 @@
 """End to end: 14 s of the simulated robot from the installed executables (scripts/sim.py, the
 README's run command), recorded, analysed, and checked against the run itself.
 
-Stated bounds: after a 3 s warm-up every joint tracks its command within 2 deg RMS and 10 deg at
-worst (the RX-64 position loop lags the 100 Hz stream by 20-30 ms; 110 deg/s x 25 deg waves).
+Stated bounds: after a 3 s warm-up every joint tracks its command within 5 deg RMS and 15 deg at
+worst. The servos are joints of the plant now, loaded by the floor: the RX-64's P loop with its
+factory compliance slope (32 units, 26 N m/rad at full torque) droops by tau / k, 3.7 deg at the
+1.7 N m peaks of joint2_v; offline (fumsnake_sim.offline, the driver's goal law, no stream lag)
+the plant tracks within 2.0-3.4 deg RMS and 5.7 deg at worst, and the 100 Hz stream and the
+driver's cycle add 20-30 ms of lag on 110 deg/s x 25 deg waves.
 """
 
 import json
@@ -23,8 +27,8 @@ from support.workspace import REPO
 
 pytestmark = pytest.mark.integration
 
-STEADY_RMS_DEG = 2.0
-STEADY_MAX_DEG = 10.0
+STEADY_RMS_DEG = 5.0
+STEADY_MAX_DEG = 15.0
 #: Length of the simulated run, s, and the steady stretch at its end the gap checks need: the
 #: last stream starts ~3-4 s into the bag on 2 cores (7 s once in CI, when the dynamics node
 #: still started last, behind the seven others).
@@ -39,16 +43,19 @@ def expected_topics():
               '/fumsnake/predicted_effort', '/fumsnake/effort_residual',
               '/fumsnake/model/odometry', '/fumsnake/model/markers',
               '/fumsnake/head_camera/image_raw/compressed', '/fumsnake/head_camera/camera_info'}
+    topics |= {'/fumsnake/plant/joint_states', '/fumsnake/plant/odometry',
+               '/fumsnake/plant/link_poses'}
     for link in LINKS:
         topics |= {f'/fumsnake/{link}/contact_wrench', f'/fumsnake/{link}/cell_forces'}
         topics |= {f'/fumsnake/{link}/ir{k}' for k in range(1, 9)}
+        topics.add(f'/fumsnake/plant/{link}/contact_wrench')
     return topics
 
 
 def expected_statuses():
     names = {'gait_node: gait', 'driver_node: bus', 'link_sensors_node: bus',
              'camera_node: head camera', 'dynamics_node: model', 'mock_bus: bus',
-             'mock_link_boards: bus', 'mock_camera: server'}
+             'mock_link_boards: bus', 'mock_camera: server', 'plant: world'}
     names |= {f'driver_node: servo {s.id} ({s.joint})' for s in ROBOT.servos}
     names |= {f'dynamics_node: {joint}' for joint in ROBOT.joint_names}
     names |= {f'link_sensors_node: {link} board' for link in LINKS}

@@ -37,7 +37,7 @@ from fumsnake_description.node_support import (
 from fumsnake_description.plant_port import PlantPort, default_port_path
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
-from fumsnake_sim.plant_process import PlantProcess, PlantSpec
+from fumsnake_sim.plant_process import PLANT_NICE, PlantProcess, PlantSpec
 
 NAME = 'plant'
 TOPIC_PREFIX = '/fumsnake/plant'
@@ -56,6 +56,8 @@ PARAMS = (
               0.05, 4.0),
     ParamSpec('publish_rate_hz', 50.0, 'rate of the ground-truth topics', 'Hz', 1.0, 500.0),
     ParamSpec('frame_id', 'world', "frame of the ground truth (the plant's floor, REP-103)"),
+    ParamSpec('nice', PLANT_NICE, "niceness of the plant's stepping thread (the world runs on "
+              'time on a busy host; below 0 needs CAP_SYS_NICE, else a warning)', '', -20, 19),
 )
 
 
@@ -69,7 +71,8 @@ class PlantNode(Node):
         self.frame_id = values['frame_id']
         self.spec = PlantSpec(robot_config=values['robot_config'], port_path=values['port'],
                               scene=values['scene'], sensors_config=values['sensors_config'],
-                              real_time_factor=float(values['real_time_factor']))
+                              real_time_factor=float(values['real_time_factor']),
+                              nice=int(values['nice']))
         self.process = PlantProcess(self.spec, on_exit=self._on_exit)
         try:
             self.port = PlantPort.attach(values['port'])

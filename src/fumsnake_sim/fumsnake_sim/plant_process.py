@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 import logging
 import multiprocessing
+import os
 import signal
 import threading
 import time
@@ -37,6 +38,8 @@ TICK_S = 0.002
 #: Behind the wall clock by more than this, the plant slips instead of catching up, s.
 MAX_LAG_S = 0.05
 STATUS_PERIOD_S = 1.0
+#: Default niceness of the stepping thread (the mock bus's serving thread runs at the same).
+PLANT_NICE = -10
 REPLY_TIMEOUT_S = 30.0
 
 
@@ -52,6 +55,9 @@ class PlantSpec:
     sensing_period_s: float = 0.005
     truth_period_s: float = 0.01
     settle_s: float = 0.5
+    #: niceness of the stepping thread: the world runs on time whatever the host does (as the
+    #: mock servos answer on time); below 0 needs CAP_SYS_NICE, else a warning
+    nice: int = PLANT_NICE
 
 
 class PlantRunner:
@@ -156,6 +162,9 @@ def run_plant(spec: PlantSpec, rx, tx) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     logging.basicConfig(level=logging.WARNING, format='[plant] %(message)s')
+    if spec.nice and not _set_nice(spec.nice):
+        _LOG.warning("cannot set the plant's niceness to %d (needs CAP_SYS_NICE): it runs at "
+                     'normal priority and may fall behind on a busy host', spec.nice)
     try:
         runner = PlantRunner(spec)
     except Exception as exc:  # process top level: the reason goes to the node
@@ -186,6 +195,14 @@ def run_plant(spec: PlantSpec, rx, tx) -> None:
             tx.send(('stopped',))
         except (BrokenPipeError, ConnectionResetError, OSError):
             pass
+
+
+def _set_nice(nice: int) -> bool:
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+    except OSError:
+        return False
+    return True
 
 
 class PlantProcess:

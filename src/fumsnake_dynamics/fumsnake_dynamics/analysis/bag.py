@@ -25,6 +25,12 @@ COMMAND_TOPIC = '/fumsnake/joint_commands'
 JOINT_STATES_TOPIC = '/joint_states'
 PREDICTED_TOPIC = '/fumsnake/predicted_effort'
 DIAGNOSTICS_TOPIC = '/diagnostics'
+#: The simulated robot's ground truth (fumsnake_sim plant node), and the model's odometry.
+PLANT_JOINTS_TOPIC = '/fumsnake/plant/joint_states'
+PLANT_ODOMETRY_TOPIC = '/fumsnake/plant/odometry'
+MODEL_ODOMETRY_TOPIC = '/fumsnake/model/odometry'
+_READ = (COMMAND_TOPIC, JOINT_STATES_TOPIC, PREDICTED_TOPIC, DIAGNOSTICS_TOPIC,
+         PLANT_JOINTS_TOPIC, PLANT_ODOMETRY_TOPIC, MODEL_ODOMETRY_TOPIC)
 
 
 @dataclass
@@ -58,6 +64,15 @@ class DiagnosticSample:
 
 
 @dataclass
+class PoseSeries:
+    """Planar poses of one frame: ``t`` (K,), ``xy`` (K, 2) m, ``yaw`` (K,) rad."""
+
+    t: np.ndarray
+    xy: np.ndarray
+    yaw: np.ndarray
+
+
+@dataclass
 class Run:
     """Everything the analysis needs from one bag."""
 
@@ -70,6 +85,9 @@ class Run:
     predicted: JointSeries | None
     diagnostics: list                    # [DiagnosticSample]
     recovery: Recovery | None = None     # what of the bag was read and what was lost
+    plant_joints: JointSeries | None = None     # the plant's truth (simulated robot only)
+    plant_odometry: PoseSeries | None = None    # link1 in the plant's world
+    model_odometry: PoseSeries | None = None    # link1 in the model's odom frame
 
 
 def _stamp_ns(header) -> int:
@@ -105,6 +123,22 @@ class _JointAccumulator:
         return JointSeries(t[order], self.names, data[:, 0], data[:, 1], data[:, 2])
 
 
+class _PoseAccumulator:
+    def __init__(self):
+        self.rows = []
+
+    def add(self, t_ns, pose):
+        q = pose.orientation
+        yaw = np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        self.rows.append((t_ns, pose.position.x, pose.position.y, yaw))
+
+    def series(self, t0_ns: int) -> PoseSeries | None:
+        if not self.rows:
+            return None
+        rows = np.array(sorted(self.rows), dtype=float)
+        return PoseSeries((rows[:, 0] - t0_ns) * 1e-9, rows[:, 1:3], rows[:, 3])
+
+
 class _RunAccumulator:
     """The messages of one run, as they are read (any order), in nanoseconds."""
 
@@ -114,7 +148,8 @@ class _RunAccumulator:
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.receive_ns: dict[str, tuple[str, list]] = {}
         self.commands, self.states = _JointAccumulator(), _JointAccumulator()
-        self.predicted = _JointAccumulator()
+        self.predicted, self.plant_joints = _JointAccumulator(), _JointAccumulator()
+        self.plant_odometry, self.model_odometry = _PoseAccumulator(), _PoseAccumulator()
         self.diagnostics: list[tuple[int, object]] = []
         self.undecodable: dict[str, int] = {}
 
@@ -122,8 +157,7 @@ class _RunAccumulator:
         from rosbags.serde import SerdeError
 
         self.receive_ns.setdefault(topic, (msgtype, []))[1].append(receive_ns)
-        if topic not in (COMMAND_TOPIC, JOINT_STATES_TOPIC, PREDICTED_TOPIC,
-                         DIAGNOSTICS_TOPIC):
+        if topic not in _READ:
             return
         try:
             msg = self.typestore.deserialize_cdr(raw, msgtype)
@@ -138,6 +172,12 @@ class _RunAccumulator:
             self.states.add(t_ns, msg.name, msg.position, msg.velocity, msg.effort)
         elif topic == PREDICTED_TOPIC:
             self.predicted.add(t_ns, msg.name, msg.position, msg.velocity, msg.effort)
+        elif topic == PLANT_JOINTS_TOPIC:
+            self.plant_joints.add(t_ns, msg.name, msg.position, msg.velocity, msg.effort)
+        elif topic == PLANT_ODOMETRY_TOPIC:
+            self.plant_odometry.add(t_ns, msg.pose.pose)
+        elif topic == MODEL_ODOMETRY_TOPIC:
+            self.model_odometry.add(t_ns, msg.pose.pose)
         elif topic == DIAGNOSTICS_TOPIC:
             for status in msg.status:
                 self.diagnostics.append((t_ns, status))
@@ -158,7 +198,9 @@ class _RunAccumulator:
         duration_s = (max(ends) - t0_ns) * 1e-9 if ends else 0.0
         return Run(path, t0_ns, duration_s, topics, self.commands.series(t0_ns),
                    self.states.series(t0_ns), self.predicted.series(t0_ns), diagnostics,
-                   recovery)
+                   recovery, plant_joints=self.plant_joints.series(t0_ns),
+                   plant_odometry=self.plant_odometry.series(t0_ns),
+                   model_odometry=self.model_odometry.series(t0_ns))
 
 
 def read_run(path: str | Path, *, partial: bool = False) -> Run:

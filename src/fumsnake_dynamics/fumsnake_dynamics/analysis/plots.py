@@ -55,7 +55,7 @@ def plot_tracking(run: Run, path: Path) -> Path | None:
 
 
 def plot_effort(run: Run, path: Path) -> Path | None:
-    """Predicted vs measured effort, one panel per joint."""
+    """Predicted vs measured effort (and the plant's delivered torque), one panel per joint."""
     if run.predicted is None and run.joint_states is None:
         return None
     names = (run.predicted or run.joint_states).names
@@ -68,6 +68,10 @@ def plot_effort(run: Run, path: Path) -> Path | None:
             m = run.joint_states.names.index(name)
             ax.plot(run.joint_states.t, run.joint_states.effort[:, m], label='measured',
                     alpha=0.8)
+        if run.plant_joints is not None and name in run.plant_joints.names:
+            k = run.plant_joints.names.index(name)
+            ax.plot(run.plant_joints.t, run.plant_joints.effort[:, k], label='plant (truth)',
+                    alpha=0.6, linewidth=0.8)
         ax.set_title(name, fontsize=9)
         ax.set_ylabel('N·m')
     return _save_panels(plt, fig, axes, path)

@@ -93,25 +93,86 @@ def tracking_figures(run: Run) -> dict:
 
 
 def effort_figures(run: Run) -> dict:
-    """Per joint: peak |predicted| (N·m), and measured minus predicted effort (RMS, max)."""
+    """Per joint, from two independent sources, the model (``predicted``) and the servos
+    (``measured``: Present Load, on the simulated robot the plant's physics): peaks, RMS and
+    measured minus predicted (RMS, max); with the plant's ground truth also the torque it
+    delivered and how far the servos' reading is from it (N·m). RMS over the steady stretch
+    (after the first ``WARMUP_S``)."""
     out = {}
-    if run.predicted is None:
-        return out
-    for j, name in enumerate(run.predicted.names):
-        predicted = run.predicted.effort[:, j]
-        entry = {'peak_abs_predicted_nm': float(np.nanmax(np.abs(predicted)))
-                 if np.any(np.isfinite(predicted)) else float('nan')}
-        if run.joint_states is not None and name in run.joint_states.names:
-            m = run.joint_states.names.index(name)
-            measured = run.joint_states.effort[:, m]
-            at_measured = _interp(run.predicted, 'effort', run.joint_states.t, j)
-            residual = measured - at_measured
-            ok = np.isfinite(residual)
-            if np.any(ok):
-                entry['residual_rms_nm'] = float(np.sqrt(np.mean(residual[ok] ** 2)))
-                entry['residual_max_abs_nm'] = float(np.max(np.abs(residual[ok])))
-                entry['peak_abs_measured_nm'] = float(np.nanmax(np.abs(measured)))
+    states = run.joint_states
+    names = (run.predicted.names if run.predicted is not None
+             else states.names if states is not None else ())
+    for name in names:
+        entry = {}
+        steady = None
+        if states is not None and name in states.names:
+            m = states.names.index(name)
+            measured = states.effort[:, m]
+            steady = states.t > states.t[0] + WARMUP_S
+            entry['peak_abs_measured_nm'] = _peak(measured)
+            entry['rms_measured_nm'] = _rms(measured[steady])
+        if run.predicted is not None:
+            j = run.predicted.names.index(name)
+            predicted = run.predicted.effort[:, j]
+            entry['peak_abs_predicted_nm'] = _peak(predicted)
+            entry['rms_predicted_nm'] = _rms(predicted[run.predicted.t
+                                                       > run.predicted.t[0] + WARMUP_S])
+            if steady is not None:
+                residual = measured - _interp(run.predicted, 'effort', states.t, j)
+                ok = np.isfinite(residual)
+                if np.any(ok):
+                    entry['residual_rms_nm'] = float(np.sqrt(np.mean(residual[ok] ** 2)))
+                    entry['residual_max_abs_nm'] = float(np.max(np.abs(residual[ok])))
+        truth = run.plant_joints
+        if truth is not None and name in truth.names:
+            k = truth.names.index(name)
+            entry['rms_plant_nm'] = _rms(truth.effort[truth.t > truth.t[0] + WARMUP_S, k])
+            if steady is not None:
+                off = measured[steady] - _interp(truth, 'effort', states.t[steady], k)
+                entry['measured_minus_plant_rms_nm'] = _rms(off)
         out[name] = entry
+    return out
+
+
+def _peak(values) -> float:
+    values = np.asarray(values, dtype=float)
+    return float(np.nanmax(np.abs(values))) if np.any(np.isfinite(values)) else float('nan')
+
+
+def _rms(values) -> float:
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(values ** 2))) if values.size else float('nan')
+
+
+def odometry_figures(run: Run) -> dict | None:
+    """The model's odometry against the plant's ground truth, over the stretch both cover
+    after the first ``WARMUP_S``: how far and which way the tail link went in each (the model's
+    ``odom`` and the plant's ``world`` both start with the body along +x when the scene's start
+    yaw is 0), and their speed and heading change. None without both."""
+    model, plant = run.model_odometry, run.plant_odometry
+    if model is None or plant is None:
+        return None
+    start = max(model.t[0], plant.t[0]) + WARMUP_S
+    end = min(model.t[-1], plant.t[-1])
+    if end - start < 1.0:
+        return None
+    out = {'window_s': [float(start), float(end)]}
+    moved = {}
+    for name, series in (('model', model), ('plant', plant)):
+        xy = np.array([np.interp([start, end], series.t, series.xy[:, i]) for i in (0, 1)]).T
+        yaw = np.unwrap(series.yaw)
+        delta = xy[1] - xy[0]
+        moved[name] = delta
+        out[name] = {'dx_m': float(delta[0]), 'dy_m': float(delta[1]),
+                     'speed_m_s': float(np.linalg.norm(delta) / (end - start)),
+                     'heading_change_deg': float(np.degrees(np.interp(end, series.t, yaw)
+                                                            - np.interp(start, series.t, yaw)))}
+    m, p = moved['model'], moved['plant']
+    if np.linalg.norm(m) > 1e-6 and np.linalg.norm(p) > 1e-6:
+        out['direction_error_deg'] = float(np.degrees(np.arctan2(m[0] * p[1] - m[1] * p[0],
+                                                                 m @ p)))
+        out['speed_error'] = out['model']['speed_m_s'] / out['plant']['speed_m_s'] - 1.0
     return out
 
 
@@ -146,7 +207,8 @@ def summarize(run: Run) -> dict:
         recording['text'] = run.recovery.lines(run.t0_ns)
     return {'bag': str(run.path), 'duration_s': run.duration_s, 'recording': recording,
             'topics': topic_figures(run), 'tracking': tracking_figures(run),
-            'effort': effort_figures(run), 'diagnostics': risk_figures(run)}
+            'effort': effort_figures(run), 'odometry': odometry_figures(run),
+            'diagnostics': risk_figures(run)}
 
 
 def summary_text(summary: dict) -> str:
@@ -171,14 +233,34 @@ def summary_text(summary: dict) -> str:
                          f'{f["steady_max_abs_rad"] * deg:10.2f} '
                          f'{f["lag_s"] * 1e3:7.0f} {f["rms_after_lag_rad"] * deg:13.2f}')
     if summary['effort']:
-        lines += ['', 'Effort (N·m)',
-                  f'  {"joint":10} {"peak predicted":>14} {"peak measured":>13} '
-                  f'{"residual rms":>12} {"residual max":>12}']
+        nan = float('nan')
+        lines += ['', 'Effort (N·m; RMS after the first '
+                      f'{WARMUP_S:g} s): the model (predicted) against the servos (measured, on '
+                      'the simulated robot the plant); plant = its delivered torque',
+                  f'  {"joint":10} {"peak pred":>9} {"peak meas":>9} {"rms pred":>8} '
+                  f'{"rms meas":>8} {"residual rms":>12} {"residual max":>12} '
+                  f'{"rms plant":>9} {"meas-plant":>10}']
         for joint, f in summary['effort'].items():
-            lines.append(f'  {joint:10} {f["peak_abs_predicted_nm"]:14.3f} '
-                         f'{f.get("peak_abs_measured_nm", float("nan")):13.3f} '
-                         f'{f.get("residual_rms_nm", float("nan")):12.3f} '
-                         f'{f.get("residual_max_abs_nm", float("nan")):12.3f}')
+            lines.append(f'  {joint:10} {f.get("peak_abs_predicted_nm", nan):9.3f} '
+                         f'{f.get("peak_abs_measured_nm", nan):9.3f} '
+                         f'{f.get("rms_predicted_nm", nan):8.3f} '
+                         f'{f.get("rms_measured_nm", nan):8.3f} '
+                         f'{f.get("residual_rms_nm", nan):12.3f} '
+                         f'{f.get("residual_max_abs_nm", nan):12.3f} '
+                         f'{f.get("rms_plant_nm", nan):9.3f} '
+                         f'{f.get("measured_minus_plant_rms_nm", nan):10.3f}')
+    odometry = summary.get('odometry')
+    if odometry:
+        t0, t1 = odometry['window_s']
+        lines += ['', f"Body motion, {t0:.1f}-{t1:.1f} s (tail link): the model's odometry "
+                      "against the plant's ground truth"]
+        for name in ('model', 'plant'):
+            f = odometry[name]
+            lines.append(f'  {name:6} moved ({f["dx_m"]:+.3f}, {f["dy_m"]:+.3f}) m, '
+                         f'{f["speed_m_s"]:.3f} m/s, heading {f["heading_change_deg"]:+.0f} deg')
+        if 'direction_error_deg' in odometry:
+            lines.append(f'  direction error {odometry["direction_error_deg"]:+.0f} deg, speed '
+                         f'error {odometry["speed_error"] * 100:+.0f} %')
     if summary['diagnostics']:
         lines += ['', 'Diagnostics (risk flags and health)',
                   f'  {"status":52} {"worst":>5} {"warn s":>7} {"error s":>7}  last message']
