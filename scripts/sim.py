@@ -65,9 +65,10 @@ def parse_args(argv=None):
                         help="scene file or name: the plant's bodies and the boards' noise "
                              '(default: %(default)s)')
     parser.add_argument('--without', action='append', default=[], metavar='NODE',
-                        choices=('dynamics_node', 'camera_node', 'mock_camera'),
-                        help='leave a node out (e.g. dynamics_node: the plant alone behind '
-                             'the mocks)')
+                        choices=('dynamics_node', 'camera_node', 'mock_camera', 'plant'),
+                        help='leave a node out: dynamics_node (the plant alone behind the '
+                             'mocks), plant (the mocks on their own: first-order servos under '
+                             "a gravity-only load, the boards on the scene's script)")
     parser.add_argument('--out', type=Path, default=REPO / 'runs',
                         help='parent folder of the run folder (default: %(default)s)')
     parser.add_argument('--no-record', action='store_true', help='no bag, no analysis')
@@ -92,7 +93,10 @@ def node_parameters(args, run_dir: Path, install: Install) -> dict[str, dict]:
     camera_port = free_tcp_port()
     scene = Path(args.scene) if Path(args.scene).is_file() else share / 'config' / args.scene
     params = {exe: {'robot_config': args.config} for _, exe in SIM_NODES}
-    params['plant'].update(port=plant_port, scene=scene)
+    if 'plant' in args.without:
+        plant_port = ''       # the mocks on their own (sim.params.yaml names the shared port)
+    else:
+        params['plant'].update(port=plant_port, scene=scene)
     params['mock_bus'].update(port=servo_port, ground_truth_path=run_dir / 'goals.jsonl',
                               plant_port=plant_port)
     params['driver_node'].update(port=servo_port)
@@ -108,18 +112,22 @@ def node_parameters(args, run_dir: Path, install: Install) -> dict[str, dict]:
             raise SystemExit(f'sim: bad --set {item!r} (NODE:NAME:=VALUE, NODE one of '
                              f'{sorted(params)})')
         params[node][name] = value
-    return params
+    running = {exe for _, exe in sim_nodes(args)}
+    return {exe: values for exe, values in params.items() if exe in running}
 
 
 def warm_up_model(install: Install, config: str) -> None:
-    """Compile the dynamics model once (numba caches it in the install) before the stack starts.
+    """Compile the dynamics model and the plant's servo law once (numba caches them in the
+    install) before the stack starts.
 
-    A first start after a fresh build otherwise compiles inside dynamics_node while the other
-    seven nodes start on the same two cores, and every stream stalls for a moment.
+    A first start after a fresh build otherwise compiles inside dynamics_node and the plant
+    while the other nodes start on the same two cores, and every stream stalls for a moment.
     """
-    subprocess.run([str(install.executable('fumsnake_dynamics', 'simulate')), '--config',
-                    config, '--duration', '0.05', '--settle', '0.05', '--no-progress'],
-                   env=install.env(), capture_output=True, timeout=600, check=True)
+    for package, exe, extra in (('fumsnake_dynamics', 'simulate', ['--no-progress']),
+                                ('fumsnake_sim', 'run_plant', [])):
+        subprocess.run([str(install.executable(package, exe)), '--config', config,
+                        '--duration', '0.05', '--settle', '0.05', *extra],
+                       env=install.env(), capture_output=True, timeout=600, check=True)
 
 
 def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
@@ -206,7 +214,8 @@ def main(argv=None) -> int:
     finally:
         # robot nodes first, mocks and plant last: the driver never sees its bus vanish
         codes = {Path(n.argv[0]).name: n.stop() for n in reversed(nodes)}
-        Path(run_parameters(run_dir)['plant']['port']).unlink(missing_ok=True)
+        if 'plant' not in args.without:
+            Path(run_parameters(run_dir)['plant']['port']).unlink(missing_ok=True)
     bad = {name: code for name, code in codes.items() if code not in (0, None)}
     if bad:
         print(f'sim: nodes exited with errors: {bad} (logs in {run_dir / "logs"})',

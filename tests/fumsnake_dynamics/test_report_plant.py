@@ -11,8 +11,8 @@ from fumsnake_dynamics.analysis.report import (
     WARMUP_S,
     effort_figures,
     odometry_figures,
-    summary_text,
     summarize,
+    summary_text,
 )
 
 NAMES = ('joint1_h', 'joint1_v')

@@ -235,3 +235,27 @@ def test_command_columns_are_the_port_layout():
     assert p.command.shape == (p.n_servos, len(COMMAND_FIELDS))
     with pytest.raises(KeyError):
         p.set_command('goal_deg', 0.0)
+
+
+def test_the_compiled_packing_equals_the_contacts_link_by_link():
+    """pack_contacts (what the plant process writes) against contacts()/contact_wrenches()
+    (numpy), with the port's slots forced to overflow so the merge is exercised too."""
+    world = World((SceneBody('wall', 'box', (0.5, 0.2, 0.3), size_m=(3.0, 0.1, 0.6)),))
+    p = plant(world=world, initial_joint_rad=np.radians([20, -10, 15, 5, -25, 20, 10, 0]))
+    enable(p)
+    run(p, 0.3)
+    contacts = p.contacts()
+    for slots in (8, 1):
+        counts = np.zeros(p.n_links)
+        packed = np.zeros((p.n_links, slots, 6))
+        wrench = np.zeros((p.n_links, 6))
+        p.pack_contacts(counts, packed, wrench)
+        np.testing.assert_allclose(wrench, p.contact_wrenches(contacts), atol=1e-9)
+        for k, items in enumerate(contacts):
+            assert counts[k] == min(len(items), slots)
+            np.testing.assert_allclose(packed[k, :, 3:].sum(axis=0),
+                                       np.sum([f for _, f in items], axis=0), atol=1e-9)
+            if len(items) <= slots:
+                for j, (point, force) in enumerate(items):
+                    np.testing.assert_allclose(packed[k, j], np.concatenate([point, force]),
+                                               atol=1e-9)

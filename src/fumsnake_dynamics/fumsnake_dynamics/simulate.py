@@ -23,15 +23,8 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_dynamics.model import Dynamics, DynamicsError, SnakeModel
 from fumsnake_dynamics.model import simulation as sim
 from fumsnake_dynamics.model.trajectory import Eq20Trajectory
-from fumsnake_gait.gait import (
-    DEFAULT_PRESET,
-    PARAMETER_NAMES,
-    PRESETS,
-    GaitError,
-    GaitParams,
-    preset_degrees,
-    validate_params,
-)
+from fumsnake_gait.gait import GaitError, validate_params
+from fumsnake_gait.gait.cli import add_gait_arguments, gait_from_args
 
 #: CSV column names of the VSOP coordinates, in CSV order, with the coordinate index they show.
 CSV_VSOP_COLUMNS = (('vsop_x', 2), ('vsop_y', 1), ('vsop_z', 0), ('vsop_yaw', 3),
@@ -52,12 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='RK4 step, s (default 0.001)')
     parser.add_argument('--csv', type=Path, help='write t, VSOP coordinates and torques here')
     parser.add_argument('--plot', type=Path, help='write a Fig. 5-style torque plot (PNG) here')
-    parser.add_argument('--gait', default=DEFAULT_PRESET, choices=sorted(PRESETS),
-                        help=f"gait preset (default {DEFAULT_PRESET}: the paper's Eq. 21)")
-    for name in PARAMETER_NAMES:
-        unit = 'deg/s' if name.endswith('_deg_s') else 'deg'
-        parser.add_argument('--' + name.replace('_', '-'), dest=name, type=float,
-                            help=f"override the preset's {name} ({unit})")
+    add_gait_arguments(parser)
     parser.add_argument('--settle', type=float, default=sim.DEFAULT_SETTLE_S,
                         help='seconds the body settles on the ground with the joints held at '
                              "the gait's t = 0 pose before the gait starts (default 3)")
@@ -70,15 +58,6 @@ def build_parser() -> argparse.ArgumentParser:
                              'damper pull (N < 0) as the formula is printed')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
     return parser
-
-
-def gait_from_args(args) -> GaitParams:
-    values = preset_degrees(args.gait)
-    for name in PARAMETER_NAMES:
-        override = getattr(args, name)
-        if override is not None:
-            values[name] = override
-    return GaitParams.from_degrees(**values)
 
 
 def write_csv(path: Path, model: SnakeModel, trajectory) -> None:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import math
 
 import mujoco
+from numba import njit
 import numpy as np
 
 from fumsnake_description.plant_port import MAX_CONTACTS_PER_LINK
@@ -100,6 +101,14 @@ class Plant:
         self.command = self.servos.command
         self.stuck = np.zeros(self.n_servos, dtype=bool)
         self._theta, self._omega = np.zeros(self.n_servos), np.zeros(self.n_servos)
+        self._contact_forces = np.zeros((32, 3))
+        self._link_of_geom = np.full(m.ngeom, -1, dtype=np.int64)
+        for geom, k in self._robot_geoms.items():
+            self._link_of_geom[geom] = k
+        # the IR rangers in the link body frame (the mounts are from the link's centre)
+        self._ir_positions = np.array([[self.half_length_m + p[0], p[1], p[2]]
+                                       for p, _ in mounts.ir]).reshape(-1, 3)
+        self._ir_directions = np.array([d for _, d in mounts.ir], dtype=float).reshape(-1, 3)
         self._ray_geomgroup = np.zeros(6, dtype=np.uint8)
         self._ray_geomgroup[WORLD_GROUP] = 1
         self._ray_geomid = np.zeros(1, dtype=np.int32)
@@ -195,24 +204,57 @@ class Plant:
         """Per link: (point, force on the link) of every contact on its shell, in the link
         frame with its origin at the link's centre (m, N)."""
         d, m = self.data, self.model
-        origins = d.xpos[self._link_body]
-        rotations = d.xmat[self._link_body].reshape(-1, 3, 3)
         out: list[list] = [[] for _ in range(self.n_links)]
-        for i in range(d.ncon):
-            contact = d.contact[i]
-            g1, g2 = int(contact.geom[0]), int(contact.geom[1])
-            k, sign = (self._robot_geoms[g2], 1.0) if g2 in self._robot_geoms else (
-                (self._robot_geoms[g1], -1.0) if g1 in self._robot_geoms else (None, 0.0))
-            if k is None:
-                continue
-            mujoco.mj_contactForce(m, d, i, self._force6)
-            frame = contact.frame.reshape(3, 3)
-            force_world = sign * (frame.T @ self._force6[:3])   # on the robot's geom
-            rot = rotations[k]
-            point = rot.T @ (contact.pos - origins[k])
-            point[0] -= self.half_length_m
-            out[k].append((point, rot.T @ force_world))
+        n = d.ncon
+        if not n:
+            return out
+        geoms = d.contact.geom[:n]
+        link_of = self._link_of_geom
+        k1, k2 = link_of[geoms[:, 0]], link_of[geoms[:, 1]]
+        keep = np.flatnonzero((k1 >= 0) | (k2 >= 0))
+        if not keep.size:
+            return out
+        force6 = self._force6
+        local = np.empty((keep.size, 3))
+        for row, i in enumerate(keep):
+            mujoco.mj_contactForce(m, d, int(i), force6)
+            local[row] = force6[:3]
+        frames = d.contact.frame[keep].reshape(-1, 3, 3)
+        # on the robot's geom (geom2 gets +f, geom1 the reaction)
+        sign = np.where(k2[keep] >= 0, 1.0, -1.0)
+        link = np.where(k2[keep] >= 0, k2[keep], k1[keep])
+        world = sign[:, None] * np.einsum('kji,kj->ki', frames, local)
+        rotations = d.xmat[self._link_body].reshape(-1, 3, 3)[link]
+        origins = d.xpos[self._link_body][link]
+        points = np.einsum('kji,kj->ki', rotations, d.contact.pos[keep] - origins)
+        points[:, 0] -= self.half_length_m
+        forces = np.einsum('kji,kj->ki', rotations, world)
+        for row, k in enumerate(link):
+            out[int(k)].append((points[row], forces[row]))
         return out
+
+    def pack_contacts(self, counts: np.ndarray, packed: np.ndarray, wrench: np.ndarray) -> None:
+        """:meth:`contacts` and :meth:`contact_wrenches` straight into the port's arrays
+        (compiled: the plant process does it every 10 ms)."""
+        d, m = self.data, self.model
+        n = d.ncon
+        forces = self._contact_forces
+        if forces.shape[0] < n:
+            forces = self._contact_forces = np.zeros((2 * n, 3))
+        force6 = self._force6
+        for i in range(n):
+            mujoco.mj_contactForce(m, d, i, force6)
+            forces[i] = force6[:3]
+        if n:
+            geoms = d.contact.geom[:n]
+            frames = d.contact.frame[:n]
+            points = d.contact.pos[:n]
+        else:
+            geoms = np.zeros((0, 2), dtype=np.int32)
+            frames, points = np.zeros((0, 9)), np.zeros((0, 3))
+        _pack_contacts(geoms, frames, points, forces, n, self._link_of_geom,
+                       d.xpos[self._link_body], d.xmat[self._link_body], self.half_length_m,
+                       counts, packed, wrench)
 
     def contact_wrenches(self, contacts=None) -> np.ndarray:
         """(n, 6): resultant contact force and torque about the centre of each link, link
@@ -222,7 +264,7 @@ class Plant:
         for k, items in enumerate(contacts):
             for point, force in items:
                 out[k, :3] += force
-                out[k, 3:] += np.cross(point, force)
+                out[k, 3:] += _cross(point, force)
         return out
 
     def ir_ranges(self) -> np.ndarray:
@@ -233,22 +275,85 @@ class Plant:
         if not n_ir:
             return out
         d = self.data
-        for k, body in enumerate(self._link_body):
-            rot = d.xmat[body].reshape(3, 3)
-            origin = d.xpos[body]
-            for j, (position, direction) in enumerate(self.mounts.ir):
-                local = np.array([self.half_length_m + position[0], position[1], position[2]])
-                vec = rot @ np.asarray(direction, dtype=float)
-                # from just inside the shell: a sensor lying on the floor sees it at ~0
-                point = origin + rot @ local - RAY_BACKOFF_M * vec
-                dist = mujoco.mj_ray(self.model, d, point, vec, self._ray_geomgroup, 1, -1,
-                                     self._ray_geomid) - RAY_BACKOFF_M
-                if -RAY_BACKOFF_M <= dist <= self.ir_max_range_m:
+        rotations = d.xmat[self._link_body].reshape(-1, 3, 3)
+        beams = np.einsum('kij,sj->ksi', rotations, self._ir_directions)
+        # from just inside the shell: a sensor lying on the floor sees it at ~0
+        starts = (d.xpos[self._link_body][:, None, :]
+                  + np.einsum('kij,sj->ksi', rotations, self._ir_positions)
+                  - RAY_BACKOFF_M * beams)
+        ray, model, group, geomid = mujoco.mj_ray, self.model, self._ray_geomgroup, \
+            self._ray_geomid
+        reach = self.ir_max_range_m
+        for k in range(self.n_links):
+            for j in range(n_ir):
+                dist = ray(model, d, starts[k, j], beams[k, j], group, 1, -1,
+                           geomid) - RAY_BACKOFF_M
+                if -RAY_BACKOFF_M <= dist <= reach:
                     out[k, j] = max(0.0, dist)
         return out
 
     def total_mass_kg(self) -> float:
         return float(sum(self.model.body_mass[b] for b in self._link_body))
+
+
+@njit(cache=True)
+def _pack_contacts(geoms, frames, points, forces, n, link_of_geom, link_pos, link_mat, half,
+                   counts, packed, wrench):
+    """The contacts on each link's shell into the port's layout (see :func:`contacts_array`):
+    point and force on the link in its centre frame, merged into the last slot past
+    ``packed.shape[1]``; and the resultant wrench about the centre."""
+    counts[:] = 0.0
+    packed[:] = 0.0
+    wrench[:] = 0.0
+    slots = packed.shape[1]
+    merged_weight = np.zeros(counts.shape[0])
+    for i in range(n):
+        k1, k2 = link_of_geom[geoms[i, 0]], link_of_geom[geoms[i, 1]]
+        if k2 >= 0:
+            k, sign = k2, 1.0
+        elif k1 >= 0:
+            k, sign = k1, -1.0
+        else:
+            continue
+        fw = np.zeros(3)      # world force on the robot's geom: frame rows are the axes
+        for a in range(3):
+            for b in range(3):
+                fw[a] += sign * frames[i, 3 * b + a] * forces[i, b]
+        p = np.zeros(3)
+        f = np.zeros(3)
+        for a in range(3):    # link frame: R^T (x - origin), R^T f (xmat is row-major R)
+            for b in range(3):
+                p[a] += link_mat[k, 3 * b + a] * (points[i, b] - link_pos[k, b])
+                f[a] += link_mat[k, 3 * b + a] * fw[b]
+        p[0] -= half
+        wrench[k, 0] += f[0]
+        wrench[k, 1] += f[1]
+        wrench[k, 2] += f[2]
+        wrench[k, 3] += p[1] * f[2] - p[2] * f[1]
+        wrench[k, 4] += p[2] * f[0] - p[0] * f[2]
+        wrench[k, 5] += p[0] * f[1] - p[1] * f[0]
+        c = int(counts[k])
+        if c < slots:
+            packed[k, c, :3] = p
+            packed[k, c, 3:] = f
+            counts[k] = c + 1
+            if c == slots - 1:
+                merged_weight[k] = math.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2)
+        else:         # merge into the last slot at the force-weighted point
+            w = math.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2)
+            total = merged_weight[k] + w
+            if total > 0.0:
+                for a in range(3):
+                    packed[k, slots - 1, a] = (packed[k, slots - 1, a] * merged_weight[k]
+                                               + p[a] * w) / total
+            packed[k, slots - 1, 3:] += f
+            merged_weight[k] = total
+
+
+def _cross(a, b) -> np.ndarray:
+    """a x b for 3-vectors (np.cross costs tens of microseconds a call)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
 
 
 def contacts_array(contacts) -> tuple[np.ndarray, np.ndarray]:

@@ -104,7 +104,7 @@ class PlantNode(Node):
     # -- ground truth --------------------------------------------------------------------------
     def _publish_truth(self) -> None:
         port = self.port
-        # the truth is written every 10 ms: stamped with when it was, not with the last step
+        # the truth is written every 20 ms: stamped with when it was, not with the last step
         stamp = stamp_before_now(self.get_clock(), port.age_s(time.monotonic(), 'truth_wall_s'))
         joints = JointState()
         joints.header.stamp = stamp

@@ -18,7 +18,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 import logging
-import multiprocessing
 import os
 import signal
 import threading
@@ -26,9 +25,10 @@ import time
 
 import numpy as np
 
+from fumsnake_description.child_process import ChildProcess
 from fumsnake_description.plant_port import PlantPort, PortShape
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_sim.plant import Plant, contacts_array
+from fumsnake_sim.plant import Plant
 from fumsnake_sim.scene import load_world_and_mounts
 from fumsnake_sim.servo import factory_command
 
@@ -52,8 +52,12 @@ class PlantSpec:
     scene: str = ''
     sensors_config: str = ''
     real_time_factor: float = 1.0
-    sensing_period_s: float = 0.005
-    truth_period_s: float = 0.01
+    #: the contacts under the load cells (the boards are polled at 100 Hz)
+    sensing_period_s: float = 0.01
+    #: the IR rays (the rangers are published at 25 Hz)
+    ir_period_s: float = 0.04
+    #: the ground truth (published at 50 Hz)
+    truth_period_s: float = 0.02
     settle_s: float = 0.5
     #: niceness of the stepping thread: the world runs on time whatever the host does (as the
     #: mock servos answer on time); below 0 needs CAP_SYS_NICE, else a warning
@@ -78,20 +82,18 @@ class PlantRunner:
         self.overruns = 0
         self.step_cpu_s = 0.0
         self._sense_every = max(1, round(spec.sensing_period_s / self.plant.dt_s))
+        self._ir_every = max(1, round(spec.ir_period_s / self.plant.dt_s))
         self._truth_every = max(1, round(spec.truth_period_s / self.plant.dt_s))
         self.plant.step(max(0, round(spec.settle_s / self.plant.dt_s)))
         self.write_sensing()
         self.write_truth()
         self.port.set_header(running=1.0)
 
-    def write_sensing(self) -> None:
-        contacts = self.plant.contacts()
-        counts, packed = contacts_array(contacts)
+    def write_sensing(self, *, rays: bool = True) -> None:
         port = self.port
-        port.contacts[:] = packed
-        port.n_contacts[:] = counts
-        port.ir_range_m[:] = self.plant.ir_ranges()
-        port.contact_wrench[:] = self.plant.contact_wrenches(contacts)
+        self.plant.pack_contacts(port.n_contacts, port.contacts, port.contact_wrench)
+        if rays:
+            port.ir_range_m[:] = self.plant.ir_ranges()
         port.set_header(sensing_wall_s=time.monotonic())
 
     def write_truth(self) -> None:
@@ -109,10 +111,15 @@ class PlantRunner:
         """``n_steps`` physics steps with the sensing and truth written on their schedules."""
         plant = self.plant
         start = time.process_time()
-        for _ in range(n_steps):
-            plant.step(1)
+        left = n_steps
+        while left:
+            # to the next sensing or truth write (a multiple of its period), at most what is left
+            due = min(self._sense_every - plant.steps % self._sense_every,
+                      self._truth_every - plant.steps % self._truth_every, left)
+            plant.step(due)
+            left -= due
             if plant.steps % self._sense_every == 0:
-                self.write_sensing()
+                self.write_sensing(rays=plant.steps % self._ir_every == 0)
             if plant.steps % self._truth_every == 0:
                 self.write_truth()
         self.step_cpu_s += time.process_time() - start
@@ -205,8 +212,8 @@ def _set_nice(nice: int) -> bool:
     return True
 
 
-class PlantProcess:
-    """The node's handle on the plant process.
+class PlantProcess(ChildProcess):
+    """The node's handle on the plant process (its status reports as :attr:`status`).
 
     Raises:
         RuntimeError: the plant did not start (its reason in the message).
@@ -214,68 +221,17 @@ class PlantProcess:
 
     def __init__(self, spec: PlantSpec, *, on_exit: Callable[[str], None]):
         self.spec = spec
-        self._on_exit = on_exit
-        ctx = multiprocessing.get_context('spawn')
-        child_rx, self._tx = ctx.Pipe(duplex=False)
-        self._rx, child_tx = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=run_plant, name='fumsnake-plant', daemon=True,
-                                 args=(spec, child_rx, child_tx))
-        self._proc.start()
-        child_rx.close()
-        child_tx.close()
         self._lock = threading.Lock()
         self._status: dict = {}
-        self._stopping = False
-        self.exit_text = ''
-        if not self._rx.poll(REPLY_TIMEOUT_S):
-            self._proc.kill()
-            raise RuntimeError(f'plant did not start within {REPLY_TIMEOUT_S} s')
-        first = self._rx.recv()
-        if first[0] != 'started':
-            self._proc.join(timeout=1.0)
-            raise RuntimeError(f'plant failed: {first[1]}')
-        self.info = first[1]
-        self._receiver = threading.Thread(target=self._receive, name='plant-status',
-                                          daemon=True)
-        self._receiver.start()
+        super().__init__(run_plant, (spec,), name='plant process', on_message=self._on_status,
+                         on_exit=on_exit, start_timeout_s=REPLY_TIMEOUT_S)
+
+    def _on_status(self, msg: tuple) -> None:
+        if msg[0] == 'status':
+            with self._lock:
+                self._status = msg[1]
 
     @property
     def status(self) -> dict:
         with self._lock:
             return dict(self._status)
-
-    @property
-    def alive(self) -> bool:
-        return self._proc.is_alive()
-
-    @property
-    def pid(self) -> int | None:
-        return self._proc.pid
-
-    def _receive(self) -> None:
-        while True:
-            try:
-                msg = self._rx.recv()
-            except (EOFError, OSError):
-                break
-            if msg[0] == 'status':
-                with self._lock:
-                    self._status = msg[1]
-            elif msg[0] == 'stopped':
-                break
-        if not self._stopping:
-            self._proc.join(timeout=1.0)
-            self.exit_text = f'plant process exited (code {self._proc.exitcode})'
-            self._on_exit(self.exit_text)
-
-    def stop(self) -> None:
-        self._stopping = True
-        try:
-            self._tx.send(('stop',))
-        except (BrokenPipeError, OSError):
-            pass
-        self._receiver.join(timeout=5.0)
-        self._proc.join(timeout=5.0)
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join(timeout=1.0)

@@ -20,15 +20,8 @@ import numpy as np
 
 from fumsnake_description.errors import ConfigError
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_gait.gait import (
-    DEFAULT_PRESET,
-    PARAMETER_NAMES,
-    PRESETS,
-    GaitError,
-    GaitParams,
-    preset_degrees,
-    validate_params,
-)
+from fumsnake_gait.gait import GaitError, validate_params
+from fumsnake_gait.gait.cli import add_gait_arguments, gait_from_args
 from fumsnake_gait.gait.generator import GaitGenerator, GeneratorSettings
 from fumsnake_gait.gait.wave import eq20
 from fumsnake_sim import offline
@@ -48,10 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--ramp', action='store_true',
                         help="start from the straight pose with the gait generator's ramp "
                              '(as gait_node does) instead of Eq. 20 at once')
-    parser.add_argument('--gait', default=DEFAULT_PRESET, choices=sorted(PRESETS))
-    for name in PARAMETER_NAMES:
-        parser.add_argument('--' + name.replace('_', '-'), dest=name, type=float,
-                            help=f"override the preset's {name}")
+    add_gait_arguments(parser)
     parser.add_argument('--csv', type=Path, help='write t, tau_<joint>, q_<joint>, tail here')
     return parser
 
@@ -60,11 +50,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         robot = load_robot_config(args.config or None)
-        values = preset_degrees(args.gait)
-        for name in PARAMETER_NAMES:
-            if getattr(args, name) is not None:
-                values[name] = getattr(args, name)
-        params = GaitParams.from_degrees(**values)
+        params = gait_from_args(args)
         validate_params(params, joint_limit_rad=robot.joint_limit_rad,
                         max_speed_rad_s=robot.servo_model.no_load_speed_rad_s)
         world, mounts, reach = load_world_and_mounts(robot, args.scene, '')

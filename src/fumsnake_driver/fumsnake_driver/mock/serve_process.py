@@ -26,12 +26,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 import logging
-import multiprocessing
 import signal
 import sys
 import threading
 import time
 
+from fumsnake_description.child_process import ChildProcess
 from fumsnake_description.plant_port import wait_and_attach
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver import rx64
@@ -192,7 +192,7 @@ def run_mock_bus(spec: MockBusSpec, faults: Faults, supply_voltage_v: float, pre
             pass
 
 
-class MockBusProcess:
+class MockBusProcess(ChildProcess):
     """The node's handle on the serving process.
 
     Args:
@@ -208,16 +208,6 @@ class MockBusProcess:
                  on_exit: Callable[[str], None]):
         self.spec = spec
         self._on_goal_writes = on_goal_writes
-        self._on_exit = on_exit
-        ctx = multiprocessing.get_context('spawn')
-        to_child_rx, self._tx = ctx.Pipe(duplex=False)
-        self._rx, from_child_tx = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=run_mock_bus, name='rx64-mock-bus', daemon=True,
-                                 args=(spec, faults, supply_voltage_v, present, to_child_rx,
-                                       from_child_tx))
-        self._proc.start()
-        to_child_rx.close()
-        from_child_tx.close()
         self._lock = threading.Lock()
         self._changed = threading.Condition(self._lock)
         self._status: dict = {'present': present, 'pty': '', 'stats': {}, 'thread_errors': 0,
@@ -226,33 +216,17 @@ class MockBusProcess:
                               'plant_age_s': None}
         self._snapshots: dict[int, dict] = {}
         self._seq = 0
-        self._stopping = False
-        self.stopped = False
-        self.exit_text = ''
-        if not self._rx.poll(REPLY_TIMEOUT_S):
-            self._proc.kill()
-            raise RuntimeError(f'mock bus server did not start within {REPLY_TIMEOUT_S} s')
-        first = self._rx.recv()
-        if first[0] != 'started':
-            self._proc.join(timeout=1.0)
-            raise RuntimeError(f'mock bus server failed: {first[1]}')
-        self._status['pty'] = first[1]
-        self._receiver = threading.Thread(target=self._receive, name='mock-bus-rx', daemon=True)
-        self._receiver.start()
+        super().__init__(run_mock_bus, (spec, faults, supply_voltage_v, present),
+                         name='mock bus server', on_message=self._on_message, on_exit=on_exit,
+                         start_timeout_s=REPLY_TIMEOUT_S)
+        self._status['pty'] = self.info
 
     # -- inputs --------------------------------------------------------------------------------
-    def _send(self, msg: tuple) -> None:
-        with self._lock:
-            try:
-                self._tx.send(msg)
-            except (BrokenPipeError, ConnectionResetError, OSError):
-                pass  # the receiver reports a dead server
-
     def set_faults(self, faults: Faults, supply_voltage_v: float) -> None:
-        self._send(('faults', faults, supply_voltage_v))
+        self.send(('faults', faults, supply_voltage_v))
 
     def set_present(self, present: bool) -> None:
-        self._send(('present', present))
+        self.send(('present', present))
 
     # -- outputs -------------------------------------------------------------------------------
     @property
@@ -261,68 +235,35 @@ class MockBusProcess:
         with self._lock:
             return self._status
 
-    @property
-    def alive(self) -> bool:
-        return self._proc.is_alive()
-
-    @property
-    def pid(self) -> int | None:
-        return self._proc.pid
-
     def snapshot(self, timeout_s: float = REPLY_TIMEOUT_S) -> dict:
         """The registers of every servo now; the goal writes before it have been delivered to
         ``on_goal_writes`` when this returns. Raises TimeoutError."""
         with self._lock:
             self._seq += 1
             seq = self._seq
-        self._send(('snapshot', seq))
+        self.send(('snapshot', seq))
         deadline = time.monotonic() + timeout_s
         with self._changed:
             while seq not in self._snapshots:
                 remaining = deadline - time.monotonic()
-                if remaining <= 0 or self.stopped:
+                if remaining <= 0 or self.stopped.is_set():
                     raise TimeoutError('the mock bus server did not answer a snapshot request')
-                self._changed.wait(remaining)
+                self._changed.wait(min(remaining, 0.1))
             return self._snapshots.pop(seq)
 
-    def _receive(self) -> None:
-        while True:
-            try:
-                msg = self._rx.recv()
-            except (EOFError, OSError):
-                break
-            kind = msg[0]
-            try:
-                if kind == 'goal_writes':
-                    if msg[1]:
-                        self._on_goal_writes(msg[1])
-                elif kind == 'status':
-                    with self._lock:
-                        self._status = msg[1]
-                elif kind == 'snapshot':
-                    with self._changed:
-                        self._snapshots[msg[1]] = msg[2]
-                        self._changed.notify_all()
-                elif kind == 'stopped':
-                    break
-            except Exception:  # thread top level: log, keep receiving
-                _LOG.exception('mock bus server message %r failed', kind)
-        with self._changed:
-            self.stopped = True
-            self._changed.notify_all()
-        if not self._stopping:
-            self._proc.join(timeout=1.0)
-            self.exit_text = f'mock bus server exited (code {self._proc.exitcode})'
-            self._on_exit(self.exit_text)
+    def _on_message(self, msg: tuple) -> None:
+        kind = msg[0]
+        if kind == 'goal_writes':
+            if msg[1]:
+                self._on_goal_writes(msg[1])
+        elif kind == 'status':
+            with self._lock:
+                self._status = msg[1]
+        elif kind == 'snapshot':
+            with self._changed:
+                self._snapshots[msg[1]] = msg[2]
+                self._changed.notify_all()
 
-    def stop(self) -> None:
+    def stop(self, timeout_s: float = REPLY_TIMEOUT_S) -> None:
         """Stop the server (its pty and symlink go) and wait for its last goal writes."""
-        self._stopping = True
-        self._send(('stop',))
-        self._receiver.join(timeout=REPLY_TIMEOUT_S)
-        self._proc.join(timeout=2.0)
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join(timeout=1.0)
-        with self._lock:
-            self._tx.close()
+        super().stop(timeout_s)
