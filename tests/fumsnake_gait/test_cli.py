@@ -22,7 +22,8 @@ def test_the_default_is_eq21_and_overrides_are_degrees():
     changed = parse('--gait', 'rolling', '--amplitude-v-deg', '12.5', '--phase-hv-deg', '45')
     assert changed.amplitude_v_rad == pytest.approx(math.radians(12.5))
     assert changed.phase_hv_rad == pytest.approx(math.radians(45.0))
-    assert changed.omega_h_rad_s == pytest.approx(math.radians(PRESETS['rolling']['omega_h_deg_s']))
+    rolling = PRESETS['rolling']
+    assert changed.omega_h_rad_s == pytest.approx(math.radians(rolling['omega_h_deg_s']))
 
 
 def test_an_unknown_preset_is_refused_by_the_parser():
