@@ -94,12 +94,55 @@ def test_bad_commands_rejected_counted_not_sent(rig):
         proc.submit_command(NAMES, [math.nan] + [0.3] * 7, [], time.monotonic())
     with pytest.raises(CommandRejectedError, match='unknown'):
         proc.submit_command(list(NAMES[:7]) + ['tail'], [0.3] * 8, [], time.monotonic())
-    proc.reject()  # e.g. a trajectory with two points, refused by the node
+    with pytest.raises(CommandRejectedError, match='positions'):
+        proc.submit_command(NAMES, [0.3] * 7, [], time.monotonic())
+    with pytest.raises(CommandRejectedError, match='duplicate'):
+        proc.submit_command(list(NAMES[:7]) + [NAMES[0]], [0.3] * 8, [], time.monotonic())
+    proc.reject('points')  # e.g. a trajectory with two points, refused by the node
+    with pytest.raises(ValueError, match='kind'):
+        proc.reject('other')
     assert wait_for(lambda: proc.health(time.monotonic())['counters']['rejected_commands']
-                    == 3, 2.0)
+                    == 5, 2.0)
+    counters = proc.health(time.monotonic())['counters']
+    assert {k: counters[f'rejected_{k}'] for k in ('nonfinite', 'names', 'lengths', 'points')} \
+        == {'nonfinite': 1, 'names': 2, 'lengths': 1, 'points': 1}
     time.sleep(0.2)
     assert [s.get(rx64.Addr.GOAL_POSITION) for s in mock.servos] == before
     assert proc.health(time.monotonic())['counters']['commands'] == 0
+
+
+def test_hold_forgets_the_command_at_once(rig):
+    mock, proc, _ = rig
+    proc.submit_command(NAMES, [0.5] * 8, [], time.monotonic())  # goal register 512 + 98
+    assert wait_for(lambda: mock.servo(1).get(rx64.Addr.GOAL_POSITION) > 512 + 5, 5.0, 0.001)
+    proc.hold()  # long before command_timeout_s (5 s): the goals stop where they can
+    assert wait_for(lambda: proc.health(time.monotonic())['holding'], 1.0)
+    time.sleep(0.1)
+    held = mock.servo(1).get(rx64.Addr.GOAL_POSITION)
+    time.sleep(0.3)
+    assert mock.servo(1).get(rx64.Addr.GOAL_POSITION) == held < 512 + 90
+    counters = proc.health(time.monotonic())['counters']
+    assert counters['interlock_holds'] == 1 and counters['watchdog_holds'] == 0
+    proc.submit_command(NAMES, [0.5] * 8, [], time.monotonic())  # the next command resumes
+    assert wait_for(lambda: mock.servo(1).get(rx64.Addr.GOAL_POSITION) == 512 + 98, 5.0)
+
+
+def test_a_flood_of_commands_does_not_stop_the_loop(rig):
+    """Commands arriving faster than the loop cycles: it takes a bounded number per cycle
+    (MAX_INPUTS_PER_CYCLE), keeps cycling, and ends on the latest."""
+    mock, proc, _ = rig
+    cycles0 = proc.health(time.monotonic())['counters']['cycles']
+    t0 = time.monotonic()
+    sent = 0
+    while time.monotonic() - t0 < 1.0:
+        proc.submit_command(NAMES, [0.1] * 8, [], time.monotonic())
+        sent += 1
+    proc.submit_command(NAMES, [-0.1] * 8, [], time.monotonic())
+    assert wait_for(lambda: proc.health(time.monotonic())['counters']['commands'] == sent + 1,
+                    10.0)
+    assert proc.health(time.monotonic())['counters']['cycles'] - cycles0 > 50
+    assert sent > 2000
+    assert wait_for(lambda: mock.servo(1).get(rx64.Addr.GOAL_POSITION) == 512 - 20, 5.0)
 
 
 def test_torque_request_is_applied_and_acknowledged(rig):

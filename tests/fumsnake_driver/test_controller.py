@@ -129,11 +129,16 @@ def test_command_is_clamped_and_followed(rig):
 def test_moving_speed_adds_catch_up_on_the_position_error(rig):
     mock, _, ctrl = rig
     run(ctrl, 0.1)  # connected, holding the start pose (0 rad)
+    mock.set_faults(Faults(stuck_ids=frozenset({1})))  # servo 1 stays at 0 rad
     target = 0.3
-    now = time.monotonic()
-    ctrl.submit_command(NAMES, [target] + [0.0] * 7, [0.05] + [0.0] * 7, now)
-    ctrl.cycle(now)
-    time.sleep(0.01)
+    end = time.monotonic() + 0.4  # the guard brings the goal to 0.3 rad in ~0.12 s
+    while time.monotonic() < end:
+        now = time.monotonic()
+        ctrl.submit_command(NAMES, [target] + [0.0] * 7, [0.05] + [0.0] * 7, now)
+        ctrl.cycle(now)
+        time.sleep(0.01)
+    assert mock.servo(1).get(rx64.Addr.GOAL_POSITION) == 512 + round(target /
+                                                                      rx64.POSITION_UNIT_RAD)
     # 1.2 x 0.05 rad/s feed-forward + 8 /s x 0.3 rad error = 2.46 rad/s (above min 1.5 rad/s);
     # 0.111 rpm per Moving Speed unit, rounded up
     unit_rad_s = 0.111 * 2 * math.pi / 60
@@ -148,7 +153,7 @@ def test_goal_outside_limit_is_never_written(rig, monkeypatch):
     mock.take_goal_writes()
     monkeypatch.setattr(rx64.JointMapping, 'to_register', lambda self, q: (700, False))
     with pytest.raises(GoalOutOfRangeError, match='700'):
-        ctrl._write_goals(None, 0.01)
+        ctrl._write_goals(None, time.monotonic())
     time.sleep(0.05)
     assert all(w.value != 700 for w in mock.take_goal_writes())
 

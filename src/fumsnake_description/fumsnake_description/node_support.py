@@ -1,11 +1,13 @@
-"""Small pieces every fumsnake node shares: the Jazzy ``main()``, diagnostics and parameters.
+"""Small pieces every fumsnake node shares: the Jazzy ``main()``, diagnostics and parameters,
+and the filter on who may publish joint commands (:class:`CommandSourceFilter`).
 
 This is ROS adapter code (it imports rclpy); the pure cores of the packages never import it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 import logging
 import math
 import sys
@@ -16,7 +18,7 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSCompatibility, QoSProfile, ReliabilityPolicy, qos_check_compatible
 
 from fumsnake_description.errors import ConfigError
 
@@ -153,3 +155,219 @@ def require_finite(name: str, value: float) -> float:
     if not math.isfinite(value):
         raise ValueError(f'{name} must be a finite number, got {value}')
     return value
+
+
+# -- who may command -------------------------------------------------------------------------
+#: The nodes allowed to publish joint commands unless a node's ``allowed_command_sources``
+#: parameter says otherwise: the gait node.
+DEFAULT_COMMAND_SOURCES = ('gait_node',)
+#: In ``allowed_command_sources``: every publisher may command (the filter is off).
+ANY_SOURCE = '*'
+#: The command topic's publishers are looked up again at least this often (s) ...
+SOURCES_REFRESH_S = 0.5
+#: ... and at most this often while one of them is not yet identified in the ROS graph (s).
+SOURCES_RETRY_S = 0.02
+#: How the ROS graph names a node whose name discovery has not delivered yet (rmw_fastrtps).
+_UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+
+
+def check_sources(names: Sequence[str]) -> tuple[str, ...]:
+    """Validate an ``allowed_command_sources`` value: ``['*']``, or node names, each either
+    ``name`` (that node name in any namespace) or ``/namespace/name`` (exactly that node).
+
+    Raises:
+        ValueError: empty list (it would refuse every command), an empty or malformed name,
+            ``'*'`` next to names.
+    """
+    names = tuple(names)
+    if not names:
+        raise ValueError("allowed_command_sources is empty: every command would be refused "
+                         "(['*'] accepts any source)")
+    if ANY_SOURCE in names and len(names) > 1:
+        raise ValueError(f"allowed_command_sources: '*' stands alone, got {list(names)}")
+    for name in names:
+        if name == ANY_SOURCE:
+            continue
+        parts = name[1:].split('/') if name.startswith('/') else [name]
+        if not all(part and part.replace('_', 'a').isalnum() and not part[0].isdigit()
+                   for part in parts):
+            raise ValueError(f'allowed_command_sources: {name!r} is not a node name '
+                             "('name' or '/namespace/name')")
+    return names
+
+
+def full_node_name(namespace: str, name: str) -> str:
+    """``/namespace/name`` of a node (``/name`` in the root namespace)."""
+    return f'{namespace.rstrip("/")}/{name}'
+
+
+@dataclass(frozen=True)
+class CommandPublisher:
+    """One publisher endpoint on the command topic, as the ROS graph shows it."""
+
+    node: str          #: fully qualified node name ('' while discovery has not named it)
+    gid: bytes         #: the endpoint's GID
+    reaches: bool      #: its QoS lets it deliver to this node's subscription
+
+
+class CommandSources:
+    """Which commands to admit, given the topic's publishers (pure logic: the caller reads
+    the ROS graph). Without the sender of each message (rclpy 7.1 has no ``publisher_gid``
+    in its MessageInfo), one publisher that is not allowed, or one the subscription is
+    matched with but the graph does not name yet, makes every command on the topic suspect:
+    all are refused until it is gone. With a sender's GID that the graph knows, only that
+    sender's commands are judged."""
+
+    def __init__(self, allowed: Sequence[str]):
+        self.allowed = check_sources(allowed)
+        self._any = self.allowed == (ANY_SOURCE,)
+        self._full = {a for a in self.allowed if a.startswith('/')}
+        self._bare = {a for a in self.allowed if not a.startswith('/')}
+        self.publishers: tuple[CommandPublisher, ...] = ()
+        self.matched = 0
+        self._by_gid: dict[bytes, CommandPublisher] = {}
+        #: What makes every command suspect now (node names; empty: nothing).
+        self.blocking: tuple[str, ...] = ()
+
+    def allows(self, node: str) -> bool:
+        """Whether ``node`` (fully qualified) may command."""
+        if self._any:
+            return True
+        if not node or node.endswith('/' + _UNKNOWN_NODE):
+            return False
+        return node in self._full or node.rsplit('/', 1)[-1] in self._bare
+
+    def update(self, publishers: Sequence[CommandPublisher], matched: int) -> None:
+        """The topic's publishers from the graph, and how many the subscription is matched
+        with (DDS: a sample can only come from a matched one)."""
+        self.publishers = tuple(publishers)
+        self.matched = matched
+        self._by_gid = {p.gid: p for p in self.publishers}
+        if self._any:
+            self.blocking = ()
+            return
+        blocking = [p.node or '(unnamed)' for p in self.publishers
+                    if p.reaches and not self.allows(p.node)]
+        unidentified = matched - sum(p.reaches for p in self.publishers)
+        if unidentified > 0:
+            blocking.append(f'{unidentified} publisher(s) not yet in the ROS graph')
+        self.blocking = tuple(blocking)
+
+    def knows(self, gid: bytes | None) -> bool:
+        """Whether ``gid`` is one of the topic's publishers in the graph."""
+        return gid is not None and gid in self._by_gid
+
+    @property
+    def settled(self) -> bool:
+        """Every matched publisher is named in the graph."""
+        return self.matched <= sum(p.reaches for p in self.publishers)
+
+    def judge(self, gid: bytes | None) -> tuple[str, bool] | None:
+        """None: admit the command. Else ``(source, topic_wide)``: refused because of
+        ``source``; ``topic_wide`` when the sender is not known, so every command is refused
+        while ``source`` is there."""
+        if gid is not None:
+            sender = self._by_gid.get(gid)
+            if sender is not None:
+                return None if self.allows(sender.node) else (sender.node or '(unnamed)', False)
+        if self.blocking:
+            return ', '.join(self.blocking), True
+        return None
+
+
+def message_gid(info) -> bytes | None:
+    """The sender's GID from a subscription's MessageInfo, where rclpy provides it (newer
+    than 7.1: ``publisher_gid``); None here."""
+    gid = info.get('publisher_gid') if isinstance(info, Mapping) else None
+    if isinstance(gid, Mapping):
+        gid = gid.get('data')
+    if gid is None:
+        return None
+    try:
+        return bytes(gid)
+    except (TypeError, ValueError):
+        return None
+
+
+class CommandSourceFilter:
+    """The ROS side of :class:`CommandSources` for one subscription: which node may command.
+
+    It stops accidents (a stray ``ros2 topic pub``, a second gait node, a replayed bag), not
+    an attacker: node names are chosen by whoever starts a node. SROS2 is the way to keep
+    others out on the robot. Use: create the subscription with a callback taking
+    ``(msg, info)``, pass it to :meth:`attach`, and call :meth:`refusal` with each message's
+    info first. All calls from the node's executor thread.
+    """
+
+    def __init__(self, node: Node, topic: str, qos: QoSProfile, allowed: Sequence[str]):
+        self.node = node
+        self.topic = topic
+        self.qos = qos
+        self.sources = CommandSources(allowed)
+        self.subscription = None
+        self.refused = 0
+        self.last_refused = ''
+        self.per_message = False
+        self._refused_reported = 0
+        self._next_refresh_s = 0.0
+
+    def attach(self, subscription) -> None:
+        self.subscription = subscription
+        self.refresh()
+
+    def refresh(self, now_s: float | None = None) -> None:
+        """Read the topic's publishers from the graph (a few tens of µs)."""
+        now_s = time.monotonic() if now_s is None else now_s
+        matched = self.subscription.get_publisher_count()
+        publishers = []
+        for info in self.node.get_publishers_info_by_topic(self.topic):
+            compatibility, _ = qos_check_compatible(info.qos_profile, self.qos)
+            name = (full_node_name(info.node_namespace, info.node_name)
+                    if info.node_name and info.node_name != _UNKNOWN_NODE else '')
+            publishers.append(CommandPublisher(node=name, gid=bytes(info.endpoint_gid),
+                                               reaches=compatibility != QoSCompatibility.ERROR))
+        self.sources.update(publishers, matched)
+        self._next_refresh_s = now_s + (SOURCES_REFRESH_S if self.sources.settled
+                                        else SOURCES_RETRY_S)
+
+    def refusal(self, info) -> tuple[str, bool] | None:
+        """None: the message may command. Else ``(source, topic_wide)`` (counted): see
+        :meth:`CommandSources.judge`."""
+        now_s = time.monotonic()
+        if (now_s >= self._next_refresh_s
+                or self.subscription.get_publisher_count() != self.sources.matched):
+            self.refresh(now_s)
+        gid = message_gid(info)
+        self.per_message = self.sources.knows(gid)
+        verdict = self.sources.judge(gid)
+        if verdict is not None:
+            self.refused += 1
+            self.last_refused = verdict[0]
+        return verdict
+
+    def status(self, node_name: str) -> DiagnosticStatus:
+        """``<node>: command sources``: ERROR while commands were refused since the last
+        status, WARN with more than one publisher on the topic, else OK."""
+        self.refresh()
+        sources = self.sources
+        names = [p.node or '(unnamed)' for p in sources.publishers]
+        refused_now = self.refused - self._refused_reported
+        self._refused_reported = self.refused
+        if sources.blocking or refused_now:
+            level = ERROR
+            message = (f'refusing commands on {self.topic} from '
+                       f'{", ".join(sources.blocking) or self.last_refused} (not in '
+                       f'allowed_command_sources {list(sources.allowed)})'
+                       if sources.blocking else
+                       f'refused {refused_now} commands from {self.last_refused}')
+        elif len(names) > 1:
+            level, message = WARN, f'{len(names)} publishers on {self.topic}: {", ".join(names)}'
+        else:
+            level = OK
+            message = f'commanded by {names[0]}' if names else f'no publisher on {self.topic}'
+        values = {'allowed': ', '.join(sources.allowed), 'publishers': ', '.join(names),
+                  'publisher_count': len(names), 'matched_publishers': sources.matched,
+                  'refused_commands': self.refused, 'last_refused_source': self.last_refused,
+                  'attribution': 'per message' if self.per_message else 'topic-wide'}
+        return make_status(f'{node_name}: command sources', hardware_id=self.topic,
+                           level=level, message=message, values=values)

@@ -9,6 +9,7 @@ waited for the GIL. The two processes talk through two one-way pipes, in tuples:
 
 node -> bus loop
     ``('command', names, positions, velocities, stamp_s)`` (already validated by the node),
+    ``('hold',)`` (forget the command: the node refuses the topic's commands),
     ``('torque', enabled, seq)``, ``('stop',)``.
 bus loop -> node
     ``('sample', JointSample)`` at most at the publish rate, ``('health', dict)`` every
@@ -17,7 +18,9 @@ bus loop -> node
     ``('failed', text)`` for an unexpected exception in a cycle (the loop goes on),
     ``('warning', text)`` (e.g. its priority could not be raised).
 
-The loop reads its inputs once per cycle (one non-blocking ``poll``). It ignores SIGINT/SIGTERM
+The loop reads its inputs once per cycle (non-blocking ``poll``), at most
+:data:`MAX_INPUTS_PER_CYCLE` of them, so a flood of commands delays a cycle by a bounded
+amount and never stops the loop (only the latest command counts). It ignores SIGINT/SIGTERM
 (the node's process group gets them; the node decides) and ends on ``('stop',)`` or when the
 node's end of the pipe closes (the node died): either way it torques every servo off and closes
 the port. If the child dies, the node reports it and starts a new one. No rclpy here.
@@ -38,7 +41,13 @@ import time
 
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver.bus import Rx64Bus
-from fumsnake_driver.controller import Controller, DriverSettings, JointSample, validate_command
+from fumsnake_driver.controller import (
+    REJECT_KINDS,
+    Controller,
+    DriverSettings,
+    JointSample,
+    validate_command,
+)
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.timing import (
     ANY_CPU,
@@ -58,6 +67,10 @@ BUS_LOOP_NICE = -10
 RESTART_DELAY_S = 1.0
 #: How long stop() waits for the child to torque off and exit before it is terminated, s.
 STOP_TIMEOUT_S = 3.0
+#: Inputs the loop takes before a cycle at most (a command costs it ~20 µs: validated again,
+#: stored); the rest wait for the next cycle. The node sends at most what its executor takes
+#: off the topic (a few thousand a second), so the pipe never fills.
+MAX_INPUTS_PER_CYCLE = 64
 
 
 @dataclass(frozen=True)
@@ -117,6 +130,8 @@ class _Loop:
                 self.ctrl.submit_command(*msg[1:])
             except CommandRejectedError:
                 pass  # validated by the node already; counted by the controller
+        elif kind == 'hold':
+            self.ctrl.drop_command()
         elif kind == 'torque':
             self.ctrl.request_torque(msg[1])
             self.torque_seq = msg[2]
@@ -124,20 +139,27 @@ class _Loop:
             self.stopped = True
 
     def wait(self, timeout_s: float) -> None:
-        """Take inputs until ``timeout_s`` has passed (0: only what is there)."""
+        """Take inputs until ``timeout_s`` has passed (0: only what is there, at most
+        :data:`MAX_INPUTS_PER_CYCLE`)."""
         end = time.monotonic() + timeout_s
+        taken = 0
         while not self.stopped:
             remaining = end - time.monotonic()
+            if remaining <= 0 and taken >= MAX_INPUTS_PER_CYCLE:
+                return
             if not self.rx.poll(max(remaining, 0.0)):
                 return
             self.take_input()
+            taken += 1
 
     def run(self) -> None:
         while not self.stopped:
-            start = time.monotonic()
             self.wait(0.0)
             if self.stopped:
                 return
+            # the cycle's time is taken after its inputs: the goal guard's time between two
+            # goals is the time between two SYNC_WRITEs
+            start = time.monotonic()
             self.reported = False
             try:
                 # the previous cycle's outputs go out while this cycle's first reply is on the
@@ -234,7 +256,7 @@ class BusProcess:
         # health until the child's first report (validates the config here, in the node)
         self._health = make_controller(config, settings, loop).health(time.monotonic())
         self._health_s: float | None = None
-        self.rejected_commands = 0
+        self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         self.failures = 0
         self.last_failure = ''
         self._torque_seq = 0
@@ -335,17 +357,26 @@ class BusProcess:
         """Validate (raises CommandRejectedError, counted) and pass on a joint command."""
         try:
             command = validate_command(self.joint_names, names, positions, velocities)
-        except CommandRejectedError:
-            self.reject()
+        except CommandRejectedError as exc:
+            self.reject(exc.kind)
             raise
         with self._lock:
             self._send(('command', self.joint_names, command.positions, command.velocities,
                         now_s))
 
-    def reject(self) -> None:
-        """Count a command refused before validation (e.g. not exactly one point)."""
+    def reject(self, kind: str) -> None:
+        """Count a command refused here (``kind``: one of REJECT_KINDS, e.g. 'points' for a
+        trajectory without exactly one point, checked by the node)."""
+        if kind not in self.rejected:
+            raise ValueError(f'unknown rejection kind {kind!r}; one of {REJECT_KINDS}')
         with self._lock:
-            self.rejected_commands += 1
+            self.rejected[kind] += 1
+
+    def hold(self) -> None:
+        """Hold: the loop forgets its command until the next one (the node refuses the
+        topic's commands)."""
+        with self._lock:
+            self._send(('hold',))
 
     def request_torque(self, enabled: bool) -> None:
         with self._lock:
@@ -366,14 +397,18 @@ class BusProcess:
 
     # -- outputs -------------------------------------------------------------------------------
     def health(self, now_s: float) -> dict:
-        """The bus loop's latest :meth:`Controller.health`, with the node's rejected commands;
-        marked disconnected when the loop has not reported for three health periods."""
+        """The bus loop's latest :meth:`Controller.health`, with the node's rejected commands
+        (per kind and in total); marked disconnected when the loop has not reported for three
+        health periods."""
         with self._lock:
             health, health_s = self._health, self._health_s
-            rejected = self.rejected_commands
+            rejected = dict(self.rejected)
             torque_wanted = self._torque_wanted
         health = dict(health, counters=dict(health['counters']), torque_wanted=torque_wanted)
-        health['counters']['rejected_commands'] += rejected
+        counters = health['counters']
+        for kind, count in rejected.items():
+            counters[f'rejected_{kind}'] += count
+            counters['rejected_commands'] += count
         stale_after_s = max(3 * self.loop.health_period_s, 2.0)
         if health_s is not None and now_s - health_s > stale_after_s:
             health.update(connected=False, state='stale',

@@ -1,5 +1,6 @@
-"""The driver's control logic, free of ROS: start-up checks, the bus cycle, watchdog, alarms,
-reconnection. Every method that depends on time takes ``now_s`` (monotonic seconds).
+"""The driver's control logic, free of ROS: start-up checks, the bus cycle, the goal guard,
+watchdog, alarms, reconnection. Every method that depends on time takes ``now_s`` (monotonic
+seconds).
 
 One :class:`Controller` owns one :class:`~fumsnake_driver.bus.Rx64Bus`. ``cycle(now_s)`` is
 called repeatedly from one thread (the node's bus thread); inputs (commands, torque requests) and
@@ -27,6 +28,7 @@ from fumsnake_driver.errors import (
     ServoCheckError,
     ServoRejectedError,
 )
+from fumsnake_driver.guard import GoalLimits, limit_goal, stopping_point
 from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
 from fumsnake_driver.rx64 import Addr
 
@@ -34,6 +36,12 @@ from fumsnake_driver.rx64 import Addr
 _GOAL_SLICE = struct.Struct('<HH')
 #: The state block read every cycle (see fumsnake_driver.bus.STATE_ADDRESS): four registers.
 _STATE_BLOCK = struct.Struct(f'<{STATE_LENGTH // 2}H')
+#: The longest time between two goals the guard counts (s): after a longer pause of the bus
+#: loop the next goal still moves at most this long's worth of speed.
+MAX_GOAL_DT_S = 0.1
+#: Kinds of a rejected command (CommandRejectedError.kind), each counted as rejected_<kind>:
+#: NaN/inf values, unknown/duplicate/missing joint names, wrong array lengths, not one point.
+REJECT_KINDS = ('nonfinite', 'names', 'lengths', 'points')
 
 
 @dataclass(frozen=True)
@@ -56,6 +64,12 @@ class DriverSettings:
     stuck_error_rad: float = 0.1
     stuck_timeout_s: float = 0.5
     torque_on_start: bool = True
+    #: Speed limit of every goal, rad/s; 0 = the servo model's rated no-load speed at the
+    #: supply voltage (a value above that is refused by the Controller, which knows it).
+    max_goal_speed_rad_s: float = 0.0
+    #: Acceleration limit of every goal, rad/s² (the gait needs 1.6; at 200 a 100 Hz gait
+    #: passes unchanged and a reversal at full speed takes 54 ms instead of one write).
+    max_goal_accel_rad_s2: float = 200.0
 
     def __post_init__(self):
         for name in ('command_timeout_s', 'slow_read_period_s', 'min_speed_rad_s',
@@ -65,6 +79,12 @@ class DriverSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be a finite number > 0, got {value}')
+        if not (math.isfinite(self.max_goal_accel_rad_s2) and self.max_goal_accel_rad_s2 > 0):
+            raise ValueError(f'max_goal_accel_rad_s2 must be a finite number > 0, got '
+                             f'{self.max_goal_accel_rad_s2}')
+        if not (math.isfinite(self.max_goal_speed_rad_s) and self.max_goal_speed_rad_s >= 0):
+            raise ValueError(f"max_goal_speed_rad_s must be >= 0 (0 = the servo's rated "
+                             f'speed), got {self.max_goal_speed_rad_s}')
         if not (math.isfinite(self.loop_rate_hz) and self.loop_rate_hz >= 0):
             raise ValueError(f'loop_rate_hz must be >= 0 (0 = as fast as the bus allows), '
                              f'got {self.loop_rate_hz}')
@@ -104,20 +124,22 @@ def validate_command(joint_names: Sequence[str], names: Sequence[str],
     names = list(names)
     unknown = [n for n in names if n not in joint_names]
     if unknown:
-        raise CommandRejectedError(f'unknown joint names {unknown}')
+        raise CommandRejectedError(f'unknown joint names {unknown}', kind='names')
     if len(set(names)) != len(names):
-        raise CommandRejectedError('duplicate joint names')
+        raise CommandRejectedError('duplicate joint names', kind='names')
     if len(names) != len(joint_names):
         missing = [n for n in joint_names if n not in names]
         raise CommandRejectedError(f'{len(names)} joints named, expected {len(joint_names)} '
-                                   f'(missing {missing})')
+                                   f'(missing {missing})', kind='names')
     if len(positions) != len(names):
-        raise CommandRejectedError(f'{len(positions)} positions for {len(names)} joints')
+        raise CommandRejectedError(f'{len(positions)} positions for {len(names)} joints',
+                                   kind='lengths')
     if len(velocities) not in (0, len(names)):
-        raise CommandRejectedError(f'{len(velocities)} velocities for {len(names)} joints')
+        raise CommandRejectedError(f'{len(velocities)} velocities for {len(names)} joints',
+                                   kind='lengths')
     values = list(positions) + list(velocities)
     if not all(math.isfinite(v) for v in values):
-        raise CommandRejectedError('NaN or infinite value in the command')
+        raise CommandRejectedError('NaN or infinite value in the command', kind='nonfinite')
     index = {n: i for i, n in enumerate(names)}
     q = tuple(float(positions[index[n]]) for n in joint_names)
     qd = tuple(float(velocities[index[n]]) if velocities else 0.0 for n in joint_names)
@@ -147,6 +169,10 @@ class ServoChannel:
     resuming: bool = True
     goal_rad: float | None = None
     goal_reg: int | None = None
+    #: The guard's state: the goal's speed since the previous goal (rad/s) and when the last
+    #: goal was set (monotonic s; None: no goal yet).
+    goal_velocity_rad_s: float = 0.0
+    goal_s: float | None = None
     stuck: bool = False
     stuck_since_s: float | None = None
     last_error_text: str = ''
@@ -188,9 +214,19 @@ class Controller:
         self._state_requests = [(ch.spec.id, STATE_ADDRESS, STATE_LENGTH)
                                 for ch in self.channels]
         self.stall_torque_nm = config.servo_model.available_stall_torque_nm
+        rated_speed = config.servo_model.no_load_speed_rad_s
+        if settings.max_goal_speed_rad_s > rated_speed:
+            raise ValueError(f'max_goal_speed_rad_s {settings.max_goal_speed_rad_s} is above the '
+                             f'{config.servo_model.name} rated no-load speed at '
+                             f'{config.servo_model.supply_voltage_v} V ({rated_speed:.4g} rad/s)')
+        #: The goal guard's limits (guard.limit_goal): every goal sent is held to them.
+        self.limits = GoalLimits(position_rad=config.joint_limit_rad,
+                                 speed_rad_s=settings.max_goal_speed_rad_s or rated_speed,
+                                 accel_rad_s2=settings.max_goal_accel_rad_s2)
         self._lock = threading.Lock()
         self._command: JointCommand | None = None
         self._command_s: float | None = None
+        self._dropped = False
         self._torque_request: bool | None = None
         self.torque_wanted = settings.torque_on_start
         self.connected = False
@@ -203,9 +239,10 @@ class Controller:
         self._slow_index = 0
         self._next_slow_s = 0.0
         self.counters = {'cycles': 0, 'commands': 0, 'rejected_commands': 0,
+                         **{f'rejected_{kind}': 0 for kind in REJECT_KINDS},
                          'clamped_commands': 0, 'clamped_joints': 0, 'reconnects': 0,
                          'port_errors': 0, 'connect_failures': 0, 'refused_goals': 0,
-                         'watchdog_holds': 0}
+                         'watchdog_holds': 0, 'interlock_holds': 0}
         self.holding = True
         self.sample: JointSample | None = None
 
@@ -214,14 +251,24 @@ class Controller:
         """Validate and store a command. Raises CommandRejectedError (counted)."""
         try:
             command = validate_command(self.joint_names, names, positions, velocities)
-        except CommandRejectedError:
+        except CommandRejectedError as exc:
             with self._lock:
                 self.counters['rejected_commands'] += 1
+                self.counters[f'rejected_{exc.kind}'] += 1
             raise
         with self._lock:
             self._command, self._command_s = command, now_s
+            self._dropped = False
             self.counters['commands'] += 1
         return command
+
+    def drop_command(self) -> None:
+        """Forget the current command: hold from the next cycle on (the node refuses the
+        commands on the topic: a publisher it does not allow is there), counted
+        ``interlock_holds``. The next command submitted ends the hold."""
+        with self._lock:
+            self._command = self._command_s = None
+            self._dropped = True
 
     def torque_request_pending(self) -> bool:
         with self._lock:
@@ -256,12 +303,10 @@ class Controller:
                 self._configure(ch)
             for ch in self.channels:
                 self._read_state_strict(ch, now_s)
-                ch.goal_rad = ch.position_rad
-                ch.goal_reg = ch.position_reg
-                ch.resuming = True
+                self._start_goal(ch, ch.position_reg, now_s)
                 ch.alarm = False
                 ch.alarm_clear_since_s = None
-            self._apply_torque(self.torque_wanted)
+            self._apply_torque(self.torque_wanted, now_s)
         except BusError:
             self.bus.close()
             raise
@@ -323,7 +368,16 @@ class Controller:
         # RAM: Torque Limit back to Max Torque (it may be 0 after an alarm shutdown).
         self.bus.write(sid, Addr.TORQUE_LIMIT, u16(self.settings.max_torque_register))
 
-    def _apply_torque(self, enabled: bool) -> None:
+    @staticmethod
+    def _start_goal(ch: ServoChannel, goal_reg: int, now_s: float) -> None:
+        """The guard starts again from ``goal_reg`` (a measured position), at rest, and ramps
+        to the command at the resume speed: start-up, reconnection, torque on, recovery."""
+        ch.goal_reg, ch.goal_rad = goal_reg, ch.mapping.to_joint(goal_reg)
+        ch.goal_velocity_rad_s = 0.0
+        ch.goal_s = now_s
+        ch.resuming = True
+
+    def _apply_torque(self, enabled: bool, now_s: float) -> None:
         if enabled:
             # Goal := present position first, so enabling torque never makes a servo jump.
             for ch in self.channels:
@@ -331,8 +385,7 @@ class Controller:
                     goal = min(max(ch.position_reg, ch.mapping.register_limits[0]),
                                ch.mapping.register_limits[1])
                     self.bus.write(ch.spec.id, Addr.GOAL_POSITION, u16(goal))
-                    ch.goal_reg, ch.goal_rad = goal, ch.mapping.to_joint(goal)
-                    ch.resuming = True
+                    self._start_goal(ch, goal, now_s)
         self.bus.write_broadcast(Addr.TORQUE_ENABLE, bytes((int(enabled),)))
 
     def shutdown(self) -> None:
@@ -373,10 +426,9 @@ class Controller:
     def _cycle_connected(self, now_s: float, while_waiting: Callable[[], None] | None) -> None:
         with self._lock:
             request, self._torque_request = self._torque_request, None
-            command, command_s = self._command, self._command_s
+            command, command_s, dropped = self._command, self._command_s, self._dropped
         if request is not None:
-            self._apply_torque(request)
-        dt = 0.0 if self._last_cycle_s is None else min(now_s - self._last_cycle_s, 0.1)
+            self._apply_torque(request, now_s)
         if self._last_cycle_s is not None:
             self._cycle_times.append(now_s)
             if len(self._cycle_times) > 200:
@@ -384,10 +436,10 @@ class Controller:
         self._last_cycle_s = now_s
         fresh = command is not None and now_s - command_s <= self.settings.command_timeout_s
         if not fresh and not self.holding:
-            self.counters['watchdog_holds'] += 1
+            self.counters['interlock_holds' if dropped else 'watchdog_holds'] += 1
         self.holding = not fresh
         if self.torque_wanted:
-            self._write_goals(command if fresh else None, dt)
+            self._write_goals(command if fresh else None, now_s)
         recover = self._read_states(now_s, while_waiting)
         if now_s >= self._next_slow_s:
             self._next_slow_s = now_s + self.settings.slow_read_period_s / len(self.channels)
@@ -395,51 +447,62 @@ class Controller:
             self._slow_index += 1
             self._read_slow(ch, now_s)
         for ch in recover:
-            self._recover(ch)
+            self._recover(ch, now_s)
         self.counters['cycles'] += 1
         self._publish_sample(now_s)
 
-    def _write_goals(self, command: JointCommand | None, dt: float) -> None:
+    def _write_goals(self, command: JointCommand | None, now_s: float) -> None:
+        """The cycle's SYNC_WRITE: each servo's target (the command, clamped to the joint
+        limit; without a fresh command, where its goal can stop) through the guard
+        (:func:`~fumsnake_driver.guard.limit_goal`: the servo's rated speed, the acceleration
+        limit, the resume ramp), relative to the last goal sent to it."""
         items = {}
         clamped_joints = 0
         settings = self.settings
-        limit = self.config.joint_limit_rad
+        limits = self.limits
+        limit = limits.position_rad
         speed_margin = settings.speed_margin
         tracking_gain = settings.tracking_gain_per_s
         min_speed = settings.min_speed_rad_s
-        max_speed = self.config.servo_model.no_load_speed_rad_s
+        max_speed = limits.speed_rad_s
+        resume_speed = settings.resume_speed_rad_s
         for i, ch in enumerate(self.channels):
             if ch.alarm or ch.position_reg is None:
                 continue
             mapping = ch.mapping
             measured = ch.position_rad
+            if ch.goal_rad is None or ch.goal_s is None:  # never happens after connect()
+                self._start_goal(ch, ch.position_reg, now_s)
             if command is not None:
                 target, velocity = command.positions[i], command.velocities[i]
-            else:  # watchdog: hold where the joint is (the last goal, not drifting)
-                target = ch.goal_rad if ch.goal_rad is not None else measured
+                if abs(target) > limit:
+                    clamped_joints += 1
+                    target = math.copysign(limit, target)
+            else:  # hold: where the goal comes to rest (no overshoot and return)
+                target = stopping_point(limits, ch.goal_rad, ch.goal_velocity_rad_s)
                 velocity = 0.0
-            if abs(target) > limit:
-                clamped_joints += 1
-                target = math.copysign(limit, target)
+            dt = min(now_s - ch.goal_s, MAX_GOAL_DT_S)
+            if ch.resuming:
+                goal, goal_velocity = limit_goal(limits, ch.goal_rad, ch.goal_velocity_rad_s,
+                                                 target, dt, speed_rad_s=resume_speed)
+                ch.resuming = abs(goal - target) > 1e-9  # until the ramp meets the target
+            else:
+                goal, goal_velocity = limit_goal(limits, ch.goal_rad, ch.goal_velocity_rad_s,
+                                                 target, dt)
             # Feed-forward of the commanded velocity plus catch-up on the measured position
             # error: a servo that lags (load, its own dynamics) is allowed to close the gap.
-            speed = max(abs(velocity) * speed_margin + tracking_gain * abs(target - measured),
-                        min_speed)
-            if ch.resuming and ch.goal_rad is not None:
-                step = settings.resume_speed_rad_s * max(dt, 1e-3)
-                delta = target - ch.goal_rad
-                if abs(delta) <= step:
-                    ch.resuming = False
-                else:
-                    target = ch.goal_rad + math.copysign(step, delta)
-                speed = min(speed, settings.resume_speed_rad_s)
-            goal_reg, _ = mapping.to_register(target)
+            speed = max(min(abs(velocity), max_speed) * speed_margin
+                        + tracking_gain * abs(goal - measured), min_speed)
+            if ch.resuming:
+                speed = min(speed, resume_speed)
+            goal_reg, _ = mapping.to_register(goal)
             if not mapping.in_limits(goal_reg):  # third line of defence
                 raise GoalOutOfRangeError(f'servo {ch.spec.id}: goal {goal_reg} outside '
                                           f'{mapping.register_limits}')
             items[ch.spec.id] = _GOAL_SLICE.pack(goal_reg,
                                                  rx64.speed_register(min(speed, max_speed)))
-            ch.goal_reg, ch.goal_rad = goal_reg, target
+            ch.goal_reg, ch.goal_rad = goal_reg, goal
+            ch.goal_velocity_rad_s, ch.goal_s = goal_velocity, now_s
         if clamped_joints:
             self.counters['clamped_joints'] += clamped_joints
             self.counters['clamped_commands'] += 1
@@ -549,7 +612,7 @@ class Controller:
                 ch.stuck = False
         return recover
 
-    def _recover(self, ch: ServoChannel) -> None:
+    def _recover(self, ch: ServoChannel, now_s: float) -> None:
         """Re-enable a servo after its alarm cleared, starting from its measured position."""
         sid = ch.spec.id
         try:
@@ -561,10 +624,9 @@ class Controller:
         except (NoReplyError, CorruptReplyError, ServoRejectedError) as exc:
             ch.last_error_text = f'recovery failed: {exc}'
             return
-        ch.goal_reg, ch.goal_rad = goal, ch.mapping.to_joint(goal)
+        self._start_goal(ch, goal, now_s)
         ch.alarm = False
         ch.alarm_clear_since_s = None
-        ch.resuming = True
         ch.recoveries += 1
         ch.torque_limit_reg = self.settings.max_torque_register
 

@@ -3,7 +3,10 @@
 The bus loop (:class:`~fumsnake_driver.controller.Controller` and its port) runs in a child
 process (:mod:`fumsnake_driver.bus_process`), so no executor callback ever delays a status
 packet; a receiver thread publishes its samples on ``/joint_states``. The executor only moves
-messages (commands in, diagnostics out) and answers the services. See docs/driver.md.
+messages (commands in, diagnostics out) and answers the services. Commands are taken only from
+the nodes ``allowed_command_sources`` names (:class:`CommandSourceFilter`); the goal guard in
+the controller holds every goal sent to the servo's speed and an acceleration limit. See
+docs/driver.md.
 """
 
 from __future__ import annotations
@@ -18,11 +21,13 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from fumsnake_description.node_support import (
+    DEFAULT_COMMAND_SOURCES,
     ERROR,
     OK,
     STALE,
     STREAM_QOS,
     WARN,
+    CommandSourceFilter,
     DiagnosticsPublisher,
     make_status,
     run_node,
@@ -91,6 +96,16 @@ PARAMS = (
           'double, s, > 0: how long the error must last with zero speed'),
     Param('torque_on_start', _D.torque_on_start,
           'bool: enable torque (holding the measured position) once the servos are verified'),
+    Param('max_goal_speed_rad_s', _D.max_goal_speed_rad_s,
+          "double, rad/s, >= 0: speed limit of every goal sent; 0 = the servo model's rated "
+          'no-load speed at the supply voltage (5.36 rad/s for fumsnake5.yaml); above it is '
+          'refused'),
+    Param('max_goal_accel_rad_s2', _D.max_goal_accel_rad_s2,
+          'double, rad/s^2, > 0: acceleration limit of every goal sent'),
+    Param('allowed_command_sources', list(DEFAULT_COMMAND_SOURCES),
+          "string[]: nodes whose joint commands are taken ('name' = in any namespace, "
+          "'/ns/name' = exactly that node; ['*'] = any); a publisher not in it on the "
+          'command topic: every command refused, the servos hold'),
 )
 
 
@@ -103,7 +118,8 @@ class DriverNode(Node):
             'command_timeout_s', 'loop_rate_hz', 'slow_read_period_s', 'min_speed_rad_s',
             'speed_margin', 'tracking_gain_per_s', 'resume_speed_rad_s', 'return_delay_us',
             'max_torque_fraction', 'alarm_clear_s', 'reconnect_min_s', 'reconnect_max_s',
-            'stuck_error_rad', 'stuck_timeout_s', 'torque_on_start')})
+            'stuck_error_rad', 'stuck_timeout_s', 'torque_on_start', 'max_goal_speed_rad_s',
+            'max_goal_accel_rad_s2')})
         for name in ('publish_rate_hz', 'diagnostics_rate_hz', 'reply_timeout_s'):
             if not (math.isfinite(values[name]) and values[name] > 0):
                 raise ValueError(f'{name} must be > 0, got {values[name]}')
@@ -117,6 +133,9 @@ class DriverNode(Node):
                                cpu=int(values['bus_loop_cpu']),
                                own_session=bool(values['bus_loop_own_session']))
         self._last_logged_error = ''
+        self.sources = CommandSourceFilter(self, COMMAND_TOPIC, STREAM_QOS,
+                                           values['allowed_command_sources'])
+        self._refusing = ''
 
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM_QOS)
         self.diagnostics = DiagnosticsPublisher(self)
@@ -125,7 +144,8 @@ class DriverNode(Node):
         keep_threads_off_cpu(loop.cpu)
         self.bus = BusProcess(self.config, settings, loop, on_sample=self._publish_joint_state,
                               on_event=self._on_bus_event)
-        self.create_subscription(JointTrajectory, COMMAND_TOPIC, self._on_command, STREAM_QOS)
+        self.sources.attach(self.create_subscription(JointTrajectory, COMMAND_TOPIC,
+                                                     self._on_command, STREAM_QOS))
         self.create_service(Trigger, '~/estop', self._on_estop)
         self.create_service(SetBool, '~/torque_enable', self._on_torque_enable)
         self.create_timer(1.0 / values['diagnostics_rate_hz'], self._publish_diagnostics)
@@ -157,9 +177,28 @@ class DriverNode(Node):
         self.joint_pub.publish(msg)
 
     # -- executor callbacks --------------------------------------------------------------------
-    def _on_command(self, msg: JointTrajectory) -> None:
+    def _on_command(self, msg: JointTrajectory, info) -> None:
+        refusal = self.sources.refusal(info)
+        if refusal is not None:
+            source, topic_wide = refusal
+            text = (f'refusing joint commands: {source} publishes on {COMMAND_TOPIC} and is '
+                    f'not in allowed_command_sources {list(self.sources.sources.allowed)}')
+            if not topic_wide:  # the sender is known: only its commands are refused
+                self.get_logger().error(text, throttle_duration_sec=1.0)
+                return
+            if not self._refusing:  # the sender is not known: hold until it is gone
+                self.bus.hold()
+            if source != self._refusing:
+                self.get_logger().error(f'{text}; every command is refused while it is '
+                                        'there, the servos hold')
+            self._refusing = source
+            return
+        if self._refusing:
+            self.get_logger().info('commands accepted again: no publisher on '
+                                   f'{COMMAND_TOPIC} is refused any more')
+            self._refusing = ''
         if len(msg.points) != 1:
-            self.bus.reject()
+            self.bus.reject('points')
             self.get_logger().warning(f'command rejected: {len(msg.points)} points, expected 1',
                                       throttle_duration_sec=1.0)
             return
@@ -238,6 +277,7 @@ class DriverNode(Node):
             statuses.append(make_status(f'{NODE_NAME}: servo {s["id"]} ({s["joint"]})',
                                         hardware_id=f'rx64-id{s["id"]}', level=level,
                                         message=text, values=values))
+        statuses.append(self.sources.status(NODE_NAME))
         self.diagnostics.publish(statuses)
 
     def destroy_node(self):

@@ -53,4 +53,12 @@ class GoalOutOfRangeError(DriverError):
 
 
 class CommandRejectedError(DriverError):
-    """A joint command was refused (NaN/inf, unknown joint, wrong length); nothing was sent."""
+    """A joint command was refused (NaN/inf, unknown joint, wrong length); nothing was sent.
+
+    ``kind`` says which check refused it (one of ``controller.REJECT_KINDS``: 'nonfinite',
+    'names', 'lengths', 'points'); each kind is counted on its own.
+    """
+
+    def __init__(self, message: str, *, kind: str):
+        self.kind = kind
+        super().__init__(message)
