@@ -208,7 +208,8 @@ def measure_node(install, tmp: Path, names, seconds: float, cpu: int, *,
                        params={'port': port, 'wire_timing': True, 'baud': BAUD,
                                'serve_cpu': cpu})
     driver_params = {'port': port, 'baud': BAUD, 'loop_rate_hz': 0.0, 'return_delay_us': 0,
-                     'diagnostics_rate_hz': 2.0, 'bus_loop_cpu': cpu}
+                     'diagnostics_rate_hz': 2.0, 'bus_loop_cpu': cpu,
+                     'allowed_command_sources': ['bench_driver_probe']}
     if bus_loop_nice is not None:
         driver_params['bus_loop_nice'] = bus_loop_nice
     driver = NodeProcess(install, 'fumsnake_driver', 'driver_node', log_dir=tmp / tag,

@@ -11,7 +11,13 @@ import pytest
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
-from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
+from fumsnake_driver.bus_process import (
+    MAX_INPUTS_PER_CYCLE,
+    BusLoopSettings,
+    BusProcess,
+    _Loop,
+    make_controller,
+)
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.mock.bus import MockBus
@@ -127,9 +133,39 @@ def test_hold_forgets_the_command_at_once(rig):
     assert wait_for(lambda: mock.servo(1).get(rx64.Addr.GOAL_POSITION) == 512 + 98, 5.0)
 
 
+class EndlessCommands:
+    """A pipe end that always has another command (a flood faster than the loop)."""
+
+    def __init__(self, limit=10_000):
+        self.taken = 0
+        self.limit = limit
+
+    def poll(self, timeout=0.0):
+        return True
+
+    def recv(self):
+        self.taken += 1
+        if self.taken > self.limit:
+            raise RuntimeError('the loop never stops taking inputs')
+        return ('command', NAMES, (0.1,) * 8, (0.0,) * 8, time.monotonic())
+
+
+def test_a_flood_of_commands_delays_a_cycle_by_a_bounded_amount():
+    """The loop takes at most MAX_INPUTS_PER_CYCLE inputs before a cycle, however many are
+    waiting (before: it took inputs as long as there were any, and a node sending faster
+    than it consumed stopped its cycles)."""
+    ctrl = make_controller(CONFIG, DriverSettings(), BusLoopSettings(port='/nonexistent',
+                                                                     baud=1_000_000))
+    rx = EndlessCommands()
+    loop = _Loop(ctrl, BusLoopSettings(port='/nonexistent', baud=1_000_000), rx, None)
+    loop.wait(0.0)
+    assert rx.taken == MAX_INPUTS_PER_CYCLE
+    assert ctrl.counters['commands'] == MAX_INPUTS_PER_CYCLE
+
+
 def test_a_flood_of_commands_does_not_stop_the_loop(rig):
-    """Commands arriving faster than the loop cycles: it takes a bounded number per cycle
-    (MAX_INPUTS_PER_CYCLE), keeps cycling, and ends on the latest."""
+    """Commands sent as fast as the node can: the loop keeps cycling and ends on the
+    latest."""
     mock, proc, _ = rig
     cycles0 = proc.health(time.monotonic())['counters']['cycles']
     t0 = time.monotonic()

@@ -134,7 +134,8 @@ def rig(colcon_install, tmp_path_factory):
     driver = NodeProcess(colcon_install, 'fumsnake_driver', 'driver_node', log_dir=tmp, params={
         'port': port, 'diagnostics_rate_hz': 5.0, 'reconnect_min_s': 0.2,
         'reconnect_max_s': 1.0, 'alarm_clear_s': 0.3, 'stuck_timeout_s': 0.3,
-        'min_speed_rad_s': 1.5, 'resume_speed_rad_s': 2.0})
+        'min_speed_rad_s': 1.5, 'resume_speed_rad_s': 2.0,
+        'allowed_command_sources': ['driver_test_probe']})
     try:
         with ros_context() as context:
             node = rclpy.create_node('driver_test_probe', context=context)
@@ -199,7 +200,10 @@ def test_bad_commands_are_rejected_counted_and_not_sent(rig):
     probe, *_ = rig
     probe.commander.positions = [0.0] * 8
     wait_joint(probe, 2, 0.0)
-    before = int(value(probe.status(': bus'), 'rejected_commands'))
+    kinds = ('rejected_commands', 'rejected_nonfinite', 'rejected_names', 'rejected_lengths',
+             'rejected_points')
+    status = probe.status(': bus')
+    before = {k: int(value(status, k)) for k in kinds}
     probe.commander.positions = None  # only the bad commands now
     time.sleep(0.1)
     marker = 0.4  # would be goal 512 + 78 = 590 on servo 3
@@ -207,7 +211,14 @@ def test_bad_commands_are_rejected_counted_and_not_sent(rig):
     probe.commander.publish(list(NAMES[:7]) + ['joint9_h'], [marker] * 8, [0.0] * 8)
     probe.commander.publish(NAMES, [marker] * 7, [0.0] * 7)
     probe.commander.publish(NAMES, [marker] * 8, [math.inf] * 8)
-    probe.wait_status(': bus', lambda s: int(value(s, 'rejected_commands')) >= before + 4)
+    two_points = JointTrajectory(joint_names=list(NAMES), points=[
+        JointTrajectoryPoint(positions=[marker] * 8), JointTrajectoryPoint(positions=[0.0] * 8)])
+    probe.commander.pub.publish(two_points)
+    status = probe.wait_status(': bus', lambda s: int(value(s, 'rejected_commands'))
+                               >= before['rejected_commands'] + 5)
+    assert {k: int(value(status, k)) - before[k] for k in kinds} == {
+        'rejected_commands': 5, 'rejected_nonfinite': 2, 'rejected_names': 1,
+        'rejected_lengths': 1, 'rejected_points': 1}
     time.sleep(0.3)
     truth = probe.ground_truth()
     assert truth['goal_max']['3'] < 590

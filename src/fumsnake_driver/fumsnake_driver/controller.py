@@ -169,8 +169,9 @@ class ServoChannel:
     resuming: bool = True
     goal_rad: float | None = None
     goal_reg: int | None = None
-    #: The guard's state: the goal's speed since the previous goal (rad/s) and when the last
-    #: goal was set (monotonic s; None: no goal yet).
+    #: The guard's state: the goal's speed (rad/s) and the start of the cycle whose SYNC_WRITE
+    #: sent it (monotonic s; None: the goal was set outside the cycle's SYNC_WRITE, by a
+    #: start-up, torque-on or recovery WRITE, and the next SYNC_WRITE repeats it).
     goal_velocity_rad_s: float = 0.0
     goal_s: float | None = None
     stuck: bool = False
@@ -303,10 +304,10 @@ class Controller:
                 self._configure(ch)
             for ch in self.channels:
                 self._read_state_strict(ch, now_s)
-                self._start_goal(ch, ch.position_reg, now_s)
+                self._start_goal(ch, ch.position_reg)
                 ch.alarm = False
                 ch.alarm_clear_since_s = None
-            self._apply_torque(self.torque_wanted, now_s)
+            self._apply_torque(self.torque_wanted)
         except BusError:
             self.bus.close()
             raise
@@ -369,15 +370,17 @@ class Controller:
         self.bus.write(sid, Addr.TORQUE_LIMIT, u16(self.settings.max_torque_register))
 
     @staticmethod
-    def _start_goal(ch: ServoChannel, goal_reg: int, now_s: float) -> None:
+    def _start_goal(ch: ServoChannel, goal_reg: int) -> None:
         """The guard starts again from ``goal_reg`` (a measured position), at rest, and ramps
-        to the command at the resume speed: start-up, reconnection, torque on, recovery."""
+        to the command at the resume speed: start-up, reconnection, torque on, recovery. The
+        next SYNC_WRITE sends this goal again (the time since it was written is not known to
+        the cycle); the guard counts from that one."""
         ch.goal_reg, ch.goal_rad = goal_reg, ch.mapping.to_joint(goal_reg)
         ch.goal_velocity_rad_s = 0.0
-        ch.goal_s = now_s
+        ch.goal_s = None
         ch.resuming = True
 
-    def _apply_torque(self, enabled: bool, now_s: float) -> None:
+    def _apply_torque(self, enabled: bool) -> None:
         if enabled:
             # Goal := present position first, so enabling torque never makes a servo jump.
             for ch in self.channels:
@@ -385,7 +388,7 @@ class Controller:
                     goal = min(max(ch.position_reg, ch.mapping.register_limits[0]),
                                ch.mapping.register_limits[1])
                     self.bus.write(ch.spec.id, Addr.GOAL_POSITION, u16(goal))
-                    self._start_goal(ch, goal, now_s)
+                    self._start_goal(ch, goal)
         self.bus.write_broadcast(Addr.TORQUE_ENABLE, bytes((int(enabled),)))
 
     def shutdown(self) -> None:
@@ -428,7 +431,7 @@ class Controller:
             request, self._torque_request = self._torque_request, None
             command, command_s, dropped = self._command, self._command_s, self._dropped
         if request is not None:
-            self._apply_torque(request, now_s)
+            self._apply_torque(request)
         if self._last_cycle_s is not None:
             self._cycle_times.append(now_s)
             if len(self._cycle_times) > 200:
@@ -447,7 +450,7 @@ class Controller:
             self._slow_index += 1
             self._read_slow(ch, now_s)
         for ch in recover:
-            self._recover(ch, now_s)
+            self._recover(ch)
         self.counters['cycles'] += 1
         self._publish_sample(now_s)
 
@@ -471,8 +474,8 @@ class Controller:
                 continue
             mapping = ch.mapping
             measured = ch.position_rad
-            if ch.goal_rad is None or ch.goal_s is None:  # never happens after connect()
-                self._start_goal(ch, ch.position_reg, now_s)
+            if ch.goal_rad is None:  # never happens after connect()
+                self._start_goal(ch, ch.position_reg)
             if command is not None:
                 target, velocity = command.positions[i], command.velocities[i]
                 if abs(target) > limit:
@@ -481,7 +484,7 @@ class Controller:
             else:  # hold: where the goal comes to rest (no overshoot and return)
                 target = stopping_point(limits, ch.goal_rad, ch.goal_velocity_rad_s)
                 velocity = 0.0
-            dt = min(now_s - ch.goal_s, MAX_GOAL_DT_S)
+            dt = 0.0 if ch.goal_s is None else min(now_s - ch.goal_s, MAX_GOAL_DT_S)
             if ch.resuming:
                 goal, goal_velocity = limit_goal(limits, ch.goal_rad, ch.goal_velocity_rad_s,
                                                  target, dt, speed_rad_s=resume_speed)
@@ -612,7 +615,7 @@ class Controller:
                 ch.stuck = False
         return recover
 
-    def _recover(self, ch: ServoChannel, now_s: float) -> None:
+    def _recover(self, ch: ServoChannel) -> None:
         """Re-enable a servo after its alarm cleared, starting from its measured position."""
         sid = ch.spec.id
         try:
@@ -624,7 +627,7 @@ class Controller:
         except (NoReplyError, CorruptReplyError, ServoRejectedError) as exc:
             ch.last_error_text = f'recovery failed: {exc}'
             return
-        self._start_goal(ch, goal, now_s)
+        self._start_goal(ch, goal)
         ch.alarm = False
         ch.alarm_clear_since_s = None
         ch.recoveries += 1
