@@ -209,7 +209,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     ahead = bench_lookahead(args.repeat)
     node_argv = ['-m', 'fumsnake_dynamics.dynamics_node', '--ros-args', '-p',
-                 'robot_config:=paper_sim.yaml']
+                 'robot_config:=paper_sim.yaml', '-p',
+                 'allowed_command_sources:=[bench_dynamics_node_commands]']
     share, sent, _ = bench_cpu(args.seconds, node_argv)
     heard, _, rates = bench_cpu(args.seconds, node_argv, listen=True)
     bare, _, _ = bench_cpu(args.seconds, ['-c', BARE_NODE.replace('{events}', 'False')])

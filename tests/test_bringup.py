@@ -74,3 +74,31 @@ def test_the_dds_profile_shortens_the_heartbeat_and_every_way_of_starting_the_ro
     assert "'fastdds.xml'" in launch_text
     sim_text = (REPO / 'scripts' / 'sim.py').read_text()
     assert 'FASTRTPS_DEFAULT_PROFILES_FILE' in sim_text and "'fastdds.xml'" in sim_text
+
+
+def test_the_robot_nodes_restart_after_a_crash_and_the_mocks_do_not():
+    """robot.launch.py: every node of the robot itself is started with respawn=True (after
+    RESPAWN_DELAY_S, > 0: a dead driver's bus loop first torques off and closes the port);
+    the mocks are not (a simulation or test sees a mock fail)."""
+    path = SRC / 'fumsnake_bringup' / 'launch' / 'robot.launch.py'
+    tree = ast.parse(path.read_text())
+    respawned, kept = set(), set()
+    for call in ast.walk(tree):
+        if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'node':
+            flags = {k.arg: k.value for k in call.keywords}
+            restarts = 'respawn' in flags and flags['respawn'].value is True
+            (respawned if restarts else kept).add(call.args[1].value)
+    assert respawned == set(sim.ROBOT_SIDE) | {'dynamics_node'}
+    assert kept == {exe for _, exe in sim.SIM_NODES} - respawned
+    assert kept == {'mock_bus', 'mock_link_boards', 'mock_camera'}
+    delay = next(n.value.value for n in tree.body if isinstance(n, ast.Assign)
+                 and n.targets[0].id == 'RESPAWN_DELAY_S')
+    assert delay > 0
+    # the helper hands both on to launch_ros's Node
+    helper = next(n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)
+                  and n.name == 'node')
+    launched = next(c for c in ast.walk(helper) if isinstance(c, ast.Call)
+                    and getattr(c.func, 'id', None) == 'Node')
+    assert {'respawn', 'respawn_delay'} <= {k.arg for k in launched.keywords}
+    delay_expr = next(k.value for k in launched.keywords if k.arg == 'respawn_delay')
+    assert 'RESPAWN_DELAY_S' in ast.unparse(delay_expr)

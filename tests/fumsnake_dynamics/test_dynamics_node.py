@@ -57,6 +57,7 @@ def node_factory():
     made = []
     with ros_context() as context:
         def make(**overrides):
+            overrides.setdefault('allowed_command_sources', ['dynamics_probe'])
             node = DynamicsNode(context=context, parameter_overrides=[
                 Parameter(k, value=v) for k, v in overrides.items()])
             probe = Node('dynamics_probe', context=context)

@@ -10,6 +10,11 @@ Arguments: ``use_mock`` (false), ``robot_config`` (fumsnake5.yaml), ``gait`` (si
 ``params_file`` (default: the installed config/robot.params.yaml), ``dds_profile`` (the Fast DDS
 profile every node loads: ``$FASTRTPS_DEFAULT_PROFILES_FILE`` when set, else the installed
 config/fastdds.xml, which makes reliable streams repair a lost sample within 0.1 s).
+
+The robot's own nodes restart themselves RESPAWN_DELAY_S after they exit (a crash; on Ctrl-C
+launch stops them for good): a restarted driver_node starts its goals from the measured
+positions and ramps to the command (docs/driver.md), a restarted gait_node ramps its wave in.
+The mocks are not restarted (a test or the simulation should see one fail).
 """
 
 from launch import LaunchDescription
@@ -19,6 +24,10 @@ from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PathJ
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+#: Seconds between a robot node's exit and its restart: time for a dead driver's bus loop to
+#: torque off and close the port (it does on its pipe's end, in milliseconds).
+RESPAWN_DELAY_S = 2.0
+
 
 def generate_launch_description():
     config_dir = PathJoinSubstitution([FindPackageShare('fumsnake_description'), 'config'])
@@ -26,9 +35,10 @@ def generate_launch_description():
     robot_config = {'robot_config': LaunchConfiguration('robot_config')}
     use_mock = IfCondition(LaunchConfiguration('use_mock'))
 
-    def node(package, executable, extra=None, condition=None):
+    def node(package, executable, extra=None, condition=None, respawn=False):
         return Node(package=package, executable=executable, name=executable, output='screen',
-                    parameters=[params_file, robot_config, extra or {}], condition=condition)
+                    parameters=[params_file, robot_config, extra or {}], condition=condition,
+                    respawn=respawn, respawn_delay=RESPAWN_DELAY_S if respawn else None)
 
     return LaunchDescription([
         DeclareLaunchArgument('use_mock', default_value='false',
@@ -56,12 +66,15 @@ def generate_launch_description():
         node('fumsnake_sensors', 'mock_link_boards',
              {'port_link': LaunchConfiguration('sensors_port')}, use_mock),
         node('fumsnake_sensors', 'mock_camera', None, use_mock),
-        # the robot side: the same nodes on the robot and in the simulation
-        node('fumsnake_driver', 'driver_node', {'port': LaunchConfiguration('port')}),
+        # the robot side: the same nodes on the robot and in the simulation, restarted
+        node('fumsnake_driver', 'driver_node', {'port': LaunchConfiguration('port')},
+             respawn=True),
         node('fumsnake_sensors', 'link_sensors_node',
-             {'port': LaunchConfiguration('sensors_port')}),
-        node('fumsnake_sensors', 'camera_node', {'url': LaunchConfiguration('camera_url')}),
-        node('fumsnake_gait', 'gait_node', {'gait': LaunchConfiguration('gait')}),
+             {'port': LaunchConfiguration('sensors_port')}, respawn=True),
+        node('fumsnake_sensors', 'camera_node', {'url': LaunchConfiguration('camera_url')},
+             respawn=True),
+        node('fumsnake_gait', 'gait_node', {'gait': LaunchConfiguration('gait')},
+             respawn=True),
         node('fumsnake_dynamics', 'dynamics_node', None,
-             IfCondition(LaunchConfiguration('use_dynamics'))),
+             IfCondition(LaunchConfiguration('use_dynamics')), respawn=True),
     ])

@@ -169,6 +169,8 @@ SOURCES_REFRESH_S = 0.5
 SOURCES_RETRY_S = 0.02
 #: How the ROS graph names a node whose name discovery has not delivered yet (rmw_fastrtps).
 _UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+#: How such a publisher is reported (its node's name arrives a moment after its endpoint).
+_UNNAMED = '(a node not yet named by discovery)'
 
 
 def check_sources(names: Sequence[str]) -> tuple[str, ...]:
@@ -246,7 +248,7 @@ class CommandSources:
         if self._any:
             self.blocking = ()
             return
-        blocking = [p.node or '(unnamed)' for p in self.publishers
+        blocking = [p.node or _UNNAMED for p in self.publishers
                     if p.reaches and not self.allows(p.node)]
         unidentified = matched - sum(p.reaches for p in self.publishers)
         if unidentified > 0:
@@ -269,7 +271,7 @@ class CommandSources:
         if gid is not None:
             sender = self._by_gid.get(gid)
             if sender is not None:
-                return None if self.allows(sender.node) else (sender.node or '(unnamed)', False)
+                return None if self.allows(sender.node) else (sender.node or _UNNAMED, False)
         if self.blocking:
             return ', '.join(self.blocking), True
         return None
@@ -294,9 +296,14 @@ class CommandSourceFilter:
 
     It stops accidents (a stray ``ros2 topic pub``, a second gait node, a replayed bag), not
     an attacker: node names are chosen by whoever starts a node. SROS2 is the way to keep
-    others out on the robot. Use: create the subscription with a callback taking
-    ``(msg, info)``, pass it to :meth:`attach`, and call :meth:`refusal` with each message's
-    info first. All calls from the node's executor thread.
+    others out on the robot. Use: create the subscription (its callback taking
+    ``(msg, info)`` where the executor can pass the MessageInfo), pass it to :meth:`attach`,
+    and call :meth:`refusal` first in the callback. All calls from the node's executor thread.
+
+    Cost per message: the matched-publisher count and the graph's node list (~5 µs each) and
+    a few comparisons; the topic's publishers (~0.2 ms) are read when either changes, every
+    SOURCES_REFRESH_S, and every SOURCES_RETRY_S while a matched publisher is not yet named,
+    so a flood of refused commands costs the executor little besides rclpy's own take.
     """
 
     def __init__(self, node: Node, topic: str, qos: QoSProfile, allowed: Sequence[str]):
@@ -310,6 +317,7 @@ class CommandSourceFilter:
         self.per_message = False
         self._refused_reported = 0
         self._next_refresh_s = 0.0
+        self._nodes: list = []
 
     def attach(self, subscription) -> None:
         self.subscription = subscription
@@ -319,6 +327,7 @@ class CommandSourceFilter:
         """Read the topic's publishers from the graph (a few tens of µs)."""
         now_s = time.monotonic() if now_s is None else now_s
         matched = self.subscription.get_publisher_count()
+        self._nodes = self.node.get_node_names_and_namespaces()
         publishers = []
         for info in self.node.get_publishers_info_by_topic(self.topic):
             compatibility, _ = qos_check_compatible(info.qos_profile, self.qos)
@@ -330,12 +339,17 @@ class CommandSourceFilter:
         self._next_refresh_s = now_s + (SOURCES_REFRESH_S if self.sources.settled
                                         else SOURCES_RETRY_S)
 
-    def refusal(self, info) -> tuple[str, bool] | None:
+    def refusal(self, info=None) -> tuple[str, bool] | None:
         """None: the message may command. Else ``(source, topic_wide)`` (counted): see
-        :meth:`CommandSources.judge`."""
+        :meth:`CommandSources.judge`. ``info``: the message's MessageInfo (a subscription
+        callback taking two arguments gets it; rclpy 7.1's EventsExecutor cannot pass it),
+        or None (the sender is not known)."""
         now_s = time.monotonic()
+        # the graph is read again when it may have changed: a publisher matched or gone, a
+        # node come or gone (a publisher replaced by another keeps the count), or periodically
         if (now_s >= self._next_refresh_s
-                or self.subscription.get_publisher_count() != self.sources.matched):
+                or self.subscription.get_publisher_count() != self.sources.matched
+                or self.node.get_node_names_and_namespaces() != self._nodes):
             self.refresh(now_s)
         gid = message_gid(info)
         self.per_message = self.sources.knows(gid)
@@ -350,7 +364,7 @@ class CommandSourceFilter:
         status, WARN with more than one publisher on the topic, else OK."""
         self.refresh()
         sources = self.sources
-        names = [p.node or '(unnamed)' for p in sources.publishers]
+        names = [p.node or _UNNAMED for p in sources.publishers]
         refused_now = self.refused - self._refused_reported
         self._refused_reported = self.refused
         if sources.blocking or refused_now:

@@ -36,7 +36,9 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fumsnake_description.node_support import (
+    DEFAULT_COMMAND_SOURCES,
     STREAM_QOS,
+    CommandSourceFilter,
     DiagnosticsPublisher,
     make_status,
     run_node,
@@ -170,6 +172,16 @@ class DynamicsNode(Node):
             values[name] = self.get_parameter(name).value
         self.settings = DynamicsNodeSettings(**values)
         s = self.settings
+        # commands only from these nodes, as driver_node takes them (the model describes the
+        # motion the servos were commanded)
+        self.declare_parameter('allowed_command_sources', list(DEFAULT_COMMAND_SOURCES),
+                               ParameterDescriptor(description=(
+                                   "nodes whose joint commands are taken ('name', "
+                                   "'/ns/name'; ['*'] = any), as driver_node's"),
+                                   read_only=True))
+        self.sources = CommandSourceFilter(
+            self, COMMAND_TOPIC, STREAM_QOS,
+            self.get_parameter('allowed_command_sources').value)
         available = servo.available_stall_torque_nm
         self.thresholds = RiskThresholds(
             available_torque_nm=available,
@@ -235,7 +247,8 @@ class DynamicsNode(Node):
         self.odom_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, STREAM_QOS, **quiet)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STREAM_QOS, **quiet)
         self.diagnostics = DiagnosticsPublisher(self)
-        self.create_subscription(JointTrajectory, COMMAND_TOPIC, self._on_command, STREAM_QOS)
+        self.sources.attach(self.create_subscription(JointTrajectory, COMMAND_TOPIC,
+                                                     self._on_command, STREAM_QOS))
         quiet_sub = {'event_callbacks': SubscriptionEventCallbacks(use_default_callbacks=False)}
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_states,
                                  STREAM_QOS)
@@ -259,6 +272,9 @@ class DynamicsNode(Node):
 
     # -- commands -----------------------------------------------------------------------------
     def _on_command(self, msg: JointTrajectory) -> None:
+        # (no MessageInfo: rclpy 7.1's EventsExecutor cannot pass it, SystemError)
+        if self.sources.refusal(None) is not None:
+            return  # counted and reported by the filter
         self.commands += 1
         try:
             if len(msg.points) != 1:
@@ -543,7 +559,8 @@ class DynamicsNode(Node):
 
     # -- diagnostics --------------------------------------------------------------------------
     def _publish_diagnostics(self, reset: bool = True) -> None:
-        self.diagnostics.publish([self._model_status(), *self._joint_statuses()])
+        self.diagnostics.publish([self._model_status(), *self._joint_statuses(),
+                                  self.sources.status(NODE_NAME)])
         if reset:
             self.monitor.reset_window()
 

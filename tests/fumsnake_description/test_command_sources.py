@@ -1,0 +1,149 @@
+"""Who may command (node_support.CommandSources, CommandSourceFilter): the decision from the
+publishers on the topic, and the filter on a real subscription with nodes of one context."""
+
+import time
+
+import pytest
+import rclpy
+from std_msgs.msg import String
+
+from fumsnake_description.node_support import (
+    STREAM_QOS,
+    CommandPublisher,
+    CommandSourceFilter,
+    CommandSources,
+    check_sources,
+    message_gid,
+)
+from support.rclpy_helpers import Spinner, ros_context
+from support.workspace import wait_for
+
+GAIT = CommandPublisher(node='/gait_node', gid=b'g' * 16, reaches=True)
+ROGUE = CommandPublisher(node='/_ros2cli_1234', gid=b'r' * 16, reaches=True)
+
+
+@pytest.mark.parametrize('allowed, node, expected', [
+    (['gait_node'], '/gait_node', True),
+    (['gait_node'], '/robot2/gait_node', True),        # a bare name: any namespace
+    (['/gait_node'], '/robot2/gait_node', False),      # a full name: exactly that node
+    (['/robot2/gait_node'], '/robot2/gait_node', True),
+    (['gait_node'], '/gait_node_2', False),
+    (['gait_node', 'teleop'], '/teleop', True),
+    (['gait_node'], '', False),                        # not yet named by discovery
+    (['gait_node'], '/_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_', False),
+    (['*'], '/anything', True),
+    (['*'], '', True),
+])
+def test_allows(allowed, node, expected):
+    assert CommandSources(allowed).allows(node) is expected
+
+
+@pytest.mark.parametrize('bad, match', [
+    ([], 'empty'), (['*', 'gait_node'], 'alone'), ([''], 'not a node name'),
+    (['gait node'], 'not a node name'), (['/ns//gait'], 'not a node name'),
+    (['2gait'], 'not a node name'),
+])
+def test_check_sources_refuses(bad, match):
+    with pytest.raises(ValueError, match=match):
+        check_sources(bad)
+
+
+def test_one_foreign_publisher_makes_every_command_suspect():
+    sources = CommandSources(['gait_node'])
+    sources.update([GAIT], matched=1)
+    assert sources.judge(None) is None
+    sources.update([GAIT, ROGUE], matched=2)
+    assert sources.judge(None) == ('/_ros2cli_1234', True)  # without the sender: all refused
+    # a publisher whose QoS cannot reach the subscription cannot deliver: not counted
+    sources.update([GAIT, CommandPublisher('/_ros2cli_1234', b'r' * 16, reaches=False)], 1)
+    assert sources.judge(None) is None
+
+
+def test_a_matched_publisher_the_graph_does_not_show_yet_blocks():
+    sources = CommandSources(['gait_node'])
+    sources.update([GAIT], matched=2)
+    source, topic_wide = sources.judge(None)
+    assert topic_wide and 'not yet in the ROS graph' in source and not sources.settled
+
+
+def test_with_the_senders_gid_only_its_commands_are_refused():
+    sources = CommandSources(['gait_node'])
+    sources.update([GAIT, ROGUE], matched=2)
+    assert sources.judge(GAIT.gid) is None
+    assert sources.judge(ROGUE.gid) == ('/_ros2cli_1234', False)
+    assert sources.judge(b'x' * 16) == ('/_ros2cli_1234', True)  # unknown sender: topic-wide
+
+
+def test_any_source():
+    sources = CommandSources(['*'])
+    sources.update([GAIT, ROGUE], matched=3)
+    assert sources.judge(None) is None
+
+
+@pytest.mark.parametrize('info, gid', [
+    ({'source_timestamp': 1}, None),                                 # rclpy 7.1
+    ({'publisher_gid': [1, 2, 3]}, b'\x01\x02\x03'),
+    ({'publisher_gid': {'data': b'\x07' * 16}}, b'\x07' * 16),
+    (None, None),
+])
+def test_message_gid(info, gid):
+    assert message_gid(info) == gid
+
+
+def test_the_filter_on_a_subscription():
+    """In one context: commands from 'gait_node' are taken; while 'intruder' publishes too,
+    every one is refused and the status names it (ERROR); a second gait_node is reported
+    (WARN); when they are gone, commands are taken again."""
+    with ros_context() as context:
+        listener = rclpy.create_node('listener', context=context)
+        verdicts = []
+        filt = CommandSourceFilter(listener, '/test_commands', STREAM_QOS, ['gait_node'])
+        filt.attach(listener.create_subscription(
+            String, '/test_commands', lambda msg, info: verdicts.append(filt.refusal(info)),
+            STREAM_QOS))
+        gait = rclpy.create_node('gait_node', context=context)
+        gait_pub = gait.create_publisher(String, '/test_commands', STREAM_QOS)
+        with Spinner(context, listener, gait):
+            def publish_and_judge():
+                verdicts.clear()
+                gait_pub.publish(String(data='q'))
+                assert wait_for(lambda: verdicts, 5.0)
+                return verdicts[-1]
+            assert wait_for(lambda: filt.subscription.get_publisher_count() == 1, 5.0)
+            assert publish_and_judge() is None
+            status = filt.status('listener')
+            assert status.level == b'\x00' and status.message == 'commanded by /gait_node'
+
+            intruder = rclpy.create_node('intruder', context=context)
+            intruder.create_publisher(String, '/test_commands', STREAM_QOS)
+            assert wait_for(lambda: filt.subscription.get_publisher_count() == 2, 5.0)
+            time.sleep(0.1)
+            assert publish_and_judge() == ('/intruder', True)
+            status = filt.status('listener')
+            assert status.level == b'\x02' and '/intruder' in status.message
+            assert filt.refused == 1 and filt.last_refused == '/intruder'
+            intruder.destroy_node()
+
+            twin = rclpy.create_node('gait_node', context=context, namespace='/second')
+            twin.create_publisher(String, '/test_commands', STREAM_QOS)
+            assert wait_for(lambda: filt.subscription.get_publisher_count() == 2, 5.0)
+            time.sleep(0.1)
+            assert publish_and_judge() is None
+            status = filt.status('listener')
+            assert status.level == b'\x01'
+            assert status.message.startswith('2 publishers') and '/second/gait_node' in \
+                status.message
+            # the twin replaced by an intruder between two commands: the count stays 2, the
+            # change is seen at the next command all the same (not SOURCES_REFRESH_S later)
+            twin.destroy_node()
+            intruder = rclpy.create_node('intruder', context=context)
+            intruder.create_publisher(String, '/test_commands', STREAM_QOS)
+            assert wait_for(lambda: {n for n, _ in listener.get_node_names_and_namespaces()}
+                            >= {'intruder'}, 5.0)
+            assert wait_for(lambda: filt.subscription.get_publisher_count() == 2, 5.0)
+            assert publish_and_judge() == ('/intruder', True)
+            intruder.destroy_node()
+            assert wait_for(lambda: filt.subscription.get_publisher_count() == 1, 5.0)
+            assert publish_and_judge() is None
+        gait.destroy_node()
+        listener.destroy_node()
