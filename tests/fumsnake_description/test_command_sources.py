@@ -12,6 +12,7 @@ from fumsnake_description.node_support import (
     CommandPublisher,
     CommandSourceFilter,
     CommandSources,
+    PublicationRate,
     check_sources,
     message_gid,
 )
@@ -98,7 +99,7 @@ def test_the_filter_on_a_subscription():
         listener = rclpy.create_node('listener', context=context)
         verdicts = []
         filt = CommandSourceFilter(listener, '/test_commands', STREAM_QOS, ['gait_node'])
-        filt.attach(listener.create_subscription(
+        filt.attach(lambda: listener.create_subscription(
             String, '/test_commands', lambda msg, info: verdicts.append(filt.refusal(info)),
             STREAM_QOS))
         gait = rclpy.create_node('gait_node', context=context)
@@ -147,3 +148,65 @@ def test_the_filter_on_a_subscription():
             assert publish_and_judge() is None
         gait.destroy_node()
         listener.destroy_node()
+
+
+def test_the_filter_unsubscribes_while_a_refused_publisher_is_there():
+    """pause=True: while 'intruder' publishes on the topic the subscription is destroyed (a
+    flood of its commands never reaches the node), on_block names it; when it is gone the
+    subscription is back and on_clear is called."""
+    with ros_context() as context:
+        listener = rclpy.create_node('listener', context=context)
+        got, events = [], []
+        filt = CommandSourceFilter(listener, '/test_commands', STREAM_QOS, ['gait_node'])
+        filt.attach(lambda: listener.create_subscription(
+            String, '/test_commands',
+            lambda msg, info: got.append(msg.data) if filt.refusal(info) is None else None,
+            STREAM_QOS), pause=True, on_block=lambda s: events.append(('block', s)),
+            on_clear=lambda: events.append(('clear',)))
+        gait = rclpy.create_node('gait_node', context=context)
+        gait_pub = gait.create_publisher(String, '/test_commands', STREAM_QOS)
+        with Spinner(context, listener, gait):
+            assert wait_for(lambda: filt.subscription.get_publisher_count() == 1, 5.0)
+            gait_pub.publish(String(data='a'))
+            assert wait_for(lambda: got == ['a'], 5.0)
+            intruder = rclpy.create_node('intruder', context=context)
+            intruder.create_publisher(String, '/test_commands', STREAM_QOS)
+            assert wait_for(lambda: filt.paused, 2.0)
+            assert filt.subscription is None and events == [('block', '/intruder')]
+            assert listener.count_subscribers('/test_commands') == 0
+            gait_pub.publish(String(data='b'))
+            status = filt.status('listener')
+            assert status.level == b'\x02' and 'unsubscribed' in status.message
+            intruder.destroy_node()
+            assert wait_for(lambda: not filt.paused, 2.0)
+            assert events == [('block', '/intruder'), ('clear',)]
+            assert wait_for(lambda: filt.subscription.get_publisher_count() == 1, 5.0)
+            gait_pub.publish(String(data='c'))
+            assert wait_for(lambda: got == ['a', 'c'], 5.0)  # 'b' never arrived
+            assert filt.pauses == 1
+        gait.destroy_node()
+        listener.destroy_node()
+
+
+def test_publication_rate_counts_what_was_published_not_what_was_taken():
+    """A writer at 25 kHz of which the reader takes every 50th (KEEP_LAST overwriting), beside
+    a 100 Hz gait: ~25 kHz. Two 100 Hz writers interleaved: ~100 Hz. One at 100 Hz: 100."""
+    flood = PublicationRate()
+    t_ns, gait_seq = 10**12, 5000
+    for k in range(200):
+        if k % 10 == 0:   # a gait message now and then
+            gait_seq += 1
+            flood.add(gait_seq, t_ns - 3_000_000)
+        flood.add(1 + 50 * k, t_ns)
+        t_ns += 2_000_000  # 50 published per 2 ms
+    assert flood.rate_hz() == pytest.approx(25_000, rel=0.01)
+    two = PublicationRate()
+    for k in range(100):
+        two.add(1000 + k, 10**12 + k * 10_000_000)            # writer A
+        two.add(90_000 + k, 10**12 + k * 10_000_000 + 4_000_000)  # writer B, offset
+    assert two.rate_hz() == pytest.approx(100.0, rel=0.01)
+    one = PublicationRate()
+    assert one.rate_hz() == 0.0
+    for k in range(40):
+        one.add(k + 1, k * 10_000_000)
+    assert one.rate_hz() == pytest.approx(100.0)

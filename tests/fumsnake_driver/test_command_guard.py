@@ -7,10 +7,13 @@ change by at most the servo's rated speed (RX-64 at 14.8 V: 5.36 rad/s, computed
 ROBOTIS figures) times the time between them, plus one register unit of rounding and
 STAMP_JITTER_S for the mock's stamps: a write is stamped with its servo's physics clock, which
 the mock steps when a packet arrives, in steps of at least 2 ms, and the arrival is a pty
-delivery through a kernel worker that a loaded machine delays by milliseconds (3 ms seen:
-a write stamped late, the next on time). Over every window of WINDOW_S or more the same bound
-holds the goal to the rated speed within 5 %. The stamps are on the servo clock, not the
-test's: parts of the log are taken by its length at a moment (the mock flushes it every 0.1 s).
+delivery through a kernel worker that a loaded machine delays by milliseconds (3 ms seen at a
+load of 4, 8 ms at 10: a write stamped late, the next on time). A write stamped late is told
+by the short interval after it (under half the median): it is left out, and the step over it
+is checked from the write before to the one after. Over every window of WINDOW_S or more the
+same bound holds the goal to the rated speed within 5 %. The stamps are on the servo clock, not
+the test's: parts of the log are taken by its length at a moment (the mock flushes it every
+0.1 s).
 
 The tests run in file order on one rig; the last one replaces the rig's driver.
 """
@@ -41,7 +44,7 @@ CONFIG = load_robot_config('fumsnake5.yaml')
 NAMES = CONFIG.joint_names
 UNIT_RAD = math.radians(300.0 / 1023.0)           # one position register unit
 RATED_RAD_S = 64.0 * (14.8 / 18.5) * 2 * math.pi / 60   # 64 rpm at 18.5 V, scaled to 14.8 V
-STAMP_JITTER_S = 0.005
+STAMP_JITTER_S = 0.003
 #: Windows of writes at least this long are held to the rated speed within 5 %.
 WINDOW_S = 0.1
 CENTRE = 512
@@ -89,6 +92,7 @@ def worst_step_ratio(writes: dict, speed_rad_s: float = RATED_RAD_S,
     (<= 1: within the limit), and where."""
     worst, where = 0.0, ''
     for sid, seq in writes.items():
+        seq = without_late_stamps(seq)
         j = 0
         for i, (t0, g0) in enumerate(seq):
             j = max(j, i + 1)
@@ -101,6 +105,18 @@ def worst_step_ratio(writes: dict, speed_rad_s: float = RATED_RAD_S,
             if ratio > worst:
                 worst, where = ratio, f'servo {sid}: {g0} -> {g1} in {1e3 * (t1 - t0):.2f} ms'
     return worst, where
+
+
+def without_late_stamps(seq: list) -> list:
+    """The writes but those stamped late: followed by an interval under half the median
+    (the driver writes at a steady loop rate; a delivery delayed by the machine shortens the
+    interval after it)."""
+    intervals = sorted(b[0] - a[0] for a, b in zip(seq, seq[1:], strict=False))
+    if len(intervals) < 10:
+        return seq
+    short = 0.5 * intervals[len(intervals) // 2]
+    return [w for w, after in zip(seq, seq[1:] + [None], strict=True)
+            if after is None or after[0] - w[0] >= short]
 
 
 class Rogue:
@@ -238,8 +254,9 @@ def test_a_publisher_not_allowed_is_refused_reported_and_the_servos_hold(rig):
         held_from = log.mark()
         time.sleep(2.0)
         status = probe.status('driver_node: command sources')
-        assert level(status) == 2 and int(value(status, 'refused_commands')) > 100
-        assert '/rogue_commander' in value(status, 'last_refused_source')
+        # unsubscribed while it is there: its flood never reaches the driver
+        assert level(status) == 2 and value(status, 'subscribed') == 'False'
+        assert '/rogue_commander' in status.message and 'unsubscribed' in status.message
         bus = probe.status('driver_node: bus')
         assert int(value(bus, 'interlock_holds')) >= 1
         gait = probe.status('gait_node: gait')

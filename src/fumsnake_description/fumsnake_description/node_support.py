@@ -6,10 +6,12 @@ This is ROS adapter code (it imports rclpy); the pure cores of the packages neve
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 import logging
 import math
+import statistics
 import sys
 import time
 
@@ -171,6 +173,12 @@ SOURCES_RETRY_S = 0.02
 _UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
 #: How such a publisher is reported (its node's name arrives a moment after its endpoint).
 _UNNAMED = '(a node not yet named by discovery)'
+#: Period of the check that unsubscribes while a publisher is refused and subscribes again
+#: once it is gone (s): a refused flood reaches the node for this long at most.
+SOURCES_POLL_S = 0.1
+#: After a flood (commands published faster than max_command_rate_hz) every command is
+#: refused, and the node unsubscribed, for this long (s); then it listens again.
+FLOOD_PAUSE_S = 1.0
 
 
 def check_sources(names: Sequence[str]) -> tuple[str, ...]:
@@ -291,42 +299,137 @@ def message_gid(info) -> bytes | None:
         return None
 
 
+class PublicationRate:
+    """The rate at which the commands are published, not taken: from DDS's per-writer
+    publication sequence number and source timestamp of each message taken (a writer's
+    sequence number counts the messages the reader dropped too; rclpy's take is capped at
+    ~1 000 a second here). Without the sender of each message, each one is paired with the
+    LAG before it and the slowest positive rate kept (a pair from two writers gives a
+    meaningless one, mostly huge or negative); the estimate is the median of the last WINDOW.
+    Pure logic."""
+
+    WINDOW = 32
+    LAG = 4
+
+    def __init__(self):
+        self._recent: deque[tuple[int, int]] = deque(maxlen=self.LAG)
+        self._rates: deque[float] = deque(maxlen=self.WINDOW)
+
+    def add(self, sequence: int, source_ns: int) -> None:
+        rates = [(sequence - seq) / ((source_ns - ns) * 1e-9) for seq, ns in self._recent
+                 if sequence > seq and source_ns > ns]
+        if rates:
+            self._rates.append(min(rates))
+        self._recent.append((sequence, source_ns))
+
+    def rate_hz(self) -> float:
+        """Median of the recent estimates (0 until WINDOW of them are in)."""
+        if len(self._rates) < self.WINDOW:
+            return 0.0
+        return statistics.median(self._rates)
+
+    def clear(self) -> None:
+        self._recent.clear()
+        self._rates.clear()
+
+
 class CommandSourceFilter:
-    """The ROS side of :class:`CommandSources` for one subscription: which node may command.
+    """The ROS side of :class:`CommandSources` for one subscription: which node may command,
+    and (``max_rate_hz``) at what rate.
 
     It stops accidents (a stray ``ros2 topic pub``, a second gait node, a replayed bag), not
     an attacker: node names are chosen by whoever starts a node. SROS2 is the way to keep
-    others out on the robot. Use: create the subscription (its callback taking
-    ``(msg, info)`` where the executor can pass the MessageInfo), pass it to :meth:`attach`,
-    and call :meth:`refusal` first in the callback. All calls from the node's executor thread.
+    others out on the robot. Use: :meth:`attach` a function that creates the subscription
+    (its callback taking ``(msg, info)`` where the executor can pass the MessageInfo), and
+    call :meth:`refusal` first in the callback. All calls from the node's executor thread.
 
     Cost per message: the matched-publisher count and the graph's node list (~5 µs each) and
     a few comparisons; the topic's publishers (~0.2 ms) are read when either changes, every
-    SOURCES_REFRESH_S, and every SOURCES_RETRY_S while a matched publisher is not yet named,
-    so a flood of refused commands costs the executor little besides rclpy's own take.
+    SOURCES_REFRESH_S, and every SOURCES_RETRY_S while a matched publisher is not yet named.
+    rclpy's own take and executor cost ~1 ms per message on the development VM, so a flood
+    would still keep the executor and the DDS threads busy (measured: scripts/bench_guard.py).
+    With ``pause=True`` the filter destroys the subscription while every command is refused
+    (a refused publisher on the topic, or, with ``max_rate_hz`` and MessageInfo, commands
+    published faster than that: a flood, for FLOOD_PAUSE_S), so no sample reaches the
+    process, and creates it again once that is over, checked every SOURCES_POLL_S.
     """
 
-    def __init__(self, node: Node, topic: str, qos: QoSProfile, allowed: Sequence[str]):
+    def __init__(self, node: Node, topic: str, qos: QoSProfile, allowed: Sequence[str], *,
+                 max_rate_hz: float | None = None):
+        if max_rate_hz is not None and not (math.isfinite(max_rate_hz) and max_rate_hz > 0):
+            raise ValueError(f'max_command_rate_hz must be a finite number > 0, got '
+                             f'{max_rate_hz}')
         self.node = node
         self.topic = topic
         self.qos = qos
         self.sources = CommandSources(allowed)
+        self.max_rate_hz = max_rate_hz
         self.subscription = None
         self.refused = 0
         self.last_refused = ''
         self.per_message = False
+        self.floods = 0
+        self._rate = PublicationRate()
+        self._flood = ''
+        self._flood_until_s = 0.0
         self._refused_reported = 0
         self._next_refresh_s = 0.0
         self._nodes: list = []
+        self._subscribe: Callable[[], object] | None = None
+        self._on_block: Callable[[str], None] | None = None
+        self._on_clear: Callable[[], None] | None = None
+        #: Unsubscribed while every command is refused (``pause``).
+        self.paused = False
+        self.pauses = 0
 
-    def attach(self, subscription) -> None:
-        self.subscription = subscription
+    def attach(self, subscribe: Callable[[], object], *, pause: bool = False,
+               on_block: Callable[[str], None] | None = None,
+               on_clear: Callable[[], None] | None = None) -> None:
+        """``subscribe()`` creates the subscription (now, and again after a pause).
+        ``pause``: unsubscribe while every command is refused; ``on_block(reason)`` is called
+        when that starts (the node holds), ``on_clear()`` when it ends."""
+        self._subscribe = subscribe
+        self._on_block, self._on_clear = on_block, on_clear
+        self.subscription = subscribe()
         self.refresh()
+        if pause:
+            self.node.create_timer(SOURCES_POLL_S, self._poll)
+
+    def blocking(self, now_s: float | None = None) -> str:
+        """Why every command is refused now ('' when none is)."""
+        now_s = time.monotonic() if now_s is None else now_s
+        if now_s < self._flood_until_s:
+            return self._flood
+        return ', '.join(self.sources.blocking)
+
+    def _poll(self) -> None:
+        """Unsubscribe while every command is refused; subscribe again when that ends."""
+        now_s = time.monotonic()
+        if self.paused:
+            self.refresh(now_s)
+            if not self.blocking(now_s):
+                self.paused = False
+                self._rate.clear()
+                self.subscription = self._subscribe()
+                self.refresh(now_s)
+                if self._on_clear is not None:
+                    self._on_clear()
+            return
+        if now_s >= self._next_refresh_s:
+            self.refresh(now_s)
+        reason = self.blocking(now_s)
+        if reason:
+            self.paused = True
+            self.pauses += 1
+            self.node.destroy_subscription(self.subscription)
+            self.subscription = None
+            if self._on_block is not None:
+                self._on_block(reason)
 
     def refresh(self, now_s: float | None = None) -> None:
-        """Read the topic's publishers from the graph (a few tens of µs)."""
+        """Read the topic's publishers from the graph (~0.2 ms)."""
         now_s = time.monotonic() if now_s is None else now_s
-        matched = self.subscription.get_publisher_count()
+        matched = 0 if self.subscription is None else self.subscription.get_publisher_count()
         self._nodes = self.node.get_node_names_and_namespaces()
         publishers = []
         for info in self.node.get_publishers_info_by_topic(self.topic):
@@ -340,11 +443,20 @@ class CommandSourceFilter:
                                         else SOURCES_RETRY_S)
 
     def refusal(self, info=None) -> tuple[str, bool] | None:
-        """None: the message may command. Else ``(source, topic_wide)`` (counted): see
-        :meth:`CommandSources.judge`. ``info``: the message's MessageInfo (a subscription
-        callback taking two arguments gets it; rclpy 7.1's EventsExecutor cannot pass it),
-        or None (the sender is not known)."""
+        """None: the message may command. Else ``(reason, topic_wide)`` (counted): see
+        :meth:`CommandSources.judge`; or a flood (topic-wide). ``info``: the message's
+        MessageInfo (a subscription callback taking two arguments gets it; rclpy 7.1's
+        EventsExecutor cannot pass it), or None (the sender and the rate are not known)."""
         now_s = time.monotonic()
+        verdict = self._judge(info, now_s)
+        if verdict is not None:
+            self.refused += 1
+            self.last_refused = verdict[0]
+        return verdict
+
+    def _judge(self, info, now_s: float) -> tuple[str, bool] | None:
+        if self.subscription is None:  # taken just before the pause
+            return self.blocking(now_s) or self.last_refused, True
         # the graph is read again when it may have changed: a publisher matched or gone, a
         # node come or gone (a publisher replaced by another keeps the count), or periodically
         if (now_s >= self._next_refresh_s
@@ -355,25 +467,44 @@ class CommandSourceFilter:
         self.per_message = self.sources.knows(gid)
         verdict = self.sources.judge(gid)
         if verdict is not None:
-            self.refused += 1
-            self.last_refused = verdict[0]
-        return verdict
+            return verdict
+        if now_s < self._flood_until_s:
+            return self._flood, True
+        if self.max_rate_hz is not None and isinstance(info, Mapping):
+            sequence, source_ns = (info.get('publication_sequence_number'),
+                                   info.get('source_timestamp'))
+            if sequence is not None and source_ns is not None:
+                self._rate.add(sequence, source_ns)
+                rate = self._rate.rate_hz()
+                if rate > self.max_rate_hz:
+                    self.floods += 1
+                    self._flood_until_s = now_s + FLOOD_PAUSE_S
+                    self._flood = (f'a flood of ~{rate:.0f} commands/s (above '
+                                   f'max_command_rate_hz {self.max_rate_hz:g})')
+                    self._rate.clear()
+                    return self._flood, True
+        return None
 
     def status(self, node_name: str) -> DiagnosticStatus:
-        """``<node>: command sources``: ERROR while commands were refused since the last
-        status, WARN with more than one publisher on the topic, else OK."""
-        self.refresh()
+        """``<node>: command sources``: ERROR while commands are or were refused since the
+        last status, WARN with more than one publisher on the topic, else OK."""
+        now_s = time.monotonic()
+        self.refresh(now_s)
         sources = self.sources
         names = [p.node or _UNNAMED for p in sources.publishers]
         refused_now = self.refused - self._refused_reported
         self._refused_reported = self.refused
-        if sources.blocking or refused_now:
+        blocking = self.blocking(now_s)
+        if blocking:
             level = ERROR
-            message = (f'refusing commands on {self.topic} from '
-                       f'{", ".join(sources.blocking) or self.last_refused} (not in '
-                       f'allowed_command_sources {list(sources.allowed)})'
-                       if sources.blocking else
-                       f'refused {refused_now} commands from {self.last_refused}')
+            message = f'refusing every command on {self.topic}: {blocking}'
+            if sources.blocking:
+                message += f' (not in allowed_command_sources {list(sources.allowed)})'
+            if self.paused:
+                message += '; unsubscribed meanwhile'
+        elif refused_now:
+            level = ERROR
+            message = f'refused {refused_now} commands: {self.last_refused}'
         elif len(names) > 1:
             level, message = WARN, f'{len(names)} publishers on {self.topic}: {", ".join(names)}'
         else:
@@ -382,6 +513,7 @@ class CommandSourceFilter:
         values = {'allowed': ', '.join(sources.allowed), 'publishers': ', '.join(names),
                   'publisher_count': len(names), 'matched_publishers': sources.matched,
                   'refused_commands': self.refused, 'last_refused_source': self.last_refused,
+                  'subscribed': not self.paused, 'pauses': self.pauses, 'floods': self.floods,
                   'attribution': 'per message' if self.per_message else 'topic-wide'}
         return make_status(f'{node_name}: command sources', hardware_id=self.topic,
                            level=level, message=message, values=values)

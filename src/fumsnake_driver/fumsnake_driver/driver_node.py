@@ -106,6 +106,9 @@ PARAMS = (
           "string[]: nodes whose joint commands are taken ('name' = in any namespace, "
           "'/ns/name' = exactly that node; ['*'] = any); a publisher not in it on the "
           'command topic: every command refused, the servos hold'),
+    Param('max_command_rate_hz', 2000.0,
+          'double, Hz, > 0: commands published faster than this (a flood; gait_node runs at '
+          'most at 1000 Hz) are refused for 1 s, the node unsubscribed, the servos hold'),
 )
 
 
@@ -134,7 +137,8 @@ class DriverNode(Node):
                                own_session=bool(values['bus_loop_own_session']))
         self._last_logged_error = ''
         self.sources = CommandSourceFilter(self, COMMAND_TOPIC, STREAM_QOS,
-                                           values['allowed_command_sources'])
+                                           values['allowed_command_sources'],
+                                           max_rate_hz=values['max_command_rate_hz'])
         self._refusing = ''
 
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM_QOS)
@@ -144,8 +148,11 @@ class DriverNode(Node):
         keep_threads_off_cpu(loop.cpu)
         self.bus = BusProcess(self.config, settings, loop, on_sample=self._publish_joint_state,
                               on_event=self._on_bus_event)
-        self.sources.attach(self.create_subscription(JointTrajectory, COMMAND_TOPIC,
-                                                     self._on_command, STREAM_QOS))
+        # unsubscribed while a refused publisher is on the topic: a flood of its commands
+        # never reaches this process (bench_guard.py)
+        self.sources.attach(lambda: self.create_subscription(
+            JointTrajectory, COMMAND_TOPIC, self._on_command, STREAM_QOS),
+            pause=True, on_block=self._on_sources_blocked, on_clear=self._on_sources_clear)
         self.create_service(Trigger, '~/estop', self._on_estop)
         self.create_service(SetBool, '~/torque_enable', self._on_torque_enable)
         self.create_timer(1.0 / values['diagnostics_rate_hz'], self._publish_diagnostics)
@@ -177,26 +184,35 @@ class DriverNode(Node):
         self.joint_pub.publish(msg)
 
     # -- executor callbacks --------------------------------------------------------------------
+    def _on_sources_blocked(self, source: str) -> None:
+        """Every command is refused (a publisher not allowed is on the topic): hold now."""
+        if not self._refusing:
+            self.bus.hold()
+        if source != self._refusing:
+            self.get_logger().error(
+                f'refusing joint commands: {source} publishes on {COMMAND_TOPIC} and is not '
+                f'in allowed_command_sources {list(self.sources.sources.allowed)}; every '
+                'command is refused while it is there (unsubscribed), the servos hold')
+        self._refusing = source
+
+    def _on_sources_clear(self) -> None:
+        self.get_logger().info(f'commands accepted again: no publisher on {COMMAND_TOPIC} is '
+                               'refused any more')
+        self._refusing = ''
+
     def _on_command(self, msg: JointTrajectory, info) -> None:
         refusal = self.sources.refusal(info)
         if refusal is not None:
             source, topic_wide = refusal
-            text = (f'refusing joint commands: {source} publishes on {COMMAND_TOPIC} and is '
-                    f'not in allowed_command_sources {list(self.sources.sources.allowed)}')
-            if not topic_wide:  # the sender is known: only its commands are refused
-                self.get_logger().error(text, throttle_duration_sec=1.0)
-                return
-            if not self._refusing:  # the sender is not known: hold until it is gone
-                self.bus.hold()
-            if source != self._refusing:
-                self.get_logger().error(f'{text}; every command is refused while it is '
-                                        'there, the servos hold')
-            self._refusing = source
+            if topic_wide:  # the sender is not known: hold until it is gone
+                self._on_sources_blocked(source)
+            else:  # the sender is known: only its commands are refused
+                self.get_logger().error(
+                    f'refusing joint commands from {source}: not in allowed_command_sources '
+                    f'{list(self.sources.sources.allowed)}', throttle_duration_sec=1.0)
             return
         if self._refusing:
-            self.get_logger().info('commands accepted again: no publisher on '
-                                   f'{COMMAND_TOPIC} is refused any more')
-            self._refusing = ''
+            self._on_sources_clear()
         if len(msg.points) != 1:
             self.bus.reject('points')
             self.get_logger().warning(f'command rejected: {len(msg.points)} points, expected 1',

@@ -247,8 +247,8 @@ class DynamicsNode(Node):
         self.odom_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, STREAM_QOS, **quiet)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STREAM_QOS, **quiet)
         self.diagnostics = DiagnosticsPublisher(self)
-        self.sources.attach(self.create_subscription(JointTrajectory, COMMAND_TOPIC,
-                                                     self._on_command, STREAM_QOS))
+        self.sources.attach(lambda: self.create_subscription(
+            JointTrajectory, COMMAND_TOPIC, self._on_command, STREAM_QOS))
         quiet_sub = {'event_callbacks': SubscriptionEventCallbacks(use_default_callbacks=False)}
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_states,
                                  STREAM_QOS)
