@@ -13,8 +13,8 @@ import sys
 import time
 
 SCRIPTS = Path(__file__).resolve().parent
-BENCHMARKS = ('bench_gait.py', 'bench_driver.py', 'bench_sensors.py', 'bench_dynamics.py',
-              'bench_dynamics_node.py', 'bench_memory.py')
+BENCHMARKS = ('bench_gait.py', 'bench_driver.py', 'bench_guard.py', 'bench_sensors.py',
+              'bench_dynamics.py', 'bench_dynamics_node.py', 'bench_memory.py')
 
 
 def graded_rows(output: str):

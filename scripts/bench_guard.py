@@ -15,7 +15,8 @@ its cycle rate) and gait_node (100 Hz sidewinding). Three phases of ``--seconds`
 Per phase: the bus loop's cycle rate (its counter on /diagnostics over wall time), the rate of
 /joint_states and /diagnostics at a probe, the driver's CPU (process and bus loop), the flood's
 rate as sent and as handled by the driver, and the round trip of ``~/torque_enable`` (true:
-the servos stay on; it waits for the bus loop's acknowledgement) called every 0.25 s.
+the servos stay on; it waits for the bus loop's acknowledgement) called every 0.25 s: its
+median is graded, its maximum shown (on a shared machine the baseline's alone reaches 0.2 s).
 
 Usage: .venv/bin/python scripts/bench_guard.py [--seconds 8]
 """
@@ -64,8 +65,7 @@ for k in range(6):
     msgs.append(JointTrajectory(joint_names=n, points=[JointTrajectoryPoint(positions=q)]))
 stop = []
 signal.signal(signal.SIGINT, lambda *a: stop.append(1))
-while pub.get_subscription_count() == 0 and not stop:
-    time.sleep(0.01)
+time.sleep(0.5)  # discovered (a refused flooder finds no subscriber: the driver left)
 sent, t0 = 0, time.monotonic()
 while not stop:
     pub.publish(msgs[sent % 6])
@@ -210,14 +210,16 @@ def main() -> int:
         ]
         if r['sent_hz'] is not None:
             rows += [(f'{phase}: commands sent / handled by the driver',
-                      f'{r["sent_hz"]:.0f} / {r["handled_hz"]:.0f} per s', '', None)]
+                      f'{r["sent_hz"]:.0f} / {r["handled_hz"]:.0f} per s', '', None),
+                     (f'{phase}: floods detected / unsubscribed (pauses)',
+                      f'{r["delta"]["floods"]} / {r["delta"]["pauses"]}', '', None)]
     for phase in ('refused flood', 'admitted flood'):
         r = results[phase]
         ratio = r['cycle_hz'] / base['cycle_hz']
         rows += [
             (f'{phase}: cycle rate / baseline', f'{ratio:.0%}', '>= 90 %', ratio >= 0.9),
-            (f'{phase}: ~/torque_enable max round trip', f'{r["torque_max_s"] * 1e3:.0f} ms',
-             '<= 200 ms', r['torque_max_s'] <= 0.2),
+            (f'{phase}: ~/torque_enable median round trip', f'{r["torque_p50_s"] * 1e3:.0f} ms',
+             '<= 100 ms', r['torque_p50_s'] <= 0.1),
             (f'{phase}: /diagnostics at the probe / baseline',
              f'{r["diagnostics_hz"] / base["diagnostics_hz"]:.0%}', '>= 80 %',
              r['diagnostics_hz'] >= 0.8 * base['diagnostics_hz']),
