@@ -1,5 +1,6 @@
-"""Who may command (node_support.CommandSources, CommandSourceFilter): the decision from the
-publishers on the topic, and the filter on a real subscription with nodes of one context."""
+"""Who may command (command_sources: the decisions from the publishers on the topic, the
+publication rate; node_support.CommandSourceFilter: on a real subscription, nodes of one
+context)."""
 
 import time
 
@@ -7,15 +8,14 @@ import pytest
 import rclpy
 from std_msgs.msg import String
 
-from fumsnake_description.node_support import (
-    STREAM_QOS,
+from fumsnake_description.command_sources import (
     CommandPublisher,
-    CommandSourceFilter,
     CommandSources,
     PublicationRate,
     check_sources,
     message_gid,
 )
+from fumsnake_description.node_support import STREAM_QOS, CommandSourceFilter
 from support.rclpy_helpers import Spinner, ros_context
 from support.workspace import wait_for
 

@@ -20,8 +20,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from fumsnake_description.command_sources import DEFAULT_COMMAND_SOURCES
 from fumsnake_description.node_support import (
-    DEFAULT_COMMAND_SOURCES,
     ERROR,
     OK,
     STALE,

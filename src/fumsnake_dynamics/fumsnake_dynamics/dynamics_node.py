@@ -35,8 +35,8 @@ from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
+from fumsnake_description.command_sources import DEFAULT_COMMAND_SOURCES
 from fumsnake_description.node_support import (
-    DEFAULT_COMMAND_SOURCES,
     STREAM_QOS,
     CommandSourceFilter,
     DiagnosticsPublisher,
