@@ -11,7 +11,13 @@ import pytest
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
-from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
+from fumsnake_driver.bus_process import (
+    MAX_INPUTS_PER_CYCLE,
+    BusLoopSettings,
+    BusProcess,
+    _Loop,
+    make_controller,
+)
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.mock.bus import MockBus
@@ -94,12 +100,85 @@ def test_bad_commands_rejected_counted_not_sent(rig):
         proc.submit_command(NAMES, [math.nan] + [0.3] * 7, [], time.monotonic())
     with pytest.raises(CommandRejectedError, match='unknown'):
         proc.submit_command(list(NAMES[:7]) + ['tail'], [0.3] * 8, [], time.monotonic())
-    proc.reject()  # e.g. a trajectory with two points, refused by the node
+    with pytest.raises(CommandRejectedError, match='positions'):
+        proc.submit_command(NAMES, [0.3] * 7, [], time.monotonic())
+    with pytest.raises(CommandRejectedError, match='duplicate'):
+        proc.submit_command(list(NAMES[:7]) + [NAMES[0]], [0.3] * 8, [], time.monotonic())
+    proc.reject('points')  # e.g. a trajectory with two points, refused by the node
+    with pytest.raises(ValueError, match='kind'):
+        proc.reject('other')
     assert wait_for(lambda: proc.health(time.monotonic())['counters']['rejected_commands']
-                    == 3, 2.0)
+                    == 5, 2.0)
+    counters = proc.health(time.monotonic())['counters']
+    assert {k: counters[f'rejected_{k}'] for k in ('nonfinite', 'names', 'lengths', 'points')} \
+        == {'nonfinite': 1, 'names': 2, 'lengths': 1, 'points': 1}
     time.sleep(0.2)
     assert [s.get(rx64.Addr.GOAL_POSITION) for s in mock.servos] == before
     assert proc.health(time.monotonic())['counters']['commands'] == 0
+
+
+def test_hold_forgets_the_command_at_once(rig):
+    mock, proc, _ = rig
+    proc.submit_command(NAMES, [0.5] * 8, [], time.monotonic())  # goal register 512 + 98
+    assert wait_for(lambda: mock.servo(1).get(rx64.Addr.GOAL_POSITION) > 512 + 5, 5.0, 0.001)
+    proc.hold()  # long before command_timeout_s (5 s): the goals stop where they can
+    assert wait_for(lambda: proc.health(time.monotonic())['holding'], 1.0)
+    time.sleep(0.1)
+    held = mock.servo(1).get(rx64.Addr.GOAL_POSITION)
+    time.sleep(0.3)
+    assert mock.servo(1).get(rx64.Addr.GOAL_POSITION) == held < 512 + 90
+    counters = proc.health(time.monotonic())['counters']
+    assert counters['interlock_holds'] == 1 and counters['watchdog_holds'] == 0
+    proc.submit_command(NAMES, [0.5] * 8, [], time.monotonic())  # the next command resumes
+    assert wait_for(lambda: mock.servo(1).get(rx64.Addr.GOAL_POSITION) == 512 + 98, 5.0)
+
+
+class EndlessCommands:
+    """A pipe end that always has another command (a flood faster than the loop)."""
+
+    def __init__(self, limit=10_000):
+        self.taken = 0
+        self.limit = limit
+
+    def poll(self, timeout=0.0):
+        return True
+
+    def recv(self):
+        self.taken += 1
+        if self.taken > self.limit:
+            raise RuntimeError('the loop never stops taking inputs')
+        return ('command', NAMES, (0.1,) * 8, (0.0,) * 8, time.monotonic())
+
+
+def test_a_flood_of_commands_delays_a_cycle_by_a_bounded_amount():
+    """The loop takes at most MAX_INPUTS_PER_CYCLE inputs before a cycle, however many are
+    waiting (before: it took inputs as long as there were any, and a node sending faster
+    than it consumed stopped its cycles)."""
+    ctrl = make_controller(CONFIG, DriverSettings(), BusLoopSettings(port='/nonexistent',
+                                                                     baud=1_000_000))
+    rx = EndlessCommands()
+    loop = _Loop(ctrl, BusLoopSettings(port='/nonexistent', baud=1_000_000), rx, None)
+    loop.wait(0.0)
+    assert rx.taken == MAX_INPUTS_PER_CYCLE
+    assert ctrl.counters['commands'] == MAX_INPUTS_PER_CYCLE
+
+
+def test_a_flood_of_commands_does_not_stop_the_loop(rig):
+    """Commands sent as fast as the node can: the loop keeps cycling and ends on the
+    latest."""
+    mock, proc, _ = rig
+    cycles0 = proc.health(time.monotonic())['counters']['cycles']
+    t0 = time.monotonic()
+    sent = 0
+    while time.monotonic() - t0 < 1.0:
+        proc.submit_command(NAMES, [0.1] * 8, [], time.monotonic())
+        sent += 1
+    proc.submit_command(NAMES, [-0.1] * 8, [], time.monotonic())
+    assert wait_for(lambda: proc.health(time.monotonic())['counters']['commands'] == sent + 1,
+                    10.0)
+    assert proc.health(time.monotonic())['counters']['cycles'] - cycles0 > 50
+    assert sent > 2000
+    assert wait_for(lambda: mock.servo(1).get(rx64.Addr.GOAL_POSITION) == 512 - 20, 5.0)
 
 
 def test_torque_request_is_applied_and_acknowledged(rig):
