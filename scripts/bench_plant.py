@@ -129,7 +129,7 @@ def main(argv=None) -> int:
     install = Install(colcon_build(REPO / '.ws'))
     sim.warm_up_model(install, 'fumsnake5.yaml')
     per_step_us, rtf, physics_us = plant_alone(install)
-    print(f"plant alone: {per_step_us:.1f} us per step, {rtf:.1f}x", flush=True)
+    print(f'plant alone: {per_step_us:.1f} us per step, {rtf:.1f}x', flush=True)
     with_plant = stack_cpu_cores(install, args.seconds, [])
     without = stack_cpu_cores(install, args.seconds, ['plant'])
     extra = with_plant - without
