@@ -79,7 +79,7 @@ def test_the_dds_profile_shortens_the_heartbeat_and_every_way_of_starting_the_ro
 def test_the_robot_nodes_restart_after_a_crash_and_the_mocks_do_not():
     """robot.launch.py: every node of the robot itself is started with respawn=True (after
     RESPAWN_DELAY_S, > 0: a dead driver's bus loop first torques off and closes the port);
-    the mocks are not (a simulation or test sees a mock fail)."""
+    the mocks and the simulated robot's plant are not (a simulation or test sees them fail)."""
     path = SRC / 'fumsnake_bringup' / 'launch' / 'robot.launch.py'
     tree = ast.parse(path.read_text())
     respawned, kept = set(), set()
@@ -90,7 +90,7 @@ def test_the_robot_nodes_restart_after_a_crash_and_the_mocks_do_not():
             (respawned if restarts else kept).add(call.args[1].value)
     assert respawned == set(sim.ROBOT_SIDE) | {'dynamics_node'}
     assert kept == {exe for _, exe in sim.SIM_NODES} - respawned
-    assert kept == {'mock_bus', 'mock_link_boards', 'mock_camera'}
+    assert kept == {'plant', 'mock_bus', 'mock_link_boards', 'mock_camera'}
     delay = next(n.value.value for n in tree.body if isinstance(n, ast.Assign)
                  and n.targets[0].id == 'RESPAWN_DELAY_S')
     assert delay > 0

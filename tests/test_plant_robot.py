@@ -261,7 +261,7 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
                 if SENSORS.ir_min_range_m + 0.01 <= expected <= SENSORS.ir_max_range_m - 0.01:
                     compared += 1
                     errors.append(msg.range - expected)
-    assert compared > 100, compared
+    assert compared > 40, compared     # ~5-10 a second see the wall while approaching
     errors = np.abs(errors)
     assert np.max(errors) < 0.01, f'{np.max(errors):.4f} m (median {np.median(errors):.4f})'
 

@@ -1,7 +1,12 @@
-"""gait_node, mock_bus, driver_node and dynamics_node as installed processes: the measured
-effort follows the prediction, and a load the model does not know on one servo (an external
-overload, or a stuck servo driving into its jam) is flagged as unexpected load on that joint and
-nowhere else."""
+"""The simulated robot's plant, mock_bus, driver_node, gait_node and dynamics_node as installed
+processes: a load the model does not know on one servo (an external overload, or a stuck servo
+driving into its jam) is flagged as unexpected load on that joint, from the plant's physics.
+
+The residual of free walking is what the model and the plant disagree by (docs/dynamics.md,
+"The model against the plant": up to ~1.6 N m on fumsnake5 with Eq. 21 offline, ~2.5 N m with
+the stream's timing on a busy machine), so the dynamics node runs with an unexpected-load
+threshold above it (``RESIDUAL_THRESHOLD_NM``); the faults hold the servo at its torque limit
+(4.24 N m) against the prediction."""
 
 import time
 
@@ -19,6 +24,7 @@ from support.workspace import NodeProcess, wait_for
 pytestmark = pytest.mark.integration
 
 ROBOT = load_robot_config('fumsnake5.yaml')
+RESIDUAL_THRESHOLD_NM = 3.0
 
 
 def joint_statuses(array):
@@ -34,16 +40,20 @@ def joint_statuses(array):
 @pytest.fixture
 def robot(colcon_install, tmp_path):
     port = str(tmp_path / 'servo_bus')
+    plant_port = str(tmp_path / 'plant')
     procs = [
+        NodeProcess(colcon_install, 'fumsnake_sim', 'plant', log_dir=tmp_path,
+                    params={'port': plant_port}),
         # a long overload trip, so the servo keeps carrying the injected load during the test
         NodeProcess(colcon_install, 'fumsnake_driver', 'mock_bus', log_dir=tmp_path,
-                    params={'port': port, 'overload_trip_s': 60.0}),
+                    params={'port': port, 'overload_trip_s': 60.0, 'plant_port': plant_port}),
         NodeProcess(colcon_install, 'fumsnake_driver', 'driver_node', log_dir=tmp_path,
                     params={'port': port}),
         NodeProcess(colcon_install, 'fumsnake_gait', 'gait_node', log_dir=tmp_path,
                     params={'ramp_s': 0.5}),
         NodeProcess(colcon_install, 'fumsnake_dynamics', 'dynamics_node', log_dir=tmp_path,
-                    params={'residual_hold_s': 0.3}),
+                    params={'residual_hold_s': 0.3,
+                            'residual_threshold_nm': RESIDUAL_THRESHOLD_NM}),
     ]
     try:
         with ros_context() as context:
@@ -56,26 +66,31 @@ def robot(colcon_install, tmp_path):
             node.destroy_node()
     finally:
         codes = [p.stop() for p in procs]
-    assert codes == [0, 0, 0, 0], '\n'.join(p.output()[-2000:] for p in procs)
+    assert codes == [0] * len(procs), '\n'.join(p.output()[-2000:] for p in procs)
 
 
-@pytest.mark.parametrize('fault', [
-    'overload_ids',  # 1.5 x stall torque hung on the servo
-    'stuck_ids',     # the output shaft jammed: the servo drives into the jam
+@pytest.mark.parametrize('fault, alone', [
+    # 1.5 x stall torque forced on the joint: it twists the body, which its neighbours feel
+    # too (the body is one mechanism): the faulted joint is flagged and carries by far the
+    # largest residual
+    ('overload_ids', False),
+    # the output shaft jammed: the servo drives into the jam, the others walk on
+    ('stuck_ids', True),
 ])
-def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint_only(robot, fault):
+def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint(robot, fault, alone):
     residuals, diagnostics, mock_params, procs = robot
     assert wait_for(lambda: len(residuals.snapshot()) > 100, 30.0), \
         '\n'.join(p.output()[-1500:] for p in procs)
-    time.sleep(2.0)   # walking, the mock feeling the predicted torques
+    time.sleep(2.0)   # walking on the plant's floor
     healthy_from = len(diagnostics.snapshot())
     time.sleep(2.0)
     for array in diagnostics.snapshot()[healthy_from:]:
         for joint, status in joint_statuses(array).items():
             assert 'unexpected load' not in status.message, (joint, status.message)
-    # the measured effort follows the prediction: small residuals everywhere
+    # what the model and the plant disagree by in free walking: not zero, under the threshold
     recent = residuals.snapshot()[-50:]
-    assert max(abs(e) for m in recent for e in m.effort) < 0.3
+    worst = max(abs(e) for m in recent for e in m.effort)
+    assert 0.05 < worst < RESIDUAL_THRESHOLD_NM
 
     servo = next(s for s in ROBOT.servos if s.joint == 'joint3_v')
     request = SetParameters.Request(parameters=[
@@ -84,6 +99,7 @@ def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint_only(robot, fault)
     future = mock_params.call_async(request)
     assert wait_for(future.done, 5.0) and future.result().results[0].successful
     injected_from = len(diagnostics.snapshot())
+    residuals_from = len(residuals.snapshot())
 
     def flagged():
         for array in diagnostics.snapshot()[injected_from:]:
@@ -96,7 +112,14 @@ def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint_only(robot, fault)
                                     for a in diagnostics.snapshot()[injected_from:]
                                     if 'joint3_v' in joint_statuses(a)]
     time.sleep(1.5)
-    for array in diagnostics.snapshot()[injected_from:]:
-        for joint, status in joint_statuses(array).items():
-            if joint != 'joint3_v':
-                assert 'unexpected load' not in status.message, (joint, status.message)
+    names = list(residuals.snapshot()[-1].name)
+    after = residuals.snapshot()[residuals_from:]
+    mean_abs = {name: sum(abs(m.effort[j]) for m in after) / len(after)
+                for j, name in enumerate(names)}
+    others = max(v for name, v in mean_abs.items() if name != 'joint3_v')
+    assert mean_abs['joint3_v'] > 1.5 * others, mean_abs
+    if alone:
+        for array in diagnostics.snapshot()[injected_from:]:
+            for joint, status in joint_statuses(array).items():
+                if joint != 'joint3_v':
+                    assert 'unexpected load' not in status.message, (joint, status.message)
