@@ -1,9 +1,10 @@
 """camera_node: the head IP camera as sensor_msgs/CompressedImage + CameraInfo.
 
 MJPEG over HTTP is passed through byte for byte (no decoding, no re-encoding) on
-``<image_topic>/compressed`` (image_transport naming); RTSP/H.264 goes through OpenCV with FFmpeg
-when that is importable and is a clear start-up error otherwise. A reader thread owns the
-connection and reconnects with back-off; the executor runs only diagnostics.
+``<image_topic>/compressed`` (image_transport naming); RTSP/H.264 is decoded with PyAV (FFmpeg)
+and re-encoded as JPEG at ``jpeg_quality``, stamped when the decoder returns the picture; without
+PyAV an ``rtsp://`` URL is a clear start-up error. A reader thread owns the connection and
+reconnects with back-off; the executor runs only diagnostics.
 """
 
 from __future__ import annotations
@@ -31,15 +32,19 @@ from fumsnake_description.node_support import (
     run_node,
 )
 from fumsnake_sensors.camera import (
+    RTSP_TRANSPORTS,
     BackendUnavailableError,
     Backoff,
     CameraError,
     CameraInfoData,
+    RtspFrame,
+    RtspStream,
     StreamUrl,
     camera_info_topic,
     load_camera_info,
     open_mjpeg,
-    require_opencv_ffmpeg,
+    pyav_version,
+    require_pyav,
 )
 from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
 
@@ -48,7 +53,8 @@ _LOG = logging.getLogger(NAME)
 
 PARAMS = (
     ParamSpec('url', 'http://127.0.0.1:8080/stream', 'camera stream: http:// (MJPEG, passed '
-              'through) or rtsp:// (needs OpenCV with FFmpeg)'),
+              'through) or rtsp:// (H.264, decoded with PyAV and re-encoded as JPEG); '
+              'user:password@ in the URL for authentication'),
     ParamSpec('image_topic', '/fumsnake/head_camera/image_raw', 'image_transport base topic; '
               'images go to <image_topic>/compressed, CameraInfo to <namespace>/camera_info'),
     ParamSpec('frame_id', 'head_camera_optical', 'optical frame of the camera (REP-103: z '
@@ -56,13 +62,16 @@ PARAMS = (
     ParamSpec('camera_info', '', "camera_info YAML: path or name ('' = head_camera.yaml)"),
     ParamSpec('expected_fps', 30.0, 'frame rate the camera is set to (diagnostics, drop '
               'estimate)', 'Hz', 0.1, 240.0, read_only=False),
-    ParamSpec('connect_timeout_s', 2.0, 'TCP connect and HTTP response timeout', 's', 0.05,
-              60.0),
+    ParamSpec('connect_timeout_s', 2.0, 'TCP connect and HTTP response timeout; RTSP: the '
+              'whole session set-up', 's', 0.05, 60.0),
     ParamSpec('stale_timeout_s', 1.0, 'no frame for this long: ERROR and reconnect', 's', 0.05,
               60.0),
+    ParamSpec('rtsp_transport', 'tcp', "RTSP only: RTP over 'tcp' (interleaved in the RTSP "
+              "connection) or 'udp'"),
     ParamSpec('reconnect_min_s', 0.5, 'first reconnect delay', 's', 0.01, 60.0),
     ParamSpec('reconnect_max_s', 5.0, 'reconnect delay doubles up to this', 's', 0.01, 600.0),
-    ParamSpec('jpeg_quality', 90, 'JPEG quality when RTSP frames must be encoded', '', 1, 100),
+    ParamSpec('jpeg_quality', 90, 'JPEG quality (libjpeg scale) of the re-encoded RTSP frames',
+              '', 1, 100),
     ParamSpec('diagnostics_rate_hz', 1.0, '/diagnostics publish rate', 'Hz', 0.1, 50.0),
 )
 
@@ -76,6 +85,7 @@ class CameraParams:
     expected_fps: float
     connect_timeout_s: float
     stale_timeout_s: float
+    rtsp_transport: str
     reconnect_min_s: float
     reconnect_max_s: float
     jpeg_quality: int
@@ -95,6 +105,9 @@ class CameraParams:
             raise ValueError('frame_id must not be empty')
         if self.reconnect_max_s < self.reconnect_min_s:
             raise ValueError('reconnect_max_s must be >= reconnect_min_s')
+        if self.rtsp_transport not in RTSP_TRANSPORTS:
+            raise ValueError(f'rtsp_transport must be one of {RTSP_TRANSPORTS}, '
+                             f'got {self.rtsp_transport!r}')
 
     @classmethod
     def from_values(cls, values: Mapping[str, object]) -> CameraParams:
@@ -121,6 +134,18 @@ class _Window:
         self.frames = 0
         self.latencies_s: list[float] = []
         self.dropped = 0
+        self.decode_latencies_s: list[float] = []
+        self.processing_s: list[float] = []
+        self.decode_errors = 0
+
+
+def _percentiles_ms(prefix: str, samples: list[float]) -> dict[str, float]:
+    if not samples:
+        return {}
+    ordered = sorted(samples)
+    return {f'{prefix}_p50_ms': 1e3 * ordered[len(ordered) // 2],
+            f'{prefix}_p99_ms': 1e3 * ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))],
+            f'{prefix}_max_ms': 1e3 * ordered[-1]}
 
 
 class CameraNode(Node):
@@ -128,10 +153,10 @@ class CameraNode(Node):
         super().__init__(NAME)
         self.params = p = CameraParams.from_values(declare(self, PARAMS))
         self._url = StreamUrl.parse(p.url)
-        self._cv2 = None
+        self._av = None
         if self._url.scheme == 'rtsp':
             try:
-                self._cv2 = require_opencv_ffmpeg()
+                self._av = require_pyav()
             except BackendUnavailableError as exc:
                 raise ValueError(f'url {self._url.redacted()}: {exc}') from exc
         info = load_camera_info(p.camera_info)
@@ -153,6 +178,8 @@ class CameraNode(Node):
         self._frames = 0
         self._dropped = 0
         self._duplicates = 0
+        self._decode_errors = 0
+        self._resolution = ''
         self._last_index: int | None = None
         self._last_frame_monotonic: float | None = None
         self._tick = time.monotonic()
@@ -181,7 +208,7 @@ class CameraNode(Node):
             backoff = Backoff(self.params.reconnect_min_s, self.params.reconnect_max_s)
             while not self._stop.is_set():
                 try:
-                    if self._cv2 is not None:
+                    if self._av is not None:
                         self._run_rtsp(backoff)
                     else:
                         self._run_mjpeg(backoff)
@@ -232,23 +259,33 @@ class CameraNode(Node):
             sock.close()
 
     def _run_rtsp(self, backoff: Backoff):
-        cv2 = self._cv2
-        cap = cv2.VideoCapture(self.params.url, cv2.CAP_FFMPEG)
+        p = self.params
+        clock = self.get_clock()
+        stream = RtspStream(p.url, transport=p.rtsp_transport, open_timeout_s=p.connect_timeout_s,
+                            read_timeout_s=p.stale_timeout_s, jpeg_quality=p.jpeg_quality,
+                            expected_fps=p.expected_fps, clock=clock.now, av=self._av)
+        errors_before = 0
         try:
-            if not cap.isOpened():
-                raise CameraError(f'OpenCV/FFmpeg cannot open {self._url.redacted()}')
             self._mark_connected(backoff)
-            params = [cv2.IMWRITE_JPEG_QUALITY, self.params.jpeg_quality]
-            while not self._stop.is_set():
-                ok, image = cap.read()
-                if not ok:
-                    raise CameraError('RTSP stream ended or stalled')
-                ok, jpeg = cv2.imencode('.jpg', image, params)
-                if not ok:
-                    raise CameraError('JPEG encoding failed')
-                self._publish(jpeg.tobytes(), {})
+            for frame in stream.frames():
+                self._publish_rtsp(frame, stream.decode_errors - errors_before)
+                errors_before = stream.decode_errors
+                if self._stop.is_set():
+                    return
         finally:
-            cap.release()
+            with self._lock:
+                self._decode_errors += stream.decode_errors - errors_before
+            stream.close()
+
+    def _publish_rtsp(self, frame: RtspFrame, new_decode_errors: int):
+        published = self._publish(frame.jpeg, {}, stamp=frame.stamp, dropped=frame.dropped)
+        with self._lock:
+            w = self._window
+            w.decode_latencies_s.append(frame.decode_latency_s)
+            w.processing_s.append(published - frame.decoded_monotonic)
+            self._decode_errors += new_decode_errors
+            w.decode_errors += new_decode_errors
+            self._resolution = f'{frame.width}x{frame.height}'
 
     def _mark_connected(self, backoff: Backoff):
         backoff.succeed()
@@ -260,9 +297,13 @@ class CameraNode(Node):
         if self._connects > 1:
             self.get_logger().info('camera stream reconnected')
 
-    def _publish(self, jpeg: bytes, headers: Mapping[str, str]):
-        now = self.get_clock().now()
-        stamp = now.to_msg()
+    def _publish(self, jpeg: bytes, headers: Mapping[str, str], *, stamp=None,
+                 dropped: int | None = None) -> float:
+        """Publish one JPEG (+ CameraInfo, same stamp); returns time.monotonic() after it.
+
+        ``stamp`` (an rclpy Time) defaults to now; ``dropped`` (frames lost before this one,
+        known to the caller) replaces the estimate from part headers or arrival times."""
+        stamp = (stamp if stamp is not None else self.get_clock().now()).to_msg()
         msg = CompressedImage()
         msg.header.stamp = stamp
         msg.header.frame_id = self.params.frame_id
@@ -286,21 +327,23 @@ class CameraNode(Node):
             self._frames += 1
             if latency is not None:
                 w.latencies_s.append(latency)
-            dropped = 0
-            if index is not None and index.isdigit():
-                i = int(index)
-                if self._last_index is not None:
-                    if i <= self._last_index:
-                        self._duplicates += 1
-                    else:
-                        dropped = i - self._last_index - 1
-                self._last_index = i
-            elif self._last_frame_monotonic is not None:
-                interval = mono - self._last_frame_monotonic
-                dropped = max(0, round(interval * self.params.expected_fps) - 1)
+            if dropped is None:
+                dropped = 0
+                if index is not None and index.isdigit():
+                    i = int(index)
+                    if self._last_index is not None:
+                        if i <= self._last_index:
+                            self._duplicates += 1
+                        else:
+                            dropped = i - self._last_index - 1
+                    self._last_index = i
+                elif self._last_frame_monotonic is not None:
+                    interval = mono - self._last_frame_monotonic
+                    dropped = max(0, round(interval * self.params.expected_fps) - 1)
             w.dropped += dropped
             self._dropped += dropped
             self._last_frame_monotonic = mono
+        return mono
 
     # --- diagnostics ---
     def _publish_diagnostics(self):
@@ -315,6 +358,8 @@ class CameraNode(Node):
             totals = {'frames': self._frames, 'dropped_frames': self._dropped,
                       'duplicate_frames': self._duplicates, 'connects': self._connects,
                       'connection_losses': self._losses}
+            if self._av is not None:
+                totals.update(decode_errors=self._decode_errors, resolution=self._resolution)
         fps = w.frames / dt
         lat = sorted(w.latencies_s)
         url = self._url.redacted()
@@ -324,13 +369,20 @@ class CameraNode(Node):
             values['latency_p50_ms'] = 1e3 * lat[len(lat) // 2]
             values['latency_p99_ms'] = 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))]
             values['latency_max_ms'] = 1e3 * lat[-1]
+        if self._av is not None:
+            values.update(decoder=pyav_version(self._av), rtsp_transport=p.rtsp_transport,
+                          decode_errors_in_period=w.decode_errors)
+            values.update(_percentiles_ms('decode_latency', w.decode_latencies_s))
+            values.update(_percentiles_ms('processing', w.processing_s))
         age = None if last is None else now - last
         if not connected:
             level, message = ERROR, f'disconnected: {state}'
         elif age is None or age > p.stale_timeout_s:
             level, message = ERROR, 'no frames'
-        elif fps < 0.9 * p.expected_fps or w.dropped:
+        elif fps < 0.9 * p.expected_fps or w.dropped or w.decode_errors:
             level, message = WARN, f'{fps:.1f} fps, {w.dropped} dropped'
+            if w.decode_errors:
+                message += f', {w.decode_errors} decode errors'
         else:
             level, message = OK, f'{fps:.1f} fps'
         self._diag.publish([make_status(f'{NAME}: head camera', hardware_id=url, level=level,
@@ -348,8 +400,9 @@ class CameraNode(Node):
         super().destroy_node()
 
 
-SUMMARY = ('Publishes the head camera as sensor_msgs/CompressedImage (MJPEG passed through) '
-           'and CameraInfo, reconnecting with back-off.')
+SUMMARY = ('Publishes the head camera as sensor_msgs/CompressedImage (MJPEG passed through, '
+           'RTSP/H.264 decoded and re-encoded as JPEG) and CameraInfo, reconnecting with '
+           'back-off.')
 
 
 def main(args=None):
