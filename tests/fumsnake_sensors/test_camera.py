@@ -1,8 +1,7 @@
-"""Camera core: multipart parser, HTTP opening, back-off, camera_info, the OpenCV requirement."""
+"""Camera core: multipart parser, HTTP opening, back-off, camera_info (RTSP: test_camera_rtsp)."""
 
 import copy
 import socket
-import types
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -11,7 +10,6 @@ import yaml
 
 from fumsnake_sensors import camera
 from fumsnake_sensors.errors import (
-    BackendUnavailableError,
     CameraError,
     CameraStreamError,
     SensorsConfigError,
@@ -172,34 +170,6 @@ def test_backoff_doubles_caps_and_resets():
     assert b.fail() == 0.5
     with pytest.raises(ValueError):
         camera.Backoff(0.0, 1.0)
-
-
-def test_rtsp_without_opencv_is_a_clear_error():
-    def missing():
-        raise ImportError("No module named 'cv2'")
-
-    with pytest.raises(BackendUnavailableError, match='OpenCV built with FFmpeg.*cv2'):
-        camera.require_opencv_ffmpeg(missing)
-
-
-def test_opencv_without_ffmpeg_is_a_clear_error():
-    fake = types.SimpleNamespace(__version__='4.9.0',
-                                 getBuildInformation=lambda: 'Video I/O:\n  FFMPEG: NO\n')
-    with pytest.raises(BackendUnavailableError, match='without FFmpeg'):
-        camera.require_opencv_ffmpeg(lambda: fake)
-    ok = types.SimpleNamespace(__version__='4.9.0',
-                               getBuildInformation=lambda: '    FFMPEG:    YES (58.1)\n')
-    assert camera.require_opencv_ffmpeg(lambda: ok) is ok
-
-
-def test_real_import_state_is_reported_honestly():
-    try:
-        import cv2  # noqa: F401
-    except ImportError:
-        with pytest.raises(BackendUnavailableError, match='cannot import cv2'):
-            camera.require_opencv_ffmpeg()
-    else:
-        pytest.skip('OpenCV is installed here')
 
 
 def test_jpeg_comment_roundtrip():

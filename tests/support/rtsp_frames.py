@@ -7,7 +7,8 @@ both must produce the same bytes for the same index.
 Frame ``n`` (640x480 by default, BT.601 limited range like a camera's H.264):
 - luma: a horizontal sine wave (period 400 px) scaled by a vertical profile, a finer 2-D ripple
   (25 px by 23 px) and +-6 of fixed noise, the whole moving 6 px per frame; chroma: a second
-  wave (period 200 chroma px) moving the other way. Texture like a camera's, so the encoder
+  wave (period 200 chroma px) moving the other way; all inside the RGB gamut (no clipping in
+  a YUV -> RGB conversion). Texture like a camera's, so the encoder
   has to spend bits, and a neighbouring frame (shifted 6 px) scores far below the PSNR bar.
 - the index ``n mod 2**16`` as 16 blocks of 32x32 px on one row (LSB first), white for 1 and
   black for 0 on grey chroma: readable after H.264 and JPEG (:func:`read_index`).
@@ -29,6 +30,11 @@ _LUMA_PERIOD = 400
 _CHROMA_PERIOD = 200
 _LUMA_STEP = 6
 _CHROMA_STEP = 3
+# inside the RGB gamut: luma 50..200 with chroma within +-18 of grey converts to RGB without
+# clipping (BT.601), so a decoder's RGB output keeps the luma the source had
+_Y_LOW = 50
+_Y_HIGH = 200
+_CHROMA_AMP = 18.0
 
 
 def _clip(v: float, low: int = 16, high: int = 240) -> int:
@@ -65,21 +71,22 @@ class FrameSource:
         span = width + _LUMA_PERIOD
         self._y_rows = []
         for y in range(height):
-            gain = 0.35 + 0.45 * (0.5 + 0.5 * math.cos(math.pi * y / height))
-            base = 16 + 219 * 0.12 * y / height
+            gain = 0.45 + 0.35 * (0.5 + 0.5 * math.cos(math.pi * y / height))
+            base = _Y_LOW + 0.15 * (_Y_HIGH - _Y_LOW) * y / height
             ripple_y = math.sin(2 * math.pi * y / 23.0)
             row = bytearray(span)
             for x in range(span):
                 xp = x % _LUMA_PERIOD
                 wave = 0.5 + 0.5 * math.sin(2 * math.pi * xp / _LUMA_PERIOD)
                 ripple = 14.0 * math.sin(2 * math.pi * 16 * xp / _LUMA_PERIOD) * ripple_y
-                row[x] = _clip(base + 219 * gain * wave + ripple + noise[y][xp], 16, 235)
+                row[x] = _clip(base + 0.85 * (_Y_HIGH - _Y_LOW) * gain * wave + ripple
+                               + noise[y][xp], _Y_LOW, _Y_HIGH)
             self._y_rows.append(bytes(row))
         cspan = cw + _CHROMA_PERIOD
         self._u_rows, self._v_rows = [], []
         for y in range(ch):
-            amp_u = 40.0 + 40.0 * y / ch
-            amp_v = 80.0 - 40.0 * y / ch
+            amp_u = 0.5 * _CHROMA_AMP + 0.5 * _CHROMA_AMP * y / ch
+            amp_v = _CHROMA_AMP - 0.5 * _CHROMA_AMP * y / ch
             u_row, v_row = bytearray(cspan), bytearray(cspan)
             for x in range(cspan):
                 s = math.sin(2 * math.pi * (x % _CHROMA_PERIOD) / _CHROMA_PERIOD)
@@ -130,7 +137,7 @@ def read_index(luma_rows, *, full_range: bool = True) -> int:
         x0 = CODE_X0 + bit * CODE_BLOCK + q
         total = 0
         for y in range(CODE_Y0 + q, CODE_Y0 + CODE_BLOCK - q):
-            total += sum(luma_rows[y][x0:x0 + 2 * q])
+            total += sum(map(int, luma_rows[y][x0:x0 + 2 * q]))
         if total / (4 * q * q) > threshold:
             code |= 1 << bit
     return code

@@ -334,6 +334,7 @@ class RtspStream:
             'fflags': 'nobuffer',          # hand each packet on as it is complete
             'probesize': '32768',          # stream info from the SDP and the first frames
             'analyzeduration': '200000',   # 0.2 s at most (not the default 5 s) before frames
+            'buffer_size': '1048576',      # UDP receive buffer (bursts of an I-frame's packets)
         }
         try:
             self._container = self._av.open(url, options=options,
