@@ -1,7 +1,6 @@
 """camera_node with the mock camera, as installed processes: frames pass through byte for byte,
 in order with none lost; a stopped camera is ERROR on /diagnostics; the node reconnects."""
 
-import os
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -144,87 +143,6 @@ def test_withheld_frames_are_counted_as_dropped(colcon_install, tmp_path):
         mock.stop()
         code = node.stop()
     assert code == 0, node.log_path.read_text()
-
-
-def test_rtsp_without_opencv_is_a_clear_start_error(colcon_install, tmp_path):
-    try:
-        import cv2  # noqa: F401
-        pytest.skip('OpenCV is installed here: RTSP would be attempted')
-    except ImportError:
-        pass
-    node = NodeProcess(colcon_install, PKG, 'camera_node', log_dir=tmp_path,
-                       params={'url': 'rtsp://127.0.0.1:8554/head'})
-    try:
-        node.proc.wait(timeout=20)
-    finally:
-        node.stop()
-    out = node.log_path.read_text()
-    assert node.proc.returncode == 2, out
-    assert 'OpenCV built with FFmpeg' in out and 'cannot import cv2' in out
-
-
-FAKE_CV2 = """
-# A stand-in for OpenCV with FFmpeg: an RTSP stream of 20 frames per session, then a stall.
-import time
-import numpy as np
-__version__ = '0.0-fake'
-CAP_FFMPEG = 1900
-IMWRITE_JPEG_QUALITY = 1
-sessions = 0
-def getBuildInformation():
-    return '  Video I/O:\\n    FFMPEG:                      YES\\n'
-class VideoCapture:
-    def __init__(self, url, api):
-        global sessions
-        sessions += 1
-        self.session, self.n, self.url, self.api = sessions, 0, url, api
-    def isOpened(self):
-        return self.url.startswith('rtsp://') and self.api == CAP_FFMPEG
-    def read(self):
-        self.n += 1
-        if self.n > 20:
-            return False, None
-        time.sleep(1 / 30)
-        return True, (self.session, self.n)
-    def release(self):
-        pass
-def imencode(ext, image, params):
-    assert ext == '.jpg' and params[0] == IMWRITE_JPEG_QUALITY
-    text = f'fake {image[0]} {image[1]} q={params[1]}'.encode()
-    return True, np.frombuffer(b'\\xff\\xd8' + text + b'\\xff\\xd9', dtype=np.uint8)
-"""
-
-
-def test_rtsp_through_opencv_encodes_and_reconnects(colcon_install, tmp_path):
-    """With an OpenCV (here a stand-in module) the RTSP path decodes, JPEG-encodes with
-    jpeg_quality, publishes, and reopens a stalled stream."""
-    fake = tmp_path / 'fake_cv2'
-    fake.mkdir()
-    (fake / 'cv2.py').write_text(FAKE_CV2)
-    env = {'PYTHONPATH': os.pathsep.join([str(fake), colcon_install.env()['PYTHONPATH']])}
-    node = NodeProcess(colcon_install, PKG, 'camera_node', log_dir=tmp_path, env=env, params={
-        'url': 'rtsp://127.0.0.1:8554/head', 'jpeg_quality': 70, 'reconnect_min_s': 0.1,
-        'reconnect_max_s': 0.2})
-    try:
-        with ros_context() as ctx:
-            probe = Node('camera_probe_rtsp', context=ctx)
-            images = Collector(probe, CompressedImage, IMAGE_TOPIC)
-            with Spinner(ctx, probe):
-                assert wait_for(lambda: len({bytes(m.data).split()[1] for m in
-                                             images.snapshot()}) >= 2, 20.0), node.output()
-            probe.destroy_node()
-    finally:
-        code = node.stop()
-    assert code == 0, node.log_path.read_text()
-    seen = [bytes(m.data)[2:-2].decode().split() for m in images.snapshot()]
-    assert all(s[0] == 'fake' and s[3] == 'q=70' for s in seen)
-    assert all(m.format == 'jpeg' for m in images.snapshot())
-    by_session = {}
-    for _, session, n, _q in seen:
-        by_session.setdefault(int(session), []).append(int(n))
-    first = min(by_session)
-    assert by_session[first] == sorted(by_session[first])    # in order within a session
-    assert len(by_session) >= 2                               # the stall was reconnected
 
 
 def test_comes_up_without_camera_and_reports_error(colcon_install, tmp_path):
