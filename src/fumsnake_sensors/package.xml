@@ -18,6 +18,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-pil</exec_depend>
+  <!-- camera_node rtsp://: PyAV (FFmpeg's RTSP client and H.264 decoder), apt python3-av.
+       rosdistro has no key for it: rosdep.yaml beside this file defines one (README). -->
+  <exec_depend>python3-av</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
