@@ -7,6 +7,13 @@
 2. Camera pass-through: mock_camera serving 640x480 MJPEG at 30 fps → camera_node → this script.
    Targets: achieved fps >= 29.5, added latency p99 <= 10 ms (from the mock's send stamp in each
    JPEG to the subscriber callback: TCP, parsing, publishing and DDS delivery).
+3. Camera RTSP: the test RTSP server (GStreamer from the distribution's packages, driven by
+   /usr/bin/python3: tests/support/rtsp_server.py) serving 640x480 H.264 at 30 fps over RTSP/TCP
+   → camera_node (PyAV decode, JPEG re-encode at jpeg_quality 90) → this script. Targets: CPU
+   share of camera_node <= 25 % of one core, added latency p99 <= 50 ms from the moment the
+   server's encoder hands the frame to its RTP payloader (the packets are on the socket about
+   0.5 ms later) to the subscriber callback: TCP, FFmpeg's demuxer, decoding, JPEG encoding,
+   publishing and DDS delivery. Frames are matched by the index coded in their picture.
 
 Usage: .venv/bin/python scripts/bench_sensors.py [--seconds 10]
 Runs the nodes from the source tree as processes (python -m), on 127.0.0.1 and its own
@@ -28,10 +35,11 @@ import time
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC_PATHS = [str(ROOT / 'src' / p) for p in ('fumsnake_sensors', 'fumsnake_description')]
+TESTS = str(ROOT / 'tests')        # support/rtsp_camera.py, support/rtsp_frames.py
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(215 + os.getpid() % 17))
 os.environ.pop('ROS_STATIC_PEERS', None)
-sys.path[:0] = SRC_PATHS + [str(ROOT / 'scripts' / 'lib')]
+sys.path[:0] = SRC_PATHS + [str(ROOT / 'scripts' / 'lib'), TESTS]
 
 import yaml  # noqa: E402
 
@@ -230,6 +238,87 @@ def bench_camera(seconds: float, tmp: Path, node):
     }
 
 
+def percentile(ordered: list[float], q: float) -> float:
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+def bench_rtsp(seconds: float, tmp: Path, node):
+    """camera_node on the test RTSP server; None (and the reason) when the server cannot run."""
+    from sensor_msgs.msg import CompressedImage
+
+    from support.rtsp_camera import (
+        RtspServer,
+        jpeg_luma,
+        psnr_db,
+        server_available,
+        source_luma_full_range,
+    )
+    from support.rtsp_frames import FrameSource, read_index
+
+    reason = server_available()
+    if reason:
+        return {'unavailable': reason}
+    received: list[tuple[bytes, int, int]] = []   # JPEG, received ns, header stamp ns
+    lock = threading.Lock()
+    recording = threading.Event()
+    first = []
+
+    def on_image(msg):
+        now = time.time_ns()
+        first.append(1)
+        if recording.is_set():
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            with lock:
+                received.append((bytes(msg.data), now, stamp))
+
+    sub = node.create_subscription(CompressedImage, '/fumsnake/head_camera/image_raw/compressed',
+                                   on_image, 10)
+    server = RtspServer(tmp, fps=30)
+    cam = start('camera_node', {'url': server.url(), 'expected_fps': 30.0, 'jpeg_quality': 90},
+                tmp / 'camera_node_rtsp.log')
+    try:
+        if not wait_until(lambda: len(first) > 60, 30.0):
+            raise RuntimeError('no RTSP camera frames; see ' + str(tmp))
+        cpu0 = session_cpu_s(cam.pid)
+        server_cpu0 = session_cpu_s(server.proc.pid)
+        recording.set()
+        time.sleep(seconds)
+        recording.clear()
+        cpu1 = session_cpu_s(cam.pid)
+        server_cpu1 = session_cpu_s(server.proc.pid)
+        timeline = server.timeline()
+    finally:
+        code = stop(cam)
+        server.stop()
+        node.destroy_subscription(sub)
+    with lock:
+        frames = list(received)
+    indices = [read_index(jpeg_luma(jpeg)) for jpeg, _, _ in frames]
+    sent = [timeline[i][1] for i in indices]
+    latencies = sorted((r - s) / 1e6 for (_, r, _), s in zip(frames, sent, strict=True))
+    to_stamp = sorted((st - s) / 1e6 for (_, _, st), s in zip(frames, sent, strict=True))
+    source = FrameSource()
+    scores = [psnr_db(jpeg_luma(frames[k][0]), source_luma_full_range(source, indices[k]))
+              for k in range(0, len(frames), 10)]
+    span_s = (frames[-1][1] - frames[0][1]) / 1e9
+    unwrapped = [indices[0]]
+    for i in indices[1:]:
+        unwrapped.append(unwrapped[-1] + (i - unwrapped[-1]) % 65536)
+    return {
+        'fps': (len(frames) - 1) / span_s,
+        'p50_ms': latencies[len(latencies) // 2],
+        'p99_ms': percentile(latencies, 0.99),
+        'max_ms': latencies[-1],
+        'stamp_p50_ms': to_stamp[len(to_stamp) // 2],
+        'missing': (unwrapped[-1] - unwrapped[0] + 1) - len(set(unwrapped)),
+        'in_order': unwrapped == sorted(set(unwrapped)),
+        'psnr_min_db': min(scores),
+        'cpu_share': (cpu1 - cpu0) / seconds,
+        'server_cpu_share': (server_cpu1 - server_cpu0) / seconds,
+        'exit': code,
+    }
+
+
 @contextlib.contextmanager
 def spinning_node(name: str):
     """A node in a private rclpy Context, spun by a background thread."""
@@ -277,6 +366,9 @@ def main() -> int:
         time.sleep(1.0)
         with spinning_node('bench_sensors_camera') as node:
             cam = bench_camera(args.seconds, Path(tmp), node)
+        time.sleep(1.0)
+        with spinning_node('bench_sensors_rtsp') as node:
+            rtsp = bench_rtsp(args.seconds, Path(tmp), node)
 
     def row(name, value, target, ok):
         rows.append((name, value, target, 'pass' if ok else 'FAIL'))
@@ -298,8 +390,26 @@ def main() -> int:
     row('  frames missing / in order', f'{cam["missing"]} / {cam["in_order"]}', '0 / True',
         cam['missing'] == 0 and cam['in_order'])
     row('  camera_node CPU (% of one core)', f'{100 * cam["cpu_share"]:.1f} %', '(info)', True)
-    row('nodes exit 0 on SIGINT', f'{link["exit"]}, {cam["exit"]}', '0, 0',
-        link['exit'] == 0 and cam['exit'] == 0)
+    if 'unavailable' in rtsp:
+        row('camera RTSP 640x480 H.264 @ 30 fps', f'not run: {rtsp["unavailable"]}', '-', False)
+    else:
+        row('camera RTSP 640x480 H.264 @ 30 fps: camera_node CPU (% of one core)',
+            f'{100 * rtsp["cpu_share"]:.1f} %', '<= 25 %', rtsp['cpu_share'] <= 0.25)
+        row('camera RTSP added latency p99 (server encoder out → subscriber)',
+            f'{rtsp["p99_ms"]:.1f} ms', '<= 50 ms', rtsp['p99_ms'] <= 50.0)
+        row('  latency p50 / max', f'{rtsp["p50_ms"]:.1f} / {rtsp["max_ms"]:.1f} ms', '(info)',
+            True)
+        row('  of which to the decode stamp, p50', f'{rtsp["stamp_p50_ms"]:.1f} ms', '(info)',
+            True)
+        row('  achieved fps', f'{rtsp["fps"]:.2f}', '>= 29.5', rtsp['fps'] >= 29.5)
+        row('  frames missing / in order', f'{rtsp["missing"]} / {rtsp["in_order"]}',
+            '0 / True', rtsp['missing'] == 0 and rtsp['in_order'])
+        row('  luma PSNR vs the served frames, min', f'{rtsp["psnr_min_db"]:.1f} dB', '>= 30 dB',
+            rtsp['psnr_min_db'] >= 30.0)
+        row('  RTSP server CPU, encoding (not part of the figure)',
+            f'{100 * rtsp["server_cpu_share"]:.1f} %', '(info)', True)
+    row('nodes exit 0 on SIGINT', f'{link["exit"]}, {cam["exit"]}, {rtsp.get("exit", 0)}',
+        '0, 0, 0', link['exit'] == 0 and cam['exit'] == 0 and rtsp.get('exit', 0) == 0)
 
     widths = [max(len(str(r[i])) for r in rows + [('figure', 'measured', 'target', 'result')])
               for i in range(4)]
