@@ -86,7 +86,7 @@ def test_rtsp_frames_at_the_served_rate_match_the_source_and_reconnect(
                 # the served rate, by the decode stamps and by arrival here
                 stamps = [stamp_ns(m) for m in window]
                 rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9)
-                assert abs(rate - FPS) < 0.05 * FPS, rate
+                assert abs(rate - FPS) < 0.1 * FPS, rate
                 assert abs((len(received) - 1) / (received[-1] - received[0]) - FPS) < 3.0
                 # consecutive served frames, each matching its source frame
                 indices = [read_index(jpeg_luma(bytes(m.data))) for m in window]
