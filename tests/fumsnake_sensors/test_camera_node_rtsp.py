@@ -106,7 +106,8 @@ def test_rtsp_frames_at_the_served_rate_match_the_source_and_reconnect(
                 now = time.monotonic()
                 assert wait_for(lambda: level_is(diag, DiagnosticStatus.OK, now), 5.0)
                 kv = {v.key: v.value for v in latest(diag, now).values}
-                assert abs(float(kv['fps']) - FPS) < 3.0
+                # the decode rate of the last 0.25 s period (the rate itself: the stamps above)
+                assert abs(float(kv['fps']) - FPS) < 0.25 * FPS
                 assert kv['dropped_frames'] == '0' and kv['decode_errors'] == '0'
                 assert kv['resolution'] == '640x480' and kv['rtsp_transport'] == 'tcp'
                 assert kv['decoder'].startswith('PyAV ')
