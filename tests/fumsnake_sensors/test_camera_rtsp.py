@@ -59,10 +59,10 @@ def test_frames_match_the_served_ones_in_order_at_the_served_rate(server, source
     assert indices == list(range(indices[0], indices[0] + len(indices))), indices
     assert all(f.dropped == 0 for f in frames) and stream.decode_errors == 0
     assert all((f.width, f.height) == (640, 480) and not f.corrupt for f in frames)
-    # presentation times (RTP clock; the server stamps each frame when it pushes it, with the
-    # jitter of its thread) one frame period apart on average; none a gap (dropped == 0 above)
+    # presentation times (RTP clock; the server stamps each frame with its due time, as a
+    # camera does with its capture clock) one frame period apart
     periods = np.diff([f.pts_s for f in frames])
-    assert abs(periods.mean() - 1.0 / FPS) < 0.02 / FPS, periods
+    assert np.allclose(periods, 1.0 / FPS, atol=1e-3), periods
     # the served pictures: luma PSNR against the source frames after H.264 and JPEG
     scores = [psnr_db(jpeg_luma(f.jpeg), source_luma_full_range(source, i))
               for f, i in zip(frames, indices, strict=True)]

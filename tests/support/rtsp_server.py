@@ -6,11 +6,13 @@ Run with the distribution's Python (``/usr/bin/python3``, which has python3-gi),
 
     /usr/bin/python3 tests/support/rtsp_server.py --port 8554 --timeline /tmp/t.txt
 
-Pipeline per session: appsrc (I420 frames pushed by a thread at their due time) ! x264enc
+Pipeline per session: appsrc (I420 frames pushed by a thread at their due time, stamped with
+it: RTP timestamps on the frame grid like a camera's) ! x264enc
 (tune=zerolatency: no B-frames, no look-ahead; IDR every ``--gop`` frames) ! rtph264pay, one
 shared media for every client, RTP over TCP (interleaved) or UDP as the client asks. Frame n is
 due at ``t0 + n / fps`` on one clock for the whole server life, so a client that reconnects
-sees the frames it missed as a jump; a pusher more than two frames late skips (like a camera).
+sees the frames it missed as a jump. A late pusher (a loaded machine) still pushes every frame,
+stamped with its due time: any frame missing at a client was lost on the way, never skipped.
 ``--timeline`` gets one line ``<n> <pushed ns> <sent ns>`` per frame (wall clock): when the
 raw frame went into the encoder and when its encoded frame left x264enc for the payloader (the
 RTP packets are on the socket about 0.5 ms later), from which the tests measure latency.
@@ -44,7 +46,7 @@ class Pusher:
     """Pushes frame n into the media's appsrc at t0 + n/fps until the media goes away."""
 
     def __init__(self, media, source: FrameSource, fps: float, t0: float, timeline):
-        pipeline = media.get_element()
+        self.pipeline = pipeline = media.get_element()
         self.appsrc = pipeline.get_child_by_name('src')
         self.source, self.fps, self.t0 = source, fps, t0
         self.timeline = timeline
@@ -76,10 +78,16 @@ class Pusher:
                 self.stop.wait(delay)
                 if self.stop.is_set():
                     return
-            elif -delay > 2.0 / self.fps:        # fell behind: skip to the current frame
-                n = int((time.time() - self.t0) * self.fps)
+            clock = self.pipeline.get_clock()
+            if self.pipeline.current_state != Gst.State.PLAYING or clock is None:
+                n += 1                  # not streaming yet: nothing to stamp against
                 continue
+            # the frame's due time as running time: a camera's steady capture clock, so the
+            # RTP timestamps are on the frame grid whatever the jitter of this thread
+            late_ns = int((time.time() - due) * Gst.SECOND)
+            running = clock.get_time() - self.pipeline.get_base_time()
             buf = Gst.Buffer.new_wrapped(self.source.frame(n))
+            buf.pts = max(0, running - late_ns)
             buf.duration = duration
             self._pushed.append((n, time.time_ns()))
             ret = self.appsrc.emit('push-buffer', buf)
@@ -114,7 +122,7 @@ def main() -> int:
     server.set_service(str(args.port))
     factory = GstRtspServer.RTSPMediaFactory()
     factory.set_launch(
-        f'( appsrc name=src is-live=true do-timestamp=true format=time '
+        f'( appsrc name=src is-live=true format=time '
         f'caps=video/x-raw,format=I420,width={args.width},height={args.height},'
         f'framerate={args.fps}/1,colorimetry=bt601 '
         f'! x264enc name=enc tune=zerolatency speed-preset=superfast bitrate={args.bitrate_kbps} '
