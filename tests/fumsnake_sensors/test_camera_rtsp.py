@@ -73,16 +73,22 @@ def test_frames_match_the_served_ones_in_order_at_the_served_rate(server, source
 
 
 def test_frames_arrive_at_the_served_rate(server):
-    arrivals = []
+    arrivals = []                                  # (wall-clock ns, frame index)
     with camera.RtspStream(server.url(), expected_fps=FPS) as stream:
-        for _ in stream.frames():
-            arrivals.append(time.monotonic())
-            if arrivals[-1] - arrivals[0] > 3.0:
+        for frame in stream.frames():
+            arrivals.append((time.time_ns(), read_index(jpeg_luma(frame.jpeg))))
+            if arrivals[-1][0] - arrivals[0][0] > 4.5e9:
                 break
-    # past the first second (the frames queued while the session started come in a burst)
-    steady = [t for t in arrivals if t > arrivals[0] + 1.0]
-    rate = (len(steady) - 1) / (steady[-1] - steady[0])
+    # past the first 1.5 s (frames queued while the session started come in a burst)
+    steady = [(t, i) for t, i in arrivals if t > arrivals[0][0] + 1.5e9]
+    (t0, i0), (t1, i1) = steady[0], steady[-1]
+    rate = (i1 - i0) / ((t1 - t0) / 1e9)
     assert abs(rate - FPS) < 0.1 * FPS, rate
+    assert [i for _, i in steady] == list(range(i0, i1 + 1))
+    # keeping up: the last frames came within 0.2 s of leaving the server's encoder
+    sent = server.timeline()
+    behind_s = sorted((t - sent[i][1]) / 1e9 for t, i in steady[-15:])
+    assert behind_s[len(behind_s) // 2] < 0.2, behind_s
 
 
 def test_jpeg_quality_is_applied(server):
