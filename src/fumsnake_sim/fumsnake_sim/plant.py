@@ -276,20 +276,20 @@ class Plant:
             return out
         d = self.data
         rotations = d.xmat[self._link_body].reshape(-1, 3, 3)
-        beams = np.einsum('kij,sj->ksi', rotations, self._ir_directions)
-        # from just inside the shell: a sensor lying on the floor sees it at ~0
-        starts = (d.xpos[self._link_body][:, None, :]
-                  + np.einsum('kij,sj->ksi', rotations, self._ir_positions)
+        beams = rotations @ self._ir_directions.T                  # (links, 3, rays)
+        starts = (d.xpos[self._link_body][:, :, None] + rotations @ self._ir_positions.T
                   - RAY_BACKOFF_M * beams)
+        # one (3,) array per ray, in the order of ``out`` (mj_ray wants contiguous vectors)
+        starts = np.ascontiguousarray(starts.transpose(0, 2, 1)).reshape(-1, 3)
+        beams = np.ascontiguousarray(beams.transpose(0, 2, 1)).reshape(-1, 3)
         ray, model, group, geomid = mujoco.mj_ray, self.model, self._ray_geomgroup, \
             self._ray_geomid
-        reach = self.ir_max_range_m
-        for k in range(self.n_links):
-            for j in range(n_ir):
-                dist = ray(model, d, starts[k, j], beams[k, j], group, 1, -1,
-                           geomid) - RAY_BACKOFF_M
-                if -RAY_BACKOFF_M <= dist <= reach:
-                    out[k, j] = max(0.0, dist)
+        flat = out.reshape(-1)
+        high = self.ir_max_range_m + RAY_BACKOFF_M
+        for i, (start, beam) in enumerate(zip(starts, beams, strict=True)):
+            dist = ray(model, d, start, beam, group, 1, -1, geomid)
+            if 0.0 <= dist <= high:
+                flat[i] = max(0.0, dist - RAY_BACKOFF_M)
         return out
 
     def total_mass_kg(self) -> float:

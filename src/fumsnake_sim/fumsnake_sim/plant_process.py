@@ -54,8 +54,9 @@ class PlantSpec:
     real_time_factor: float = 1.0
     #: the contacts under the load cells (the boards are polled at 100 Hz)
     sensing_period_s: float = 0.01
-    #: the IR rays (the rangers are published at 25 Hz)
-    ir_period_s: float = 0.04
+    #: the IR rays: as often as the boards are polled, so a poll's ranges are at most this old
+    #: (a beam sweeping a wall at 0.6 m/s moves its range 6 mm in 10 ms)
+    ir_period_s: float = 0.01
     #: the ground truth (published at 50 Hz)
     truth_period_s: float = 0.02
     settle_s: float = 0.5
