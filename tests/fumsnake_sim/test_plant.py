@@ -259,3 +259,40 @@ def test_the_compiled_packing_equals_the_contacts_link_by_link():
                 for j, (point, force) in enumerate(items):
                     np.testing.assert_allclose(packed[k, j], np.concatenate([point, force]),
                                                atol=1e-9)
+
+
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_compiled_ir_rays_equal_mujocos_own(seed):
+    """ir_ranges (compiled ray-box, ray-cylinder and floor intersections) against mj_ray beam
+    by beam, on a bent body among seeded random boxes and posts (kept clear of the body: a
+    sensor inside an obstacle cannot happen)."""
+    rng = np.random.default_rng(seed)
+    yaw = rng.uniform(0, 2 * math.pi)
+    centres = np.array([[(k + 0.5) * 0.2 * math.cos(yaw), (k + 0.5) * 0.2 * math.sin(yaw)]
+                        for k in range(ROBOT.links.count)])
+    bodies = []
+    while len(bodies) < 16:
+        i = len(bodies)
+        centre = rng.uniform(-0.9, 0.9, 2) + centres[2]
+        if i % 2:
+            h, radius = rng.uniform(0.1, 0.6), rng.uniform(0.03, 0.2)
+            body = SceneBody(f'post{i}', 'cylinder', (*centre, h / 2), radius_m=radius,
+                             height_m=h, yaw_deg=rng.uniform(0, 90))
+        else:
+            size = tuple(rng.uniform(0.05, 0.6, 3))
+            radius = 0.5 * math.hypot(size[0], size[1])
+            body = SceneBody(f'box{i}', 'box', (*centre, size[2] / 2), size_m=size,
+                             yaw_deg=rng.uniform(0, 90))
+        if np.min(np.linalg.norm(centres - centre, axis=1)) > radius + 0.25:
+            bodies.append(body)
+    mounts, reach = load_mounts(ROBOT, '')
+    joints = rng.uniform(-0.3, 0.3, len(ROBOT.joint_names))
+    p = Plant(ROBOT, world=World(tuple(bodies), StartPose(0.0, 0.0, math.degrees(yaw))),
+              mounts=mounts, ir_max_range_m=reach, initial_joint_rad=joints)
+    p.step(50)
+    fast, reference = p.ir_ranges(), p.ir_ranges_mujoco()
+    assert np.array_equal(np.isinf(fast), np.isinf(reference))
+    finite = np.isfinite(reference)
+    # more than the floor: the downward rangers (ir4, ir8) of every link see the floor
+    assert finite.sum() > 2 * ROBOT.links.count + 5
+    np.testing.assert_allclose(fast[finite], reference[finite], atol=1e-9)

@@ -27,7 +27,7 @@ import numpy as np
 from fumsnake_description.plant_port import MAX_CONTACTS_PER_LINK
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_sim.servo import C_STUCK, ServoBank, ServoElectromechanics, drive_joints
-from fumsnake_sim.world import WORLD_GROUP, SensorMounts, World, mjcf
+from fumsnake_sim.world import FLOOR_GROUP, WORLD_GROUP, SensorMounts, World, mjcf
 
 #: IR rays start this far behind the sensor's window (inside the shell, which they ignore), m.
 RAY_BACKOFF_M = 0.01
@@ -109,8 +109,13 @@ class Plant:
         self._ir_positions = np.array([[self.half_length_m + p[0], p[1], p[2]]
                                        for p, _ in mounts.ir]).reshape(-1, 3)
         self._ir_directions = np.array([d for _, d in mounts.ir], dtype=float).reshape(-1, 3)
-        self._ray_geomgroup = np.zeros(6, dtype=np.uint8)
-        self._ray_geomgroup[WORLD_GROUP] = 1
+        # the scene's bodies, the geoms the IR rays may hit besides the floor: boxes, cylinders
+        self._body_geoms = np.array([g for g in range(m.ngeom) if m.geom_group[g] == WORLD_GROUP],
+                                    dtype=np.int64)
+        self._body_types = np.array([_RAY_BOX if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+                                     else _RAY_CYLINDER for g in self._body_geoms],
+                                    dtype=np.int64)
+        self._body_sizes = np.asarray(m.geom_size)[self._body_geoms].copy()
         self._ray_geomid = np.zeros(1, dtype=np.int32)
         self._force6 = np.zeros(6)
         self.steps = 0
@@ -268,32 +273,125 @@ class Plant:
         return out
 
     def ir_ranges(self) -> np.ndarray:
-        """(n_links, n_ir): distance along each IR ranger's beam to the world (floor and scene
-        bodies, not the robot), m; inf when nothing is within ``ir_max_range_m``."""
+        """(n_links, n_ir): distance along each IR ranger's beam to the world (the floor and
+        the scene's bodies, not the robot), m; inf when nothing is within ``ir_max_range_m``.
+
+        Compiled (:func:`_cast_rays`): the floor is the plane z = 0 and the scene's bodies are
+        boxes and cylinders, whose exact ray intersections cost a few microseconds for every
+        beam at once where ``mj_ray`` per beam from Python cost 3 us each (checked against
+        ``mj_ray`` by the tests).
+        """
         n_ir = len(self.mounts.ir)
         out = np.full((self.n_links, n_ir), np.inf)
-        if not n_ir:
-            return out
+        if n_ir:
+            d = self.data
+            bodies = self._body_geoms
+            _cast_rays(d.xpos[self._link_body], d.xmat[self._link_body], self._ir_positions,
+                       self._ir_directions, self._body_types, d.geom_xpos[bodies],
+                       d.geom_xmat[bodies], self._body_sizes, self.ir_max_range_m, out)
+        return out
+
+    def ir_ranges_mujoco(self) -> np.ndarray:
+        """:meth:`ir_ranges` with MuJoCo's own ``mj_ray`` per beam (the reference)."""
+        n_ir = len(self.mounts.ir)
+        out = np.full((self.n_links, n_ir), np.inf)
         d = self.data
-        rotations = d.xmat[self._link_body].reshape(-1, 3, 3)
-        beams = rotations @ self._ir_directions.T                  # (links, 3, rays)
-        starts = (d.xpos[self._link_body][:, :, None] + rotations @ self._ir_positions.T
-                  - RAY_BACKOFF_M * beams)
-        # one (3,) array per ray, in the order of ``out`` (mj_ray wants contiguous vectors)
-        starts = np.ascontiguousarray(starts.transpose(0, 2, 1)).reshape(-1, 3)
-        beams = np.ascontiguousarray(beams.transpose(0, 2, 1)).reshape(-1, 3)
-        ray, model, group, geomid = mujoco.mj_ray, self.model, self._ray_geomgroup, \
-            self._ray_geomid
-        flat = out.reshape(-1)
-        high = self.ir_max_range_m + RAY_BACKOFF_M
-        for i, (start, beam) in enumerate(zip(starts, beams, strict=True)):
-            dist = ray(model, d, start, beam, group, 1, -1, geomid)
-            if 0.0 <= dist <= high:
-                flat[i] = max(0.0, dist - RAY_BACKOFF_M)
+        group = np.zeros(6, dtype=np.uint8)
+        group[WORLD_GROUP] = group[FLOOR_GROUP] = 1
+        for k, body in enumerate(self._link_body):
+            rot = d.xmat[body].reshape(3, 3)
+            for j in range(n_ir):
+                beam = rot @ self._ir_directions[j]
+                start = d.xpos[body] + rot @ self._ir_positions[j] - RAY_BACKOFF_M * beam
+                dist = mujoco.mj_ray(self.model, d, start, beam, group, 1, -1,
+                                     self._ray_geomid) - RAY_BACKOFF_M
+                if -RAY_BACKOFF_M <= dist <= self.ir_max_range_m:
+                    out[k, j] = max(0.0, dist)
         return out
 
     def total_mass_kg(self) -> float:
         return float(sum(self.model.body_mass[b] for b in self._link_body))
+
+
+_RAY_BOX, _RAY_CYLINDER = 0, 1
+
+
+@njit(cache=True)
+def _cast_rays(link_pos, link_mat, sensor_pos, sensor_dir, types, geom_pos, geom_mat, sizes,
+               reach, out):
+    """Every link's rangers against the floor (z = 0) and the scene's boxes and cylinders
+    (centre, row-major rotation, MuJoCo half-sizes): the nearest hit within ``reach`` into
+    ``out`` (links, sensors); inf where none. A ranger inside a body reads 0."""
+    for k in range(link_pos.shape[0]):
+        for j in range(sensor_pos.shape[0]):
+            p = np.zeros(3)
+            v = np.zeros(3)
+            for a in range(3):
+                p[a] = link_pos[k, a]
+                for b in range(3):
+                    p[a] += link_mat[k, 3 * a + b] * sensor_pos[j, b]
+                    v[a] += link_mat[k, 3 * a + b] * sensor_dir[j, b]
+            best = np.inf
+            if v[2] < -1e-12:
+                best = max(0.0, -p[2] / v[2])
+            for g in range(types.shape[0]):
+                q = np.zeros(3)      # the ray in the body's frame
+                w = np.zeros(3)
+                for a in range(3):
+                    for b in range(3):
+                        q[a] += geom_mat[g, 3 * b + a] * (p[b] - geom_pos[g, b])
+                        w[a] += geom_mat[g, 3 * b + a] * v[b]
+                t = _ray_box(q, w, sizes[g]) if types[g] == _RAY_BOX else \
+                    _ray_cylinder(q, w, sizes[g, 0], sizes[g, 1])
+                if t < best:
+                    best = t
+            out[k, j] = best if best <= reach else np.inf
+
+
+@njit(cache=True)
+def _ray_box(q, w, half):
+    """Entry distance of the ray q + t w (t >= 0) into the box |x_i| <= half_i; inf if none."""
+    near, far = 0.0, np.inf
+    for a in range(3):
+        if abs(w[a]) < 1e-15:
+            if abs(q[a]) > half[a]:
+                return np.inf
+        else:
+            t1 = (-half[a] - q[a]) / w[a]
+            t2 = (half[a] - q[a]) / w[a]
+            if t1 > t2:
+                t1, t2 = t2, t1
+            near = max(near, t1)
+            far = min(far, t2)
+            if near > far:
+                return np.inf
+    return near
+
+
+@njit(cache=True)
+def _ray_cylinder(q, w, radius, half_height):
+    """Entry distance of the ray into the upright cylinder x² + y² <= r², |z| <= h."""
+    best = np.inf
+    inside_side = q[0] * q[0] + q[1] * q[1] <= radius * radius
+    if inside_side and abs(q[2]) <= half_height:
+        return 0.0
+    a = w[0] * w[0] + w[1] * w[1]
+    if a > 1e-15:           # the side
+        b = q[0] * w[0] + q[1] * w[1]
+        c = q[0] * q[0] + q[1] * q[1] - radius * radius
+        disc = b * b - a * c
+        if disc >= 0.0:
+            t = (-b - math.sqrt(disc)) / a
+            if t >= 0.0 and abs(q[2] + t * w[2]) <= half_height:
+                best = t
+    if abs(w[2]) > 1e-15:   # the caps
+        for cap in (-half_height, half_height):
+            t = (cap - q[2]) / w[2]
+            if 0.0 <= t < best:
+                x, y = q[0] + t * w[0], q[1] + t * w[1]
+                if x * x + y * y <= radius * radius:
+                    best = t
+    return best
 
 
 @njit(cache=True)

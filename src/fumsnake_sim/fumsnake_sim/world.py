@@ -22,8 +22,8 @@ Pure text (no mujoco import), built from one description:
 - **scene bodies** (the scene file's ``world:`` section, :func:`parse_world`): boxes and
   cylinders, fixed or free (with a mass), that the shell touches and the IR rays see.
 
-Geom groups: 0 = the world (floor, scene bodies), 1 = the robot's shell; the IR rays look at
-group 0 only.
+Geom groups: 0 = the scene's bodies, 1 = the robot's shell, 2 = the floor; the IR rays see the
+floor and the scene's bodies, never the shell.
 """
 
 from __future__ import annotations
@@ -35,7 +35,9 @@ from typing import Any
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_sim.errors import SimConfigError
 
-WORLD_GROUP, ROBOT_GROUP = 0, 1
+#: Geom groups: the scene's bodies, the robot's shell, the floor (the IR rays see bodies and
+#: floor, never the shell; the plant intersects the floor plane itself).
+WORLD_GROUP, ROBOT_GROUP, FLOOR_GROUP = 0, 1, 2
 #: contype / conaffinity bits: robot shells touch scene bodies, the floor only through pairs.
 _ROBOT_BITS, _BODY_BITS = (1, 2), (2, 1)
 
@@ -199,7 +201,7 @@ def mjcf(robot: RobotConfig, world: World | None = None,
         '  </default>',
         '  <worldbody>',
         '    <light pos="0 0 3" dir="0 0 -1" directional="true"/>',
-        f'    <geom name="floor" type="plane" size="0 0 0.05" group="{WORLD_GROUP}" '
+        f'    <geom name="floor" type="plane" size="0 0 0.05" group="{FLOOR_GROUP}" '
         'contype="0" conaffinity="2" rgba="0.6 0.6 0.55 1"/>',
     ]
     for body in world.bodies:
