@@ -7,7 +7,8 @@
 2. The whole simulated robot (as scripts/run_sim starts it, no recording) for ``--seconds``:
    the CPU of every node process (children included, from /proc), with the plant and with the
    mocks on their own (``--without plant``: first-order servos, the boards' scene, what the
-   simulated robot was before the plant). Target: at most +25 % of one core.
+   simulated robot was before the plant), alternated twice each. Target: at most +25 % of one
+   core.
 
 Usage: .venv/bin/python scripts/bench_plant.py [--seconds 20]
 """
@@ -130,8 +131,12 @@ def main(argv=None) -> int:
     sim.warm_up_model(install, 'fumsnake5.yaml')
     per_step_us, rtf, physics_us = plant_alone(install)
     print(f'plant alone: {per_step_us:.1f} us per step, {rtf:.1f}x', flush=True)
-    with_plant = stack_cpu_cores(install, args.seconds, [])
-    without = stack_cpu_cores(install, args.seconds, ['plant'])
+    # alternated, twice each: the machine's own drift falls on both alike
+    runs = {True: [], False: []}
+    for _ in range(2):
+        for plant in (True, False):
+            runs[plant].append(stack_cpu_cores(install, args.seconds, [] if plant else ['plant']))
+    with_plant, without = (sum(runs[p]) / len(runs[p]) for p in (True, False))
     extra = with_plant - without
     rows = [
         ('plant step (MuJoCo + servos)', f'{physics_us:.1f} us', '-', 'info'),

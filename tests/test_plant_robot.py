@@ -31,6 +31,9 @@ WEIGHT_N = ROBOT.links.count * ROBOT.links.mass_kg * ROBOT.ground.gravity_m_s2
 GAIT_PERIOD_S = 360.0 / 110.0      # Eq. 21: omega = 110 deg/s
 #: Gait start-up (ramp) and the nodes' start: steady from here on (s into the bag).
 STEADY_FROM_S = 8.0
+#: The plant's ground truth at its internal rate (every 20 ms) for these comparisons (the
+#: default publishes it at 25 Hz).
+TRUTH_RATE_HZ = 50.0
 
 
 def run_sim(out, *args, duration_s):
@@ -112,7 +115,7 @@ PLANT_ONLY_S = 16
 @pytest.fixture(scope='module')
 def plant_only(colcon_install, tmp_path_factory):
     return run_sim(tmp_path_factory.mktemp('plant_only'), '--without', 'dynamics_node',
-                   duration_s=PLANT_ONLY_S)
+                   '--set', f'plant:publish_rate_hz:={TRUTH_RATE_HZ}', duration_s=PLANT_ONLY_S)
 
 
 def test_the_measured_efforts_are_the_plants_torques_and_follow_the_gait(plant_only):
@@ -206,7 +209,7 @@ def wall_run(colcon_install, tmp_path_factory):
                     'position_m': [WALL_FACE_X - 0.05, 0.0, WALL_HEIGHT_M / 2]}]}}}))
     out = folder / 'runs'
     out.mkdir()
-    return run_sim(out, '--scene', str(scene),
+    return run_sim(out, '--scene', str(scene), '--set', f'plant:publish_rate_hz:={TRUTH_RATE_HZ}',
                    '--set', f'dynamics_node:residual_threshold_nm:={RESIDUAL_THRESHOLD_NM}',
                    '--set', f'dynamics_node:residual_hold_s:={RESIDUAL_HOLD_S}',
                    duration_s=WALL_S)

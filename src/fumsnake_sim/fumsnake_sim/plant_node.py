@@ -23,6 +23,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
 from fumsnake_description.node_support import (
     ERROR,
@@ -36,6 +37,7 @@ from fumsnake_description.node_support import (
 )
 from fumsnake_description.plant_port import PlantPort, default_port_path
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_sensors.raw_cdr import RawWrench
 from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
 from fumsnake_sim.plant_process import PLANT_NICE, PlantProcess, PlantSpec
 
@@ -54,7 +56,7 @@ PARAMS = (
               'mock_bus and mock_link_boards as `plant_port`)'),
     ParamSpec('real_time_factor', 1.0, 'simulated seconds per wall-clock second', '',
               0.05, 4.0),
-    ParamSpec('publish_rate_hz', 50.0, 'rate of the ground-truth topics', 'Hz', 1.0, 500.0),
+    ParamSpec('publish_rate_hz', 25.0, 'rate of the ground-truth topics', 'Hz', 1.0, 500.0),
     ParamSpec('frame_id', 'world', "frame of the ground truth (the plant's floor, REP-103)"),
     ParamSpec('nice', PLANT_NICE, "niceness of the plant's stepping thread (the world runs on "
               'time on a busy host; below 0 needs CAP_SYS_NICE, else a warning)', '', -20, 19),
@@ -89,6 +91,9 @@ class PlantNode(Node):
         self.wrench_pubs = [self.create_publisher(WrenchStamped,
                                                   f'{TOPIC_PREFIX}/{link}/contact_wrench',
                                                   STREAM_QOS) for link in self.links]
+        # fixed-layout messages: serialized once, stamp and values rewritten per sample
+        self._raw_wrenches = [RawWrench(WrenchStamped(header=Header(frame_id=link)))
+                              for link in self.links]
         self.diagnostics = DiagnosticsPublisher(self)
         self.create_timer(1.0 / values['publish_rate_hz'], self._publish_truth)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -133,14 +138,9 @@ class PlantNode(Node):
         odom.twist.twist.angular.x, odom.twist.twist.angular.y, odom.twist.twist.angular.z = \
             (float(v) for v in angular)
         self.odom_pub.publish(odom)
-        wrenches = port.contact_wrench.copy()
-        for link, pub, row in zip(self.links, self.wrench_pubs, wrenches, strict=True):
-            msg = WrenchStamped()
-            msg.header.stamp = stamp
-            msg.header.frame_id = link
-            f, t = msg.wrench.force, msg.wrench.torque
-            f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in row)
-            pub.publish(msg)
+        wrenches = port.contact_wrench.tolist()
+        for raw, pub, row in zip(self._raw_wrenches, self.wrench_pubs, wrenches, strict=True):
+            pub.publish(raw.fill(stamp, row))
 
     # -- health --------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:

@@ -57,7 +57,7 @@ class PlantSpec:
     #: the IR rays: as often as the boards are polled, so a poll's ranges are at most this old
     #: (a beam sweeping a wall at 0.6 m/s moves its range 6 mm in 10 ms)
     ir_period_s: float = 0.01
-    #: the ground truth (published at 50 Hz)
+    #: the ground truth (published at 25 Hz by default)
     truth_period_s: float = 0.02
     settle_s: float = 0.5
     #: niceness of the stepping thread: the world runs on time whatever the host does (as the
