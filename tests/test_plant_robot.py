@@ -191,6 +191,10 @@ WALL_S = 40
 #: docs/dynamics.md "The model against the plant"), so only something the model does not know
 #: of can raise it.
 RESIDUAL_THRESHOLD_NM = 1.8
+#: The nine processes are started and their streams settled (the bag's streams all flow from
+#: ~3-4 s on 2 cores; while they start, a mock's reply can wait behind them and its reading then
+#: comes later than its poll's stamp).
+STACK_UP_S = 6.0
 #: Beams further than this from the wall's normal are not compared: at grazing incidence the
 #: range changes by tan(incidence) x range per radian the link turns, and the 6 deg beam of a
 #: real ranger has no single range there.
@@ -248,6 +252,8 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
         for j, mount in enumerate(SENSORS.ir_sensors):
             series = bag[f'/fumsnake/{link}/ir{j + 1}']
             for t, msg in zip(series.t, series.msgs, strict=True):
+                if t < STACK_UP_S:
+                    continue
                 if t >= contact_s:
                     break
                 if not SENSORS.ir_min_range_m <= msg.range <= SENSORS.ir_max_range_m:

@@ -44,6 +44,8 @@ from fumsnake_sensors.linkboard import (
 from fumsnake_sensors.mock.scene import Scene, SceneBoards
 
 _LOG = logging.getLogger('fumsnake_sensors.mock.boards')
+#: Niceness of the serving thread (as the mock servo bus's).
+SERVE_NICE = -10
 #: How long ``set_present`` waits for the serving thread to plug or unplug the pty.
 PRESENCE_TIMEOUT_S = 2.0
 #: Poll arrivals remembered (``poll_log``): ten minutes at 100 Hz.
@@ -256,6 +258,13 @@ class PtyBoards:
 
     # -- the serving thread ----------------------------------------------------------------
     def _run(self):
+        # boards answer a poll at once whatever the host does: the readings are sampled when
+        # the poll arrives, which a thread waiting behind the host's other work would delay
+        # (below 0 needs CAP_SYS_NICE; without it the thread runs at normal priority)
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), SERVE_NICE)
+        except OSError:
+            pass
         try:
             while not self._stop.is_set():
                 master = self._master
