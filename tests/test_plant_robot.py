@@ -109,7 +109,7 @@ class _Quat:
 
 # --- the plant alone behind the mocks -----------------------------------------------------
 
-PLANT_ONLY_S = 16
+PLANT_ONLY_S = 20
 
 
 @pytest.fixture(scope='module')
@@ -166,7 +166,7 @@ def test_the_load_cells_carry_the_robots_weight(plant_only):
             f = series.msgs[i].wrench.force
             total += (rotations[k] @ np.array([f.x, f.y, f.z]))[2]
         totals.append(total)
-    assert len(totals) > 200
+    assert len(totals) > 250          # 50 Hz over the >= 6 s steady stretch of the bag
     assert np.mean(totals) == pytest.approx(WEIGHT_N, rel=0.05)
 
 

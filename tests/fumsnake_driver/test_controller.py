@@ -267,3 +267,26 @@ def test_while_waiting_runs_once_per_cycle_with_the_first_reply_on_the_wire(rig)
     assert ctrl.counters['cycles'] == 20
     assert all(ch.comm_errors == {'no_reply': 0, 'corrupt': 0, 'rejected': 0}
                for ch in ctrl.channels)
+
+
+def test_holding_before_the_first_command_keeps_the_resume_ramp(rig):
+    """A (re)started driver that cycles before its first command holds; the command that
+    comes then is approached at resume_speed_rad_s (here 2 rad/s), not at the rated speed:
+    holding is not the end of the ramp (CI once saw a restarted driver jump: 11 register units
+    in 8 ms when the gait's first command came a few cycles late)."""
+    mock, _, ctrl = rig
+    run(ctrl, 0.15)                          # connected, holding: no command at all
+    start = ctrl.channels[0].goal_rad
+    target = start + 0.6
+    goals = []
+    end = time.monotonic() + 0.2
+    while time.monotonic() < end:
+        now = time.monotonic()
+        ctrl.submit_command(NAMES, [target] * 8, [0.0] * 8, now)
+        ctrl.cycle(now)
+        goals.append((now, ctrl.channels[0].goal_rad))
+        time.sleep(max(0.0, 0.01 - (time.monotonic() - now)))
+    assert ctrl.channels[0].resuming              # 0.6 rad at 2 rad/s takes 0.3 s
+    elapsed = goals[-1][0] - goals[0][0]
+    moved = goals[-1][1] - start
+    assert 0.0 < moved <= 2.0 * (elapsed + 0.02) + 1e-6, (moved, elapsed)

@@ -488,7 +488,9 @@ class Controller:
             if ch.resuming:
                 goal, goal_velocity = limit_goal(limits, ch.goal_rad, ch.goal_velocity_rad_s,
                                                  target, dt, speed_rad_s=resume_speed)
-                ch.resuming = abs(goal - target) > 1e-9  # until the ramp meets the target
+                # until the ramp meets a commanded target: holding (no fresh command yet, as
+                # right after a restart) is not the end of the ramp
+                ch.resuming = command is None or abs(goal - target) > 1e-9
             else:
                 goal, goal_velocity = limit_goal(limits, ch.goal_rad, ch.goal_velocity_rad_s,
                                                  target, dt)
