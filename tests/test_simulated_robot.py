@@ -224,8 +224,16 @@ def test_predicted_torques_and_every_diagnostic_are_present(run):
     assert expected_statuses() <= set(summary['diagnostics']), \
         expected_statuses() - set(summary['diagnostics'])
     for joint in ROBOT.joint_names:
-        peak = summary['effort'][joint]['peak_abs_predicted_nm']
+        figures = summary['effort'][joint]
+        peak = figures['peak_abs_predicted_nm']
         assert math.isfinite(peak) and 0.01 < peak < ROBOT.servo_model.stall_torque_nm
+        # the measured effort is the plant's, not the prediction echoed back: the residual is
+        # what the two engines disagree by (docs/dynamics.md 13), and the servos read the plant
+        assert figures['residual_rms_nm'] > 0.05, (joint, figures)
+        assert figures['measured_minus_plant_rms_nm'] < 0.5 * figures['rms_plant_nm'], \
+            (joint, figures)
+    odometry = summary['odometry']
+    assert odometry is not None and odometry['plant']['speed_m_s'] > 0.0
     # the predictions cover the run once the model has settled
     assert summary['topics']['/fumsnake/predicted_effort']['count'] > 0.5 * \
         summary['topics']['/fumsnake/joint_commands']['count']
