@@ -263,7 +263,8 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config, executor_class)
             Parameter('robot_config', value='paper_sim.yaml'), Parameter('ramp_s', value=0.5)])
         node = DynamicsNode(context=context, parameter_overrides=[
             Parameter('robot_config', value='paper_sim.yaml'),
-            Parameter('continuous_torque_fraction', value=fraction)])
+            Parameter('continuous_torque_fraction', value=fraction),
+            Parameter('governor_enabled', value=False)])   # the warning, not the governor
         probe = Node('dynamics_probe', context=context)
         efforts = Collector(probe, JointState, PREDICTED_EFFORT_TOPIC, DEEP)
         diagnostics = Collector(probe, DiagnosticArray, '/diagnostics', DEEP)

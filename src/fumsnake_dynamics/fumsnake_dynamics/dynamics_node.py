@@ -45,6 +45,7 @@ from fumsnake_description.node_support import (
 )
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_dynamics.body import CompiledPoses
+from fumsnake_dynamics.governing import GovernorLink, parameter_defaults
 from fumsnake_dynamics.lookahead import (
     WATCHED,
     BlendedWaves,
@@ -256,6 +257,10 @@ class DynamicsNode(Node):
                                  qos_profile_parameter_events, **quiet_sub)
         self._get_params = self.create_client(GetParameters,
                                               f'{self._gait_node}/get_parameters')
+        self._deferred_lookahead = None
+        self.governing = GovernorLink(self, gait_node=self._gait_node, defaults=parameter_defaults(
+            torque_fraction=s.continuous_torque_fraction, heating_level=s.thermal_warn,
+            residual_margin_nm=s.residual_threshold_nm))
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_timer)
         self.get_logger().info(
             f'{self.robot.name}: {len(self.joint_names)} joints; torque WARN above '
@@ -386,6 +391,18 @@ class DynamicsNode(Node):
             self._hand_back()
         self._pool.submit(run)
 
+    def submit_governor_job(self, job, *args) -> None:
+        """Run a governor search on the worker (its Dynamics); the result comes back to
+        :meth:`GovernorLink.on_result`."""
+        def governor_job():
+            return job(self._worker_dyn, *args)
+        self._submit(governor_job)
+
+    @property
+    def gait_mirror(self) -> BlendedWaves | None:
+        """What the gait node runs, rebuilt from its parameters (None until known)."""
+        return self._mirror
+
     def _hand_back(self) -> None:
         """Wake the executor to take the worker's results (thread-safe). A task of the executor
         instead of a guard condition: rclpy's EventsExecutor supports no guard conditions."""
@@ -428,10 +445,14 @@ class DynamicsNode(Node):
                 self._lookahead_done(*item[1:])
             elif kind == 'superseded':
                 self.lookaheads_superseded += 1
+            elif kind == 'governed':
+                self.governing.on_result(*item[1:])
             else:
                 _, job, exc = item
                 self.get_logger().error(f'{job} failed: {exc}')
-                if job == '_settle_job':
+                if job == 'governor_job':
+                    self.governing.on_failure(str(exc))
+                elif job == '_settle_job':
                     self.tracker.settle_failed(str(exc))
                 else:
                     self.lookahead_failures += 1
@@ -470,6 +491,7 @@ class DynamicsNode(Node):
         self.gait_values = values
         now = self._t(self.get_clock().now().to_msg())
         self._request_lookahead(params, params, now, float(values['blend_s']))
+        self.governing.gait_known(values)
 
     def _on_parameter_event(self, msg: ParameterEvent) -> None:
         if msg.node != self._gait_node:
@@ -486,11 +508,25 @@ class DynamicsNode(Node):
         except (ValueError, KeyError) as exc:
             self.get_logger().warning(f'{self._gait_node} parameters not understood: {exc}')
             return
+        # the governor's own set, or the user's: a user's change is the new request, judged
+        # (with the gait as it ran) before it is looked ahead at
+        own = self.governing.own_change(changes)
+        judged = not own and self.governing.judges_changes
+        if not own:
+            self.governing.user_changed(changes)
         self.gait_values = values
         if new != old:
-            self._request_lookahead(old, new, self._t(msg.stamp), float(values['blend_s']))
+            self._request_lookahead(old, new, self._t(msg.stamp), float(values['blend_s']),
+                                    submit=not judged)
 
-    def _request_lookahead(self, old, new, t_change_s: float, blend_s: float) -> None:
+    def release_lookahead(self) -> None:
+        """Submit the look-ahead held back while the governor judged a change."""
+        if self._deferred_lookahead is not None:
+            request, self._deferred_lookahead = self._deferred_lookahead, None
+            self._submit(self._lookahead_job, request)
+
+    def _request_lookahead(self, old, new, t_change_s: float, blend_s: float, *,
+                           submit: bool = True) -> None:
         picked = self.tracker.state_before(t_change_s)
         if picked is None or self.tracker.state is None:
             self._waiting_lookahead = (old, new, t_change_s, blend_s)
@@ -519,7 +555,9 @@ class DynamicsNode(Node):
         self._lookahead_seq += 1
         request = {'state': state, 'source': source, 'duration_s': duration,
                    't_change_s': t_change_s, 'seq': self._lookahead_seq}
-        self._submit(self._lookahead_job, request)
+        self._deferred_lookahead = None if submit else request
+        if submit:
+            self._submit(self._lookahead_job, request)
 
     def _lookahead_done(self, request, ahead, compute_s) -> None:
         self.lookaheads += 1
@@ -560,7 +598,7 @@ class DynamicsNode(Node):
     # -- diagnostics --------------------------------------------------------------------------
     def _publish_diagnostics(self, reset: bool = True) -> None:
         self.diagnostics.publish([self._model_status(), *self._joint_statuses(),
-                                  self.sources.status(NODE_NAME)])
+                                  self._governor_status(), self.sources.status(NODE_NAME)])
         if reset:
             self.monitor.reset_window()
             self.detector.reset_window()
@@ -590,6 +628,11 @@ class DynamicsNode(Node):
                 hardware_id=f'servo {servo}' if servo is not None else risk.joint,
                 message='; '.join(reasons) or 'ok', values=values))
         return statuses
+
+    def _governor_status(self) -> DiagnosticStatus:
+        level, message, values = self.governing.status_values()
+        return make_status(f'{NODE_NAME}: governor', hardware_id=self.robot.name,
+                           level=bytes([level]), message=message, values=values)
 
     def _model_status(self) -> DiagnosticStatus:
         tr = self.tracker

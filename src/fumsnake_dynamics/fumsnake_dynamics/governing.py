@@ -1,0 +1,365 @@
+"""The dynamics node's torque governor: its parameters, the user's request, the gait node's
+parameter service and the ``dynamics_node: governor`` status (ROS side of
+:mod:`fumsnake_dynamics.governor`, which holds every decision).
+
+The governor acts only through the gait node's own parameters (``set_parameters_atomically``:
+both amplitudes in one change, so the gait node runs one blend), so the gait node stays
+model-free. Which changes of the gait node's parameters are the governor's own and which are
+the user's: every set it sends is remembered until its parameter event comes back (one event per
+set, matched in order, forgotten after :data:`PENDING_TIMEOUT_S`); any other change is the
+user's, taken as the new request (the governor then judges that request), never undone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import time
+
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.parameter import Parameter
+
+from fumsnake_dynamics.governor import (
+    SCALED_PARAMETERS,
+    Governor,
+    GovernorError,
+    GovernorSettings,
+    Search,
+    Situation,
+    budgets_nm,
+    largest_scale,
+    model_evaluator,
+    rejudge,
+    scaled_values,
+)
+from fumsnake_dynamics.lookahead import gait_values_after, params_from_values
+from fumsnake_dynamics.model import DynamicsError
+
+#: A set whose parameter event has not come back after this long is forgotten, s.
+PENDING_TIMEOUT_S = 2.0
+#: The gait node's values are taken as the scale's when within this (degrees).
+SAME_DEG = 1e-6
+#: The mirrored gait must match the model's joints to this before a search (rad).
+MIRROR_TOL_RAD = 1e-3
+
+
+@dataclass(frozen=True)
+class GovernorParameters:
+    """The node's governor parameters (``governor_*``): defaults from the robot config and the
+    over-current thresholds, validated by :class:`GovernorSettings`."""
+
+    enabled: bool
+    settings: GovernorSettings
+    period_s: float
+
+
+DESCRIPTIONS = {
+    'governor_enabled': "bool; the torque governor scales the gait node's amplitudes down when "
+                        'the model predicts a servo beyond its budget (false: the request runs)',
+    'governor_torque_fraction': "fraction of the available stall torque each joint's peak may "
+                                'reach; (0, 1]; default: robot config continuous fraction',
+    'governor_heating_level': 'I2t heating load (1 = continuous rating) not to exceed '
+                              'governor horizon ahead; > 0; default: thermal_warn',
+    'governor_residual_margin_nm': 'N m; >= 0; measured - predicted effort beyond this lowers '
+                                   "that joint's budget; default: residual_threshold_nm",
+    'governor_period_s': 's; > 0; how often the running scale is judged again (read-only)',
+}
+DYNAMIC = ('governor_enabled', 'governor_torque_fraction', 'governor_heating_level',
+           'governor_residual_margin_nm')
+
+
+def _format(values: dict) -> str:
+    return ', '.join(f'{name}={float(values[name]):.4g}' for name in SCALED_PARAMETERS
+                     if name in values)
+
+
+class GovernorLink:
+    """Owned by the dynamics node: tracks the request, runs searches on the node's worker and
+    sets the gait node's parameters."""
+
+    def __init__(self, node, *, gait_node: str, defaults: dict):
+        self.node = node
+        for name, description in DESCRIPTIONS.items():
+            default = defaults[name]
+            node.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=name not in DYNAMIC,
+                dynamic_typing=isinstance(default, float)))
+        self.params = self._read({n: node.get_parameter(n).value for n in DESCRIPTIONS})
+        self.governor = Governor(self.params.settings, node.joint_names)
+        self._set_client = node.create_client(
+            SetParametersAtomically, f'{gait_node}/set_parameters_atomically')
+        self.request: dict | None = None       # the user's gait (the gait node's values)
+        self.revision = 0                      # +1 on every new request or setting
+        self._pending: list[tuple[float, dict]] = []
+        self._searching = False
+        self._again = False
+        self._fresh = True                     # a new request: search from 1, not rejudge
+        self.searches = 0
+        self.model_runs = 0
+        self.search_time_s = math.nan
+        self.sets_sent = 0
+        self.set_failures = 0
+        self.user_changes = 0
+        self.last_search: Search | None = None
+        self.holding = ''
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._apply)
+        node.create_timer(self.params.period_s, self.trigger)
+
+    # -- parameters ---------------------------------------------------------------------------
+    @staticmethod
+    def _read(values: dict) -> GovernorParameters:
+        """Raises GovernorError naming the offending value."""
+        enabled = values['governor_enabled']
+        if not isinstance(enabled, bool):
+            raise GovernorError(f'governor_enabled must be a bool, got {enabled!r}')
+        period = values['governor_period_s']
+        if isinstance(period, bool) or not isinstance(period, (int, float)) \
+                or not (math.isfinite(period) and period > 0.0):
+            raise GovernorError(f'governor_period_s must be a number > 0, got {period!r}')
+        settings = GovernorSettings(
+            torque_fraction=values['governor_torque_fraction'],
+            heating_level=values['governor_heating_level'],
+            residual_margin_nm=values['governor_residual_margin_nm'])
+        return GovernorParameters(enabled, settings, float(period))
+
+    def _candidate(self, parameters) -> GovernorParameters:
+        values = {n: self.node.get_parameter(n).value for n in DESCRIPTIONS}
+        values.update({p.name: p.value for p in parameters if p.name in DESCRIPTIONS})
+        return self._read(values)
+
+    def _validate(self, parameters) -> SetParametersResult:
+        if not any(p.name in DESCRIPTIONS for p in parameters):
+            return SetParametersResult(successful=True)
+        try:
+            self._candidate(parameters)
+        except GovernorError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply(self, parameters) -> None:
+        if not any(p.name in DESCRIPTIONS for p in parameters):
+            return
+        was_enabled = self.params.enabled
+        self.params = self._candidate(parameters)
+        self.governor.settings = self.params.settings
+        self.revision += 1
+        self._fresh = True
+        if was_enabled and not self.params.enabled:
+            self.governor.reset()
+            self.governor.reason = 'disabled: the request runs'
+            self._send_scale(1.0)          # the request again, through the gait node's blend
+        else:
+            self.trigger()
+
+    # -- the gait node's parameters -----------------------------------------------------------
+    def gait_known(self, values: dict) -> None:
+        """The gait node's values, first read: the request (a restarted dynamics node takes a
+        governed gait as the request: docs/dynamics.md)."""
+        self.request = dict(values)
+        self.revision += 1
+        self._fresh = True
+        self.trigger()
+
+    def own_change(self, changes: dict) -> bool:
+        """Whether a parameter event of the gait node is the answer to one of our sets."""
+        now = time.monotonic()
+        self._pending = [(t, v) for t, v in self._pending if now - t < PENDING_TIMEOUT_S]
+        for k, (_, values) in enumerate(self._pending):
+            if set(changes) == set(values) and all(
+                    isinstance(changes[n], (int, float)) and abs(changes[n] - values[n]) < SAME_DEG
+                    for n in values):
+                del self._pending[k]
+                return True
+        return False
+
+    @property
+    def judges_changes(self) -> bool:
+        """Whether a user's change is judged before it is looked ahead (enabled, request known)."""
+        return self.params.enabled and self.request is not None
+
+    def user_changed(self, changes: dict) -> None:
+        """A change of the user's: the new request (a new preset loads its values, as in the
+        gait node; the rest of the request stays). Judged at once."""
+        if self.request is None:
+            return
+        self.user_changes += 1
+        self.request = gait_values_after(self.request, changes)
+        self.revision += 1
+        self._fresh = True
+        self.trigger()
+
+    # -- searching ----------------------------------------------------------------------------
+    def trigger(self) -> None:
+        """Judge the running scale (or the new request) on the worker, unless one runs."""
+        if not self.params.enabled or self.request is None:
+            return
+        if self._searching:
+            self._again = True
+            return
+        situation, why = self._situation()
+        if situation is None:
+            self._hold(why)
+            self.node.release_lookahead()
+            return
+        self._searching = True
+        self._again = False
+        fresh, self._fresh = self._fresh, False
+        self.node.submit_governor_job(self._job, situation, self.revision, self.governor.scale,
+                                      fresh)
+
+    def _situation(self) -> tuple[Situation | None, str]:
+        node = self.node
+        state, mirror = node.tracker.state, node.gait_mirror
+        if state is None:
+            return None, 'no commands: nothing to predict'
+        if mirror is None:
+            return None, "the gait node's gait is not known yet"
+        joints = state.joints
+        if mirror.mismatch_rad(state.t_s, joints[0]) > MIRROR_TOL_RAD:
+            return None, 'the gait is not the mirrored wave (starting, stopping or ramping)'
+        try:
+            request = params_from_values(self.request)
+        except (KeyError, ValueError) as exc:
+            return None, f'the request is not a gait: {exc}'
+        th = node.thresholds
+        settings = self.params.settings
+        budgets = budgets_nm(th.available_torque_nm, settings.torque_fraction,
+                             node.detector.residual_nm, settings.residual_margin_nm)
+        return Situation(state=state, running=mirror, request=request,
+                         blend_s=float(self.request.get('blend_s', 1.0)), budgets_nm=budgets,
+                         thermal_now=node.monitor.thermal.copy(),
+                         continuous_torque_nm=th.continuous_torque_nm,
+                         time_constant_s=th.thermal_time_constant_s), ''
+
+    def _job(self, dyn, situation: Situation, revision: int, running: float, fresh: bool):
+        """On the worker: a search (a new request) or a rejudge (the running scale)."""
+        began = time.perf_counter()
+        settings = self.params.settings
+        try:
+            evaluate = model_evaluator(dyn, situation, settings)
+            search = largest_scale(evaluate, settings) if fresh \
+                else rejudge(evaluate, settings, running)
+        except (DynamicsError, GovernorError, ValueError) as exc:
+            return ('governed', revision, None, f'the model failed: {exc}',
+                    time.perf_counter() - began)
+        return ('governed', revision, search, '', time.perf_counter() - began)
+
+    def on_result(self, revision: int, search: Search | None, error: str,
+                  compute_s: float) -> None:
+        """Back on the executor: decide and apply."""
+        self._searching = False
+        self.search_time_s = compute_s
+        if not self.params.enabled:
+            return
+        if revision != self.revision:
+            self._fresh = True
+            self.trigger()          # the request or the budget changed meanwhile: judge again
+            return
+        sent = False
+        if search is None:
+            self._hold(error)
+        else:
+            self.searches += 1
+            self.model_runs += search.evaluations
+            self.last_search = search
+            self.holding = ''
+            decision = self.governor.decide(search, time.monotonic())
+            sent = self._send_scale(decision.scale)
+        if not sent:
+            self.node.release_lookahead()   # what runs is the request judged: look ahead at it
+        if self._again:
+            self.trigger()
+
+    def on_failure(self, error: str) -> None:
+        """The worker job itself failed (not the model): hold and say why."""
+        self._searching = False
+        self._hold(f'the governor failed: {error}')
+        self.node.release_lookahead()
+
+    def _hold(self, why: str) -> None:
+        self.holding = why
+        self.governor.hold(why)
+
+    # -- applying -----------------------------------------------------------------------------
+    def _runs_scale(self, scale: float) -> bool:
+        """Whether the gait node runs (or was just sent) the request at ``scale``."""
+        values = self.node.gait_values
+        if values is None or self.request is None:
+            return True
+        if self._pending:
+            values = {**values, **self._pending[-1][1]}
+        wanted = scaled_values(self.request, scale)
+        return all(abs(float(values[n]) - wanted[n]) < SAME_DEG for n in SCALED_PARAMETERS)
+
+    def _send_scale(self, scale: float) -> bool:
+        """Set the gait node's amplitudes to the request at ``scale``; whether a set was sent."""
+        if self.request is None or self._runs_scale(scale):
+            return False
+        if not self._set_client.service_is_ready():
+            self.set_failures += 1
+            self.node.get_logger().warning("governor: the gait node's parameter service is "
+                                           'not available; scale not applied')
+            return False
+        wanted = scaled_values(self.request, scale)
+        values = {n: wanted[n] for n in SCALED_PARAMETERS}
+        request = SetParametersAtomically.Request(
+            parameters=[Parameter(n, Parameter.Type.DOUBLE, v).to_parameter_msg()
+                        for n, v in values.items()])
+        self._pending.append((time.monotonic(), values))
+        self.sets_sent += 1
+        future = self._set_client.call_async(request)
+        future.add_done_callback(lambda f, v=values: self._on_set(f, v))
+        return True
+
+    def _on_set(self, future, values: dict) -> None:
+        try:
+            result = future.result().result
+            ok, reason = result.successful, result.reason
+        except Exception as exc:  # a service future's failure: counted and logged
+            ok, reason = False, str(exc)
+        if not ok:
+            self.set_failures += 1
+            self._pending = [(t, v) for t, v in self._pending if v is not values]
+            self.node.get_logger().warning(f'governor: gait node refused {_format(values)}: '
+                                           f'{reason}')
+
+    # -- diagnostics --------------------------------------------------------------------------
+    def status_values(self) -> tuple[int, str, dict]:
+        """(level 0/1, message, key-values) of ``dynamics_node: governor``."""
+        gov = self.governor
+        values = {'enabled': self.params.enabled, 'scale': gov.scale, 'reason': gov.reason,
+                  'requested': _format(self.request) if self.request else '',
+                  'running': _format(self.node.gait_values) if self.node.gait_values else '',
+                  'torque_fraction': self.params.settings.torque_fraction,
+                  'heating_level': self.params.settings.heating_level,
+                  'residual_margin_nm': self.params.settings.residual_margin_nm,
+                  'searches': self.searches, 'model_runs': self.model_runs,
+                  'search_time_s': self.search_time_s, 'sets_sent': self.sets_sent,
+                  'set_failures': self.set_failures, 'user_changes': self.user_changes}
+        search = self.last_search
+        if search is not None and search.verdict is not None:
+            v = search.verdict
+            for i, joint in enumerate(self.node.joint_names):
+                values[f'{joint}_predicted_peak_nm'] = float(v.peak_nm[i])
+                values[f'{joint}_budget_nm'] = float(v.budget_nm[i])
+                values[f'{joint}_heating_ahead'] = float(v.heating[i])
+        if not self.params.enabled:
+            return 0, 'disabled: the request runs', values
+        if self.holding:
+            return 1, gov.reason, values
+        if gov.scale < 1.0:
+            return 1, f'governing at {gov.scale:.2f} of the requested amplitude: {gov.reason}', \
+                values
+        return 0, gov.reason, values
+
+
+def parameter_defaults(*, torque_fraction: float, heating_level: float,
+                       residual_margin_nm: float) -> dict:
+    """The ``governor_*`` defaults (one place), from the node's over-current settings."""
+    return {'governor_enabled': True, 'governor_torque_fraction': float(torque_fraction),
+            'governor_heating_level': float(heating_level),
+            'governor_residual_margin_nm': float(residual_margin_nm),
+            'governor_period_s': 1.0}
+
