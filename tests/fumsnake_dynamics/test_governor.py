@@ -248,3 +248,12 @@ def test_the_model_search_equals_the_bisection_of_the_offline_model(paper_dyn, w
     np.testing.assert_allclose(evaluate(found.scale).peak_nm, fine(found.scale).peak_nm,
                                atol=5e-3)
     assert CANDIDATE_DT_S == 4e-3
+
+
+def test_a_new_request_runs_its_own_largest_scale_at_once():
+    gov = Governor(settings(), ('j1', 'j2'))
+    gov.decide(verdict_search(0.6), 0.0)
+    d = gov.decide(verdict_search(0.63), 0.1, new_request=True)   # up, without the hold
+    assert d.changed and d.scale == 0.63
+    d = gov.decide(verdict_search(1.0), 0.2, new_request=True)
+    assert d.scale == 1.0 and d.reason == 'the request fits the budget'

@@ -242,11 +242,11 @@ class GovernorLink:
             search = largest_scale(evaluate, settings) if fresh \
                 else rejudge(evaluate, settings, running)
         except (DynamicsError, GovernorError, ValueError) as exc:
-            return ('governed', revision, None, f'the model failed: {exc}',
+            return ('governed', revision, fresh, None, f'the model failed: {exc}',
                     time.perf_counter() - began)
-        return ('governed', revision, search, '', time.perf_counter() - began)
+        return ('governed', revision, fresh, search, '', time.perf_counter() - began)
 
-    def on_result(self, revision: int, search: Search | None, error: str,
+    def on_result(self, revision: int, fresh: bool, search: Search | None, error: str,
                   compute_s: float) -> None:
         """Back on the executor: decide and apply."""
         self._searching = False
@@ -265,7 +265,9 @@ class GovernorLink:
             self.model_runs += search.evaluations
             self.last_search = search
             self.holding = ''
-            decision = self.governor.decide(search, time.monotonic())
+            decision = self.governor.decide(search, time.monotonic(), new_request=fresh)
+            self.node.get_logger().debug(f'governor: search {search.scale:.4f} in '
+                                         f'{search.evaluations} runs -> {decision}')
             sent = self._send_scale(decision.scale)
         if not sent:
             self.node.release_lookahead()   # what runs is the request judged: look ahead at it
@@ -309,6 +311,8 @@ class GovernorLink:
                         for n, v in values.items()])
         self._pending.append((time.monotonic(), values))
         self.sets_sent += 1
+        self.node.get_logger().info(f'governor: scale {scale:.3f} ({_format(values)}): '
+                                    f'{self.governor.reason}')
         future = self._set_client.call_async(request)
         future.add_done_callback(lambda f, v=values: self._on_set(f, v))
         return True

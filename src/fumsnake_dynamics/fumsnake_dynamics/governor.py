@@ -282,11 +282,21 @@ class Governor:
         self.reason = 'the request fits the budget'
         self._raise_since_s = None
 
-    def decide(self, search: Search, t_s: float) -> Decision:
-        """The scale to run after a search made at ``t_s`` (s, any monotonic clock)."""
+    def decide(self, search: Search, t_s: float, *, new_request: bool = False) -> Decision:
+        """The scale to run after a search made at ``t_s`` (s, any monotonic clock).
+
+        ``new_request``: the search judged a new request (or new budget settings): its largest
+        fitting scale runs at once, up or down (the scale of the old request says nothing of
+        the new one; the gait node blends to it).
+        """
         s = self.settings
         found = min(max(search.scale, s.min_scale), 1.0)
         why = self._why(search)
+        if new_request:
+            self._raise_since_s = None
+            if found >= 1.0:
+                return self._set(1.0, 'the request fits the budget')
+            return self._set(found, f'lowered: {why}')
         if found < self.scale - 1e-9:
             self._raise_since_s = None
             return self._set(found, f'lowered: {why}')
