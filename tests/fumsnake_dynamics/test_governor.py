@@ -257,3 +257,29 @@ def test_a_new_request_runs_its_own_largest_scale_at_once():
     assert d.changed and d.scale == 0.63
     d = gov.decide(verdict_search(1.0), 0.2, new_request=True)
     assert d.scale == 1.0 and d.reason == 'the request fits the budget'
+
+
+def test_measured_load_heats_as_the_monitor_and_says_what_the_model_missed():
+    from fumsnake_dynamics.governor import MeasuredLoad
+    tc, T = 0.8, 60.0
+    load = MeasuredLoad(3, continuous_torque_nm=tc, time_constant_s=T, window_s=2.0)
+    th = RiskThresholds(available_torque_nm=4.0, continuous_torque_nm=tc, peak_torque_nm=3.0,
+                        thermal_time_constant_s=T)
+    monitor = OverCurrentMonitor(JOINTS, th)
+    rng = np.random.default_rng(5)
+    predicted = np.array([0.5, 1.0, 0.2])
+    for k in range(1, 3001):                       # 30 s at 100 Hz
+        measured = np.array([1.0, 1.0, np.nan]) + rng.normal(0.0, 0.01, 3)
+        load.update(k * 0.01, measured, predicted)
+        monitor.update(np.nan_to_num(measured), 0.01)
+    np.testing.assert_allclose(load.thermal[:2], monitor.thermal[:2], rtol=0.02)
+    assert load.thermal[2] == 0.0                  # never measured
+    # joint 0: 1 N m measured where 0.5 was predicted: 0.75 N m^2 of unexplained mean square
+    np.testing.assert_allclose(load.unexplained_drive(), [0.75 / tc ** 2, 0.0, 0.0],
+                               atol=0.01)
+    np.testing.assert_allclose(load.residual_rms_nm(), [0.5, 0.0, 0.0], atol=0.02)
+    # the governor's heating with that drive: as a constant 1 N m in the monitor
+    ahead = heating_after(np.zeros(3), np.tile(predicted, (100, 1)), 0.01,
+                          continuous_torque_nm=tc, time_constant_s=T, horizon_s=30.0,
+                          extra_drive=load.unexplained_drive())
+    assert ahead[0] == pytest.approx(monitor.thermal[0], rel=0.03)

@@ -589,6 +589,7 @@ class DynamicsNode(Node):
             if name in index and math.isfinite(effort):
                 measured[index[name]] = effort
         residual = self.detector.update(t, measured, predicted)
+        self.governing.measured_effort(t, measured, predicted)
         out = JointState()
         out.header.stamp = msg.header.stamp
         out.name = self.joint_names

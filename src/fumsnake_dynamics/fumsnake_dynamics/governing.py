@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import math
 import time
 
+import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
@@ -25,6 +26,7 @@ from fumsnake_dynamics.governor import (
     Governor,
     GovernorError,
     GovernorSettings,
+    MeasuredLoad,
     Search,
     Situation,
     budgets_nm,
@@ -87,6 +89,10 @@ class GovernorLink:
                 dynamic_typing=isinstance(default, float)))
         self.params = self._read({n: node.get_parameter(n).value for n in DESCRIPTIONS})
         self.governor = Governor(self.params.settings, node.joint_names)
+        th = node.thresholds
+        self.measured = MeasuredLoad(len(node.joint_names),
+                                     continuous_torque_nm=th.continuous_torque_nm,
+                                     time_constant_s=th.thermal_time_constant_s)
         self._set_client = node.create_client(
             SetParametersAtomically, f'{gait_node}/set_parameters_atomically')
         self.request: dict | None = None       # the user's gait (the gait node's values)
@@ -190,6 +196,10 @@ class GovernorLink:
         self._fresh = True
         self.trigger()
 
+    def measured_effort(self, t_s: float, measured_nm, predicted_nm) -> None:
+        """A /joint_states effort with the prediction at its stamp (N·m, the node's order)."""
+        self.measured.update(t_s, measured_nm, predicted_nm)
+
     # -- searching ----------------------------------------------------------------------------
     def trigger(self) -> None:
         """Judge the running scale (or the new request) on the worker, unless one runs."""
@@ -213,7 +223,9 @@ class GovernorLink:
         node = self.node
         state, mirror = node.tracker.state, node.gait_mirror
         if state is None:
-            return None, 'no commands: nothing to predict'
+            return None, ('the model is settling (start or a gap in the commands)'
+                          if node.tracker.settling is not None else
+                          'no commands: nothing to predict')
         if mirror is None:
             return None, "the gait node's gait is not known yet"
         joints = state.joints
@@ -226,12 +238,13 @@ class GovernorLink:
         th = node.thresholds
         settings = self.params.settings
         budgets = budgets_nm(th.available_torque_nm, settings.torque_fraction,
-                             node.detector.residual_nm, settings.residual_margin_nm)
+                             self.measured.residual_rms_nm(), settings.residual_margin_nm)
         return Situation(state=state, running=mirror, request=request,
                          blend_s=float(self.request.get('blend_s', 1.0)), budgets_nm=budgets,
-                         thermal_now=node.monitor.thermal.copy(),
+                         thermal_now=np.maximum(node.monitor.thermal, self.measured.thermal),
                          continuous_torque_nm=th.continuous_torque_nm,
-                         time_constant_s=th.thermal_time_constant_s), ''
+                         time_constant_s=th.thermal_time_constant_s,
+                         extra_drive=self.measured.unexplained_drive()), ''
 
     def _job(self, dyn, situation: Situation, revision: int, running: float, fresh: bool):
         """On the worker: a search (a new request) or a rejudge (the running scale)."""
@@ -349,6 +362,8 @@ class GovernorLink:
                 values[f'{joint}_predicted_peak_nm'] = float(v.peak_nm[i])
                 values[f'{joint}_budget_nm'] = float(v.budget_nm[i])
                 values[f'{joint}_heating_ahead'] = float(v.heating[i])
+        for i, joint in enumerate(self.node.joint_names):
+            values[f'{joint}_measured_heating'] = float(self.measured.thermal[i])
         if not self.params.enabled:
             return 0, 'disabled: the request runs', values
         if self.holding:

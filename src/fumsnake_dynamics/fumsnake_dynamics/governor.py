@@ -96,16 +96,18 @@ def budgets_nm(available_torque_nm: float, torque_fraction: float, residual_nm,
 
 
 def heating_after(thermal_now, tau_nm, dt_s: float, *, continuous_torque_nm: float,
-                  time_constant_s: float, horizon_s: float) -> np.ndarray:
+                  time_constant_s: float, horizon_s: float, extra_drive=0.0) -> np.ndarray:
     """The I²t thermal state ``horizon_s`` from now per joint.
 
     Integrated exactly (as :class:`~fumsnake_dynamics.monitor.OverCurrentMonitor` does) over
     ``tau_nm`` (samples ``dt_s`` apart, shape ``(n_samples, n_joints)``), then, for the rest of
     the horizon, driven by the samples' mean square. A horizon shorter than the samples ends
-    within them.
+    within them. ``extra_drive`` (per joint, in units of the continuous rating squared) is added
+    to every sample's drive: the heat the servos measured beyond the model's
+    (:meth:`MeasuredLoad.unexplained_drive`).
     """
     tau = np.atleast_2d(np.asarray(tau_nm, dtype=float))
-    drive = (tau / continuous_torque_nm) ** 2
+    drive = (tau / continuous_torque_nm) ** 2 + np.asarray(extra_drive, dtype=float)
     n_used = min(len(drive), max(1, int(round(horizon_s / dt_s))))
     decay = math.exp(-dt_s / time_constant_s)
     # x_n = x_0 d^n + (1 - d) sum_k drive_k d^(n-1-k), summed without a Python loop
@@ -141,7 +143,7 @@ class Verdict:
 
 def judge(scale: float, tau_nm, dt_s: float, *, steady_from: int, budgets: np.ndarray,
           thermal_now, continuous_torque_nm: float, time_constant_s: float,
-          settings: GovernorSettings) -> Verdict:
+          settings: GovernorSettings, extra_drive=0.0) -> Verdict:
     """The verdict on a predicted torque series (``(n_samples, n_joints)``, ``dt_s`` apart);
     peaks are taken from sample ``steady_from`` on (the blend before it is what runs now)."""
     tau = np.atleast_2d(np.asarray(tau_nm, dtype=float))
@@ -150,7 +152,8 @@ def judge(scale: float, tau_nm, dt_s: float, *, steady_from: int, budgets: np.nd
     steady = tau[min(max(steady_from, 0), len(tau) - 1):]
     peak = np.max(np.abs(steady), axis=0)
     heat = heating_after(thermal_now, tau, dt_s, continuous_torque_nm=continuous_torque_nm,
-                         time_constant_s=time_constant_s, horizon_s=settings.heating_horizon_s)
+                         time_constant_s=time_constant_s, horizon_s=settings.heating_horizon_s,
+                         extra_drive=extra_drive)
     with np.errstate(divide='ignore', invalid='ignore'):
         peak_use = np.where(budgets > 0.0, peak / budgets, np.inf)
     use = np.maximum(peak_use, heat / settings.heating_level)
@@ -348,6 +351,69 @@ class Governor:
         return f'{name} {what} at scale {search.scale:.2f}'
 
 
+class MeasuredLoad:
+    """What the servos measured, for the governor (pure; time is an argument).
+
+    The model may underestimate a joint's torque (its ground is the paper's; a payload or an
+    obstacle it cannot see): the measured effort says by how much. Kept per joint:
+
+    - ``thermal``: the I²t heating of the *measured* effort (the over-current monitor's model);
+      the governor starts its heating prediction from the larger of this and the model's;
+    - the mean squares of measured and predicted torque, and of their difference, as
+      exponential averages over ``window_s`` (about a gait period): the heat the model does not
+      explain (:meth:`unexplained_drive`, added to every candidate's predicted drive, assumed
+      the same at every scale) and the RMS residual that lowers a joint's peak budget.
+
+    A joint without a measurement (NaN) keeps its last values.
+    """
+
+    def __init__(self, n_joints: int, *, continuous_torque_nm: float, time_constant_s: float,
+                 window_s: float = 3.0):
+        for name, value in (('continuous_torque_nm', continuous_torque_nm),
+                            ('time_constant_s', time_constant_s), ('window_s', window_s)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise GovernorError(f'{name} must be a finite number > 0, got {value}')
+        self.continuous_torque_nm = continuous_torque_nm
+        self.time_constant_s = time_constant_s
+        self.window_s = window_s
+        self.thermal = np.zeros(n_joints)
+        self._ms_measured = np.zeros(n_joints)
+        self._ms_predicted = np.zeros(n_joints)
+        self._ms_residual = np.zeros(n_joints)
+        self._t_s: float | None = None
+
+    def update(self, t_s: float, measured_nm, predicted_nm) -> None:
+        measured = np.asarray(measured_nm, dtype=float)
+        predicted = np.asarray(predicted_nm, dtype=float)
+        if measured.shape != self.thermal.shape or predicted.shape != measured.shape:
+            raise GovernorError(f'expected {len(self.thermal)} values each')
+        dt = 0.0 if self._t_s is None else t_s - self._t_s
+        if dt < 0.0:
+            return                      # out of order: ignored
+        self._t_s = t_s
+        ok = np.isfinite(measured) & np.isfinite(predicted)
+        heat = math.exp(-dt / self.time_constant_s)
+        mean = math.exp(-dt / self.window_s) if dt > 0.0 else 1.0
+        tc2 = self.continuous_torque_nm ** 2
+        m, p = np.where(ok, measured, 0.0), np.where(ok, predicted, 0.0)
+        self.thermal = np.where(ok, self.thermal * heat + (m * m / tc2) * (1.0 - heat),
+                                self.thermal)
+        for name, value in (('_ms_measured', m * m), ('_ms_predicted', p * p),
+                            ('_ms_residual', (m - p) ** 2)):
+            old = getattr(self, name)
+            setattr(self, name, np.where(ok, old * mean + value * (1.0 - mean), old))
+
+    def unexplained_drive(self) -> np.ndarray:
+        """Measured minus predicted mean square torque, in units of the continuous rating
+        squared (>= 0)."""
+        return np.maximum(self._ms_measured - self._ms_predicted, 0.0) \
+            / self.continuous_torque_nm ** 2
+
+    def residual_rms_nm(self) -> np.ndarray:
+        """RMS of measured - predicted over the window (N·m)."""
+        return np.sqrt(self._ms_residual)
+
+
 #: The model's step for judging candidates, s: peaks within 1e-3 N m of the 1 ms step on
 #: Eq. 21 (docs/dynamics.md, "The torque governor"), at a quarter of the cost.
 CANDIDATE_DT_S = 4e-3
@@ -370,6 +436,7 @@ class Situation:
     thermal_now: np.ndarray
     continuous_torque_nm: float
     time_constant_s: float
+    extra_drive: np.ndarray | float = 0.0
     periods: float = 1.0
 
 
@@ -395,6 +462,7 @@ def model_evaluator(dyn, situation: Situation, settings: GovernorSettings, *,
         return judge(scale, ahead.tau, dt_s, steady_from=steady_from,
                      budgets=situation.budgets_nm, thermal_now=situation.thermal_now,
                      continuous_torque_nm=situation.continuous_torque_nm,
-                     time_constant_s=situation.time_constant_s, settings=settings)
+                     time_constant_s=situation.time_constant_s, settings=settings,
+                     extra_drive=situation.extra_drive)
 
     return evaluate
