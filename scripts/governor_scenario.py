@@ -3,10 +3,11 @@
 governor"): a payload that makes the plain gait trip the servos' overheating alarm within two
 minutes, the same run with the governor, and the best constant scale that avoids the trip.
 
-1. **Sweep** (the plant alone, offline, deterministic: ``fumsnake_sim.offline``): the gait at
-   constant amplitude scales for ``--minutes``; per scale, the first time a servo's winding
-   passes the RX-64's 80 C Temperature Limit (the overheating alarm) and the body's speed.
-   The best constant scale is the largest without a trip.
+1. **Sweep** (the plant alone, offline, deterministic: ``scripts/lib/governed_plant.py``): the
+   gait at constant amplitude scales for ``--minutes``; per scale, the first time a servo's
+   winding passes the RX-64's 80 C Temperature Limit (the overheating alarm) and the body's
+   speed. The best constant scale is the largest without a trip. The same loop with the
+   governor closed offline (its deterministic twin) is a row too.
 2. **Plain** and 3. **governed**: the whole simulated robot (``scripts/sim.py``: plant, mock
    bus, mock link boards, the driver, the gait and dynamics nodes) for ``--minutes``, the
    governor off, then on; trips are the driver's alarm shutdowns (``driver_node: servo <id>``
@@ -38,16 +39,16 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
 REPO = Path(__file__).resolve().parents[1]
 PATHS = [str(p) for p in sorted((REPO / 'src').iterdir()) if (p / 'package.xml').is_file()]
-sys.path[:0] = PATHS
+sys.path[:0] = [*PATHS, str(REPO / 'scripts' / 'lib')]
 
 import numpy as np  # noqa: E402
 
 from fumsnake_description.robot_config import load_robot_config  # noqa: E402
 
-TEMPERATURE_LIMIT_C = 80.0        # the RX-64's default Temperature Limit (mock bus, plant)
 SWEEP_SCALES = (1.0, 0.9, 0.8, 0.75, 0.7, 0.65, 0.6, 0.5)
 GOVERNOR = {'governor_torque_fraction': 0.8,   # peaks: the over-current ERROR threshold
             'governor_heating_level': 2.0}     # the I2t ERROR level: 74 C on the plant
+START_S = 3.0                     # speeds from here on: the gait node's 2 s ramp is over
 EMPTY_SCENE = 'scene:\n  world:\n    start: {x_m: 0.0, y_m: 0.0, yaw_deg: 0.0}\n'
 
 
@@ -64,41 +65,38 @@ def payload_config(out: Path, mass_kg: float) -> Path:
     return path
 
 
-def speed_m_s(t: np.ndarray, xy: np.ndarray, period_s: float) -> float:
-    """Mean speed of the tail: its displacement over each whole gait period, summed."""
-    marks = np.arange(t[0], t[-1], period_s)
-    points = np.array([xy[np.searchsorted(t, m)] for m in marks])
-    if len(points) < 2:
-        return math.nan
-    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))
-                 / (marks[-1] - marks[0]))
+def offline_run(config: Path, amplitude_deg: float, minutes: float, *, scale: float = 1.0,
+                governor: bool = False) -> dict:
+    """One run of the loop closed offline (scripts/lib/governed_plant.py)."""
+    import governed_plant
+
+    from fumsnake_dynamics.governor import GovernorSettings, scaled_params
+    from fumsnake_gait.gait import preset
+
+    robot = load_robot_config(str(config))
+    request = dataclasses.replace(preset('sidewinding'),
+                                  amplitude_h_rad=math.radians(amplitude_deg),
+                                  amplitude_v_rad=math.radians(amplitude_deg))
+    settings = GovernorSettings(
+        torque_fraction=GOVERNOR['governor_torque_fraction'],
+        heating_level=GOVERNOR['governor_heating_level']) if governor else None
+    run = governed_plant.run(robot, scaled_params(request, scale), minutes * 60.0,
+                             settings=settings)
+    period = 2.0 * math.pi / request.omega_h_rad_s
+    return {'scale': scale, 'trip_s': run.first_trip_s,
+            'max_temperature_c': float(run.temperature_c.max()),
+            'speed_m_s': governed_plant.speed_m_s(run.t, run.tail_xy, period, START_S),
+            'scale_changes': len(run.scale) - 1}
 
 
 def sweep(config: Path, amplitude_deg: float, minutes: float) -> list[dict]:
-    from fumsnake_dynamics.governor import scaled_params
-    from fumsnake_gait.gait import preset
-    from fumsnake_gait.gait.wave import eq20
-    from fumsnake_sim import offline
-    from fumsnake_sim.plant import Plant
-
-    robot = load_robot_config(str(config))
-    n_uj = robot.n_universal_joints
-    base = dataclasses.replace(preset('sidewinding'),
-                               amplitude_h_rad=math.radians(amplitude_deg),
-                               amplitude_v_rad=math.radians(amplitude_deg))
     rows = []
     for scale in SWEEP_SCALES:
-        params = scaled_params(base, scale)
-        plant = Plant(robot, initial_joint_rad=np.asarray(eq20(params, n_uj, 0.0).q))
-        run = offline.run(plant, lambda t, p=params: eq20(p, n_uj, t), minutes * 60.0)
-        hot = np.nonzero(run.temperature_c.max(axis=1) > TEMPERATURE_LIMIT_C)[0]
-        rows.append({'scale': scale, 'trip_s': float(run.t[hot[0]]) if len(hot) else None,
-                     'max_temperature_c': float(run.temperature_c.max()),
-                     'speed_m_s': speed_m_s(run.t, run.tail_position_m[:, :2],
-                                            2.0 * math.pi / params.omega_h_rad_s)})
-        print(f'sweep: scale {scale:.2f}: trip {rows[-1]["trip_s"]}, max '
-              f'{rows[-1]["max_temperature_c"]:.1f} C, speed '
-              f'{rows[-1]["speed_m_s"] * 100:.2f} cm/s', flush=True)
+        rows.append(offline_run(config, amplitude_deg, minutes, scale=scale))
+        r = rows[-1]
+        print(f'sweep: scale {scale:.2f}: trip {r["trip_s"]}, max '
+              f'{r["max_temperature_c"]:.1f} C, speed {r["speed_m_s"] * 100:.2f} cm/s',
+              flush=True)
     return rows
 
 
@@ -144,8 +142,10 @@ def evaluate(run_dir: Path, period_s: float) -> dict:
                     temps[k] = max(temps.get(k, -math.inf), float(v))
         elif d.name == 'dynamics_node: governor':
             governor.append(d)
+    import governed_plant
     odo = run.plant_odometry
-    speed = speed_m_s(odo.t, odo.xy, period_s) if odo is not None else math.nan
+    speed = governed_plant.speed_m_s(odo.t, odo.xy, period_s, odo.t[0] + START_S) \
+        if odo is not None else math.nan
     return {'trips': sum(alarms.values()), 'first_trip_s': trip_t,
             'tripped': sorted(n.split('(')[-1].rstrip(')') for n, c in alarms.items() if c),
             'max_temperature_c': max(temps.values()) if temps else math.nan,
@@ -201,6 +201,10 @@ def main(argv=None) -> int:
     from fumsnake_gait.gait import preset
     period_s = 2.0 * math.pi / preset('sidewinding').omega_h_rad_s
     rows = [] if args.skip_sweep else sweep(config, args.amplitude, args.minutes)
+    twin = offline_run(config, args.amplitude, args.minutes, governor=True)
+    print(f'offline, governed: trip {twin["trip_s"]}, max {twin["max_temperature_c"]:.1f} C, '
+          f'speed {twin["speed_m_s"] * 100:.2f} cm/s, {twin["scale_changes"]} scale changes',
+          flush=True)
     plain = evaluate(stack_run('plain', config, scene, args.amplitude, args.minutes, args.out,
                                governor=False), period_s)
     governed = evaluate(stack_run('governed', config, scene, args.amplitude, args.minutes,
@@ -216,6 +220,10 @@ def main(argv=None) -> int:
         print(f'{"sweep (plant only), scale " + format(r["scale"], ".2f"):<34} | '
               f'{"1" if r["trip_s"] is not None else "0":>5} | {trip:>10} | '
               f'{r["max_temperature_c"]:>5.1f} C | {r["speed_m_s"] * 100:>6.2f} cm/s')
+    trip = f'{twin["trip_s"]:.0f} s' if twin['trip_s'] is not None else '-'
+    print(f'{"offline twin, governor on":<34} | {"1" if twin["trip_s"] is not None else "0":>5} '
+          f'| {trip:>10} | {twin["max_temperature_c"]:>5.1f} C | '
+          f'{twin["speed_m_s"] * 100:>6.2f} cm/s')
     for name, r in (('whole stack, plain gait', plain), ('whole stack, governor on', governed)):
         trip = f'{r["first_trip_s"]:.0f} s' if r['first_trip_s'] is not None else '-'
         print(f'{name:<34} | {r["trips"]:>5} | {trip:>10} | {r["max_temperature_c"]:>5.1f} C | '
@@ -233,7 +241,7 @@ def main(argv=None) -> int:
         print(f'{name:<52} | {"PASS" if ok else "FAIL"}')
     joints = list(load_robot_config(str(config)).joint_names)
     print(f'plot: {plot(args.out, governed, plain, joints)}')
-    summary = {'config': str(config), 'sweep': rows,
+    summary = {'config': str(config), 'sweep': rows, 'offline_governed': twin,
                'plain': {k: v for k, v in plain.items() if k not in ('governor', 'run')},
                'governed': {k: v for k, v in governed.items() if k not in ('governor', 'run')}}
     (args.out / 'governor_scenario.json').write_text(json.dumps(summary, indent=1))
