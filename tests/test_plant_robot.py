@@ -216,6 +216,9 @@ def wall_run(colcon_install, tmp_path_factory):
     return run_sim(out, '--scene', str(scene), '--set', f'plant:publish_rate_hz:={TRUTH_RATE_HZ}',
                    '--set', f'dynamics_node:residual_threshold_nm:={RESIDUAL_THRESHOLD_NM}',
                    '--set', f'dynamics_node:residual_hold_s:={RESIDUAL_HOLD_S}',
+                   # the flag from the wall's physics alone: the governor would lower the gait
+                   # as the body pushes (the unexplained load eats the budget)
+                   '--set', 'dynamics_node:governor_enabled:=false',
                    duration_s=WALL_S)
 
 

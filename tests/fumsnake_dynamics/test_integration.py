@@ -53,7 +53,10 @@ def robot(colcon_install, tmp_path):
                     params={'ramp_s': 0.5}),
         NodeProcess(colcon_install, 'fumsnake_dynamics', 'dynamics_node', log_dir=tmp_path,
                     params={'residual_hold_s': 0.3,
-                            'residual_threshold_nm': RESIDUAL_THRESHOLD_NM}),
+                            'residual_threshold_nm': RESIDUAL_THRESHOLD_NM,
+                            # the detection alone: the governor would lower the gait as the
+                            # load rises (tests/fumsnake_dynamics/test_governor*.py)
+                            'governor_enabled': False}),
     ]
     try:
         with ros_context() as context:
