@@ -1,5 +1,5 @@
 """The governor's loop closed offline on the plant (scripts/lib/governed_plant.py): the scenario
-of docs/dynamics.md section 14, shortened. A payload of 1.5 kg per link sidewinding at 30 deg
+of docs/dynamics.md section 15, shortened. A payload of 1.5 kg per link sidewinding at 30 deg
 trips the overheating alarm (80 C) at ~80 s with the plain gait; the governor, which sees the
 servos' measured load beside the paper model's torques, keeps every winding below the limit
 and the body moving."""
