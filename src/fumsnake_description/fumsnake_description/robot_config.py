@@ -25,6 +25,15 @@ from fumsnake_description.errors import ConfigError
 PACKAGE_NAME = 'fumsnake_description'
 DEFAULT_ROBOT_CONFIG = 'fumsnake5.yaml'
 MAX_SERVO_ID = 253  # Protocol 1.0: 0..253 (254 is the broadcast ID)
+#: The model's ground friction laws (``ground.friction``): the paper's viscous Eq. 6, a
+#: regularised Coulomb term, or both summed (docs/dynamics.md, "Identification").
+FRICTION_LAWS = ('viscous', 'coulomb', 'both')
+DEFAULT_FRICTION_LAW = 'viscous'
+#: Coulomb coefficients when the file gives none (only allowed with ``friction: viscous``).
+DEFAULT_COULOMB_COEFFICIENT = 0.0
+#: Speed below which the regularised Coulomb force fades to zero linearly, m/s:
+#: ``F = -mu N v / sqrt(|v|^2 + eps^2)``.
+DEFAULT_COULOMB_REGULARISATION_M_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -75,13 +84,19 @@ class ServoSpec:
 
 @dataclass(frozen=True)
 class GroundModel:
-    """Spring-damper ground and anisotropic viscous friction (paper Eqs. 5-6)."""
+    """Spring-damper ground (paper Eq. 5) and anisotropic friction: the paper's viscous Eq. 6,
+    a regularised Coulomb term ``-mu N v / sqrt(|v|^2 + eps^2)`` along / across the link, or
+    both (``friction``)."""
 
     stiffness_n_m: float
     damping_n_s_m: float
     friction_tangential_s_m: float
     friction_normal_s_m: float
     gravity_m_s2: float
+    friction: str = DEFAULT_FRICTION_LAW
+    coulomb_tangential: float = DEFAULT_COULOMB_COEFFICIENT   # mu_t along the link
+    coulomb_normal: float = DEFAULT_COULOMB_COEFFICIENT       # mu_n across the link
+    coulomb_regularisation_m_s: float = DEFAULT_COULOMB_REGULARISATION_M_S
 
 
 @dataclass(frozen=True)
@@ -232,6 +247,15 @@ class _Reader:
         if high is not None and value > high:
             self.fail(f'must be <= {high}, got {value}', self._path(name))
 
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def choice(self, name: str, choices: tuple[str, ...]) -> str:
+        value = self.str(name)
+        if value not in choices:
+            self.fail(f'must be one of {list(choices)}, got {value!r}', self._path(name))
+        return value
+
     def done(self):
         unknown = sorted(set(self.data) - self.used)
         if unknown:
@@ -311,15 +335,7 @@ def parse_robot_config(data: Any, *, source: str = '<memory>') -> RobotConfig:
     order = {name: i for i, name in enumerate(joints)}
     servos.sort(key=lambda s: order[s.joint])
 
-    ground_reader = robot.child('ground')
-    ground = GroundModel(
-        stiffness_n_m=ground_reader.float('stiffness_n_m', low=0.0),
-        damping_n_s_m=ground_reader.float('damping_n_s_m', low=0.0),
-        friction_tangential_s_m=ground_reader.float('friction_tangential_s_m', low=0.0),
-        friction_normal_s_m=ground_reader.float('friction_normal_s_m', low=0.0),
-        gravity_m_s2=ground_reader.float('gravity_m_s2', low=0.0),
-    )
-    ground_reader.done()
+    ground = _parse_ground(robot.child('ground'))
     sim = _parse_sim(robot.child('sim')) if 'sim' in robot.data else None
 
     config = RobotConfig(
@@ -334,6 +350,31 @@ def parse_robot_config(data: Any, *, source: str = '<memory>') -> RobotConfig:
     )
     robot.done()
     return config
+
+
+def _parse_ground(reader: _Reader) -> GroundModel:
+    friction = (reader.choice('friction', FRICTION_LAWS) if reader.has('friction')
+                else DEFAULT_FRICTION_LAW)
+    coulomb = {}
+    for name in ('coulomb_tangential', 'coulomb_normal'):
+        if reader.has(name):
+            coulomb[name] = reader.float(name, low=0.0, high=5.0)
+        elif friction != 'viscous':
+            reader.fail(f'required with friction: {friction}', f'{reader.key}.{name}')
+    if reader.has('coulomb_regularisation_m_s'):
+        coulomb['coulomb_regularisation_m_s'] = reader.float(
+            'coulomb_regularisation_m_s', low=0.0, high=1.0, low_exclusive=True)
+    ground = GroundModel(
+        stiffness_n_m=reader.float('stiffness_n_m', low=0.0),
+        damping_n_s_m=reader.float('damping_n_s_m', low=0.0),
+        friction_tangential_s_m=reader.float('friction_tangential_s_m', low=0.0),
+        friction_normal_s_m=reader.float('friction_normal_s_m', low=0.0),
+        gravity_m_s2=reader.float('gravity_m_s2', low=0.0),
+        friction=friction,
+        **coulomb,
+    )
+    reader.done()
+    return ground
 
 
 def _parse_sim(reader: _Reader) -> SimSpec:

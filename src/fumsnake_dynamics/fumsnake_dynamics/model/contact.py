@@ -12,6 +12,11 @@ Readings of the paper made here (documented in docs/dynamics.md):
   horizontal link this is exactly Eq. 6 with the tangential/normal split in the ground plane; for
   a tilted link it blends smoothly towards isotropic ``C_n`` (vertical link), never singular, and
   always dissipative (the matrix is symmetric positive semi-definite).
+- Beyond the paper (``GroundParams.friction``): a regularised Coulomb term with the same split,
+  ``F = -N P (mu_t e e^T + mu_n (I - e e^T)) P v / sqrt(|P v|^2 + eps^2)``, i.e. ``mu N`` in
+  the direction opposite to the sliding once ``|P v| >> eps``, fading linearly to zero below
+  ``eps`` (smooth, so the integrator and the identification's Jacobian see no switch);
+  ``both`` sums the two laws. Also dissipative.
 """
 
 from __future__ import annotations
@@ -31,15 +36,20 @@ def normal_force(ground: GroundParams, z_m: float, vz_m_s: float) -> float:
 
 def friction_force(ground: GroundParams, normal_n: float, axis: np.ndarray,
                    velocity: np.ndarray) -> np.ndarray:
-    """Eq. 6: viscous anisotropic friction on a link (world frame, N); zero z component."""
+    """Eq. 6 (viscous) and/or the regularised Coulomb term: anisotropic friction on a link
+    (world frame, N); zero z component."""
     if normal_n == 0.0:
         return np.zeros(3)
     e = np.asarray(axis, dtype=float)
     v_plane = np.array([velocity[0], velocity[1], 0.0])
     v_t = e * (e @ v_plane)
     v_n = v_plane - v_t
-    force = -normal_n * (ground.friction_tangential_s_m * v_t
-                         + ground.friction_normal_s_m * v_n)
+    c_t, c_n = ground.viscous
+    force = -normal_n * (c_t * v_t + c_n * v_n)
+    mu_t, mu_n = ground.coulomb
+    if mu_t or mu_n:
+        scale = 1.0 / np.sqrt(v_plane @ v_plane + ground.coulomb_regularisation_m_s ** 2)
+        force -= normal_n * scale * (mu_t * v_t + mu_n * v_n)
     force[2] = 0.0
     return force
 

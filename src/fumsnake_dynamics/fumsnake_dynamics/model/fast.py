@@ -27,7 +27,8 @@ import numpy as np
 # par layout (one float array, see pack_parameters)
 P_LENGTH, P_MASS, P_IXX, P_IYY, P_IZZ = 0, 1, 2, 3, 4
 P_K, P_D, P_CT, P_CN, P_G, P_CONTACT, P_CLAMP = 5, 6, 7, 8, 9, 10, 11
-N_PAR = 12
+P_MUT, P_MUN, P_EPS = 12, 13, 14
+N_PAR = 15
 
 
 def pack_parameters(model) -> np.ndarray:
@@ -40,8 +41,9 @@ def pack_parameters(model) -> np.ndarray:
     par[P_IXX], par[P_IYY], par[P_IZZ] = inertia
     par[P_K] = ground.stiffness_n_m
     par[P_D] = ground.damping_n_s_m
-    par[P_CT] = ground.friction_tangential_s_m
-    par[P_CN] = ground.friction_normal_s_m
+    par[P_CT], par[P_CN] = ground.viscous        # zero unless the law includes them
+    par[P_MUT], par[P_MUN] = ground.coulomb
+    par[P_EPS] = ground.coulomb_regularisation_m_s
     par[P_G] = ground.gravity_m_s2
     par[P_CONTACT] = 1.0 if ground.enabled else 0.0
     par[P_CLAMP] = 1.0 if ground.clamp_normal else 0.0
@@ -191,6 +193,10 @@ def evaluate(dh, prism, link_frames, par, base, q, qd, mass, h_out, g_out, f_out
     d_damp = par[P_D]
     c_t = par[P_CT]
     c_n = par[P_CN]
+    mu_t = par[P_MUT]
+    mu_n = par[P_MUN]
+    eps2 = par[P_EPS] * par[P_EPS]
+    coulomb = mu_t != 0.0 or mu_n != 0.0
     # inward pass: accumulated wrenches and composite inertia outboard of joint j
     fh0 = fh1 = fh2 = fh3 = fh4 = fh5 = 0.0
     fg0 = fg1 = fg5 = 0.0
@@ -269,8 +275,14 @@ def evaluate(dh, prism, link_frames, par, base, q, qd, mass, h_out, g_out, f_out
                 et = ex * vc0 + ey * vc1
                 vt0 = ex * et
                 vt1 = ey * et
-                fx = -nf * (c_t * vt0 + c_n * (vc0 - vt0))
-                fy = -nf * (c_t * vt1 + c_n * (vc1 - vt1))
+                ft = c_t
+                fn = c_n
+                if coulomb:  # regularised Coulomb: mu / sqrt(|v|^2 + eps^2) on the same split
+                    inv = 1.0 / math.sqrt(vc0 * vc0 + vc1 * vc1 + eps2)
+                    ft += mu_t * inv
+                    fn += mu_n * inv
+                fx = -nf * (ft * vt0 + fn * (vc0 - vt0))
+                fy = -nf * (ft * vt1 + fn * (vc1 - vt1))
                 fz = nf
                 ff0 -= cy * fz - cz * fy
                 ff1 -= cz * fx - cx * fz

@@ -31,6 +31,13 @@ import math
 
 import numpy as np
 
+from fumsnake_description.robot_config import (
+    DEFAULT_COULOMB_COEFFICIENT,
+    DEFAULT_COULOMB_REGULARISATION_M_S,
+    DEFAULT_FRICTION_LAW,
+    FRICTION_LAWS,
+)
+
 VSOP_NAMES = ('vsop_z', 'vsop_y', 'vsop_x', 'vsop_yaw', 'vsop_roll', 'vsop_pitch')
 VSOP_UNITS = ('m', 'm', 'm', 'rad', 'rad', 'rad')
 N_VSOP = 6
@@ -81,7 +88,12 @@ def dh_table(n_links: int, length_m: float) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class GroundParams:
-    """Eq. 5-6 constants and gravity (SI). ``enabled=False`` removes contact and friction."""
+    """Eq. 5-6 constants and gravity (SI). ``enabled=False`` removes contact and friction.
+
+    ``friction`` selects the friction law (:data:`FRICTION_LAWS`): the paper's viscous Eq. 6
+    (``C N v``), a regularised Coulomb term ``mu N v / sqrt(|v|^2 + eps^2)`` with the same
+    along / across split, or both summed. The coefficients of the law not selected are ignored.
+    """
 
     stiffness_n_m: float
     damping_n_s_m: float
@@ -90,13 +102,37 @@ class GroundParams:
     gravity_m_s2: float
     enabled: bool = True
     clamp_normal: bool = True  # N >= 0: the ground pushes, never pulls (see docs/dynamics.md)
+    friction: str = DEFAULT_FRICTION_LAW
+    coulomb_tangential: float = DEFAULT_COULOMB_COEFFICIENT
+    coulomb_normal: float = DEFAULT_COULOMB_COEFFICIENT
+    coulomb_regularisation_m_s: float = DEFAULT_COULOMB_REGULARISATION_M_S
 
     def __post_init__(self):
         for name in ('stiffness_n_m', 'damping_n_s_m', 'friction_tangential_s_m',
-                     'friction_normal_s_m', 'gravity_m_s2'):
+                     'friction_normal_s_m', 'gravity_m_s2', 'coulomb_tangential',
+                     'coulomb_normal'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name} must be finite and >= 0, got {value}')
+        if self.friction not in FRICTION_LAWS:
+            raise ValueError(f'friction must be one of {FRICTION_LAWS}, got {self.friction!r}')
+        eps = self.coulomb_regularisation_m_s
+        if not (math.isfinite(eps) and eps > 0.0):
+            raise ValueError(f'coulomb_regularisation_m_s must be finite and > 0, got {eps}')
+
+    @property
+    def viscous(self) -> tuple[float, float]:
+        """``(C_t, C_n)`` in effect (s/m): zero unless the law includes the viscous term."""
+        if self.friction == 'coulomb':
+            return 0.0, 0.0
+        return self.friction_tangential_s_m, self.friction_normal_s_m
+
+    @property
+    def coulomb(self) -> tuple[float, float]:
+        """``(mu_t, mu_n)`` in effect: zero unless the law includes the Coulomb term."""
+        if self.friction == 'viscous':
+            return 0.0, 0.0
+        return self.coulomb_tangential, self.coulomb_normal
 
 
 @dataclass(frozen=True)
@@ -142,7 +178,9 @@ class SnakeModel:
             friction_tangential_s_m=g.friction_tangential_s_m,
             friction_normal_s_m=g.friction_normal_s_m,
             gravity_m_s2=g.gravity_m_s2 if gravity else 0.0,
-            enabled=contact, clamp_normal=clamp_normal)
+            enabled=contact, clamp_normal=clamp_normal, friction=g.friction,
+            coulomb_tangential=g.coulomb_tangential, coulomb_normal=g.coulomb_normal,
+            coulomb_regularisation_m_s=g.coulomb_regularisation_m_s)
         return cls.build(n_links=config.links.count, length_m=config.links.length_m,
                          mass_kg=config.links.mass_kg, radius_m=config.links.radius_m,
                          ground=ground, joint_names=config.joint_names)
