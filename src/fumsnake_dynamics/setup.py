@@ -25,6 +25,7 @@ setup(
             'dynamics_node = fumsnake_dynamics.dynamics_node:main',
             'analyze = fumsnake_dynamics.analyze:main',
             'reindex = fumsnake_dynamics.reindex:main',
+            'identify = fumsnake_dynamics.identify:main',
         ],
     },
 )

@@ -18,6 +18,7 @@
   <exec_depend>fumsnake_description</exec_depend>
   <exec_depend>fumsnake_sensors</exec_depend>
   <exec_depend>fumsnake_gait</exec_depend>
+  <exec_depend>fumsnake_dynamics</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <!-- rosdep key python3-numba: see fumsnake_dynamics/package.xml (pip numba==0.68.1) -->
   <exec_depend>python3-numba</exec_depend>

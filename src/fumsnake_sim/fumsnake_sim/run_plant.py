@@ -24,7 +24,7 @@ from fumsnake_gait.gait import GaitError, validate_params
 from fumsnake_gait.gait.cli import add_gait_arguments, gait_from_args
 from fumsnake_gait.gait.generator import GaitGenerator, GeneratorSettings
 from fumsnake_gait.gait.wave import eq20
-from fumsnake_sim import offline
+from fumsnake_sim import offline, offline_bag
 from fumsnake_sim.plant import Plant
 from fumsnake_sim.scene import load_world_and_mounts
 
@@ -43,6 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
                              '(as gait_node does) instead of Eq. 20 at once')
     add_gait_arguments(parser)
     parser.add_argument('--csv', type=Path, help='write t, tau_<joint>, q_<joint>, tail here')
+    parser.add_argument('--bag', type=Path, help='record the run as a rosbag2 here (the '
+                        "stack's topics: commands, /joint_states, load cells, ground truth, "
+                        'diagnostics; see fumsnake_sim.offline_bag), e.g. for `identify`')
+    parser.add_argument('--seed', type=int, default=0, help="the bag's sensor noise seed")
     return parser
 
 
@@ -73,6 +77,14 @@ def main(argv=None) -> int:
         initial = np.asarray(eq20(params, n_uj, 0.0).q)
     plant = Plant(robot, world=world, mounts=mounts, ir_max_range_m=reach,
                   initial_joint_rad=initial)
+    if args.bag:
+        if args.bag.exists():
+            print(f'run_plant: {args.bag} exists', file=sys.stderr)
+            return 2
+        offline_bag.record(plant, source, args.duration, args.bag, settle_s=args.settle,
+                           seed=args.seed)
+        print(f'wrote {args.bag}')
+        return 0
     result = offline.run(plant, source, args.duration, settle_s=args.settle)
     moved = result.tail_position_m[-1] - result.tail_position_m[0]
     print(f'robot {robot.name}: plant (MuJoCo) with {robot.n_joints} servos; gait {args.gait}; '

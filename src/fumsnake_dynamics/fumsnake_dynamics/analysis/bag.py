@@ -19,7 +19,7 @@ from fumsnake_dynamics.analysis.errors import BagError, DamagedBag, UnreadableBa
 from fumsnake_dynamics.analysis.recover import BagScan, Loss, Recovery, needs_rosbags
 
 __all__ = ['BagError', 'DamagedBag', 'DiagnosticSample', 'JointSeries', 'Run', 'TopicStats',
-           'UnreadableBag', 'read_run']
+           'UnreadableBag', 'WrenchSeries', 'read_run']
 
 COMMAND_TOPIC = '/fumsnake/joint_commands'
 JOINT_STATES_TOPIC = '/joint_states'
@@ -29,6 +29,9 @@ DIAGNOSTICS_TOPIC = '/diagnostics'
 PLANT_JOINTS_TOPIC = '/fumsnake/plant/joint_states'
 PLANT_ODOMETRY_TOPIC = '/fumsnake/plant/odometry'
 MODEL_ODOMETRY_TOPIC = '/fumsnake/model/odometry'
+#: Per-link contact wrenches: the load cells' (``/fumsnake/<link>/contact_wrench``, link frame)
+#: and the plant's truth (``/fumsnake/plant/<link>/contact_wrench``).
+WRENCH_SUFFIX = '/contact_wrench'
 _READ = (COMMAND_TOPIC, JOINT_STATES_TOPIC, PREDICTED_TOPIC, DIAGNOSTICS_TOPIC,
          PLANT_JOINTS_TOPIC, PLANT_ODOMETRY_TOPIC, MODEL_ODOMETRY_TOPIC)
 
@@ -52,6 +55,7 @@ class JointSeries:
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
+    acceleration: np.ndarray | None = None   # commands only (the trajectory point's)
 
 
 @dataclass
@@ -73,6 +77,17 @@ class PoseSeries:
 
 
 @dataclass
+class WrenchSeries:
+    """WrenchStamped samples of one topic: ``t`` (K,), ``force`` / ``torque`` (K, 3) in the
+    message's frame (``frame_id``)."""
+
+    t: np.ndarray
+    frame_id: str
+    force: np.ndarray
+    torque: np.ndarray
+
+
+@dataclass
 class Run:
     """Everything the analysis needs from one bag."""
 
@@ -88,6 +103,7 @@ class Run:
     plant_joints: JointSeries | None = None     # the plant's truth (simulated robot only)
     plant_odometry: PoseSeries | None = None    # link1 in the plant's world
     model_odometry: PoseSeries | None = None    # link1 in the model's odom frame
+    wrenches: dict = field(default_factory=dict)  # topic -> WrenchSeries (contact wrenches)
 
 
 def _stamp_ns(header) -> int:
@@ -98,17 +114,17 @@ class _JointAccumulator:
     def __init__(self):
         self.t_ns, self.names, self.rows = [], None, []
 
-    def add(self, t_ns, names, position, velocity, effort):
+    def add(self, t_ns, names, position, velocity, effort, acceleration=()):
         names = tuple(names)
         if self.names is None:
             self.names = names
         index = {n: i for i, n in enumerate(names)}
-        row = np.full((3, len(self.names)), np.nan)
+        row = np.full((4, len(self.names)), np.nan)
         for j, name in enumerate(self.names):
             i = index.get(name)
             if i is None:
                 continue
-            for k, values in enumerate((position, velocity, effort)):
+            for k, values in enumerate((position, velocity, effort, acceleration)):
                 if i < len(values):
                     row[k, j] = values[i]
         self.t_ns.append(t_ns)
@@ -120,7 +136,24 @@ class _JointAccumulator:
         t = (np.array(self.t_ns, dtype=np.int64) - t0_ns) * 1e-9
         order = np.argsort(t, kind='stable')
         data = np.array(self.rows)[order]
-        return JointSeries(t[order], self.names, data[:, 0], data[:, 1], data[:, 2])
+        acceleration = data[:, 3] if np.any(np.isfinite(data[:, 3])) else None
+        return JointSeries(t[order], self.names, data[:, 0], data[:, 1], data[:, 2],
+                           acceleration)
+
+
+class _WrenchAccumulator:
+    def __init__(self):
+        self.rows, self.frame_id = [], ''
+
+    def add(self, t_ns, msg):
+        self.frame_id = msg.header.frame_id
+        f, m = msg.wrench.force, msg.wrench.torque
+        self.rows.append((t_ns, f.x, f.y, f.z, m.x, m.y, m.z))
+
+    def series(self, t0_ns: int) -> WrenchSeries:
+        rows = np.array(sorted(self.rows), dtype=float).reshape(-1, 7)
+        return WrenchSeries((rows[:, 0] - t0_ns) * 1e-9, self.frame_id, rows[:, 1:4],
+                            rows[:, 4:7])
 
 
 class _PoseAccumulator:
@@ -151,13 +184,14 @@ class _RunAccumulator:
         self.predicted, self.plant_joints = _JointAccumulator(), _JointAccumulator()
         self.plant_odometry, self.model_odometry = _PoseAccumulator(), _PoseAccumulator()
         self.diagnostics: list[tuple[int, object]] = []
+        self.wrenches: dict[str, _WrenchAccumulator] = {}
         self.undecodable: dict[str, int] = {}
 
     def add(self, topic: str, msgtype: str, receive_ns: int, raw: bytes) -> None:
         from rosbags.serde import SerdeError
 
         self.receive_ns.setdefault(topic, (msgtype, []))[1].append(receive_ns)
-        if topic not in _READ:
+        if topic not in _READ and not topic.endswith(WRENCH_SUFFIX):
             return
         try:
             msg = self.typestore.deserialize_cdr(raw, msgtype)
@@ -167,7 +201,8 @@ class _RunAccumulator:
         t_ns = _stamp_ns(msg.header)
         if topic == COMMAND_TOPIC and msg.points:
             point = msg.points[0]
-            self.commands.add(t_ns, msg.joint_names, point.positions, point.velocities, [])
+            self.commands.add(t_ns, msg.joint_names, point.positions, point.velocities, [],
+                              point.accelerations)
         elif topic == JOINT_STATES_TOPIC:
             self.states.add(t_ns, msg.name, msg.position, msg.velocity, msg.effort)
         elif topic == PREDICTED_TOPIC:
@@ -181,6 +216,8 @@ class _RunAccumulator:
         elif topic == DIAGNOSTICS_TOPIC:
             for status in msg.status:
                 self.diagnostics.append((t_ns, status))
+        elif topic.endswith(WRENCH_SUFFIX) and msgtype == 'geometry_msgs/msg/WrenchStamped':
+            self.wrenches.setdefault(topic, _WrenchAccumulator()).add(t_ns, msg)
 
     def run(self, path: Path, recovery: Recovery) -> Run:
         starts = [min(times) for _, times in self.receive_ns.values() if times]
@@ -200,7 +237,8 @@ class _RunAccumulator:
                    self.states.series(t0_ns), self.predicted.series(t0_ns), diagnostics,
                    recovery, plant_joints=self.plant_joints.series(t0_ns),
                    plant_odometry=self.plant_odometry.series(t0_ns),
-                   model_odometry=self.model_odometry.series(t0_ns))
+                   model_odometry=self.model_odometry.series(t0_ns),
+                   wrenches={topic: acc.series(t0_ns) for topic, acc in self.wrenches.items()})
 
 
 def read_run(path: str | Path, *, partial: bool = False) -> Run:

@@ -17,6 +17,15 @@ torque spike at a touch-down, a load-cell glitch) pulls linearly, not quadratica
 covariance of the log-parameters is ``s^2 (J^T W J)^-1`` at the optimum with ``s^2`` the
 robust weighted residual sum of squares over ``m - p`` (the scale of the misfit, which for a
 model of the wrong form is far above 1 and widens the intervals accordingly).
+
+Balancing the blocks (``balance_blocks``, default on): the sensors' sigmas weigh samples
+*within* a block, but between blocks a model of the wrong form (point contacts at the CGs
+against shells, no gear friction) misfits by far more than any sensor's noise, and a block
+whose misfit is 40 sigmas (the load cells: 0.08 N of noise, 3 N of misfit) would decide the
+fit alone. Each block is therefore divided once more by ``max(1, its RMS at the start)``:
+its effective sigma is the larger of the sensor's noise and the model's misfit with the
+starting constants. On data the model can explain (the synthetic tests) this changes the
+weights but not the optimum.
 """
 
 from __future__ import annotations
@@ -38,7 +47,6 @@ from fumsnake_dynamics.identification.recording import (
 )
 from fumsnake_dynamics.identification.replay import DEFAULT_SETTLE_S, Replay, replay
 from fumsnake_dynamics.model import SnakeModel
-from fumsnake_dynamics.model import simulation as sim
 
 #: Fitted ground fields for each friction law (the GroundParams field names).
 PARAMETERS = {
@@ -57,11 +65,14 @@ UNITS = {'stiffness_n_m': 'N/m', 'damping_n_s_m': 'N s/m', 'friction_tangential_
 #: Starting Coulomb coefficients when the config has none (a typical dry floor).
 DEFAULT_START_MU = (0.3, 0.5)
 DEFAULT_LOSS_SCALE = 3.0
-DEFAULT_MAX_ITERATIONS = 30
+DEFAULT_MAX_ITERATIONS = 25
+#: The fit's integrator step, s: RK4 at 2 ms is stable (the ground's stiffest mode, sqrt(k / m)
+#: ~ 100 rad/s, needs < 28 ms), within 0.3 % (RMS torque) of 1 ms on the gaits, twice as fast.
+DEFAULT_FIT_DT_S = 2e-3
 #: Forward-difference step of the Jacobian, in log-parameter (a 0.1 % change).
 DEFAULT_JACOBIAN_STEP = 1e-3
 #: Stop when the relative decrease of the robust cost falls below this.
-DEFAULT_COST_TOL = 1e-6
+DEFAULT_COST_TOL = 1e-5
 #: Stop when the largest log-parameter step falls below this.
 DEFAULT_STEP_TOL = 1e-5
 #: Bounds of every log-parameter step (a factor of e^1 at most per iteration).
@@ -75,7 +86,7 @@ class FitSettings:
     friction: str = 'viscous'
     transient_s: float = DEFAULT_TRANSIENT_S
     motion_window_s: float = DEFAULT_MOTION_WINDOW_S
-    dt_s: float = sim.DEFAULT_DT_S
+    dt_s: float = DEFAULT_FIT_DT_S
     settle_s: float = DEFAULT_SETTLE_S
     loss_scale: float = DEFAULT_LOSS_SCALE
     max_iterations: int = DEFAULT_MAX_ITERATIONS
@@ -85,6 +96,7 @@ class FitSettings:
     use_torque: bool = True
     use_normal: bool = True
     use_motion: bool = True
+    balance_blocks: bool = True
     threads: int = 0              # 0: one per CPU (the Jacobian's replays run in parallel)
 
     def __post_init__(self):
@@ -102,14 +114,22 @@ class Residuals:
     motion: np.ndarray            # (n_windows, 2)
     raw_torque_nm: np.ndarray     # (E', J) model - measured, N m
 
-    def vector(self, settings: FitSettings) -> np.ndarray:
+    def block_rms(self) -> dict:
+        """RMS (in sigmas) of each block: ``torque``, ``normal``, ``motion``."""
+        normal = np.concatenate(self.normal) if self.normal else np.zeros(0)
+        return {name: float(np.sqrt(np.mean(b * b))) if b.size else 0.0
+                for name, b in (('torque', self.torque), ('normal', normal),
+                                ('motion', self.motion))}
+
+    def vector(self, settings: FitSettings, scales: dict | None = None) -> np.ndarray:
+        scales = scales or {}
         parts = []
         if settings.use_torque:
-            parts.append(self.torque.ravel())
+            parts.append(self.torque.ravel() / scales.get('torque', 1.0))
         if settings.use_normal:
-            parts.extend(self.normal)
+            parts.extend(b / scales.get('normal', 1.0) for b in self.normal)
         if settings.use_motion:
-            parts.append(self.motion.ravel())
+            parts.append(self.motion.ravel() / scales.get('motion', 1.0))
         return np.concatenate(parts) if parts else np.zeros(0)
 
 
@@ -156,6 +176,9 @@ class FitResult:
     elapsed_s: float
     s2: float
     n_residuals: int
+    block_scales: dict            # the blocks' balancing divisors (1 = the sensor's sigma)
+    rms_config_nm: np.ndarray     # (J,) torque residual RMS of the input model as it is
+    motion_config: Motion | None
     rms_start_nm: np.ndarray      # (J,) torque residual RMS with the starting constants
     rms_nm: np.ndarray            # (J,) ... with the fitted ones
     motion_start: Motion | None
@@ -268,24 +291,34 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
         res, motion = residuals(rep, recording, noise, settings)
         return rep, res, motion
 
+    scales: dict = {}
     threads = settings.threads or os.cpu_count() or 1
     pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 else None
     try:
         rep0, res0, motion0 = evaluate(x)
-        r = res0.vector(settings)
+        if settings.balance_blocks:
+            scales.update({k: max(1.0, v) for k, v in res0.block_rms().items()})
+        r = res0.vector(settings, scales)
         if r.size < len(names):
             raise NotEnoughData(f'{r.size} residuals in the valid span for {len(names)} '
                                 f'parameters (is the recording longer than the '
                                 f'{settings.transient_s:g} s start transient?)')
         cost, w = _robust(r, settings.loss_scale)
         cost_start = cost
+        as_configured = {n: getattr(model.ground, n) for n in model.ground.__dataclass_fields__}
+        if as_configured == {n: ground0[n] for n in as_configured}:
+            res_config, motion_config = res0, motion0
+        else:  # the input model's own law and constants (e.g. the paper's viscous ground)
+            res_config, motion_config = residuals(
+                replay(model, recording, dt_s=settings.dt_s, settle_s=settings.settle_s),
+                recording, noise, settings)
         lam = 1e-3
         history = [(0, cost, np.exp(x))]
         rep, res, motion = rep0, res0, motion0
         iteration = 0
         jac = None
         for iteration in range(1, settings.max_iterations + 1):
-            jac = _jacobian(evaluate, x, r, settings, pool)
+            jac = _jacobian(evaluate, x, r, settings, pool, scales)
             sw = np.sqrt(w)
             jw = jac * sw[:, None]
             rw = r * sw
@@ -305,7 +338,7 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
                 except ReplayFailed:
                     lam *= 10.0
                     continue
-                r_new = trial[1].vector(settings)
+                r_new = trial[1].vector(settings, scales)
                 cost_new, w_new = _robust(r_new, settings.loss_scale)
                 if cost_new < cost:
                     improved = True
@@ -322,7 +355,7 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
             if not improved or decrease < settings.cost_tol or np.max(np.abs(step)) < \
                     settings.step_tol:
                 break
-        jac = _jacobian(evaluate, x, r, settings, pool)
+        jac = _jacobian(evaluate, x, r, settings, pool, scales)
     finally:
         if pool is not None:
             pool.shutdown()
@@ -341,23 +374,29 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
     return FitResult(
         friction=settings.friction, names=names,
         start={n: ground0[n] for n in names}, values={n: float(v) for n, v in values.items()},
-        ci95={n: (float(math.exp(xi - 1.96 * si)), float(math.exp(xi + 1.96 * si)))
+        ci95={n: (_exp(xi - 1.96 * si), _exp(xi + 1.96 * si))
               for n, xi, si in zip(names, x, sigma, strict=True)},
         rel_sigma={n: float(si) for n, si in zip(names, sigma, strict=True)},
-        ground=ground, cost_start=cost_start, cost=cost, iterations=iteration,
+        ground=ground, block_scales=dict(scales), cost_start=cost_start, cost=cost,
+        iterations=iteration,
         evaluations=evaluations, elapsed_s=time.perf_counter() - began, s2=s2, n_residuals=m,
+        rms_config_nm=rms_per_joint(res_config), motion_config=motion_config,
         rms_start_nm=rms_per_joint(res0), rms_nm=rms_per_joint(res),
         motion_start=motion0, motion=motion, replay_start=rep0, replay=rep, history=history)
 
 
-def _jacobian(evaluate, x, r, settings: FitSettings, pool) -> np.ndarray:
+def _exp(x: float) -> float:
+    return math.exp(x) if x < 700.0 else math.inf
+
+
+def _jacobian(evaluate, x, r, settings: FitSettings, pool, scales) -> np.ndarray:
     """Forward differences in log-parameters (columns replayed in parallel)."""
     h = settings.jacobian_step
 
     def column(i):
         xi = x.copy()
         xi[i] += h
-        return (evaluate(xi)[1].vector(settings) - r) / h
+        return (evaluate(xi)[1].vector(settings, scales) - r) / h
 
     if pool is None:
         cols = [column(i) for i in range(len(x))]
