@@ -14,7 +14,8 @@ import time
 
 SCRIPTS = Path(__file__).resolve().parent
 BENCHMARKS = ('bench_gait.py', 'bench_driver.py', 'bench_guard.py', 'bench_sensors.py',
-              'bench_dynamics.py', 'bench_dynamics_node.py', 'bench_memory.py', 'bench_plant.py')
+              'bench_dynamics.py', 'bench_dynamics_node.py', 'bench_memory.py', 'bench_plant.py',
+              'bench_identify.py')
 
 
 def graded_rows(output: str):

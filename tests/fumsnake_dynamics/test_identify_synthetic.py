@@ -74,7 +74,7 @@ def test_the_replay_of_the_true_model_reproduces_its_measurements():
     model = SnakeModel.from_config(robot)
     recording, noise = synthetic_recording(robot, model, duration_s=2.0, seed=3,
                                            cell_sigma_n=0.0)
-    settings = identification.FitSettings(transient_s=0.5, motion_window_s=0.5)
+    settings = identification.FitSettings(transient_s=0.5, motion_window_s=0.5, dt_s=1e-3)
     res, motion = identification.evaluate_ground(model, recording, noise, settings)
     count = noise.effort_count_nm
     assert np.abs(res.raw_torque_nm).max() < 3.0 * count

@@ -10,7 +10,8 @@ valid span only (after the start transient, outside fault windows):
   (the measured one turned into the model's frame by the yaw difference at the first window).
 
 Parameters are fitted as logarithms (always positive, steps relative) by Levenberg-Marquardt
-with a forward-difference Jacobian (scipy is not a dependency of this stack), robustified by
+with a forward-difference Jacobian (scipy is not a dependency of this stack; Broyden rank-one
+updates between fresh Jacobians, and convergence only declared on a fresh one), robustified by
 iteratively reweighted least squares with the soft-L1 loss ``rho(z) = 2 (sqrt(1 + z) - 1)`` on
 ``z = (r / f)^2`` (``f`` = :data:`DEFAULT_LOSS_SCALE` sigmas): a residual of many sigmas (a
 torque spike at a touch-down, a load-cell glitch) pulls linearly, not quadratically. The
@@ -45,7 +46,12 @@ from fumsnake_dynamics.identification.recording import (
     Recording,
     SensorNoise,
 )
-from fumsnake_dynamics.identification.replay import DEFAULT_SETTLE_S, Replay, replay
+from fumsnake_dynamics.identification.replay import (
+    DEFAULT_SETTLE_S,
+    Replay,
+    joint_grid,
+    replay,
+)
 from fumsnake_dynamics.model import SnakeModel
 
 #: Fitted ground fields for each friction law (the GroundParams field names).
@@ -75,6 +81,9 @@ DEFAULT_JACOBIAN_STEP = 1e-3
 DEFAULT_COST_TOL = 1e-5
 #: Stop when the largest log-parameter step falls below this.
 DEFAULT_STEP_TOL = 1e-5
+#: A finite-difference Jacobian every this many accepted steps; Broyden's rank-one updates
+#: in between (each finite-difference Jacobian costs one replay per parameter).
+DEFAULT_REFRESH_EVERY = 3
 #: Bounds of every log-parameter step (a factor of e^1 at most per iteration).
 MAX_LOG_STEP = 1.0
 
@@ -97,6 +106,7 @@ class FitSettings:
     use_normal: bool = True
     use_motion: bool = True
     balance_blocks: bool = True
+    refresh_every: int = DEFAULT_REFRESH_EVERY
     threads: int = 0              # 0: one per CPU (the Jacobian's replays run in parallel)
 
     def __post_init__(self):
@@ -280,6 +290,7 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
     ground0 = start_ground(model, settings.friction)
     x = np.log(np.array([ground0[n] for n in names]))
     evaluations = 0
+    grid = joint_grid(recording, settings.dt_s)
 
     def evaluate(xv):
         nonlocal evaluations
@@ -287,7 +298,7 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
         g = dict(ground0)
         g.update({n: float(v) for n, v in zip(names, np.exp(xv), strict=True)})
         rep = replay(model.with_ground(**g), recording, dt_s=settings.dt_s,
-                     settle_s=settings.settle_s)
+                     settle_s=settings.settle_s, grid=grid)
         res, motion = residuals(rep, recording, noise, settings)
         return rep, res, motion
 
@@ -310,32 +321,31 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
             res_config, motion_config = res0, motion0
         else:  # the input model's own law and constants (e.g. the paper's viscous ground)
             res_config, motion_config = residuals(
-                replay(model, recording, dt_s=settings.dt_s, settle_s=settings.settle_s),
-                recording, noise, settings)
+                replay(model, recording, dt_s=settings.dt_s, settle_s=settings.settle_s,
+                       grid=grid), recording, noise, settings)
         lam = 1e-3
         history = [(0, cost, np.exp(x))]
         rep, res, motion = rep0, res0, motion0
         iteration = 0
         jac = None
+        exact = False        # jac is a finite-difference Jacobian at x (not Broyden's)
+        updates = 0          # Broyden updates since the last finite-difference Jacobian
         for iteration in range(1, settings.max_iterations + 1):
-            jac = _jacobian(evaluate, x, r, settings, pool, scales)
+            if jac is None or updates >= settings.refresh_every:
+                jac = _jacobian(evaluate, x, r, settings, pool, scales)
+                exact, updates = True, 0
             sw = np.sqrt(w)
             jw = jac * sw[:, None]
             rw = r * sw
             jtj = jw.T @ jw
             g = jw.T @ rw
-            improved = False
-            for _ in range(12):
+            improved, decrease, step = False, 0.0, np.zeros_like(x)
+            for _ in range(8 if exact else 3):
                 a = jtj + lam * np.diag(np.maximum(np.diag(jtj), 1e-12))
                 try:
-                    step = -np.linalg.solve(a, g)
-                except np.linalg.LinAlgError:
-                    lam *= 10.0
-                    continue
-                step = np.clip(step, -MAX_LOG_STEP, MAX_LOG_STEP)
-                try:
+                    step = np.clip(-np.linalg.solve(a, g), -MAX_LOG_STEP, MAX_LOG_STEP)
                     trial = evaluate(x + step)
-                except ReplayFailed:
+                except (np.linalg.LinAlgError, ReplayFailed):
                     lam *= 10.0
                     continue
                 r_new = trial[1].vector(settings, scales)
@@ -343,6 +353,9 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
                 if cost_new < cost:
                     improved = True
                     decrease = (cost - cost_new) / max(cost, 1e-300)
+                    # Broyden's rank-one update: the next iterations reuse the Jacobian
+                    jac = jac + np.outer(r_new - r - jac @ step, step) / (step @ step)
+                    updates += 1
                     x = x + step
                     rep, res, motion = trial
                     r, cost, w = r_new, cost_new, w_new
@@ -352,9 +365,13 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
             history.append((iteration, cost, np.exp(x)))
             if progress is not None:
                 progress(iteration, cost, dict(zip(names, np.exp(x), strict=True)))
-            if not improved or decrease < settings.cost_tol or np.max(np.abs(step)) < \
-                    settings.step_tol:
-                break
+            small = improved and (decrease < settings.cost_tol
+                                  or np.max(np.abs(step)) < settings.step_tol)
+            if exact and (small or not improved):
+                break        # converged (or stuck) with an exact Jacobian
+            if small or not improved:
+                updates = settings.refresh_every   # check with an exact Jacobian first
+            exact = False
         jac = _jacobian(evaluate, x, r, settings, pool, scales)
     finally:
         if pool is not None:

@@ -80,27 +80,50 @@ class Replay:
         return values[i0] * (1.0 - frac) + values[i0 + 1] * frac
 
 
+@dataclass(frozen=True)
+class JointGrid:
+    """The recorded commands sampled on the integrator's half-step grid (the same for every
+    replay of one recording at one step: :func:`joint_grid` once, then :func:`replay`)."""
+
+    t0_s: float
+    dt_s: float
+    n_steps: int
+    qa: np.ndarray
+    qda: np.ndarray
+    qdda: np.ndarray
+
+
+def joint_grid(recording: Recording, dt_s: float) -> JointGrid:
+    source = CommandSource(recording.t_command_s, recording.q_command_rad,
+                           recording.qd_command_rad_s, recording.qdd_command_rad_s2)
+    t0 = recording.start_s
+    n_steps = max(1, int(round((recording.end_s - t0) / dt_s)))
+    qa, qda, qdda = source.sample(half_step_times(t0, dt_s, n_steps))
+    for x in (qa, qda, qdda):
+        x.setflags(write=False)
+    return JointGrid(t0, dt_s, n_steps, qa, qda, qdda)
+
+
 def replay(model: SnakeModel, recording: Recording, *, dt_s: float = sim.DEFAULT_DT_S,
-           settle_s: float = DEFAULT_SETTLE_S) -> Replay:
-    """Run ``model`` on the recording's commands (see the module docstring).
+           settle_s: float = DEFAULT_SETTLE_S, grid: JointGrid | None = None) -> Replay:
+    """Run ``model`` on the recording's commands (see the module docstring); ``grid``: the
+    commands already sampled at ``dt_s`` (:func:`joint_grid`).
 
     Raises:
         ReplayFailed: the model's integration failed (a singular VSOP block, a non-finite
             state: ground constants far outside what the body can stand on).
     """
-    source = CommandSource(recording.t_command_s, recording.q_command_rad,
-                           recording.qd_command_rad_s, recording.qdd_command_rad_s2)
+    if grid is None or grid.dt_s != dt_s:
+        grid = joint_grid(recording, dt_s)
     dyn = Dynamics(model)
-    t0 = recording.start_s
-    n_steps = max(1, int(round((recording.end_s - t0) / dt_s)))
+    t0, n_steps = grid.t0_s, grid.n_steps
+    qa, qda, qdda = grid.qa, grid.qda, grid.qdda
     try:
-        q0, qd0, qdd0 = (x[0] for x in source.sample(np.array([t0])))
+        q0, qd0, qdd0 = qa[0].copy(), qda[0].copy(), qdda[0].copy()
         state = sim.settle(dyn, q0, duration_s=settle_s, dt_s=dt_s, t_end_s=t0).state
         state = sim.ModelState(t0, state.q, state.qd, qdd0, state.base)
         if np.any(qd0 != 0.0):
             state = sim.impulsive_joint_velocity(dyn, state, qd0)
-        times = half_step_times(t0, dt_s, n_steps)
-        qa, qda, qdda = source.sample(times)
         run = dyn.integrate(t0, state.y, qa, qda, qdda, dt_s, base=state.base)
     except DynamicsError as exc:
         raise ReplayFailed(f'the model cannot follow the commands with {model.ground}: {exc}'
