@@ -142,6 +142,7 @@ def _form(robot, held, fitted_model, law, paper_rms, held_bag) -> str:
     tau, meas = rep.at(t[ok], rep.tau), held.effort_nm[ok]
     corr = np.array([np.corrcoef(tau[:, j], meas[:, j])[0, 1] for j in range(tau.shape[1])])
     floor = rms(meas - meas.mean(axis=0)) * np.sqrt(np.maximum(0.0, 1.0 - corr ** 2))
+    gain = np.sum(tau * meas, axis=0) / np.sum(tau * tau, axis=0)   # best scale per joint
     run = read_run(held_bag)
     source = CommandSource(held.t_command_s, held.q_command_rad, held.qd_command_rad_s,
                            held.qdd_command_rad_s2)
@@ -150,12 +151,14 @@ def _form(robot, held, fitted_model, law, paper_rms, held_bag) -> str:
     lines = [f'Why the held-out residual stays ({law} fit): per joint, the correlation of the '
              "fitted torque with the plant's, the residual no scaling of the fitted torque can "
              "remove (`RMS(plant) sqrt(1 - rho^2)`), the target (half the paper's residual), "
-             "and the servo's tracking error (measured minus commanded angle):", '',
-             '| joint | rho | residual floor (N m) | target (N m) | tracking error (deg) |',
-             '|---|---:|---:|---:|---:|']
+             'the scale of the fitted torque that would fit the joint best on its own (one '
+             "set of ground constants scales every joint together), and the servo's tracking "
+             'error (measured minus commanded angle):', '',
+             '| joint | rho | residual floor (N m) | target (N m) | best scale | '
+             'tracking error (deg) |', '|---|---:|---:|---:|---:|---:|']
     for j, name in enumerate(robot.joint_names):
         lines.append(f'| {name} | {corr[j]:.2f} | {floor[j]:.3f} | {0.5 * paper_rms[j]:.3f} | '
-                     f'{math.degrees(tracking[j]):.2f} |')
+                     f'{gain[j]:.2f} | {math.degrees(tracking[j]):.2f} |')
     return '\n'.join(lines)
 
 

@@ -71,16 +71,16 @@ UNITS = {'stiffness_n_m': 'N/m', 'damping_n_s_m': 'N s/m', 'friction_tangential_
 #: Starting Coulomb coefficients when the config has none (a typical dry floor).
 DEFAULT_START_MU = (0.3, 0.5)
 DEFAULT_LOSS_SCALE = 3.0
-DEFAULT_MAX_ITERATIONS = 25
+DEFAULT_MAX_ITERATIONS = 20
 #: The fit's integrator step, s: RK4 at 2 ms is stable (the ground's stiffest mode, sqrt(k / m)
 #: ~ 100 rad/s, needs < 28 ms), within 0.3 % (RMS torque) of 1 ms on the gaits, twice as fast.
 DEFAULT_FIT_DT_S = 2e-3
 #: Forward-difference step of the Jacobian, in log-parameter (a 0.1 % change).
 DEFAULT_JACOBIAN_STEP = 1e-3
 #: Stop when the relative decrease of the robust cost falls below this.
-DEFAULT_COST_TOL = 1e-5
+DEFAULT_COST_TOL = 1e-4
 #: Stop when the largest log-parameter step falls below this.
-DEFAULT_STEP_TOL = 1e-5
+DEFAULT_STEP_TOL = 1e-4
 #: A finite-difference Jacobian every this many accepted steps; Broyden's rank-one updates
 #: in between (each finite-difference Jacobian costs one replay per parameter).
 DEFAULT_REFRESH_EVERY = 3
