@@ -193,6 +193,7 @@ class FitResult:
     rms_nm: np.ndarray            # (J,) ... with the fitted ones
     motion_start: Motion | None
     motion: Motion | None
+    replay_config: Replay = field(repr=False)
     replay_start: Replay = field(repr=False)
     replay: Replay = field(repr=False)
     history: list = field(default_factory=list, repr=False)
@@ -318,11 +319,11 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
         cost_start = cost
         as_configured = {n: getattr(model.ground, n) for n in model.ground.__dataclass_fields__}
         if as_configured == {n: ground0[n] for n in as_configured}:
-            res_config, motion_config = res0, motion0
+            rep_config, res_config, motion_config = rep0, res0, motion0
         else:  # the input model's own law and constants (e.g. the paper's viscous ground)
-            res_config, motion_config = residuals(
-                replay(model, recording, dt_s=settings.dt_s, settle_s=settings.settle_s,
-                       grid=grid), recording, noise, settings)
+            rep_config = replay(model, recording, dt_s=settings.dt_s,
+                                settle_s=settings.settle_s, grid=grid)
+            res_config, motion_config = residuals(rep_config, recording, noise, settings)
         lam = 1e-3
         history = [(0, cost, np.exp(x))]
         rep, res, motion = rep0, res0, motion0
@@ -399,7 +400,8 @@ def fit(model: SnakeModel, recording: Recording, noise: SensorNoise,
         evaluations=evaluations, elapsed_s=time.perf_counter() - began, s2=s2, n_residuals=m,
         rms_config_nm=rms_per_joint(res_config), motion_config=motion_config,
         rms_start_nm=rms_per_joint(res0), rms_nm=rms_per_joint(res),
-        motion_start=motion0, motion=motion, replay_start=rep0, replay=rep, history=history)
+        motion_start=motion0, motion=motion, replay_config=rep_config, replay_start=rep0,
+        replay=rep, history=history)
 
 
 def _exp(x: float) -> float:

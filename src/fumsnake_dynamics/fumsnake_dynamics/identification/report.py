@@ -86,7 +86,7 @@ def format_report(result: FitResult, recording: Recording, noise: SensorNoise, *
 
 def plot(result: FitResult, recording: Recording, path: Path, *, joint_names,
          window_s: float = 6.0) -> Path:
-    """Measured vs start vs fitted torques over a window, RMS bars, and the tail's path."""
+    """Measured vs the input config's vs the fitted torques over a window, RMS bars."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -96,19 +96,19 @@ def plot(result: FitResult, recording: Recording, path: Path, *, joint_names,
     t = recording.t_effort_s
     end = recording.end_s
     sel = (t >= max(recording.start_s, end - window_s)) & (t <= end)
-    start_tau = result.replay_start.at(t[sel], result.replay_start.tau)
+    start_tau = result.replay_config.at(t[sel], result.replay_config.tau)
     fit_tau = result.replay.at(t[sel], result.replay.tau)
     for j, name in enumerate(joint_names):
         ax = axes[j, 0]
         ax.plot(t[sel], recording.effort_nm[sel, j], 'k', lw=1.0, label='measured')
-        ax.plot(t[sel], start_tau[:, j], 'tab:blue', lw=0.8, label='start')
+        ax.plot(t[sel], start_tau[:, j], 'tab:blue', lw=0.8, label='input config')
         ax.plot(t[sel], fit_tau[:, j], 'tab:red', lw=0.8, label='fitted')
         ax.set_ylabel(f'{name}\nN m', fontsize=8)
         if j == 0:
             ax.legend(loc='upper right', fontsize=7, ncol=3)
     ax = axes[n, 0]
     x = np.arange(n)
-    ax.bar(x - 0.2, result.rms_start_nm, 0.4, label='start')
+    ax.bar(x - 0.2, result.rms_config_nm, 0.4, label='input config')
     ax.bar(x + 0.2, result.rms_nm, 0.4, label='fitted')
     ax.set_xticks(x, joint_names, fontsize=7)
     ax.set_ylabel('residual RMS, N m', fontsize=8)
