@@ -106,3 +106,24 @@ def test_the_server_stays_in_the_session_of_its_node(tmp_path):
         assert os.getpriority(os.PRIO_PROCESS, proc.pid) == 5
     finally:
         proc.stop()
+
+
+def test_the_node_waits_for_a_slow_server_start_as_long_as_for_the_plant(tmp_path, monkeypatch):
+    """A busy host: the server's fresh interpreter took more than 5 s to start in the soak and
+    mock_bus exited ("did not start within 5.0 s"); it gets the plant process's 30 s."""
+    from fumsnake_driver.mock import serve_process
+    from fumsnake_sim import plant_process
+
+    asked = []
+
+    def fake_start(self, main, args, *, start_timeout_s, **kwargs):
+        asked.append(start_timeout_s)
+        raise RuntimeError('not started in this test')
+
+    monkeypatch.setattr(serve_process.ChildProcess, '__init__', fake_start)
+    spec = MockBusSpec(config=load_robot_config('fumsnake5.yaml'), servo_ids=(1,),
+                       link_path=str(tmp_path / 'bus'))
+    with pytest.raises(RuntimeError, match='not started'):
+        MockBusProcess(spec, Faults(), 14.8, True, on_goal_writes=list, on_exit=print)
+    assert asked == [plant_process.REPLY_TIMEOUT_S]
+    assert asked[0] >= 30.0

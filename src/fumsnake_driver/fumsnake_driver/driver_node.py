@@ -24,7 +24,6 @@ from fumsnake_description.command_sources import DEFAULT_COMMAND_SOURCES
 from fumsnake_description.node_support import (
     ERROR,
     OK,
-    STALE,
     STREAM_QOS,
     WARN,
     CommandSourceFilter,
@@ -38,6 +37,7 @@ from fumsnake_driver.bus_process import BUS_LOOP_NICE, BusLoopSettings, BusProce
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.params import Param, declare, reject_read_only
+from fumsnake_driver.servo_status import servo_status
 from fumsnake_driver.timing import ANY_CPU, GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 
 NODE_NAME = 'driver_node'
@@ -140,6 +140,7 @@ class DriverNode(Node):
                                            values['allowed_command_sources'],
                                            max_rate_hz=values['max_command_rate_hz'])
         self._refusing = ''
+        self._comm_errors: dict[int, dict] = {}   # per servo at the last report
 
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM_QOS)
         self.diagnostics = DiagnosticsPublisher(self)
@@ -263,24 +264,10 @@ class DriverNode(Node):
         statuses.append(make_status(f'{NODE_NAME}: bus', hardware_id=self.port, level=level,
                                     message=message, values=values))
         for s in health['servos']:
-            problems = []
-            level = OK
-            if not health['connected']:
-                level = STALE
-                problems.append('bus disconnected')
-            if s['alarm']:
-                level = max(level, ERROR) if level != STALE else level
-                problems.append(f'alarm shutdown ({s["error_flags"]}), recovering')
-            elif s['error']:
-                level = max(level, WARN) if level != STALE else level
-                problems.append(f'error flags {s["error_flags"]}')
-            if s['stuck']:
-                level = ERROR if level != STALE else level
-                problems.append('not following its goal (stuck?)')
-            if s['age_s'] > 0.5 and health['connected']:
-                level = ERROR
-                problems.append(f'no reading for {s["age_s"]:.2f} s')
-            text = '; '.join(problems) or 'ok'
+            level, text = servo_status(s, connected=health['connected'],
+                                       previous_errors=self._comm_errors.get(s['id']))
+            level = bytes([level])
+            self._comm_errors[s['id']] = dict(s['comm_errors'])
             values = {'joint': s['joint'], 'position_rad': s['position_rad'],
                       'temperature_c': s['temperature_c'], 'voltage_v': s['voltage_v'],
                       'error_flags': s['error_flags'], 'age_s': s['age_s'],

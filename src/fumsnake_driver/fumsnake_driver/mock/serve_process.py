@@ -52,8 +52,13 @@ _LOG = logging.getLogger('fumsnake_driver.mock')
 LOAD_PERIOD_S = 0.02
 #: Period of the goal-write batches and status reports to the node, s.
 REPORT_PERIOD_S = 0.1
-#: How long the node waits for the server to start, answer a snapshot or stop, s.
+#: How long the node waits for the server to answer a snapshot or stop, s.
 REPLY_TIMEOUT_S = 5.0
+#: How long the node waits for the server process to start (a fresh interpreter importing
+#: numpy and the servo law): a launch starts nine nodes at once, and on a busy 2-core host the
+#: child took more than 5 s (the soak saw mock_bus exit with "did not start within 5.0 s").
+#: The plant waits as long for its own process.
+START_TIMEOUT_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -218,7 +223,7 @@ class MockBusProcess(ChildProcess):
         self._seq = 0
         super().__init__(run_mock_bus, (spec, faults, supply_voltage_v, present),
                          name='mock bus server', on_message=self._on_message, on_exit=on_exit,
-                         start_timeout_s=REPLY_TIMEOUT_S)
+                         start_timeout_s=START_TIMEOUT_S)
         self._status['pty'] = self.info
 
     # -- inputs --------------------------------------------------------------------------------

@@ -1,0 +1,368 @@
+"""The soak's verdict: what was injected, detected on /diagnostics, recovered; what the bag holds
+outside the fault windows; node exits; memory (no rclpy; times in s from the schedule's start).
+
+Detection of a fault: one of its statuses leaves OK (WARN or ERROR) or goes STALE (no report
+for ``stale_s``, as diagnostic_aggregator would mark it) between its injection and
+``grace_s`` after it was cleared. Recovery: every one of its statuses reports OK again, in a
+report received after the clearing, and its probe stream has a message after that.
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_left, bisect_right
+from dataclasses import dataclass, field
+from fnmatch import fnmatchcase
+import math
+import statistics
+
+#: A status with no report for this long is STALE (diagnostic_aggregator's default is 5 s;
+#: every status here is published at 1 Hz or faster).
+STALE_S = 2.0
+#: A fault may be detected up to this long after it was cleared (a status published at 1 Hz).
+GRACE_S = 3.0
+#: A fault not recovered this long after its clearing is not recovered.
+RECOVERY_LIMIT_S = 20.0
+#: Outside its fault windows, no stream may miss more than this (s).
+MAX_MISSING_S = 1.0
+#: Growth allowed from minute 2 to the end of the run (bytes).
+MAX_RSS_GROWTH_B = 10 * 2**20
+RSS_FROM_S = 120.0
+#: Topics of events, not streams: judged by their statuses (STALE), not by their coverage.
+EVENT_TOPICS = ('/rosout', '/parameter_events', '/diagnostics')
+
+
+@dataclass
+class Injection:
+    """A fault as it happened: ``fault`` (:class:`soak_schedule.Fault`), when it was injected
+    and cleared (s), whether the injection took (e.g. the parameter set was accepted), and any
+    detail the runner reports (the burst's answers)."""
+
+    fault: object
+    injected_s: float
+    cleared_s: float
+    took: bool = True
+    detail: dict = field(default_factory=dict)
+    #: only reports received after this count for recovery (a killed node: its restart)
+    recover_after_s: float | None = None
+
+
+@dataclass
+class Outcome:
+    injection: Injection
+    detected_s: float | None      # delay after the injection
+    detected_by: str
+    recovered_s: float | None     # delay after the clearing
+    window: tuple[float, float]   # when the fault's streams may be disturbed
+
+    @property
+    def ok(self) -> bool:
+        if not self.injection.took:
+            return False
+        expects_detection = bool(self.injection.fault.statuses)
+        return (self.detected_s is not None or not expects_detection) and \
+            self.recovered_s is not None
+
+
+class DiagnosticsLog:
+    """Every status report received: name -> times and levels (levels: 0 OK, 1 WARN, 2 ERROR,
+    3 STALE)."""
+
+    def __init__(self):
+        self._times: dict[str, list[float]] = {}
+        self._levels: dict[str, list[int]] = {}
+
+    def clear(self) -> None:
+        self._times.clear()
+        self._levels.clear()
+
+    def add(self, t_s: float, name: str, level: int) -> None:
+        times = self._times.setdefault(name, [])
+        if times and t_s < times[-1]:
+            raise ValueError(f'{name}: reports out of order ({t_s} < {times[-1]})')
+        times.append(t_s)
+        self._levels.setdefault(name, []).append(int(level))
+
+    def names(self, pattern: str) -> list[str]:
+        return sorted(n for n in self._times if fnmatchcase(n, pattern))
+
+    def first_not_ok(self, name: str, start_s: float, end_s: float) -> float | None:
+        """First time in [start, end] the status is WARN/ERROR/STALE."""
+        times, levels = self._times[name], self._levels[name]
+        first = None
+        for i in range(bisect_left(times, start_s), bisect_right(times, end_s)):
+            if levels[i] >= 1:
+                first = times[i]
+                break
+        # STALE: a silence of STALE_S that ends after start_s
+        i = max(0, bisect_left(times, start_s) - 1)
+        while i < len(times) and times[i] <= end_s:
+            following = times[i + 1] if i + 1 < len(times) else math.inf
+            stale_at = max(times[i] + STALE_S, start_s)
+            if following > stale_at and stale_at <= end_s:
+                if first is None or stale_at < first:
+                    first = stale_at
+                break
+            i += 1
+        return first
+
+    def ok_again(self, name: str, after_s: float) -> float | None:
+        """Time of the first OK report after ``after_s``."""
+        times, levels = self._times[name], self._levels[name]
+        for i in range(bisect_right(times, after_s), len(times)):
+            if levels[i] == 0:
+                return times[i]
+        return None
+
+
+def _matching(log: DiagnosticsLog, patterns) -> list[str]:
+    names: list[str] = []
+    for pattern in patterns:
+        names += log.names(pattern)
+    return sorted(set(names))
+
+
+def evaluate_fault(inj: Injection, log: DiagnosticsLog, streams: dict[str, list[float]],
+                   *, end_s: float) -> Outcome:
+    fault = inj.fault
+    names = _matching(log, fault.statuses)
+    detected, by = None, ''
+    if fault.statuses:
+        for name in names:
+            t = log.first_not_ok(name, inj.injected_s, min(inj.cleared_s + GRACE_S, end_s))
+            if t is not None and (detected is None or t < detected):
+                detected, by = t, name
+    recovered = None
+    if not fault.statuses or names:
+        after = max(inj.cleared_s, inj.recover_after_s or 0.0)
+        ok_times = [log.ok_again(n, after) for n in names]
+        if all(t is not None for t in ok_times):
+            status_ok = max(ok_times, default=inj.cleared_s)
+            probe = streams.get(fault.probe, [])
+            i = bisect_right(probe, status_ok)
+            if i < len(probe) and probe[i] - inj.cleared_s <= RECOVERY_LIMIT_S:
+                recovered = probe[i]
+    if fault.kind.action == 'burst' and not inj.detail.get('all_answered', False):
+        recovered = None
+    window_end = recovered if recovered is not None else min(end_s,
+                                                             inj.cleared_s + RECOVERY_LIMIT_S)
+    return Outcome(inj, None if detected is None else detected - inj.injected_s, by,
+                   None if recovered is None else recovered - inj.cleared_s,
+                   (inj.injected_s, max(window_end, inj.cleared_s)))
+
+
+@dataclass(frozen=True)
+class StreamCoverage:
+    topic: str
+    messages: int
+    rate_hz: float
+    outside_s: float          # time outside its fault windows
+    missing_s: float          # of which the bag has a hole
+    longest_gap_s: float      # the longest hole outside the windows
+
+    @property
+    def share(self) -> float:
+        return 1.0 - self.missing_s / self.outside_s if self.outside_s > 0 else 1.0
+
+
+def _subtract(interval: tuple[float, float], windows: list[tuple[float, float]]) -> float:
+    """Length of ``interval`` not covered by ``windows``."""
+    a, b = interval
+    if b <= a:
+        return 0.0
+    covered = 0.0
+    cursor = a
+    for w0, w1 in sorted(windows):
+        lo, hi = max(w0, cursor), min(w1, b)
+        if hi > lo:
+            covered += hi - lo
+            cursor = hi
+    return (b - a) - covered
+
+
+def _merge(windows: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    merged: list[list[float]] = []
+    for w0, w1 in sorted(windows):
+        if merged and w0 <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], w1)
+        else:
+            merged.append([w0, w1])
+    return [(a, b) for a, b in merged]
+
+
+def stream_coverage(topic: str, times: list[float], windows: list[tuple[float, float]], *,
+                    start_s: float, end_s: float) -> StreamCoverage:
+    """How much of [start, end] outside ``windows`` the stream's messages cover.
+
+    A hole is a gap between two messages (or the span's ends) longer than four median periods
+    and 0.2 s; it misses all but one period of it.
+    """
+    inside = [t for t in times if start_s <= t <= end_s]
+    windows = _merge([(max(a, start_s), min(b, end_s)) for a, b in windows if b > start_s])
+    outside = _subtract((start_s, end_s), windows)
+    if len(inside) < 2:
+        return StreamCoverage(topic, len(inside), 0.0, outside, outside, outside)
+    period = statistics.median(b - a for a, b in zip(inside, inside[1:], strict=False))
+    threshold = max(4 * period, 0.2)
+    edges = [start_s, *inside, end_s]
+    missing = longest = 0.0
+    for a, b in zip(edges, edges[1:], strict=False):
+        if b - a > threshold:
+            lost = _subtract((a + period, b), windows)
+            missing += lost
+            longest = max(longest, lost)
+    rate = (len(inside) - 1) / (inside[-1] - inside[0]) if inside[-1] > inside[0] else 0.0
+    return StreamCoverage(topic, len(inside), rate, outside, missing, longest)
+
+
+def stream_windows(topic: str, outcomes: list[Outcome]) -> list[tuple[float, float]]:
+    """The windows of the faults that may disturb ``topic``."""
+    return [o.window for o in outcomes
+            if any(fnmatchcase(topic, p) for p in o.injection.fault.streams)]
+
+
+@dataclass(frozen=True)
+class NodeExit:
+    t_s: float
+    node: str
+    code: int
+    planned: bool
+
+
+@dataclass(frozen=True)
+class Memory:
+    node: str
+    start_b: int
+    from_b: int | None      # at RSS_FROM_S (of its last start), None: the run was too short
+    end_b: int
+    restarts: int
+
+    @property
+    def growth_b(self) -> int | None:
+        return None if self.from_b is None else self.end_b - self.from_b
+
+
+def memory(node: str, samples: list[tuple[float, int, int]]) -> Memory:
+    """``samples``: (t_s, start count, rss bytes of the node and its children), in order."""
+    if not samples:
+        raise ValueError(f'{node}: no RSS samples')
+    last = samples[-1][1]
+    own = [(t, b) for t, n, b in samples if n == last]
+    born = own[0][0] if last else 0.0
+    after = [b for t, b in own if t - born >= RSS_FROM_S]
+    return Memory(node, samples[0][2], after[0] if len(after) > 1 else None, samples[-1][2],
+                  last)
+
+
+@dataclass
+class Report:
+    outcomes: list[Outcome]
+    kinds: list[str]
+    coverage: list[StreamCoverage]
+    exits: list[NodeExit]
+    goals_beyond_limit: int
+    goal_writes: int
+    memory: list[Memory]
+    duration_s: float
+
+    @property
+    def unplanned_exits(self) -> list[NodeExit]:
+        return [e for e in self.exits if not e.planned]
+
+    def failures(self) -> list[str]:
+        """Every stated bound the run broke, in words; empty: the soak passed."""
+        out = [f'{o.injection.fault.name} at {o.injection.injected_s:.1f} s: '
+               + ('injection failed' if not o.injection.took else
+                  'not detected' if o.detected_s is None and o.injection.fault.statuses else
+                  'not recovered')
+               for o in self.outcomes if not o.ok]
+        if self.goals_beyond_limit:
+            out.append(f'{self.goals_beyond_limit} goals beyond the joint limit on the bus')
+        out += [f'unplanned exit of {e.node} (code {e.code}) at {e.t_s:.1f} s'
+                for e in self.unplanned_exits]
+        out += [f'{c.topic}: {c.missing_s:.2f} s missing outside its fault windows'
+                for c in self.coverage if c.missing_s > MAX_MISSING_S]
+        out += [f'{m.node}: RSS grew {m.growth_b / 2**20:.1f} MB from minute 2'
+                for m in self.memory
+                if m.growth_b is not None and m.growth_b > MAX_RSS_GROWTH_B]
+        return out
+
+
+def _stats(values: list[float]) -> str:
+    if not values:
+        return '-'
+    values = sorted(values)
+    return f'{statistics.median(values):.2f} / {values[-1]:.2f}'
+
+
+def format_table(report: Report) -> str:
+    """The soak's one table (text, ``|``-separated, as the benchmarks print)."""
+    lines = [f'soak: {report.duration_s:.0f} s, {len(report.outcomes)} faults injected',
+             '',
+             f'{"fault kind":26} | {"injected":>8} | {"detected":>8} | '
+             f'{"detect s (median / max)":>23} | {"recovered":>9} | '
+             f'{"recover s (median / max)":>24} | statuses',
+             '-' * 130]
+    for kind in report.kinds:
+        mine = [o for o in report.outcomes if o.injection.fault.name == kind]
+        expects = bool(mine and mine[0].injection.fault.statuses)
+        detected = [o.detected_s for o in mine if o.detected_s is not None]
+        recovered = [o.recovered_s for o in mine if o.recovered_s is not None]
+        took = sum(o.injection.took for o in mine)
+        by = sorted({o.detected_by.split(': ', 1)[-1] if len(mine) > 1 else o.detected_by
+                     for o in mine if o.detected_by})
+        detected_text = f'{len(detected)}' if expects else 'n/a'
+        lines.append(f'{kind:26} | {took:>8} | {detected_text:>8} | {_stats(detected):>23} | '
+                     f'{len(recovered):>9} | {_stats(recovered):>24} | '
+                     f'{", ".join(by)[:60] or ("-" if expects else _burst_note(mine))}')
+    lines += ['', f'goals beyond the joint limit on the bus: {report.goals_beyond_limit} '
+              f'(of {report.goal_writes} goal writes; must be 0)',
+              f'unplanned node exits: {len(report.unplanned_exits)} (must be 0)'
+              + ''.join(f'\n  {e.node} exit {e.code} at {e.t_s:.1f} s'
+                        for e in report.unplanned_exits),
+              'planned kills: ' + (', '.join(f'{e.node} at {e.t_s:.1f} s' for e in report.exits
+                                             if e.planned) or 'none'),
+              '',
+              f'{"stream":52} | {"msgs":>7} | {"Hz":>6} | {"outside windows s":>17} | '
+              f'{"missing s":>9} | {"covered":>8}',
+              '-' * 112]
+    for c in sorted(report.coverage, key=lambda c: c.topic):
+        lines.append(f'{c.topic:52} | {c.messages:>7} | {c.rate_hz:>6.1f} | '
+                     f'{c.outside_s:>17.1f} | {c.missing_s:>9.2f} | {100 * c.share:>7.2f}%')
+    lines += ['', f'{"node RSS, MB":24} | {"start":>7} | {"minute 2":>8} | {"end":>7} | '
+              f'{"growth":>7} | restarts', '-' * 72]
+    for m in report.memory:
+        frm = '-' if m.from_b is None else f'{m.from_b / 2**20:.1f}'
+        growth = '-' if m.growth_b is None else f'{m.growth_b / 2**20:+.1f}'
+        lines.append(f'{m.node:24} | {m.start_b / 2**20:>7.1f} | {frm:>8} | '
+                     f'{m.end_b / 2**20:>7.1f} | {growth:>7} | {m.restarts}')
+    failures = report.failures()
+    lines += ['', 'PASS' if not failures else 'FAIL:\n  ' + '\n  '.join(failures)]
+    return '\n'.join(lines)
+
+
+def _burst_note(outcomes: list[Outcome]) -> str:
+    answered = sum(o.injection.detail.get('answered', 0) for o in outcomes)
+    sent = sum(o.injection.detail.get('sent', 0) for o in outcomes)
+    refused = sum(o.injection.detail.get('refused', 0) for o in outcomes)
+    return f'{answered}/{sent} sets answered, {refused} refused' if sent else '-'
+
+
+def evaluate(injections: list[Injection], log: DiagnosticsLog, streams: dict[str, list[float]],
+             *, kinds: list[str], exits: list[NodeExit], goals_beyond_limit: int,
+             goal_writes: int, rss: dict[str, list[tuple[float, int, int]]], start_s: float,
+             end_s: float, min_rate_hz: float = 1.0) -> Report:
+    """The whole verdict. ``streams``: topic -> receive times (s); only streams of at least
+    ``min_rate_hz`` are judged for coverage."""
+    outcomes = [evaluate_fault(inj, log, streams, end_s=end_s) for inj in injections]
+    coverage = []
+    for topic, times in sorted(streams.items()):
+        if topic in EVENT_TOPICS:
+            continue
+        inside = [t for t in times if start_s <= t <= end_s]
+        if len(inside) < 2 or (len(inside) - 1) / (end_s - start_s) < min_rate_hz:
+            continue
+        coverage.append(stream_coverage(topic, times, stream_windows(topic, outcomes),
+                                        start_s=start_s, end_s=end_s))
+    mem = [memory(node, samples) for node, samples in sorted(rss.items()) if samples]
+    return Report(outcomes, kinds, coverage, exits, goals_beyond_limit, goal_writes, mem,
+                  end_s - start_s)

@@ -1,0 +1,128 @@
+"""The soak's verdict (scripts/lib/soak_eval.py) on made-up diagnostics, streams and samples,
+each number checked against a hand count."""
+
+import pytest
+import soak_eval as se
+import soak_schedule as ss
+
+SERVOS = {1: 'joint1_h', 2: 'joint1_v'}
+ABSENT = next(k for k in ss.KINDS if k.name == 'absent servo')
+BURST = next(k for k in ss.KINDS if k.name == 'parameter burst')
+
+
+def fault(kind=ABSENT, start=10.0, end=13.0, servo=1):
+    return ss.Fault(0, kind, start, end, servo, SERVOS.get(servo, ''), '')
+
+
+def reports(log, name, levels_by_time):
+    for t, level in levels_by_time:
+        log.add(t, name, level)
+
+
+def test_detected_when_its_status_leaves_ok_and_recovered_when_ok_and_flowing():
+    log = se.DiagnosticsLog()
+    # 2 Hz reports: OK, ERROR from 10.5 to 13.5, OK from 14.0
+    reports(log, 'driver_node: servo 1 (joint1_h)',
+            [(t / 2, 2 if 21 <= t <= 27 else 0) for t in range(0, 40)])
+    reports(log, 'driver_node: servo 2 (joint1_v)', [(t / 2, 0) for t in range(0, 40)])
+    streams = {'/joint_states': [t / 100 for t in range(2000)]}
+    inj = se.Injection(fault(), 10.2, 13.1)
+    out = se.evaluate_fault(inj, log, streams, end_s=20.0)
+    assert out.detected_s == pytest.approx(10.5 - 10.2)
+    assert out.detected_by == 'driver_node: servo 1 (joint1_h)'
+    # first OK report after 13.1 is at 14.0; the next /joint_states after it at 14.01
+    assert out.recovered_s == pytest.approx(14.01 - 13.1)
+    assert out.window == (10.2, pytest.approx(14.01))
+    assert out.ok
+
+
+def test_an_ok_report_sent_before_the_clearing_is_not_a_recovery():
+    log = se.DiagnosticsLog()
+    reports(log, 'driver_node: servo 1 (joint1_h)', [(10.5, 2), (12.0, 2), (13.0, 0)])
+    out = se.evaluate_fault(se.Injection(fault(), 10.0, 13.5), log,
+                            {'/joint_states': [14.0, 15.0]}, end_s=20.0)
+    assert out.detected_s == pytest.approx(0.5)
+    assert out.recovered_s is None and not out.ok
+
+
+def test_silence_is_stale_and_counts_as_detection():
+    log = se.DiagnosticsLog()
+    # a killed node: reports every 0.5 s until 10.0, again from 14.0 (after a restart)
+    reports(log, 'driver_node: bus', [(t / 2, 0) for t in range(0, 21)]
+            + [(t / 2, 0) for t in range(28, 40)])
+    kill = ss.kill_kind('driver_node')
+    inj = se.Injection(ss.Fault(0, kill, 10.1, 18.1), 10.1, 10.1, recover_after_s=12.5)
+    out = se.evaluate_fault(inj, log, {'/joint_states': [14.2, 14.3]}, end_s=20.0)
+    assert out.detected_s == pytest.approx(10.0 + se.STALE_S - 10.1)
+    assert out.recovered_s == pytest.approx(14.2 - 10.1)
+
+
+def test_not_detected_when_its_status_stays_ok():
+    log = se.DiagnosticsLog()
+    reports(log, 'driver_node: servo 1 (joint1_h)', [(t / 2, 0) for t in range(0, 40)])
+    out = se.evaluate_fault(se.Injection(fault(), 10.0, 13.0), log,
+                            {'/joint_states': [14.0]}, end_s=20.0)
+    assert out.detected_s is None and not out.ok
+
+
+def test_the_burst_needs_no_detection_but_every_set_answered():
+    log = se.DiagnosticsLog()
+    inj = se.Injection(fault(BURST, servo=0), 10.0, 11.0,
+                       detail={'sent': 60, 'answered': 60, 'all_answered': True})
+    assert se.evaluate_fault(inj, log, {'/fumsnake/joint_commands': [11.5]}, end_s=20.0).ok
+    inj.detail['all_answered'] = False
+    assert not se.evaluate_fault(inj, log, {'/fumsnake/joint_commands': [11.5]},
+                                 end_s=20.0).ok
+
+
+def test_stream_coverage_counts_holes_outside_the_windows_only():
+    # 10 Hz over [0, 30] s with holes 5.0-7.0 (outside) and 12.0-16.0 (inside a 11-17 window)
+    times = [t / 10 for t in range(301) if not (50 < t < 70 or 120 < t < 160)]
+    cov = se.stream_coverage('/x', times, [(11.0, 17.0)], start_s=0.0, end_s=30.0)
+    assert cov.outside_s == pytest.approx(30.0 - 6.0)
+    # the 2 s hole misses all but one period: 1.9 s
+    assert cov.missing_s == pytest.approx(1.9)
+    assert cov.longest_gap_s == pytest.approx(1.9)
+    assert cov.share == pytest.approx(1 - 1.9 / 24.0)
+    assert cov.rate_hz == pytest.approx((len(times) - 1) / 30.0)
+
+
+def test_a_missing_stream_misses_everything():
+    cov = se.stream_coverage('/x', [], [(5.0, 10.0)], start_s=0.0, end_s=20.0)
+    assert cov.missing_s == pytest.approx(15.0) and cov.share == pytest.approx(0.0)
+
+
+def test_memory_growth_from_minute_two_of_the_last_start():
+    mib = 2**20
+    samples = [(t, 0, (100 + t // 60) * mib) for t in range(0, 601, 5)]
+    m = se.memory('gait_node', samples)
+    assert (m.start_b, m.from_b, m.end_b) == (100 * mib, 102 * mib, 110 * mib)
+    assert m.growth_b == 8 * mib and m.restarts == 0
+    restarted = samples[:20] + [(t, 1, 90 * mib) for t in range(100, 601, 5)]
+    m = se.memory('driver_node', restarted)
+    assert m.restarts == 1 and m.from_b == 90 * mib and m.growth_b == 0
+    short = se.memory('x', [(0, 0, mib), (60, 0, 2 * mib)])
+    assert short.growth_b is None
+
+
+def test_the_report_lists_every_broken_bound_and_the_table_says_pass_or_fail():
+    log = se.DiagnosticsLog()
+    reports(log, 'driver_node: servo 1 (joint1_h)', [(10.5, 2), (14.0, 0)])
+    injections = [se.Injection(fault(), 10.0, 13.0)]
+    streams = {'/joint_states': [t / 100 for t in range(0, 3000)],
+               '/rosout': [1.0, 25.0]}
+    kinds = [k.name for k in ss.KINDS]
+    good = se.evaluate(injections, log, streams, kinds=kinds, exits=[], goals_beyond_limit=0,
+                       goal_writes=100, rss={'x': [(0.0, 0, 2**20)]}, start_s=0.0, end_s=29.0)
+    assert good.failures() == []
+    assert [c.topic for c in good.coverage] == ['/joint_states']   # /rosout is events
+    table = se.format_table(good)
+    assert table.endswith('PASS')
+    assert 'absent servo' in table and 'goals beyond the joint limit on the bus: 0' in table
+    bad = se.evaluate(injections, log, streams, kinds=kinds,
+                      exits=[se.NodeExit(5.0, 'mock_bus', 1, False),
+                             se.NodeExit(6.0, 'gait_node', -9, True)],
+                      goals_beyond_limit=3, goal_writes=100, rss={}, start_s=0.0, end_s=29.0)
+    assert bad.failures() == ['3 goals beyond the joint limit on the bus',
+                              'unplanned exit of mock_bus (code 1) at 5.0 s']
+    assert 'FAIL' in se.format_table(bad)
