@@ -113,6 +113,29 @@ def test_overload_fault_is_a_load_on_the_shaft(rig):
                                                            abs=math.radians(1.0))
 
 
+def test_an_overload_alarm_clears_once_the_load_is_gone_so_the_servo_can_be_recovered(rig):
+    """The soak's overloaded (and stuck) servos stayed in alarm shutdown: the bit was latched
+    until a non-zero Torque Limit was written, and the driver writes it back only once the bit
+    has stayed clear. Now: latched while the forced load is more than Max Torque holds."""
+    runner, bus, ask, advance = rig
+    ask(encode_write(HEAD_H, rx64.Addr.TORQUE_ENABLE, b'\x01'))
+    bus.set_faults(Faults(overload_ids=frozenset({HEAD_H})))
+    advance(1.0)
+    error, limit = read_u16(ask, HEAD_H, rx64.Addr.TORQUE_LIMIT)
+    assert error & ErrorBit.OVERLOAD and limit == 0         # tripped: alarm shutdown
+    advance(0.5)
+    error, limit = read_u16(ask, HEAD_H, rx64.Addr.TORQUE_LIMIT)
+    assert error & ErrorBit.OVERLOAD and limit == 0         # latched while the load is there
+    bus.set_faults(Faults())
+    advance(0.05)
+    error, limit = read_u16(ask, HEAD_H, rx64.Addr.TORQUE_LIMIT)
+    assert not error & ErrorBit.OVERLOAD and limit == 0     # clear; the limit waits for the host
+    ask(encode_write(HEAD_H, rx64.Addr.TORQUE_LIMIT, u16(1023)))
+    advance(0.5)
+    error, limit = read_u16(ask, HEAD_H, rx64.Addr.TORQUE_LIMIT)
+    assert not error & ErrorBit.OVERLOAD and limit == 1023  # recovered: driving again
+
+
 def test_overheating_trips_at_the_temperature_limit(rig):
     runner, bus, ask, advance = rig
     ask(encode_write(HEAD_H, rx64.Addr.TEMPERATURE_LIMIT, b'\x1e'))   # 30 degC

@@ -49,6 +49,7 @@ from fumsnake_sensors.linkboard import (
     min_poll_interval_s,
 )
 from fumsnake_sensors.poll_schedule import PollSchedule
+from fumsnake_sensors.port_io import write_all
 from fumsnake_sensors.raw_cdr import RawCloud, RawRange, RawWrench
 from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
 from fumsnake_sensors.status_latch import EVENT_NAMES, StatusLatch
@@ -283,7 +284,7 @@ class LinkSensorsNode(Node):
 
     def _open(self, p: LinkSensorsParams):
         try:
-            port = serial.Serial(p.port, p.baud, timeout=0, write_timeout=0.05)
+            port = serial.Serial(p.port, p.baud, timeout=0)   # polls: port_io.write_all
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkPortError(f'cannot open {p.port}: {exc}') from exc
         with self._lock:
@@ -312,10 +313,7 @@ class LinkSensorsNode(Node):
             # the boards sample when the broadcast poll arrives and echo its seq: remember when
             seq = self._poll_seq = (self._poll_seq + 1) & 0xFFFF
             self._stamps[seq % _STAMP_RING] = (seq, clock.now().to_msg())
-            try:
-                port.write(encode_poll(BROADCAST, seq))
-            except (serial.SerialException, OSError) as exc:
-                raise LinkPortError(f'write failed: {exc}') from exc
+            write_all(fd, encode_poll(BROADCAST, seq))   # LinkPortError: the port is lost
             # after the write returned: the poll left no later than this, so the next one, not
             # before sent_s + min_poll_interval_s, is at least that far behind it
             sent_s = time.monotonic()

@@ -34,6 +34,7 @@ class PlantLink:
         self.rows = dict(rows)
         self.overload_factor = overload_factor
         self.exchanges = 0
+        self._forced_nm: dict[int, float] = {}   # the overload fault's load, by servo ID
 
     def covers(self, servo_id: int) -> bool:
         return servo_id in self.rows
@@ -44,6 +45,7 @@ class PlantLink:
     def push(self, servo: ServoEmulator, *, overloaded: bool) -> None:
         """The servo's drive registers (and its shaft faults) out to the plant."""
         load = self.overload_factor * servo.physics.stall_torque_nm if overloaded else 0.0
+        self._forced_nm[servo.id] = load
         self.port.command[self.rows[servo.id], :] = servo.plant_command(load)
         servo.registers_changed = False
 
@@ -54,7 +56,8 @@ class PlantLink:
                            float(state[_STATE['velocity_rad_s']]),
                            float(state[_STATE['torque_nm']]),
                            float(state[_STATE['temperature_c']]),
-                           float(state[_STATE['saturated_s']]))
+                           float(state[_STATE['saturated_s']]),
+                           self._forced_nm.get(servo.id, 0.0))
         self.exchanges += 1
 
     def detach(self, servo_ids) -> None:

@@ -321,11 +321,18 @@ class ServoEmulator:
                 g(Addr.PUNCH) / rx64.LOAD_FULL_SCALE, float(self.stuck), overload_torque_nm)
 
     def follow_plant(self, dt_s: float, position_rad: float, velocity_rad_s: float,
-                     torque_nm: float, temperature_c: float, saturated_s: float) -> None:
+                     torque_nm: float, temperature_c: float, saturated_s: float,
+                     forced_torque_nm: float = 0.0) -> None:
         """Take the shaft's state from the plant (servo frame, SI) instead of :meth:`step`'s
         own physics; the firmware's part stays here: the Overload condition once the output
-        has been saturated for ``overload_trip_s`` (latched while the alarm holds the Torque
-        Limit at 0, until a non-zero limit is written), the alarm shutdown, the registers."""
+        has been saturated for ``overload_trip_s``, the alarm shutdown, the registers.
+
+        While the alarm holds the Torque Limit at 0 the condition is latched as long as the
+        load forced on the shaft (``forced_torque_nm``: the ``overload_ids`` fault's) is more
+        than Max Torque could hold, as :meth:`step` has it without a plant: a driver reads the
+        bit at least once, and once the load is gone the bit clears, so a driver that waits for
+        a clear bit before it writes the limit back recovers the servo. (Latched until a
+        non-zero limit was written, the soak's overload and stuck servos never recovered.)"""
         self.now_s += dt_s
         self.position = rx64.POSITION_CENTRE + position_rad / rx64.POSITION_UNIT_RAD
         self.temperature_c = temperature_c
@@ -334,6 +341,11 @@ class ServoEmulator:
             self.overload_condition = False
         elif limit > 0:
             self.overload_condition = saturated_s >= self.physics.overload_trip_s
+        else:
+            max_capacity = (self.physics.stall_torque_nm * self.get(Addr.MAX_TORQUE)
+                            / rx64.LOAD_FULL_SCALE)
+            self.overload_condition = (self.overload_condition
+                                       and abs(forced_torque_nm) > max_capacity)
         self._alarm_shutdown(self.table[Addr.ALARM_SHUTDOWN])
         self._update_sensors(velocity_rad_s, torque_nm)
 
