@@ -1,10 +1,12 @@
 """The soak's verdict: what was injected, detected on /diagnostics, recovered; what the bag holds
 outside the fault windows; node exits; memory (no rclpy; times in s from the schedule's start).
 
-Detection of a fault: one of its statuses leaves OK (WARN or ERROR) or goes STALE (no report
-for ``stale_s``, as diagnostic_aggregator would mark it) between its injection and
-``grace_s`` after it was cleared. Recovery: every one of its statuses reports OK again, in a
-report received after the clearing, and its probe stream has a message after that.
+Detection of a fault: one of its statuses rises above its level before the fault (OK, or
+WARN on a host too busy for a stream's rate) or goes STALE (no report for ``STALE_S``, as
+diagnostic_aggregator would mark it) between its injection and ``GRACE_S`` after it was
+cleared. Recovery: every one of its statuses is back at that level (OK, at worst WARN), in a
+report received after the clearing, and its probe stream has a message after that. A fault
+that began on a WARN status is counted in the table (``from WARN``).
 """
 
 from __future__ import annotations
@@ -53,6 +55,7 @@ class Outcome:
     detected_by: str
     recovered_s: float | None     # delay after the clearing
     window: tuple[float, float]   # when the fault's streams may be disturbed
+    from_warn: bool = False       # one of its statuses was WARN before the fault
 
     @property
     def ok(self) -> bool:
@@ -70,27 +73,49 @@ class DiagnosticsLog:
     def __init__(self):
         self._times: dict[str, list[float]] = {}
         self._levels: dict[str, list[int]] = {}
+        self._counters: dict[str, list[dict]] = {}
 
     def clear(self) -> None:
         self._times.clear()
         self._levels.clear()
+        self._counters.clear()
 
-    def add(self, t_s: float, name: str, level: int) -> None:
+    def add(self, t_s: float, name: str, level: int, counters: dict | None = None) -> None:
+        """One report; ``counters``: the values of it the kinds count with (numbers)."""
         times = self._times.setdefault(name, [])
         if times and t_s < times[-1]:
             raise ValueError(f'{name}: reports out of order ({t_s} < {times[-1]})')
         times.append(t_s)
         self._levels.setdefault(name, []).append(int(level))
+        self._counters.setdefault(name, []).append(counters or {})
+
+    def counter_grew(self, name: str, counter: str, start_s: float,
+                     end_s: float) -> float | None:
+        """First WARN/ERROR report in [start, end] whose ``counter`` is above its value in the
+        last report before ``start_s``."""
+        times, levels, values = self._times[name], self._levels[name], self._counters[name]
+        i = bisect_left(times, start_s)
+        before = values[i - 1].get(counter, 0) if i else 0
+        for k in range(i, bisect_right(times, end_s)):
+            if levels[k] >= 1 and values[k].get(counter, before) > before:
+                return times[k]
+        return None
 
     def names(self, pattern: str) -> list[str]:
         return sorted(n for n in self._times if fnmatchcase(n, pattern))
 
-    def first_not_ok(self, name: str, start_s: float, end_s: float) -> float | None:
-        """First time in [start, end] the status is WARN/ERROR/STALE."""
+    def level_before(self, name: str, t_s: float) -> int:
+        """Level of the last report before ``t_s`` (OK if none)."""
+        i = bisect_left(self._times[name], t_s)
+        return self._levels[name][i - 1] if i else 0
+
+    def first_not_ok(self, name: str, start_s: float, end_s: float,
+                     above: int = 0) -> float | None:
+        """First time in [start, end] the status is above level ``above`` or STALE."""
         times, levels = self._times[name], self._levels[name]
         first = None
         for i in range(bisect_left(times, start_s), bisect_right(times, end_s)):
-            if levels[i] >= 1:
+            if levels[i] > above:
                 first = times[i]
                 break
         # STALE: a silence of STALE_S that ends after start_s
@@ -105,11 +130,11 @@ class DiagnosticsLog:
             i += 1
         return first
 
-    def ok_again(self, name: str, after_s: float) -> float | None:
-        """Time of the first OK report after ``after_s``."""
+    def ok_again(self, name: str, after_s: float, at_most: int = 0) -> float | None:
+        """Time of the first report after ``after_s`` at level ``at_most`` or better."""
         times, levels = self._times[name], self._levels[name]
         for i in range(bisect_right(times, after_s), len(times)):
-            if levels[i] == 0:
+            if levels[i] <= at_most:
                 return times[i]
         return None
 
@@ -125,16 +150,22 @@ def evaluate_fault(inj: Injection, log: DiagnosticsLog, streams: dict[str, list[
                    *, end_s: float) -> Outcome:
     fault = inj.fault
     names = _matching(log, fault.statuses)
+    # each status's level before the fault: OK, or WARN (a rate on a busy host), at worst
+    baseline = {n: min(log.level_before(n, inj.injected_s), 1) for n in names}
     detected, by = None, ''
     if fault.statuses:
         for name in names:
-            t = log.first_not_ok(name, inj.injected_s, min(inj.cleared_s + GRACE_S, end_s))
+            until = min(inj.cleared_s + GRACE_S, end_s)
+            t = log.first_not_ok(name, inj.injected_s, until, above=baseline[name])
+            if fault.counter:
+                grew = log.counter_grew(name, fault.counter, inj.injected_s, until)
+                t = grew if t is None or (grew is not None and grew < t) else t
             if t is not None and (detected is None or t < detected):
                 detected, by = t, name
     recovered = None
     if not fault.statuses or names:
         after = max(inj.cleared_s, inj.recover_after_s or 0.0)
-        ok_times = [log.ok_again(n, after) for n in names]
+        ok_times = [log.ok_again(n, after, baseline[n]) for n in names]
         if all(t is not None for t in ok_times):
             status_ok = max(ok_times, default=inj.cleared_s)
             probe = streams.get(fault.probe, [])
@@ -147,7 +178,8 @@ def evaluate_fault(inj: Injection, log: DiagnosticsLog, streams: dict[str, list[
                                                              inj.cleared_s + RECOVERY_LIMIT_S)
     return Outcome(inj, None if detected is None else detected - inj.injected_s, by,
                    None if recovered is None else recovered - inj.cleared_s,
-                   (inj.injected_s, max(window_end, inj.cleared_s)))
+                   (inj.injected_s, max(window_end, inj.cleared_s)),
+                   from_warn=any(level == 1 for level in baseline.values()))
 
 
 @dataclass(frozen=True)
@@ -311,9 +343,11 @@ def format_table(report: Report) -> str:
         by = sorted({o.detected_by.split(': ', 1)[-1] if len(mine) > 1 else o.detected_by
                      for o in mine if o.detected_by})
         detected_text = f'{len(detected)}' if expects else 'n/a'
+        warned = sum(o.from_warn for o in mine)
         lines.append(f'{kind:26} | {took:>8} | {detected_text:>8} | {_stats(detected):>23} | '
                      f'{len(recovered):>9} | {_stats(recovered):>24} | '
-                     f'{", ".join(by)[:60] or ("-" if expects else _burst_note(mine))}')
+                     f'{", ".join(by)[:60] or ("-" if expects else _burst_note(mine))}'
+                     + (f'; {warned} from WARN' if warned else ''))
     lines += ['', f'goals beyond the joint limit on the bus: {report.goals_beyond_limit} '
               f'(of {report.goal_writes} goal writes; must be 0)',
               f'unplanned node exits: {len(report.unplanned_exits)} (must be 0)'

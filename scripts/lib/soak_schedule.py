@@ -60,6 +60,9 @@ class Kind:
             invisible and harmless (the burst: every set answered, nothing disturbed).
         payload: the rogue's commands: 'nan', 'out_of_range', 'wrong_length', 'flood'.
         duration_s: (shortest, longest) time the fault stays on.
+        counter: a value of its statuses that counts the fault's effect (the boards'
+            ``crc_errors``): a WARN or ERROR report on which it grew detects the fault even
+            when the status was WARN before (a board's rate on a busy host).
     """
 
     name: str
@@ -71,6 +74,7 @@ class Kind:
     statuses: tuple[str, ...] = ()
     payload: str = ''
     duration_s: tuple[float, float] = (2.0, 4.0)
+    counter: str = ''
 
 
 SERVO_STATUS = 'driver_node: servo {id} ({joint})'
@@ -94,7 +98,7 @@ KINDS = (
     Kind('silent board', 'link', 'param', 'mock_link_boards', {'silent_links': ['{link}']},
          {'silent_links': []}, ('link_sensors_node: {link} board',)),
     Kind('corrupted frames', 'link', 'param', 'mock_link_boards', {'corrupt_every_n': 5},
-         {'corrupt_every_n': 0}, ('link_sensors_node: * board',)),
+         {'corrupt_every_n': 0}, ('link_sensors_node: * board',), counter='crc_errors'),
     Kind('link bus unplug', 'link', 'param', 'mock_link_boards', {'port_present': False},
          {'port_present': True}, ('link_sensors_node: bus',)),
     Kind('camera drop', 'camera', 'param', 'mock_camera', {'drop_every_n': 3},
@@ -165,6 +169,10 @@ class Fault:
     @property
     def statuses(self) -> tuple[str, ...]:
         return tuple(self._fill(s) for s in self.kind.statuses)
+
+    @property
+    def counter(self) -> str:
+        return self.kind.counter
 
     @property
     def probe(self) -> str:
@@ -267,6 +275,9 @@ def rogue_command(payload: str, joint_names: list[str], *, limit_rad: float,
         return list(joint_names), [0.0] * n
     raise ValueError(f'unknown rogue payload {payload!r}')
 
+
+#: The status values the kinds count with (the runner keeps them with every report).
+COUNTERS = tuple(sorted({k.counter for k in KINDS if k.counter}))
 
 #: Commands per second the rogue sends (the flood: above the driver's max_command_rate_hz).
 ROGUE_RATE_HZ = {'nan': 50.0, 'out_of_range': 50.0, 'wrong_length': 50.0, 'flood': 5000.0}

@@ -126,3 +126,33 @@ def test_the_report_lists_every_broken_bound_and_the_table_says_pass_or_fail():
     assert bad.failures() == ['3 goals beyond the joint limit on the bus',
                               'unplanned exit of mock_bus (code 1) at 5.0 s']
     assert 'FAIL' in se.format_table(bad)
+
+
+def test_a_status_that_was_warn_before_the_fault_must_rise_above_it_and_come_back_to_it():
+    log = se.DiagnosticsLog()
+    # a busy host: WARN (a low rate) before, ERROR during, WARN again after the fault
+    reports(log, 'driver_node: servo 1 (joint1_h)',
+            [(t / 2, 2 if 21 <= t <= 27 else 1) for t in range(0, 40)])
+    streams = {'/joint_states': [t / 100 for t in range(2000)]}
+    out = se.evaluate_fault(se.Injection(fault(), 10.2, 13.1), log, streams, end_s=20.0)
+    assert out.from_warn
+    assert out.detected_s == pytest.approx(10.5 - 10.2)       # WARN at 10.0 does not count
+    assert out.recovered_s == pytest.approx(14.01 - 13.1)     # back at WARN at 14.0
+    log = se.DiagnosticsLog()
+    reports(log, 'driver_node: servo 1 (joint1_h)', [(t / 2, 1) for t in range(0, 40)])
+    out = se.evaluate_fault(se.Injection(fault(), 10.2, 13.1), log, streams, end_s=20.0)
+    assert out.detected_s is None                              # WARN throughout: not seen
+
+
+def test_a_counter_that_grows_detects_a_fault_on_a_status_that_was_warn_already():
+    corrupt = next(k for k in ss.KINDS if k.name == 'corrupted frames')
+    log = se.DiagnosticsLog()
+    # WARN throughout (a low rate); CRC errors 3 before the fault, 3 + 4 per report during it
+    for t in range(0, 40):
+        crc = 3 + 4 * max(0, min(t, 27) - 20)
+        log.add(t / 2, 'link_sensors_node: link2 board', 1, {'crc_errors': crc})
+    out = se.evaluate_fault(se.Injection(ss.Fault(0, corrupt, 10.2, 13.1), 10.2, 13.1), log,
+                            {'/fumsnake/link1/cell_forces': [14.5]}, end_s=20.0)
+    assert out.detected_s == pytest.approx(10.5 - 10.2)       # the first report with 7
+    assert out.detected_by == 'link_sensors_node: link2 board'
+    assert out.recovered_s == pytest.approx(14.5 - 13.1)      # WARN again at 13.5, then data

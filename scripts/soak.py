@@ -1,0 +1,606 @@
+"""The simulated robot under a seeded fault schedule for ``--minutes N``; one table at the end.
+
+Run through ``scripts/soak`` (the venv, ROS discovery on localhost). It starts the simulated
+robot as ``scripts/sim.py`` does (same nodes, same parameter files, recorded to a bag), then
+throws every fault switch of the mocks, overlapping (the schedule: scripts/lib/soak_schedule.py,
+from ``--seed`` alone), through their parameter services; a rogue publisher on the command
+topic; a burst of parameter sets; a SIGKILL of one robot-side node, which is restarted as
+robot.launch.py's ``respawn`` does (any robot-side node that exits is). It watches
+``/diagnostics`` and, after the run, reads the bag and the mock bus's goal writes and prints
+per fault kind injected / detected / recovered (and how fast), goals beyond the joint limit on
+the bus, unplanned exits, each stream's coverage outside its fault windows and every node's RSS
+(scripts/lib/soak_eval.py). Exit status 0 when every bound holds, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+from pathlib import Path
+import signal
+import sys
+import threading
+import time
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import soak_eval
+import soak_schedule
+
+import sim
+from workspace import REPO, Install, NodeProcess, colcon_build
+
+#: Nodes restarted when they exit (robot.launch.py: respawn=True), after RESPAWN_DELAY_S.
+RESPAWNED = ('driver_node', 'link_sensors_node', 'camera_node', 'gait_node', 'dynamics_node')
+#: robot.launch.py's RESPAWN_DELAY_S.
+RESPAWN_DELAY_S = 2.0
+#: Every node's RSS (with its children) is sampled this often, s.
+RSS_PERIOD_S = 5.0
+#: Parameter sets in one burst (half to gait_node, half to driver_node).
+BURST_SETS = 60
+BURST_IN_FLIGHT = 4
+COMMAND_TOPIC = '/fumsnake/joint_commands'
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--minutes', type=float, default=10.0,
+                        help='length of the soak (default: %(default)s)')
+    parser.add_argument('--seed', type=int, default=1, help='seed of the fault schedule')
+    parser.add_argument('--kill', choices=soak_schedule.KILLABLE, default=None,
+                        help='robot-side node to SIGKILL (default: chosen by the seed)')
+    parser.add_argument('--out', type=Path, default=REPO / 'runs',
+                        help='parent folder of the run folder (default: %(default)s)')
+    parser.add_argument('--install', type=Path, default=None,
+                        help='a colcon install folder to use (default: build into .ws/)')
+    parser.add_argument('--schedule-only', action='store_true',
+                        help='print the fault schedule and exit')
+    parser.add_argument('--quiet', action='store_true', help='no live status line')
+    return parser.parse_args(argv)
+
+
+def robot_tables(install: Install):
+    from fumsnake_description.robot_config import load_robot_config
+    robot = load_robot_config(str(install.package_prefix('fumsnake_description') / 'share'
+                                  / 'fumsnake_description' / 'config' / 'fumsnake5.yaml'))
+    return robot, {s.id: s.joint for s in robot.servos}, list(robot.link_names)
+
+
+def process_children() -> dict[int, list[int]]:
+    """Parent PID -> child PIDs of every process (/proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                ppid = int(f.read().rsplit(')', 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        children.setdefault(ppid, []).append(int(entry))
+    return children
+
+
+def tree_rss_bytes(pid: int, children: dict[int, list[int]]) -> int:
+    """RSS of ``pid`` and all its descendants, bytes; 0 when it is gone."""
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            with open(f'/proc/{p}/statm') as f:
+                total += int(f.read().split()[1]) * os.sysconf('SC_PAGE_SIZE')
+        except (OSError, IndexError, ValueError):
+            continue
+        todo += children.get(p, [])
+    return total
+
+
+class Supervisor:
+    """The stack's processes by name; restarts the respawned ones, records every exit."""
+
+    def __init__(self, install: Install, nodes: list[NodeProcess], run_dir: Path, clock):
+        self.install, self.run_dir, self.clock = install, run_dir, clock
+        self.nodes = {Path(n.argv[0]).name: n for n in nodes}
+        self.packages = {Path(n.argv[0]).name: Path(n.argv[0]).parent.name for n in nodes}
+        self.starts = dict.fromkeys(self.nodes, 0)
+        self.exits: list[soak_eval.NodeExit] = []
+        self.planned: set[str] = set()
+        self._restart_at: dict[str, float] = {}
+        self.restarts: list[tuple[float, str]] = []   # (t_s, node) of every restart
+        self.gone: set[str] = set()
+        self.rss: dict[str, list[tuple[float, int, int]]] = {name: [] for name in self.nodes}
+
+    def kill(self, name: str) -> bool:
+        node = self.nodes[name]
+        if not node.alive():
+            return False
+        self.planned.add(name)
+        os.kill(node.proc.pid, signal.SIGKILL)   # the node alone, as a crash: not its group
+        return True
+
+    def poll(self) -> None:
+        now = self.clock()
+        for name, node in self.nodes.items():
+            if name in self.gone:
+                continue
+            if name in self._restart_at:
+                if time.monotonic() >= self._restart_at[name]:
+                    self._restart(name)
+                continue
+            code = node.proc.poll()
+            if code is None:
+                continue
+            self.exits.append(soak_eval.NodeExit(now, name, code, name in self.planned))
+            self.planned.discard(name)
+            print(f'\nsoak: {name} exited ({code}) at {now:.1f} s'
+                  + (f'; restarting in {RESPAWN_DELAY_S:g} s' if name in RESPAWNED else ''),
+                  file=sys.stderr)
+            if name in RESPAWNED:
+                self._restart_at[name] = time.monotonic() + RESPAWN_DELAY_S
+            else:
+                self.gone.add(name)   # the mocks and the plant are not respawned
+
+    def _restart(self, name: str) -> None:
+        del self._restart_at[name]
+        old = self.nodes[name]
+        old.stop()
+        self.starts[name] += 1
+        self.restarts.append((self.clock(), name))
+        old.log_path.rename(old.log_path.with_suffix(f'.{self.starts[name]}.log'))
+        self.nodes[name] = NodeProcess(self.install, self.packages[name], name,
+                                       log_dir=old.log_path.parent, args=old.argv[1:])
+
+    def sample_rss(self) -> None:
+        now = self.clock()
+        children = process_children()
+        for name, node in list(self.nodes.items()):
+            if node.alive():
+                self.rss[name].append((now, self.starts[name],
+                                       tree_rss_bytes(node.proc.pid, children)))
+
+    def sample_rss_every(self, period_s: float, stop: threading.Event) -> None:
+        while not stop.wait(period_s):
+            self.sample_rss()
+
+    def stop(self) -> dict[str, int]:
+        # robot nodes first, mocks and plant last: the driver never sees its bus vanish
+        return {name: node.stop() for name, node in reversed(list(self.nodes.items()))}
+
+
+class FaultThrower:
+    """The soak's ROS side: parameter clients of the mocks and robot nodes, the rogue
+    publisher, the burst; each fault's injection and clearing as an :class:`Injection`."""
+
+    def __init__(self, node, rogue_node, supervisor: Supervisor, clock, robot):
+        from rclpy.parameter_client import AsyncParameterClient
+
+        self.node, self.rogue_node, self.supervisor, self.clock = (node, rogue_node,
+                                                                    supervisor, clock)
+        self.robot = robot
+        self.clients = {name: AsyncParameterClient(node, name)
+                        for name in ('mock_bus', 'mock_link_boards', 'mock_camera',
+                                     'gait_node', 'driver_node')}
+        self.records: dict[int, soak_eval.Injection] = {}
+        self._pending: list[tuple[soak_eval.Injection, str, object]] = []
+        self._rogue = None
+        self._burst: list = []
+
+    def inject(self, fault) -> None:
+        now = self.clock()
+        inj = soak_eval.Injection(fault, now, math.inf)
+        self.records[fault.index] = inj
+        kind = fault.kind
+        if kind.action == 'param':
+            self._set(inj, kind.node, fault.inject)
+        elif kind.action == 'kill':
+            inj.took = self.supervisor.kill(kind.node)
+            inj.cleared_s = now
+        elif kind.action == 'rogue':
+            self._start_rogue(kind.payload)
+        elif kind.action == 'burst':
+            self._start_burst(inj)
+
+    def clear(self, fault) -> None:
+        inj = self.records[fault.index]
+        kind = fault.kind
+        if kind.action == 'param':
+            self._set(inj, kind.node, fault.clear, like=fault.inject)
+        elif kind.action == 'rogue':
+            self._stop_rogue()
+        if kind.action != 'kill':
+            inj.cleared_s = self.clock()
+
+    # -- parameters ----------------------------------------------------------------------------
+    def _set(self, inj, node_name: str, values: dict, like: dict | None = None) -> None:
+        """Set ``values`` on ``node_name``; an empty list takes its type from ``like``."""
+        from rclpy.parameter import Parameter
+        params = []
+        for k, v in values.items():
+            if v == [] and like:
+                params.append(Parameter(k, Parameter.Type.from_parameter_value(like[k]), []))
+            else:
+                params.append(Parameter(k, value=v))
+        future = self.clients[node_name].set_parameters(params)
+        self._pending.append((inj, f'{node_name} {values}', future))
+
+    def check_pending(self) -> None:
+        """Results of parameter sets that came back: a refused or unanswered set (5 s) means
+        the injection (or its clearing) did not take."""
+        still = []
+        for inj, what, future in self._pending:
+            if future.done():
+                response = future.result()
+                results = [] if response is None else response.results
+                if not results or not all(r.successful for r in results):
+                    inj.took = False
+                    reasons = [r.reason for r in results]
+                    print(f'\nsoak: set {what} refused: {reasons}', file=sys.stderr)
+            elif self.clock() - inj.injected_s > max(5.0, inj.cleared_s - inj.injected_s + 5.0):
+                inj.took = False
+                print(f'\nsoak: set {what} not answered', file=sys.stderr)
+            else:
+                still.append((inj, what, future))
+        self._pending = still
+        self._check_burst()
+
+    # -- the rogue -----------------------------------------------------------------------------
+    def _start_rogue(self, payload: str) -> None:
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        from fumsnake_description.node_support import STREAM_QOS
+
+        pub = self.rogue_node.create_publisher(JointTrajectory, COMMAND_TOPIC, STREAM_QOS)
+        rate = soak_schedule.ROGUE_RATE_HZ[payload]
+        per_tick = max(1, round(rate / 100.0))
+        names = list(self.robot.joint_names)
+        step = [0]
+
+        def send():
+            for _ in range(per_tick):
+                joints, positions = soak_schedule.rogue_command(
+                    payload, names, limit_rad=self.robot.joint_limit_rad, step=step[0])
+                step[0] += 1
+                msg = JointTrajectory(joint_names=joints)
+                msg.points = [JointTrajectoryPoint(positions=positions,
+                                                   velocities=[0.0] * len(positions))]
+                pub.publish(msg)
+
+        timer = self.rogue_node.create_timer(min(1.0 / rate, 0.01), send)
+        self._rogue = (pub, timer)
+
+    def _stop_rogue(self) -> None:
+        if self._rogue is not None:
+            pub, timer = self._rogue
+            self.rogue_node.destroy_timer(timer)
+            self.rogue_node.destroy_publisher(pub)
+            self._rogue = None
+
+    # -- the burst -----------------------------------------------------------------------------
+    def _start_burst(self, inj) -> None:
+        """BURST_SETS parameter sets, BURST_IN_FLIGHT at a time per node (a service's request
+        queue holds 10): gait_node's amplitude to its own value, to NaN and to 1e6 deg (the
+        last two to be refused); driver_node's read-only command_timeout_s (refused)."""
+        from rclpy.parameter import Parameter
+
+        from fumsnake_gait.gait.presets import preset_degrees
+        amplitude = preset_degrees('sidewinding')['amplitude_h_deg']
+        todo = []
+        for i in range(BURST_SETS):
+            if i % 2:
+                value = (amplitude, math.nan, 1e6)[(i // 2) % 3]
+                todo.append(('gait_node', value != amplitude,
+                             Parameter('amplitude_h_deg', value=value)))
+            else:
+                todo.append(('driver_node', True, Parameter('command_timeout_s', value=0.25)))
+        self._burst.append((inj, todo, []))
+        inj.detail = {'sent': 0, 'answered': 0, 'refused': 0, 'wrongly_handled': 0,
+                      'all_answered': False}
+        self._check_burst()
+
+    def note_restarts(self, restarts: list[tuple[float, str]]) -> None:
+        """A killed node has recovered only with reports of its new process: recovery of a
+        kill counts from its restart."""
+        for inj in self.records.values():
+            if inj.fault.kind.action == 'kill':
+                later = [t for t, name in restarts
+                         if name == inj.fault.kind.node and t >= inj.injected_s]
+                inj.detail['restarted_s'] = later[0] if later else None
+                inj.recover_after_s = later[0] if later else math.inf
+
+    def _check_burst(self) -> None:
+        for inj, todo, sent in self._burst:
+            for node_name in ('gait_node', 'driver_node'):
+                flying = sum(1 for n, _, f in sent if n == node_name and not f.done())
+                for item in [t for t in todo if t[0] == node_name][:BURST_IN_FLIGHT - flying]:
+                    todo.remove(item)
+                    sent.append((node_name, item[1],
+                                 self.clients[node_name].set_parameters([item[2]])))
+            done = [(must_refuse, f.result()) for _, must_refuse, f in sent
+                    if f.done() and f.result() is not None]
+            refused = sum(not all(x.successful for x in r.results) for _, r in done)
+            wrong = sum(all(x.successful for x in r.results) == must_refuse
+                        for must_refuse, r in done)
+            inj.detail.update(sent=len(sent), answered=len(done), refused=refused,
+                              wrongly_handled=wrong,
+                              all_answered=not todo and len(done) == len(sent) and not wrong)
+            if wrong:
+                inj.took = False
+
+
+#: The statuses that must have reported before the schedule starts; those of MUST_BE_OK must
+#: have reported OK (the others may still WARN about their rates on a loaded host).
+READY_STATUSES = ('driver_node: bus', 'link_sensors_node: bus', 'camera_node: head camera',
+                  'gait_node: gait', 'dynamics_node: model', 'mock_bus: bus',
+                  'mock_link_boards: bus', 'mock_camera: server', 'plant: world')
+MUST_BE_OK = ('driver_node: bus', 'link_sensors_node: bus', 'camera_node: head camera',
+              'driver_node: servo *')
+#: The schedule starts after this long whatever the stack says, s.
+READY_TIMEOUT_S = 60.0
+
+
+def wait_until_up(levels: dict, lock: threading.Lock, robot, stop: threading.Event) -> float:
+    """Wait until every status of READY_STATUSES and every servo's has reported (those of
+    MUST_BE_OK: OK), at most READY_TIMEOUT_S (then it says what is missing); returns the
+    wait (s)."""
+    from fnmatch import fnmatchcase
+
+    want = set(READY_STATUSES) | {f'driver_node: servo {s.id} ({s.joint})' for s in robot.servos}
+    start = time.monotonic()
+    missing: list[str] = []
+    while not stop.is_set() and time.monotonic() - start < READY_TIMEOUT_S:
+        with lock:
+            missing = sorted(n for n in want if n not in levels or (
+                levels[n] != 0 and any(fnmatchcase(n, p) for p in MUST_BE_OK)))
+        if not missing:
+            break
+        time.sleep(0.1)
+    if missing:
+        print(f'soak: not up after {READY_TIMEOUT_S:g} s (not reported or not OK: {missing}); '
+              'starting the schedule anyway', file=sys.stderr)
+    return time.monotonic() - start
+
+
+def read_stream_times(bag: Path, t0_ns: int) -> dict[str, list[float]]:
+    """Receive time (s after ``t0_ns``) of every message in the bag, by topic."""
+    from rosbags.rosbag2 import Reader, ReaderError
+
+    times: dict[str, list[float]] = {}
+    try:
+        with Reader(bag) as reader:
+            for connection, receive_ns, _ in reader.messages():
+                times.setdefault(connection.topic, []).append((receive_ns - t0_ns) * 1e-9)
+    except (ReaderError, OSError) as exc:
+        print(f'soak: the bag reads only in part ({exc})', file=sys.stderr)
+    for values in times.values():
+        values.sort()
+    return times
+
+
+def goals_beyond(goals_path: Path, robot) -> tuple[int, int]:
+    """(goal writes beyond the joint limit, goal writes) from the mock bus's JSON lines."""
+    if not goals_path.exists():
+        return 0, 0
+    servos = {s.id: s for s in robot.servos}
+    limit = math.degrees(robot.joint_limit_rad)
+    beyond = total = 0
+    for line in goals_path.read_text().splitlines():
+        if not line.strip().endswith('}'):
+            continue
+        write = json.loads(line)
+        total += 1
+        servo = servos[write['id']]
+        servo_deg = (write['value'] - 512) * 300.0 / 1023.0
+        joint_deg = servo.sign * (servo_deg - math.degrees(servo.zero_offset_rad))
+        beyond += abs(joint_deg) > limit + 1e-9
+    return beyond, total
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    if os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') != 'LOCALHOST':
+        print('soak: ROS_AUTOMATIC_DISCOVERY_RANGE must be LOCALHOST (use scripts/soak)',
+              file=sys.stderr)
+        return 2
+    duration_s = 60.0 * args.minutes
+    install = Install(args.install) if args.install else Install(colcon_build(REPO / '.ws'))
+    sys.path[:0] = install.env()['PYTHONPATH'].split(os.pathsep)
+    robot, servos, links = robot_tables(install)
+    schedule = soak_schedule.make_schedule(args.seed, duration_s, servos=servos, links=links,
+                                           killed=args.kill)
+    print(schedule.describe(), file=sys.stderr)
+    if args.schedule_only:
+        return 0
+    run_dir = args.out / time.strftime('soak-%Y%m%d-%H%M%S')
+    (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
+    (run_dir / 'schedule.txt').write_text(schedule.describe() + '\n')
+    sim_args = sim.parse_args(['--quiet'])
+    share_config = install.package_prefix('fumsnake_description') / 'share' / \
+        'fumsnake_description' / 'config'
+    (run_dir / 'robot.yaml').write_bytes((share_config / sim_args.config).read_bytes())
+    os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(share_config / 'fastdds.xml'))
+    sim.warm_up_model(install, sim_args.config)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    nodes = sim.start_stack(install, sim_args, run_dir)
+    supervisor = None
+    try:
+        supervisor = Supervisor(install, nodes, run_dir, None)
+        result = soak(supervisor, install, schedule, run_dir, stop, robot, args)
+    finally:
+        if supervisor is None:
+            for node in reversed(nodes):
+                node.stop()
+        else:
+            supervisor.stop()   # again: a no-op after soak() stopped them
+        Path(sim.run_parameters(run_dir)['plant']['port']).unlink(missing_ok=True)
+    return result
+
+
+def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from recorder import BagRecorder, RecordingError
+    from status import StackStatus
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, -5)
+    except PermissionError:
+        pass
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = Node('soak_monitor')
+    rogue = Node('soak_rogue')
+    ros_clock = node.get_clock()
+    t0_ns = ros_clock.now().nanoseconds
+
+    def clock() -> float:
+        return (ros_clock.now().nanoseconds - t0_ns) * 1e-9
+
+    log = soak_eval.DiagnosticsLog()
+    transitions = open(run_dir / 'diagnostics.jsonl', 'w')
+    last_level: dict[str, int] = {}
+    diag_lock = threading.Lock()
+
+    def on_diagnostics(msg):
+        t = clock()
+        with diag_lock:
+            for s in msg.status:
+                level = s.level if isinstance(s.level, int) else s.level[0]
+                counters = {}
+                for kv in s.values:
+                    if kv.key in soak_schedule.COUNTERS:
+                        try:
+                            counters[kv.key] = float(kv.value)
+                        except ValueError:
+                            pass
+                log.add(t, s.name, level, counters)
+                if last_level.get(s.name) != level:
+                    last_level[s.name] = level
+                    transitions.write(json.dumps({'t_s': round(t, 3), 'name': s.name,
+                                                  'level': level, 'message': s.message}) + '\n')
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 200)
+    status = StackStatus(node)
+    recorder = BagRecorder(node, run_dir / 'bag')
+    supervisor.clock = clock
+    thrower = FaultThrower(node, rogue, supervisor, clock, robot)
+    # the recorder and the monitor spin in a thread of their own, the rogue in another (its
+    # flood never delays a recorded message); this thread only keeps the schedule
+    executor, rogue_executor = SingleThreadedExecutor(), SingleThreadedExecutor()
+    executor.add_node(node)
+    rogue_executor.add_node(rogue)
+    spinners = [threading.Thread(target=e.spin, daemon=True, name=n)
+                for e, n in ((executor, 'soak-executor'), (rogue_executor, 'soak-rogue'))]
+    for spinner in spinners:
+        spinner.start()
+    sampler_stop = threading.Event()
+    sampler = threading.Thread(target=supervisor.sample_rss_every, args=(RSS_PERIOD_S,
+                                                                         sampler_stop),
+                               daemon=True, name='soak-rss')
+    sampler.start()
+    pending = sorted(schedule.faults, key=lambda f: f.start_s)
+    active: list = []
+    next_print = 0.0
+    end_s = 0.0
+    try:
+        ready_s = wait_until_up(last_level, diag_lock, robot, stop)
+        print(f'soak: the stack is up after {ready_s:.1f} s; the schedule starts', file=sys.stderr)
+        with diag_lock:   # the schedule's clock starts now
+            t0_ns = ros_clock.now().nanoseconds
+            log.clear()
+            transitions.write(json.dumps({'t_s': 0.0, 'name': 'soak', 'level': 0,
+                                          'message': f'schedule starts ({ready_s:.1f} s after '
+                                                     'the nodes)'}) + '\n')
+        while not stop.is_set():
+            time.sleep(0.01)
+            now = clock()
+            if now >= schedule.duration_s:
+                break
+            while pending and pending[0].start_s <= now:
+                fault = pending.pop(0)
+                thrower.inject(fault)
+                active.append(fault)
+            for fault in [f for f in active if f.end_s <= now]:
+                thrower.clear(fault)
+                active.remove(fault)
+            thrower.check_pending()
+            supervisor.poll()
+            if now >= next_print:
+                next_print = now + 1.0
+                line = status.line(now)
+                if not args.quiet:
+                    print('\r' + line[:150] + ' ' * 4, end='', flush=True)
+                (run_dir / 'status.txt').write_text(line + '\n')
+        end_s = clock()
+    finally:
+        if not args.quiet:
+            print()
+        for fault in active:
+            thrower.clear(fault)
+        sampler_stop.set()
+        sampler.join()
+        supervisor.sample_rss()
+        try:
+            recorder.close()
+        except RecordingError as exc:
+            print(f'soak: {exc}', file=sys.stderr)
+        status.close()
+        executor.shutdown()
+        rogue_executor.shutdown()
+        for spinner in spinners:
+            spinner.join(timeout=5.0)
+        rogue.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        codes = supervisor.stop()
+        with diag_lock:
+            transitions.close()
+    thrower.note_restarts(supervisor.restarts)
+    (run_dir / 'exit_codes.json').write_text(json.dumps(codes))
+    beyond, writes = goals_beyond(run_dir / 'goals.jsonl', robot)
+    streams = read_stream_times(run_dir / 'bag', t0_ns)
+    exits = list(supervisor.exits)
+    exits += [soak_eval.NodeExit(end_s, name, code, False) for name, code in codes.items()
+              if code not in (0, None)]
+    report = soak_eval.evaluate(
+        [thrower.records[f.index] for f in schedule.faults if f.index in thrower.records],
+        log, streams, kinds=schedule.kinds(), exits=exits, goals_beyond_limit=beyond,
+        goal_writes=writes, rss=supervisor.rss, start_s=min(f.start_s for f in schedule.faults),
+        end_s=end_s)
+    table = soak_eval.format_table(report)
+    (run_dir / 'soak.txt').write_text(schedule.describe() + '\n\n' + table + '\n')
+    (run_dir / 'soak.json').write_text(json.dumps(report_json(report), indent=1))
+    print(table)
+    print(f'(run folder {run_dir})')
+    return 0 if not report.failures() else 1
+
+
+def report_json(report: soak_eval.Report) -> dict:
+    """The verdict for tests and benchmarks."""
+    return {
+        'faults': [{'kind': o.injection.fault.name, 'injected_s': o.injection.injected_s,
+                    'cleared_s': o.injection.cleared_s, 'took': o.injection.took,
+                    'detected_after_s': o.detected_s, 'detected_by': o.detected_by,
+                    'recovered_after_s': o.recovered_s, 'ok': o.ok,
+                    'detail': o.injection.detail} for o in report.outcomes],
+        'goals_beyond_limit': report.goals_beyond_limit, 'goal_writes': report.goal_writes,
+        'unplanned_exits': [dataclasses.asdict(e) for e in report.unplanned_exits],
+        'streams': {c.topic: {'missing_s': c.missing_s, 'share': c.share,
+                              'longest_gap_s': c.longest_gap_s} for c in report.coverage},
+        'rss': {m.node: {'start_b': m.start_b, 'from_b': m.from_b, 'end_b': m.end_b,
+                         'growth_b': m.growth_b, 'restarts': m.restarts}
+                for m in report.memory},
+        'failures': report.failures(),
+    }
+
+
+if __name__ == '__main__':
+    sys.exit(main())
