@@ -14,7 +14,8 @@ import time
 
 SCRIPTS = Path(__file__).resolve().parent
 BENCHMARKS = ('bench_gait.py', 'bench_driver.py', 'bench_guard.py', 'bench_sensors.py',
-              'bench_dynamics.py', 'bench_dynamics_node.py', 'bench_memory.py', 'bench_plant.py')
+              'bench_dynamics.py', 'bench_dynamics_node.py', 'bench_memory.py', 'bench_plant.py',
+              'bench_soak.py')
 
 
 def graded_rows(output: str):
@@ -35,7 +36,7 @@ def main(argv=None) -> int:
         print(f'\n===== {name}', flush=True)
         start = time.monotonic()
         result = subprocess.run([sys.executable, str(SCRIPTS / name)], capture_output=True,
-                                text=True, timeout=900)
+                                text=True, timeout=1500)
         print(result.stdout[-6000:])
         if result.returncode not in (0, 1):
             print(result.stderr[-3000:])

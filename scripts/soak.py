@@ -20,6 +20,7 @@ import json
 import math
 import os
 from pathlib import Path
+import re
 import signal
 import sys
 import threading
@@ -114,6 +115,10 @@ class Supervisor:
         self.restarts: list[tuple[float, str]] = []   # (t_s, node) of every restart
         self.gone: set[str] = set()
         self.rss: dict[str, list[tuple[float, int, int]]] = {name: [] for name in self.nodes}
+
+    @property
+    def restarting(self) -> set[str]:
+        return set(self._restart_at)
 
     def kill(self, name: str) -> bool:
         node = self.nodes[name]
@@ -466,6 +471,7 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
     log = soak_eval.DiagnosticsLog()
     transitions = open(run_dir / 'diagnostics.jsonl', 'w')
     last_level: dict[str, int] = {}
+    last_kind: dict[str, tuple] = {}
     diag_lock = threading.Lock()
 
     def on_diagnostics(msg):
@@ -481,8 +487,10 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
                         except ValueError:
                             pass
                 log.add(t, s.name, level, counters)
-                if last_level.get(s.name) != level:
-                    last_level[s.name] = level
+                last_level[s.name] = level
+                kind = (level, re.sub(r'[0-9.]+', '#', s.message))
+                if last_kind.get(s.name) != kind:   # a new level, or a new kind of message
+                    last_kind[s.name] = kind
                     transitions.write(json.dumps({'t_s': round(t, 3), 'name': s.name,
                                                   'level': level, 'message': s.message}) + '\n')
 
@@ -506,6 +514,15 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
                                                                          sampler_stop),
                                daemon=True, name='soak-rss')
     sampler.start()
+    def back_up(name: str) -> bool:
+        """The node is running and, since its last restart, its statuses reported OK."""
+        if name in supervisor.restarting:
+            return False
+        since = max((t for t, n in supervisor.restarts if n == name), default=-math.inf)
+        with diag_lock:
+            names = [n for p in soak_schedule.KILL_STATUSES[name] for n in log.names(p)]
+            return bool(names) and all(log.ok_again(n, since, 1) is not None for n in names)
+
     pending = sorted(schedule.faults, key=lambda f: f.start_s)
     active: list = []
     next_print = 0.0
@@ -524,8 +541,10 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
             now = clock()
             if now >= schedule.duration_s:
                 break
-            while pending and pending[0].start_s <= now:
-                fault = pending.pop(0)
+            for fault in [f for f in pending if f.start_s <= now]:
+                if fault.kind.action == 'kill' and not back_up(fault.kind.node):
+                    continue     # its last restart has not reported OK yet: later
+                pending.remove(fault)
                 thrower.inject(fault)
                 active.append(fault)
             for fault in [f for f in active if f.end_s <= now]:
