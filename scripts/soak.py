@@ -45,6 +45,8 @@ RSS_PERIOD_S = 5.0
 BURST_SETS = 60
 BURST_IN_FLIGHT = 4
 COMMAND_TOPIC = '/fumsnake/joint_commands'
+#: A header stamp further than this from the receive time is not of the wall clock, ns.
+STAMP_TRUST_NS = 5_000_000_000
 
 
 def parse_args(argv=None):
@@ -172,9 +174,13 @@ class Supervisor:
         while not stop.wait(period_s):
             self.sample_rss()
 
-    def stop(self) -> dict[str, int]:
+    def stop(self) -> dict[str, int | None]:
+        """Stop every node; exit codes by node (None: its exit was recorded already: it
+        waits for its restart, or it is gone)."""
         # robot nodes first, mocks and plant last: the driver never sees its bus vanish
-        return {name: node.stop() for name, node in reversed(list(self.nodes.items()))}
+        done = set(self._restart_at) | self.gone
+        codes = {name: node.stop() for name, node in reversed(list(self.nodes.items()))}
+        return {name: None if name in done else code for name, code in codes.items()}
 
 
 class FaultThrower:
@@ -371,14 +377,27 @@ def wait_until_up(levels: dict, lock: threading.Lock, robot, stop: threading.Eve
 
 
 def read_stream_times(bag: Path, t0_ns: int) -> dict[str, list[float]]:
-    """Receive time (s after ``t0_ns``) of every message in the bag, by topic."""
+    """Time (s after ``t0_ns``) of every message in the bag, by topic: its header stamp
+    (when it was measured or sent) for types that begin with a std_msgs/Header, else when the
+    recorder received it."""
     from rosbags.rosbag2 import Reader, ReaderError
+    from rosbags.typesys import Stores, get_typestore
 
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    stamped: dict[str, bool] = {}
     times: dict[str, list[float]] = {}
     try:
         with Reader(bag) as reader:
-            for connection, receive_ns, _ in reader.messages():
-                times.setdefault(connection.topic, []).append((receive_ns - t0_ns) * 1e-9)
+            for connection, receive_ns, raw in reader.messages():
+                if connection.msgtype not in stamped:
+                    stamped[connection.msgtype] = soak_eval.starts_with_header(
+                        typestore, connection.msgtype)
+                stamp_ns = soak_eval.header_stamp_ns(raw) if stamped[connection.msgtype] \
+                    else None
+                # a stamp of another clock (sim time) or a stale one: the receive time
+                t_ns = stamp_ns if stamp_ns and abs(stamp_ns - receive_ns) < STAMP_TRUST_NS \
+                    else receive_ns
+                times.setdefault(connection.topic, []).append((t_ns - t0_ns) * 1e-9)
     except (ReaderError, OSError) as exc:
         print(f'soak: the bag reads only in part ({exc})', file=sys.stderr)
     for values in times.values():
@@ -475,7 +494,10 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
     diag_lock = threading.Lock()
 
     def on_diagnostics(msg):
-        t = clock()
+        # the publisher's stamp: a report is judged by when it was sent, not by when this
+        # process (busy with the recorder) got to it
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        t = (stamp_ns - t0_ns) * 1e-9 if stamp_ns else clock()
         with diag_lock:
             for s in msg.status:
                 level = s.level if isinstance(s.level, int) else s.level[0]

@@ -81,13 +81,15 @@ class DiagnosticsLog:
         self._counters.clear()
 
     def add(self, t_s: float, name: str, level: int, counters: dict | None = None) -> None:
-        """One report; ``counters``: the values of it the kinds count with (numbers)."""
+        """One report; ``counters``: the values of it the kinds count with (numbers). Reports
+        are kept in time order (a report stamped before the last one goes in its place)."""
         times = self._times.setdefault(name, [])
-        if times and t_s < times[-1]:
-            raise ValueError(f'{name}: reports out of order ({t_s} < {times[-1]})')
-        times.append(t_s)
-        self._levels.setdefault(name, []).append(int(level))
-        self._counters.setdefault(name, []).append(counters or {})
+        levels = self._levels.setdefault(name, [])
+        values = self._counters.setdefault(name, [])
+        i = bisect_right(times, t_s)
+        times.insert(i, t_s)
+        levels.insert(i, int(level))
+        values.insert(i, counters or {})
 
     def counter_grew(self, name: str, counter: str, start_s: float,
                      end_s: float) -> float | None:
@@ -137,6 +139,25 @@ class DiagnosticsLog:
             if levels[i] <= at_most:
                 return times[i]
         return None
+
+
+def starts_with_header(typestore, msgtype: str) -> bool:
+    """The message type's first field is a std_msgs/Header (``rosbags`` typestore)."""
+    fields = typestore.fielddefs[msgtype][1]
+    if not fields:
+        return False
+    kind = fields[0][1]
+    return kind[0] == 2 and kind[1] == 'std_msgs/msg/Header'   # 2: a message (Nodetype.NAME)
+
+
+def header_stamp_ns(raw: bytes) -> int | None:
+    """The header stamp (ns) of a little-endian CDR message that begins with a
+    std_msgs/Header: after the 4-byte encapsulation, ``int32 sec, uint32 nanosec``."""
+    if len(raw) < 12 or raw[1] != 1:   # encapsulation 0x0001: CDR little endian
+        return None
+    sec = int.from_bytes(raw[4:8], 'little', signed=True)
+    nanosec = int.from_bytes(raw[8:12], 'little')
+    return sec * 1_000_000_000 + nanosec
 
 
 def _matching(log: DiagnosticsLog, patterns) -> list[str]:

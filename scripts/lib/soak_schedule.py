@@ -60,9 +60,10 @@ class Kind:
             invisible and harmless (the burst: every set answered, nothing disturbed).
         payload: the rogue's commands: 'nan', 'out_of_range', 'wrong_length', 'flood'.
         duration_s: (shortest, longest) time the fault stays on.
-        counter: a value of its statuses that counts the fault's effect (the boards'
-            ``crc_errors``): a WARN or ERROR report on which it grew detects the fault even
-            when the status was WARN before (a board's rate on a busy host).
+        counter: a value of its statuses that counts the fault's effect (a board's
+            ``crc_errors``, a servo's ``no_reply``, the camera's ``dropped_frames``, ...): a
+            WARN or ERROR report on which it grew detects the fault even when the status was
+            WARN before (a rate on a busy host, a reply lost now and then).
     """
 
     name: str
@@ -84,9 +85,9 @@ KINDS = (
     Kind('absent servo', 'servo', 'param', 'mock_bus', {'absent_ids': ['{id}']},
          {'absent_ids': []}, (SERVO_STATUS,)),
     Kind('dropped replies', 'servo', 'param', 'mock_bus', {'drop_reply_rate': 0.3},
-         {'drop_reply_rate': 0.0}, (EVERY_SERVO,)),
+         {'drop_reply_rate': 0.0}, (EVERY_SERVO,), counter='no_reply'),
     Kind('corrupted replies', 'servo', 'param', 'mock_bus', {'corrupt_checksum_rate': 0.3},
-         {'corrupt_checksum_rate': 0.0}, (EVERY_SERVO,)),
+         {'corrupt_checksum_rate': 0.0}, (EVERY_SERVO,), counter='corrupt'),
     Kind('reply latency', 'servo', 'param', 'mock_bus', {'extra_latency_s': 0.015},
          {'extra_latency_s': 0.0}, (EVERY_SERVO,)),
     Kind('stuck servo', 'servo', 'param', 'mock_bus', {'stuck_ids': ['{id}']},
@@ -102,19 +103,19 @@ KINDS = (
     Kind('link bus unplug', 'link', 'param', 'mock_link_boards', {'port_present': False},
          {'port_present': True}, ('link_sensors_node: bus',)),
     Kind('camera drop', 'camera', 'param', 'mock_camera', {'drop_every_n': 3},
-         {'drop_every_n': 0}, ('camera_node: head camera',)),
+         {'drop_every_n': 0}, ('camera_node: head camera',), counter='dropped_frames'),
     Kind('camera stall', 'camera', 'param', 'mock_camera', {'stall': True}, {'stall': False},
          ('camera_node: head camera',)),
     Kind('camera restart', 'camera', 'param', 'mock_camera', {'camera_present': False},
          {'camera_present': True}, ('camera_node: head camera',), duration_s=(1.0, 2.0)),
     Kind('rogue NaN', 'command', 'rogue', statuses=('driver_node: command sources',),
-         payload='nan'),
+         payload='nan', counter='refused_commands'),
     Kind('rogue out of range', 'command', 'rogue', statuses=('driver_node: command sources',),
-         payload='out_of_range'),
+         payload='out_of_range', counter='refused_commands'),
     Kind('rogue wrong length', 'command', 'rogue', statuses=('driver_node: command sources',),
-         payload='wrong_length'),
+         payload='wrong_length', counter='refused_commands'),
     Kind('rogue flood', 'command', 'rogue', statuses=('driver_node: command sources',),
-         payload='flood'),
+         payload='flood', counter='refused_commands'),
     Kind('parameter burst', 'command', 'burst', duration_s=(1.0, 1.0)),
 )
 

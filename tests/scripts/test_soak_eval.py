@@ -156,3 +156,29 @@ def test_a_counter_that_grows_detects_a_fault_on_a_status_that_was_warn_already(
     assert out.detected_s == pytest.approx(10.5 - 10.2)       # the first report with 7
     assert out.detected_by == 'link_sensors_node: link2 board'
     assert out.recovered_s == pytest.approx(14.5 - 13.1)      # WARN again at 13.5, then data
+
+
+def test_the_header_stamp_is_read_from_the_cdr_bytes_of_stamped_types():
+    from rclpy.serialization import serialize_message
+    from rosbags.typesys import Stores, get_typestore
+    from sensor_msgs.msg import JointState
+
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_797_000_000, 123_456_789
+    msg.name = ['joint1_h']
+    raw = serialize_message(msg)
+    assert se.header_stamp_ns(raw) == 1_797_000_000 * 10**9 + 123_456_789
+    assert se.header_stamp_ns(b'\x00\x00\x00\x00') is None
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    assert se.starts_with_header(typestore, 'sensor_msgs/msg/JointState')
+    assert se.starts_with_header(typestore, 'diagnostic_msgs/msg/DiagnosticArray')
+    assert not se.starts_with_header(typestore, 'visualization_msgs/msg/MarkerArray')
+
+
+def test_reports_stamped_out_of_order_are_kept_in_time_order():
+    log = se.DiagnosticsLog()
+    for t, level in ((1.0, 0), (3.0, 2), (2.0, 1), (4.0, 0)):
+        log.add(t, 's', level)
+    assert log.level_before('s', 2.5) == 1
+    assert log.first_not_ok('s', 0.0, 5.0) == 2.0
+    assert log.ok_again('s', 2.0) == 4.0
