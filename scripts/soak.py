@@ -198,7 +198,7 @@ class FaultThrower:
                                      'gait_node', 'driver_node')}
         self.records: dict[int, soak_eval.Injection] = {}
         self._pending: list[tuple[soak_eval.Injection, str, object]] = []
-        self._rogue = None
+        self.rogue_payload: str | None = None   # read by the rogue's own timer
         self._burst: list = []
 
     def inject(self, fault) -> None:
@@ -212,7 +212,7 @@ class FaultThrower:
             inj.took = self.supervisor.kill(kind.node)
             inj.cleared_s = now
         elif kind.action == 'rogue':
-            self._start_rogue(kind.payload)
+            self.rogue_payload = kind.payload
         elif kind.action == 'burst':
             self._start_burst(inj)
 
@@ -222,7 +222,7 @@ class FaultThrower:
         if kind.action == 'param':
             self._set(inj, kind.node, fault.clear, like=fault.inject)
         elif kind.action == 'rogue':
-            self._stop_rogue()
+            self.rogue_payload = None
         if kind.action != 'kill':
             inj.cleared_s = self.clock()
 
@@ -260,36 +260,38 @@ class FaultThrower:
         self._check_burst()
 
     # -- the rogue -----------------------------------------------------------------------------
-    def _start_rogue(self, payload: str) -> None:
+    def start_rogue_timer(self) -> None:
+        """The rogue's own 100 Hz timer: it creates, feeds and destroys the rogue's publisher
+        as ``rogue_payload`` (set from the schedule) says, all on the rogue's executor thread
+        (a publisher destroyed from another thread while its timer ran killed that thread)."""
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
         from fumsnake_description.node_support import STREAM_QOS
 
-        pub = self.rogue_node.create_publisher(JointTrajectory, COMMAND_TOPIC, STREAM_QOS)
-        rate = soak_schedule.ROGUE_RATE_HZ[payload]
-        per_tick = max(1, round(rate / 100.0))
         names = list(self.robot.joint_names)
-        step = [0]
+        state = {'payload': None, 'pub': None, 'step': 0}
 
-        def send():
-            for _ in range(per_tick):
+        def tick():
+            want = self.rogue_payload
+            if want != state['payload'] and state['pub'] is not None:
+                self.rogue_node.destroy_publisher(state['pub'])
+                state['pub'] = None
+            if want is not None and state['pub'] is None:
+                state['pub'] = self.rogue_node.create_publisher(JointTrajectory, COMMAND_TOPIC,
+                                                                STREAM_QOS)
+            state['payload'] = want
+            if want is None:
+                return
+            for _ in range(max(1, round(soak_schedule.ROGUE_RATE_HZ[want] / 100.0))):
                 joints, positions = soak_schedule.rogue_command(
-                    payload, names, limit_rad=self.robot.joint_limit_rad, step=step[0])
-                step[0] += 1
+                    want, names, limit_rad=self.robot.joint_limit_rad, step=state['step'])
+                state['step'] += 1
                 msg = JointTrajectory(joint_names=joints)
                 msg.points = [JointTrajectoryPoint(positions=positions,
                                                    velocities=[0.0] * len(positions))]
-                pub.publish(msg)
+                state['pub'].publish(msg)
 
-        timer = self.rogue_node.create_timer(min(1.0 / rate, 0.01), send)
-        self._rogue = (pub, timer)
-
-    def _stop_rogue(self) -> None:
-        if self._rogue is not None:
-            pub, timer = self._rogue
-            self.rogue_node.destroy_timer(timer)
-            self.rogue_node.destroy_publisher(pub)
-            self._rogue = None
+        self.rogue_node.create_timer(0.01, tick)
 
     # -- the burst -----------------------------------------------------------------------------
     def _start_burst(self, inj) -> None:
@@ -529,6 +531,7 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
     rogue_executor.add_node(rogue)
     spinners = [threading.Thread(target=e.spin, daemon=True, name=n)
                 for e, n in ((executor, 'soak-executor'), (rogue_executor, 'soak-rogue'))]
+    thrower.start_rogue_timer()
     for spinner in spinners:
         spinner.start()
     sampler_stop = threading.Event()
@@ -547,7 +550,34 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
 
     pending = sorted(schedule.faults, key=lambda f: f.start_s)
     active: list = []
-    next_print = 0.0
+    next_print = [0.0]
+    finished = threading.Event()
+
+    def step():
+        """The schedule, on the monitor's executor thread: every rclpy call of the soak (the
+        parameter clients, the recorder, the monitor) stays on that one thread."""
+        now = clock()
+        if now >= schedule.duration_s:
+            finished.set()
+            return
+        for fault in [f for f in pending if f.start_s <= now]:
+            if fault.kind.action == 'kill' and not back_up(fault.kind.node):
+                continue     # its last restart has not reported OK yet: later
+            pending.remove(fault)
+            thrower.inject(fault)
+            active.append(fault)
+        for fault in [f for f in active if f.end_s <= now]:
+            thrower.clear(fault)
+            active.remove(fault)
+        thrower.check_pending()
+        supervisor.poll()
+        if now >= next_print[0]:
+            next_print[0] = now + 1.0
+            line = status.line(now)
+            if not args.quiet:
+                print('\r' + line[:150] + ' ' * 4, end='', flush=True)
+            (run_dir / 'status.txt').write_text(line + '\n')
+
     end_s = 0.0
     try:
         ready_s = wait_until_up(last_level, diag_lock, robot, stop)
@@ -558,46 +588,34 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
             transitions.write(json.dumps({'t_s': 0.0, 'name': 'soak', 'level': 0,
                                           'message': f'schedule starts ({ready_s:.1f} s after '
                                                      'the nodes)'}) + '\n')
-        while not stop.is_set():
-            time.sleep(0.01)
-            now = clock()
-            if now >= schedule.duration_s:
+        step_timer = node.create_timer(0.01, step)
+        while not stop.is_set() and not finished.is_set():
+            if not all(spinner.is_alive() for spinner in spinners):
+                print('soak: an executor thread died; stopping', file=sys.stderr)
                 break
-            for fault in [f for f in pending if f.start_s <= now]:
-                if fault.kind.action == 'kill' and not back_up(fault.kind.node):
-                    continue     # its last restart has not reported OK yet: later
-                pending.remove(fault)
-                thrower.inject(fault)
-                active.append(fault)
-            for fault in [f for f in active if f.end_s <= now]:
-                thrower.clear(fault)
-                active.remove(fault)
-            thrower.check_pending()
-            supervisor.poll()
-            if now >= next_print:
-                next_print = now + 1.0
-                line = status.line(now)
-                if not args.quiet:
-                    print('\r' + line[:150] + ' ' * 4, end='', flush=True)
-                (run_dir / 'status.txt').write_text(line + '\n')
+            time.sleep(0.05)
+        step_timer.cancel()
+        time.sleep(0.1)   # a step that was running ends
         end_s = clock()
     finally:
         if not args.quiet:
             print()
-        for fault in active:
-            thrower.clear(fault)
+        thrower.rogue_payload = None
+        for fault in active:   # still on at the end (a late kill): cleared by the stop
+            thrower.records[fault.index].cleared_s = clock()
         sampler_stop.set()
         sampler.join()
         supervisor.sample_rss()
+        # the executors stop before anything they spin is destroyed from this thread
+        executor.shutdown()
+        rogue_executor.shutdown()
+        for spinner in spinners:
+            spinner.join(timeout=5.0)
         try:
             recorder.close()
         except RecordingError as exc:
             print(f'soak: {exc}', file=sys.stderr)
         status.close()
-        executor.shutdown()
-        rogue_executor.shutdown()
-        for spinner in spinners:
-            spinner.join(timeout=5.0)
         rogue.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown()
@@ -618,7 +636,8 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
         end_s=end_s)
     table = soak_eval.format_table(report)
     (run_dir / 'soak.txt').write_text(schedule.describe() + '\n\n' + table + '\n')
-    (run_dir / 'soak.json').write_text(json.dumps(report_json(report), indent=1))
+    (run_dir / 'soak.json').write_text(json.dumps({**report_json(report), 't0_ns': t0_ns},
+                                                  indent=1))
     print(table)
     print(f'(run folder {run_dir})')
     return 0 if not report.failures() else 1

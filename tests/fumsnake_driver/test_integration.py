@@ -252,9 +252,14 @@ def test_fault_dropped_replies_and_corrupt_checksums(rig):
     time.sleep(0.5)
     assert len(probe.joints.snapshot()) > n + 10      # joint states keep flowing (>= 20 Hz)
     assert level(probe.status(': bus')) == OK
+    # the servos' readings stay fresh, yet the lost and corrupted replies show (the soak found
+    # them invisible: every servo stayed OK)
+    assert wait_for(lambda: any(level(probe.status(s)) == WARN and 'replies lost' in
+                                probe.status(s).message for s in servos), 3.0)
     probe.set_mock(drop_reply_rate=0.0, corrupt_checksum_rate=0.0)
     for i in range(8):
         wait_joint(probe, i, -0.1)
+    assert wait_for(lambda: all(level(probe.status(s)) == OK for s in servos), 5.0)
 
 
 def test_fault_extra_latency(rig):
