@@ -30,7 +30,7 @@ def rows(report: dict) -> list[tuple[str, str, str, bool | None]]:
     """(figure, measured, target, passed; None: information) of one soak verdict."""
     faults = report['faults']
     expected = [f for f in faults if f['kind'] != 'parameter burst']
-    detected = [f for f in expected if f['detected_after_s'] is not None]
+    detected = [f for f in expected if f['took'] and f['detected_after_s'] is not None]
     recovered = [f for f in faults if f['recovered_after_s'] is not None]
     out = [
         ('faults injected (kinds)', f'{len(faults)} ({len({f["kind"] for f in faults})})',
