@@ -17,7 +17,7 @@ from support.interfaces_doc import IMPLICIT, documented_parameters
 from support.workspace import PACKAGES, REPO, SRC, NodeProcess
 
 #: Command-line tools (run and exit); every other executable is a long-running node.
-CLI_TOOLS = {'check_config', 'simulate', 'analyze', 'reindex', 'run_plant'}
+CLI_TOOLS = {'check_config', 'simulate', 'analyze', 'reindex', 'run_plant', 'urdf'}
 #: Modules allowed to import rclpy, besides the modules of the node executables: ROS adapter
 #: helpers (parameter tables, pre-serialised messages, shared node support). Everything else,
 #: command-line tools included, is a pure core and must import without rclpy.
