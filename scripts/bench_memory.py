@@ -58,8 +58,8 @@ def main(argv=None) -> int:
         nodes = sim.start_stack(install, sim_args, run_dir)
         try:
             time.sleep(args.seconds)
-            dead = [Path(n.argv[0]).name for n in nodes if not n.alive()]
-            memory = {Path(n.argv[0]).name: rss_mb(n.proc.pid) for n in nodes}
+            dead = [n.name for n in nodes if not n.alive()]
+            memory = {n.name: rss_mb(n.proc.pid) for n in nodes}
         finally:
             for node in reversed(nodes):
                 node.stop()

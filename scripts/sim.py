@@ -42,6 +42,7 @@ from workspace import REPO, Install, NodeProcess, colcon_build, wait_for
 SIM_NODES = (
     ('fumsnake_sim', 'plant'),
     ('fumsnake_dynamics', 'dynamics_node'),
+    ('robot_state_publisher', 'robot_state_publisher'),
     ('fumsnake_driver', 'mock_bus'),
     ('fumsnake_sensors', 'mock_link_boards'),
     ('fumsnake_sensors', 'mock_camera'),
@@ -50,6 +51,12 @@ SIM_NODES = (
     ('fumsnake_sensors', 'camera_node'),
     ('fumsnake_gait', 'gait_node'),
 )
+#: Development stand-ins (dev/) for nodes the robot has from apt: robot_state_publisher has no
+#: PyPI wheel, a small Python publisher of the same TF runs in its place here.
+DEV_COMMANDS = {
+    'robot_state_publisher': [sys.executable,
+                              REPO / 'dev' / 'robot_state_publisher' / 'robot_state_publisher.py'],
+}
 #: Nodes of the robot side (they run on the ARM board; the memory budget is for these).
 ROBOT_SIDE = ('driver_node', 'link_sensors_node', 'camera_node', 'gait_node')
 
@@ -105,6 +112,11 @@ def node_parameters(args, run_dir: Path, install: Install) -> dict[str, dict]:
     params['mock_camera'].update(port=camera_port)
     params['camera_node'].update(url=f'http://127.0.0.1:{camera_port}/stream')
     params['gait_node'].update(gait=args.gait)
+    from fumsnake_description.urdf import robot_urdf
+    robot_file = Path(args.config) if Path(args.config).is_file() else \
+        share / 'config' / args.config
+    params['robot_state_publisher'] = {'robot_description': Verbatim(robot_urdf(
+        robot_file, share / 'config' / 'link_sensors.yaml'))}
     for item in args.set:
         node, _, assignment = item.partition(':')
         name, _, value = assignment.partition(':=')
@@ -147,7 +159,7 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
     nodes = []
     for package, exe in sim_nodes(args):
         nodes.append(NodeProcess(install, package, exe, log_dir=run_dir / 'logs',
-                                 args=['--ros-args', *files]))
+                                 args=['--ros-args', *files], command=DEV_COMMANDS.get(exe)))
         if exe in ('mock_bus', 'mock_link_boards'):
             time.sleep(0.3)  # let the pty symlinks appear before their clients start
         if exe == 'plant':
@@ -170,9 +182,13 @@ def plant_port_path(overrides: dict) -> Path:
     return Path(overrides['plant']['port'])
 
 
+class Verbatim(str):
+    """A string parameter passed on as it is (not parsed as YAML, as '--set' text is)."""
+
+
 def _param_value(value):
     """A YAML-ready parameter value: paths as strings, '--set' text parsed as YAML."""
-    if isinstance(value, Path):
+    if isinstance(value, (Path, Verbatim)):
         return str(value)
     if isinstance(value, str):
         parsed = yaml.safe_load(value)
@@ -213,7 +229,7 @@ def main(argv=None) -> int:
         status = monitor(nodes, args, run_dir, stop)
     finally:
         # robot nodes first, mocks and plant last: the driver never sees its bus vanish
-        codes = {Path(n.argv[0]).name: n.stop() for n in reversed(nodes)}
+        codes = {n.name: n.stop() for n in reversed(nodes)}
         if 'plant' not in args.without:
             Path(run_parameters(run_dir)['plant']['port']).unlink(missing_ok=True)
     bad = {name: code for name, code in codes.items() if code not in (0, None)}
@@ -263,7 +279,7 @@ def monitor(nodes, args, run_dir: Path, stop: threading.Event) -> int:
                 (run_dir / 'status.txt').write_text(line + '\n')
             dead = [n for n in nodes if not n.alive()]
             if dead:
-                print(f'\nsim: {Path(dead[0].argv[0]).name} exited:\n{dead[0].output()[-3000:]}',
+                print(f'\nsim: {dead[0].name} exited:\n{dead[0].output()[-3000:]}',
                       file=sys.stderr)
                 result = 1
                 break

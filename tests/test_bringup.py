@@ -88,7 +88,7 @@ def test_the_robot_nodes_restart_after_a_crash_and_the_mocks_do_not():
             flags = {k.arg: k.value for k in call.keywords}
             restarts = 'respawn' in flags and flags['respawn'].value is True
             (respawned if restarts else kept).add(call.args[1].value)
-    assert respawned == set(sim.ROBOT_SIDE) | {'dynamics_node'}
+    assert respawned == set(sim.ROBOT_SIDE) | {'dynamics_node', 'robot_state_publisher'}
     assert kept == {exe for _, exe in sim.SIM_NODES} - respawned
     assert kept == {'plant', 'mock_bus', 'mock_link_boards', 'mock_camera'}
     delay = next(n.value.value for n in tree.body if isinstance(n, ast.Assign)

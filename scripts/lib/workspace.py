@@ -66,8 +66,13 @@ class NodeProcess:
     """
 
     def __init__(self, install: Install, package: str, name: str, *, args=(), params=None,
-                 log_dir: Path, env: dict | None = None):
-        argv = [str(install.executable(package, name)), *map(str, args)]
+                 log_dir: Path, env: dict | None = None, command: list | None = None):
+        """``command``: the program to run instead of the installed ``package``/``name`` (a
+        development stand-in of dev/, e.g. ``[python, script]``); ``name`` still names it."""
+        self.name = name
+        start = [str(part) for part in command] if command else [
+            str(install.executable(package, name))]
+        argv = [*start, *map(str, args)]
         if params:
             argv.append('--ros-args')
             for key, value in params.items():

@@ -12,6 +12,7 @@
 
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>robot_state_publisher</exec_depend>
   <exec_depend>fumsnake_description</exec_depend>
   <exec_depend>fumsnake_gait</exec_depend>
   <exec_depend>fumsnake_driver</exec_depend>

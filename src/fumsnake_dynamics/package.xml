@@ -18,6 +18,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>fumsnake_description</exec_depend>
   <exec_depend>fumsnake_gait</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

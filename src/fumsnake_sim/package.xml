@@ -15,6 +15,7 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>fumsnake_description</exec_depend>
   <exec_depend>fumsnake_sensors</exec_depend>
   <exec_depend>fumsnake_gait</exec_depend>

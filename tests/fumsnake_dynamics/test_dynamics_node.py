@@ -15,6 +15,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
@@ -34,6 +35,13 @@ from support.rclpy_helpers import Collector, Spinner, ros_context
 RATE_HZ = 100.0
 DEEP = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 EPOCH_NS = 1_700_000_000 * 10**9
+
+
+def _matrix(q) -> np.ndarray:
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def stamp_at(t_s: float) -> Time:
@@ -135,6 +143,7 @@ def test_predictions_equal_the_offline_library(node_factory, offline, paper_dyn)
     efforts = Collector(probe, JointState, PREDICTED_EFFORT_TOPIC, DEEP)
     odometry = Collector(probe, Odometry, ODOMETRY_TOPIC, DEEP)
     markers = Collector(probe, MarkerArray, MARKERS_TOPIC, DEEP)
+    tf = Collector(probe, TFMessage, '/tf', DEEP)
     pub = probe.create_publisher(JointTrajectory, COMMAND_TOPIC, STREAM_QOS)
     wait_for_subscriber(pub)
     names = node.joint_names
@@ -163,6 +172,23 @@ def test_predictions_equal_the_offline_library(node_factory, offline, paper_dyn)
     assert odo.pose.pose.position.x == pytest.approx(run.vsop[k, 2], abs=1e-5)
     assert odo.pose.pose.position.y == pytest.approx(run.vsop[k, 1], abs=1e-5)
     assert odo.pose.pose.position.z == pytest.approx(run.vsop[k, 0], abs=1e-5)
+    # odom -> link1 on /tf with every odometry: the URDF's link1, at the tail link's centre
+    # (half a link along its x axis from the odometry's tail-end joint), z = -y of the DH frame
+    tfs = tf.wait_for(len(odos), timeout_s=5.0)
+    assert len(tfs) == len(odos)
+    by_stamp = {(m.transforms[0].header.stamp.sec, m.transforms[0].header.stamp.nanosec):
+                m.transforms[0] for m in tfs}
+    for o in odos[::10]:
+        t_ = by_stamp[(o.header.stamp.sec, o.header.stamp.nanosec)]
+        assert (t_.header.frame_id, t_.child_frame_id) == ('odom', 'link1')
+        rot = _matrix(o.pose.pose.orientation)
+        p = o.pose.pose.position
+        expected = np.array([p.x, p.y, p.z]) + 0.1 * rot[:, 0]   # paper_sim: L = 0.2 m
+        v = t_.transform.translation
+        np.testing.assert_allclose([v.x, v.y, v.z], expected, atol=1e-12)
+        np.testing.assert_allclose(_matrix(t_.transform.rotation),
+                                   np.column_stack([rot[:, 0], rot[:, 2], -rot[:, 1]]),
+                                   atol=1e-12)
     marker_msgs = markers.snapshot()
     assert 35 <= len(marker_msgs) <= 45  # 10 Hz of model time over 4 s
     assert len(marker_msgs[-1].markers) == 6

@@ -20,7 +20,7 @@ import queue
 import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import Vector3
+from geometry_msgs.msg import TransformStamped, Vector3
 from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent
@@ -32,10 +32,12 @@ from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
+from tf2_msgs.msg import TFMessage
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fumsnake_description.command_sources import DEFAULT_COMMAND_SOURCES
+from fumsnake_description.frames import TF_TOPIC, link_from_dh
 from fumsnake_description.node_support import (
     STREAM_QOS,
     CommandSourceFilter,
@@ -206,6 +208,11 @@ class DynamicsNode(Node):
         self._odom_msg = Odometry()
         self._odom_msg.header.frame_id = WORLD_FRAME
         self._odom_msg.child_frame_id = self.robot.link_names[0]
+        # odom -> link1 on /tf with each odometry: link1 is the URDF's body frame at the tail
+        # link's centre (the odometry's pose is of the model's DH frame link1_dh)
+        self._tf_msg = TFMessage(transforms=[TransformStamped()])
+        self._tf_msg.transforms[0].header.frame_id = WORLD_FRAME
+        self._tf_msg.transforms[0].child_frame_id = self.robot.link_names[0]
         self._effort_msg = JointState(name=self.joint_names)
         self._servo_of = {spec.joint: spec.id for spec in self.robot.servos}
         self._epoch_ns: int | None = None
@@ -245,6 +252,7 @@ class DynamicsNode(Node):
         self.residual_pub = self.create_publisher(JointState, RESIDUAL_TOPIC, STREAM_QOS,
                                                   **quiet)
         self.odom_pub = self.create_publisher(Odometry, ODOMETRY_TOPIC, STREAM_QOS, **quiet)
+        self.tf_pub = self.create_publisher(TFMessage, TF_TOPIC, STREAM_QOS, **quiet)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STREAM_QOS, **quiet)
         self.diagnostics = DiagnosticsPublisher(self)
         self.sources.attach(lambda: self.create_subscription(
@@ -347,6 +355,14 @@ class DynamicsNode(Node):
         v.x, v.y, v.z = vx, vy, vz
         w.x, w.y, w.z = wx, wy, wz
         self.odom_pub.publish(msg)
+        (px, py, pz), (rx, ry, rz, rw) = link_from_dh((x, y, z), (qx, qy, qz, qw),
+                                                      self.model.length_m)
+        tf = self._tf_msg.transforms[0]   # reused: publish() serialises it at once
+        tf.header.stamp = stamp
+        t, r = tf.transform.translation, tf.transform.rotation
+        t.x, t.y, t.z = px, py, pz
+        r.x, r.y, r.z, r.w = rx, ry, rz, rw
+        self.tf_pub.publish(self._tf_msg)
 
     def _link_markers(self) -> MarkerArray:
         """The marker array, built once; each publish only updates stamps and poses."""

@@ -11,6 +11,11 @@ The node publishes the plant's ground truth, for tests, analysis and rviz (frame
 delivers), ``/fumsnake/plant/odometry`` (the tail link), ``/fumsnake/plant/link_poses`` and
 ``/fumsnake/plant/<link>/contact_wrench`` (every contact on the link's shell, about its
 centre), and its health on ``/diagnostics``. Start it before the mocks.
+
+TF: the ground truth as its own tree, ``world → plant/link<k>`` on ``/tf`` (every link's body
+frame at its centre, as the URDF's ``link<k>``) with each sample, and the static
+``world → odom`` (the start pose on the floor: where the model's odometry starts), so rviz
+shows the true body next to the one the model computes (fumsnake_description.frames).
 """
 
 from __future__ import annotations
@@ -18,13 +23,23 @@ from __future__ import annotations
 import math
 import time
 
-from geometry_msgs.msg import Pose, PoseArray, WrenchStamped
+from geometry_msgs.msg import Pose, PoseArray, TransformStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
+from tf2_msgs.msg import TFMessage
 
+from fumsnake_description.frames import (
+    ODOM_FRAME,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    ground_pose,
+    link_from_tail_joint,
+    plant_frame,
+)
 from fumsnake_description.node_support import (
     ERROR,
     OK,
@@ -40,6 +55,7 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_sensors.raw_cdr import RawWrench
 from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
 from fumsnake_sim.plant_process import PLANT_NICE, PlantProcess, PlantSpec
+from fumsnake_sim.scene import load_world
 
 NAME = 'plant'
 TOPIC_PREFIX = '/fumsnake/plant'
@@ -92,8 +108,12 @@ class PlantNode(Node):
                                                   f'{TOPIC_PREFIX}/{link}/contact_wrench',
                                                   STREAM_QOS) for link in self.links]
         # fixed-layout messages: serialized once, stamp and values rewritten per sample
-        self._raw_wrenches = [RawWrench(WrenchStamped(header=Header(frame_id=link)))
+        self._raw_wrenches = [RawWrench(WrenchStamped(header=Header(frame_id=plant_frame(link))))
                               for link in self.links]
+        self.tf_pub = self.create_publisher(TFMessage, TF_TOPIC, STREAM_QOS)
+        self._tf_msg = TFMessage(transforms=[
+            _transform(self.frame_id, plant_frame(link)) for link in self.links])
+        self._publish_odom_origin(load_world(values['scene']).start)
         self.diagnostics = DiagnosticsPublisher(self)
         self.create_timer(1.0 / values['publish_rate_hz'], self._publish_truth)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -102,6 +122,15 @@ class PlantNode(Node):
             f'plant of {self.robot.name}: {len(self.joints)} servos, {len(self.links)} links, '
             f'port {values["port"]}, step {self.process.info["dt_s"] * 1e3:g} ms, real-time '
             f'factor {values["real_time_factor"]:g} (process {self.process.pid})')
+
+    def _publish_odom_origin(self, start) -> None:
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.tf_static_pub = self.create_publisher(TFMessage, TF_STATIC_TOPIC, latched)
+        origin = _transform(self.frame_id, ODOM_FRAME)
+        origin.header.stamp = self.get_clock().now().to_msg()
+        _fill(origin, *ground_pose(start.x_m, start.y_m, math.radians(start.yaw_deg)))
+        self.tf_static_pub.publish(TFMessage(transforms=[origin]))
 
     def _on_exit(self, text: str) -> None:
         self.get_logger().error(f'{text}: the simulated robot has no physics any more')
@@ -138,6 +167,12 @@ class PlantNode(Node):
         odom.twist.twist.angular.x, odom.twist.twist.angular.y, odom.twist.twist.angular.z = \
             (float(v) for v in angular)
         self.odom_pub.publish(odom)
+        length = self.robot.links.length_m
+        for tf, row in zip(self._tf_msg.transforms, pose_rows, strict=True):
+            tf.header.stamp = stamp
+            w, x, y, z = (float(v) for v in row[3:])
+            _fill(tf, *link_from_tail_joint(row[:3], (x, y, z, w), length))
+        self.tf_pub.publish(self._tf_msg)
         wrenches = port.contact_wrench.tolist()
         for raw, pub, row in zip(self._raw_wrenches, self.wrench_pubs, wrenches, strict=True):
             pub.publish(raw.fill(stamp, row))
@@ -184,6 +219,19 @@ def _pose(row) -> Pose:
     w, x, y, z = (float(v) for v in row[3:])
     pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = w, x, y, z
     return pose
+
+
+def _transform(parent: str, child: str) -> TransformStamped:
+    out = TransformStamped()
+    out.header.frame_id = parent
+    out.child_frame_id = child
+    return out
+
+
+def _fill(tf: TransformStamped, position, quaternion_xyzw) -> None:
+    t, r = tf.transform.translation, tf.transform.rotation
+    t.x, t.y, t.z = (float(v) for v in position)
+    r.x, r.y, r.z, r.w = (float(v) for v in quaternion_xyzw)
 
 
 def _rotation(quat_wxyz) -> np.ndarray:
