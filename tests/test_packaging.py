@@ -173,6 +173,9 @@ def test_pure_cores_import_without_rclpy():
 
 LAUNCH_FILES = sorted(SRC.glob('*/launch/*.launch.py'))
 _LAUNCH_IMPORTS = {'launch', 'launch_ros', 'os', 'pathlib', 'ament_index_python'}
+#: Nodes the launch files start from Jazzy's apt packages (package: executable), each an
+#: exec_depend of the launching package; development machines run a stand-in of dev/.
+APT_NODES = {'robot_state_publisher': 'robot_state_publisher'}
 
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
@@ -213,7 +216,12 @@ def test_launch_files_are_declarative_and_name_what_exists(path):
             continue
         else:
             continue
-        assert executable in entry_points(package), f'{package}/{executable} does not exist'
+        if package in APT_NODES:
+            assert executable == APT_NODES[package]
+            manifest = ET.parse(path.parents[1] / 'package.xml').getroot()
+            assert package in {e.text for e in manifest.iter('exec_depend')}
+        else:
+            assert executable in entry_points(package), f'{package}/{executable} does not exist'
         launched += 1
     assert launched
     for node in (n for n in ast.walk(tree) if isinstance(n, ast.Constant)):
