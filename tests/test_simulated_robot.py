@@ -275,3 +275,118 @@ def test_status_line_showed_the_stack(run):
     assert 'sidewinding (walking)' in line
     assert 'driver' in line and 'Hz OK' in line
     assert 'peak N·m 1_h=' in line
+
+
+#: A dynamic transform is taken at a stamp when it has samples at most this far before and
+#: after it (tf2 interpolates between any two; a hole this long is a stalled publisher).
+TF_MAX_GAP_S = 0.3
+
+
+@pytest.fixture(scope='module')
+def tf_bag(run):
+    """The bag's TF tree, every other message's frame ids with their stamps, and the samples of
+    the plant's /fumsnake/plant/link_poses (read with rosbags, not through the analysis)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    from support.tf_tree import TfTree
+
+    run_dir, _ = run
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    tree, frames, poses, tf_samples = TfTree(), [], {}, {}
+    with Reader(run_dir / 'bag') as reader:
+        for conn, _, raw in reader.messages():
+            msg = typestore.deserialize_cdr(raw, conn.msgtype)
+            if conn.topic in ('/tf', '/tf_static'):
+                for t in msg.transforms:
+                    ns = t.header.stamp.sec * 1_000_000_000 + t.header.stamp.nanosec
+                    tree.add(t.header.frame_id, t.child_frame_id, ns,
+                             static=conn.topic == '/tf_static')
+                    tf_samples.setdefault((t.header.frame_id, t.child_frame_id), []).append(
+                        (ns, t.transform))
+                continue
+            headers = [msg.header] if hasattr(msg, 'header') else []
+            headers += [m.header for m in getattr(msg, 'markers', [])]
+            for header in headers:
+                if header.frame_id:
+                    ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+                    frames.append((conn.topic, header.frame_id, ns))
+                    if getattr(msg, 'child_frame_id', ''):
+                        frames.append((conn.topic, msg.child_frame_id, ns))
+            if conn.topic == '/fumsnake/plant/link_poses':
+                ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                poses[ns] = msg.poses
+    tree.finish()
+    return tree, frames, poses, tf_samples
+
+
+def test_every_frame_id_has_a_tf_path_to_odom_at_its_stamp(tf_bag):
+    """Every frame id of every message (headers, markers, odometry's child) has a transform to
+    ``odom`` at the message's stamp, once every TF publisher is up; before that (start-up) and
+    after the last sample of some transform (the end) only whether the frame is known."""
+    tree, frames, _, _ = tf_bag
+    first_ns, last_ns = tree.span_ns()
+    assert (last_ns - first_ns) * 1e-9 > RUN_S - 8.0, 'TF was up for too short a stretch'
+    checked, failures = 0, {}
+    for topic, frame, ns in frames:
+        assert frame == 'odom' or frame in tree.edges, f'{topic}: unknown frame {frame!r}'
+        if first_ns <= ns <= last_ns:
+            checked += 1
+            why = tree.path(frame, 'odom', ns, round(TF_MAX_GAP_S * 1e9))
+            if why:
+                failures.setdefault((topic, frame), why)
+    assert not failures, failures
+    seen = {frame for _, frame, _ in frames}
+    assert {'odom', 'world', 'link1', 'link5_ir3', 'head_camera_optical',
+            'plant/link1'} <= seen
+    assert checked > 0.5 * len(frames)
+
+
+def test_tf_rates_and_static_frames_as_documented(tf_bag):
+    """docs/interfaces.md "TF tree": the bag's transforms are the table's (by index pattern),
+    static ones on /tf_static, dynamic ones at the table's rate (±15 %)."""
+    from support.interfaces_doc import tf_rows
+    from support.tf_tree import frame_pattern
+
+    tree, _, _, _ = tf_bag
+    first_ns, last_ns = tree.span_ns()
+    documented = {(r.parent, r.child): r for r in tf_rows()}
+    bag = {}
+    for child, edge in tree.edges.items():
+        key = (frame_pattern(edge.parent), frame_pattern(child))
+        bag.setdefault(key, []).append(edge)
+    assert set(bag) == set(documented)
+    for key, edges in bag.items():
+        row = documented[key]
+        assert all(e.static == (row.topic == '/tf_static') for e in edges), key
+        for edge in edges:
+            if edge.static:
+                assert len(edge.stamps_ns) == 1, key   # published once, latched
+                continue
+            stamps = np.array([s for s in edge.stamps_ns if first_ns <= s <= last_ns])
+            rate = (stamps.size - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
+            assert rate == pytest.approx(row.rate_hz, rel=0.15), (key, rate)
+    n = len(LINKS)
+    assert sum(1 for e in tree.edges.values() if e.static) == n * 16 + n + 2 + 1
+
+
+def test_the_plants_tf_is_its_ground_truth(tf_bag):
+    """world → plant/link<k> = the link_poses sample of the same stamp moved half a link along
+    the link's x axis (its body frame at the centre)."""
+    _, _, poses, tf_samples = tf_bag
+    half = ROBOT.links.length_m / 2
+    compared = 0
+    for k, link in enumerate(LINKS):
+        for ns, t in tf_samples[('world', f'plant/{link}')]:
+            if ns not in poses:
+                continue
+            p = poses[ns][k]
+            w, x, y, z = p.orientation.w, p.orientation.x, p.orientation.y, p.orientation.z
+            x_axis = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)])
+            expected = np.array([p.position.x, p.position.y, p.position.z]) + half * x_axis
+            got = t.translation
+            np.testing.assert_allclose([got.x, got.y, got.z], expected, atol=1e-12)
+            r = t.rotation
+            assert (r.x, r.y, r.z, r.w) == pytest.approx((x, y, z, w), abs=1e-15)
+            compared += 1
+    assert compared > 5 * 10 * len(LINKS)

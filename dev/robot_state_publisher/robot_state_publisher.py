@@ -21,6 +21,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 NODE_NAME = 'robot_state_publisher'
+#: Jazzy's robot_state_publisher default: /tf at most this often per joint, Hz.
+DEFAULT_PUBLISH_FREQUENCY_HZ = 20.0
 
 
 @dataclass(frozen=True)
@@ -123,7 +125,8 @@ def main(args=None) -> None:
         def __init__(self):
             super().__init__(NODE_NAME)
             description = self.declare_parameter('robot_description', '').value
-            self.period_s = 1.0 / self.declare_parameter('publish_frequency', 20.0).value
+            self.period_s = 1.0 / self.declare_parameter(
+                'publish_frequency', DEFAULT_PUBLISH_FREQUENCY_HZ).value
             if not description:
                 raise SystemExit('robot_state_publisher: robot_description is empty')
             joints = parse_joints(description)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 import re
 
@@ -43,3 +44,31 @@ def documented_parameters(doc: Path = DOC) -> dict[str, set[str]]:
     """node name -> the parameter names in the first column of its parameter table(s)."""
     return {node: {name for row in rows for name in _NAME.findall(row[0])}
             for node, rows in parameter_rows(doc).items()}
+
+
+@dataclass(frozen=True)
+class TfRow:
+    """One row of the "TF tree" table: a transform pattern, its topic and rate (None = static)."""
+
+    parent: str
+    child: str
+    topic: str
+    rate_hz: float | None
+
+
+def tf_rows(doc: Path = DOC) -> list[TfRow]:
+    """The rows of the table whose first header is 'transform' (section "TF tree")."""
+    rows, in_table = [], False
+    for line in doc.read_text().splitlines():
+        if not line.startswith('|'):
+            in_table = False
+            continue
+        cells = [c.strip() for c in line.strip().strip('|').split('|')]
+        if cells[0].lower() == 'transform':
+            in_table = True
+        elif in_table and not set(cells[0]) <= set('-: '):
+            parent, child = re.findall(r'`([^`]+)`', cells[0])[:2]
+            rate = re.match(r'([\d.]+) Hz', cells[3])
+            rows.append(TfRow(parent, child, cells[1].strip('`'),
+                              float(rate.group(1)) if rate else None))
+    return rows
