@@ -102,3 +102,64 @@ def test_the_robot_nodes_restart_after_a_crash_and_the_mocks_do_not():
     assert {'respawn', 'respawn_delay'} <= {k.arg for k in launched.keywords}
     delay_expr = next(k.value for k in launched.keywords if k.arg == 'respawn_delay')
     assert 'RESPAWN_DELAY_S' in ast.unparse(delay_expr)
+
+
+def _documented_topics() -> set[str]:
+    """Every topic named in docs/interfaces.md, with <link> and <k> expanded for the robot."""
+    import re
+
+    from fumsnake_description.robot_config import load_robot_config
+
+    text = (REPO / 'docs' / 'interfaces.md').read_text()
+    names = set(re.findall(r'`(/[\w/<>]+)`', text))
+    out = set()
+    for name in names:
+        for link in load_robot_config().link_names:
+            for k in range(1, 9):
+                out.add(name.replace('<link>', link).replace('<k>', str(k)))
+    return out
+
+
+def test_rviz_config_shows_the_robot_its_tf_sensors_camera_and_predicted_effort():
+    config = yaml.safe_load((SRC / 'fumsnake_bringup' / 'rviz' / 'fumsnake.rviz').read_text())
+    manager = config['Visualization Manager']
+    assert manager['Global Options']['Fixed Frame'] == 'odom'
+    displays = []
+    pending = list(manager['Displays'])
+    while pending:
+        display = pending.pop()
+        pending += display.get('Displays', [])
+        displays.append(display)
+    by_class = {}
+    for display in displays:
+        by_class.setdefault(display['Class'].split('/')[-1], []).append(display)
+    assert {'RobotModel', 'TF', 'Range', 'Wrench', 'Image', 'Effort'} <= set(by_class)
+    assert by_class['RobotModel'][0]['Description Topic']['Value'] == '/robot_description'
+    assert by_class['RobotModel'][0]['Description Topic']['Durability Policy'] == \
+        'Transient Local'
+    assert len(by_class['Range']) == 5 * 8 and len(by_class['Wrench']) == 5
+    assert by_class['Effort'][0]['Topic']['Value'] == '/fumsnake/predicted_effort'
+    documented = _documented_topics() | {'/robot_description'}
+    for display in displays:
+        topic = display.get('Topic', {}).get('Value')
+        if topic:
+            assert topic in documented, f'{display["Name"]}: {topic} is not in interfaces.md'
+
+
+def test_foxglove_layout_names_documented_topics():
+    import json
+    import re
+
+    layout = json.loads((SRC / 'fumsnake_bringup' / 'foxglove' / 'fumsnake.json').read_text())
+    panels = layout['configById']
+    assert {kind.split('!')[0] for kind in panels} >= {'3D', 'Image', 'Plot'}
+    text = json.dumps(panels)
+    topics = {t.split('.')[0] for t in re.findall(r'"(/fumsnake/[\w/]+|/joint_states\S*?)"',
+                                                  text)}
+    topics |= {p['value'].split('.')[0] for panel in panels.values()
+               for p in panel.get('paths', [])}
+    topics |= set(panels['3D!fumsnake']['topics'])
+    documented = _documented_topics() | {'/robot_description'}
+    assert topics and topics <= documented, topics - documented
+    assert panels['Image!camera']['imageMode']['imageTopic'] == \
+        '/fumsnake/head_camera/image_raw/compressed'

@@ -74,6 +74,10 @@ def test_colcon_installs_every_executable_where_ros2_run_finds_it(colcon_install
         assert (prefix / 'share' / package / 'package.xml').is_file()
         for launch in (SRC / package / 'launch').glob('*.launch.py'):
             assert (prefix / 'share' / package / 'launch' / launch.name).is_file()
+        for data in ('urdf/*.urdf', 'rviz/*.rviz', 'foxglove/*.json'):
+            for path in (SRC / package).glob(data):
+                installed = prefix / 'share' / package / path.relative_to(SRC / package)
+                assert installed.read_bytes() == path.read_bytes(), installed
         for exe in entry_points(package):
             path = colcon_install.executable(package, exe)
             assert path.is_file(), f'{package}/{exe} not in lib/{package}'

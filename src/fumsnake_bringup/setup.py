@@ -12,12 +12,15 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
+        # visualisation: rviz2 config and Foxglove layout (README, "Visualise")
+        ('share/' + package_name + '/rviz', sorted(glob('rviz/*.rviz'))),
+        ('share/' + package_name + '/foxglove', sorted(glob('foxglove/*.json'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='FUM-Snake 5 developers',
     maintainer_email='fumsnake@example.org',
-    description='Launch files for the FUM-Snake 5, real and simulated',
+    description='Launch files, rviz config and Foxglove layout for the FUM-Snake 5',
     license='Apache-2.0',
     entry_points={'console_scripts': []},
 )
