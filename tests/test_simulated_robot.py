@@ -329,7 +329,7 @@ def test_every_frame_id_has_a_tf_path_to_odom_at_its_stamp(tf_bag):
     assert (last_ns - first_ns) * 1e-9 > RUN_S - 8.0, 'TF was up for too short a stretch'
     checked, failures = 0, {}
     for topic, frame, ns in frames:
-        assert frame == 'odom' or frame in tree.edges, f'{topic}: unknown frame {frame!r}'
+        assert frame in tree.frames(), f'{topic}: unknown frame {frame!r}'
         if first_ns <= ns <= last_ns:
             checked += 1
             why = tree.path(frame, 'odom', ns, round(TF_MAX_GAP_S * 1e9))

@@ -96,8 +96,11 @@ def test_the_tree_walk_takes_static_edges_always_and_dynamic_ones_between_sample
     assert tree.path('link1_ir1', 'odom', 300, 100) is None
     assert 'no samples' in tree.path('link1_ir1', 'odom', 301, 100)     # extrapolation
     assert 'no samples' in tree.path('link1_ir1', 'odom', 150, 40)      # a hole
-    assert 'no transform' in tree.path('camera', 'odom', 150, 100)
+    assert 'unknown frame' in tree.path('camera', 'odom', 150, 100)
     assert tree.path('link1', 'world', 200, 1) is None
+    assert tree.path('world', 'link1_ir1', 200, 1) is None     # down the tree
+    tree.add('map', 'other', 0, static=True)
+    assert 'not connected' in tree.path('other', 'odom', 200, 1)
     assert tree.span_ns() == (100, 300)
     with pytest.raises(ValueError, match='two parents'):
         tree.add('world', 'link1', 400, static=False)

@@ -38,29 +38,44 @@ class TfTree:
         for edge in self.edges.values():
             edge.stamps_ns.sort()
 
-    def path(self, frame: str, root: str, stamp_ns: int, max_gap_ns: int) -> str | None:
-        """None when ``frame`` has a transform to ``root`` at ``stamp_ns`` (each dynamic edge
-        with a sample at most ``max_gap_ns`` before and after it), else why not."""
-        seen = set()
-        while frame != root:
-            if frame in seen:
-                return f'a cycle through {frame}'
-            seen.add(frame)
-            edge = self.edges.get(frame)
-            if edge is None:
-                return f'no transform from {frame!r} towards {root!r}'
-            if not edge.static:
-                stamps = edge.stamps_ns
-                i = bisect_left(stamps, stamp_ns)
-                after = stamps[i] if i < len(stamps) else None
-                before = stamps[i - 1] if i > 0 else None
-                if after == stamp_ns:
-                    before = after
-                if before is None or after is None or stamp_ns - before > max_gap_ns \
-                        or after - stamp_ns > max_gap_ns:
-                    return (f'{edge.parent} -> {frame}: no samples around the stamp '
-                            f'(before {before}, after {after}, stamp {stamp_ns})')
-            frame = edge.parent
+    def frames(self) -> set[str]:
+        return set(self.edges) | {edge.parent for edge in self.edges.values()}
+
+    def _chain(self, frame: str) -> list[str]:
+        """``frame`` and its ancestors up to its tree's root."""
+        chain = [frame]
+        while chain[-1] in self.edges:
+            chain.append(self.edges[chain[-1]].parent)
+            if chain[-1] in chain[:-1]:
+                raise ValueError(f'a cycle through {chain[-1]}')
+        return chain
+
+    def path(self, frame: str, target: str, stamp_ns: int, max_gap_ns: int) -> str | None:
+        """None when ``frame`` has a transform to ``target`` at ``stamp_ns`` (through their
+        common ancestor, each dynamic edge with a sample at most ``max_gap_ns`` before and after
+        the stamp), else why not."""
+        if frame not in self.frames() and frame != target:
+            return f'no transform from {frame!r}: unknown frame'
+        up, down = self._chain(frame), self._chain(target)
+        if up[-1] != down[-1]:
+            return f'{frame!r} (tree of {up[-1]!r}) and {target!r} (tree of {down[-1]!r}) ' \
+                   'are not connected'
+        common = next(f for f in up if f in down)
+        edges = up[:up.index(common)] + down[:down.index(common)]
+        for child in edges:
+            edge = self.edges[child]
+            if edge.static:
+                continue
+            stamps = edge.stamps_ns
+            i = bisect_left(stamps, stamp_ns)
+            after = stamps[i] if i < len(stamps) else None
+            before = stamps[i - 1] if i > 0 else None
+            if after == stamp_ns:
+                before = after
+            if before is None or after is None or stamp_ns - before > max_gap_ns \
+                    or after - stamp_ns > max_gap_ns:
+                return (f'{edge.parent} -> {child}: no samples around the stamp '
+                        f'(before {before}, after {after}, stamp {stamp_ns})')
         return None
 
     def span_ns(self) -> tuple[int, int]:
