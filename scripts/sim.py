@@ -42,7 +42,6 @@ from workspace import REPO, Install, NodeProcess, colcon_build, wait_for
 SIM_NODES = (
     ('fumsnake_sim', 'plant'),
     ('fumsnake_dynamics', 'dynamics_node'),
-    ('robot_state_publisher', 'robot_state_publisher'),
     ('fumsnake_driver', 'mock_bus'),
     ('fumsnake_sensors', 'mock_link_boards'),
     ('fumsnake_sensors', 'mock_camera'),
@@ -50,6 +49,7 @@ SIM_NODES = (
     ('fumsnake_sensors', 'link_sensors_node'),
     ('fumsnake_sensors', 'camera_node'),
     ('fumsnake_gait', 'gait_node'),
+    ('robot_state_publisher', 'robot_state_publisher'),   # last: needs nothing, nothing needs it
 )
 #: Development stand-ins (dev/) for nodes the robot has from apt: robot_state_publisher has no
 #: PyPI wheel, a small Python publisher of the same TF runs in its place here.
