@@ -96,6 +96,19 @@ def joint_transform(joint: Joint, position: float) -> tuple[np.ndarray, np.ndarr
     return xyz, rot
 
 
+def next_slot(due_s: float, stamp_s: float, period_s: float) -> float | None:
+    """The next publish slot after a sample stamped ``stamp_s``, or None: not due yet.
+
+    Slots lie a period apart, so a faster source is published at exactly 1 / ``period_s``
+    (jitter never costs a sample); the first sample, one after a pause of more than a period or
+    one stamped well before the slot (the source restarted) starts the schedule again.
+    """
+    if due_s - 2.0 * period_s <= stamp_s < due_s - 0.05 * period_s:
+        return None
+    on_time = due_s - 2.0 * period_s <= stamp_s <= due_s + period_s
+    return (due_s if on_time else stamp_s) + period_s
+
+
 def main(args=None) -> None:
     from geometry_msgs.msg import TransformStamped
     import rclpy
@@ -131,7 +144,7 @@ def main(args=None) -> None:
                 raise SystemExit('robot_state_publisher: robot_description is empty')
             joints = parse_joints(description)
             self.moving = {j.name: j for j in joints if j.type != 'fixed'}
-            self.last_s: dict[str, float] = {}
+            self.next_s: dict[str, float] = {}   # per joint: the next publish slot (stamps)
             self.create_publisher(String, '/robot_description', latched).publish(
                 String(data=description))
             static = self.create_publisher(TFMessage, '/tf_static', latched)
@@ -151,9 +164,10 @@ def main(args=None) -> None:
                 joint = self.moving.get(name)
                 if joint is None:
                     continue
-                if stamp_s - self.last_s.get(name, -math.inf) < self.period_s * 0.999:
+                due = next_slot(self.next_s.get(name, -math.inf), stamp_s, self.period_s)
+                if due is None:
                     continue
-                self.last_s[name] = stamp_s
+                self.next_s[name] = due
                 out.append(transform(msg.header.stamp, joint, position))
             if out:
                 self.tf_pub.publish(TFMessage(transforms=out))

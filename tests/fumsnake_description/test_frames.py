@@ -79,6 +79,18 @@ def test_the_robot_state_publisher_stand_in_gives_the_urdfs_transforms():
             np.testing.assert_allclose(as_matrix(xyz, quat),
                                        parsed.get_transform(joint.child, joint.parent),
                                        atol=1e-12)
+    # publish_frequency: slots a period apart (100 Hz jittered joint states -> 20 Hz exactly)
+    rng = np.random.default_rng(11)
+    stamps = np.arange(1000) * 0.01 + rng.uniform(-0.003, 0.003, 1000)
+    due, published = -math.inf, []
+    for stamp in stamps:
+        slot = rsp.next_slot(due, stamp, 0.05)
+        if slot is not None:
+            due = slot
+            published.append(stamp)
+    assert len(published) == pytest.approx(200, abs=1)
+    assert rsp.next_slot(due, stamps[-1] - 5.0, 0.05) == pytest.approx(stamps[-1] - 4.95)
+    assert rsp.next_slot(due, stamps[-1] + 5.0, 0.05) == pytest.approx(stamps[-1] + 5.05)
     prismatic = rsp.Joint('p', 'prismatic', 'a', 'b', (1.0, 0.0, 0.0),
                           tuple(rsp.quaternion_rpy(0.0, 0.0, math.pi / 2)), (1.0, 0.0, 0.0))
     xyz, _ = rsp.joint_transform(prismatic, 0.5)
