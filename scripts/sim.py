@@ -150,6 +150,7 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
     """
     share = install.package_prefix('fumsnake_description') / 'share' / 'fumsnake_description'
     overrides = node_parameters(args, run_dir, install)
+    dev_params = {exe: overrides.pop(exe) for exe in DEV_COMMANDS}
     run_params = run_dir / 'run.params.yaml'
     run_params.write_text(yaml.safe_dump(
         {exe: {'ros__parameters': {k: _param_value(v) for k, v in values.items()}}
@@ -158,12 +159,23 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
              '--params-file', str(run_params)]
     nodes = []
     for package, exe in sim_nodes(args):
+        if exe in DEV_COMMANDS:
+            continue
         nodes.append(NodeProcess(install, package, exe, log_dir=run_dir / 'logs',
-                                 args=['--ros-args', *files], command=DEV_COMMANDS.get(exe)))
+                                 args=['--ros-args', *files]))
         if exe in ('mock_bus', 'mock_link_boards'):
             time.sleep(0.3)  # let the pty symlinks appear before their clients start
         if exe == 'plant':
             wait_for(plant_port_path(overrides).exists, 30.0)  # the mocks attach to its port
+    # the stand-ins last, once the mock bus serves (its serving process has 5 s to start: the
+    # stand-ins' start-up would compete with it for the CPUs), with their own parameter file
+    wait_for(Path(overrides['mock_bus']['port']).exists, 30.0)
+    for exe, command in DEV_COMMANDS.items():
+        own = run_dir / f'{exe}.params.yaml'
+        own.write_text(yaml.safe_dump({exe: {'ros__parameters': {
+            k: _param_value(v) for k, v in dev_params[exe].items()}}}, sort_keys=False))
+        nodes.append(NodeProcess(install, '', exe, log_dir=run_dir / 'logs', command=command,
+                                 args=['--ros-args', '--params-file', str(own)]))
     return nodes
 
 
