@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import sys
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -109,10 +110,8 @@ def next_slot(due_s: float, stamp_s: float, period_s: float) -> float | None:
     return (due_s if on_time else stamp_s) + period_s
 
 
-def main(args=None) -> None:
+def main(args=None) -> int:
     from geometry_msgs.msg import TransformStamped
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
@@ -141,7 +140,7 @@ def main(args=None) -> None:
             self.period_s = 1.0 / self.declare_parameter(
                 'publish_frequency', DEFAULT_PUBLISH_FREQUENCY_HZ).value
             if not description:
-                raise SystemExit('robot_state_publisher: robot_description is empty')
+                raise ValueError('robot_description is empty')
             joints = parse_joints(description)
             self.moving = {j.name: j for j in joints if j.type != 'fixed'}
             self.next_s: dict[str, float] = {}   # per joint: the next publish slot (stamps)
@@ -172,14 +171,11 @@ def main(args=None) -> None:
             if out:
                 self.tf_pub.publish(TFMessage(transforms=out))
 
-    rclpy.init(args=args)
-    try:
-        rclpy.spin(StatePublisher())
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        rclpy.try_shutdown()
+    # the stack's main loop (signals, a Ctrl-C during start-up): fumsnake_description is on the
+    # path wherever this runs (scripts/sim.py starts it in the installed workspace's environment)
+    from fumsnake_description.node_support import run_node
+    return run_node(StatePublisher, args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
