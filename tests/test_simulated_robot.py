@@ -326,20 +326,21 @@ def test_every_frame_id_has_a_tf_path_to_odom_at_its_stamp(tf_bag):
     after the last sample of some transform (the end) only whether the frame is known."""
     tree, frames, _, _ = tf_bag
     first_ns, last_ns = tree.span_ns()
-    assert (last_ns - first_ns) * 1e-9 > RUN_S - 8.0, 'TF was up for too short a stretch'
-    checked, failures = 0, {}
+    # as the gap checks: every stream, the TF publishers' too, flows for the last few seconds
+    assert (last_ns - first_ns) * 1e-9 > STEADY_WINDOW_S, 'TF was up for too short a stretch'
+    checked, failures = set(), {}
     for topic, frame, ns in frames:
         assert frame in tree.frames(), f'{topic}: unknown frame {frame!r}'
         if first_ns <= ns <= last_ns:
-            checked += 1
+            checked.add((topic, frame))
             why = tree.path(frame, 'odom', ns, round(TF_MAX_GAP_S * 1e9))
             if why:
                 failures.setdefault((topic, frame), why)
     assert not failures, failures
-    seen = {frame for _, frame, _ in frames}
+    seen = {(topic, frame) for topic, frame, _ in frames}
+    assert checked == seen   # every topic's every frame had messages while TF was up
     assert {'odom', 'world', 'link1', 'link5_ir3', 'head_camera_optical',
-            'plant/link1'} <= seen
-    assert checked > 0.5 * len(frames)
+            'plant/link1'} <= {frame for _, frame in seen}
 
 
 def test_tf_rates_and_static_frames_as_documented(tf_bag):
