@@ -49,7 +49,7 @@ SIM_NODES = (
     ('fumsnake_sensors', 'link_sensors_node'),
     ('fumsnake_sensors', 'camera_node'),
     ('fumsnake_gait', 'gait_node'),
-    ('robot_state_publisher', 'robot_state_publisher'),   # last: needs nothing, nothing needs it
+    ('robot_state_publisher', 'robot_state_publisher'),   # a stand-in: started first (below)
 )
 #: Development stand-ins (dev/) for nodes the robot has from apt: robot_state_publisher has no
 #: PyPI wheel, a small Python publisher of the same TF runs in its place here.
@@ -158,6 +158,14 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
     files = ['--params-file', str(share / 'config' / 'sim.params.yaml'),
              '--params-file', str(run_params)]
     nodes = []
+    # the stand-ins first, with their own parameter file: their start-up then overlaps the
+    # plant's, not the mock bus's (whose serving process has 5 s to start)
+    for exe, command in DEV_COMMANDS.items():
+        own = run_dir / f'{exe}.params.yaml'
+        own.write_text(yaml.safe_dump({exe: {'ros__parameters': {
+            k: _param_value(v) for k, v in dev_params[exe].items()}}}, sort_keys=False))
+        nodes.append(NodeProcess(install, '', exe, log_dir=run_dir / 'logs', command=command,
+                                 args=['--ros-args', '--params-file', str(own)]))
     for package, exe in sim_nodes(args):
         if exe in DEV_COMMANDS:
             continue
@@ -167,15 +175,6 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
             time.sleep(0.3)  # let the pty symlinks appear before their clients start
         if exe == 'plant':
             wait_for(plant_port_path(overrides).exists, 30.0)  # the mocks attach to its port
-    # the stand-ins last, once the mock bus serves (its serving process has 5 s to start: the
-    # stand-ins' start-up would compete with it for the CPUs), with their own parameter file
-    wait_for(Path(overrides['mock_bus']['port']).exists, 30.0)
-    for exe, command in DEV_COMMANDS.items():
-        own = run_dir / f'{exe}.params.yaml'
-        own.write_text(yaml.safe_dump({exe: {'ros__parameters': {
-            k: _param_value(v) for k, v in dev_params[exe].items()}}}, sort_keys=False))
-        nodes.append(NodeProcess(install, '', exe, log_dir=run_dir / 'logs', command=command,
-                                 args=['--ros-args', '--params-file', str(own)]))
     return nodes
 
 
