@@ -49,7 +49,14 @@ SIM_NODES = (
     ('fumsnake_sensors', 'link_sensors_node'),
     ('fumsnake_sensors', 'camera_node'),
     ('fumsnake_gait', 'gait_node'),
+    ('robot_state_publisher', 'robot_state_publisher'),   # a stand-in: started first (below)
 )
+#: Development stand-ins (dev/) for nodes the robot has from apt: robot_state_publisher has no
+#: PyPI wheel, a small Python publisher of the same TF runs in its place here.
+DEV_COMMANDS = {
+    'robot_state_publisher': [sys.executable,
+                              REPO / 'dev' / 'robot_state_publisher' / 'robot_state_publisher.py'],
+}
 #: Nodes of the robot side (they run on the ARM board; the memory budget is for these).
 ROBOT_SIDE = ('driver_node', 'link_sensors_node', 'camera_node', 'gait_node')
 
@@ -105,6 +112,11 @@ def node_parameters(args, run_dir: Path, install: Install) -> dict[str, dict]:
     params['mock_camera'].update(port=camera_port)
     params['camera_node'].update(url=f'http://127.0.0.1:{camera_port}/stream')
     params['gait_node'].update(gait=args.gait)
+    from fumsnake_description.urdf import robot_urdf
+    robot_file = Path(args.config) if Path(args.config).is_file() else \
+        share / 'config' / args.config
+    params['robot_state_publisher'] = {'robot_description': Verbatim(robot_urdf(
+        robot_file, share / 'config' / 'link_sensors.yaml'))}
     for item in args.set:
         node, _, assignment = item.partition(':')
         name, _, value = assignment.partition(':=')
@@ -138,6 +150,7 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
     """
     share = install.package_prefix('fumsnake_description') / 'share' / 'fumsnake_description'
     overrides = node_parameters(args, run_dir, install)
+    dev_params = {exe: overrides.pop(exe) for exe in DEV_COMMANDS}
     run_params = run_dir / 'run.params.yaml'
     run_params.write_text(yaml.safe_dump(
         {exe: {'ros__parameters': {k: _param_value(v) for k, v in values.items()}}
@@ -145,7 +158,17 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
     files = ['--params-file', str(share / 'config' / 'sim.params.yaml'),
              '--params-file', str(run_params)]
     nodes = []
+    # the stand-ins first, with their own parameter file: their start-up then overlaps the
+    # plant's, not the mock bus's (whose serving process has 5 s to start)
+    for exe, command in DEV_COMMANDS.items():
+        own = run_dir / f'{exe}.params.yaml'
+        own.write_text(yaml.safe_dump({exe: {'ros__parameters': {
+            k: _param_value(v) for k, v in dev_params[exe].items()}}}, sort_keys=False))
+        nodes.append(NodeProcess(install, '', exe, log_dir=run_dir / 'logs', command=command,
+                                 args=['--ros-args', '--params-file', str(own)]))
     for package, exe in sim_nodes(args):
+        if exe in DEV_COMMANDS:
+            continue
         nodes.append(NodeProcess(install, package, exe, log_dir=run_dir / 'logs',
                                  args=['--ros-args', *files]))
         if exe in ('mock_bus', 'mock_link_boards'):
@@ -170,9 +193,13 @@ def plant_port_path(overrides: dict) -> Path:
     return Path(overrides['plant']['port'])
 
 
+class Verbatim(str):
+    """A string parameter passed on as it is (not parsed as YAML, as '--set' text is)."""
+
+
 def _param_value(value):
     """A YAML-ready parameter value: paths as strings, '--set' text parsed as YAML."""
-    if isinstance(value, Path):
+    if isinstance(value, (Path, Verbatim)):
         return str(value)
     if isinstance(value, str):
         parsed = yaml.safe_load(value)
@@ -213,7 +240,7 @@ def main(argv=None) -> int:
         status = monitor(nodes, args, run_dir, stop)
     finally:
         # robot nodes first, mocks and plant last: the driver never sees its bus vanish
-        codes = {Path(n.argv[0]).name: n.stop() for n in reversed(nodes)}
+        codes = {n.name: n.stop() for n in reversed(nodes)}
         if 'plant' not in args.without:
             Path(run_parameters(run_dir)['plant']['port']).unlink(missing_ok=True)
     bad = {name: code for name, code in codes.items() if code not in (0, None)}
@@ -263,7 +290,7 @@ def monitor(nodes, args, run_dir: Path, stop: threading.Event) -> int:
                 (run_dir / 'status.txt').write_text(line + '\n')
             dead = [n for n in nodes if not n.alive()]
             if dead:
-                print(f'\nsim: {Path(dead[0].argv[0]).name} exited:\n{dead[0].output()[-3000:]}',
+                print(f'\nsim: {dead[0].name} exited:\n{dead[0].output()[-3000:]}',
                       file=sys.stderr)
                 result = 1
                 break

@@ -17,7 +17,8 @@ from support.interfaces_doc import IMPLICIT, documented_parameters
 from support.workspace import PACKAGES, REPO, SRC, NodeProcess
 
 #: Command-line tools (run and exit); every other executable is a long-running node.
-CLI_TOOLS = {'check_config', 'simulate', 'analyze', 'reindex', 'run_plant', 'identify'}
+CLI_TOOLS = {'check_config', 'simulate', 'analyze', 'reindex', 'run_plant', 'identify',
+             'urdf'}
 #: Modules allowed to import rclpy, besides the modules of the node executables: ROS adapter
 #: helpers (parameter tables, pre-serialised messages, shared node support). Everything else,
 #: command-line tools included, is a pure core and must import without rclpy.
@@ -74,6 +75,10 @@ def test_colcon_installs_every_executable_where_ros2_run_finds_it(colcon_install
         assert (prefix / 'share' / package / 'package.xml').is_file()
         for launch in (SRC / package / 'launch').glob('*.launch.py'):
             assert (prefix / 'share' / package / 'launch' / launch.name).is_file()
+        for data in ('urdf/*.urdf', 'rviz/*.rviz', 'foxglove/*.json'):
+            for path in (SRC / package).glob(data):
+                installed = prefix / 'share' / package / path.relative_to(SRC / package)
+                assert installed.read_bytes() == path.read_bytes(), installed
         for exe in entry_points(package):
             path = colcon_install.executable(package, exe)
             assert path.is_file(), f'{package}/{exe} not in lib/{package}'
@@ -173,6 +178,9 @@ def test_pure_cores_import_without_rclpy():
 
 LAUNCH_FILES = sorted(SRC.glob('*/launch/*.launch.py'))
 _LAUNCH_IMPORTS = {'launch', 'launch_ros', 'os', 'pathlib', 'ament_index_python'}
+#: Nodes the launch files start from Jazzy's apt packages (package: executable), each an
+#: exec_depend of the launching package; development machines run a stand-in of dev/.
+APT_NODES = {'robot_state_publisher': 'robot_state_publisher'}
 
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
@@ -213,7 +221,12 @@ def test_launch_files_are_declarative_and_name_what_exists(path):
             continue
         else:
             continue
-        assert executable in entry_points(package), f'{package}/{executable} does not exist'
+        if package in APT_NODES:
+            assert executable == APT_NODES[package]
+            manifest = ET.parse(path.parents[1] / 'package.xml').getroot()
+            assert package in {e.text for e in manifest.iter('exec_depend')}
+        else:
+            assert executable in entry_points(package), f'{package}/{executable} does not exist'
         launched += 1
     assert launched
     for node in (n for n in ast.walk(tree) if isinstance(n, ast.Constant)):
