@@ -167,7 +167,7 @@ def test_predictions_equal_the_offline_library(node_factory, offline, paper_dyn)
     odos = odometry.wait_for(N_COMMANDS // 2, timeout_s=5.0)
     assert len(odos) == N_COMMANDS // 2   # 50 Hz of command time
     odo = odos[-1]
-    assert (odo.header.frame_id, odo.child_frame_id) == ('odom', 'link1')
+    assert (odo.header.frame_id, odo.child_frame_id) == ('odom', 'link1_dh')
     k = round((odo.header.stamp.sec * 10**9 + odo.header.stamp.nanosec - EPOCH_NS) * 1e-6)
     assert odo.pose.pose.position.x == pytest.approx(run.vsop[k, 2], abs=1e-5)
     assert odo.pose.pose.position.y == pytest.approx(run.vsop[k, 1], abs=1e-5)

@@ -208,7 +208,9 @@ class DynamicsNode(Node):
         self._markers = self._link_markers()
         self._odom_msg = Odometry()
         self._odom_msg.header.frame_id = WORLD_FRAME
-        self._odom_msg.child_frame_id = self.robot.link_names[0]
+        # the pose is of the model's DH frame of the tail link, which TF has as link1_dh (a
+        # fixed frame of link1): the message names the frame it describes
+        self._odom_msg.child_frame_id = f'{self.robot.link_names[0]}_dh'
         # odom -> link1 on /tf with each odometry: link1 is the URDF's body frame at the tail
         # link's centre (the odometry's pose is of the model's DH frame link1_dh)
         self._tf_msg = TFMessage(transforms=[TransformStamped()])
