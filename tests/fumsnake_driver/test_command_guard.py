@@ -259,7 +259,7 @@ def test_a_publisher_not_allowed_is_refused_reported_and_the_servos_hold(rig):
         assert '/rogue_commander' in status.message and 'unsubscribed' in status.message
         bus = probe.status('driver_node: bus')
         assert int(value(bus, 'interlock_holds')) >= 1
-        gait = probe.status('gait_node: gait')
+        gait = probe.wait_status('gait_node: gait', lambda s: True, 5.0)   # it reports at 1 Hz
         assert level(gait) == 0 and float(value(gait, 'achieved_rate_hz')) > 80
         held_until = log.mark()
     finally:
@@ -301,7 +301,7 @@ def test_an_allowed_second_publisher_is_reported_and_its_wild_commands_are_appro
                                 > rejected['rejected_names'] + 50)
         assert int(value(bus, 'rejected_nonfinite')) > rejected['rejected_nonfinite'] + 50
         assert int(value(bus, 'clamped_commands')) > 0
-        gait = probe.status('gait_node: gait')
+        gait = probe.wait_status('gait_node: gait', lambda s: True, 5.0)   # it reports at 1 Hz
         assert level(gait) == 0 and float(value(gait, 'achieved_rate_hz')) > 80
     finally:
         rogue.stop()
@@ -342,7 +342,9 @@ def test_a_killed_driver_restarts_from_the_measured_positions_without_a_jump(rig
     assert wait_for(lambda: set(probe.ground_truth()['torque_enable'].values()) == {1}, 30.0), \
         procs['driver'].output()[-3000:]
     restarted_at = time.monotonic()
-    time.sleep(3.0)  # ramping in, then walking
+    # ramping in, then walking: at 0.5 rad/s the ramp chases a gait that moves at up to
+    # 0.84 rad/s, so it meets the gait within about a gait period (3.3 s), as the wave turns
+    time.sleep(5.0)
     writes = log.writes(start)
     messages = probe.commands.snapshot()
     received = probe.commands.receive_times[:len(messages)]
@@ -376,5 +378,8 @@ def test_a_killed_driver_restarts_from_the_measured_positions_without_a_jump(rig
         for spec in CONFIG.servos:
             regs = [CENTRE + spec.sign * m.points[0].positions[
                 list(m.joint_names).index(spec.joint)] / UNIT_RAD for m in window]
-            assert min(regs) - 3 <= goals[str(spec.id)] <= max(regs) + 3, (spec.id, regs)
+            assert min(regs) - 3 <= goals[str(spec.id)] <= max(regs) + 3, (
+                spec.id, goals[str(spec.id)], regs[:3],
+                probe.status('driver_node: command sources').message,
+                [(kv.key, kv.value) for kv in probe.status('driver_node: bus').values])
         time.sleep(0.1)
