@@ -183,9 +183,13 @@ def test_no_command_published_between_two_reports_is_missing_from_the_bag(run):
     bag = read_run(run_dir / 'bag')
     reports = [(d.t, int(d.values['published'])) for d in bag.diagnostics
                if d.name == 'gait_node: gait']
+    stamps = bag.commands.t
+    # the last report may arrive before the commands still in flight when the recording
+    # stopped (one stream's backlog at the end is not a loss inside the run): the window ends
+    # at a report half a second before the last recorded command
+    reports = [(t, n) for t, n in reports if t <= stamps[-1] - 0.5]
     assert len(reports) >= 5
     (t1, n1), (t2, n2) = reports[1], reports[-1]
-    stamps = bag.commands.t
     assert np.count_nonzero((stamps > t1) & (stamps <= t2)) == n2 - n1
 
 
