@@ -31,7 +31,7 @@ from fumsnake_dynamics.monitor import OverCurrentMonitor, RiskThresholds
 from fumsnake_dynamics.tracking import CommandTracker, Outcome, check_command, start_state
 from fumsnake_gait.gait import GaitParams
 from fumsnake_gait.gait.generator import GaitGenerator, GeneratorSettings
-from fumsnake_sim.offline import DriverLaw
+from fumsnake_sim import offline
 from fumsnake_sim.plant import Plant
 
 TEMPERATURE_LIMIT_C = 80.0
@@ -61,11 +61,7 @@ def run(robot: RobotConfig, request: GaitParams, duration_s: float, *,
                                           blend_s=blend_s), request)
     gen.start(0.0)
     plant = Plant(robot, initial_joint_rad=np.zeros(robot.n_joints))
-    law = DriverLaw()
-    plant.set_command('torque_enabled', 1.0)
-    plant.set_command('goal_rad', plant.zero_rad.copy())
-    plant.set_command('speed_rad_s', law.min_speed_rad_s)
-    plant.step(round(settle_s / plant.dt_s))
+    offline.start(plant, np.zeros(robot.n_joints), settle_s=settle_s)
     steps = max(1, round(COMMAND_PERIOD_S / plant.dt_s))
 
     dyn = Dynamics(SnakeModel.from_config(robot))
@@ -87,11 +83,7 @@ def run(robot: RobotConfig, request: GaitParams, duration_s: float, *,
     for k in range(n + 1):
         t = k * COMMAND_PERIOD_S
         sample = gen.command(t).sample
-        goal = plant.sign * np.asarray(sample.q) + plant.zero_rad
-        plant.set_command('goal_rad', goal)
-        plant.set_command('speed_rad_s', law.speed(np.asarray(sample.qd), goal
-                                                   - plant.servo_angle(),
-                                                   plant.em.no_load_speed_rad_s))
+        offline.command(plant, sample.q, sample.qd)
         command = check_command(robot.n_joints, t, sample.q, sample.qd, sample.qdd)
         outcome, step = tracker.on_command(command)
         if outcome is Outcome.SETTLE:

@@ -54,27 +54,36 @@ class PlantRun:
 Source = Callable[[float], object]   # t -> an object with q, qd (joint order, rad, rad/s)
 
 
+def start(plant: Plant, q_rad, *, settle_s: float, law: DriverLaw = DriverLaw()) -> None:
+    """Torque on, holding the joint angles ``q_rad``, and ``settle_s`` of settling."""
+    plant.set_command('torque_enabled', 1.0)
+    plant.set_command('goal_rad', plant.sign * np.asarray(q_rad, dtype=float) + plant.zero_rad)
+    plant.set_command('speed_rad_s', law.min_speed_rad_s)
+    if settle_s > 0:
+        plant.step(round(settle_s / plant.dt_s))
+
+
+def command(plant: Plant, q_rad, qd_rad_s, *, law: DriverLaw = DriverLaw()) -> None:
+    """Write what driver_node writes for one command: goal and Moving Speed of every servo."""
+    goal = plant.sign * np.asarray(q_rad, dtype=float) + plant.zero_rad
+    plant.set_command('goal_rad', goal)
+    plant.set_command('speed_rad_s', law.speed(np.asarray(qd_rad_s, dtype=float),
+                                               goal - plant.servo_angle(),
+                                               plant.em.no_load_speed_rad_s))
+
+
 def run(plant: Plant, source: Source, duration_s: float, *, command_period_s: float = 0.01,
         settle_s: float = 2.0, law: DriverLaw = DriverLaw()) -> PlantRun:
     """Drive ``plant`` with ``source`` for ``duration_s`` (after a settled start)."""
     steps = max(1, round(command_period_s / plant.dt_s))
-    max_speed = plant.em.no_load_speed_rad_s
-    first = source(0.0)
-    plant.set_command('torque_enabled', 1.0)
-    plant.set_command('goal_rad', plant.sign * np.asarray(first.q) + plant.zero_rad)
-    plant.set_command('speed_rad_s', law.min_speed_rad_s)
-    if settle_s > 0:
-        plant.step(round(settle_s / plant.dt_s))
+    start(plant, source(0.0).q, settle_s=settle_s, law=law)
     rows = []
     n = round(duration_s / command_period_s)
     for k in range(n + 1):
         t = k * command_period_s
         sample = source(t)
         q = np.asarray(sample.q, dtype=float)
-        goal = plant.sign * q + plant.zero_rad
-        plant.set_command('goal_rad', goal)
-        plant.set_command('speed_rad_s', law.speed(np.asarray(sample.qd, dtype=float),
-                                                   goal - plant.servo_angle(), max_speed))
+        command(plant, q, sample.qd, law=law)
         origins, rotations = plant.link_frames()
         centres = origins + plant.half_length_m * rotations[:, :, 0]
         wrenches = plant.contact_wrenches()

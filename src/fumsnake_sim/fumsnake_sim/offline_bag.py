@@ -109,13 +109,7 @@ def record(plant: Plant, source: offline.Source, duration_s: float, bag: Path, *
         return Header(stamp=_stamp(msgs, t_ns), frame_id=frame)
 
     steps = max(1, round(command_period_s / plant.dt_s))
-    max_speed = plant.em.no_load_speed_rad_s
-    first = source(0.0)
-    plant.set_command('torque_enabled', 1.0)
-    plant.set_command('goal_rad', plant.sign * np.asarray(first.q) + plant.zero_rad)
-    plant.set_command('speed_rad_s', law.min_speed_rad_s)
-    if settle_s > 0:
-        plant.step(round(settle_s / plant.dt_s))
+    offline.start(plant, source(0.0).q, settle_s=settle_s, law=law)
     n = round(duration_s / command_period_s)
     diag_every = max(1, round(1.0 / command_period_s))
     times, temperatures, torques = [], [], []
@@ -126,9 +120,7 @@ def record(plant: Plant, source: offline.Source, duration_s: float, bag: Path, *
         q = np.asarray(sample.q, dtype=float)
         qd = np.asarray(sample.qd, dtype=float)
         qdd = np.asarray(getattr(sample, 'qdd', np.zeros_like(q)), dtype=float)
-        goal = plant.sign * q + plant.zero_rad
-        plant.set_command('goal_rad', goal)
-        plant.set_command('speed_rad_s', law.speed(qd, goal - plant.servo_angle(), max_speed))
+        offline.command(plant, q, qd, law=law)
         point = msgs.trajectory_msgs__msg__JointTrajectoryPoint(
             positions=q, velocities=qd, accelerations=qdd, effort=np.zeros(0),
             time_from_start=msgs.builtin_interfaces__msg__Duration(sec=0, nanosec=0))
