@@ -167,6 +167,7 @@ class ServoChannel:
     alarms: int = 0
     recoveries: int = 0
     resuming: bool = True
+    resume_gap_rad: float = 0.0   # gait - goal at the last ramp write (0: none yet)
     goal_rad: float | None = None
     goal_reg: int | None = None
     #: The guard's state: the goal's speed (rad/s) and the start of the cycle whose SYNC_WRITE
@@ -379,6 +380,7 @@ class Controller:
         ch.goal_velocity_rad_s = 0.0
         ch.goal_s = None
         ch.resuming = True
+        ch.resume_gap_rad = 0.0
 
     def _apply_torque(self, enabled: bool) -> None:
         if enabled:
@@ -486,11 +488,17 @@ class Controller:
                 velocity = 0.0
             dt = 0.0 if ch.goal_s is None else min(now_s - ch.goal_s, MAX_GOAL_DT_S)
             if ch.resuming:
+                before = target - ch.goal_rad   # the gait now against the goal sent last
                 goal, goal_velocity = limit_goal(limits, ch.goal_rad, ch.goal_velocity_rad_s,
                                                  target, dt, speed_rad_s=resume_speed)
                 # until the ramp meets a commanded target: holding (no fresh command yet, as
-                # right after a restart) is not the end of the ramp
-                ch.resuming = command is None or abs(goal - target) > 1e-9
+                # right after a restart) is not the end of the ramp. Meeting a moving gait is
+                # landing on it, or the gait passing the goal between two writes (it came
+                # towards the goal faster than one write of the ramp covers)
+                after = target - goal
+                crossed = ch.resume_gap_rad != 0.0 and (before > 0.0) != (ch.resume_gap_rad > 0.0)
+                ch.resume_gap_rad = after if command is not None else 0.0
+                ch.resuming = command is None or not (abs(after) <= 1e-9 or crossed)
             else:
                 goal, goal_velocity = limit_goal(limits, ch.goal_rad, ch.goal_velocity_rad_s,
                                                  target, dt)
