@@ -243,6 +243,29 @@ def first_contact_s(poses: Series) -> float:
     return math.inf
 
 
+def _expected_range(poses: Series, t: float, k: int, mount, half: float):
+    """The wall's range along link ``k``'s ``mount`` beam from the truth at ``t``; None where
+    the truth stream stalled around ``t`` or the beam grazes the wall."""
+    origins, rotations, interval = poses_at(poses, t)
+    if interval > 0.03:              # the truth stream stalled here: no reference
+        return None
+    rot = rotations[k]
+    point = origins[k] + rot @ (np.array(mount.position_m) + [half, 0.0, 0.0])
+    beam = rot @ np.array(mount.direction)
+    if -beam[0] < math.cos(math.radians(MAX_INCIDENCE_DEG)):
+        return None                  # grazing: the 6 deg beam has no one range
+    return wall_distance(point, beam)
+
+
+#: When a range was sensed, against its poll's stamp: the plant casts the rays every 10 ms
+#: (``ir_period_s``) and may run up to 50 ms behind the wall clock before it slips
+#: (``MAX_LAG_S``); the board answers a few ms after the poll. A range is the geometry at some
+#: moment of this window (the beams sweep the wall at up to 0.8 m/s, so 10 ms of age is 8 mm).
+SENSED_WINDOW_S = (-0.06, 0.02)
+#: ... to within this: one count of noise is 1.6 mm of range at 0.6-0.8 m (the IR curve).
+SENSED_ERROR_M = 0.005
+
+
 def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
     links = ROBOT.link_names
     topics = {f'/fumsnake/{link}/ir{k}' for link in links for k in range(1, 9)}
@@ -250,7 +273,8 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
     poses = bag['/fumsnake/plant/link_poses']
     contact_s = first_contact_s(poses)
     half = ROBOT.links.length_m / 2
-    compared, errors = 0, []
+    offsets_s = np.arange(SENSED_WINDOW_S[0], SENSED_WINDOW_S[1] + 1e-9, 0.002)
+    at_stamp, in_window, worst = [], [], None
     for k, link in enumerate(links):
         for j, mount in enumerate(SENSORS.ir_sensors):
             series = bag[f'/fumsnake/{link}/ir{j + 1}']
@@ -261,21 +285,22 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
                     break
                 if not SENSORS.ir_min_range_m <= msg.range <= SENSORS.ir_max_range_m:
                     continue
-                origins, rotations, interval = poses_at(poses, t)
-                if interval > 0.03:          # the truth stream stalled here: no reference
+                expected = _expected_range(poses, t, k, mount, half)
+                if expected is None or not (SENSORS.ir_min_range_m + 0.01 <= expected
+                                            <= SENSORS.ir_max_range_m - 0.01):
                     continue
-                rot = rotations[k]
-                point = origins[k] + rot @ (np.array(mount.position_m) + [half, 0.0, 0.0])
-                beam = rot @ np.array(mount.direction)
-                if -beam[0] < math.cos(math.radians(MAX_INCIDENCE_DEG)):
-                    continue                 # grazing: the 6 deg beam has no one range
-                expected = wall_distance(point, beam)
-                if SENSORS.ir_min_range_m + 0.01 <= expected <= SENSORS.ir_max_range_m - 0.01:
-                    compared += 1
-                    errors.append(msg.range - expected)
-    assert compared > 40, compared     # ~5-10 a second see the wall while approaching
-    errors = np.abs(errors)
-    assert np.max(errors) < 0.01, f'{np.max(errors):.4f} m (median {np.median(errors):.4f})'
+                window = [_expected_range(poses, t + dt, k, mount, half) for dt in offsets_s]
+                if any(e is None for e in window):
+                    continue
+                at_stamp.append(abs(msg.range - expected))
+                in_window.append(min(abs(msg.range - e) for e in window))
+                if worst is None or in_window[-1] > worst[0]:
+                    worst = (in_window[-1], f'{link} ir{j + 1} at {t:.2f} s: {msg.range:.3f} m')
+    assert len(at_stamp) > 40, len(at_stamp)    # ~5-10 a second see the wall while approaching
+    # each range is the geometry of a moment its sensing can be from, to within the noise
+    assert worst[0] < SENSED_ERROR_M, f'{worst[0]:.4f} m off the geometry ({worst[1]})'
+    # and at the poll's stamp itself, typically within the noise too (10 ms of age at most)
+    assert np.median(at_stamp) < 0.002, f'median {np.median(at_stamp):.4f} m at the stamps'
 
 
 def test_pushing_into_the_wall_raises_the_unexpected_load_flag_from_physics(wall_run):

@@ -326,10 +326,12 @@ def tf_bag(run):
 
 def test_every_frame_id_has_a_tf_path_to_odom_at_its_stamp(tf_bag):
     """Every frame id of every message (headers, markers, odometry's child) has a transform to
-    ``odom`` at the message's stamp, once every TF publisher is up; before that (start-up) and
-    after the last sample of some transform (the end) only whether the frame is known."""
+    ``odom`` at the message's stamp, once every TF publisher is up and settled (as the gap
+    checks: the start-up stall of ~0.3 s, SETTLE_S); before that (start-up) and after the last
+    sample of some transform (the end) only whether the frame is known."""
     tree, frames, _, _ = tf_bag
     first_ns, last_ns = tree.span_ns()
+    first_ns += round(SETTLE_S * 1e9)
     # as the gap checks: every stream, the TF publishers' too, flows for the last few seconds
     assert (last_ns - first_ns) * 1e-9 > STEADY_WINDOW_S, 'TF was up for too short a stretch'
     checked, failures = set(), {}
