@@ -13,8 +13,11 @@ QoS profiles go into the bag as ``offered_qos_profiles``.
 
 Everything that touches the bag happens on one writer thread, in the order it was queued: the
 executor thread only queues a new topic (before subscribing to it) and each received message
-with its receive time, so it never waits on the disk and never writes into a chunk the writer
-thread is filling. The writer thread closes the open chunk at least every ``chunk_period_s``
+with its receive time (DDS's reception timestamp), so it never waits on the disk and never
+writes into a chunk the writer thread is filling. Each message callback also takes what else its
+subscription holds (up to ``DRAIN_MAX``): rclpy's executor takes one message per subscription
+per wait, and a 100 Hz stream must not fall behind when the host lets it wait less often.
+The writer thread closes the open chunk at least every ``chunk_period_s``
 (and at 1 MiB), flushed and fsynced: a recorder that dies (SIGKILL, power loss) loses at most
 that last chunk and what was still queued, and the rest is read back by
 ``ros2 run fumsnake_dynamics analyze`` / ``reindex``.
@@ -33,6 +36,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 #: Longest time a received message waits in the open chunk before it is on disk (s).
 CHUNK_PERIOD_S = 0.5
+#: Messages taken from one subscription per callback beyond the executor's one (a flood on one
+#: topic cannot hold the others up for longer than this many).
+DRAIN_MAX = 200
 
 
 class RecordingError(RuntimeError):
@@ -128,9 +134,24 @@ class BagRecorder:
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
     def _callback(self, topic: str):
-        def on_message(data: bytes) -> None:
-            self._queue.put(('message', topic, self._node.get_clock().now().nanoseconds, data))
+        def on_message(data: bytes, info: dict) -> None:
+            self._queue_message(topic, data, info)
+            # and whatever else this topic holds: the executor takes one message per
+            # subscription each time it waits, and with ~80 subscriptions a busy host waits
+            # less often than the 100 Hz streams publish (they fell seconds behind)
+            subscription = self._subscriptions[topic]
+            for _ in range(DRAIN_MAX):
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, True)
+                if taken is None:
+                    break
+                self._queue_message(topic, *taken)
         return on_message
+
+    def _queue_message(self, topic: str, data: bytes, info: dict) -> None:
+        # the bag's receive time: when DDS received it (not when the executor got round to it)
+        received_ns = info.get('received_timestamp') or self._node.get_clock().now().nanoseconds
+        self._queue.put(('message', topic, received_ns, data))
 
     def _write_loop(self) -> None:
         """The only code that touches the bag: topics, messages and chunk closes, in order."""

@@ -122,3 +122,66 @@ def test_a_failing_disk_stops_the_writing_and_close_says_so(tmp_path, monkeypatc
         recorder.close()
     assert recorder.counts == {'/joint_states': 5}   # what was written before the failure
     assert not (bag / 'metadata.yaml').exists()
+
+
+def test_a_fast_stream_keeps_up_when_the_executor_waits_rarely(tmp_path):
+    """On a busy host the recorder's executor gets to wait ~30 times a second; it takes one
+    message per subscription per wait, so a 100 Hz stream fell seconds behind (the soak's link
+    boards, 2-6 s) and what was still queued at the end was lost. Each callback now takes all its
+    subscription holds, and the bag's receive time is when DDS received the message."""
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rosbags.rosbag2 import Reader
+
+    bag = tmp_path / 'bag'
+    n, rate_hz = 300, 100.0
+    with ros_context() as context:
+        from rclpy.node import Node
+        talker = Node('talker', context=context)
+        recorder_node = Node('recorder', context=context)
+        fast = talker.create_publisher(JointState, '/fast', 1000)
+        slow = [talker.create_publisher(JointState, f'/slow{k}', 10) for k in range(10)]
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(recorder_node)
+        stop = threading.Event()
+
+        def busy_host_spin():
+            while not stop.is_set():
+                executor.spin_once(timeout_sec=0.05)
+                time.sleep(0.03)         # the CPU is the others'
+
+        recorder = BagRecorder(recorder_node, bag)
+        spinner = threading.Thread(target=busy_host_spin, daemon=True)
+        spinner.start()
+        assert wait_for(lambda: recorder.counts.keys() >= {'/fast', '/slow9'}, timeout_s=10.0)
+        time.sleep(0.5)                   # matched
+        start = time.monotonic()
+        for i in range(n):
+            msg = JointState(name=['joint1_h'], position=[float(i)])
+            msg.header.stamp = talker.get_clock().now().to_msg()
+            fast.publish(msg)
+            if i % 20 == 0:
+                for pub in slow:
+                    pub.publish(JointState(name=['slow'], position=[float(i)]))
+            time.sleep(max(0.0, start + (i + 1) / rate_hz - time.monotonic()))
+        time.sleep(0.5)                   # a few of the executor's waits after the last one
+        stop.set()
+        spinner.join(timeout=5.0)
+        counts = recorder.close()
+        executor.shutdown()
+        talker.destroy_node()
+        recorder_node.destroy_node()
+    assert counts['/fast'] == n, counts
+    assert all(counts[f'/slow{k}'] == n // 20 for k in range(10)), counts
+    lags, positions = [], []
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic == '/fast']
+        for _, receive_ns, raw in reader.messages(connections=conns):
+            msg = deserialize_message(raw, JointState)
+            positions.append(msg.position[0])
+            lags.append((receive_ns - (msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec))
+                        * 1e-9)
+    assert positions == [float(i) for i in range(n)]
+    # received as published (loopback DDS): not when the executor got round to it
+    assert max(lags) < 0.05, f'max {max(lags):.3f} s from stamp to receive time'

@@ -30,6 +30,24 @@ class _Clock:
             return type('Time', (), {'nanoseconds': self._ns})()
 
 
+class _Handle:
+    """A subscription's handle with nothing more to take (the test hands every message in)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def take_message(self, msg_type, raw):
+        return None
+
+
+class _Subscription:
+    def __init__(self, topic, msg_type):
+        self.topic, self.msg_type, self.handle = topic, msg_type, _Handle()
+
+
 class GraphNode:
     """The parts of rclpy's Node the recorder uses, over a topic graph the test controls."""
 
@@ -46,11 +64,13 @@ class GraphNode:
 
     def create_subscription(self, msg_type, topic, callback, qos, *, raw=False):
         assert raw
-        self.callbacks[topic] = callback
-        return topic
+        # called as the executor calls a callback that takes the message info too
+        self.callbacks[topic] = lambda data: callback(
+            data, {'received_timestamp': self._clock.now().nanoseconds})
+        return _Subscription(topic, msg_type)
 
     def destroy_subscription(self, subscription):
-        self.callbacks.pop(subscription, None)
+        self.callbacks.pop(subscription.topic, None)
 
     def create_timer(self, period_s, callback):
         return type('Timer', (), {'cancel': lambda self: None})()
