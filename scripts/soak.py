@@ -45,8 +45,9 @@ RSS_PERIOD_S = 5.0
 BURST_SETS = 60
 BURST_IN_FLIGHT = 4
 COMMAND_TOPIC = '/fumsnake/joint_commands'
-#: A header stamp further than this from the receive time is not of the wall clock, ns.
-STAMP_TRUST_NS = 5_000_000_000
+#: A header stamp further than this from the receive time is not of the wall clock (sim time,
+#: or zero), ns; its message's latency is not counted.
+STAMP_TRUST_NS = 60_000_000_000
 
 
 def parse_args(argv=None):
@@ -63,6 +64,10 @@ def parse_args(argv=None):
                         help='a colcon install folder to use (default: build into .ws/)')
     parser.add_argument('--schedule-only', action='store_true',
                         help='print the fault schedule and exit')
+    parser.add_argument('--governor', action='store_true',
+                        help="keep the dynamics node's torque governor on (default: off; the "
+                             "schedule's overloads heat the windings until it holds the gait "
+                             'at a fifth of its amplitude, where a jam is not detectable)')
     parser.add_argument('--quiet', action='store_true', help='no live status line')
     return parser.parse_args(argv)
 
@@ -378,33 +383,36 @@ def wait_until_up(levels: dict, lock: threading.Lock, robot, stop: threading.Eve
     return time.monotonic() - start
 
 
-def read_stream_times(bag: Path, t0_ns: int) -> dict[str, list[float]]:
-    """Time (s after ``t0_ns``) of every message in the bag, by topic: its header stamp
-    (when it was measured or sent) for types that begin with a std_msgs/Header, else when the
-    recorder received it."""
+def read_stream_times(bag: Path, t0_ns: int) -> tuple[dict[str, list[float]],
+                                                     dict[str, list[float]]]:
+    """Every message in the bag by topic: when the recorder received it (the bag's log time,
+    DDS's reception timestamp; s after ``t0_ns``), and for types that begin with a
+    std_msgs/Header, how long after its stamp that was (s)."""
     from rosbags.rosbag2 import Reader, ReaderError
     from rosbags.typesys import Stores, get_typestore
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
     stamped: dict[str, bool] = {}
     times: dict[str, list[float]] = {}
+    latencies: dict[str, list[float]] = {}
     try:
         with Reader(bag) as reader:
             for connection, receive_ns, raw in reader.messages():
                 if connection.msgtype not in stamped:
                     stamped[connection.msgtype] = soak_eval.starts_with_header(
                         typestore, connection.msgtype)
+                times.setdefault(connection.topic, []).append((receive_ns - t0_ns) * 1e-9)
                 stamp_ns = soak_eval.header_stamp_ns(raw) if stamped[connection.msgtype] \
                     else None
-                # a stamp of another clock (sim time) or a stale one: the receive time
-                t_ns = stamp_ns if stamp_ns and abs(stamp_ns - receive_ns) < STAMP_TRUST_NS \
-                    else receive_ns
-                times.setdefault(connection.topic, []).append((t_ns - t0_ns) * 1e-9)
+                # a stamp of another clock (sim time, or none: a trajectory's "start now")
+                if stamp_ns and abs(stamp_ns - receive_ns) < STAMP_TRUST_NS:
+                    latencies.setdefault(connection.topic, []).append(
+                        (receive_ns - stamp_ns) * 1e-9)
     except (ReaderError, OSError) as exc:
         print(f'soak: the bag reads only in part ({exc})', file=sys.stderr)
     for values in times.values():
         values.sort()
-    return times
+    return times, latencies
 
 
 def goals_beyond(goals_path: Path, robot) -> tuple[int, int]:
@@ -444,7 +452,8 @@ def main(argv=None) -> int:
     run_dir = args.out / time.strftime('soak-%Y%m%d-%H%M%S')
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     (run_dir / 'schedule.txt').write_text(schedule.describe() + '\n')
-    sim_args = sim.parse_args(['--quiet'])
+    sim_args = sim.parse_args(['--quiet'] + ([] if args.governor else
+                                             ['--set', 'dynamics_node:governor_enabled:=false']))
     share_config = install.package_prefix('fumsnake_description') / 'share' / \
         'fumsnake_description' / 'config'
     (run_dir / 'robot.yaml').write_bytes((share_config / sim_args.config).read_bytes())
@@ -625,7 +634,7 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
     thrower.note_restarts(supervisor.restarts)
     (run_dir / 'exit_codes.json').write_text(json.dumps(codes))
     beyond, writes = goals_beyond(run_dir / 'goals.jsonl', robot)
-    streams = read_stream_times(run_dir / 'bag', t0_ns)
+    streams, latencies = read_stream_times(run_dir / 'bag', t0_ns)
     exits = list(supervisor.exits)
     exits += [soak_eval.NodeExit(end_s, name, code, False) for name, code in codes.items()
               if code not in (0, None)]
@@ -633,7 +642,7 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
         [thrower.records[f.index] for f in schedule.faults if f.index in thrower.records],
         log, streams, kinds=schedule.kinds(), exits=exits, goals_beyond_limit=beyond,
         goal_writes=writes, rss=supervisor.rss, start_s=min(f.start_s for f in schedule.faults),
-        end_s=end_s)
+        end_s=end_s, latencies=latencies)
     table = soak_eval.format_table(report)
     (run_dir / 'soak.txt').write_text(schedule.describe() + '\n\n' + table + '\n')
     (run_dir / 'soak.json').write_text(json.dumps({**report_json(report), 't0_ns': t0_ns},
@@ -654,7 +663,8 @@ def report_json(report: soak_eval.Report) -> dict:
         'goals_beyond_limit': report.goals_beyond_limit, 'goal_writes': report.goal_writes,
         'unplanned_exits': [dataclasses.asdict(e) for e in report.unplanned_exits],
         'streams': {c.topic: {'missing_s': c.missing_s, 'share': c.share,
-                              'longest_gap_s': c.longest_gap_s} for c in report.coverage},
+                              'longest_gap_s': c.longest_gap_s,
+                              'latency_p99_s': c.latency_p99_s} for c in report.coverage},
         'rss': {m.node: {'start_b': m.start_b, 'from_b': m.from_b, 'end_b': m.end_b,
                          'growth_b': m.growth_b, 'restarts': m.restarts}
                 for m in report.memory},

@@ -195,12 +195,29 @@ def evaluate_fault(inj: Injection, log: DiagnosticsLog, streams: dict[str, list[
                 recovered = probe[i]
     if fault.kind.action == 'burst' and not inj.detail.get('all_answered', False):
         recovered = None
-    window_end = recovered if recovered is not None else min(end_s,
-                                                             inj.cleared_s + RECOVERY_LIMIT_S)
+    # the fault's streams may be disturbed until every one of them flows again after the
+    # recovery (a node behind on its queue catches up after its status is OK again)
+    limit = min(end_s, inj.cleared_s + RECOVERY_LIMIT_S)
+    window_end = limit if recovered is None else \
+        flowing_again(streams, fault.streams, recovered, limit)
     return Outcome(inj, None if detected is None else detected - inj.injected_s, by,
                    None if recovered is None else recovered - inj.cleared_s,
                    (inj.injected_s, max(window_end, inj.cleared_s)),
                    from_warn=any(level == 1 for level in baseline.values()))
+
+
+def flowing_again(streams: dict[str, list[float]], patterns, after_s: float,
+                  limit_s: float) -> float:
+    """When every stream matching ``patterns`` has a message at or after ``after_s``;
+    ``limit_s`` if one has none by then."""
+    latest = after_s
+    for topic, times in streams.items():
+        if any(fnmatchcase(topic, p) for p in patterns):
+            i = bisect_left(times, after_s)
+            if i == len(times) or times[i] > limit_s:
+                return limit_s
+            latest = max(latest, times[i])
+    return latest
 
 
 @dataclass(frozen=True)
@@ -211,6 +228,9 @@ class StreamCoverage:
     outside_s: float          # time outside its fault windows
     missing_s: float          # of which the bag has a hole
     longest_gap_s: float      # the longest hole outside the windows
+    #: from the header stamp to the recorder's DDS reception, 99th percentile (s); None for a
+    #: type without a header
+    latency_p99_s: float | None = None
 
     @property
     def share(self) -> float:
@@ -243,7 +263,8 @@ def _merge(windows: list[tuple[float, float]]) -> list[tuple[float, float]]:
 
 
 def stream_coverage(topic: str, times: list[float], windows: list[tuple[float, float]], *,
-                    start_s: float, end_s: float) -> StreamCoverage:
+                    start_s: float, end_s: float,
+                    latency_p99_s: float | None = None) -> StreamCoverage:
     """How much of [start, end] outside ``windows`` the stream's messages cover.
 
     A hole is a gap between two messages (or the span's ends) longer than four median periods
@@ -253,7 +274,7 @@ def stream_coverage(topic: str, times: list[float], windows: list[tuple[float, f
     windows = _merge([(max(a, start_s), min(b, end_s)) for a, b in windows if b > start_s])
     outside = _subtract((start_s, end_s), windows)
     if len(inside) < 2:
-        return StreamCoverage(topic, len(inside), 0.0, outside, outside, outside)
+        return StreamCoverage(topic, len(inside), 0.0, outside, outside, outside, latency_p99_s)
     period = statistics.median(b - a for a, b in zip(inside, inside[1:], strict=False))
     threshold = max(4 * period, 0.2)
     edges = [start_s, *inside, end_s]
@@ -264,7 +285,7 @@ def stream_coverage(topic: str, times: list[float], windows: list[tuple[float, f
             missing += lost
             longest = max(longest, lost)
     rate = (len(inside) - 1) / (inside[-1] - inside[0]) if inside[-1] > inside[0] else 0.0
-    return StreamCoverage(topic, len(inside), rate, outside, missing, longest)
+    return StreamCoverage(topic, len(inside), rate, outside, missing, longest, latency_p99_s)
 
 
 def stream_windows(topic: str, outcomes: list[Outcome]) -> list[tuple[float, float]]:
@@ -340,6 +361,12 @@ class Report:
         return out
 
 
+def percentile(values: list[float], q: float) -> float:
+    """The ``q``-th percentile (nearest rank) of ``values``."""
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, max(0, math.ceil(q / 100 * len(ordered)) - 1))]
+
+
 def _stats(values: list[float]) -> str:
     if not values:
         return '-'
@@ -378,11 +405,13 @@ def format_table(report: Report) -> str:
                                              if e.planned) or 'none'),
               '',
               f'{"stream":52} | {"msgs":>7} | {"Hz":>6} | {"outside windows s":>17} | '
-              f'{"missing s":>9} | {"covered":>8}',
-              '-' * 112]
+              f'{"missing s":>9} | {"covered":>8} | {"p99 latency s":>13}',
+              '-' * 128]
     for c in sorted(report.coverage, key=lambda c: c.topic):
+        latency = '-' if c.latency_p99_s is None else f'{c.latency_p99_s:.3f}'
         lines.append(f'{c.topic:52} | {c.messages:>7} | {c.rate_hz:>6.1f} | '
-                     f'{c.outside_s:>17.1f} | {c.missing_s:>9.2f} | {100 * c.share:>7.2f}%')
+                     f'{c.outside_s:>17.1f} | {c.missing_s:>9.2f} | {100 * c.share:>7.2f}% | '
+                     f'{latency:>13}')
     lines += ['', f'{"node RSS, MB":24} | {"start":>7} | {"minute 2":>8} | {"end":>7} | '
               f'{"growth":>7} | restarts', '-' * 72]
     for m in report.memory:
@@ -405,9 +434,12 @@ def _burst_note(outcomes: list[Outcome]) -> str:
 def evaluate(injections: list[Injection], log: DiagnosticsLog, streams: dict[str, list[float]],
              *, kinds: list[str], exits: list[NodeExit], goals_beyond_limit: int,
              goal_writes: int, rss: dict[str, list[tuple[float, int, int]]], start_s: float,
-             end_s: float, min_rate_hz: float = 1.0) -> Report:
-    """The whole verdict. ``streams``: topic -> receive times (s); only streams of at least
-    ``min_rate_hz`` are judged for coverage."""
+             end_s: float, min_rate_hz: float = 1.0,
+             latencies: dict[str, list[float]] | None = None) -> Report:
+    """The whole verdict. ``streams``: topic -> receive times (s, in order); only streams of at
+    least ``min_rate_hz`` are judged for coverage. ``latencies``: topic -> header stamp to
+    receive time of each message (s), reported as its 99th percentile."""
+    latencies = latencies or {}
     outcomes = [evaluate_fault(inj, log, streams, end_s=end_s) for inj in injections]
     coverage = []
     for topic, times in sorted(streams.items()):
@@ -416,8 +448,10 @@ def evaluate(injections: list[Injection], log: DiagnosticsLog, streams: dict[str
         inside = [t for t in times if start_s <= t <= end_s]
         if len(inside) < 2 or (len(inside) - 1) / (end_s - start_s) < min_rate_hz:
             continue
+        lags = latencies.get(topic)
         coverage.append(stream_coverage(topic, times, stream_windows(topic, outcomes),
-                                        start_s=start_s, end_s=end_s))
+                                        start_s=start_s, end_s=end_s,
+                                        latency_p99_s=percentile(lags, 99) if lags else None))
     mem = [memory(node, samples) for node, samples in sorted(rss.items()) if samples]
     return Report(outcomes, kinds, coverage, exits, goals_beyond_limit, goal_writes, mem,
                   end_s - start_s)

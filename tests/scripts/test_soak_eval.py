@@ -182,3 +182,32 @@ def test_reports_stamped_out_of_order_are_kept_in_time_order():
     assert log.level_before('s', 2.5) == 1
     assert log.first_not_ok('s', 0.0, 5.0) == 2.0
     assert log.ok_again('s', 2.0) == 4.0
+
+
+def test_the_window_lasts_until_every_stream_of_the_lane_flows_again():
+    """The servo lane's streams: /joint_states (the probe) is back at 14.01 s, but the model's
+    prediction (a node catching up on its queue) only at 15.5 s: the window ends there, and
+    a hole of the prediction before it is the fault's, not missing."""
+    log = se.DiagnosticsLog()
+    reports(log, 'driver_node: servo 1 (joint1_h)',
+            [(t / 2, 2 if 21 <= t <= 27 else 0) for t in range(0, 40)])
+    effort = [t / 100 for t in range(0, 1050)] + [t / 100 for t in range(1550, 2000)]
+    streams = {'/joint_states': [t / 100 for t in range(2000)],
+               '/fumsnake/predicted_effort': effort}
+    out = se.evaluate_fault(se.Injection(fault(), 10.2, 13.1), log, streams, end_s=20.0)
+    assert out.recovered_s == pytest.approx(14.01 - 13.1)     # the probe's recovery
+    assert out.window == (10.2, pytest.approx(15.5))
+    cover = se.stream_coverage('/fumsnake/predicted_effort', effort, [out.window],
+                               start_s=5.0, end_s=19.99)
+    assert cover.missing_s == pytest.approx(0.0)
+    # a stream that does not come back within the recovery limit: the window ends at the limit
+    streams['/fumsnake/predicted_effort'] = [t / 100 for t in range(0, 1050)]
+    out = se.evaluate_fault(se.Injection(fault(), 10.2, 13.1), log, streams, end_s=40.0)
+    assert out.window == (10.2, pytest.approx(13.1 + se.RECOVERY_LIMIT_S))
+
+
+def test_latency_is_reported_as_the_99th_percentile():
+    assert se.percentile([0.01] * 99 + [2.0], 99) == 0.01
+    assert se.percentile([0.01] * 98 + [2.0, 3.0], 99) == 2.0
+    cover = se.stream_coverage('/x', [0.0, 1.0], [], start_s=0.0, end_s=1.0, latency_p99_s=0.5)
+    assert cover.latency_p99_s == 0.5
