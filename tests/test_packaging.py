@@ -22,7 +22,7 @@ CLI_TOOLS = {'check_config', 'simulate', 'analyze', 'reindex', 'run_plant', 'ide
 #: Modules allowed to import rclpy, besides the modules of the node executables: ROS adapter
 #: helpers (parameter tables, pre-serialised messages, shared node support). Everything else,
 #: command-line tools included, is a pure core and must import without rclpy.
-ROS_ADAPTER = re.compile(r'(_node|node_support|params|raw_cdr|governing)$')
+ROS_ADAPTER = re.compile(r'(_node|node_support|ros_schema|raw_cdr|governing)$')
 
 
 def entry_points(package: str) -> dict[str, str]:

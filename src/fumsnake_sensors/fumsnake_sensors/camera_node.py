@@ -12,12 +12,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 import logging
-import math
 import socket
 import threading
 import time
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage
@@ -31,8 +29,9 @@ from fumsnake_description.node_support import (
     make_status,
     run_node,
 )
+from fumsnake_description.param_schema import print_help_if_asked
+from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_sensors.camera import (
-    RTSP_TRANSPORTS,
     BackendUnavailableError,
     Backoff,
     CameraError,
@@ -46,35 +45,10 @@ from fumsnake_sensors.camera import (
     pyav_version,
     require_pyav,
 )
-from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
+from fumsnake_sensors.parameters import CAMERA_NODE
 
 NAME = 'camera_node'
 _LOG = logging.getLogger(NAME)
-
-PARAMS = (
-    ParamSpec('url', 'http://127.0.0.1:8080/stream', 'camera stream: http:// (MJPEG, passed '
-              'through) or rtsp:// (H.264, decoded with PyAV and re-encoded as JPEG); '
-              'user:password@ in the URL for authentication'),
-    ParamSpec('image_topic', '/fumsnake/head_camera/image_raw', 'image_transport base topic; '
-              'images go to <image_topic>/compressed, CameraInfo to <namespace>/camera_info'),
-    ParamSpec('frame_id', 'head_camera_optical', 'optical frame of the camera (REP-103: z '
-              'forward, x right, y down)'),
-    ParamSpec('camera_info', '', "camera_info YAML: path or name ('' = head_camera.yaml)"),
-    ParamSpec('expected_fps', 30.0, 'frame rate the camera is set to (diagnostics, drop '
-              'estimate)', 'Hz', 0.1, 240.0, read_only=False),
-    ParamSpec('connect_timeout_s', 2.0, 'TCP connect and HTTP response timeout; RTSP: the '
-              'whole session set-up', 's', 0.05, 60.0),
-    ParamSpec('stale_timeout_s', 1.0, 'no frame for this long: ERROR and reconnect', 's', 0.05,
-              60.0),
-    ParamSpec('rtsp_transport', 'tcp', "RTSP only: RTP over 'tcp' (interleaved in the RTSP "
-              "connection) or 'udp'"),
-    ParamSpec('reconnect_min_s', 0.5, 'first reconnect delay', 's', 0.01, 60.0),
-    ParamSpec('reconnect_max_s', 5.0, 'reconnect delay doubles up to this', 's', 0.01, 600.0),
-    ParamSpec('jpeg_quality', 90, 'JPEG quality (libjpeg scale) of the re-encoded RTSP frames',
-              '', 1, 100),
-    ParamSpec('diagnostics_rate_hz', 1.0, '/diagnostics publish rate', 'Hz', 0.1, 50.0),
-)
-
 
 @dataclass(frozen=True)
 class CameraParams:
@@ -91,27 +65,10 @@ class CameraParams:
     jpeg_quality: int
     diagnostics_rate_hz: float
 
-    def __post_init__(self):
-        for spec in PARAMS:
-            value = getattr(self, spec.name)
-            if isinstance(value, float) and not math.isfinite(value):
-                raise ValueError(f'{spec.name} must be finite, got {value}')
-            if spec.low is not None and not spec.low <= value <= spec.high:
-                raise ValueError(f'{spec.name} must be in [{spec.low}, {spec.high}], got {value}')
-        StreamUrl.parse(self.url)   # raises ValueError naming the url
-        if not self.image_topic or self.image_topic.endswith('/'):
-            raise ValueError(f'image_topic must name a topic, got {self.image_topic!r}')
-        if not self.frame_id:
-            raise ValueError('frame_id must not be empty')
-        if self.reconnect_max_s < self.reconnect_min_s:
-            raise ValueError('reconnect_max_s must be >= reconnect_min_s')
-        if self.rtsp_transport not in RTSP_TRANSPORTS:
-            raise ValueError(f'rtsp_transport must be one of {RTSP_TRANSPORTS}, '
-                             f'got {self.rtsp_transport!r}')
-
     @classmethod
     def from_values(cls, values: Mapping[str, object]) -> CameraParams:
-        return cls(**{spec.name: values[spec.name] for spec in PARAMS})
+        """From the values :data:`CAMERA_NODE` validated."""
+        return cls(**{spec.name: values[spec.name] for spec in CAMERA_NODE})
 
 
 def camera_info_msg(info: CameraInfoData, frame_id: str) -> CameraInfo:
@@ -151,7 +108,8 @@ def _percentiles_ms(prefix: str, samples: list[float]) -> dict[str, float]:
 class CameraNode(Node):
     def __init__(self):
         super().__init__(NAME)
-        self.params = p = CameraParams.from_values(declare(self, PARAMS))
+        self._parameters = NodeParameters(self, CAMERA_NODE)
+        self.params = p = CameraParams.from_values(self._parameters.declare())
         self._url = StreamUrl.parse(p.url)
         self._av = None
         if self._url.scheme == 'rtsp':
@@ -184,7 +142,7 @@ class CameraNode(Node):
         self._last_frame_monotonic: float | None = None
         self._tick = time.monotonic()
         self._diag = DiagnosticsPublisher(self)
-        self.add_on_set_parameters_callback(self._on_set)
+        self._parameters.guard(apply=self._on_set)
         self._stop = threading.Event()
         self._sock: socket.socket | None = None
         self._thread = threading.Thread(target=self._reader_main, name='camera', daemon=True)
@@ -192,15 +150,8 @@ class CameraNode(Node):
         self.create_timer(1.0 / p.diagnostics_rate_hz, self._publish_diagnostics)
         self.get_logger().info(f'{self._url.redacted()} → {self.image_topic}, {self.info_topic}')
 
-    def _on_set(self, params) -> SetParametersResult:
-        values = {spec.name: getattr(self.params, spec.name) for spec in PARAMS}
-        for param in params:
-            values[param.name] = param.value
-        try:
-            self.params = CameraParams.from_values(values)
-        except (ValueError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+    def _on_set(self, changes: dict, values: dict) -> None:
+        self.params = CameraParams.from_values(values)
 
     # --- reader thread ---
     def _reader_main(self):
@@ -400,14 +351,8 @@ class CameraNode(Node):
         super().destroy_node()
 
 
-SUMMARY = ('Publishes the head camera as sensor_msgs/CompressedImage (MJPEG passed through, '
-           'RTSP/H.264 decoded and re-encoded as JPEG) and CameraInfo, reconnecting with '
-           'back-off.')
-
-
 def main(args=None):
-    if wants_help(args):
-        print_help(NAME, SUMMARY, PARAMS)
+    if print_help_if_asked(CAMERA_NODE, args):
         return 0
     return run_node(CameraNode, args)
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 import logging
-import math
 import os
 import select
 import threading
@@ -20,7 +19,6 @@ import time
 
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2, PointField, Range
@@ -35,52 +33,27 @@ from fumsnake_description.node_support import (
     make_status,
     run_node,
 )
+from fumsnake_description.param_schema import print_help_if_asked
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_sensors.calibration import WrenchModel, load_link_sensors_config
 from fumsnake_sensors.camera import Backoff
 from fumsnake_sensors.errors import LinkPortError
 from fumsnake_sensors.linkboard import (
-    BAUD,
     BROADCAST,
-    FRAME_RATE_HZ,
     DataFrame,
     Decoder,
     encode_poll,
     min_poll_interval_s,
 )
+from fumsnake_sensors.parameters import LINK_SENSORS_NODE
 from fumsnake_sensors.poll_schedule import PollSchedule
 from fumsnake_sensors.port_io import write_all
 from fumsnake_sensors.raw_cdr import RawCloud, RawRange, RawWrench
-from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
 from fumsnake_sensors.status_latch import EVENT_NAMES, StatusLatch
 
 NAME = 'link_sensors_node'
 _LOG = logging.getLogger(NAME)
-
-PARAMS = (
-    ParamSpec('robot_config', '', "robot file: path or name in the config folders ('' = "
-              'fumsnake5.yaml)'),
-    ParamSpec('sensors_config', '', "link-board calibration: path or name ('' = "
-              'link_sensors.yaml)'),
-    ParamSpec('port', '/dev/ttyUSB1', 'serial device of the RS-485 link-board bus'),
-    ParamSpec('baud', BAUD, 'bus baud rate', 'baud', 9600, 4_000_000),
-    ParamSpec('rate_hz', FRAME_RATE_HZ, 'poll rate = frame rate of every board; at most what '
-              "the configured boards' reply slots allow (8 boards: 1 / 4.08 ms = 245.1 Hz)", 'Hz',
-              1.0, 500.0),
-    ParamSpec('ir_rate_hz', 25.0, 'Range publish rate per IR sensor (every k-th frame, k = '
-              'round(rate_hz / ir_rate_hz)); Sharp-class rangers update every ~38 ms', 'Hz',
-              0.1, 500.0),
-    ParamSpec('topic_prefix', '/fumsnake', 'topics are <topic_prefix>/<link>/...'),
-    ParamSpec('silent_timeout_s', 0.5, 'a board with no good frame for this long is ERROR', 's',
-              0.01, 60.0, read_only=False),
-    ParamSpec('reconnect_min_s', 0.5, 'first reopen delay after the port is lost', 's', 0.01,
-              60.0),
-    ParamSpec('reconnect_max_s', 5.0, 'reopen delay doubles up to this', 's', 0.01, 600.0),
-    ParamSpec('diagnostics_rate_hz', 1.0, '/diagnostics publish rate', 'Hz', 0.1, 50.0),
-    ParamSpec('status_hold_s', 5.0, 'a board is WARN for this long after a status bit in one of '
-              'its frames (brown-out, power-up after the first frame, saturation, IR fault)', 's',
-              0.1, 3600.0, read_only=False),
-)
 
 _STAMP_RING = 64   # polls whose stamps are remembered (replies to older polls get receive time)
 _CLOUD_FIELDS = ('x', 'y', 'z', 'normal_x', 'normal_y', 'normal_z', 'force')
@@ -101,26 +74,10 @@ class LinkSensorsParams:
     diagnostics_rate_hz: float
     status_hold_s: float
 
-    def __post_init__(self):
-        for spec in PARAMS:
-            value = getattr(self, spec.name)
-            if isinstance(value, float) and not math.isfinite(value):
-                raise ValueError(f'{spec.name} must be finite, got {value}')
-            if spec.low is not None and not spec.low <= value <= spec.high:
-                raise ValueError(f'{spec.name} must be in [{spec.low}, {spec.high}], got {value}')
-        if not self.port:
-            raise ValueError('port must not be empty')
-        if self.ir_rate_hz > self.rate_hz:
-            raise ValueError(f'ir_rate_hz ({self.ir_rate_hz}) must not exceed rate_hz '
-                             f'({self.rate_hz})')
-        if self.reconnect_max_s < self.reconnect_min_s:
-            raise ValueError('reconnect_max_s must be >= reconnect_min_s')
-        if not self.topic_prefix.startswith('/'):
-            raise ValueError(f'topic_prefix must be absolute, got {self.topic_prefix!r}')
-
     @classmethod
     def from_values(cls, values: Mapping[str, object]) -> LinkSensorsParams:
-        return cls(**{spec.name: values[spec.name] for spec in PARAMS})
+        """From the values :data:`LINK_SENSORS_NODE` validated."""
+        return cls(**{spec.name: values[spec.name] for spec in LINK_SENSORS_NODE})
 
     @property
     def ir_decimation(self) -> int:
@@ -190,7 +147,8 @@ class _Board:
 class LinkSensorsNode(Node):
     def __init__(self):
         super().__init__(NAME)
-        self.params = LinkSensorsParams.from_values(declare(self, PARAMS))
+        self._parameters = NodeParameters(self, LINK_SENSORS_NODE)
+        self.params = LinkSensorsParams.from_values(self._parameters.declare())
         self.robot = load_robot_config(self.params.robot_config)
         self.config = load_link_sensors_config(self.params.sensors_config, self.robot)
         try:
@@ -216,7 +174,7 @@ class LinkSensorsNode(Node):
         self._unknown_addresses = 0
         self._tick_monotonic = time.monotonic()
         self._diag = DiagnosticsPublisher(self)
-        self.add_on_set_parameters_callback(self._on_set)
+        self._parameters.guard(apply=self._on_set)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._reader_main, name='link-bus', daemon=True)
         self._thread.start()
@@ -227,16 +185,8 @@ class LinkSensorsNode(Node):
             f'{1e3 * self.min_poll_interval_s:.3g} ms apart)')
 
     # --- parameters ---
-    def _on_set(self, params) -> SetParametersResult:
-        values = {spec.name: getattr(self.params, spec.name) for spec in PARAMS}
-        for p in params:
-            values[p.name] = p.value
-        try:
-            new = LinkSensorsParams.from_values(values)
-        except (ValueError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self.params = new
-        return SetParametersResult(successful=True)
+    def _on_set(self, changes: dict, values: dict) -> None:
+        self.params = LinkSensorsParams.from_values(values)
 
     # --- the reader thread ---
     def _reader_main(self):
@@ -432,13 +382,8 @@ class LinkSensorsNode(Node):
         super().destroy_node()
 
 
-SUMMARY = ('Polls the link boards (docs/link_board_protocol.md) on one RS-485 port and '
-           'publishes per link WrenchStamped, the cell forces (PointCloud2) and eight Range.')
-
-
 def main(args=None):
-    if wants_help(args):
-        print_help(NAME, SUMMARY, PARAMS)
+    if print_help_if_asked(LINK_SENSORS_NODE, args):
         return 0
     return run_node(LinkSensorsNode, args)
 

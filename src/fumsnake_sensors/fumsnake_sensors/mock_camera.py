@@ -8,7 +8,6 @@ the loopback interface only. Stopping this node pulls the plug. The fault switch
 
 from __future__ import annotations
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from fumsnake_description.node_support import (
@@ -19,41 +18,25 @@ from fumsnake_description.node_support import (
     make_status,
     run_node,
 )
+from fumsnake_description.param_schema import print_help_if_asked
+from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_sensors.mock.camera_server import STREAM_PATH, MockCameraServer
-from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
+from fumsnake_sensors.parameters import MOCK_CAMERA
 
-NAME = 'mock_camera'
-
-FAULT_PARAMS = (
-    ParamSpec('drop_every_n', 0, 'withhold every n-th frame (fault injection; 0 = none)', '', 0,
-              1000000, read_only=False),
-    ParamSpec('stall', False, 'true: every stream stays connected (new ones too) but no frame '
-              'is sent, as a hung encoder; false: frames flow again (those due meanwhile are '
-              'never sent)', read_only=False),
-    ParamSpec('camera_present', True, 'false switches the camera off (streams cut, connections '
-              'refused); true boots it again on the same port, frame index from 0 (false then '
-              'true = a camera restart)', read_only=False),
-)
-PARAMS = (
-    ParamSpec('port', 8080, 'TCP port on 127.0.0.1 (0 = any free port, logged)', '', 0, 65535),
-    ParamSpec('fps', 30.0, 'frame rate', 'Hz', 0.1, 240.0),
-    ParamSpec('width', 640, 'image width', 'px', 16, 4096),
-    ParamSpec('height', 480, 'image height', 'px', 16, 4096),
-    ParamSpec('jpeg_quality', 80, 'JPEG quality of the generated frames', '', 1, 100),
-) + FAULT_PARAMS
-_FAULT_NAMES = {spec.name for spec in FAULT_PARAMS}
+NAME = MOCK_CAMERA.node
 
 
 class MockCamera(Node):
     def __init__(self):
         super().__init__(NAME)
-        self._values = declare(self, PARAMS)
+        self._parameters = NodeParameters(self, MOCK_CAMERA)
+        self._values = self._parameters.declare()
         self.server: MockCameraServer | None = None
         self._bind_error = ''
         self._diag = DiagnosticsPublisher(self)
         if self._values['camera_present']:
             self._start_server()
-        self.add_on_set_parameters_callback(self._on_set)
+        self._parameters.guard(apply=self._on_set)
         self.create_timer(1.0, self._tick)
 
     def _start_server(self):
@@ -77,32 +60,17 @@ class MockCamera(Node):
         self.get_logger().info(f'serving {v["width"]}x{v["height"]} MJPEG at {v["fps"]:g} fps '
                                f'on {self.url}')
 
-    def _on_set(self, params) -> SetParametersResult:
-        new = dict(self._values)
-        for param in params:
-            if param.name not in _FAULT_NAMES:
-                return SetParametersResult(successful=False,
-                                           reason=f'{param.name} is read-only: restart the node')
-            new[param.name] = param.value
-        for name in ('stall', 'camera_present'):
-            if not isinstance(new[name], bool):
-                return SetParametersResult(successful=False,
-                                           reason=f'{name} must be a bool, got {new[name]!r}')
-        n = new['drop_every_n']
-        if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= 1000000:
-            return SetParametersResult(
-                successful=False, reason=f'drop_every_n must be an integer 0..1000000, got {n!r}')
+    def _on_set(self, changes: dict, new: dict) -> None:
         self._values = new
         s = self.server
         if s is not None:
-            s.set_drop_every_n(n)
+            s.set_drop_every_n(new['drop_every_n'])
             s.stall = new['stall']
         if new['camera_present'] and (s is None or not s.present):
             self._start_server()   # a taken port is reported and retried by the tick
         elif not new['camera_present'] and s is not None and s.present:
             s.set_present(False)
             self.get_logger().info('camera switched off (camera_present=false)')
-        return SetParametersResult(successful=True)
 
     def _tick(self):
         v = self._values
@@ -141,8 +109,7 @@ class MockCamera(Node):
 
 
 def main(args=None):
-    if wants_help(args):
-        print_help(NAME, __doc__.strip().splitlines()[0], PARAMS)
+    if print_help_if_asked(MOCK_CAMERA, args):
         return 0
     return run_node(MockCamera, args)
 

@@ -50,42 +50,25 @@ from fumsnake_description.node_support import (
     run_node,
     stamp_before_now,
 )
-from fumsnake_description.plant_port import PlantPort, default_port_path
+from fumsnake_description.param_schema import print_help_if_asked
+from fumsnake_description.plant_port import PlantPort
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_sensors.raw_cdr import RawWrench
-from fumsnake_sensors.ros_params import ParamSpec, declare, print_help, wants_help
-from fumsnake_sim.plant_process import PLANT_NICE, PlantProcess, PlantSpec
+from fumsnake_sim.parameters import PLANT
+from fumsnake_sim.plant_process import PlantProcess, PlantSpec
 from fumsnake_sim.scene import load_world
 
-NAME = 'plant'
+NAME = PLANT.node
 TOPIC_PREFIX = '/fumsnake/plant'
 #: The plant's clock is behind the wall clock by more than this: WARN on /diagnostics, s.
 LAG_WARN_S = 0.05
 
-PARAMS = (
-    ParamSpec('robot_config', '', "robot file ('' = fumsnake5.yaml); needs its `sim:` section"),
-    ParamSpec('sensors_config', '', "link-board calibration for the IR and load-cell mounts "
-              "('' = link_sensors.yaml, or none if it does not fit the robot)"),
-    ParamSpec('scene', '', "scene file whose `world:` section lists the bodies on the floor "
-              "and the start pose ('' = an empty floor)"),
-    ParamSpec('port', str(default_port_path()), 'port file shared with the mocks (give it to '
-              'mock_bus and mock_link_boards as `plant_port`)'),
-    ParamSpec('real_time_factor', 1.0, 'simulated seconds per wall-clock second', '',
-              0.05, 4.0),
-    ParamSpec('publish_rate_hz', 25.0, 'rate of the ground-truth topics', 'Hz', 1.0, 500.0),
-    ParamSpec('frame_id', 'world', "frame of the ground truth (the plant's floor, REP-103)"),
-    ParamSpec('nice', PLANT_NICE, "niceness of the plant's stepping thread (the world runs on "
-              'time on a busy host; below 0 needs CAP_SYS_NICE, else a warning)', '', -20, 19),
-)
-
-
 class PlantNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__(NAME, **node_kwargs)
-        values = declare(self, PARAMS)
+        values = NodeParameters(self, PLANT).declare()
         self.robot = load_robot_config(values['robot_config'] or None)
-        if not values['port']:
-            raise ValueError('port must not be empty')
         self.frame_id = values['frame_id']
         self.spec = PlantSpec(robot_config=values['robot_config'], port_path=values['port'],
                               scene=values['scene'], sensors_config=values['sensors_config'],
@@ -243,8 +226,7 @@ def _rotation(quat_wxyz) -> np.ndarray:
 
 
 def main(args=None):
-    if wants_help(args):
-        print_help(NAME, __doc__.strip().splitlines()[0], PARAMS)
+    if print_help_if_asked(PLANT, args):
         return 0
     return run_node(PlantNode, args)
 
