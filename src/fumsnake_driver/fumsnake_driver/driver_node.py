@@ -11,7 +11,6 @@ docs/driver.md.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 
@@ -20,7 +19,6 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from fumsnake_description.command_sources import DEFAULT_COMMAND_SOURCES
 from fumsnake_description.node_support import (
     ERROR,
     OK,
@@ -32,100 +30,32 @@ from fumsnake_description.node_support import (
     run_node,
     stamp_before_now,
 )
+from fumsnake_description.param_schema import print_help_if_asked
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_driver.bus_process import BUS_LOOP_NICE, BusLoopSettings, BusProcess
+from fumsnake_description.ros_schema import NodeParameters
+from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
-from fumsnake_driver.params import Param, declare, reject_read_only
+from fumsnake_driver.parameters import DRIVER_NODE
 from fumsnake_driver.servo_status import servo_status
-from fumsnake_driver.timing import ANY_CPU, GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
+from fumsnake_driver.timing import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 
-NODE_NAME = 'driver_node'
+NODE_NAME = DRIVER_NODE.node
 COMMAND_TOPIC = '/fumsnake/joint_commands'
 JOINT_STATES_TOPIC = '/joint_states'
-_D = DriverSettings()
-
-PARAMS = (
-    Param('port', '/dev/ttyUSB0', 'string: serial device of the RS-485 adapter (or the mock '
-          'bus symlink, default of mock_bus: /tmp/fumsnake_servo_bus)'),
-    Param('baud', 1_000_000, 'int, bps: line rate; one the SDK accepts (default 1 000 000)'),
-    Param('robot_config', '', "string: robot file path or name; '' = fumsnake5.yaml"),
-    Param('command_timeout_s', _D.command_timeout_s,
-          'double, s, > 0: no command for this long -> hold the current position'),
-    Param('loop_rate_hz', _D.loop_rate_hz,
-          'double, Hz, >= 0: bus cycle rate; 0 = as fast as the bus allows'),
-    Param('publish_rate_hz', 100.0, 'double, Hz, > 0: at most this many /joint_states per s'),
-    Param('diagnostics_rate_hz', 2.0, 'double, Hz, > 0: /diagnostics publication rate'),
-    Param('reply_timeout_s', 0.01, 'double, s, > 0: wait for a state reply beyond its wire time '
-          '(raise to >= 0.02 on an FTDI adapter whose latency timer is not 1 ms)'),
-    Param('bus_loop_nice', BUS_LOOP_NICE,
-          'int, -20..19: niceness of the bus loop process (lower = runs ahead of other work '
-          'when a status packet arrives); below 0 needs CAP_SYS_NICE, else a warning and '
-          'normal priority'),
-    Param('bus_loop_own_session', False,
-          'bool: the bus loop process gets a session of its own, whose scheduling group (Linux '
-          'autogroup) has bus_loop_nice, to run ahead of other sessions; false = it stays in '
-          'the session the node was launched in, bus_loop_nice ranking it among its threads'),
-    Param('bus_loop_cpu', ANY_CPU,
-          'int: CPU the bus loop process is pinned to; -1 = not pinned. A CPU the node may '
-          'not run on gives a warning and no pinning'),
-    Param('slow_read_period_s', _D.slow_read_period_s,
-          'double, s, > 0: every servo has its voltage and temperature read once per period'),
-    Param('min_speed_rad_s', _D.min_speed_rad_s,
-          'double, rad/s, > 0: lowest Moving Speed sent (0 in the register would mean full '
-          'speed)'),
-    Param('speed_margin', _D.speed_margin,
-          'double, > 0: Moving Speed = margin x abs(commanded velocity) + tracking gain x '
-          'abs(position error), at least min_speed_rad_s'),
-    Param('tracking_gain_per_s', _D.tracking_gain_per_s,
-          'double, 1/s, > 0: Moving Speed added per rad of measured position error (catch-up)'),
-    Param('resume_speed_rad_s', _D.resume_speed_rad_s,
-          'double, rad/s, > 0: goal ramp after start-up, recovery, torque-on and reconnect'),
-    Param('return_delay_us', _D.return_delay_us,
-          'int, us, even 0..508: Return Delay Time written to every servo'),
-    Param('max_torque_fraction', _D.max_torque_fraction,
-          'double, (0, 1]: Max Torque / Torque Limit written, as a fraction of 1023'),
-    Param('alarm_clear_s', _D.alarm_clear_s,
-          'double, s, > 0: an alarm condition must stay clear this long before recovery'),
-    Param('reconnect_min_s', _D.reconnect_min_s,
-          'double, s, > 0: first reconnection back-off (doubles up to reconnect_max_s)'),
-    Param('reconnect_max_s', _D.reconnect_max_s, 'double, s, > 0: longest back-off'),
-    Param('stuck_error_rad', _D.stuck_error_rad,
-          'double, rad, > 0: goal-position error of a servo reported as not following'),
-    Param('stuck_timeout_s', _D.stuck_timeout_s,
-          'double, s, > 0: how long the error must last with zero speed'),
-    Param('torque_on_start', _D.torque_on_start,
-          'bool: enable torque (holding the measured position) once the servos are verified'),
-    Param('max_goal_speed_rad_s', _D.max_goal_speed_rad_s,
-          "double, rad/s, >= 0: speed limit of every goal sent; 0 = the servo model's rated "
-          'no-load speed at the supply voltage (5.36 rad/s for fumsnake5.yaml); above it is '
-          'refused'),
-    Param('max_goal_accel_rad_s2', _D.max_goal_accel_rad_s2,
-          'double, rad/s^2, > 0: acceleration limit of every goal sent'),
-    Param('allowed_command_sources', list(DEFAULT_COMMAND_SOURCES),
-          "string[]: nodes whose joint commands are taken ('name' = in any namespace, "
-          "'/ns/name' = exactly that node; ['*'] = any); a publisher not in it on the "
-          'command topic: every command refused, the servos hold'),
-    Param('max_command_rate_hz', 2000.0,
-          'double, Hz, > 0: commands published faster than this (a flood; gait_node runs at '
-          'most at 1000 Hz) are refused for 1 s, the node unsubscribed, the servos hold'),
-)
-
 
 class DriverNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
-        values = declare(self, PARAMS)
-        self.add_on_set_parameters_callback(reject_read_only(PARAMS))
+        parameters = NodeParameters(self, DRIVER_NODE)
+        values = parameters.declare()
+        parameters.guard()   # every parameter is read-only
         settings = DriverSettings(**{k: values[k] for k in (
             'command_timeout_s', 'loop_rate_hz', 'slow_read_period_s', 'min_speed_rad_s',
             'speed_margin', 'tracking_gain_per_s', 'resume_speed_rad_s', 'return_delay_us',
             'max_torque_fraction', 'alarm_clear_s', 'reconnect_min_s', 'reconnect_max_s',
             'stuck_error_rad', 'stuck_timeout_s', 'torque_on_start', 'max_goal_speed_rad_s',
             'max_goal_accel_rad_s2')})
-        for name in ('publish_rate_hz', 'diagnostics_rate_hz', 'reply_timeout_s'):
-            if not (math.isfinite(values[name]) and values[name] > 0):
-                raise ValueError(f'{name} must be > 0, got {values[name]}')
         self.config = load_robot_config(values['robot_config'] or None)
         self.port = values['port']
         loop = BusLoopSettings(port=self.port, baud=int(values['baud']),
@@ -289,6 +219,8 @@ class DriverNode(Node):
 
 
 def main(args=None) -> int:
+    if print_help_if_asked(DRIVER_NODE, args):
+        return 0
     # The receiver thread publishes /joint_states next to the executor thread.
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     return run_node(DriverNode, args)

@@ -14,11 +14,9 @@ runtime; ground truth (every goal register value written) goes to a JSON-lines f
 from __future__ import annotations
 
 import json
-import math
 import sys
 import threading
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
@@ -31,82 +29,30 @@ from fumsnake_description.node_support import (
     make_status,
     run_node,
 )
+from fumsnake_description.param_schema import print_help_if_asked
 from fumsnake_description.plant_port import wait_and_attach
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_driver import rx64
 from fumsnake_driver.mock.bus import Faults
-from fumsnake_driver.mock.pty_server import SERVE_NICE
 from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
 from fumsnake_driver.mock.servo import ServoPhysics
-from fumsnake_driver.params import Param, declare
-from fumsnake_driver.timing import ANY_CPU, GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
+from fumsnake_driver.parameters import MOCK_BUS
+from fumsnake_driver.timing import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 
-NODE_NAME = 'mock_bus'
-DEFAULT_PORT = '/tmp/fumsnake_servo_bus'
+NODE_NAME = MOCK_BUS.node
 #: The plant's last step older than this: the servo states are stale (ERROR), s.
 PLANT_STALE_S = 0.5
-
-FAULT_PARAMS = (
-    Param('absent_ids', [], 'int[]: servo IDs that do not answer at all (as if unplugged)',
-          read_only=False, dynamic=True),
-    Param('drop_reply_rate', 0.0, 'double, 0..1: probability that a status packet is not sent',
-          read_only=False),
-    Param('corrupt_checksum_rate', 0.0,
-          'double, 0..1: probability that a status packet is sent with a wrong checksum',
-          read_only=False),
-    Param('extra_latency_s', 0.0, 'double, s, 0..1: added before every status packet',
-          read_only=False),
-    Param('stuck_ids', [], 'int[]: servos whose output shaft does not move (jammed)',
-          read_only=False, dynamic=True),
-    Param('overload_ids', [], 'int[]: servos loaded with 1.5 x their stall torque (trips the '
-          'overload alarm shutdown after overload_trip_s)', read_only=False, dynamic=True),
-    Param('port_present', True, 'bool: false unplugs the emulated adapter (pty closed, symlink '
-          'removed); true plugs it back in', read_only=False),
-    Param('supply_voltage_v', 14.8, 'double, V: supply voltage the servos see (outside their '
-          '6.0-19.0 V limits sets the Input Voltage error)', read_only=False),
-)
-PARAMS = (
-    Param('port', DEFAULT_PORT, 'string: path of the symlink created to the pty'),
-    Param('servo_ids', list(range(1, 9)), 'int[]: IDs of the emulated servos (default 1-8)'),
-    Param('robot_config', '', "string: robot file for the loads and initial positions; '' = "
-          'fumsnake5.yaml'),
-    Param('baud', 1_000_000, 'int, bps: bus baud rate (the servos are set to it)'),
-    Param('wire_timing', True, "bool: replies wait for their bytes' wire time (10 bits a byte) "
-          'plus the return delay'),
-    Param('ground_truth_path', '', "string: JSON-lines file of every goal write; '' = none"),
-    Param('plant_port', '', "string: port file of the simulated robot's plant (the `port` of "
-          "the plant node): the servos' shafts are its joints; '' = each servo's own physics "
-          'with a gravity-only load'),
-    Param('overload_trip_s', 0.5, 'double, s, > 0: sustained overload before the alarm acts'),
-    Param('seed', 0, 'int: seed of the fault dice (drop/corrupt)'),
-    Param('serve_nice', SERVE_NICE, 'int, -20..19: niceness of the thread serving the pty, so '
-          'the emulated servos answer on time on a busy host as real ones do; below 0 needs '
-          'CAP_SYS_NICE, else a warning and normal priority'),
-    Param('serve_cpu', ANY_CPU, "int: CPU the pty-serving thread is pinned to; -1 = not "
-          "pinned. The driver's bus_loop_cpu is the one to choose: the bus's two sides then wake "
-          'each other on one CPU. A CPU the node may not run on gives a warning'),
-) + FAULT_PARAMS
-
-
-def _ids(value, name: str) -> frozenset[int]:
-    if value is None:
-        return frozenset()
-    ids = list(value)
-    if not all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i <= 253 for i in ids):
-        raise ValueError(f'{name} must be a list of integer IDs 0..253, got {ids}')
-    return frozenset(ids)
+FAULT_NAMES = tuple(s.name for s in MOCK_BUS if not s.read_only)
 
 
 class MockBusNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
-        values = declare(self, PARAMS)
+        self._parameters = NodeParameters(self, MOCK_BUS)
+        values = self._parameters.declare()
         self.config = load_robot_config(values['robot_config'] or None)
-        servo_ids = [int(i) for i in values['servo_ids']]
-        if not servo_ids or len(set(servo_ids)) != len(servo_ids):
-            raise ValueError(f'servo_ids must be distinct IDs, got {servo_ids}')
-        if not (math.isfinite(values['overload_trip_s']) and values['overload_trip_s'] > 0):
-            raise ValueError(f'overload_trip_s must be > 0, got {values["overload_trip_s"]}')
+        servo_ids = values['servo_ids']
         model = self.config.servo_model
         physics = ServoPhysics(stall_torque_nm=model.available_stall_torque_nm,
                                no_load_speed_rad_s=model.no_load_speed_rad_s,
@@ -119,9 +65,7 @@ class MockBusNode(Node):
             if spec is not None:
                 initial[sid] = round(rx64.POSITION_CENTRE
                                      + spec.zero_offset_rad / rx64.POSITION_UNIT_RAD)
-        if not -20 <= values['serve_nice'] <= 19:
-            raise ValueError(f'serve_nice must be -20..19, got {values["serve_nice"]}')
-        self.fault_values = {p.name: values[p.name] for p in FAULT_PARAMS}
+        self.fault_values = {name: values[name] for name in FAULT_NAMES}
         faults = self._faults_from(self.fault_values)
         spec = MockBusSpec(config=self.config, servo_ids=tuple(servo_ids),
                            link_path=values['port'], baud=int(values['baud']),
@@ -147,7 +91,7 @@ class MockBusNode(Node):
                                      bool(self.fault_values['port_present']),
                                      on_goal_writes=self._take_goal_writes,
                                      on_exit=self._on_server_exit)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._parameters.guard(apply=self._on_set_parameters)
 
         self.create_service(Trigger, '~/ground_truth', self._on_ground_truth)
         self.diagnostics = DiagnosticsPublisher(self)
@@ -158,36 +102,23 @@ class MockBusNode(Node):
                                f'process {self.server.pid})')
 
     # -- faults --------------------------------------------------------------------------------
-    def _faults_from(self, v: dict) -> Faults:
-        return Faults(absent_ids=_ids(v['absent_ids'], 'absent_ids'),
-                      drop_reply_rate=float(v['drop_reply_rate']),
-                      corrupt_checksum_rate=float(v['corrupt_checksum_rate']),
-                      extra_latency_s=float(v['extra_latency_s']),
-                      stuck_ids=_ids(v['stuck_ids'], 'stuck_ids'),
-                      overload_ids=_ids(v['overload_ids'], 'overload_ids'))
+    @staticmethod
+    def _faults_from(v: dict) -> Faults:
+        return Faults(absent_ids=frozenset(v['absent_ids']),
+                      drop_reply_rate=v['drop_reply_rate'],
+                      corrupt_checksum_rate=v['corrupt_checksum_rate'],
+                      extra_latency_s=v['extra_latency_s'], stuck_ids=frozenset(v['stuck_ids']),
+                      overload_ids=frozenset(v['overload_ids']))
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        fault_names = {p.name for p in FAULT_PARAMS}
-        new = dict(self.fault_values)
-        for param in params:
-            if param.name not in fault_names:
-                return SetParametersResult(successful=False,
-                                           reason=f'{param.name} is read-only: restart the node')
-            new[param.name] = param.value
-        try:
-            faults = self._faults_from(new)
-            volts = float(new['supply_voltage_v'])
-            if not 0 <= volts <= 25.5:
-                raise ValueError(f'supply_voltage_v must be 0..25.5, got {volts}')
-        except (ValueError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        present_changed = bool(new['port_present']) != bool(self.fault_values['port_present'])
+    def _on_set_parameters(self, changes: dict, values: dict) -> None:
+        new = {name: values[name] for name in FAULT_NAMES}
+        faults = self._faults_from(new)
+        present_changed = new['port_present'] != self.fault_values['port_present']
         self.fault_values = new
-        self.server.set_faults(faults, volts)
+        self.server.set_faults(faults, new['supply_voltage_v'])
         if present_changed:
-            self.server.set_present(bool(new['port_present']))
+            self.server.set_present(new['port_present'])
         self.get_logger().info(f'faults now {faults}, port_present={new["port_present"]}')
-        return SetParametersResult(successful=True)
 
     # -- ground truth --------------------------------------------------------------------------
     def _take_goal_writes(self, writes) -> None:
@@ -279,6 +210,8 @@ class MockBusNode(Node):
 
 
 def main(args=None) -> int:
+    if print_help_if_asked(MOCK_BUS, args):
+        return 0
     # The bus thread wakes for every status packet (~0.3 ms apart); with the default 5 ms GIL
     # switch interval it could wait that long behind an executor callback. The EventsExecutor
     # holds the GIL for a fraction of the default executor's time per timer or message.

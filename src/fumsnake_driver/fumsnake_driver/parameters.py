@@ -1,0 +1,152 @@
+"""The parameter schemas of driver_node and mock_bus (pure: :mod:`fumsnake_description.
+param_schema`). The driver's tunables default to :class:`~fumsnake_driver.controller.
+DriverSettings`'s own values, the one place of each."""
+
+from __future__ import annotations
+
+from fumsnake_description.command_sources import DEFAULT_COMMAND_SOURCES
+from fumsnake_description.param_schema import Schema, Spec, non_empty, not_below
+from fumsnake_driver.bus_process import BUS_LOOP_NICE
+from fumsnake_driver.controller import DriverSettings
+from fumsnake_driver.mock.pty_server import SERVE_NICE
+from fumsnake_driver.timing import ANY_CPU
+
+PACKAGE = 'fumsnake_driver'
+MOCK_BUS_PORT = '/tmp/fumsnake_servo_bus'
+_D = DriverSettings()
+
+
+def _distinct(value: list) -> None:
+    if not value or len(set(value)) != len(value):
+        raise ValueError(f'servo_ids must be distinct IDs, got {value}')
+
+
+DRIVER_NODE = Schema('driver_node', (
+    Spec('port', 'str', '/dev/ttyUSB0', 'serial device of the RS-485 adapter (or the mock bus '
+         f'symlink, default of mock_bus: {MOCK_BUS_PORT})'),
+    Spec('baud', 'int', 1_000_000, 'line rate; one the SDK accepts (default 1 000 000)',
+         unit='bps'),
+    Spec('robot_config', 'str', '', "robot file path or name; '' = fumsnake5.yaml"),
+    Spec('command_timeout_s', 'float', _D.command_timeout_s, 'no command for this long -> hold '
+         'the current position', unit='s', range='(0, inf)'),
+    Spec('loop_rate_hz', 'float', _D.loop_rate_hz, 'bus cycle rate; 0 = as fast as the bus '
+         'allows', unit='Hz', range='[0, inf)'),
+    Spec('publish_rate_hz', 'float', 100.0, 'at most this many /joint_states per s', unit='Hz',
+         range='(0, inf)'),
+    Spec('diagnostics_rate_hz', 'float', 2.0, '/diagnostics publication rate', unit='Hz',
+         range='(0, inf)'),
+    Spec('reply_timeout_s', 'float', 0.01, 'wait for a state reply beyond its wire time (raise '
+         'to >= 0.02 on an FTDI adapter whose latency timer is not 1 ms)', unit='s',
+         range='(0, inf)'),
+    Spec('bus_loop_nice', 'int', BUS_LOOP_NICE, 'niceness of the bus loop process (lower = runs '
+         'ahead of other work when a status packet arrives); below 0 needs CAP_SYS_NICE, else a '
+         'warning and normal priority', range='[-20, 19]'),
+    Spec('bus_loop_own_session', 'bool', False, 'the bus loop process gets a session of its own, '
+         'whose scheduling group (Linux autogroup) has `bus_loop_nice`, so it runs ahead of '
+         "other sessions' work; false = it stays in the session the node was launched in (with "
+         "`ros2 launch`, the stack's), `bus_loop_nice` ranking it among that session's threads. "
+         'Keep false against a `mock_bus` launched alongside: every wake-up across two groups '
+         "costs CPU on the bus's critical path (docs/driver.md)"),
+    Spec('bus_loop_cpu', 'int', ANY_CPU, "CPU the bus loop process is pinned to; the node's own "
+         'threads (executor, DDS, receiver) then keep off it; -1 = not pinned; a CPU the system '
+         'refuses gives a warning and no pinning', unit='CPU index'),
+    Spec('slow_read_period_s', 'float', _D.slow_read_period_s, 'every servo has its voltage and '
+         'temperature read once per period', unit='s', range='(0, inf)'),
+    Spec('min_speed_rad_s', 'float', _D.min_speed_rad_s, 'lowest Moving Speed sent (0 in the '
+         'register would mean full speed)', unit='rad/s', range='(0, inf)'),
+    Spec('speed_margin', 'float', _D.speed_margin, 'Moving Speed = margin x abs(commanded '
+         'velocity) + tracking gain x abs(position error), at least min_speed_rad_s',
+         range='(0, inf)'),
+    Spec('tracking_gain_per_s', 'float', _D.tracking_gain_per_s, 'Moving Speed added per rad of '
+         'measured position error (catch-up)', unit='1/s', range='(0, inf)'),
+    Spec('resume_speed_rad_s', 'float', _D.resume_speed_rad_s, 'goal ramp after start-up, '
+         'recovery, torque-on and reconnect', unit='rad/s', range='(0, inf)'),
+    Spec('return_delay_us', 'int', _D.return_delay_us, 'Return Delay Time written to every servo',
+         unit='us', range='[0, 508]', step=2),
+    Spec('max_torque_fraction', 'float', _D.max_torque_fraction, 'Max Torque / Torque Limit '
+         'written, as a fraction of 1023', range='(0, 1]'),
+    Spec('alarm_clear_s', 'float', _D.alarm_clear_s, 'an alarm condition must stay clear this '
+         'long before recovery', unit='s', range='(0, inf)'),
+    Spec('reconnect_min_s', 'float', _D.reconnect_min_s, 'first reconnection back-off (doubles '
+         'up to reconnect_max_s)', unit='s', range='(0, inf)'),
+    Spec('reconnect_max_s', 'float', _D.reconnect_max_s, 'longest back-off', unit='s',
+         range='(0, inf)'),
+    Spec('stuck_error_rad', 'float', _D.stuck_error_rad, 'goal-position error of a servo '
+         'reported as not following', unit='rad', range='(0, inf)'),
+    Spec('stuck_timeout_s', 'float', _D.stuck_timeout_s, 'how long the error must last with '
+         'zero speed', unit='s', range='(0, inf)'),
+    Spec('torque_on_start', 'bool', _D.torque_on_start, 'enable torque (holding the measured '
+         'position) once the servos are verified'),
+    Spec('max_goal_speed_rad_s', 'float', _D.max_goal_speed_rad_s, "speed limit of every goal "
+         "sent; 0 = the servo model's rated no-load speed at the supply voltage (robot config "
+         '`servo_model`: 5.36 rad/s for fumsnake5.yaml); a value above it is refused at start',
+         unit='rad/s', range='[0, inf)'),
+    Spec('max_goal_accel_rad_s2', 'float', _D.max_goal_accel_rad_s2, 'acceleration limit of '
+         'every goal sent (the presets need at most 1.6 rad/s²; at 200 a 100 Hz gait passes '
+         'within a register unit, rms 0.03°, and a reversal at full speed takes 54 ms instead '
+         'of one write)', unit='rad/s²', range='(0, inf)'),
+    Spec('allowed_command_sources', 'str[]', list(DEFAULT_COMMAND_SOURCES), 'nodes whose joint '
+         'commands are taken: `name` (that node name in any namespace) or `/namespace/name` '
+         "(exactly that node); `['*']` = any source. While a publisher not in the list (or one "
+         'not yet named by discovery) is on `/fumsnake/joint_commands`, every command is '
+         'refused (rclpy 7.1 does not tell the sender of a message), counted, reported on '
+         '`/diagnostics` with its name, and the servos hold; the commands are taken again when '
+         'it is gone. Stops accidents (a stray `ros2 topic pub`, a second gait node under '
+         'another name, a replayed bag), not an attacker: names can be chosen freely, SROS2 '
+         'keeps others out on the robot (docs/driver.md). While commands are refused the node '
+         'is unsubscribed from the topic (a flood never reaches it) and checks the graph every '
+         '0.1 s'),
+    Spec('max_command_rate_hz', 'float', 2000.0, "commands published faster than this "
+         "(estimated from each message's DDS sequence number and source timestamp: the "
+         'publishing rate, not the rate the node takes them) are a flood: every command '
+         'refused for 1 s, the node unsubscribed, the servos hold, ERROR on `/diagnostics` '
+         '(`floods`); `gait_node` publishes at most 1000 Hz', unit='Hz', range='(0, inf)'),
+), rules=(not_below('reconnect_max_s', 'reconnect_min_s'),),
+    summary='The RX-64 servo driver (Protocol 1.0 on an RS-485 adapter or the mock bus): joint '
+            'commands in, /joint_states and diagnostics out. Every parameter is read-only.',
+    package=PACKAGE)
+
+MOCK_BUS = Schema('mock_bus', (
+    Spec('port', 'str', MOCK_BUS_PORT, 'path of the symlink created to the pty',
+         check=non_empty('port')),
+    Spec('servo_ids', 'int[]', list(range(1, 9)), 'IDs of the emulated servos (default 1-8)',
+         range='[0, 253]', check=_distinct),
+    Spec('robot_config', 'str', '', "robot file for the loads and initial positions; '' = "
+         'fumsnake5.yaml'),
+    Spec('baud', 'int', 1_000_000, 'bus baud rate (the servos are set to it)', unit='bps'),
+    Spec('wire_timing', 'bool', True, "replies wait for their bytes' wire time (10 bits a byte) "
+         'plus the return delay'),
+    Spec('ground_truth_path', 'str', '', "JSON-lines file of every goal write; '' = none"),
+    Spec('plant_port', 'str', '', "port file of the simulated robot's plant (the plant node's "
+         "`port`): the servos' shafts are its joints; '' = each servo's own physics with a "
+         'gravity-only load'),
+    Spec('overload_trip_s', 'float', 0.5, 'sustained overload before the alarm acts', unit='s',
+         range='(0, inf)'),
+    Spec('seed', 'int', 0, 'seed of the fault dice (drop/corrupt)'),
+    Spec('serve_nice', 'int', SERVE_NICE, 'niceness of the thread serving the pty, so the '
+         'emulated servos answer on time on a busy host as real ones do; below 0 needs '
+         'CAP_SYS_NICE, else a warning and normal priority', range='[-20, 19]'),
+    Spec('serve_cpu', 'int', ANY_CPU, "CPU the pty-serving thread (in the mock's serving "
+         "process) is pinned to; choose the driver's `bus_loop_cpu`, so the two sides of the "
+         'bus wake each other on one CPU; -1 = not pinned; a refused CPU gives a warning',
+         unit='CPU index'),
+    Spec('absent_ids', 'int[]', [], 'servo IDs that do not answer at all (as if unplugged)',
+         range='[0, 253]', read_only=False),
+    Spec('drop_reply_rate', 'float', 0.0, 'probability that a status packet is not sent',
+         range='[0, 1]', read_only=False),
+    Spec('corrupt_checksum_rate', 'float', 0.0, 'probability that a status packet is sent with '
+         'a wrong checksum', range='[0, 1]', read_only=False),
+    Spec('extra_latency_s', 'float', 0.0, 'added before every status packet', unit='s',
+         range='[0, 1]', read_only=False),
+    Spec('stuck_ids', 'int[]', [], 'servos whose output shaft does not move (jammed)',
+         range='[0, 253]', read_only=False),
+    Spec('overload_ids', 'int[]', [], 'servos loaded with 1.5 x their stall torque (trips the '
+         'overload alarm shutdown after overload_trip_s)', range='[0, 253]', read_only=False),
+    Spec('port_present', 'bool', True, 'false unplugs the emulated adapter (pty closed, symlink '
+         'removed); true plugs it back in', read_only=False),
+    Spec('supply_voltage_v', 'float', 14.8, 'supply voltage the servos see (outside their '
+         '6.0-19.0 V limits sets the Input Voltage error)', unit='V', range='[0, 25.5]',
+         read_only=False),
+), summary='Eight (by default) emulated RX-64s on a pseudo-terminal, Protocol 1.0 byte for '
+           'byte; the fault switches (absent_ids .. supply_voltage_v) are settable at run time.',
+    package=PACKAGE, executable='mock_bus')
