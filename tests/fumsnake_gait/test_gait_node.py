@@ -104,7 +104,7 @@ def _call(client):
     ({'amplitude_h_deg': 40.0}, 'exceeds the joint limit'),
     ({'amplitude_v_deg': 20.0, 'offset_v_deg': 15.0}, 'exceeds the joint limit'),
     ({'omega_h_deg_s': float('nan')}, 'must be finite'),
-    ({'gait': 'slither'}, 'unknown gait preset'),
+    ({'gait': 'slither'}, 'gait must be one of'),
     ({'rate_hz': 0.0}, 'rate_hz must be a finite number > 0'),
     ({'rate_hz': -5.0}, 'rate_hz must be a finite number > 0'),
     ({'ramp_s': float('nan')}, 'ramp_s'),

@@ -49,8 +49,8 @@ FAULT_NAMES = tuple(s.name for s in MOCK_BUS if not s.read_only)
 class MockBusNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
-        self._parameters = NodeParameters(self, MOCK_BUS)
-        values = self._parameters.declare()
+        self._schema_params = NodeParameters(self, MOCK_BUS)
+        values = self._schema_params.declare()
         self.config = load_robot_config(values['robot_config'] or None)
         servo_ids = values['servo_ids']
         model = self.config.servo_model
@@ -91,7 +91,7 @@ class MockBusNode(Node):
                                      bool(self.fault_values['port_present']),
                                      on_goal_writes=self._take_goal_writes,
                                      on_exit=self._on_server_exit)
-        self._parameters.guard(apply=self._on_set_parameters)
+        self._schema_params.guard(apply=self._on_set_parameters)
 
         self.create_service(Trigger, '~/ground_truth', self._on_ground_truth)
         self.diagnostics = DiagnosticsPublisher(self)

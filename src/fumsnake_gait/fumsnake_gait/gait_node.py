@@ -12,12 +12,10 @@ NaN, or names an unknown preset) is rejected with the reason and the running gai
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-import math
+from dataclasses import dataclass
 import time
 
 from builtin_interfaces.msg import Duration
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
@@ -32,62 +30,33 @@ from fumsnake_description.node_support import (
     make_status,
     run_node,
 )
+from fumsnake_description.param_schema import print_help_if_asked
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_gait.gait import (
-    DEFAULT_PRESET,
     PARAMETER_NAMES,
-    GaitError,
     GaitGenerator,
     GaitParams,
     GeneratorSettings,
     preset_degrees,
 )
+from fumsnake_gait.parameters import GAIT_NODE, SETTINGS
 
-NODE_NAME = 'gait_node'
+NODE_NAME = GAIT_NODE.node
 COMMAND_TOPIC = '/fumsnake/joint_commands'
 DIAGNOSTICS_PERIOD_S = 1.0
 
-_WAVE_DESCRIPTIONS = {
-    'amplitude': ('deg', 'alpha of Eq. 20; >= 0, amplitude + |offset| <= joint limit'),
-    'omega': ('deg/s', 'omega of Eq. 20, the wave frequency; sign sets the direction'),
-    'phase': ('deg', 'beta of Eq. 20, phase shift between successive joints'),
-    'offset': ('deg', 'gamma of Eq. 20, constant bend (turning)'),
-}
-
-
 @dataclass(frozen=True)
 class GaitNodeSettings:
-    """The node's parameters, validated. One place for each default."""
+    """The node's settings (:data:`~fumsnake_gait.parameters.SETTINGS`), validated by the
+    schema."""
 
-    robot_config: str = ''
-    rate_hz: float = 100.0
-    autostart: bool = True
-    ramp_s: float = 2.0
-    blend_s: float = 1.0
-    gait: str = DEFAULT_PRESET
-
-    def __post_init__(self):
-        for name in ('rate_hz', 'ramp_s', 'blend_s'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f'{name} must be a number, got {value!r}')
-            object.__setattr__(self, name, float(value))
-            if not math.isfinite(value) or value <= 0.0:
-                raise ValueError(f'{name} must be a finite number > 0, got {value}')
-        if self.rate_hz > 1000.0:
-            raise ValueError(f'rate_hz must be <= 1000, got {self.rate_hz}')
-        preset_degrees(self.gait)  # raises UnknownPreset (a ValueError) with the known names
-
-
-_SETTINGS_DESCRIPTIONS = {
-    'robot_config': 'robot config file or installed name; "" = fumsnake5.yaml (read-only)',
-    'rate_hz': 'command publish rate, Hz; 0 < rate_hz <= 1000',
-    'autostart': 'start walking at launch (read-only)',
-    'ramp_s': 'start/stop ramp duration, s; > 0',
-    'blend_s': 'parameter-change blend duration, s; > 0',
-    'gait': 'preset: sidewinding, lateral_undulation, vertical_wave, rolling, turning',
-}
-_READ_ONLY = {'robot_config', 'autostart'}
+    robot_config: str
+    rate_hz: float
+    autostart: bool
+    ramp_s: float
+    blend_s: float
+    gait: str
 
 
 class GaitNode(Node):
@@ -95,19 +64,11 @@ class GaitNode(Node):
 
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
-        defaults = GaitNodeSettings()
-        for name, description in _SETTINGS_DESCRIPTIONS.items():
-            default = getattr(defaults, name)
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=name in _READ_ONLY,
-                # numbers: accept `-p rate_hz:=50` (an integer) as well as 50.0
-                dynamic_typing=isinstance(default, float)))
-        self.settings = GaitNodeSettings(
-            **{name: self.get_parameter(name).value for name in _SETTINGS_DESCRIPTIONS})
-        preset_values = preset_degrees(self.settings.gait)
-        for name in PARAMETER_NAMES:
-            self.declare_parameter(name, preset_values[name], ParameterDescriptor(
-                description=_wave_description(name), dynamic_typing=True))
+        self._schema_params = NodeParameters(self, GAIT_NODE)
+        values = self._schema_params.declare(SETTINGS)
+        self.settings = GaitNodeSettings(**values)
+        # the wave parameters default to the chosen preset's
+        values = self._schema_params.declare(defaults=preset_degrees(self.settings.gait))
 
         self._epoch_ns = self.get_clock().now().nanoseconds
         self.robot = load_robot_config(self.settings.robot_config)
@@ -118,7 +79,7 @@ class GaitNode(Node):
                 joint_limit_rad=self.robot.joint_limit_rad,
                 max_speed_rad_s=self.robot.servo_model.no_load_speed_rad_s,
                 ramp_s=self.settings.ramp_s, blend_s=self.settings.blend_s),
-            self._wave_params_from(self._current_values()))
+            self._wave_params_from(values))
 
         self.rejected_count = 0
         self.last_rejection = ''
@@ -133,8 +94,8 @@ class GaitNode(Node):
         self.diagnostics = DiagnosticsPublisher(self)
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
-        self.add_on_set_parameters_callback(self._validate_parameters)
-        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._schema_params.guard(check=self._validate_parameters, apply=self._apply_parameters,
+                               on_reject=self._rejected)
         self.timer = self.create_timer(1.0 / self.settings.rate_hz, self._publish_command)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
@@ -211,46 +172,36 @@ class GaitNode(Node):
         return response
 
     # -- parameters -------------------------------------------------------------------------
-    def _current_values(self) -> dict:
-        return {name: self.get_parameter(name).value for name in PARAMETER_NAMES}
-
     @staticmethod
     def _wave_params_from(values: dict) -> GaitParams:
-        for name in PARAMETER_NAMES:
-            value = values[name]
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f'{name} must be a number, got {value!r}')
-        return GaitParams.from_degrees(**{name: float(values[name]) for name in PARAMETER_NAMES})
+        return GaitParams.from_degrees(**{name: values[name] for name in PARAMETER_NAMES})
 
-    def _candidate(self, parameters: list[Parameter]):
-        """Settings and wave parameters as they would be after ``parameters``.
+    def _candidate(self, changes: dict, values: dict):
+        """Settings and wave parameters after a set the schema accepted (``values``): a new
+        preset loads its wave parameters but those set in the same call.
 
         Raises:
-            ValueError: (or a GaitError) naming the offending value.
+            GaitError: (a ValueError) naming the offending value.
         """
-        changes = {p.name: p.value for p in parameters}
-        settings_changes = {k: v for k, v in changes.items() if k in _SETTINGS_DESCRIPTIONS}
-        settings = replace(self.settings, **settings_changes)  # validates (ValueError)
-        values = self._current_values()
+        settings = GaitNodeSettings(**{name: values[name] for name in SETTINGS})
+        waves = {name: values[name] for name in PARAMETER_NAMES}
         if 'gait' in changes and changes['gait'] != self.settings.gait:
-            values.update(preset_degrees(changes['gait']))
-        values.update({k: v for k, v in changes.items() if k in PARAMETER_NAMES})
-        params = self._wave_params_from(values)
+            waves.update(preset_degrees(changes['gait']))
+            waves.update({k: v for k, v in changes.items() if k in PARAMETER_NAMES})
+        params = self._wave_params_from(waves)
         self.generator.validate(params)
-        return settings, values, params
+        return settings, waves, params
 
-    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        try:
-            self._candidate(parameters)
-        except (GaitError, ValueError, TypeError) as exc:
-            self.rejected_count += 1
-            self.last_rejection = str(exc)
-            self.get_logger().warning(f'parameter set rejected, gait unchanged: {exc}')
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+    def _validate_parameters(self, changes: dict, values: dict) -> None:
+        self._candidate(changes, values)
 
-    def _apply_parameters(self, parameters: list[Parameter]) -> None:
-        settings, values, params = self._candidate(parameters)
+    def _rejected(self, reason: str) -> None:
+        self.rejected_count += 1
+        self.last_rejection = reason
+        self.get_logger().warning(f'parameter set rejected, gait unchanged: {reason}')
+
+    def _apply_parameters(self, changes: dict, values: dict) -> None:
+        settings, values, params = self._candidate(changes, values)
         now_s = self._now_s()
         rate_changed = settings.rate_hz != self.settings.rate_hz
         self.settings = settings
@@ -276,17 +227,9 @@ class GaitNode(Node):
         self.set_parameters(pending)
 
 
-def _wave_description(name: str) -> str:
-    kind, axis = name.split('_')[0], name.split('_')[1]
-    if kind == 'phase' and axis == 'hv':
-        return ('deg; phase of the vertical wave relative to the horizontal one (0 = Eq. 20 as '
-                'printed; rolling uses 90)')
-    unit, text = _WAVE_DESCRIPTIONS[kind]
-    plane = 'horizontal (ground-plane) axes' if axis == 'h' else 'vertical axes'
-    return f'{unit}; {text}; {plane}'
-
-
 def main(args=None):
+    if print_help_if_asked(GAIT_NODE, args):
+        return 0
     return run_node(GaitNode, args)
 
 

@@ -108,8 +108,8 @@ def _percentiles_ms(prefix: str, samples: list[float]) -> dict[str, float]:
 class CameraNode(Node):
     def __init__(self):
         super().__init__(NAME)
-        self._parameters = NodeParameters(self, CAMERA_NODE)
-        self.params = p = CameraParams.from_values(self._parameters.declare())
+        self._schema_params = NodeParameters(self, CAMERA_NODE)
+        self.params = p = CameraParams.from_values(self._schema_params.declare())
         self._url = StreamUrl.parse(p.url)
         self._av = None
         if self._url.scheme == 'rtsp':
@@ -142,7 +142,7 @@ class CameraNode(Node):
         self._last_frame_monotonic: float | None = None
         self._tick = time.monotonic()
         self._diag = DiagnosticsPublisher(self)
-        self._parameters.guard(apply=self._on_set)
+        self._schema_params.guard(apply=self._on_set)
         self._stop = threading.Event()
         self._sock: socket.socket | None = None
         self._thread = threading.Thread(target=self._reader_main, name='camera', daemon=True)

@@ -147,8 +147,8 @@ class _Board:
 class LinkSensorsNode(Node):
     def __init__(self):
         super().__init__(NAME)
-        self._parameters = NodeParameters(self, LINK_SENSORS_NODE)
-        self.params = LinkSensorsParams.from_values(self._parameters.declare())
+        self._schema_params = NodeParameters(self, LINK_SENSORS_NODE)
+        self.params = LinkSensorsParams.from_values(self._schema_params.declare())
         self.robot = load_robot_config(self.params.robot_config)
         self.config = load_link_sensors_config(self.params.sensors_config, self.robot)
         try:
@@ -174,7 +174,7 @@ class LinkSensorsNode(Node):
         self._unknown_addresses = 0
         self._tick_monotonic = time.monotonic()
         self._diag = DiagnosticsPublisher(self)
-        self._parameters.guard(apply=self._on_set)
+        self._schema_params.guard(apply=self._on_set)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._reader_main, name='link-bus', daemon=True)
         self._thread.start()

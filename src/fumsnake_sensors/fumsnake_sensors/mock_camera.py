@@ -29,14 +29,14 @@ NAME = MOCK_CAMERA.node
 class MockCamera(Node):
     def __init__(self):
         super().__init__(NAME)
-        self._parameters = NodeParameters(self, MOCK_CAMERA)
-        self._values = self._parameters.declare()
+        self._schema_params = NodeParameters(self, MOCK_CAMERA)
+        self._values = self._schema_params.declare()
         self.server: MockCameraServer | None = None
         self._bind_error = ''
         self._diag = DiagnosticsPublisher(self)
         if self._values['camera_present']:
             self._start_server()
-        self._parameters.guard(apply=self._on_set)
+        self._schema_params.guard(apply=self._on_set)
         self.create_timer(1.0, self._tick)
 
     def _start_server(self):

@@ -36,8 +36,8 @@ NAME = MOCK_LINK_BOARDS.node
 class MockLinkBoards(Node):
     def __init__(self):
         super().__init__(NAME)
-        self._parameters = NodeParameters(self, MOCK_LINK_BOARDS)
-        values = self._parameters.declare()
+        self._schema_params = NodeParameters(self, MOCK_LINK_BOARDS)
+        values = self._schema_params.declare()
         robot = load_robot_config(values['robot_config'])
         config = load_link_sensors_config(values['sensors_config'], robot)
         self._links = {b.link for b in config.boards}
@@ -55,7 +55,7 @@ class MockLinkBoards(Node):
                                 present=bool(values['port_present']), source=source)
         for link, bits in events:
             self.boards.inject_status(link, bits)
-        self._parameters.guard(check=self._on_set)
+        self._schema_params.guard(check=self._on_set)
         self._diag = DiagnosticsPublisher(self)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f'{len(config.boards)} mock link boards on '
@@ -74,7 +74,7 @@ class MockLinkBoards(Node):
         that times out) refuses the set."""
         faults, events = self._check(new)
         self.boards.check_faults(faults)
-        if new['port_present'] != self._parameters.values['port_present']:
+        if new['port_present'] != self._schema_params.values['port_present']:
             try:
                 self.boards.set_present(new['port_present'])
             except TimeoutError as exc:

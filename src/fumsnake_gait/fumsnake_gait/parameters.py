@@ -1,0 +1,54 @@
+"""gait_node's parameter schema (pure: :mod:`fumsnake_description.param_schema`).
+
+The wave parameters default to the ``gait`` preset's values (the node declares them with the
+preset chosen at start; their ``default`` here is the default preset's); the joint-limit and
+speed checks need the robot and stay in :meth:`~fumsnake_gait.gait.GaitGenerator.validate`.
+"""
+
+from __future__ import annotations
+
+from fumsnake_description.param_schema import Schema, Spec
+from fumsnake_gait.gait import DEFAULT_PRESET, PARAMETER_NAMES, PRESETS, preset_degrees
+
+SETTINGS = ('robot_config', 'rate_hz', 'autostart', 'ramp_s', 'blend_s', 'gait')
+_WAVES = {
+    'amplitude': ('deg', 'α of Eq. 20; amplitude + |offset| ≤ joint limit per axis', '[0, inf)'),
+    'omega': ('deg/s', 'ω of Eq. 20, the wave frequency; its sign sets the direction; peak speed '
+              'α·ω ≤ servo no-load speed', None),
+    'phase': ('deg', 'β of Eq. 20 (phase step between successive joints)', None),
+    'offset': ('deg', 'γ of Eq. 20, constant bend (turning); amplitude + |offset| ≤ joint limit '
+               'per axis', None),
+}
+
+
+def _wave(name: str, default: float) -> Spec:
+    kind, axis = name.split('_')[:2]
+    if name == 'phase_hv_deg':
+        unit, text, rng = ('deg', 'phase of the vertical wave relative to the horizontal (not in '
+                           'Eq. 20, which is 0; rolling uses 90)', None)
+    else:
+        unit, text, rng = _WAVES[kind]
+        text += '; ' + ('horizontal (ground-plane) axes' if axis == 'h' else 'vertical axes')
+    return Spec(name, 'float', default, text, unit=unit, range=rng, read_only=False,
+                default_text='the `gait` preset')
+
+
+GAIT_NODE = Schema('gait_node', (
+    Spec('robot_config', 'str', '', "robot config file or installed name; '' = fumsnake5.yaml"),
+    Spec('rate_hz', 'float', 100.0, 'command publish rate', unit='Hz', range='(0, 1000]',
+         read_only=False),
+    Spec('autostart', 'bool', True, 'start walking at launch (else wait for `~/start`)'),
+    Spec('ramp_s', 'float', 2.0, 'start/stop ramp duration', unit='s', range='(0, inf)',
+         read_only=False),
+    Spec('blend_s', 'float', 1.0, 'parameter-change blend duration', unit='s', range='(0, inf)',
+         read_only=False),
+    Spec('gait', 'str', DEFAULT_PRESET, 'preset (`sidewinding` = Eq. 21); setting it loads every '
+         'wave parameter of the preset not set in the same call', choices=tuple(PRESETS),
+         read_only=False),
+) + tuple(_wave(name, value) for name, value in preset_degrees(DEFAULT_PRESET).items()),
+    summary='Publishes the gait (paper Eq. 20 travelling waves, presets, smooth start, stop and '
+            'blends) as joint commands on /fumsnake/joint_commands.',
+    package='fumsnake_gait', int_as_float=True)
+
+if GAIT_NODE.names != SETTINGS + PARAMETER_NAMES:
+    raise ImportError('gait_node schema: the settings and the wave parameters are out of step')
