@@ -121,7 +121,7 @@ def test_the_tree_walk_takes_static_edges_always_and_dynamic_ones_between_sample
 
 
 def test_the_documented_tree_is_the_urdfs_and_the_nodes_rates():
-    from fumsnake_dynamics.dynamics_node import DynamicsNodeSettings
+    from fumsnake_dynamics.parameters import DYNAMICS_NODE
     from fumsnake_sim.plant_node import PARAMS
 
     rows = tf_rows()
@@ -134,7 +134,7 @@ def test_the_documented_tree_is_the_urdfs_and_the_nodes_rates():
     from_rsp = {e for e in from_rsp if not e[1].startswith('plant/')}
     assert from_rsp == urdf_edges
     rates = {(r.parent, r.child): r.rate_hz for r in rows}
-    assert rates[('odom', 'link<k>')] == DynamicsNodeSettings().odometry_rate_hz
+    assert rates[('odom', 'link<k>')] == DYNAMICS_NODE['odometry_rate_hz'].default
     assert rates[('world', 'plant/link<k>')] == next(
         p.default for p in PARAMS if p.name == 'publish_rate_hz')
     default = _stand_in().DEFAULT_PUBLISH_FREQUENCY_HZ

@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TransformStamped, Vector3
 from nav_msgs.msg import Odometry
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent
+from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import GetParameters
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.experimental import EventsExecutor
@@ -36,7 +36,6 @@ from tf2_msgs.msg import TFMessage
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
-from fumsnake_description.command_sources import DEFAULT_COMMAND_SOURCES
 from fumsnake_description.frames import TF_TOPIC, link_from_dh
 from fumsnake_description.node_support import (
     STREAM_QOS,
@@ -45,7 +44,9 @@ from fumsnake_description.node_support import (
     make_status,
     run_node,
 )
+from fumsnake_description.param_schema import print_help_if_asked
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_dynamics.body import CompiledPoses
 from fumsnake_dynamics.governing import GovernorLink, parameter_defaults
 from fumsnake_dynamics.lookahead import (
@@ -65,14 +66,15 @@ from fumsnake_dynamics.monitor import (  # levels: ints, the values of Diagnosti
     UnexpectedLoadDetector,
 )
 from fumsnake_dynamics.pacing import RateGate
+from fumsnake_dynamics.parameters import DYNAMICS_NODE, DYNAMICS_NODE_ALL
 from fumsnake_dynamics.tracking import (
-    DEFAULT_MAX_GAP_S,
     BadCommand,
     CommandTracker,
     Outcome,
     check_command,
     start_state,
 )
+from fumsnake_gait.parameters import GAIT_NODE
 
 NODE_NAME = 'dynamics_node'
 COMMAND_TOPIC = '/fumsnake/joint_commands'
@@ -84,68 +86,30 @@ MARKERS_TOPIC = '/fumsnake/model/markers'
 WORLD_FRAME = 'odom'
 DIAGNOSTICS_PERIOD_S = 1.0
 #: gait_node's default blend and rate, used until its parameters are known (its own defaults).
-GAIT_DEFAULTS = {'blend_s': 1.0, 'rate_hz': 100.0}
+GAIT_DEFAULTS = {name: GAIT_NODE[name].default for name in ('blend_s', 'rate_hz')}
 #: The rebuilt gait must match the commands to this (rad), else its phase is fitted again.
 MIRROR_TOL_RAD = 1e-3
 
 
 @dataclass(frozen=True)
 class DynamicsNodeSettings:
-    """The node's parameters, validated. The torque fractions default to the robot config's."""
+    """The node's parameters (:data:`~fumsnake_dynamics.parameters.DYNAMICS_NODE`), validated
+    by the schema; the torque fractions default to the robot config's."""
 
-    robot_config: str = ''
-    max_command_gap_s: float = DEFAULT_MAX_GAP_S
-    settle_s: float = 3.0
-    continuous_torque_fraction: float = math.nan   # NaN: the robot config's
-    peak_torque_fraction: float = math.nan         # NaN: the robot config's
-    thermal_warn: float = 1.0
-    thermal_error: float = 2.0
-    residual_threshold_nm: float = 0.5
-    residual_hold_s: float = 0.5
-    lookahead_periods: float = 1.0
-    gait_node: str = '/gait_node'
-    marker_rate_hz: float = 10.0
-    odometry_rate_hz: float = 50.0
-
-    def __post_init__(self):
-        for name in ('max_command_gap_s', 'settle_s', 'continuous_torque_fraction',
-                     'peak_torque_fraction', 'thermal_warn', 'thermal_error',
-                     'residual_threshold_nm', 'residual_hold_s', 'lookahead_periods',
-                     'marker_rate_hz', 'odometry_rate_hz'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f'{name} must be a number, got {value!r}')
-            value = float(value)
-            object.__setattr__(self, name, value)
-            if math.isnan(value) and name.endswith('_fraction'):
-                continue
-            low_ok = value >= 0.0 if name == 'residual_hold_s' else value > 0.0
-            if not (math.isfinite(value) and low_ok):
-                raise ValueError(f'{name} must be a finite number > 0, got {value}')
-        for name in ('continuous_torque_fraction', 'peak_torque_fraction'):
-            if getattr(self, name) > 1.0:
-                raise ValueError(f'{name} must be <= 1, got {getattr(self, name)}')
-        if not self.gait_node:
-            raise ValueError('gait_node must name a node')
-
-
-_DESCRIPTIONS = {
-    'robot_config': 'robot config file or installed name; "" = fumsnake5.yaml',
-    'max_command_gap_s': 's; > 0; a longer interval between commands re-settles the model',
-    'settle_s': 's; > 0; settling time of the model at start-up and after a gap',
-    'continuous_torque_fraction': 'fraction of the available stall torque above which the '
-                                  'torque is WARN; default: robot config servo_model',
-    'peak_torque_fraction': 'fraction of the available stall torque above which the torque is '
-                            'ERROR; default: robot config servo_model',
-    'thermal_warn': 'I2t heating load (1 = running at the continuous rating) for WARN; > 0',
-    'thermal_error': 'I2t heating load for ERROR; >= thermal_warn',
-    'residual_threshold_nm': 'N m; > 0; |measured - predicted| effort for unexpected load',
-    'residual_hold_s': 's; >= 0; how long the residual must stay above the threshold',
-    'lookahead_periods': 'gait periods predicted after a change has blended in; > 0',
-    'gait_node': 'the gait node whose parameters are watched (fully qualified name)',
-    'marker_rate_hz': 'Hz; > 0; link markers published at this rate (model time)',
-    'odometry_rate_hz': 'Hz; > 0; odometry published at this rate (model time)',
-}
+    robot_config: str
+    max_command_gap_s: float
+    settle_s: float
+    continuous_torque_fraction: float
+    peak_torque_fraction: float
+    thermal_warn: float
+    thermal_error: float
+    residual_threshold_nm: float
+    residual_hold_s: float
+    lookahead_periods: float
+    gait_node: str
+    allowed_command_sources: list
+    marker_rate_hz: float
+    odometry_rate_hz: float
 
 
 def _stamp_ns(stamp) -> int:
@@ -157,34 +121,19 @@ class DynamicsNode(Node):
 
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
-        defaults = DynamicsNodeSettings()
-        self.declare_parameter('robot_config', defaults.robot_config, ParameterDescriptor(
-            description=_DESCRIPTIONS['robot_config'], read_only=True))
-        self.robot = load_robot_config(self.get_parameter('robot_config').value)
+        self._schema_params = NodeParameters(self, DYNAMICS_NODE)
+        self.robot = load_robot_config(
+            self._schema_params.declare(('robot_config',))['robot_config'])
         servo = self.robot.servo_model
-        config_defaults = {'continuous_torque_fraction': servo.continuous_torque_fraction,
-                           'peak_torque_fraction': servo.peak_torque_fraction}
-        values = {'robot_config': self.get_parameter('robot_config').value}
-        for name, description in _DESCRIPTIONS.items():
-            if name == 'robot_config':
-                continue
-            default = config_defaults.get(name, getattr(defaults, name))
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=True,
-                dynamic_typing=isinstance(default, float)))
-            values[name] = self.get_parameter(name).value
-        self.settings = DynamicsNodeSettings(**values)
-        s = self.settings
+        self.settings = s = DynamicsNodeSettings(**self._schema_params.declare(defaults={
+            'continuous_torque_fraction': servo.continuous_torque_fraction,
+            'peak_torque_fraction': servo.peak_torque_fraction}))
+        self._schema_params.guard()   # every parameter is read-only (the governor's aside)
         # commands only from these nodes, as driver_node takes them (the model describes the
         # motion the servos were commanded)
-        self.declare_parameter('allowed_command_sources', list(DEFAULT_COMMAND_SOURCES),
-                               ParameterDescriptor(description=(
-                                   "nodes whose joint commands are taken ('name', "
-                                   "'/ns/name'; ['*'] = any), as driver_node's"),
-                                   read_only=True))
         self.sources = CommandSourceFilter(
             self, COMMAND_TOPIC, STREAM_QOS,
-            self.get_parameter('allowed_command_sources').value)
+            s.allowed_command_sources)
         available = servo.available_stall_torque_nm
         self.thresholds = RiskThresholds(
             available_torque_nm=available,
@@ -690,6 +639,8 @@ class DynamicsNode(Node):
 
 
 def main(args=None):
+    if print_help_if_asked(DYNAMICS_NODE_ALL, args):
+        return 0
     return run_node(DynamicsNode, args, executor_factory=EventsExecutor)
 
 

@@ -17,10 +17,10 @@ import math
 import time
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 
+from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_dynamics.governor import (
     SCALED_PARAMETERS,
     Governor,
@@ -37,6 +37,7 @@ from fumsnake_dynamics.governor import (
 )
 from fumsnake_dynamics.lookahead import gait_values_after, params_from_values
 from fumsnake_dynamics.model import DynamicsError
+from fumsnake_dynamics.parameters import GOVERNOR
 
 #: A set whose parameter event has not come back after this long is forgotten, s.
 PENDING_TIMEOUT_S = 2.0
@@ -56,21 +57,6 @@ class GovernorParameters:
     period_s: float
 
 
-DESCRIPTIONS = {
-    'governor_enabled': "bool; the torque governor scales the gait node's amplitudes down when "
-                        'the model predicts a servo beyond its budget (false: the request runs)',
-    'governor_torque_fraction': "fraction of the available stall torque each joint's peak may "
-                                'reach; (0, 1]; default: robot config continuous fraction',
-    'governor_heating_level': 'I2t heating load (1 = continuous rating) not to exceed '
-                              'governor horizon ahead; > 0; default: thermal_warn',
-    'governor_residual_margin_nm': 'N m; >= 0; measured - predicted effort beyond this lowers '
-                                   "that joint's budget; default: residual_threshold_nm",
-    'governor_period_s': 's; > 0; how often the running scale is judged again (read-only)',
-}
-DYNAMIC = ('governor_enabled', 'governor_torque_fraction', 'governor_heating_level',
-           'governor_residual_margin_nm')
-
-
 def _format(values: dict) -> str:
     return ', '.join(f'{name}={float(values[name]):.4g}' for name in SCALED_PARAMETERS
                      if name in values)
@@ -82,12 +68,8 @@ class GovernorLink:
 
     def __init__(self, node, *, gait_node: str, defaults: dict):
         self.node = node
-        for name, description in DESCRIPTIONS.items():
-            default = defaults[name]
-            node.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=name not in DYNAMIC,
-                dynamic_typing=isinstance(default, float)))
-        self.params = self._read({n: node.get_parameter(n).value for n in DESCRIPTIONS})
+        self._schema_params = NodeParameters(node, GOVERNOR)
+        self.params = self._read(self._schema_params.declare(defaults=defaults))
         self.governor = Governor(self.params.settings, node.joint_names)
         th = node.thresholds
         self.measured = MeasuredLoad(len(node.joint_names),
@@ -109,46 +91,26 @@ class GovernorLink:
         self.user_changes = 0
         self.last_search: Search | None = None
         self.holding = ''
-        node.add_on_set_parameters_callback(self._validate)
-        node.add_post_set_parameters_callback(self._apply)
+        self._schema_params.guard(check=self._validate, apply=self._apply)
         node.create_timer(self.params.period_s, self.trigger)
 
     # -- parameters ---------------------------------------------------------------------------
     @staticmethod
     def _read(values: dict) -> GovernorParameters:
-        """Raises GovernorError naming the offending value."""
-        enabled = values['governor_enabled']
-        if not isinstance(enabled, bool):
-            raise GovernorError(f'governor_enabled must be a bool, got {enabled!r}')
-        period = values['governor_period_s']
-        if isinstance(period, bool) or not isinstance(period, (int, float)) \
-                or not (math.isfinite(period) and period > 0.0):
-            raise GovernorError(f'governor_period_s must be a number > 0, got {period!r}')
+        """From the values :data:`GOVERNOR` validated. Raises GovernorError."""
         settings = GovernorSettings(
             torque_fraction=values['governor_torque_fraction'],
             heating_level=values['governor_heating_level'],
             residual_margin_nm=values['governor_residual_margin_nm'])
-        return GovernorParameters(enabled, settings, float(period))
+        return GovernorParameters(values['governor_enabled'], settings,
+                                  values['governor_period_s'])
 
-    def _candidate(self, parameters) -> GovernorParameters:
-        values = {n: self.node.get_parameter(n).value for n in DESCRIPTIONS}
-        values.update({p.name: p.value for p in parameters if p.name in DESCRIPTIONS})
-        return self._read(values)
+    def _validate(self, changes: dict, values: dict) -> None:
+        self._read(values)
 
-    def _validate(self, parameters) -> SetParametersResult:
-        if not any(p.name in DESCRIPTIONS for p in parameters):
-            return SetParametersResult(successful=True)
-        try:
-            self._candidate(parameters)
-        except GovernorError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
-
-    def _apply(self, parameters) -> None:
-        if not any(p.name in DESCRIPTIONS for p in parameters):
-            return
+    def _apply(self, changes: dict, values: dict) -> None:
         was_enabled = self.params.enabled
-        self.params = self._candidate(parameters)
+        self.params = self._read(values)
         self.governor.settings = self.params.settings
         self.revision += 1
         self._fresh = True
