@@ -6,17 +6,22 @@ import time
 
 import pytest
 
-from fumsnake_sensors import camera_node, link_sensors_node, mock_camera, mock_link_boards
+from fumsnake_sensors.parameters import (
+    CAMERA_NODE,
+    LINK_SENSORS_NODE,
+    MOCK_CAMERA,
+    MOCK_LINK_BOARDS,
+)
 from support.workspace import NodeProcess
 
 pytestmark = pytest.mark.integration
 
 PKG = 'fumsnake_sensors'
 EXECUTABLES = {
-    'link_sensors_node': link_sensors_node.PARAMS,
-    'camera_node': camera_node.PARAMS,
-    'mock_link_boards': mock_link_boards.PARAMS,
-    'mock_camera': mock_camera.PARAMS,
+    'link_sensors_node': LINK_SENSORS_NODE,
+    'camera_node': CAMERA_NODE,
+    'mock_link_boards': MOCK_LINK_BOARDS,
+    'mock_camera': MOCK_CAMERA,
 }
 
 
