@@ -175,8 +175,9 @@ class Spec:
                 value = []
             if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple,
                                                                         array.array)):
+                plural = _TYPE_WORDS[self.item_type][1].replace('non-empty ', '')
                 raise ParameterTypeError(
-                    f'{self.name} must be a list of {_TYPE_WORDS[self.item_type][1]}, got '
+                    f'{self.name} must be a list of {plural}, got '
                     f'{value!r}', name=self.name)
             items = list(value)
             try:
