@@ -122,7 +122,7 @@ def test_the_tree_walk_takes_static_edges_always_and_dynamic_ones_between_sample
 
 def test_the_documented_tree_is_the_urdfs_and_the_nodes_rates():
     from fumsnake_dynamics.parameters import DYNAMICS_NODE
-    from fumsnake_sim.plant_node import PARAMS
+    from fumsnake_sim.parameters import PLANT
 
     rows = tf_rows()
     parsed = yourdfpy.URDF.load(io.StringIO(robot_urdf()), build_scene_graph=False,
@@ -135,8 +135,7 @@ def test_the_documented_tree_is_the_urdfs_and_the_nodes_rates():
     assert from_rsp == urdf_edges
     rates = {(r.parent, r.child): r.rate_hz for r in rows}
     assert rates[('odom', 'link<k>')] == DYNAMICS_NODE['odometry_rate_hz'].default
-    assert rates[('world', 'plant/link<k>')] == next(
-        p.default for p in PARAMS if p.name == 'publish_rate_hz')
+    assert rates[('world', 'plant/link<k>')] == PLANT['publish_rate_hz'].default
     default = _stand_in().DEFAULT_PUBLISH_FREQUENCY_HZ
     assert rates[('link<k>', 'ujoint<i>')] == rates[('ujoint<i>', 'link<k>_dh')] == default
     assert rates[('world', 'odom')] is None
