@@ -19,6 +19,7 @@ from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSCompatibility, QoSProfile, ReliabilityPolicy, qos_check_compatible
 
+from fumsnake_description.checks import require_positive
 from fumsnake_description.command_sources import (
     UNKNOWN_NODE,
     UNNAMED,
@@ -29,7 +30,10 @@ from fumsnake_description.command_sources import (
     message_gid,
 )
 from fumsnake_description.errors import ConfigError
+from fumsnake_description.levels import Level, as_level
 
+#: The message's level bytes, kept for nodes that still pass them; :func:`make_status` takes
+#: these or a :class:`~fumsnake_description.levels.Level` (the one vocabulary of the cores).
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
@@ -128,10 +132,12 @@ def key_values(values: Mapping[str, object]) -> list[KeyValue]:
     return out
 
 
-def make_status(name: str, *, hardware_id: str, level: int, message: str,
+def make_status(name: str, *, hardware_id: str, level: Level | int | bytes, message: str,
                 values: Mapping[str, object] | None = None) -> DiagnosticStatus:
-    """One DiagnosticStatus. ``level`` is OK / WARN / ERROR / STALE of this module."""
-    return DiagnosticStatus(level=level, name=name, message=message,
+    """One DiagnosticStatus. ``level``: a :class:`~fumsnake_description.levels.Level` (or its
+    int), or the message's byte (OK / WARN / ERROR / STALE of this module); converted to the
+    message's byte here, the only place."""
+    return DiagnosticStatus(level=bytes([as_level(level)]), name=name, message=message,
                             hardware_id=hardware_id, values=key_values(values or {}))
 
 
@@ -201,9 +207,8 @@ class CommandSourceFilter:
 
     def __init__(self, node: Node, topic: str, qos: QoSProfile, allowed: Sequence[str], *,
                  max_rate_hz: float | None = None):
-        if max_rate_hz is not None and not (math.isfinite(max_rate_hz) and max_rate_hz > 0):
-            raise ValueError(f'max_command_rate_hz must be a finite number > 0, got '
-                             f'{max_rate_hz}')
+        if max_rate_hz is not None:
+            require_positive('max_command_rate_hz', max_rate_hz)
         self.node = node
         self.topic = topic
         self.qos = qos
@@ -341,19 +346,20 @@ class CommandSourceFilter:
         self._refused_reported = self.refused
         blocking = self.blocking(now_s)
         if blocking:
-            level = ERROR
+            level = Level.ERROR
             message = f'refusing every command on {self.topic}: {blocking}'
             if sources.blocking:
                 message += f' (not in allowed_command_sources {list(sources.allowed)})'
             if self.paused:
                 message += '; unsubscribed meanwhile'
         elif refused_now:
-            level = ERROR
+            level = Level.ERROR
             message = f'refused {refused_now} commands: {self.last_refused}'
         elif len(names) > 1:
-            level, message = WARN, f'{len(names)} publishers on {self.topic}: {", ".join(names)}'
+            level = Level.WARN
+            message = f'{len(names)} publishers on {self.topic}: {", ".join(names)}'
         else:
-            level = OK
+            level = Level.OK
             message = f'commanded by {names[0]}' if names else f'no publisher on {self.topic}'
         values = {'allowed': ', '.join(sources.allowed), 'publishers': ', '.join(names),
                   'publisher_count': len(names), 'matched_publishers': sources.matched,
