@@ -21,11 +21,9 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from fumsnake_description.levels import Level
 from fumsnake_description.node_support import (
-    ERROR,
-    OK,
     STREAM_QOS,
-    WARN,
     DiagnosticsPublisher,
     make_status,
     run_node,
@@ -36,8 +34,9 @@ from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_gait.gait import (
     PARAMETER_NAMES,
     GaitGenerator,
-    GaitParams,
     GeneratorSettings,
+    apply_changes,
+    params_from_values,
     preset_degrees,
 )
 from fumsnake_gait.parameters import GAIT_NODE, SETTINGS
@@ -45,6 +44,7 @@ from fumsnake_gait.parameters import GAIT_NODE, SETTINGS
 NODE_NAME = GAIT_NODE.node
 COMMAND_TOPIC = '/fumsnake/joint_commands'
 DIAGNOSTICS_PERIOD_S = 1.0
+
 
 @dataclass(frozen=True)
 class GaitNodeSettings:
@@ -79,7 +79,7 @@ class GaitNode(Node):
                 joint_limit_rad=self.robot.joint_limit_rad,
                 max_speed_rad_s=self.robot.servo_model.no_load_speed_rad_s,
                 ramp_s=self.settings.ramp_s, blend_s=self.settings.blend_s),
-            self._wave_params_from(values))
+            params_from_values(values))
 
         self.rejected_count = 0
         self.last_rejection = ''
@@ -141,11 +141,11 @@ class GaitNode(Node):
         new_clamps = clamps - self._last_clamp_total
         self._last_clamp_total = clamps
         state = self.generator.state(self._now_s())
-        level, message = OK, state.value
+        level, message = Level.OK, state.value
         if new_clamps:
-            level, message = WARN, f'{state.value}; {new_clamps} joint positions clamped'
+            level, message = Level.WARN, f'{state.value}; {new_clamps} joint positions clamped'
         if self._achieved_rate_hz < 0.5 * self.settings.rate_hz and self.published_count > 0:
-            level = ERROR
+            level = Level.ERROR
             message = f'{state.value}; publishing at {self._achieved_rate_hz:.1f} Hz'
         values = {'state': state.value, 'gait': self.get_parameter('gait').value,
                   'rate_hz': self.settings.rate_hz, 'achieved_rate_hz': self._achieved_rate_hz,
@@ -172,23 +172,17 @@ class GaitNode(Node):
         return response
 
     # -- parameters -------------------------------------------------------------------------
-    @staticmethod
-    def _wave_params_from(values: dict) -> GaitParams:
-        return GaitParams.from_degrees(**{name: values[name] for name in PARAMETER_NAMES})
-
     def _candidate(self, changes: dict, values: dict):
-        """Settings and wave parameters after a set the schema accepted (``values``): a new
-        preset loads its wave parameters but those set in the same call.
+        """Settings and wave parameters after a set the schema accepted (``values``), as
+        :func:`~fumsnake_gait.gait.apply_changes` has it (a new preset loads its wave parameters
+        but those set in the same call).
 
         Raises:
             GaitError: (a ValueError) naming the offending value.
         """
         settings = GaitNodeSettings(**{name: values[name] for name in SETTINGS})
-        waves = {name: values[name] for name in PARAMETER_NAMES}
-        if 'gait' in changes and changes['gait'] != self.settings.gait:
-            waves.update(preset_degrees(changes['gait']))
-            waves.update({k: v for k, v in changes.items() if k in PARAMETER_NAMES})
-        params = self._wave_params_from(waves)
+        waves = apply_changes({**values, 'gait': self.settings.gait}, changes)
+        params = params_from_values(waves)
         self.generator.validate(params)
         return settings, waves, params
 

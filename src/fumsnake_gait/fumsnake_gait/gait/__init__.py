@@ -1,11 +1,17 @@
 """Pure gait core (no rclpy): Eq. 20 waves, presets, and the smooth gait generator."""
 
+from fumsnake_gait.gait.changes import (
+    FOLLOWED,
+    apply_changes,
+    params_from_values,
+)
 from fumsnake_gait.gait.errors import GaitError, InvalidGaitParameters, UnknownPreset
 from fumsnake_gait.gait.generator import (
     Command,
     GaitGenerator,
     GaitState,
     GeneratorSettings,
+    blend,
     smoothstep5,
 )
 from fumsnake_gait.gait.presets import (
@@ -18,7 +24,8 @@ from fumsnake_gait.gait.presets import (
 from fumsnake_gait.gait.wave import GaitParams, Sample, eq20, validate_params
 
 __all__ = [
-    'DEFAULT_PRESET', 'PARAMETER_NAMES', 'PRESETS', 'Command', 'GaitError', 'GaitGenerator',
-    'GaitParams', 'GaitState', 'GeneratorSettings', 'InvalidGaitParameters', 'Sample',
-    'UnknownPreset', 'eq20', 'preset', 'preset_degrees', 'smoothstep5', 'validate_params',
+    'DEFAULT_PRESET', 'FOLLOWED', 'PARAMETER_NAMES', 'PRESETS', 'Command',
+    'GaitError', 'GaitGenerator', 'GaitParams', 'GaitState', 'GeneratorSettings',
+    'InvalidGaitParameters', 'Sample', 'UnknownPreset', 'apply_changes', 'blend', 'eq20',
+    'params_from_values', 'preset', 'preset_degrees', 'smoothstep5', 'validate_params',
 ]

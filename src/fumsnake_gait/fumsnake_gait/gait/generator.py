@@ -26,12 +26,22 @@ import math
 
 import numpy as np
 
+from fumsnake_description.checks import require_positive
 from fumsnake_gait.gait.errors import InvalidGaitParameters
 from fumsnake_gait.gait.wave import GaitParams, Sample, eq20, validate_params
 
 
-def smoothstep5(u: float) -> tuple[float, float, float]:
-    """Quintic smoothstep and its first two derivatives with respect to ``u`` (clipped to 0..1)."""
+def smoothstep5(u):
+    """Quintic smoothstep and its first two derivatives with respect to ``u`` (clipped to 0..1).
+
+    ``u`` a float (floats back) or an array (arrays of its shape back, vectorised).
+    """
+    if np.ndim(u):
+        u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+        w = u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u)
+        dw = 30.0 * u * u * (1.0 - u) ** 2
+        ddw = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+        return w, dw, ddw
     if u <= 0.0:
         return 0.0, 0.0, 0.0
     if u >= 1.0:
@@ -41,6 +51,27 @@ def smoothstep5(u: float) -> tuple[float, float, float]:
     dw = 30.0 * u2 * (1.0 - u) * (1.0 - u)
     ddw = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
     return w, dw, ddw
+
+
+def blend(a, b, elapsed_s, duration_s: float):
+    """The gait's transition ``q = (1 - w) A + w B`` with ``w = smoothstep5(elapsed /
+    duration)``, and its first two time derivatives.
+
+    ``a``, ``b``: ``(q, qd, qdd)`` of the two trajectories (rad, rad/s, rad/s^2), each of shape
+    ``(n_joints,)`` for one time ``elapsed_s`` (s since the transition began), or
+    ``(len(elapsed_s), n_joints)`` for an array of times. Returns ``(q, qd, qdd)`` alike.
+    """
+    w, dw, ddw = smoothstep5(np.divide(elapsed_s, duration_s) if np.ndim(elapsed_s)
+                             else elapsed_s / duration_s)
+    if np.ndim(w):
+        w, dw, ddw = w[:, None], dw[:, None], ddw[:, None]
+    dw = dw / duration_s
+    ddw = ddw / (duration_s * duration_s)
+    (qa, qda, qdda), (qb, qdb, qddb) = a, b
+    q = qa + w * (qb - qa)
+    qd = qda + w * (qdb - qda) + dw * (qb - qa)
+    qdd = qdda + w * (qddb - qdda) + 2.0 * dw * (qdb - qda) + ddw * (qb - qa)
+    return q, qd, qdd
 
 
 class _Straight:
@@ -90,18 +121,11 @@ class _Blend:
         self.duration_s = duration_s
 
     def sample(self, t_s: float) -> Sample:
-        w, dw_du, ddw_du2 = smoothstep5((t_s - self.t_start_s) / self.duration_s)
+        elapsed_s = t_s - self.t_start_s
         b = self.target.sample(t_s)
-        if w >= 1.0:
+        if elapsed_s >= self.duration_s:
             return b
-        a = self.source.sample(t_s)
-        dw = dw_du / self.duration_s
-        ddw = ddw_du2 / (self.duration_s * self.duration_s)
-        q = a.q + w * (b.q - a.q)
-        qd = a.qd + w * (b.qd - a.qd) + dw * (b.q - a.q)
-        qdd = (a.qdd + w * (b.qdd - a.qdd) + 2.0 * dw * (b.qd - a.qd)
-               + ddw * (b.q - a.q))
-        return Sample(q, qd, qdd)
+        return Sample(*blend(self.source.sample(t_s), b, elapsed_s, self.duration_s))
 
     def done(self, t_s: float) -> bool:
         return t_s >= self.t_start_s + self.duration_s
@@ -136,9 +160,7 @@ class GeneratorSettings:
         if self.n_universal_joints < 1:
             raise ValueError(f'n_universal_joints must be >= 1, got {self.n_universal_joints}')
         for name in ('joint_limit_rad', 'max_speed_rad_s', 'ramp_s', 'blend_s'):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f'{name} must be a finite number > 0, got {value}')
+            require_positive(name, getattr(self, name))
 
 
 @dataclass(frozen=True)
@@ -258,4 +280,4 @@ class GaitGenerator:
 
 
 __all__ = ['Command', 'GaitGenerator', 'GaitState', 'GeneratorSettings',
-           'InvalidGaitParameters', 'smoothstep5']
+           'InvalidGaitParameters', 'blend', 'smoothstep5']
