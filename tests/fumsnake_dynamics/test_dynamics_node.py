@@ -298,9 +298,9 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config, executor_class)
             with Spinner(context, gait, node, probe, executor_class=executor_class):
                 deadline = time.monotonic() + 10.0
                 while time.monotonic() < deadline and not (
-                        node.lookaheads >= 1 and node.tracker.state is not None):
+                        node.follower.count >= 1 and node.tracker.state is not None):
                     time.sleep(0.05)
-                assert node.lookaheads >= 1, 'no start-up look-ahead'
+                assert node.follower.count >= 1, 'no start-up look-ahead'
                 time.sleep(0.5)
                 steady = node.monitor.lookahead_peak_nm.copy()
                 assert np.all(steady < threshold)  # Eq. 21 on the paper's robot: OK
@@ -333,12 +333,12 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config, executor_class)
     for joint, t_cross in crossing.items():
         lead_s = (t_cross - warn_stamp[joint]) * 1e-9
         assert lead_s > 0.0, f'{joint}: warned {lead_s:.3f} s after the torque crossed'
-    assert node.last_lookahead['computed_in_s'] < 0.5
+    assert node.follower.last['computed_in_s'] < 0.5
     # the look-ahead predicted what then happened: its torques at the published stamps. The
     # rebuilt gait matches the commands to ~1e-4 rad (the event is stamped just before the gait
     # node applies the change); that shifts a link's touch-down (Eq. 5's force jump) slightly,
     # so a few samples near landings differ, the rest and the peaks agree.
-    ahead = node.lookahead_result
+    ahead = node.follower.result
     inside = [((_ns(m.header.stamp) - node._epoch_ns) * 1e-9, m.effort)
               for m in efforts.snapshot()]
     inside = [(t, e) for t, e in inside if ahead.t[0] <= t <= ahead.t[-1]]

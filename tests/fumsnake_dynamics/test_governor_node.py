@@ -64,7 +64,7 @@ def test_governor_scales_the_request_follows_the_user_and_restores_it(paper_conf
         link = node.governing
         try:
             with Spinner(context, gait, node, probe, executor_class=EventsExecutor):
-                wait_for(lambda: node.lookaheads >= 1 and link.searches >= 1, 15.0,
+                wait_for(lambda: node.follower.count >= 1 and link.searches >= 1, 15.0,
                          'the first look-ahead and governor search')
                 # the start fits the budget: nothing is touched
                 assert link.governor.scale == 1.0 and amplitudes(gait) == (20.0, 20.0)

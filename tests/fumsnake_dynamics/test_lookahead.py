@@ -5,12 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fumsnake_dynamics.lookahead import (
-    BlendedWaves,
-    fit_phases,
-    gait_values_after,
-    params_from_values,
-)
+from fumsnake_dynamics.lookahead import BlendedWaves, fit_phases
 from fumsnake_gait.gait import GaitGenerator, GaitParams, GeneratorSettings, preset, preset_degrees
 
 N_UJ = 5
@@ -103,10 +98,98 @@ def test_horizon_is_the_rest_of_the_blend_plus_periods():
     assert mirror.horizon_s(5.0, 2.0) == pytest.approx(2 * 360.0 / 110.0)
 
 
-def test_a_preset_change_loads_its_parameters_like_the_gait_node():
-    values = {**preset_degrees('sidewinding'), 'gait': 'sidewinding'}
-    after = gait_values_after(values, {'gait': 'lateral_undulation', 'omega_h_deg_s': 90.0})
-    assert after['amplitude_v_deg'] == 0.0 and after['omega_h_deg_s'] == 90.0
-    assert params_from_values(after).amplitude_v_rad == 0.0
-    with pytest.raises(ValueError, match='finite'):
-        params_from_values({**after, 'phase_h_deg': math.nan})
+class History:
+    """A CommandTracker's view for the planner: ``state_before`` and ``state``."""
+
+    def __init__(self, entries):
+        self.entries = entries
+        self.state = entries[-1][0] if entries else None
+
+    def state_before(self, t_s):
+        best = None
+        for state, command in self.entries:
+            if state.t_s <= t_s:
+                best = (state, command)
+        return best or (self.entries[0] if self.entries else None)
+
+
+def walking(times):
+    """A walking gait's commands at ``times`` as (state, command) pairs."""
+    from types import SimpleNamespace
+
+    gen = generator(preset('sidewinding'))
+    gen.start(0.0)
+    q, qd, qdd = commands(gen, times)
+    out = []
+    for k, t in enumerate(times):
+        command = SimpleNamespace(t_s=float(t), q=q[k], qd=qd[k], qdd=qdd[k])
+        out.append((SimpleNamespace(t_s=float(t), joints=(q[k], qd[k], qdd[k])), command))
+    return out
+
+
+VALUES = {**preset_degrees('sidewinding'), 'gait': 'sidewinding', 'blend_s': 1.0,
+          'rate_hz': 100.0}
+
+
+def follower():
+    from fumsnake_dynamics.lookahead import GaitFollower
+
+    return GaitFollower(N_UJ, periods=1.0)
+
+
+def test_follower_takes_the_values_once_and_fills_the_defaults():
+    f = follower()
+    change = f.take_values({**VALUES, 'blend_s': None}, 3.0)
+    assert change.old == change.new == preset('sidewinding') and change.t_change_s == 3.0
+    assert f.values['blend_s'] == 1.0                 # the gait node's default
+    assert f.take_values(VALUES, 4.0) is None         # known already (an event came first)
+
+
+def test_follower_reads_a_change_as_the_gait_node_does():
+    f = follower()
+    assert f.take_changes({'amplitude_h_deg': 10.0}, 1.0) == ({}, None)   # values not known
+    f.take_values(VALUES, 0.0)
+    changes, change = f.take_changes({'gait': 'lateral_undulation', 'use_sim_time': False}, 5.0)
+    assert changes == {'gait': 'lateral_undulation'}
+    assert change.new == preset('lateral_undulation') and change.old == preset('sidewinding')
+    assert f.take_changes({'rate_hz': 50.0}, 6.0)[1] is None               # the wave is the same
+    with pytest.raises(ValueError):
+        f.take_changes({'gait': 'moonwalk'}, 7.0)
+    assert f.values['gait'] == 'lateral_undulation'                         # left as it was
+
+
+def test_follower_plans_the_blend_the_gait_node_runs():
+    f = follower()
+    f.take_values(VALUES, 0.0)
+    history = History(walking(np.arange(300, 320) * 0.01))
+    _, change = f.take_changes({'amplitude_h_deg': 10.0}, 3.15)
+    request = f.plan(change, history)
+    assert f.refits == 1 and request.seq == 1 and request.t_change_s == 3.15
+    assert request.state.t_s == pytest.approx(3.15, abs=0.011)   # the state before the change
+    assert request.duration_s == pytest.approx(3.15 + 1.0 - request.state.t_s + 360.0 / 110.0)
+    assert not f.superseded(request)
+    _, again = f.take_changes({'amplitude_h_deg': 12.0}, 3.19)
+    newer = f.plan(again, history, hold=True)
+    assert f.superseded(request) and f.refits == 1      # the mirror went on without a refit
+    assert f.release() is newer and f.release() is None
+
+
+def test_follower_waits_for_a_model_state():
+    f = follower()
+    change = f.take_values(VALUES, 0.0)
+    assert f.plan(change, History([])) is None and f.waiting is change
+    assert f.retry_waiting(History(walking([3.0, 3.01]))) is not None
+    assert f.waiting is None and f.retry_waiting(History([])) is None
+
+
+def test_follower_counts_results_and_failures():
+    from types import SimpleNamespace
+
+    f = follower()
+    ahead = SimpleNamespace(peak_abs_nm=np.array([1.0, 3.0]), t=np.array([1.0, 2.5]),
+                            peak_time_s=np.array([1.2, 2.0]))
+    assert f.finished(None, ['a', 'b']) is None and f.superseded_count == 1
+    assert f.finished((None, ahead, 0.05), ['a', 'b']) is ahead
+    assert f.count == 1 and f.last['worst_joint'] == 'b' and f.last['horizon_s'] == 1.5
+    f.failed('boom')
+    assert f.failures == 1 and f.last == {'error': 'boom'}

@@ -189,3 +189,23 @@ def test_peak_since_the_last_report_is_graded():
     assert monitor.assess()[1].peak_torque_nm == 1.0
     monitor.reset_window()
     assert [r.level for r in monitor.assess()] == [OK, OK, OK]
+
+
+def test_prediction_history_gives_the_latest_at_or_before_a_time():
+    from fumsnake_dynamics.monitor import PredictionHistory
+
+    history = PredictionHistory(maxlen=3)
+    assert not history
+    for t in (1.0, 2.0, 3.0, 4.0):
+        history.add(t, np.array([t]))
+    assert history
+    assert history.at(2.5)[0] == 2.0 and history.at(4.0)[0] == 4.0 and history.at(9.0)[0] == 4.0
+    assert history.at(0.5)[0] == 4.0     # older than every kept one (1.0 fell out): the newest
+
+
+def test_in_joint_order_maps_names_and_drops_what_is_not_finite():
+    from fumsnake_dynamics.monitor import in_joint_order
+
+    out = in_joint_order(['a', 'b', 'c'], ['c', 'x', 'a', 'b'], [3.0, 9.0, 1.0, math.inf])
+    np.testing.assert_array_equal(out[:1], [1.0])
+    assert np.isnan(out[1]) and out[2] == 3.0

@@ -115,8 +115,6 @@ def test_look_ahead_from_a_mid_run_state_predicts_the_run(paper_dyn, paper_run, 
     assert ahead.t[-1] == pytest.approx(paper_run.t[k] + PERIOD_S, abs=1e-3)
     np.testing.assert_allclose(ahead.tau, paper_run.tau[k:k + n], atol=1e-9)
     np.testing.assert_allclose(ahead.peak_abs_nm, np.abs(ahead.tau).max(axis=0))
-    by_name = sim.look_ahead(paper_dyn, state, 'sidewinding')  # a preset name works too
-    np.testing.assert_allclose(by_name.peak_abs_nm, ahead.peak_abs_nm, rtol=1e-12)
     rows = np.searchsorted(ahead.t, ahead.peak_time_s)
     np.testing.assert_allclose(np.abs(ahead.tau[rows, np.arange(len(rows))]), ahead.peak_abs_nm)
 

@@ -141,3 +141,56 @@ def test_compiled_poses_equal_the_numpy_ones(paper_model):
         np.testing.assert_allclose(
             poses.links(q, base), np.hstack((pose.link_centres, pose.cylinder_orientations())),
             atol=1e-12)
+
+
+def point(q, qd, qdd):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(positions=q, velocities=qd, accelerations=qdd)
+
+
+def test_named_command_reorders_to_the_robots_joints():
+    from fumsnake_dynamics.tracking import named_command
+
+    robot = ['a', 'b', 'c']
+    same = named_command(robot, robot, [point([1, 2, 3], [4, 5, 6], [7, 8, 9])], 0.5)
+    np.testing.assert_array_equal(same.q, [1, 2, 3])
+    other = named_command(robot, ['c', 'a', 'b'], [point([3, 1, 2], [6, 4, 5], [9, 7, 8])], 0.5,
+                          stamp='s')
+    for got, want in ((other.q, [1, 2, 3]), (other.qd, [4, 5, 6]), (other.qdd, [7, 8, 9])):
+        np.testing.assert_array_equal(got, want)
+    assert other.t_s == 0.5 and other.stamp == 's'
+
+
+@pytest.mark.parametrize('names, points, match', [
+    (['a', 'b', 'x'], [point([0] * 3, [0] * 3, [0] * 3)], "not the robot's"),
+    (['a', 'b', 'c'], [], 'expected one trajectory point, got 0'),
+    (['c', 'b', 'a'], [point([0] * 2, [0] * 3, [0] * 3)], 'positions: expected 3 values'),
+    (['c', 'b', 'a'], [point([0] * 3, [0, math.nan, 0], [0] * 3)], 'velocities hold NaN'),
+])
+def test_named_command_refuses_what_check_command_refuses_and_other_joints(names, points,
+                                                                           match):
+    from fumsnake_dynamics.tracking import named_command
+
+    with pytest.raises(BadCommand, match=match):
+        named_command(['a', 'b', 'c'], names, points, 0.0)
+
+
+def test_settled_start_is_start_state_with_its_torques(paper_dyn, eq21):
+    from fumsnake_dynamics.tracking import settled_start
+
+    command, state, tau = settled_start(paper_dyn, eq21[0], 1.0)
+    ref = start_state(paper_dyn, eq21[0], settle_s=1.0)
+    assert command is eq21[0]
+    np.testing.assert_array_equal(state.q, ref.q)
+    np.testing.assert_array_equal(tau, paper_dyn.mixed(ref.q, ref.qd, command.qdd,
+                                                       ref.base).tau)
+
+
+def test_interval_is_from_the_state_before_the_latest(paper_dyn, eq21):
+    tracker = CommandTracker(paper_dyn)
+    tracker.on_command(eq21[0])
+    assert tracker.interval_s(0.0) == 0.0
+    tracker.started(start_state(paper_dyn, eq21[0], settle_s=1.0))
+    tracker.on_command(eq21[1])
+    assert tracker.interval_s(eq21[1].t_s) == pytest.approx(0.01)

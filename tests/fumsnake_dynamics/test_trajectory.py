@@ -62,20 +62,25 @@ def test_half_step_grid():
     np.testing.assert_allclose(half_step_times(1.0, 0.1, 2), [1.0, 1.05, 1.1, 1.15, 1.2])
 
 
-def test_gait_source_accepts_names_params_generators_and_sources():
-    from fumsnake_dynamics.model.trajectory import gait_source
-    from fumsnake_gait.gait import UnknownPreset
+def test_joint_source_takes_any_source_of_the_robots_joints():
+    from fumsnake_dynamics.model.trajectory import joint_source
 
-    assert gait_source('rolling', 5).params == preset('rolling')
-    assert gait_source(preset('turning'), 5).params == preset('turning')
-    settings = GeneratorSettings(n_universal_joints=5, joint_limit_rad=0.6, max_speed_rad_s=7.0)
-    assert isinstance(gait_source(GaitGenerator(settings, preset('sidewinding')), 5),
-                      GeneratorTrajectory)
     source = Eq20Trajectory(preset('sidewinding'), 5)
-    assert gait_source(source, 5) is source
+    assert joint_source(source, 10) is source
+    settings = GeneratorSettings(n_universal_joints=5, joint_limit_rad=0.6, max_speed_rad_s=7.0)
+    copied = GeneratorTrajectory(GaitGenerator(settings, preset('sidewinding')))
+    assert joint_source(copied, 10) is copied
     with pytest.raises(ValueError, match='drives 10 joints'):
-        gait_source(source, 4)
-    with pytest.raises(UnknownPreset):
-        gait_source('moonwalk', 5)
-    with pytest.raises(TypeError, match='not a gait'):
-        gait_source(42, 5)
+        joint_source(source, 8)
+    for not_a_source in ('sidewinding', preset('turning'), 42):
+        with pytest.raises(TypeError, match='not a joint source'):
+            joint_source(not_a_source, 10)
+
+
+def test_the_model_does_not_import_the_gait_package():
+    from pathlib import Path
+
+    import fumsnake_dynamics.model as model
+
+    for path in Path(model.__file__).parent.glob('*.py'):
+        assert 'fumsnake_gait' not in path.read_text(), path.name

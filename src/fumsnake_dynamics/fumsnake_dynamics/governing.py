@@ -20,6 +20,7 @@ import numpy as np
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 
+from fumsnake_description.levels import Level
 from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_dynamics.governor import (
     SCALED_PARAMETERS,
@@ -35,16 +36,15 @@ from fumsnake_dynamics.governor import (
     rejudge,
     scaled_values,
 )
-from fumsnake_dynamics.lookahead import gait_values_after, params_from_values
+from fumsnake_dynamics.lookahead import MIRROR_TOL_RAD
 from fumsnake_dynamics.model import DynamicsError
 from fumsnake_dynamics.parameters import GOVERNOR
+from fumsnake_gait.gait import apply_changes, params_from_values
 
 #: A set whose parameter event has not come back after this long is forgotten, s.
 PENDING_TIMEOUT_S = 2.0
 #: The gait node's values are taken as the scale's when within this (degrees).
 SAME_DEG = 1e-6
-#: The mirrored gait must match the model's joints to this before a search (rad).
-MIRROR_TOL_RAD = 1e-3
 
 
 @dataclass(frozen=True)
@@ -130,8 +130,11 @@ class GovernorLink:
         self._fresh = True
         self.trigger()
 
-    def own_change(self, changes: dict) -> bool:
-        """Whether a parameter event of the gait node is the answer to one of our sets."""
+    def gait_changed(self, changes: dict) -> bool:
+        """A parameter event of the gait node: the answer to one of our sets (one event per
+        set, matched in order), or the user's change, the new request (a new preset loads its
+        values, as in the gait node; the rest of the request stays), judged at once. Whether
+        its look-ahead waits for that judgment (:meth:`DynamicsNode.release_lookahead`)."""
         now = time.monotonic()
         self._pending = [(t, v) for t, v in self._pending if now - t < PENDING_TIMEOUT_S]
         for k, (_, values) in enumerate(self._pending):
@@ -139,24 +142,16 @@ class GovernorLink:
                     isinstance(changes[n], (int, float)) and abs(changes[n] - values[n]) < SAME_DEG
                     for n in values):
                 del self._pending[k]
-                return True
-        return False
-
-    @property
-    def judges_changes(self) -> bool:
-        """Whether a user's change is judged before it is looked ahead (enabled, request known)."""
-        return self.params.enabled and self.request is not None
-
-    def user_changed(self, changes: dict) -> None:
-        """A change of the user's: the new request (a new preset loads its values, as in the
-        gait node; the rest of the request stays). Judged at once."""
+                return False
         if self.request is None:
-            return
+            return False
+        judged = self.params.enabled
         self.user_changes += 1
-        self.request = gait_values_after(self.request, changes)
+        self.request = apply_changes(self.request, changes)
         self.revision += 1
         self._fresh = True
         self.trigger()
+        return judged
 
     def measured_effort(self, t_s: float, measured_nm, predicted_nm) -> None:
         """A /joint_states effort with the prediction at its stamp (N·m, the node's order)."""
@@ -183,7 +178,7 @@ class GovernorLink:
 
     def _situation(self) -> tuple[Situation | None, str]:
         node = self.node
-        state, mirror = node.tracker.state, node.gait_mirror
+        state, mirror = node.tracker.state, node.follower.mirror
         if state is None:
             return None, ('the model is settling (start or a gap in the commands)'
                           if node.tracker.settling is not None else
@@ -217,9 +212,9 @@ class GovernorLink:
             search = largest_scale(evaluate, settings) if fresh \
                 else rejudge(evaluate, settings, running)
         except (DynamicsError, GovernorError, ValueError) as exc:
-            return ('governed', revision, fresh, None, f'the model failed: {exc}',
+            return (revision, fresh, None, f'the model failed: {exc}',
                     time.perf_counter() - began)
-        return ('governed', revision, fresh, search, '', time.perf_counter() - began)
+        return (revision, fresh, search, '', time.perf_counter() - began)
 
     def on_result(self, revision: int, fresh: bool, search: Search | None, error: str,
                   compute_s: float) -> None:
@@ -262,7 +257,7 @@ class GovernorLink:
     # -- applying -----------------------------------------------------------------------------
     def _runs_scale(self, scale: float) -> bool:
         """Whether the gait node runs (or was just sent) the request at ``scale``."""
-        values = self.node.gait_values
+        values = self.node.follower.values
         if values is None or self.request is None:
             return True
         if self._pending:
@@ -305,12 +300,13 @@ class GovernorLink:
                                            f'{reason}')
 
     # -- diagnostics --------------------------------------------------------------------------
-    def status_values(self) -> tuple[int, str, dict]:
-        """(level 0/1, message, key-values) of ``dynamics_node: governor``."""
+    def status_values(self) -> tuple[Level, str, dict]:
+        """(level OK/WARN, message, key-values) of ``dynamics_node: governor``."""
         gov = self.governor
+        running = self.node.follower.values
         values = {'enabled': self.params.enabled, 'scale': gov.scale, 'reason': gov.reason,
                   'requested': _format(self.request) if self.request else '',
-                  'running': _format(self.node.gait_values) if self.node.gait_values else '',
+                  'running': _format(running) if running else '',
                   'torque_fraction': self.params.settings.torque_fraction,
                   'heating_level': self.params.settings.heating_level,
                   'residual_margin_nm': self.params.settings.residual_margin_nm,
@@ -327,13 +323,13 @@ class GovernorLink:
         for i, joint in enumerate(self.node.joint_names):
             values[f'{joint}_measured_heating'] = float(self.measured.thermal[i])
         if not self.params.enabled:
-            return 0, 'disabled: the request runs', values
+            return Level.OK, 'disabled: the request runs', values
         if self.holding:
-            return 1, gov.reason, values
+            return Level.WARN, gov.reason, values
         if gov.scale < 1.0:
-            return 1, f'governing at {gov.scale:.2f} of the requested amplitude: {gov.reason}', \
-                values
-        return 0, gov.reason, values
+            return Level.WARN, \
+                f'governing at {gov.scale:.2f} of the requested amplitude: {gov.reason}', values
+        return Level.OK, gov.reason, values
 
 
 def parameter_defaults(*, torque_fraction: float, heating_level: float,

@@ -37,6 +37,7 @@ import math
 
 import numpy as np
 
+from fumsnake_description.checks import require_positive
 from fumsnake_dynamics.model import simulation as sim
 from fumsnake_gait.gait import GaitParams
 
@@ -371,8 +372,7 @@ class MeasuredLoad:
                  window_s: float = 3.0):
         for name, value in (('continuous_torque_nm', continuous_torque_nm),
                             ('time_constant_s', time_constant_s), ('window_s', window_s)):
-            if not (math.isfinite(value) and value > 0.0):
-                raise GovernorError(f'{name} must be a finite number > 0, got {value}')
+            require_positive(name, value, error=GovernorError)
         self.continuous_torque_nm = continuous_torque_nm
         self.time_constant_s = time_constant_s
         self.window_s = window_s

@@ -5,8 +5,9 @@ parameters change, the gait node blends from the wave it runs to the new one ove
 (``fumsnake_gait.gait.generator``: ``q = (1 - w) A + w B``, quintic smoothstep ``w``, the new wave
 continuing the old wave's phase). This module rebuilds that future:
 
-- :func:`gait_values_after` applies a parameter change as the gait node does (a new ``gait``
-  preset loads every wave parameter not set in the same change);
+- :class:`GaitFollower` follows the gait node's parameters (what a change means is the gait
+  core's: :func:`fumsnake_gait.gait.apply_changes`), keeps :class:`BlendedWaves` in step with the
+  commands and plans each look-ahead (:class:`LookAheadRequest`);
 - :func:`fit_phases` recovers the running wave's phases ``(theta_h, theta_v)`` from one command
   (least squares over every joint's position and velocity);
 - :class:`BlendedWaves` is the joint source ``A -> B`` (vectorised over time), optionally
@@ -20,49 +21,35 @@ every preset).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 import math
+import time
+from typing import NamedTuple
 
 import numpy as np
 
+from fumsnake_dynamics.model import DynamicsError
+from fumsnake_dynamics.model import simulation as sim
 from fumsnake_dynamics.model.trajectory import Eq20Trajectory
-from fumsnake_gait.gait import PARAMETER_NAMES, GaitParams, preset_degrees
+from fumsnake_gait.gait import (
+    FOLLOWED,
+    GaitParams,
+    apply_changes,
+    blend,
+    params_from_values,
+    smoothstep5,
+)
+from fumsnake_gait.parameters import GAIT_NODE
 
-#: Gait node parameters the look-ahead follows (wave parameters, preset, blend and rate).
-WATCHED = (*PARAMETER_NAMES, 'gait', 'blend_s', 'rate_hz')
 #: Horizon after the blend when the new gait does not move (no period), s.
 STILL_HORIZON_S = 1.0
 #: How long a start-point correction takes to fade out (see :meth:`BlendedWaves.starting_at`).
 CORRECTION_S = 0.2
-
-
-def gait_values_after(values: dict, changes: dict) -> dict:
-    """The gait node's parameter values after ``changes`` (both: name -> value, degrees).
-
-    Raises:
-        fumsnake_gait.gait.UnknownPreset: ``changes`` names an unknown preset.
-    """
-    out = dict(values)
-    if 'gait' in changes and changes['gait'] != values.get('gait'):
-        out.update(preset_degrees(changes['gait']))
-    out.update(changes)
-    return out
-
-
-def params_from_values(values: dict) -> GaitParams:
-    """:class:`GaitParams` from the gait node's parameter values (degrees).
-
-    Raises:
-        KeyError: a wave parameter is missing. ValueError: a value is not a finite number.
-    """
-    numbers = {}
-    for name in PARAMETER_NAMES:
-        value = values[name]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value):
-            raise ValueError(f'{name} must be a finite number, got {value!r}')
-        numbers[name] = float(value)
-    return GaitParams.from_degrees(**numbers)
+#: The rebuilt gait must match the commands to this (rad), else its phase is fitted again.
+MIRROR_TOL_RAD = 1e-3
+#: gait_node's blend and rate (its schema's defaults), taken until it reports numbers.
+GAIT_DEFAULTS = {name: GAIT_NODE[name].default for name in ('blend_s', 'rate_hz')}
 
 
 def _axis_phase(q: np.ndarray, qd: np.ndarray, amplitude: float, omega: float, beta: float,
@@ -99,15 +86,6 @@ def fit_phases(params: GaitParams, q_joints, qd_joints) -> tuple[float, float]:
     if tv is None:
         tv = th
     return th, tv
-
-
-def smoothstep5(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The gait generator's quintic smoothstep, vectorised (clipped to 0..1)."""
-    u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
-    w = u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u)
-    dw = 30.0 * u * u * (1.0 - u) ** 2
-    ddw = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
-    return w, dw, ddw
 
 
 @dataclass(frozen=True)
@@ -188,14 +166,7 @@ class BlendedWaves:
 
     def _blend(self, times):
         t = np.asarray(times, dtype=float)
-        qa, qda, qdda = self.old.sample(t)
-        qb, qdb, qddb = self.new.sample(t)
-        w, dw, ddw = smoothstep5((t - self.t_change_s) / self.blend_s)
-        w, dw, ddw = w[:, None], dw[:, None] / self.blend_s, ddw[:, None] / self.blend_s ** 2
-        q = qa + w * (qb - qa)
-        qd = qda + w * (qdb - qda) + dw * (qb - qa)
-        qdd = qdda + w * (qddb - qdda) + 2.0 * dw * (qdb - qda) + ddw * (qb - qa)
-        return q, qd, qdd
+        return blend(self.old.sample(t), self.new.sample(t), t - self.t_change_s, self.blend_s)
 
     def sample(self, times):
         q, qd, qdd = self._blend(times)
@@ -209,3 +180,167 @@ class BlendedWaves:
         e, ed = dq + dqd * tau, dqd                      # the error carried forward
         return (q + keep * e, qd + keep * ed - dw * e,
                 qdd - 2.0 * dw * ed - ddw * e)
+
+
+class GaitChange(NamedTuple):
+    """A change of what the gait node runs: ``old`` to ``new`` from ``t_change_s`` over
+    ``blend_s`` (s on the node's clock)."""
+
+    old: GaitParams
+    new: GaitParams
+    t_change_s: float
+    blend_s: float
+
+
+@dataclass(frozen=True)
+class LookAheadRequest:
+    """One look-ahead to run: from the model ``state`` along ``source`` for ``duration_s``;
+    ``seq`` tells a superseded request (:meth:`GaitFollower.superseded`)."""
+
+    state: object
+    source: BlendedWaves
+    duration_s: float
+    t_change_s: float
+    seq: int
+
+
+@dataclass
+class GaitFollower:
+    """What the gait node runs, followed through its parameters, and the look-ahead's plan.
+
+    Not thread-safe but for :meth:`superseded` (a read of one int): one owner (the node's
+    executor) calls the rest. ``periods``: how far the look-ahead sees past the blend, in gait
+    periods. ``defaults``: values taken for followed parameters the gait node did not report
+    as numbers.
+    """
+
+    n_universal_joints: int
+    periods: float
+    defaults: Mapping[str, float] = field(default_factory=lambda: dict(GAIT_DEFAULTS))
+    values: dict | None = None          # the gait node's values (FOLLOWED), once known
+    mirror: BlendedWaves | None = None  # what the gait node runs, rebuilt
+    refits: int = 0
+    superseded_count: int = 0
+    count: int = 0
+    failures: int = 0
+    result: object = None               # the last LookAhead (t, tau, peaks), for inspection
+    last: dict = field(default_factory=dict)
+    waiting: GaitChange | None = None   # seen before the model had a state
+    deferred: LookAheadRequest | None = None   # held while the governor judges the change
+    _seq: int = 0
+
+    def take_values(self, values: dict, t_s: float) -> GaitChange | None:
+        """The gait node's values, first read (``FOLLOWED`` -> value): the change to look
+        ahead at (the running gait from ``t_s``), or None if known already (an event came
+        first).
+
+        Raises:
+            KeyError, ValueError: the wave parameters are not a gait.
+        """
+        params = params_from_values(values)
+        values = dict(values)
+        for name, default in self.defaults.items():
+            if not isinstance(values.get(name), (int, float)):
+                values[name] = default
+        if self.values is not None:
+            return None
+        self.values = values
+        return GaitChange(params, params, t_s, float(values['blend_s']))
+
+    def take_changes(self, changes: dict, t_s: float) -> tuple[dict, GaitChange | None]:
+        """A parameter event's changes (any names) at ``t_s``: ``(followed changes, the change
+        of wave to look ahead at or None)``; ``({}, None)`` while the values are not known.
+
+        Raises:
+            KeyError, ValueError: (UnknownPreset is one) the values after it are not a gait.
+        """
+        changes = {name: value for name, value in changes.items() if name in FOLLOWED}
+        if not changes or self.values is None:
+            return {}, None
+        old = params_from_values(self.values)
+        values = apply_changes(self.values, changes)
+        new = params_from_values(values)
+        self.values = values
+        if new == old:
+            return changes, None
+        return changes, GaitChange(old, new, t_s, float(values['blend_s']))
+
+    def plan(self, change: GaitChange, history, *, hold: bool = False) -> LookAheadRequest | None:
+        """The look-ahead of ``change``, from the model state before it (``history``: a
+        :class:`~fumsnake_dynamics.tracking.CommandTracker`). None: nothing to run now (no
+        state yet: kept in :attr:`waiting`; or the gait cannot be rebuilt: counted in
+        :attr:`failures`). ``hold``: kept in :attr:`deferred` too, until :meth:`release`."""
+        picked = history.state_before(change.t_change_s)
+        if picked is None or history.state is None:
+            self.waiting = change
+            return None
+        state, command = picked
+        try:
+            mirror = None
+            if self.mirror is not None:
+                mirror = self.mirror.then(change.new, t_change_s=change.t_change_s,
+                                          blend_s=change.blend_s)
+                if mirror.mismatch_rad(command.t_s, command.q) > MIRROR_TOL_RAD:
+                    mirror = None  # the gait did something else (stop, start): fit again
+            if mirror is None:
+                self.refits += 1
+                mirror = BlendedWaves.change(change.old, change.new, self.n_universal_joints,
+                                             t_fit_s=command.t_s, q_fit=command.q,
+                                             qd_fit=command.qd, t_change_s=change.t_change_s,
+                                             blend_s=change.blend_s)
+            self.mirror = mirror
+            joints = state.joints
+            source = mirror.starting_at(state.t_s, joints[0], joints[1])
+            duration = source.horizon_s(state.t_s, self.periods)
+        except (DynamicsError, ValueError) as exc:
+            self.failed(str(exc))
+            return None
+        self._seq += 1
+        request = LookAheadRequest(state, source, duration, change.t_change_s, self._seq)
+        self.deferred = request if hold else None
+        return request
+
+    def retry_waiting(self, history) -> LookAheadRequest | None:
+        """The look-ahead of a change kept while the model had no state (None: none kept)."""
+        if self.waiting is None:
+            return None
+        change, self.waiting = self.waiting, None
+        return self.plan(change, history)
+
+    def release(self) -> LookAheadRequest | None:
+        """The look-ahead held back while the governor judged a change (None: none held)."""
+        request, self.deferred = self.deferred, None
+        return request
+
+    def superseded(self, request: LookAheadRequest) -> bool:
+        """Whether a newer look-ahead was planned since ``request`` (safe from any thread)."""
+        return request.seq != self._seq
+
+    def finished(self, result, joint_names):
+        """Take :func:`run_lookahead`'s result: its LookAhead, or None if it was superseded."""
+        if result is None:
+            self.superseded_count += 1
+            return None
+        _, ahead, compute_s = result
+        self.count += 1
+        self.result = ahead
+        worst = int(np.argmax(ahead.peak_abs_nm))
+        self.last = {
+            'computed_in_s': compute_s, 'horizon_s': float(ahead.t[-1] - ahead.t[0]),
+            'from_t_s': float(ahead.t[0]), 'worst_joint': joint_names[worst],
+            'peak_times_s': ahead.peak_time_s}
+        return ahead
+
+    def failed(self, error: str) -> None:
+        self.failures += 1
+        self.last = {'error': error}
+
+
+def run_lookahead(dyn, follower: GaitFollower, request: LookAheadRequest):
+    """Run ``request`` (on the worker: ``dyn`` its Dynamics): ``(request, LookAhead, compute
+    time in s)``, or None when ``follower`` planned a newer one (predict that one only)."""
+    if follower.superseded(request):
+        return None
+    began = time.perf_counter()
+    ahead = sim.look_ahead(dyn, request.state, request.source, duration_s=request.duration_s)
+    return request, ahead, time.perf_counter() - began

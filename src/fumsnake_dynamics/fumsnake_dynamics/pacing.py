@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 
+from fumsnake_description.checks import require_positive
+
 #: A sample up to this fraction of a period before its slot is taken (absorbs jitter).
 SLACK_FRACTION = 0.25
 
@@ -28,9 +30,7 @@ class RateGate:
     """
 
     def __init__(self, rate_hz: float):
-        if not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise ValueError(f'rate_hz must be a finite number > 0, got {rate_hz}')
-        self.period_s = 1.0 / rate_hz
+        self.period_s = 1.0 / require_positive('rate_hz', rate_hz)
         self._next_s = -math.inf
         self._last_s = -math.inf
 

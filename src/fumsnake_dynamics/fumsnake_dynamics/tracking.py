@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from fumsnake_description.checks import require_positive
 from fumsnake_dynamics.model import simulation as sim
 from fumsnake_dynamics.model.dynamics import Dynamics
 from fumsnake_dynamics.model.errors import DynamicsError
@@ -74,8 +75,30 @@ def check_command(n_joints: int, t_s: float, q, qd, qdd, *, stamp=None) -> Comma
     if not np.isfinite(block).all():
         bad = next(n for n, row in zip(names, block, strict=True) if not np.isfinite(row).all())
         raise BadCommand(f'{bad} hold NaN or infinity: {block[names.index(bad)].tolist()}')
-    arrays = block
-    return Command(float(t_s), *arrays, stamp=stamp)
+    return Command(float(t_s), *block, stamp=stamp)
+
+
+def named_command(joint_names, names, points, t_s: float, *, stamp=None) -> Command:
+    """A validated :class:`Command` in the order of ``joint_names`` (the robot's) from a
+    trajectory message's ``names`` (any order of the same joints) and ``points`` (one, with
+    ``positions``, ``velocities`` and ``accelerations`` in the order of ``names``).
+
+    Raises:
+        BadCommand: naming what is wrong (:func:`check_command`; other joints, not one point).
+    """
+    if len(points) != 1:
+        raise BadCommand(f'expected one trajectory point, got {len(points)}')
+    names, joint_names = list(names), list(joint_names)
+    if names != joint_names and sorted(names) != sorted(joint_names):
+        raise BadCommand(f"joint names {names} are not the robot's {joint_names}")
+    point = points[0]
+    command = check_command(len(joint_names), t_s, point.positions, point.velocities,
+                            point.accelerations, stamp=stamp)
+    if names == joint_names:        # the gait node's order: no reordering
+        return command
+    order = [names.index(n) for n in joint_names]
+    return Command(command.t_s, command.q[order], command.qd[order], command.qdd[order],
+                   stamp=stamp)
 
 
 def start_state(dyn: Dynamics, command: Command, *, settle_s: float) -> sim.ModelState:
@@ -87,13 +110,19 @@ def start_state(dyn: Dynamics, command: Command, *, settle_s: float) -> sim.Mode
     return sim.ModelState(moving.t_s, moving.q, moving.qd, command.qdd.copy(), moving.base)
 
 
+def settled_start(dyn: Dynamics, command: Command, settle_s: float):
+    """``(command, state, tau)``: :func:`start_state` and its joint torques (N·m), as the
+    dynamics node's worker job."""
+    state = start_state(dyn, command, settle_s=settle_s)
+    return command, state, dyn.mixed(state.q, state.qd, command.qdd, state.base).tau
+
+
 class CommandTracker:
     """Lock-step state keeping. Not thread-safe: one owner (the node's executor)."""
 
     def __init__(self, dyn: Dynamics, *, max_gap_s: float = DEFAULT_MAX_GAP_S,
                  history_s: float = 2.0):
-        if not (math.isfinite(max_gap_s) and max_gap_s > 0.0):
-            raise ValueError(f'max_gap_s must be a finite number > 0, got {max_gap_s}')
+        require_positive('max_gap_s', max_gap_s)
         self.dyn = dyn
         self._stepper = sim.LockStepper(dyn)   # sim.step, compiled into kept arrays
         self.max_gap_s = max_gap_s
@@ -164,6 +193,10 @@ class CommandTracker:
         self.settling = None
         self.pending.clear()
         self.state = None
+
+    def interval_s(self, t_s: float) -> float:
+        """From the state before the latest to ``t_s`` (s; 0 with fewer than two kept)."""
+        return t_s - self.history[-2][0].t_s if len(self.history) > 1 else 0.0
 
     def state_before(self, t_s: float) -> tuple[sim.ModelState, Command] | None:
         """The latest (state, command) at or before ``t_s`` (else the oldest kept)."""

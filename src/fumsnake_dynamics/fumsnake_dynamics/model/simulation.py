@@ -20,8 +20,8 @@ from fumsnake_dynamics.model.robot import N_VSOP
 from fumsnake_dynamics.model.trajectory import (
     HeldPose,
     QuinticSegment,
-    gait_source,
     half_step_times,
+    joint_source,
 )
 
 #: Default integrator step (s): RK4 at 1 ms (see the convergence study in docs/dynamics.md).
@@ -196,12 +196,15 @@ def look_ahead(dyn: Dynamics, state: ModelState, source, *, duration_s: float | 
                dt_s: float = DEFAULT_DT_S) -> LookAhead:
     """Torque time series and per-joint peak over one gait period from ``state``.
 
-    ``source`` is a preset name, :class:`GaitParams` (Eq. 20 from t = 0), a
-    :class:`GaitGenerator` (copied, so blends and ramps are predicted as they will run) or any
-    joint source (:func:`~fumsnake_dynamics.model.trajectory.gait_source`). The horizon
-    defaults to one gait period.
+    ``source``: any joint source (:mod:`~fumsnake_dynamics.model.trajectory`: e.g.
+    :class:`~.trajectory.Eq20Trajectory`, or :class:`~.trajectory.GeneratorTrajectory`, a copy
+    of a gait generator, so blends and ramps are predicted as they will run). The horizon
+    defaults to one gait period (the source's ``period_s``).
+
+    Raises:
+        TypeError, ValueError: not a joint source of this model's joints.
     """
-    source = gait_source(source, dyn.model.n_links - 1)
+    source = joint_source(source, dyn.model.n_joints)
     if duration_s is None:
         duration_s = float(source.period_s)
         if not math.isfinite(duration_s):

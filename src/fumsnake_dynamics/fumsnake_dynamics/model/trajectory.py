@@ -1,7 +1,12 @@
-"""Joint trajectories the mixed dynamics follows: Eq. 20 waves, the gait generator, Hermite.
+"""Joint trajectories the mixed dynamics follows: Eq. 20 waves, a gait generator, Hermite.
 
-A source has ``sample(times) -> (q, qd, qdd)``, each ``(len(times), n_joints)`` in the DH
-order ``[h1, v1, h2, v2, ...]`` (rad, rad/s, rad/s^2).
+A source is any object with ``sample(times) -> (q, qd, qdd)``, each ``(len(times), n_joints)``
+in the DH order ``[h1, v1, h2, v2, ...]`` (rad, rad/s, rad/s^2), and ``n_joints`` (a
+look-ahead without a duration also needs ``period_s``). The model knows no gait package: Eq.
+20's parameters are any object with the fields of the gait core's ``GaitParams`` (SI units:
+``amplitude_h_rad``, ``omega_h_rad_s``, ``phase_h_rad``, ``offset_h_rad``, the same for ``v``,
+and ``phase_hv_rad``), a generator any object with ``command(t).sample``
+(:class:`GeneratorTrajectory`).
 """
 
 from __future__ import annotations
@@ -12,8 +17,6 @@ import math
 
 import numpy as np
 
-from fumsnake_gait.gait import GaitGenerator, GaitParams, preset
-
 
 def half_step_times(t0_s: float, dt_s: float, n_steps: int) -> np.ndarray:
     """The RK4 grid ``t0 + i dt / 2``, ``i = 0 .. 2 n_steps``."""
@@ -22,9 +25,9 @@ def half_step_times(t0_s: float, dt_s: float, n_steps: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Eq20Trajectory:
-    """Eq. 20 (the gait core's :func:`fumsnake_gait.gait.eq20`), vectorised over time."""
+    """Eq. 20 (as the gait core's ``eq20``), vectorised over time."""
 
-    params: GaitParams
+    params: object      # Eq. 20's parameters, the fields of the gait core's GaitParams
     n_universal_joints: int
     t0_s: float = 0.0
     theta_h0_rad: float = 0.0
@@ -69,12 +72,15 @@ class Eq20Trajectory:
 
 
 class GeneratorTrajectory:
-    """A private copy of a :class:`GaitGenerator` sampled point by point (ramps and blends).
+    """A private copy of a gait generator sampled point by point (ramps and blends).
 
-    The copy is taken at construction, so sampling never changes the live generator.
+    ``generator``: any object with ``command(t_s).sample`` (``q``, ``qd``, ``qdd``), ``n_joints``,
+    ``params`` (Eq. 20's) and ``settings.n_universal_joints``, as the gait core's
+    ``GaitGenerator``. The copy is taken at construction, so sampling never changes the live
+    generator.
     """
 
-    def __init__(self, generator: GaitGenerator):
+    def __init__(self, generator):
         self._generator = copy.deepcopy(generator)
         self.n_joints = generator.n_joints
 
@@ -143,25 +149,16 @@ class QuinticSegment:
         return q, qd, qdd
 
 
-def gait_source(gait, n_universal_joints: int):
-    """A joint source from a preset name, :class:`GaitParams`, a :class:`GaitGenerator`
-    (copied: the live one is never advanced) or an existing source (returned as is).
+def joint_source(source, n_joints: int):
+    """``source`` if it is a joint source (``sample`` and ``n_joints``) for ``n_joints`` joints.
 
     Raises:
-        fumsnake_gait.gait.UnknownPreset: an unknown preset name.
-        ValueError: a generator or source for another number of joints.
-        TypeError: anything else.
+        ValueError: a source for another number of joints.
+        TypeError: anything else (a preset name or wave parameters: build the source, e.g.
+            :class:`Eq20Trajectory`).
     """
-    if isinstance(gait, str):
-        return Eq20Trajectory(preset(gait), n_universal_joints)
-    if isinstance(gait, GaitParams):
-        return Eq20Trajectory(gait, n_universal_joints)
-    if isinstance(gait, GaitGenerator):
-        gait = GeneratorTrajectory(gait)
-    if hasattr(gait, 'sample') and hasattr(gait, 'n_joints'):
-        if gait.n_joints != 2 * n_universal_joints:
-            raise ValueError(f'the gait drives {gait.n_joints} joints, the robot has '
-                             f'{2 * n_universal_joints}')
-        return gait
-    raise TypeError(f'not a gait: {gait!r} (a preset name, GaitParams, GaitGenerator or a '
-                    f'joint source)')
+    if not (hasattr(source, 'sample') and hasattr(source, 'n_joints')):
+        raise TypeError(f'not a joint source (sample(times) and n_joints): {source!r}')
+    if source.n_joints != n_joints:
+        raise ValueError(f'the gait drives {source.n_joints} joints, the robot has {n_joints}')
+    return source

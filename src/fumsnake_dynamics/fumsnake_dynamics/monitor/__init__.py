@@ -8,7 +8,11 @@ from fumsnake_dynamics.monitor.overcurrent import (
     OverCurrentMonitor,
     RiskThresholds,
 )
-from fumsnake_dynamics.monitor.residual import UnexpectedLoadDetector
+from fumsnake_dynamics.monitor.residual import (
+    PredictionHistory,
+    UnexpectedLoadDetector,
+    in_joint_order,
+)
 
-__all__ = ['ERROR', 'OK', 'WARN', 'JointRisk', 'OverCurrentMonitor', 'RiskThresholds',
-           'UnexpectedLoadDetector']
+__all__ = ['ERROR', 'OK', 'WARN', 'JointRisk', 'OverCurrentMonitor', 'PredictionHistory',
+           'RiskThresholds', 'UnexpectedLoadDetector', 'in_joint_order']

@@ -17,8 +17,8 @@ on torque against what the servo can give at its supply voltage
   the gait changes) judged against the same two thresholds, so the warning comes before the
   motion does.
 
-A joint's level is the worst of the three. Levels are plain ints (OK=0, WARN=1, ERROR=2), the
-same values as diagnostic_msgs/DiagnosticStatus.
+A joint's level is the worst of the three, a :class:`fumsnake_description.levels.Level` (the
+values of diagnostic_msgs/DiagnosticStatus, as ints).
 """
 
 from __future__ import annotations
@@ -29,7 +29,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-OK, WARN, ERROR = 0, 1, 2
+from fumsnake_description.checks import require_positive
+from fumsnake_description.levels import Level
+
+OK, WARN, ERROR = Level.OK, Level.WARN, Level.ERROR
 
 
 @dataclass(frozen=True)
@@ -46,9 +49,7 @@ class RiskThresholds:
     def __post_init__(self):
         for name in ('available_torque_nm', 'continuous_torque_nm', 'peak_torque_nm',
                      'thermal_time_constant_s', 'thermal_warn', 'thermal_error'):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f'{name} must be a finite number > 0, got {value}')
+            require_positive(name, getattr(self, name))
         if not self.continuous_torque_nm <= self.peak_torque_nm <= self.available_torque_nm:
             raise ValueError('need continuous_torque_nm <= peak_torque_nm <= available_torque_nm')
         if self.thermal_error < self.thermal_warn:
@@ -70,7 +71,7 @@ class JointRisk(NamedTuple):
     """The over-current assessment of one joint."""
 
     joint: str
-    level: int
+    level: Level
     torque_nm: float
     torque_fraction: float        # |tau| / available torque
     peak_torque_nm: float         # largest |tau| seen since the last reset of the window

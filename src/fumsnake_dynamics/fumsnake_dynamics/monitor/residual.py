@@ -10,17 +10,19 @@ flag that lasted less than a second. Time is an argument (seconds on any monoton
 
 from __future__ import annotations
 
+from collections import deque
 import math
 
 import numpy as np
+
+from fumsnake_description.checks import require_positive
 
 
 class UnexpectedLoadDetector:
     """Per-joint residual with a persistence (``hold_s``) rule."""
 
     def __init__(self, joint_names, *, threshold_nm: float, hold_s: float):
-        if not (math.isfinite(threshold_nm) and threshold_nm > 0.0):
-            raise ValueError(f'threshold_nm must be a finite number > 0, got {threshold_nm}')
+        require_positive('threshold_nm', threshold_nm)
         if not (math.isfinite(hold_s) and hold_s >= 0.0):
             raise ValueError(f'hold_s must be a finite number >= 0, got {hold_s}')
         self.joint_names = tuple(joint_names)
@@ -63,3 +65,34 @@ class UnexpectedLoadDetector:
 
     def flagged_joints(self) -> list[str]:
         return [name for name, flag in zip(self.joint_names, self.flagged(), strict=True) if flag]
+
+
+class PredictionHistory:
+    """The latest predicted torques ``(t_s, tau)``, looked up at a measurement's time."""
+
+    def __init__(self, maxlen: int = 200):
+        self._items: deque[tuple[float, np.ndarray]] = deque(maxlen=maxlen)
+
+    def __bool__(self) -> bool:
+        return bool(self._items)
+
+    def add(self, t_s: float, tau_nm: np.ndarray) -> None:
+        self._items.append((t_s, tau_nm))
+
+    def at(self, t_s: float) -> np.ndarray:
+        """The latest prediction at or before ``t_s`` (the newest if all are later)."""
+        for t_p, tau in reversed(self._items):
+            if t_p <= t_s:
+                return tau
+        return self._items[-1][1]
+
+
+def in_joint_order(joint_names, names, values) -> np.ndarray:
+    """``values`` (in the order of ``names``, a message's) in the order of ``joint_names``;
+    NaN where a joint has no finite value. Names of other joints are ignored."""
+    out = np.full(len(joint_names), np.nan)
+    index = {n: i for i, n in enumerate(joint_names)}
+    for name, value in zip(names, values, strict=True):
+        if name in index and math.isfinite(value):
+            out[index[name]] = value
+    return out
