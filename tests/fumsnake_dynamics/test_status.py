@@ -87,3 +87,17 @@ def test_a_problem_warns_and_names_itself():
 def test_no_state_after_commands_warns_or_errs_after_a_model_failure(failures, level):
     assert model(tracker(model_failures=failures))[0] is level
     assert model(tracker(), commands=0)[0] is Level.OK    # no commands yet: waiting is fine
+
+
+@pytest.mark.parametrize('enabled, holding, scale, level, message', [
+    (False, False, 0.5, Level.OK, 'disabled: the request runs'),
+    (True, True, 1.0, Level.WARN, 'no state'),
+    (True, False, 0.8, Level.WARN, 'governing at 0.80 of the requested amplitude: no state'),
+    (True, False, 1.0, Level.OK, 'no state'),
+])
+def test_governor_grades(enabled, holding, scale, level, message):
+    from fumsnake_dynamics.status import governor_report
+
+    values = {'scale': scale}
+    assert governor_report(values, enabled=enabled, holding=holding, scale=scale,
+                           reason='no state') == (level, message, values)

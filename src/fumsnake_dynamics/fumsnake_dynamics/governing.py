@@ -39,6 +39,7 @@ from fumsnake_dynamics.governor import (
 from fumsnake_dynamics.lookahead import MIRROR_TOL_RAD
 from fumsnake_dynamics.model import DynamicsError
 from fumsnake_dynamics.parameters import GOVERNOR
+from fumsnake_dynamics.status import governor_report
 from fumsnake_gait.gait import apply_changes, params_from_values
 
 #: A set whose parameter event has not come back after this long is forgotten, s.
@@ -301,7 +302,8 @@ class GovernorLink:
 
     # -- diagnostics --------------------------------------------------------------------------
     def status_values(self) -> tuple[Level, str, dict]:
-        """(level OK/WARN, message, key-values) of ``dynamics_node: governor``."""
+        """(level, message, key-values) of ``dynamics_node: governor`` (graded by
+        :func:`~fumsnake_dynamics.status.governor_report`)."""
         gov = self.governor
         running = self.node.follower.values
         values = {'enabled': self.params.enabled, 'scale': gov.scale, 'reason': gov.reason,
@@ -322,14 +324,8 @@ class GovernorLink:
                 values[f'{joint}_heating_ahead'] = float(v.heating[i])
         for i, joint in enumerate(self.node.joint_names):
             values[f'{joint}_measured_heating'] = float(self.measured.thermal[i])
-        if not self.params.enabled:
-            return Level.OK, 'disabled: the request runs', values
-        if self.holding:
-            return Level.WARN, gov.reason, values
-        if gov.scale < 1.0:
-            return Level.WARN, \
-                f'governing at {gov.scale:.2f} of the requested amplitude: {gov.reason}', values
-        return Level.OK, gov.reason, values
+        return governor_report(values, enabled=self.params.enabled, holding=bool(self.holding),
+                               scale=gov.scale, reason=gov.reason)
 
 
 def parameter_defaults(*, torque_fraction: float, heating_level: float,

@@ -86,3 +86,16 @@ def model_report(tracker, follower, *, commands: int, stepped: int, step_time_s:
     if tr.state is None and tr.settling is None and commands:
         level = max(level, Level.ERROR if tr.model_failures else Level.WARN)
     return level, message, values
+
+
+def governor_report(values: dict, *, enabled: bool, holding: bool, scale: float,
+                    reason: str) -> tuple[Level, str, dict]:
+    """``dynamics_node: governor``: OK while disabled or running the request, WARN while it
+    holds (the model cannot answer) or governs below the requested amplitude (``scale`` < 1)."""
+    if not enabled:
+        return Level.OK, 'disabled: the request runs', values
+    if holding:
+        return Level.WARN, reason, values
+    if scale < 1.0:
+        return Level.WARN, f'governing at {scale:.2f} of the requested amplitude: {reason}', values
+    return Level.OK, reason, values
