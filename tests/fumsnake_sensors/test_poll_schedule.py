@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from fumsnake_sensors import linkboard as lb
-from fumsnake_sensors.poll_schedule import PollSchedule
+from fumsnake_sensors.poll_schedule import STAMP_RING, PollSchedule, PollStamps
 
 PERIOD_S = 0.010            # rate_hz 100
 EIGHT_BOARDS_S = 4.08e-3    # docs/link_board_protocol.md: "poll 80 µs + 8 slots × 500 µs"
@@ -132,3 +132,33 @@ def test_a_rate_the_slots_cannot_carry_is_refused_with_both_numbers():
     with pytest.raises(ValueError, match=r'4\.08 ms, at most 245\.1 Hz'):
         PollSchedule(1.0 / 300.0, EIGHT_BOARDS_S, 0.0)
     PollSchedule(EIGHT_BOARDS_S, EIGHT_BOARDS_S, 0.0)     # exactly the need is fine
+
+
+def test_a_reply_gets_its_polls_stamp_while_the_poll_is_among_the_last_ring():
+    stamps = PollStamps()
+    seqs = [stamps.next(('t', k)) for k in range(200)]
+    assert seqs == [(k + 1) & 0xFFFF for k in range(200)]
+    # the last STAMP_RING polls are known, older ones are not (and are counted)
+    for back in range(STAMP_RING):
+        assert stamps.stamp_of(seqs[-1 - back]) == ('t', 199 - back)
+    assert stamps.unmatched == 0
+    assert stamps.stamp_of(seqs[-1 - STAMP_RING]) is None
+    assert stamps.stamp_of(0x7777) is None
+    assert stamps.unmatched == 2
+
+
+def test_poll_stamps_wrap_with_the_16_bit_sequence():
+    stamps = PollStamps()
+    for k in range(0x10000 - 3):
+        stamps.next(k)
+    wrapped = [stamps.next(f'w{k}') for k in range(6)]
+    assert wrapped == [0xFFFE, 0xFFFF, 0, 1, 2, 3]
+    assert [stamps.stamp_of(s) for s in wrapped] == [f'w{k}' for k in range(6)]
+    with pytest.raises(ValueError, match='divide 65536'):
+        PollStamps(100)
+
+
+@pytest.mark.parametrize('bad', [0.0, -1e-3, float('nan'), float('inf')])
+def test_a_min_interval_that_is_not_finite_and_positive_is_refused(bad):
+    with pytest.raises(ValueError, match='min_interval_s must be finite and > 0'):
+        PollSchedule(PERIOD_S, bad, 0.0)

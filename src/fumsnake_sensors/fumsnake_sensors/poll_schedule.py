@@ -11,9 +11,19 @@ shorter than the period the lateness shrinks by ``period_s - min_interval_s`` pe
 polls are back on their grid points. No poll is skipped and the grid is not shifted, so the
 average rate stays ``1 / period_s``. A poll more than a whole period late (a stall: those cycles
 are gone anyway) restarts the grid at itself.
+
+:class:`PollStamps` remembers when each poll went out: the boards sample when the broadcast
+poll arrives and echo its 16-bit sequence number, so a reply is stamped with its poll's time.
 """
 
 from __future__ import annotations
+
+from typing import Any
+
+from fumsnake_sensors.checks import require_positive
+
+#: Polls whose stamps are remembered (replies to older polls get their receive time).
+STAMP_RING = 64
 
 
 class PollSchedule:
@@ -26,8 +36,7 @@ class PollSchedule:
         Raises:
             ValueError: the period is shorter than the boards' reply slots need (names both).
         """
-        if not min_interval_s > 0.0:
-            raise ValueError(f'min_interval_s must be > 0, got {min_interval_s}')
+        require_positive('min_interval_s', min_interval_s)
         if period_s < min_interval_s:
             raise ValueError(
                 f'a poll every {1e3 * period_s:.3g} ms ({1.0 / period_s:.4g} Hz) is closer than '
@@ -62,3 +71,28 @@ class PollSchedule:
         self._last_s = t_s
         if self._last_s + self.min_interval_s > self._grid_s:
             self.held_back += 1
+
+
+class PollStamps:
+    """The stamps of the last ``size`` polls by sequence number (16 bits, wrapping)."""
+
+    def __init__(self, size: int = STAMP_RING):
+        if 0x10000 % size:
+            raise ValueError(f'size must divide 65536, got {size}')
+        self._ring: list[tuple[int | None, Any]] = [(None, None)] * size
+        self._seq = 0
+        self.unmatched = 0   # replies whose poll is not remembered
+
+    def next(self, stamp: Any) -> int:
+        """The sequence number of the next poll, sent at ``stamp``."""
+        seq = self._seq = (self._seq + 1) & 0xFFFF
+        self._ring[seq % len(self._ring)] = (seq, stamp)
+        return seq
+
+    def stamp_of(self, seq: int) -> Any | None:
+        """The stamp of poll ``seq``; None (and counted) when it is not one of the last polls."""
+        known_seq, stamp = self._ring[seq % len(self._ring)]
+        if known_seq != seq:
+            self.unmatched += 1
+            return None
+        return stamp
