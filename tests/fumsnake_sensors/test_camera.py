@@ -163,15 +163,6 @@ def test_bad_urls(url):
         camera.StreamUrl.parse(url)
 
 
-def test_backoff_doubles_caps_and_resets():
-    b = camera.Backoff(0.5, 3.0)
-    assert [b.fail() for _ in range(5)] == [0.5, 1.0, 2.0, 3.0, 3.0]
-    b.succeed()
-    assert b.fail() == 0.5
-    with pytest.raises(ValueError):
-        camera.Backoff(0.0, 1.0)
-
-
 def test_jpeg_comment_roundtrip():
     jpeg = b'\xff\xd8\xff\xdbrest\xff\xd9'
     tagged = camera.add_jpeg_comment(jpeg, 'hello 12')

@@ -1,5 +1,5 @@
-"""Head camera: MJPEG-over-HTTP stream parsing, RTSP/H.264 decoding, reconnect back-off,
-camera_info loading.
+"""Head camera: MJPEG-over-HTTP stream parsing, RTSP/H.264 decoding, camera_info loading
+(the reconnect back-off: ``reconnect_backoff``).
 
 Pure-ish: no rclpy. The parser is push-style (feed it bytes, get JPEG parts), so it works on a
 socket, a file or test data alike. :func:`open_mjpeg` does the HTTP request on a socket.
@@ -423,31 +423,6 @@ def pyav_version(av) -> str:
         libavcodec = av.library_versions.get('libavcodec')
         ffmpeg = 'libavcodec ' + '.'.join(map(str, libavcodec)) if libavcodec else '?'
     return f'PyAV {av.__version__} (FFmpeg {ffmpeg})'
-
-
-# --- back-off ---------------------------------------------------------------------------------
-
-class Backoff:
-    """Exponential reconnect delay: ``min_s``, doubling up to ``max_s``; reset on success."""
-
-    def __init__(self, min_s: float, max_s: float):
-        if not 0.0 < min_s <= max_s:
-            raise ValueError(f'need 0 < min_s <= max_s, got {min_s}, {max_s}')
-        self.min_s = min_s
-        self.max_s = max_s
-        self._next = min_s
-        self.failures = 0
-
-    def fail(self) -> float:
-        """Record a failure; returns the delay to wait before the next attempt."""
-        delay = self._next
-        self._next = min(self.max_s, self._next * 2.0)
-        self.failures += 1
-        return delay
-
-    def succeed(self) -> None:
-        self._next = self.min_s
-        self.failures = 0
 
 
 # --- JPEG comment tags (the mock camera marks frames; the node reads them when present) -------
