@@ -59,8 +59,8 @@ def rig(tmp_path):
                                       health_period_s=0.1),
                       on_sample=got.sample, on_event=got.event)
     try:
-        assert wait_for(lambda: proc.health(time.monotonic())['connected'], 15.0), \
-            proc.health(time.monotonic())['last_error']
+        assert wait_for(lambda: proc.health(time.monotonic()).connected, 15.0), \
+            proc.health(time.monotonic()).last_error
         yield mock, proc, got
     finally:
         proc.stop()
@@ -82,12 +82,12 @@ def test_samples_follow_a_command_and_stop_torques_off(rig):
         expected = round(zero + spec.sign * t / rx64.POSITION_UNIT_RAD)
         assert mock.servo(spec.id).get(rx64.Addr.GOAL_POSITION) == expected
     health = proc.health(time.monotonic())
-    assert health['counters']['commands'] == 1 and health['counters']['cycles'] > 10
+    assert health.counters.commands == 1 and health.counters.cycles > 10
     # publication is rate-limited to publish_period_s (100 Hz) although the loop runs faster
     t0, n0 = time.monotonic(), len(got.samples)
     time.sleep(1.0)
     rate = (len(got.samples) - n0) / (time.monotonic() - t0)
-    cycles = proc.health(time.monotonic())['loop_rate_hz']
+    cycles = proc.health(time.monotonic()).loop_rate_hz
     assert 70 <= rate <= 105 and cycles > rate
     proc.stop()
     assert not any(s.torque_enabled for s in mock.servos)
@@ -107,14 +107,15 @@ def test_bad_commands_rejected_counted_not_sent(rig):
     proc.reject('points')  # e.g. a trajectory with two points, refused by the node
     with pytest.raises(ValueError, match='kind'):
         proc.reject('other')
-    assert wait_for(lambda: proc.health(time.monotonic())['counters']['rejected_commands']
+    assert wait_for(lambda: proc.health(time.monotonic()).counters.rejected_commands
                     == 5, 2.0)
-    counters = proc.health(time.monotonic())['counters']
-    assert {k: counters[f'rejected_{k}'] for k in ('nonfinite', 'names', 'lengths', 'points')} \
+    counters = proc.health(time.monotonic()).counters
+    assert {k: getattr(counters, f'rejected_{k}')
+            for k in ('nonfinite', 'names', 'lengths', 'points')} \
         == {'nonfinite': 1, 'names': 2, 'lengths': 1, 'points': 1}
     time.sleep(0.2)
     assert [s.get(rx64.Addr.GOAL_POSITION) for s in mock.servos] == before
-    assert proc.health(time.monotonic())['counters']['commands'] == 0
+    assert proc.health(time.monotonic()).counters.commands == 0
 
 
 def test_hold_forgets_the_command_at_once(rig):
@@ -122,13 +123,13 @@ def test_hold_forgets_the_command_at_once(rig):
     proc.submit_command(NAMES, [0.5] * 8, [], time.monotonic())  # goal register 512 + 98
     assert wait_for(lambda: mock.servo(1).get(rx64.Addr.GOAL_POSITION) > 512 + 5, 5.0, 0.001)
     proc.hold()  # long before command_timeout_s (5 s): the goals stop where they can
-    assert wait_for(lambda: proc.health(time.monotonic())['holding'], 1.0)
+    assert wait_for(lambda: proc.health(time.monotonic()).holding, 1.0)
     time.sleep(0.1)
     held = mock.servo(1).get(rx64.Addr.GOAL_POSITION)
     time.sleep(0.3)
     assert mock.servo(1).get(rx64.Addr.GOAL_POSITION) == held < 512 + 90
-    counters = proc.health(time.monotonic())['counters']
-    assert counters['interlock_holds'] == 1 and counters['watchdog_holds'] == 0
+    counters = proc.health(time.monotonic()).counters
+    assert counters.interlock_holds == 1 and counters.watchdog_holds == 0
     proc.submit_command(NAMES, [0.5] * 8, [], time.monotonic())  # the next command resumes
     assert wait_for(lambda: mock.servo(1).get(rx64.Addr.GOAL_POSITION) == 512 + 98, 5.0)
 
@@ -167,16 +168,16 @@ def test_a_flood_of_commands_does_not_stop_the_loop(rig):
     """Commands sent as fast as the node can: the loop keeps cycling and ends on the
     latest."""
     mock, proc, _ = rig
-    cycles0 = proc.health(time.monotonic())['counters']['cycles']
+    cycles0 = proc.health(time.monotonic()).counters.cycles
     t0 = time.monotonic()
     sent = 0
     while time.monotonic() - t0 < 1.0:
         proc.submit_command(NAMES, [0.1] * 8, [], time.monotonic())
         sent += 1
     proc.submit_command(NAMES, [-0.1] * 8, [], time.monotonic())
-    assert wait_for(lambda: proc.health(time.monotonic())['counters']['commands'] == sent + 1,
+    assert wait_for(lambda: proc.health(time.monotonic()).counters.commands == sent + 1,
                     10.0)
-    assert proc.health(time.monotonic())['counters']['cycles'] - cycles0 > 50
+    assert proc.health(time.monotonic()).counters.cycles - cycles0 > 50
     assert sent > 2000
     assert wait_for(lambda: mock.servo(1).get(rx64.Addr.GOAL_POSITION) == 512 - 20, 5.0)
 
@@ -187,7 +188,7 @@ def test_torque_request_is_applied_and_acknowledged(rig):
     proc.request_torque(False)
     assert proc.wait_applied(2.0)
     assert not any(s.torque_enabled for s in mock.servos)
-    assert proc.health(time.monotonic())['torque_wanted'] is False
+    assert proc.health(time.monotonic()).torque_wanted is False
     proc.request_torque(True)
     assert proc.wait_applied(2.0)
     assert all(s.torque_enabled for s in mock.servos)

@@ -12,7 +12,8 @@ node -> bus loop
     ``('hold',)`` (forget the command: the node refuses the topic's commands),
     ``('torque', enabled, seq)``, ``('stop',)``.
 bus loop -> node
-    ``('sample', JointSample)`` at most at the publish rate, ``('health', dict)`` every
+    ``('sample', JointSample)`` at most at the publish rate (a
+    :class:`~fumsnake_dynamics.pacing.RateGate`), ``('health', BusHealth)`` every
     ``health_period_s``, ``('applied', seq)`` after the cycle whose start sent a torque request,
     ``('error', text)`` when the controller's last error changes ('' once it clears),
     ``('failed', text)`` for an unexpected exception in a cycle (the loop goes on),
@@ -49,6 +50,7 @@ from fumsnake_driver.controller import (
     validate_command,
 )
 from fumsnake_driver.errors import CommandRejectedError
+from fumsnake_driver.health import BusHealth
 from fumsnake_driver.timing import (
     ANY_CPU,
     TIMER_SLACK_NS,
@@ -58,6 +60,7 @@ from fumsnake_driver.timing import (
     set_thread_nice,
     set_timer_slack,
 )
+from fumsnake_dynamics.pacing import RateGate
 
 _LOG = logging.getLogger('fumsnake_driver.bus_process')
 #: Niceness of the bus loop process: it runs ahead of the node's other work and of other
@@ -116,7 +119,8 @@ class _Loop:
         self.period_s = (1.0 / ctrl.settings.loop_rate_hz if ctrl.settings.loop_rate_hz > 0
                          else 0.0)
         self.torque_seq = self.applied_seq = 0
-        self.next_publish_s = self.next_health_s = 0.0
+        self.publish_gate = RateGate(1.0 / loop.publish_period_s)
+        self.next_health_s = 0.0
         self.last_stamp: float | None = None
         self.last_error = ''
         self.stopped = False
@@ -195,11 +199,9 @@ class _Loop:
         now_s = time.monotonic()
         ctrl = self.ctrl
         sample = ctrl.latest_sample()
-        # (a quarter period of slack, so timer jitter never halves the rate)
         if (sample is not None and sample.stamp_s != self.last_stamp
-                and now_s >= self.next_publish_s - 0.25 * self.loop.publish_period_s):
+                and self.publish_gate.due(now_s)):
             self.last_stamp = sample.stamp_s
-            self.next_publish_s = max(self.next_publish_s + self.loop.publish_period_s, now_s)
             self.tx.send(('sample', sample))
         if ctrl.last_error != self.last_error:
             self.last_error = ctrl.last_error
@@ -396,24 +398,19 @@ class BusProcess:
             return True
 
     # -- outputs -------------------------------------------------------------------------------
-    def health(self, now_s: float) -> dict:
+    def health(self, now_s: float) -> BusHealth:
         """The bus loop's latest :meth:`Controller.health`, with the node's rejected commands
-        (per kind and in total); marked disconnected when the loop has not reported for three
-        health periods."""
+        (per kind and in total) and the torque it last asked for; marked stale (disconnected)
+        when the loop has not reported for three health periods, else aged to ``now_s``."""
         with self._lock:
             health, health_s = self._health, self._health_s
             rejected = dict(self.rejected)
             torque_wanted = self._torque_wanted
-        health = dict(health, counters=dict(health['counters']), torque_wanted=torque_wanted)
-        counters = health['counters']
-        for kind, count in rejected.items():
-            counters[f'rejected_{kind}'] += count
-            counters['rejected_commands'] += count
+        health = dataclasses.replace(health, counters=health.counters.with_rejected(rejected),
+                                     torque_wanted=torque_wanted)
+        if health_s is None:
+            return health
         stale_after_s = max(3 * self.loop.health_period_s, 2.0)
-        if health_s is not None and now_s - health_s > stale_after_s:
-            health.update(connected=False, state='stale',
-                          last_error=f'bus process silent for {now_s - health_s:.1f} s')
-        elif health_s is not None:  # ages as of now, not as of the report
-            late_s = max(0.0, now_s - health_s)
-            health['servos'] = [dict(s, age_s=s['age_s'] + late_s) for s in health['servos']]
-        return health
+        if now_s - health_s > stale_after_s:
+            return health.stale(now_s - health_s)
+        return health.aged(max(0.0, now_s - health_s))  # ages as of now, not of the report

@@ -4,7 +4,8 @@ seconds).
 
 One :class:`Controller` owns one :class:`~fumsnake_driver.bus.Rx64Bus`. ``cycle(now_s)`` is
 called repeatedly from one thread (the node's bus thread); inputs (commands, torque requests) and
-outputs (:class:`JointSample`, :meth:`Controller.health`) cross threads under a lock.
+outputs (:class:`JointSample`, :meth:`Controller.health`: a
+:class:`~fumsnake_driver.health.BusHealth`) cross threads under a lock.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from fumsnake_driver.errors import (
     ServoRejectedError,
 )
 from fumsnake_driver.guard import GoalLimits, limit_goal, stopping_point
+from fumsnake_driver.health import BusHealth, CommErrors, Counters, ServoHealth
 from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
 from fumsnake_driver.rx64 import Addr
 
@@ -660,24 +662,18 @@ class Controller:
             return 0.0
         return (len(times) - 1) / (times[-1] - times[0])
 
-    def health(self, now_s: float) -> dict:
-        """A snapshot for diagnostics (plain data)."""
+    def health(self, now_s: float) -> BusHealth:
+        """A snapshot for diagnostics (typed, picklable: it crosses the bus process's pipe)."""
         with self._lock:
-            counters = dict(self.counters)
-        servos = []
-        for ch in self.channels:
-            age = math.inf if ch.last_ok_s is None else max(0.0, now_s - ch.last_ok_s)
-            servos.append({
-                'id': ch.spec.id, 'joint': ch.spec.joint, 'alarm': ch.alarm,
-                'stuck': ch.stuck, 'error_flags': '+'.join(error_names(ch.error)) or 'none',
-                'error': ch.error, 'temperature_c': ch.temperature_c,
-                'voltage_v': ch.voltage_v, 'age_s': age, 'alarms': ch.alarms,
-                'recoveries': ch.recoveries, 'comm_errors': dict(ch.comm_errors),
-                'position_rad': ch.position_rad,
-                'goal_register': ch.goal_reg, 'last_error': ch.last_error_text,
-                'resuming': ch.resuming,
-            })
-        return {'state': self.state, 'connected': self.connected, 'last_error': self.last_error,
-                'loop_rate_hz': self.loop_rate_hz(), 'counters': counters,
-                'torque_wanted': self.torque_wanted, 'holding': self.holding,
-                'servos': servos}
+            counters = Counters(**self.counters)
+        servos = tuple(ServoHealth(
+            id=ch.spec.id, joint=ch.spec.joint, alarm=ch.alarm, stuck=ch.stuck,
+            error=ch.error, error_flags='+'.join(error_names(ch.error)) or 'none',
+            temperature_c=ch.temperature_c, voltage_v=ch.voltage_v,
+            age_s=math.inf if ch.last_ok_s is None else max(0.0, now_s - ch.last_ok_s),
+            alarms=ch.alarms, recoveries=ch.recoveries, comm_errors=CommErrors(**ch.comm_errors),
+            position_rad=ch.position_rad, goal_register=ch.goal_reg,
+            last_error=ch.last_error_text, resuming=ch.resuming) for ch in self.channels)
+        return BusHealth(state=self.state, connected=self.connected, last_error=self.last_error,
+                         loop_rate_hz=self.loop_rate_hz(), counters=counters,
+                         torque_wanted=self.torque_wanted, holding=self.holding, servos=servos)

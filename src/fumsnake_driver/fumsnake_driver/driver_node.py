@@ -20,10 +20,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from fumsnake_description.node_support import (
-    ERROR,
-    OK,
     STREAM_QOS,
-    WARN,
     CommandSourceFilter,
     DiagnosticsPublisher,
     make_status,
@@ -36,8 +33,8 @@ from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
+from fumsnake_driver.health import HealthGrader
 from fumsnake_driver.parameters import DRIVER_NODE
-from fumsnake_driver.servo_status import servo_status
 from fumsnake_driver.timing import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 
 NODE_NAME = DRIVER_NODE.node
@@ -70,7 +67,7 @@ class DriverNode(Node):
                                            values['allowed_command_sources'],
                                            max_rate_hz=values['max_command_rate_hz'])
         self._refusing = ''
-        self._comm_errors: dict[int, dict] = {}   # per servo at the last report
+        self._grader = HealthGrader(NODE_NAME, self.port)
 
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM_QOS)
         self.diagnostics = DiagnosticsPublisher(self)
@@ -175,41 +172,11 @@ class DriverNode(Node):
         return response
 
     def _publish_diagnostics(self) -> None:
-        now = time.monotonic()
-        health = self.bus.health(now)
-        counters = health['counters']
-        statuses = []
-        if health['connected']:
-            level, message = OK, 'running'
-            if health['holding']:
-                level, message = OK, 'running, holding (no fresh command)'
-        else:
-            level, message = ERROR, f'disconnected: {health["last_error"] or "connecting"}'
-        if self.bus.failures:
-            level = max(level, WARN)
-        values = {'port': self.port, 'state': health['state'],
-                  'loop_rate_hz': health['loop_rate_hz'], 'torque_wanted': health['torque_wanted'],
-                  'thread_errors': self.bus.failures, 'last_thread_error': self.bus.last_failure,
-                  'last_error': health['last_error'], **counters}
-        statuses.append(make_status(f'{NODE_NAME}: bus', hardware_id=self.port, level=level,
-                                    message=message, values=values))
-        for s in health['servos']:
-            level, text = servo_status(s, connected=health['connected'],
-                                       previous_errors=self._comm_errors.get(s['id']))
-            level = bytes([level])
-            self._comm_errors[s['id']] = dict(s['comm_errors'])
-            values = {'joint': s['joint'], 'position_rad': s['position_rad'],
-                      'temperature_c': s['temperature_c'], 'voltage_v': s['voltage_v'],
-                      'error_flags': s['error_flags'], 'age_s': s['age_s'],
-                      'no_reply': s['comm_errors']['no_reply'],
-                      'corrupt': s['comm_errors']['corrupt'],
-                      'rejected': s['comm_errors']['rejected'], 'alarms': s['alarms'],
-                      'recoveries': s['recoveries'], 'stuck': s['stuck'],
-                      'goal_register': s['goal_register'], 'last_error': s['last_error'],
-                      'loop_rate_hz': health['loop_rate_hz']}
-            statuses.append(make_status(f'{NODE_NAME}: servo {s["id"]} ({s["joint"]})',
-                                        hardware_id=f'rx64-id{s["id"]}', level=level,
-                                        message=text, values=values))
+        graded = self._grader.grade(self.bus.health(time.monotonic()),
+                                    failures=self.bus.failures,
+                                    last_failure=self.bus.last_failure)
+        statuses = [make_status(g.name, hardware_id=g.hardware_id, level=bytes([g.level]),
+                                message=g.message, values=g.values) for g in graded]
         statuses.append(self.sources.status(NODE_NAME))
         self.diagnostics.publish(statuses)
 

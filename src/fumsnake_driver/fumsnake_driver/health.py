@@ -1,0 +1,223 @@
+"""The driver's health as typed values, and their grading into diagnostic levels (pure: no rclpy).
+
+:meth:`Controller.health <fumsnake_driver.controller.Controller.health>` builds a
+:class:`BusHealth` in the bus loop's process; it is pickled through the bus process's pipe
+unchanged (frozen dataclasses of plain values pickle by module path);
+:meth:`BusProcess.health <fumsnake_driver.bus_process.BusProcess.health>` adds what only the
+node knows (its own rejected commands, the torque last asked for, how old the report is) with
+the methods below, and :class:`HealthGrader` turns it into :class:`GradedStatus` values
+(level, message, key/values) that the node only copies into ``DiagnosticStatus`` messages.
+Levels are diagnostic_msgs numbers: 0 OK, 1 WARN, 2 ERROR, 3 STALE.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+import dataclasses
+from dataclasses import dataclass
+
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+#: A servo with no reading for this long (bus connected) is ERROR, s.
+NO_READING_S = 0.5
+#: The comm error counters that mean a reply was lost or garbled on the wire.
+WIRE_ERRORS = ('no_reply', 'corrupt')
+
+
+@dataclass(frozen=True)
+class CommErrors:
+    """One servo's failed transactions since start-up."""
+
+    no_reply: int = 0
+    corrupt: int = 0
+    #: instruction errors reported by the servo (not the wire's fault)
+    rejected: int = 0
+
+
+@dataclass(frozen=True)
+class Counters:
+    """The driver's event counters since start-up (the bus status's key/values, in order)."""
+
+    cycles: int = 0
+    commands: int = 0
+    rejected_commands: int = 0
+    rejected_nonfinite: int = 0
+    rejected_names: int = 0
+    rejected_lengths: int = 0
+    rejected_points: int = 0
+    clamped_commands: int = 0
+    clamped_joints: int = 0
+    reconnects: int = 0
+    port_errors: int = 0
+    connect_failures: int = 0
+    refused_goals: int = 0
+    watchdog_holds: int = 0
+    interlock_holds: int = 0
+
+    def with_rejected(self, rejected: Mapping[str, int]) -> Counters:
+        """These counters plus commands rejected elsewhere (per kind: ``nonfinite``, ...)."""
+        changes = {f'rejected_{kind}': getattr(self, f'rejected_{kind}') + count
+                   for kind, count in rejected.items()}
+        return dataclasses.replace(self, **changes,
+                                   rejected_commands=self.rejected_commands
+                                   + sum(rejected.values()))
+
+
+@dataclass(frozen=True)
+class ServoHealth:
+    """One servo as the bus loop last saw it (SI units; NaN for a value never read)."""
+
+    id: int
+    joint: str
+    alarm: bool
+    stuck: bool
+    #: the servo's error byte, and its bits by name ('+'-joined, 'none')
+    error: int
+    error_flags: str
+    temperature_c: float
+    voltage_v: float
+    #: time since the last good state read, s (inf: never)
+    age_s: float
+    alarms: int
+    recoveries: int
+    comm_errors: CommErrors
+    position_rad: float
+    goal_register: int | None
+    last_error: str
+    resuming: bool
+
+
+@dataclass(frozen=True)
+class BusHealth:
+    """A snapshot of the whole driver (:meth:`Controller.health`)."""
+
+    state: str
+    connected: bool
+    last_error: str
+    loop_rate_hz: float
+    counters: Counters
+    torque_wanted: bool
+    holding: bool
+    servos: tuple[ServoHealth, ...]
+
+    def aged(self, late_s: float) -> BusHealth:
+        """The same report ``late_s`` later: every servo's reading that much older."""
+        return dataclasses.replace(self, servos=tuple(
+            dataclasses.replace(s, age_s=s.age_s + late_s) for s in self.servos))
+
+    def stale(self, silent_s: float) -> BusHealth:
+        """The report of a bus loop that has not reported for ``silent_s``: disconnected."""
+        return dataclasses.replace(self, connected=False, state='stale',
+                                   last_error=f'bus process silent for {silent_s:.1f} s')
+
+
+@dataclass(frozen=True)
+class GradedStatus:
+    """One diagnostic status, graded: what a ``DiagnosticStatus`` message carries."""
+
+    name: str
+    hardware_id: str
+    level: int
+    message: str
+    values: dict
+
+
+def servo_level(servo: ServoHealth, *, connected: bool,
+                previous_errors: CommErrors | None) -> tuple[int, str]:
+    """(level, message) of one servo.
+
+    Args:
+        servo: the servo's health.
+        connected: the bus is open.
+        previous_errors: ``comm_errors`` at the previous report (None: the first report).
+            Replies lost or corrupted since then make the servo WARN: a bus that drops or garbles
+            a share of its replies (noise, a loose connector, replies later than the timeout)
+            still delivers fresh readings, so the reading's age alone never shows it.
+    """
+    problems = []
+    level = OK
+    if not connected:
+        level = STALE
+        problems.append('bus disconnected')
+    if servo.alarm:
+        level = max(level, ERROR) if level != STALE else level
+        problems.append(f'alarm shutdown ({servo.error_flags}), recovering')
+    elif servo.error:
+        level = max(level, WARN) if level != STALE else level
+        problems.append(f'error flags {servo.error_flags}')
+    if servo.stuck:
+        level = ERROR if level != STALE else level
+        problems.append('not following its goal (stuck?)')
+    if servo.age_s > NO_READING_S and connected:
+        level = ERROR
+        problems.append(f'no reading for {servo.age_s:.2f} s')
+    if previous_errors is not None and connected:
+        new = {k: getattr(servo.comm_errors, k) - getattr(previous_errors, k)
+               for k in WIRE_ERRORS}
+        if any(n > 0 for n in new.values()):
+            level = max(level, WARN)
+            problems.append(f'{new["no_reply"]} replies lost, {new["corrupt"]} corrupted since '
+                            'the last report')
+    return level, '; '.join(problems) or 'ok'
+
+
+def bus_status(health: BusHealth, *, node_name: str, port: str, failures: int,
+               last_failure: str) -> GradedStatus:
+    """The ``<node>: bus`` status: connection, holding, the loop's failures and every counter.
+
+    Args:
+        failures: exceptions in a cycle and deaths of the bus process so far (WARN if any).
+        last_failure: the text of the last one.
+    """
+    if health.connected:
+        level, message = OK, 'running'
+        if health.holding:
+            message = 'running, holding (no fresh command)'
+    else:
+        level, message = ERROR, f'disconnected: {health.last_error or "connecting"}'
+    if failures:
+        level = max(level, WARN)
+    values = {'port': port, 'state': health.state, 'loop_rate_hz': health.loop_rate_hz,
+              'torque_wanted': health.torque_wanted, 'thread_errors': failures,
+              'last_thread_error': last_failure, 'last_error': health.last_error,
+              **dataclasses.asdict(health.counters)}
+    return GradedStatus(f'{node_name}: bus', port, level, message, values)
+
+
+def servo_status(servo: ServoHealth, *, node_name: str, connected: bool, loop_rate_hz: float,
+                 previous_errors: CommErrors | None) -> GradedStatus:
+    """The ``<node>: servo <id> (<joint>)`` status (level: :func:`servo_level`)."""
+    level, message = servo_level(servo, connected=connected, previous_errors=previous_errors)
+    errors = servo.comm_errors
+    values = {'joint': servo.joint, 'position_rad': servo.position_rad,
+              'temperature_c': servo.temperature_c, 'voltage_v': servo.voltage_v,
+              'error_flags': servo.error_flags, 'age_s': servo.age_s,
+              'no_reply': errors.no_reply, 'corrupt': errors.corrupt,
+              'rejected': errors.rejected, 'alarms': servo.alarms,
+              'recoveries': servo.recoveries, 'stuck': servo.stuck,
+              'goal_register': servo.goal_register, 'last_error': servo.last_error,
+              'loop_rate_hz': loop_rate_hz}
+    return GradedStatus(f'{node_name}: servo {servo.id} ({servo.joint})',
+                        f'rx64-id{servo.id}', level, message, values)
+
+
+class HealthGrader:
+    """Grades successive health reports; remembers each servo's comm errors at the previous
+    one (lost replies since then WARN)."""
+
+    def __init__(self, node_name: str, port: str):
+        self.node_name = node_name
+        self.port = port
+        self._previous: dict[int, CommErrors] = {}
+
+    def grade(self, health: BusHealth, *, failures: int,
+              last_failure: str) -> list[GradedStatus]:
+        """The bus status, then one per servo in config order."""
+        statuses = [bus_status(health, node_name=self.node_name, port=self.port,
+                               failures=failures, last_failure=last_failure)]
+        for servo in health.servos:
+            statuses.append(servo_status(servo, node_name=self.node_name,
+                                         connected=health.connected,
+                                         loop_rate_hz=health.loop_rate_hz,
+                                         previous_errors=self._previous.get(servo.id)))
+            self._previous[servo.id] = servo.comm_errors
+        return statuses

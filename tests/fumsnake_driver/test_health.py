@@ -1,0 +1,159 @@
+"""The driver's health values and their grading: one servo's /diagnostics level (lost and
+corrupted replies show even while readings stay fresh: the soak's dropped / corrupted replies
+were invisible, every servo stayed OK), the bus status, and the values crossing the bus
+process's pipe."""
+
+import dataclasses
+import math
+import pickle
+
+import pytest
+
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_driver.bus_process import BusLoopSettings, make_controller
+from fumsnake_driver.controller import REJECT_KINDS, DriverSettings
+from fumsnake_driver.health import (
+    ERROR,
+    OK,
+    STALE,
+    WARN,
+    BusHealth,
+    CommErrors,
+    Counters,
+    HealthGrader,
+    ServoHealth,
+    bus_status,
+    servo_level,
+)
+
+CONFIG = load_robot_config('fumsnake5.yaml')
+
+
+def servo(**changes):
+    base = ServoHealth(id=3, joint='joint2_yaw', alarm=False, stuck=False, error=0,
+                       error_flags='none', temperature_c=40.0, voltage_v=12.0, age_s=0.01,
+                       alarms=0, recoveries=0, comm_errors=CommErrors(), position_rad=0.1,
+                       goal_register=530, last_error='', resuming=False)
+    return dataclasses.replace(base, **changes)
+
+
+def bus(**changes):
+    base = BusHealth(state='running', connected=True, last_error='', loop_rate_hz=250.0,
+                     counters=Counters(), torque_wanted=True, holding=False,
+                     servos=(servo(),))
+    return dataclasses.replace(base, **changes)
+
+
+def errors(no_reply=0, corrupt=0, rejected=0):
+    return CommErrors(no_reply=no_reply, corrupt=corrupt, rejected=rejected)
+
+
+@pytest.mark.parametrize('now, before, level', [
+    (errors(), errors(), OK),
+    (errors(no_reply=3), errors(no_reply=3), OK),          # old errors: OK again
+    (errors(no_reply=4), errors(no_reply=3), WARN),        # one lost reply since the last report
+    (errors(corrupt=7), errors(corrupt=2), WARN),
+    (errors(rejected=5), errors(), OK),                    # a refused instruction is not the wire
+])
+def test_fresh_readings_with_lost_or_corrupted_replies_warn(now, before, level):
+    got, message = servo_level(servo(comm_errors=now), connected=True, previous_errors=before)
+    assert got == level
+    if level == WARN:
+        lost = now.no_reply - before.no_reply
+        bad = now.corrupt - before.corrupt
+        assert f'{lost} replies lost, {bad} corrupted' in message
+
+
+def test_first_report_has_nothing_to_compare_with():
+    assert servo_level(servo(comm_errors=errors(no_reply=9)), connected=True,
+                       previous_errors=None) == (OK, 'ok')
+
+
+@pytest.mark.parametrize('changes, connected, level', [
+    ({'age_s': 0.6}, True, ERROR),
+    ({'age_s': 0.6}, False, STALE),
+    ({'alarm': True, 'error': 32, 'error_flags': 'overload'}, True, ERROR),
+    ({'error': 1, 'error_flags': 'input_voltage'}, True, WARN),
+    ({'stuck': True}, True, ERROR),
+    ({'stuck': True}, False, STALE),
+])
+def test_the_other_conditions_keep_their_levels(changes, connected, level):
+    assert servo_level(servo(**changes), connected=connected, previous_errors=None)[0] == level
+
+
+def test_a_disconnected_bus_stays_stale_whatever_was_lost():
+    got, _ = servo_level(servo(comm_errors=errors(no_reply=50)), connected=False,
+                         previous_errors=errors())
+    assert got == STALE
+
+
+@pytest.mark.parametrize('changes, failures, level, message', [
+    ({}, 0, OK, 'running'),
+    ({'holding': True}, 0, OK, 'running, holding (no fresh command)'),
+    ({}, 2, WARN, 'running'),
+    ({'connected': False, 'last_error': 'no reply from IDs [1]'}, 0, ERROR,
+     'disconnected: no reply from IDs [1]'),
+    ({'connected': False}, 1, ERROR, 'disconnected: connecting'),
+])
+def test_bus_status_levels_and_messages(changes, failures, level, message):
+    status = bus_status(bus(**changes), node_name='driver_node', port='/dev/ttyUSB0',
+                        failures=failures, last_failure='')
+    assert (status.name, status.hardware_id) == ('driver_node: bus', '/dev/ttyUSB0')
+    assert (status.level, status.message) == (level, message)
+
+
+def test_bus_status_values_are_the_documented_keys_then_every_counter():
+    status = bus_status(bus(counters=Counters(cycles=7, refused_goals=1)), node_name='driver_node',
+                        port='/tmp/bus', failures=1, last_failure='ValueError: x')
+    head = ['port', 'state', 'loop_rate_hz', 'torque_wanted', 'thread_errors',
+            'last_thread_error', 'last_error']
+    assert list(status.values)[:len(head)] == head
+    assert list(status.values)[len(head):] == [f.name for f in dataclasses.fields(Counters)]
+    assert status.values['cycles'] == 7 and status.values['thread_errors'] == 1
+
+
+def test_the_grader_names_each_servo_and_warns_on_new_lost_replies_only():
+    grader = HealthGrader('driver_node', '/tmp/bus')
+    first = grader.grade(bus(servos=(servo(comm_errors=errors(no_reply=2)),)), failures=0,
+                         last_failure='')
+    assert [s.name for s in first] == ['driver_node: bus', 'driver_node: servo 3 (joint2_yaw)']
+    servo_status = first[1]
+    assert servo_status.hardware_id == 'rx64-id3' and servo_status.level == OK
+    assert {k: servo_status.values[k] for k in ('no_reply', 'corrupt', 'rejected')} == {
+        'no_reply': 2, 'corrupt': 0, 'rejected': 0}
+    assert servo_status.values['loop_rate_hz'] == 250.0
+    second = grader.grade(bus(servos=(servo(comm_errors=errors(no_reply=3)),)), failures=0,
+                          last_failure='')
+    assert second[1].level == WARN and '1 replies lost, 0 corrupted' in second[1].message
+    third = grader.grade(bus(servos=(servo(comm_errors=errors(no_reply=3)),)), failures=0,
+                         last_failure='')
+    assert third[1].level == OK
+
+
+def test_counters_add_the_commands_rejected_by_the_node():
+    counters = Counters(rejected_commands=2, rejected_names=2)
+    got = counters.with_rejected({'names': 1, 'points': 3})
+    assert (got.rejected_commands, got.rejected_names, got.rejected_points) == (6, 3, 3)
+    assert {f'rejected_{k}' for k in REJECT_KINDS} <= {f.name for f in dataclasses.fields(got)}
+
+
+def test_a_late_report_ages_and_a_silent_loop_is_stale():
+    health = bus()
+    assert health.aged(0.25).servos[0].age_s == pytest.approx(0.26)
+    stale = health.stale(4.0)
+    assert (stale.connected, stale.state, stale.last_error) == (
+        False, 'stale', 'bus process silent for 4.0 s')
+
+
+def test_the_controllers_health_crosses_a_pipe_unchanged():
+    ctrl = make_controller(CONFIG, DriverSettings(),
+                           BusLoopSettings(port='/nonexistent', baud=1_000_000))
+    health = ctrl.health(1.0)
+    assert isinstance(health, BusHealth) and not health.connected
+    assert [s.joint for s in health.servos] == list(CONFIG.joint_names)
+    assert all(math.isinf(s.age_s) for s in health.servos)
+    copy = pickle.loads(pickle.dumps(health))
+    assert copy.counters == health.counters and copy.state == health.state
+    assert [s.id for s in copy.servos] == [s.id for s in health.servos]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        health.connected = True
