@@ -11,7 +11,6 @@ Usage: .venv/bin/python scripts/bench_gait.py [--seconds 20] [--rate-hz 100]
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 import sys
 import tempfile
@@ -19,6 +18,7 @@ import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
+import ros_env
 from workspace import REPO, Install, NodeProcess, colcon_build
 
 TARGET_P99_MS = 2.0
@@ -30,8 +30,7 @@ def main(argv=None) -> int:
     parser.add_argument('--seconds', type=float, default=20.0)
     parser.add_argument('--rate-hz', type=float, default=100.0)
     args = parser.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_DOMAIN_ID', str(120 - os.getpid() % 15))
+    ros_env.apply()
 
     import numpy as np
     import rclpy

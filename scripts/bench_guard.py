@@ -37,8 +37,10 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / 'tests'))
 sys.path.insert(0, str(REPO / 'src' / 'fumsnake_driver'))
 sys.path.insert(0, str(REPO / 'src' / 'fumsnake_description'))
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', str(215 + os.getpid() % 18))
+sys.path.insert(0, str(REPO / 'scripts' / 'lib'))
+import ros_env  # noqa: E402
+
+ros_env.apply()
 
 from support.workspace import Install, NodeProcess, colcon_build, wait_for  # noqa: E402
 

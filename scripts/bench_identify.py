@@ -18,8 +18,10 @@ import sys
 import tempfile
 import time
 
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
+import ros_env
+
+ros_env.apply()
 REPO = Path(__file__).resolve().parents[1]
 for pkg in sorted((REPO / 'src').iterdir()):
     if (pkg / 'package.xml').is_file():

@@ -11,7 +11,6 @@ Usage: .venv/bin/python scripts/bench_memory.py [--seconds 15]
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 import sys
 import tempfile
@@ -20,6 +19,7 @@ import time
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
+import ros_env
 import sim
 from workspace import REPO, Install, colcon_build
 
@@ -47,8 +47,7 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--seconds', type=float, default=15.0)
     args = parser.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_DOMAIN_ID', str(150 - os.getpid() % 40))
+    ros_env.apply()
     install = Install(colcon_build(REPO / '.ws'))
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp)

@@ -25,6 +25,7 @@ import time
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
+import ros_env
 import sim
 from workspace import REPO, Install, colcon_build
 
@@ -125,8 +126,7 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--seconds', type=float, default=20.0)
     args = parser.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_DOMAIN_ID', str(160 - os.getpid() % 40))
+    ros_env.apply()
     install = Install(colcon_build(REPO / '.ws'))
     sim.warm_up_model(install, 'fumsnake5.yaml')
     per_step_us, rtf, physics_us = plant_alone(install)

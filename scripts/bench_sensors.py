@@ -36,10 +36,10 @@ import time
 ROOT = Path(__file__).resolve().parents[1]
 SRC_PATHS = [str(ROOT / 'src' / p) for p in ('fumsnake_sensors', 'fumsnake_description')]
 TESTS = str(ROOT / 'tests')        # support/rtsp_camera.py, support/rtsp_frames.py
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', str(215 + os.getpid() % 17))
-os.environ.pop('ROS_STATIC_PEERS', None)
 sys.path[:0] = SRC_PATHS + [str(ROOT / 'scripts' / 'lib'), TESTS]
+import ros_env  # noqa: E402
+
+ros_env.apply()
 
 import yaml  # noqa: E402
 

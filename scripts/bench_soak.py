@@ -23,6 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
 from soak_eval import MAX_MISSING_S, MAX_RSS_GROWTH_B
 
+import ros_env
+
 SCRIPTS = Path(__file__).resolve().parent
 
 
@@ -79,8 +81,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.run is None:
         out = Path(tempfile.mkdtemp(prefix='bench_soak_'))
-        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        env.setdefault('ROS_DOMAIN_ID', '57')
+        env = ros_env.apply(dict(os.environ))
         result = subprocess.run([sys.executable, str(SCRIPTS / 'soak.py'), '--minutes',
                                  str(args.minutes), '--seed', str(args.seed), '--quiet',
                                  '--out', str(out)], env=env, capture_output=True, text=True,

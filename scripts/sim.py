@@ -32,6 +32,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
+import ros_env
 from workspace import REPO, Install, NodeProcess, colcon_build, wait_for
 
 #: The simulated robot, in start order: (package, executable). The plant first (the mocks wait
@@ -227,8 +228,9 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     shutil.copy(robot_file, run_dir / 'robot.yaml')  # the run folder says what robot it was
-    # what robot.launch.py does: reliable streams repair a lost sample within 0.1 s, not 3 s
-    os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(share_config / 'fastdds.xml'))
+    # the stack's Fast DDS profile as robot.launch.py sets it (FASTRTPS_DEFAULT_PROFILES_FILE,
+    # unless set): reliable streams repair a lost sample within 0.1 s, not 3 s
+    ros_env.apply(fastdds_profile=share_config / 'fastdds.xml')
     warm_up_model(install, args.config)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())

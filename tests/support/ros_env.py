@@ -1,16 +1,12 @@
-"""The discovery environment every test and script uses: localhost only, a domain of its own."""
+"""The discovery environment of scripts/lib/ros_env.py (one implementation for scripts and
+tests): localhost only, a domain of its own unless the caller (scripts/test, a benchmark) chose
+one."""
 
-import os
+from pathlib import Path
+import sys
 
-# 0-101 and 215-232 are the safe ROS_DOMAIN_ID ranges; tests take one from the lower range
-# unless the caller (scripts/test, a benchmark) already chose one.
-DEFAULT_TEST_DOMAIN_ID = 1 + os.getpid() % 100
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'scripts' / 'lib'))
 
+from ros_env import FASTDDS_PROFILE, SAFE_DOMAIN_IDS, apply, default_domain_id
 
-def apply(environ=None) -> dict:
-    """Set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID in ``environ``."""
-    env = os.environ if environ is None else environ
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.setdefault('ROS_DOMAIN_ID', str(DEFAULT_TEST_DOMAIN_ID))
-    env.pop('ROS_STATIC_PEERS', None)
-    return env
+__all__ = ['FASTDDS_PROFILE', 'SAFE_DOMAIN_IDS', 'apply', 'default_domain_id']

@@ -1,0 +1,65 @@
+"""The ROS environment of every script and test: discovery on this machine only, a domain of
+its own, and (for a stack that is started) the stack's Fast DDS profile.
+
+Python: ``ros_env.apply()`` (``os.environ``) or ``ros_env.apply(env)`` (a copy for a child).
+Shell (scripts/test, scripts/run_sim, scripts/bench): ``eval "$("$py" scripts/lib/ros_env.py)"``
+prints the same settings as ``export`` lines.
+"""
+
+from __future__ import annotations
+
+from collections.abc import MutableMapping
+import os
+from pathlib import Path
+import shlex
+import sys
+
+#: The ROS_DOMAIN_IDs that are safe on every Linux machine (their DDS ports clear of the
+#: ephemeral port range); one is taken from here when none is set.
+SAFE_DOMAIN_IDS = range(0, 102)
+#: The stack's Fast DDS profile in the source tree (an install has it under
+#: share/fumsnake_description/config/).
+FASTDDS_PROFILE = Path(__file__).resolve().parents[2] / 'config' / 'fastdds.xml'
+PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+
+
+def default_domain_id(pid: int | None = None) -> int:
+    """A domain id for a run that has none: 1..100 from the process id (0 is left to whoever
+    runs ROS by hand), so two runs at once seldom share one."""
+    return 1 + (os.getpid() if pid is None else pid) % 100
+
+
+def apply(environ: MutableMapping[str, str] | None = None, *,
+          fastdds_profile: Path | None = None) -> MutableMapping[str, str]:
+    """Set up ``environ`` (default ``os.environ``) for ROS; returns it.
+
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and no ROS_STATIC_PEERS (nothing is discovered
+    beyond this machine), a ROS_DOMAIN_ID of :data:`SAFE_DOMAIN_IDS` unless one is set already
+    (a caller's choice is kept), and ``fastdds_profile`` as the Fast DDS profile unless one is
+    set already (None: left as it is).
+    """
+    env = os.environ if environ is None else environ
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_STATIC_PEERS', None)
+    env.setdefault('ROS_DOMAIN_ID', str(default_domain_id()))
+    if fastdds_profile is not None:
+        env.setdefault(PROFILE_VARIABLE, str(fastdds_profile))
+    return env
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the settings of :func:`apply` on the current environment as shell lines."""
+    args = sys.argv[1:] if argv is None else argv
+    if args:
+        print('usage: ros_env.py   (prints export lines: eval "$(python ros_env.py)")',
+              file=sys.stderr)
+        return 2
+    env = apply(dict(os.environ))
+    print('unset ROS_STATIC_PEERS')
+    for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID'):
+        print(f'export {name}={shlex.quote(env[name])}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,50 @@
+"""scripts/lib/ros_env.py: the one ROS environment of the scripts and tests."""
+
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+from support import ros_env
+
+SCRIPT = Path(__file__).resolve().parents[2] / 'scripts' / 'lib' / 'ros_env.py'
+
+
+@pytest.mark.parametrize('pid', [0, 1, 99, 100, 101, 4_194_303, 123_456])
+def test_the_default_domain_is_in_the_safe_range(pid):
+    assert ros_env.default_domain_id(pid) in ros_env.SAFE_DOMAIN_IDS
+    assert ros_env.SAFE_DOMAIN_IDS == range(0, 102)
+
+
+def test_localhost_discovery_and_a_domain_when_none_is_set():
+    env = ros_env.apply({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
+                         'ROS_STATIC_PEERS': '192.168.1.2'})
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert 'ROS_STATIC_PEERS' not in env
+    assert int(env['ROS_DOMAIN_ID']) in ros_env.SAFE_DOMAIN_IDS
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in env
+
+
+def test_a_domain_and_a_profile_the_caller_set_are_kept():
+    env = ros_env.apply({'ROS_DOMAIN_ID': '215', 'FASTRTPS_DEFAULT_PROFILES_FILE': '/my.xml'},
+                        fastdds_profile=ros_env.FASTDDS_PROFILE)
+    assert (env['ROS_DOMAIN_ID'], env['FASTRTPS_DEFAULT_PROFILES_FILE']) == ('215', '/my.xml')
+    env = ros_env.apply({}, fastdds_profile=ros_env.FASTDDS_PROFILE)
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(ros_env.FASTDDS_PROFILE)
+    assert ros_env.FASTDDS_PROFILE.is_file()
+
+
+@pytest.mark.parametrize('preset, expected', [('', None), ('42', '42')])
+def test_the_shell_form_exports_the_same(preset, expected):
+    env = {k: v for k, v in os.environ.items() if not k.startswith('ROS_')}
+    if preset:
+        env['ROS_DOMAIN_ID'] = preset
+    env['ROS_STATIC_PEERS'] = '10.0.0.1'
+    shell = (f'eval "$({sys.executable} {SCRIPT})"; '
+             'echo "$ROS_AUTOMATIC_DISCOVERY_RANGE $ROS_DOMAIN_ID ${ROS_STATIC_PEERS-unset}"')
+    out = subprocess.run(['bash', '-c', shell], env=env, capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out[0] == 'LOCALHOST' and out[2] == 'unset'
+    assert out[1] == expected if expected else int(out[1]) in ros_env.SAFE_DOMAIN_IDS
