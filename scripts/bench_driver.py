@@ -32,6 +32,7 @@ sys.path.insert(0, str(REPO / 'tests'))
 sys.path.insert(0, str(REPO / 'src' / 'fumsnake_driver'))
 sys.path.insert(0, str(REPO / 'src' / 'fumsnake_description'))
 sys.path.insert(0, str(REPO / 'scripts' / 'lib'))
+from bench_table import Row, report  # noqa: E402
 import ros_env  # noqa: E402
 
 ros_env.apply()
@@ -349,12 +350,7 @@ def main() -> int:
           f'pinned: driver bus loop and mock serving thread on {pin}, bus_loop_nice '
           f'{PTY_BUS_LOOP_NICE} unless marked; not pinned: default nice; '
           f'bus errors {errors} / not pinned {free_errors}')
-    width = max(len(r[0]) for r in rows)
-    print(f'{"figure":<{width}} | {"measured":>10} | {"target":>9} | pass/fail')
-    print('-' * (width + 38))
-    for figure, measured, target, ok in rows:
-        verdict = '-' if ok is None else ('pass' if ok else 'FAIL')
-        print(f'{figure:<{width}} | {measured:>10} | {target:>9} | {verdict}')
+    report(Row.check(*r) for r in rows)
     print(f'load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs '
           '(other processes on the machine lower both ratios)')
     return 0 if rate >= 100 and ratio >= 0.7 and free_rate >= 100 else 1

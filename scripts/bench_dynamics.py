@@ -24,6 +24,7 @@ import sys
 import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
+from bench_table import Row, report
 import ros_env
 
 ros_env.apply()
@@ -242,13 +243,8 @@ def main() -> int:
         study.append((dt, np.abs(np.abs(run.tau).max(axis=0) - ref_peak).max(),
                       np.sqrt(np.mean(err ** 2)), e_pos))
 
-    width = max(len(r[0]) for r in rows)
-    print(f'dynamics benchmark: {config.name}, {model.n_dof} DOF, {os.cpu_count()} CPUs')
-    print(f'{"figure":<{width}} | {"measured":>12} | {"target":<30} | pass/fail')
-    print('-' * (width + 60))
-    for name, measured, target, ok in rows:
-        verdict = '' if ok is None else ('PASS' if ok else 'FAIL')
-        print(f'{name:<{width}} | {measured:>12} | {target:<30} | {verdict}')
+    report((Row.check(*r) for r in rows),
+           title=f'dynamics benchmark: {config.name}, {model.n_dof} DOF, {os.cpu_count()} CPUs')
     print()
     print('RK4 convergence, 10 s Fig. 5 run, errors against dt = 0.125 ms:')
     print(f'{"dt (ms)":>8} | {"peak |tau| err (N m)":>21} | {"RMS tau err (N m)":>18} | '

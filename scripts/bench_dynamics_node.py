@@ -25,6 +25,7 @@ import sys
 import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
+from bench_table import Row, report
 import ros_env
 
 ros_env.apply()
@@ -238,13 +239,8 @@ def main(argv=None) -> int:
         rows.append((f'{label} ({duration:.2f} s)',
                      f'{median * 1e3:.1f} ms (max {worst * 1e3:.1f})', target,
                      median <= 0.05 if key == 'period' else None))
-    width = max(len(r[0]) for r in rows)
-    print(f'dynamics_node benchmark: paper_sim, {os.cpu_count()} CPUs')
-    print(f'{"figure":<{width}} | {"measured":>24} | {"target":<10} | pass/fail')
-    print('-' * (width + 52))
-    for name, measured, target, ok in rows:
-        verdict = '' if ok is None else ('PASS' if ok else 'FAIL')
-        print(f'{name:<{width}} | {measured:>24} | {target:<10} | {verdict}')
+    report((Row.check(*r) for r in rows),
+           title=f'dynamics_node benchmark: paper_sim, {os.cpu_count()} CPUs')
     return 0
 
 

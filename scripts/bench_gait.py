@@ -18,6 +18,7 @@ import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
+from bench_table import Row, report
 import ros_env
 from workspace import REPO, Install, NodeProcess, colcon_build
 
@@ -67,26 +68,19 @@ def main(argv=None) -> int:
     receive = np.abs(np.diff(arrivals) - period) * 1e3
     p50, p99, worst = np.percentile(publish, 50), np.percentile(publish, 99), publish.max()
     rows = [
-        ('messages', f'{len(stamps)} in {args.seconds:g} s', f'{args.rate_hz * args.seconds:.0f}',
-         ''),
-        ('achieved rate (Hz)', f'{(len(stamps) - 1) / (stamps[-1] - stamps[0]):.2f}',
-         f'{args.rate_hz:g}', ''),
-        ('publish jitter p50 (ms)', f'{p50:.3f}', '', ''),
-        ('publish jitter p99 (ms)', f'{p99:.3f}', f'<= {TARGET_P99_MS}',
-         'PASS' if p99 <= TARGET_P99_MS else 'FAIL'),
-        ('publish jitter max (ms)', f'{worst:.3f}', '', ''),
-        ('receive jitter p99 (ms, info)', f'{np.percentile(receive, 99):.3f}', '', ''),
+        Row.check('messages', f'{len(stamps)} in {args.seconds:g} s',
+                  f'{args.rate_hz * args.seconds:.0f}', None),
+        Row.check('achieved rate (Hz)', f'{(len(stamps) - 1) / (stamps[-1] - stamps[0]):.2f}',
+                  f'{args.rate_hz:g}', None),
+        Row.check('publish jitter p50 (ms)', f'{p50:.3f}', '', None),
+        Row.check('publish jitter p99 (ms)', f'{p99:.3f}', f'<= {TARGET_P99_MS}',
+                  p99 <= TARGET_P99_MS),
+        Row.check('publish jitter max (ms)', f'{worst:.3f}', '', None),
+        Row.check('receive jitter p99 (ms, info)', f'{np.percentile(receive, 99):.3f}', '',
+                  None),
     ]
-    print_table('gait_node publish-period jitter', rows)
+    report(rows, title='gait_node publish-period jitter')
     return 0 if p99 <= TARGET_P99_MS else 1
-
-
-def print_table(title, rows):
-    print(f'\n{title}')
-    print(f'{"figure":32} | {"measured":>18} | {"target":>10} | result')
-    print('-' * 75)
-    for figure, measured, target, result in rows:
-        print(f'{figure:32} | {measured:>18} | {target:>10} | {result}')
 
 
 if __name__ == '__main__':

@@ -26,6 +26,7 @@ import threading
 import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
+from bench_table import Row, report
 import ros_env
 
 ros_env.apply()
@@ -230,13 +231,8 @@ def main(argv=None) -> int:
         ('CPU share of dynamics_node, governor_enabled:=false', f'{off:.1%}', '', None),
         ("  the governor's share (difference)", f'{on - off:+.1%}', '<= 5 %', on - off <= 0.05),
     ]
-    width = max(len(r[0]) for r in rows)
-    print(f'governor benchmark: paper_sim, budget {BUDGET_NM} N m, {os.cpu_count()} CPUs')
-    print(f'{"figure":<{width}} | {"measured":>12} | {"target":<10} | pass/fail')
-    print('-' * (width + 40))
-    for name, measured, target, ok in rows:
-        verdict = '' if ok is None else ('PASS' if ok else 'FAIL')
-        print(f'{name:<{width}} | {measured:>12} | {target:<10} | {verdict}')
+    report((Row.check(*r) for r in rows),
+           title=f'governor benchmark: paper_sim, budget {BUDGET_NM} N m, {os.cpu_count()} CPUs')
     print('latencies, ms: ' + ', '.join(f'{x * 1e3:.0f}' for x in latencies))
     return 0
 

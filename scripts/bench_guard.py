@@ -38,6 +38,7 @@ sys.path.insert(0, str(REPO / 'tests'))
 sys.path.insert(0, str(REPO / 'src' / 'fumsnake_driver'))
 sys.path.insert(0, str(REPO / 'src' / 'fumsnake_description'))
 sys.path.insert(0, str(REPO / 'scripts' / 'lib'))
+from bench_table import Row, report  # noqa: E402
 import ros_env  # noqa: E402
 
 ros_env.apply()
@@ -226,13 +227,7 @@ def main() -> int:
              f'{r["diagnostics_hz"] / base["diagnostics_hz"]:.0%}', '>= 80 %',
              r['diagnostics_hz'] >= 0.8 * base['diagnostics_hz']),
         ]
-    width = max(len(r[0]) for r in rows)
-    print()
-    print(f'{"figure":<{width}} | {"measured":>22} | {"target":>9} | pass/fail')
-    print('-' * (width + 50))
-    for figure, measured, target, ok in rows:
-        verdict = '-' if ok is None else ('pass' if ok else 'FAIL')
-        print(f'{figure:<{width}} | {measured:>22} | {target:>9} | {verdict}')
+    report(Row.check(*r) for r in rows)
     print(f'load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs '
           '(the flooder itself takes most of a CPU)')
     return 0 if all(ok for *_, ok in rows if ok is not None) else 1

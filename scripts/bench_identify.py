@@ -19,6 +19,7 @@ import tempfile
 import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
+from bench_table import Row, exit_code, report
 import ros_env
 
 ros_env.apply()
@@ -59,8 +60,8 @@ def main(argv=None) -> int:
         began = time.perf_counter()
         offline_bag.record(plant, lambda t: eq20(params, n, t), args.duration, bag)
         record_s = time.perf_counter() - began
-        rows.append((f'record {args.duration:g} s of plant as a bag', f'{record_s:.1f} s',
-                     '(info)', 'pass'))
+        rows.append(Row.check(f'record {args.duration:g} s of plant as a bag',
+                              f'{record_s:.1f} s', '(info)', None))
         model = SnakeModel.from_config(robot)
         noise = SensorNoise.for_robot(robot)
         for friction in ('viscous', 'coulomb'):
@@ -70,15 +71,11 @@ def main(argv=None) -> int:
             elapsed = time.perf_counter() - began
             print(f'{friction}: {result.iterations} iterations, {result.evaluations} replays, '
                   f'{elapsed:.1f} s', flush=True)
-            rows.append((f'fit a {args.duration:g} s bag ({friction}, 4 constants)',
-                         f'{elapsed:.1f} s', f'<= {TARGET_FIT_S:g} s',
-                         'pass' if elapsed <= TARGET_FIT_S else 'fail'))
-    print(f'\nidentification ({robot.name}, Eq. 21; machine: {os.cpu_count()} CPUs)')
-    print(f'{"figure":44} | {"measured":>14} | {"target":>14} | result')
-    print('-' * 90)
-    for figure, measured, target, result in rows:
-        print(f'{figure:44} | {measured:>14} | {target:>14} | {result}')
-    return 0 if all(r[3] != 'fail' for r in rows) else 1
+            rows.append(Row.check(f'fit a {args.duration:g} s bag ({friction}, 4 constants)',
+                                  f'{elapsed:.1f} s', f'<= {TARGET_FIT_S:g} s',
+                                  elapsed <= TARGET_FIT_S))
+    report(rows, title=f'identification ({robot.name}, Eq. 21; machine: {os.cpu_count()} CPUs)')
+    return exit_code(rows)
 
 
 if __name__ == '__main__':

@@ -19,6 +19,7 @@ import time
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
+from bench_table import Row, report
 import ros_env
 import sim
 from workspace import REPO, Install, colcon_build
@@ -63,16 +64,15 @@ def main(argv=None) -> int:
             for node in reversed(nodes):
                 node.stop()
     robot_side = sum(memory[name] for name in sim.ROBOT_SIDE)
-    print("\nresident memory of the simulated robot's nodes")
-    print(f'{"figure":40} | {"measured":>10} | {"target":>10} | result')
-    print('-' * 75)
+    rows = []
     for name, mb in memory.items():
         side = 'robot side' if name in sim.ROBOT_SIDE else (
             'mock' if name.startswith('mock') else 'base station or robot')
-        print(f'{"RSS " + name + " (" + side + ")":40} | {mb:7.1f} MB | {"":>10} | info')
+        rows.append(Row.check(f'RSS {name} ({side})', f'{mb:7.1f} MB', '', None))
     ok = robot_side < TARGET_ROBOT_SIDE_MB and not dead
-    print(f'{"RSS robot side (" + ", ".join(sim.ROBOT_SIDE) + ")":40} | {robot_side:7.1f} MB | '
-          f'{"< 400 MB":>10} | {"pass" if ok else "FAIL"}')
+    rows.append(Row.check(f'RSS robot side ({", ".join(sim.ROBOT_SIDE)})',
+                          f'{robot_side:7.1f} MB', f'< {TARGET_ROBOT_SIDE_MB:g} MB', ok))
+    report(rows, title="resident memory of the simulated robot's nodes")
     if dead:
         print(f'nodes that died: {dead}')
     return 0 if ok else 1

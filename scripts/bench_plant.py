@@ -25,6 +25,7 @@ import time
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
+from bench_table import Row, exit_code, report
 import ros_env
 import sim
 from workspace import REPO, Install, colcon_build
@@ -139,22 +140,18 @@ def main(argv=None) -> int:
     with_plant, without = (sum(runs[p]) / len(runs[p]) for p in (True, False))
     extra = with_plant - without
     rows = [
-        ('plant step (MuJoCo + servos)', f'{physics_us:.1f} us', '-', 'info'),
-        ('plant loop per step (+ sensing, truth)', f'{per_step_us:.1f} us', '-', 'info'),
-        ('plant real-time factor, alone', f'{rtf:.1f}x', f'>= {TARGET_REAL_TIME_FACTOR:g}x',
-         'pass' if rtf >= TARGET_REAL_TIME_FACTOR else 'fail'),
-        ('simulated robot CPU, with the plant', f'{with_plant:.2f} cores', '-', 'info'),
-        ('simulated robot CPU, mocks on their own', f'{without:.2f} cores', '-', 'info'),
-        ('simulated robot CPU, plant minus mocks', f'{extra:+.2f} cores',
-         f'<= +{TARGET_EXTRA_CORE:g} core', 'pass' if extra <= TARGET_EXTRA_CORE else 'fail'),
+        Row.check('plant step (MuJoCo + servos)', f'{physics_us:.1f} us', '-', None),
+        Row.check('plant loop per step (+ sensing, truth)', f'{per_step_us:.1f} us', '-', None),
+        Row.check('plant real-time factor, alone', f'{rtf:.1f}x',
+                  f'>= {TARGET_REAL_TIME_FACTOR:g}x', rtf >= TARGET_REAL_TIME_FACTOR),
+        Row.check('simulated robot CPU, with the plant', f'{with_plant:.2f} cores', '-', None),
+        Row.check('simulated robot CPU, mocks on their own', f'{without:.2f} cores', '-', None),
+        Row.check('simulated robot CPU, plant minus mocks', f'{extra:+.2f} cores',
+                  f'<= +{TARGET_EXTRA_CORE:g} core', extra <= TARGET_EXTRA_CORE),
     ]
-    print('\nsimulated robot plant (fumsnake5, Eq. 21; machine: '
-          f'{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f})')
-    print(f'{"figure":44} | {"measured":>14} | {"target":>14} | result')
-    print('-' * 90)
-    for figure, measured, target, result in rows:
-        print(f'{figure:44} | {measured:>14} | {target:>14} | {result}')
-    return 0 if all(r[3] != 'fail' for r in rows) else 1
+    report(rows, title='simulated robot plant (fumsnake5, Eq. 21; machine: '
+                       f'{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f})')
+    return exit_code(rows)
 
 
 if __name__ == '__main__':

@@ -43,6 +43,7 @@ ros_env.apply()
 
 import yaml  # noqa: E402
 
+from bench_table import Row, exit_code, report  # noqa: E402
 from workspace import free_port  # noqa: E402
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -371,7 +372,7 @@ def main() -> int:
             rtsp = bench_rtsp(args.seconds, Path(tmp), node)
 
     def row(name, value, target, ok):
-        rows.append((name, value, target, 'pass' if ok else 'FAIL'))
+        rows.append(Row.check(name, value, target, ok))
 
     row('link_sensors_node CPU, 8 boards @ 100 Hz (% of one core)',
         f'{100 * link["cpu_share"]:.1f} %', '<= 15 %', link['cpu_share'] <= 0.15)
@@ -379,17 +380,17 @@ def main() -> int:
         link['wrench_hz'] / 8 >= 95.0)
     row('  Range messages received per IR sensor', f'{link["range_hz"] / 64:.1f} Hz',
         f'{args.ir_rate_hz:g} Hz (ir_rate_hz)', link['range_hz'] / 64 >= 0.92 * args.ir_rate_hz)
-    row('  messages received (all topics)', f'{link["msgs_per_s"]:.0f} /s', '(info)', True)
+    row('  messages received (all topics)', f'{link["msgs_per_s"]:.0f} /s', '(info)', None)
     row('  mock_link_boards CPU (not part of the figure)',
-        f'{100 * link["mock_cpu_share"]:.1f} %', '(info)', True)
+        f'{100 * link["mock_cpu_share"]:.1f} %', '(info)', None)
     row('camera pass-through 640x480 MJPEG @ 30 fps: achieved fps', f'{cam["fps"]:.2f}',
         '>= 29.5', cam['fps'] >= 29.5)
     row('camera added latency p99 (mock send → subscriber)', f'{cam["p99_ms"]:.2f} ms',
         '<= 10 ms', cam['p99_ms'] <= 10.0)
-    row('  latency p50 / max', f'{cam["p50_ms"]:.2f} / {cam["max_ms"]:.2f} ms', '(info)', True)
+    row('  latency p50 / max', f'{cam["p50_ms"]:.2f} / {cam["max_ms"]:.2f} ms', '(info)', None)
     row('  frames missing / in order', f'{cam["missing"]} / {cam["in_order"]}', '0 / True',
         cam['missing'] == 0 and cam['in_order'])
-    row('  camera_node CPU (% of one core)', f'{100 * cam["cpu_share"]:.1f} %', '(info)', True)
+    row('  camera_node CPU (% of one core)', f'{100 * cam["cpu_share"]:.1f} %', '(info)', None)
     if 'unavailable' in rtsp:
         row('camera RTSP 640x480 H.264 @ 30 fps', f'not run: {rtsp["unavailable"]}', '-', False)
     else:
@@ -398,28 +399,20 @@ def main() -> int:
         row('camera RTSP added latency p99 (server encoder out → subscriber)',
             f'{rtsp["p99_ms"]:.1f} ms', '<= 50 ms', rtsp['p99_ms'] <= 50.0)
         row('  latency p50 / max', f'{rtsp["p50_ms"]:.1f} / {rtsp["max_ms"]:.1f} ms', '(info)',
-            True)
+            None)
         row('  of which to the decode stamp, p50', f'{rtsp["stamp_p50_ms"]:.1f} ms', '(info)',
-            True)
+            None)
         row('  achieved fps', f'{rtsp["fps"]:.2f}', '>= 29.5', rtsp['fps'] >= 29.5)
         row('  frames missing / in order', f'{rtsp["missing"]} / {rtsp["in_order"]}',
             '0 / True', rtsp['missing'] == 0 and rtsp['in_order'])
         row('  luma PSNR vs the served frames, min', f'{rtsp["psnr_min_db"]:.1f} dB', '>= 30 dB',
             rtsp['psnr_min_db'] >= 30.0)
         row('  RTSP server CPU, encoding (not part of the figure)',
-            f'{100 * rtsp["server_cpu_share"]:.1f} %', '(info)', True)
+            f'{100 * rtsp["server_cpu_share"]:.1f} %', '(info)', None)
     row('nodes exit 0 on SIGINT', f'{link["exit"]}, {cam["exit"]}, {rtsp.get("exit", 0)}',
         '0, 0, 0', link['exit'] == 0 and cam['exit'] == 0 and rtsp.get('exit', 0) == 0)
 
-    widths = [max(len(str(r[i])) for r in rows + [('figure', 'measured', 'target', 'result')])
-              for i in range(4)]
-    line = ' | '.join
-    print(line(h.ljust(w) for h, w in zip(('figure', 'measured', 'target', 'result'), widths,
-                                          strict=True)))
-    print('-+-'.join('-' * w for w in widths))
-    for r in rows:
-        print(line(str(c).ljust(w) for c, w in zip(r, widths, strict=True)))
-    return 0 if all(r[3] == 'pass' for r in rows) else 1
+    return exit_code(report(rows))
 
 
 if __name__ == '__main__':

@@ -23,13 +23,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
 from soak_eval import MAX_MISSING_S, MAX_RSS_GROWTH_B
 
+from bench_table import Row, exit_code, report
 import ros_env
 
 SCRIPTS = Path(__file__).resolve().parent
 
 
-def rows(report: dict) -> list[tuple[str, str, str, bool | None]]:
-    """(figure, measured, target, passed; None: information) of one soak verdict."""
+def rows(report: dict) -> list[Row]:
+    """The rows of one soak verdict (``soak.json``)."""
     faults = report['faults']
     expected = [f for f in faults if f['kind'] != 'parameter burst']
     detected = [f for f in expected if f['took'] and f['detected_after_s'] is not None]
@@ -68,7 +69,7 @@ def rows(report: dict) -> list[tuple[str, str, str, bool | None]]:
                     f'<= {MAX_RSS_GROWTH_B / 2**20:g} MB', growth <= MAX_RSS_GROWTH_B))
     else:
         out.append(('largest RSS growth from minute 2', 'run too short', '(info)', None))
-    return out
+    return [Row.check(*r) for r in out]
 
 
 def main(argv=None) -> int:
@@ -92,15 +93,8 @@ def main(argv=None) -> int:
             print(result.stderr[-4000:])
             return 2
         args.run = runs[-1]
-    report = json.loads((args.run / 'soak.json').read_text())
-    graded = rows(report)
-    print(f'\nsoak of {args.run}')
-    print(f'{"figure":60} | {"measured":>18} | {"target":>8} | result')
-    print('-' * 100)
-    for figure, measured, target, passed in graded:
-        verdict = 'info' if passed is None else 'pass' if passed else 'fail'
-        print(f'{figure:60} | {measured:>18} | {target:>8} | {verdict}')
-    return 1 if any(passed is False for *_, passed in graded) else 0
+    verdict = json.loads((args.run / 'soak.json').read_text())
+    return exit_code(report(rows(verdict), title=f'soak of {args.run}'))
 
 
 if __name__ == '__main__':
