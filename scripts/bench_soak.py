@@ -29,9 +29,9 @@ import ros_env
 SCRIPTS = Path(__file__).resolve().parent
 
 
-def rows(report: dict) -> list[Row]:
+def rows(verdict: dict) -> list[Row]:
     """The rows of one soak verdict (``soak.json``)."""
-    faults = report['faults']
+    faults = verdict['faults']
     expected = [f for f in faults if f['kind'] != 'parameter burst']
     detected = [f for f in expected if f['took'] and f['detected_after_s'] is not None]
     recovered = [f for f in faults if f['recovered_after_s'] is not None]
@@ -52,17 +52,17 @@ def rows(report: dict) -> list[Row]:
         out.append((f'slowest recovery ({worst["kind"]})', f'{worst["recovered_after_s"]:.2f} s',
                     '(info)', None))
     out += [
-        ('goals beyond the joint limit on the bus', str(report['goals_beyond_limit']), '0',
-         report['goals_beyond_limit'] == 0),
-        ('unplanned node exits', str(len(report['unplanned_exits'])), '0',
-         not report['unplanned_exits']),
+        ('goals beyond the joint limit on the bus', str(verdict['goals_beyond_limit']), '0',
+         verdict['goals_beyond_limit'] == 0),
+        ('unplanned node exits', str(len(verdict['unplanned_exits'])), '0',
+         not verdict['unplanned_exits']),
     ]
-    if report['streams']:
-        topic, worst = max(report['streams'].items(), key=lambda kv: kv[1]['missing_s'])
+    if verdict['streams']:
+        topic, worst = max(verdict['streams'].items(), key=lambda kv: kv[1]['missing_s'])
         out.append((f'worst stream outside fault windows ({topic})',
                     f'{worst["missing_s"]:.2f} s missing', f'<= {MAX_MISSING_S:g} s',
                     worst['missing_s'] <= MAX_MISSING_S))
-    grown = {n: m['growth_b'] for n, m in report['rss'].items() if m['growth_b'] is not None}
+    grown = {n: m['growth_b'] for n, m in verdict['rss'].items() if m['growth_b'] is not None}
     if grown:
         node, growth = max(grown.items(), key=lambda kv: kv[1])
         out.append((f'largest RSS growth from minute 2 ({node})', f'{growth / 2**20:+.1f} MB',
