@@ -11,6 +11,7 @@ outputs (:class:`JointSample`, :meth:`Controller.health`: a
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import dataclasses
 from dataclasses import dataclass, field
 import math
 import struct
@@ -242,11 +243,8 @@ class Controller:
         self._cycle_times: list[float] = []
         self._slow_index = 0
         self._next_slow_s = 0.0
-        self.counters = {'cycles': 0, 'commands': 0, 'rejected_commands': 0,
-                         **{f'rejected_{kind}': 0 for kind in REJECT_KINDS},
-                         'clamped_commands': 0, 'clamped_joints': 0, 'reconnects': 0,
-                         'port_errors': 0, 'connect_failures': 0, 'refused_goals': 0,
-                         'watchdog_holds': 0, 'interlock_holds': 0}
+        #: the event counters by name (the fields of health.Counters), counted in place
+        self.counters = dataclasses.asdict(Counters())
         self.holding = True
         self.sample: JointSample | None = None
 
