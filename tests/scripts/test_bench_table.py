@@ -49,7 +49,7 @@ def test_report_prints_and_hands_the_rows_over(tmp_path, monkeypatch, capsys):
     rows = [Row('a', '1', '<= 2', 'pass'), Row('b', '3', '<= 2', 'fail')]
     monkeypatch.delenv(bench_table.ROWS_FILE_VARIABLE, raising=False)
     report(rows)
-    assert 'a | 1 | <= 2 | pass' in capsys.readouterr().out
+    assert format_table(rows) in capsys.readouterr().out
     path = tmp_path / 'rows.jsonl'
     monkeypatch.setenv(bench_table.ROWS_FILE_VARIABLE, str(path))
     assert exit_code(report(rows)) == 1
