@@ -30,9 +30,13 @@ import time
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / 'tests'))
 sys.path.insert(0, str(REPO / 'src' / 'fumsnake_driver'))
+sys.path.insert(0, str(REPO / 'src' / 'fumsnake_dynamics'))  # pacing, for bus_process
 sys.path.insert(0, str(REPO / 'src' / 'fumsnake_description'))
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', str(215 + os.getpid() % 18))
+sys.path.insert(0, str(REPO / 'scripts' / 'lib'))
+from bench_table import Row, report  # noqa: E402
+import ros_env  # noqa: E402
+
+ros_env.apply()
 
 from support.workspace import Install, NodeProcess, colcon_build, wait_for  # noqa: E402
 
@@ -347,12 +351,7 @@ def main() -> int:
           f'pinned: driver bus loop and mock serving thread on {pin}, bus_loop_nice '
           f'{PTY_BUS_LOOP_NICE} unless marked; not pinned: default nice; '
           f'bus errors {errors} / not pinned {free_errors}')
-    width = max(len(r[0]) for r in rows)
-    print(f'{"figure":<{width}} | {"measured":>10} | {"target":>9} | pass/fail')
-    print('-' * (width + 38))
-    for figure, measured, target, ok in rows:
-        verdict = '-' if ok is None else ('pass' if ok else 'FAIL')
-        print(f'{figure:<{width}} | {measured:>10} | {target:>9} | {verdict}')
+    report(Row.check(*r) for r in rows)
     print(f'load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs '
           '(other processes on the machine lower both ratios)')
     return 0 if rate >= 100 and ratio >= 0.7 and free_rate >= 100 else 1

@@ -24,8 +24,11 @@ import subprocess
 import sys
 import time
 
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
+from bench_table import Row, report
+import ros_env
+
+ros_env.apply()
 REPO = Path(__file__).resolve().parents[1]
 PATHS = [str(p) for p in sorted((REPO / 'src').iterdir()) if (p / 'package.xml').is_file()]
 sys.path[:0] = PATHS
@@ -236,13 +239,8 @@ def main(argv=None) -> int:
         rows.append((f'{label} ({duration:.2f} s)',
                      f'{median * 1e3:.1f} ms (max {worst * 1e3:.1f})', target,
                      median <= 0.05 if key == 'period' else None))
-    width = max(len(r[0]) for r in rows)
-    print(f'dynamics_node benchmark: paper_sim, {os.cpu_count()} CPUs')
-    print(f'{"figure":<{width}} | {"measured":>24} | {"target":<10} | pass/fail')
-    print('-' * (width + 52))
-    for name, measured, target, ok in rows:
-        verdict = '' if ok is None else ('PASS' if ok else 'FAIL')
-        print(f'{name:<{width}} | {measured:>24} | {target:<10} | {verdict}')
+    report((Row.check(*r) for r in rows),
+           title=f'dynamics_node benchmark: paper_sim, {os.cpu_count()} CPUs')
     return 0
 
 

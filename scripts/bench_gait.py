@@ -11,7 +11,6 @@ Usage: .venv/bin/python scripts/bench_gait.py [--seconds 20] [--rate-hz 100]
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 import sys
 import tempfile
@@ -19,6 +18,8 @@ import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
+from bench_table import Row, report
+import ros_env
 from workspace import REPO, Install, NodeProcess, colcon_build
 
 TARGET_P99_MS = 2.0
@@ -30,8 +31,7 @@ def main(argv=None) -> int:
     parser.add_argument('--seconds', type=float, default=20.0)
     parser.add_argument('--rate-hz', type=float, default=100.0)
     args = parser.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_DOMAIN_ID', str(120 - os.getpid() % 15))
+    ros_env.apply()
 
     import numpy as np
     import rclpy
@@ -68,26 +68,19 @@ def main(argv=None) -> int:
     receive = np.abs(np.diff(arrivals) - period) * 1e3
     p50, p99, worst = np.percentile(publish, 50), np.percentile(publish, 99), publish.max()
     rows = [
-        ('messages', f'{len(stamps)} in {args.seconds:g} s', f'{args.rate_hz * args.seconds:.0f}',
-         ''),
-        ('achieved rate (Hz)', f'{(len(stamps) - 1) / (stamps[-1] - stamps[0]):.2f}',
-         f'{args.rate_hz:g}', ''),
-        ('publish jitter p50 (ms)', f'{p50:.3f}', '', ''),
-        ('publish jitter p99 (ms)', f'{p99:.3f}', f'<= {TARGET_P99_MS}',
-         'PASS' if p99 <= TARGET_P99_MS else 'FAIL'),
-        ('publish jitter max (ms)', f'{worst:.3f}', '', ''),
-        ('receive jitter p99 (ms, info)', f'{np.percentile(receive, 99):.3f}', '', ''),
+        Row.check('messages', f'{len(stamps)} in {args.seconds:g} s',
+                  f'{args.rate_hz * args.seconds:.0f}', None),
+        Row.check('achieved rate (Hz)', f'{(len(stamps) - 1) / (stamps[-1] - stamps[0]):.2f}',
+                  f'{args.rate_hz:g}', None),
+        Row.check('publish jitter p50 (ms)', f'{p50:.3f}', '', None),
+        Row.check('publish jitter p99 (ms)', f'{p99:.3f}', f'<= {TARGET_P99_MS}',
+                  p99 <= TARGET_P99_MS),
+        Row.check('publish jitter max (ms)', f'{worst:.3f}', '', None),
+        Row.check('receive jitter p99 (ms, info)', f'{np.percentile(receive, 99):.3f}', '',
+                  None),
     ]
-    print_table('gait_node publish-period jitter', rows)
+    report(rows, title='gait_node publish-period jitter')
     return 0 if p99 <= TARGET_P99_MS else 1
-
-
-def print_table(title, rows):
-    print(f'\n{title}')
-    print(f'{"figure":32} | {"measured":>18} | {"target":>10} | result')
-    print('-' * 75)
-    for figure, measured, target, result in rows:
-        print(f'{figure:32} | {measured:>18} | {target:>10} | {result}')
 
 
 if __name__ == '__main__':

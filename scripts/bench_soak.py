@@ -23,12 +23,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
 from soak_eval import MAX_MISSING_S, MAX_RSS_GROWTH_B
 
+from bench_table import Row, exit_code, report
+import ros_env
+
 SCRIPTS = Path(__file__).resolve().parent
 
 
-def rows(report: dict) -> list[tuple[str, str, str, bool | None]]:
-    """(figure, measured, target, passed; None: information) of one soak verdict."""
-    faults = report['faults']
+def rows(verdict: dict) -> list[Row]:
+    """The rows of one soak verdict (``soak.json``)."""
+    faults = verdict['faults']
     expected = [f for f in faults if f['kind'] != 'parameter burst']
     detected = [f for f in expected if f['took'] and f['detected_after_s'] is not None]
     recovered = [f for f in faults if f['recovered_after_s'] is not None]
@@ -49,24 +52,24 @@ def rows(report: dict) -> list[tuple[str, str, str, bool | None]]:
         out.append((f'slowest recovery ({worst["kind"]})', f'{worst["recovered_after_s"]:.2f} s',
                     '(info)', None))
     out += [
-        ('goals beyond the joint limit on the bus', str(report['goals_beyond_limit']), '0',
-         report['goals_beyond_limit'] == 0),
-        ('unplanned node exits', str(len(report['unplanned_exits'])), '0',
-         not report['unplanned_exits']),
+        ('goals beyond the joint limit on the bus', str(verdict['goals_beyond_limit']), '0',
+         verdict['goals_beyond_limit'] == 0),
+        ('unplanned node exits', str(len(verdict['unplanned_exits'])), '0',
+         not verdict['unplanned_exits']),
     ]
-    if report['streams']:
-        topic, worst = max(report['streams'].items(), key=lambda kv: kv[1]['missing_s'])
+    if verdict['streams']:
+        topic, worst = max(verdict['streams'].items(), key=lambda kv: kv[1]['missing_s'])
         out.append((f'worst stream outside fault windows ({topic})',
                     f'{worst["missing_s"]:.2f} s missing', f'<= {MAX_MISSING_S:g} s',
                     worst['missing_s'] <= MAX_MISSING_S))
-    grown = {n: m['growth_b'] for n, m in report['rss'].items() if m['growth_b'] is not None}
+    grown = {n: m['growth_b'] for n, m in verdict['rss'].items() if m['growth_b'] is not None}
     if grown:
         node, growth = max(grown.items(), key=lambda kv: kv[1])
         out.append((f'largest RSS growth from minute 2 ({node})', f'{growth / 2**20:+.1f} MB',
                     f'<= {MAX_RSS_GROWTH_B / 2**20:g} MB', growth <= MAX_RSS_GROWTH_B))
     else:
         out.append(('largest RSS growth from minute 2', 'run too short', '(info)', None))
-    return out
+    return [Row.check(*r) for r in out]
 
 
 def main(argv=None) -> int:
@@ -79,8 +82,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.run is None:
         out = Path(tempfile.mkdtemp(prefix='bench_soak_'))
-        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        env.setdefault('ROS_DOMAIN_ID', '57')
+        env = ros_env.apply(dict(os.environ))
         result = subprocess.run([sys.executable, str(SCRIPTS / 'soak.py'), '--minutes',
                                  str(args.minutes), '--seed', str(args.seed), '--quiet',
                                  '--out', str(out)], env=env, capture_output=True, text=True,
@@ -91,15 +93,8 @@ def main(argv=None) -> int:
             print(result.stderr[-4000:])
             return 2
         args.run = runs[-1]
-    report = json.loads((args.run / 'soak.json').read_text())
-    graded = rows(report)
-    print(f'\nsoak of {args.run}')
-    print(f'{"figure":60} | {"measured":>18} | {"target":>8} | result')
-    print('-' * 100)
-    for figure, measured, target, passed in graded:
-        verdict = 'info' if passed is None else 'pass' if passed else 'fail'
-        print(f'{figure:60} | {measured:>18} | {target:>8} | {verdict}')
-    return 1 if any(passed is False for *_, passed in graded) else 0
+    verdict = json.loads((args.run / 'soak.json').read_text())
+    return exit_code(report(rows(verdict), title=f'soak of {args.run}'))
 
 
 if __name__ == '__main__':

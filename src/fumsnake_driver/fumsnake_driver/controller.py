@@ -4,12 +4,14 @@ seconds).
 
 One :class:`Controller` owns one :class:`~fumsnake_driver.bus.Rx64Bus`. ``cycle(now_s)`` is
 called repeatedly from one thread (the node's bus thread); inputs (commands, torque requests) and
-outputs (:class:`JointSample`, :meth:`Controller.health`) cross threads under a lock.
+outputs (:class:`JointSample`, :meth:`Controller.health`: a
+:class:`~fumsnake_driver.health.BusHealth`) cross threads under a lock.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import dataclasses
 from dataclasses import dataclass, field
 import math
 import struct
@@ -29,6 +31,7 @@ from fumsnake_driver.errors import (
     ServoRejectedError,
 )
 from fumsnake_driver.guard import GoalLimits, limit_goal, stopping_point
+from fumsnake_driver.health import BusHealth, CommErrors, Counters, ServoHealth
 from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
 from fumsnake_driver.rx64 import Addr
 
@@ -240,11 +243,8 @@ class Controller:
         self._cycle_times: list[float] = []
         self._slow_index = 0
         self._next_slow_s = 0.0
-        self.counters = {'cycles': 0, 'commands': 0, 'rejected_commands': 0,
-                         **{f'rejected_{kind}': 0 for kind in REJECT_KINDS},
-                         'clamped_commands': 0, 'clamped_joints': 0, 'reconnects': 0,
-                         'port_errors': 0, 'connect_failures': 0, 'refused_goals': 0,
-                         'watchdog_holds': 0, 'interlock_holds': 0}
+        #: the event counters by name (the fields of health.Counters), counted in place
+        self.counters = dataclasses.asdict(Counters())
         self.holding = True
         self.sample: JointSample | None = None
 
@@ -660,24 +660,18 @@ class Controller:
             return 0.0
         return (len(times) - 1) / (times[-1] - times[0])
 
-    def health(self, now_s: float) -> dict:
-        """A snapshot for diagnostics (plain data)."""
+    def health(self, now_s: float) -> BusHealth:
+        """A snapshot for diagnostics (typed, picklable: it crosses the bus process's pipe)."""
         with self._lock:
-            counters = dict(self.counters)
-        servos = []
-        for ch in self.channels:
-            age = math.inf if ch.last_ok_s is None else max(0.0, now_s - ch.last_ok_s)
-            servos.append({
-                'id': ch.spec.id, 'joint': ch.spec.joint, 'alarm': ch.alarm,
-                'stuck': ch.stuck, 'error_flags': '+'.join(error_names(ch.error)) or 'none',
-                'error': ch.error, 'temperature_c': ch.temperature_c,
-                'voltage_v': ch.voltage_v, 'age_s': age, 'alarms': ch.alarms,
-                'recoveries': ch.recoveries, 'comm_errors': dict(ch.comm_errors),
-                'position_rad': ch.position_rad,
-                'goal_register': ch.goal_reg, 'last_error': ch.last_error_text,
-                'resuming': ch.resuming,
-            })
-        return {'state': self.state, 'connected': self.connected, 'last_error': self.last_error,
-                'loop_rate_hz': self.loop_rate_hz(), 'counters': counters,
-                'torque_wanted': self.torque_wanted, 'holding': self.holding,
-                'servos': servos}
+            counters = Counters(**self.counters)
+        servos = tuple(ServoHealth(
+            id=ch.spec.id, joint=ch.spec.joint, alarm=ch.alarm, stuck=ch.stuck,
+            error=ch.error, error_flags='+'.join(error_names(ch.error)) or 'none',
+            temperature_c=ch.temperature_c, voltage_v=ch.voltage_v,
+            age_s=math.inf if ch.last_ok_s is None else max(0.0, now_s - ch.last_ok_s),
+            alarms=ch.alarms, recoveries=ch.recoveries, comm_errors=CommErrors(**ch.comm_errors),
+            position_rad=ch.position_rad, goal_register=ch.goal_reg,
+            last_error=ch.last_error_text, resuming=ch.resuming) for ch in self.channels)
+        return BusHealth(state=self.state, connected=self.connected, last_error=self.last_error,
+                         loop_rate_hz=self.loop_rate_hz(), counters=counters,
+                         torque_wanted=self.torque_wanted, holding=self.holding, servos=servos)
