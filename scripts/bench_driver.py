@@ -30,7 +30,6 @@ import time
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / 'tests'))
 sys.path.insert(0, str(REPO / 'src' / 'fumsnake_driver'))
-sys.path.insert(0, str(REPO / 'src' / 'fumsnake_dynamics'))  # pacing, for bus_process
 sys.path.insert(0, str(REPO / 'src' / 'fumsnake_description'))
 sys.path.insert(0, str(REPO / 'scripts' / 'lib'))
 from bench_table import Row, report  # noqa: E402

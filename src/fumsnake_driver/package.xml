@@ -16,8 +16,6 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>fumsnake_description</exec_depend>
-  <!-- pacing.RateGate (the bus loop's publication schedule) -->
-  <exec_depend>fumsnake_dynamics</exec_depend>
   <exec_depend>dynamixel_sdk</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -160,5 +160,5 @@ def test_poll_stamps_wrap_with_the_16_bit_sequence():
 
 @pytest.mark.parametrize('bad', [0.0, -1e-3, float('nan'), float('inf')])
 def test_a_min_interval_that_is_not_finite_and_positive_is_refused(bad):
-    with pytest.raises(ValueError, match='min_interval_s must be finite and > 0'):
+    with pytest.raises(ValueError, match='min_interval_s must be a finite number > 0'):
         PollSchedule(PERIOD_S, bad, 0.0)

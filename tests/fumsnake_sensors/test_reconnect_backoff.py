@@ -25,10 +25,10 @@ def test_the_documented_example():
 
 
 @pytest.mark.parametrize('min_s, max_s, match', [
-    (0.0, 1.0, 'min_s must be finite and > 0'),
-    (-1.0, 1.0, 'min_s must be finite and > 0'),
-    (math.nan, 1.0, 'min_s must be finite and > 0'),
-    (0.5, math.inf, 'max_s must be finite and > 0'),
+    (0.0, 1.0, 'min_s must be a finite number > 0'),
+    (-1.0, 1.0, 'min_s must be a finite number > 0'),
+    (math.nan, 1.0, 'min_s must be a finite number > 0'),
+    (0.5, math.inf, 'max_s must be a finite number > 0'),
     (2.0, 1.0, 'need min_s <= max_s'),
 ])
 def test_bad_limits_are_value_errors(min_s, max_s, match):

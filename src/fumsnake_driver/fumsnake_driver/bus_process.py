@@ -13,7 +13,7 @@ node -> bus loop
     ``('torque', enabled, seq)``, ``('stop',)``.
 bus loop -> node
     ``('sample', JointSample)`` at most at the publish rate (a
-    :class:`~fumsnake_dynamics.pacing.RateGate`), ``('health', BusHealth)`` every
+    :class:`~fumsnake_description.pacing.RateGate`), ``('health', BusHealth)`` every
     ``health_period_s``, ``('applied', seq)`` after the cycle whose start sent a torque request,
     ``('error', text)`` when the controller's last error changes ('' once it clears),
     ``('failed', text)`` for an unexpected exception in a cycle (the loop goes on),
@@ -40,6 +40,7 @@ import signal
 import threading
 import time
 
+from fumsnake_description.pacing import RateGate
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver.bus import Rx64Bus
 from fumsnake_driver.controller import (
@@ -60,7 +61,6 @@ from fumsnake_driver.timing import (
     set_thread_nice,
     set_timer_slack,
 )
-from fumsnake_dynamics.pacing import RateGate
 
 _LOG = logging.getLogger('fumsnake_driver.bus_process')
 #: Niceness of the bus loop process: it runs ahead of the node's other work and of other

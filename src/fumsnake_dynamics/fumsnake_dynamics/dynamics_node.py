@@ -35,6 +35,7 @@ from fumsnake_description.node_support import (
     make_status,
     run_node,
 )
+from fumsnake_description.pacing import RateGate
 from fumsnake_description.param_schema import print_help_if_asked
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_description.ros_schema import NodeParameters
@@ -49,7 +50,6 @@ from fumsnake_dynamics.monitor import (
     UnexpectedLoadDetector,
     in_joint_order,
 )
-from fumsnake_dynamics.pacing import RateGate
 from fumsnake_dynamics.parameters import DYNAMICS_NODE, DYNAMICS_NODE_ALL
 from fumsnake_dynamics.settings import DynamicsNodeSettings
 from fumsnake_dynamics.status import joint_reports, model_report

@@ -1,6 +1,8 @@
 """Publishing a derived stream at a lower rate than its source, on the source's own time.
 
-Pure logic (no rclpy). The dynamics node steps once per command (~100 Hz, stamps jittered by
+Pure logic (no rclpy), shared by the dynamics node and the driver's bus loop (here, in the
+package every node depends on, so the driver needs nothing of the dynamics package). The
+dynamics node steps once per command (~100 Hz, stamps jittered by
 the gait node's timer) and publishes odometry and markers at lower rates. Gating on "at least
 one period since the last one" loses a sample whenever jitter puts the candidate a little early:
 a 50 Hz gate on 100 Hz stamps jittered by ±1 ms then passes every third command about half the
