@@ -30,13 +30,10 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 from pathlib import Path
 import subprocess
 import sys
 
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
 REPO = Path(__file__).resolve().parents[1]
 PATHS = [str(p) for p in sorted((REPO / 'src').iterdir()) if (p / 'package.xml').is_file()]
 sys.path[:0] = [*PATHS, str(REPO / 'scripts' / 'lib')]
@@ -44,6 +41,9 @@ sys.path[:0] = [*PATHS, str(REPO / 'scripts' / 'lib')]
 import numpy as np  # noqa: E402
 
 from fumsnake_description.robot_config import load_robot_config  # noqa: E402
+import ros_env  # noqa: E402
+
+ros_env.apply()   # discovery on this machine, a domain of its own (before rclpy is imported)
 
 SWEEP_SCALES = (1.0, 0.9, 0.8, 0.75, 0.7, 0.65, 0.6, 0.5)
 GOVERNOR = {'governor_torque_fraction': 0.8,   # peaks: the over-current ERROR threshold

@@ -20,18 +20,16 @@ import argparse
 import copy
 import dataclasses
 import math
-import os
 from pathlib import Path
 import sys
 import tempfile
 import time
 
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
 REPO = Path(__file__).resolve().parents[1]
 for pkg in sorted((REPO / 'src').iterdir()):
     if (pkg / 'package.xml').is_file():
         sys.path.insert(0, str(pkg))
+sys.path.insert(0, str(REPO / 'scripts' / 'lib'))
 
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
@@ -62,6 +60,9 @@ from fumsnake_gait.gait import preset  # noqa: E402
 from fumsnake_gait.gait.wave import eq20  # noqa: E402
 from fumsnake_sim import offline_bag  # noqa: E402
 from fumsnake_sim.plant import Plant  # noqa: E402
+import ros_env  # noqa: E402
+
+ros_env.apply()   # discovery on this machine, a domain of its own
 
 HELD_OUT = dict(amplitude_h_rad=math.radians(20.0), amplitude_v_rad=math.radians(20.0),
                 omega_h_rad_s=math.radians(140.0), omega_v_rad_s=math.radians(140.0))

@@ -21,6 +21,7 @@ import yaml
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_sensors.calibration import load_link_sensors_config
+from support import ros_env
 from support.workspace import REPO
 
 pytestmark = pytest.mark.integration
@@ -37,7 +38,7 @@ TRUTH_RATE_HZ = 50.0
 
 
 def run_sim(out, *args, duration_s):
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env = ros_env.apply(dict(os.environ))
     result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'sim.py'),
                              '--duration', str(duration_s), '--quiet', '--out', str(out),
                              *args], env=env, capture_output=True, text=True, timeout=400)

@@ -23,6 +23,7 @@ import yaml
 
 from fumsnake_description.robot_config import load_robot_config
 import sim
+from support import ros_env
 from support.workspace import REPO
 
 pytestmark = pytest.mark.integration
@@ -65,7 +66,7 @@ def expected_statuses():
 @pytest.fixture(scope='module')
 def run(colcon_install, tmp_path_factory):
     out = tmp_path_factory.mktemp('sim')
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env = ros_env.apply(dict(os.environ))
     result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'sim.py'),
                              '--duration', str(RUN_S), '--quiet', '--out', str(out)],
                             env=env, capture_output=True, text=True, timeout=300)

@@ -2,6 +2,7 @@
 
 import os
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -48,3 +49,21 @@ def test_the_shell_form_exports_the_same(preset, expected):
                          check=True).stdout.split()
     assert out[0] == 'LOCALHOST' and out[2] == 'unset'
     assert out[1] == expected if expected else int(out[1]) in ros_env.SAFE_DOMAIN_IDS
+
+
+def test_no_script_or_test_sets_the_discovery_environment_itself():
+    """One set-up: every script and test that picks a domain or the discovery range does it
+    through ros_env (a formula of its own was how ids outside 0-101 crept in)."""
+    from support.workspace import REPO
+
+    own = re.compile(r"export ROS_(DOMAIN_ID|AUTOMATIC_DISCOVERY_RANGE)="
+                     r"|setdefault\(\s*['\"]ROS_(DOMAIN_ID|AUTOMATIC_DISCOVERY_RANGE)"
+                     r"|\[['\"]ROS_(DOMAIN_ID|AUTOMATIC_DISCOVERY_RANGE)['\"]\]\s*="
+                     r"|ROS_AUTOMATIC_DISCOVERY_RANGE=['\"]LOCALHOST"
+                     r"|ROS_DOMAIN_ID[^\n]*%\s*\d")
+    files = [p for p in (REPO / 'scripts').rglob('*') if p.is_file() and p.suffix in ('', '.py')]
+    files += list((REPO / 'tests').rglob('*.py'))
+    offenders = sorted(str(p.relative_to(REPO)) for p in files
+                       if p.name not in ('ros_env.py', 'test_ros_env.py')
+                       and '__pycache__' not in p.parts and own.search(p.read_text()))
+    assert offenders == []

@@ -11,6 +11,7 @@ import sys
 
 import pytest
 
+from support import ros_env
 from support.workspace import REPO
 
 pytestmark = pytest.mark.integration
@@ -21,7 +22,7 @@ SEED = 7
 @pytest.fixture(scope='module')
 def soak(colcon_install, tmp_path_factory):
     out = tmp_path_factory.mktemp('soak')
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env = ros_env.apply(dict(os.environ))
     result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'soak.py'), '--minutes',
                              '1', '--seed', str(SEED), '--quiet', '--out', str(out),
                              '--install', str(colcon_install.prefix)],
