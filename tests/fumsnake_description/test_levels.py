@@ -6,7 +6,11 @@ from fumsnake_description.levels import Level, as_level
 
 
 def test_levels_are_the_diagnostic_status_values_and_combine_with_max():
+    from diagnostic_msgs.msg import DiagnosticStatus
+
     assert [int(x) for x in (Level.OK, Level.WARN, Level.ERROR, Level.STALE)] == [0, 1, 2, 3]
+    assert [bytes([x]) for x in Level] == [DiagnosticStatus.OK, DiagnosticStatus.WARN,
+                                           DiagnosticStatus.ERROR, DiagnosticStatus.STALE]
     assert max(Level.OK, Level.WARN) is Level.WARN
 
 

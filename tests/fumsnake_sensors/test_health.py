@@ -3,7 +3,8 @@ of docs/interfaces.md, and which one wins when several apply."""
 
 import pytest
 
-from fumsnake_sensors.health import RATE_WARN_FRACTION, Grade, Level, grade_board, grade_camera
+from fumsnake_description.levels import Level
+from fumsnake_sensors.health import RATE_WARN_FRACTION, Grade, grade_board, grade_camera
 
 BOARD = dict(port_open=True, port_state='open at 1000000 baud', silent_s=0.01,
              silent_timeout_s=0.5, rate_hz=100.0, expected_rate_hz=100.0, new_crc_errors=0,
@@ -67,7 +68,7 @@ def test_camera(changes, grade):
     assert grade_camera(**{**CAMERA, **changes}) == Grade(*grade)
 
 
-def test_levels_are_those_of_diagnostic_status():
-    msg = pytest.importorskip('diagnostic_msgs.msg')
-    status = msg.DiagnosticStatus
-    assert [lv.as_byte() for lv in Level] == [status.OK, status.WARN, status.ERROR]
+def test_grades_are_in_the_one_level_vocabulary():
+    """The grades are fumsnake_description's Level (the byte is made in make_status only)."""
+    assert isinstance(grade_board(**BOARD).level, Level)
+    assert isinstance(grade_camera(**CAMERA).level, Level)

@@ -34,10 +34,9 @@ from fumsnake_description.levels import Level, as_level
 
 #: The message's level bytes, kept for nodes that still pass them; :func:`make_status` takes
 #: these or a :class:`~fumsnake_description.levels.Level` (the one vocabulary of the cores).
-OK = DiagnosticStatus.OK
-WARN = DiagnosticStatus.WARN
-ERROR = DiagnosticStatus.ERROR
-STALE = DiagnosticStatus.STALE
+#: The levels for :func:`make_status` (the one vocabulary, :class:`Level`; a message's byte is
+#: made only there).
+OK, WARN, ERROR, STALE = Level.OK, Level.WARN, Level.ERROR, Level.STALE
 
 #: QoS of every command and state stream: reliable, volatile, keep-last 100 (what
 #: ``ros2 bag record`` and ``ros2 topic echo`` match). The depth is a second of a 100 Hz stream:
@@ -135,8 +134,8 @@ def key_values(values: Mapping[str, object]) -> list[KeyValue]:
 def make_status(name: str, *, hardware_id: str, level: Level | int | bytes, message: str,
                 values: Mapping[str, object] | None = None) -> DiagnosticStatus:
     """One DiagnosticStatus. ``level``: a :class:`~fumsnake_description.levels.Level` (or its
-    int), or the message's byte (OK / WARN / ERROR / STALE of this module); converted to the
-    message's byte here, the only place."""
+    int, or a message's byte as read back); converted to the message's byte here, the only
+    place."""
     return DiagnosticStatus(level=bytes([as_level(level)]), name=name, message=message,
                             hardware_id=hardware_id, values=key_values(values or {}))
 

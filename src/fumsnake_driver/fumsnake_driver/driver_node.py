@@ -175,7 +175,7 @@ class DriverNode(Node):
         graded = self._grader.grade(self.bus.health(time.monotonic()),
                                     failures=self.bus.failures,
                                     last_failure=self.bus.last_failure)
-        statuses = [make_status(g.name, hardware_id=g.hardware_id, level=bytes([g.level]),
+        statuses = [make_status(g.name, hardware_id=g.hardware_id, level=g.level,
                                 message=g.message, values=g.values) for g in graded]
         statuses.append(self.sources.status(NODE_NAME))
         self.diagnostics.publish(statuses)

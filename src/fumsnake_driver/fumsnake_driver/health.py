@@ -16,7 +16,9 @@ from collections.abc import Mapping
 import dataclasses
 from dataclasses import dataclass
 
-OK, WARN, ERROR, STALE = 0, 1, 2, 3
+from fumsnake_description.levels import Level
+
+OK, WARN, ERROR, STALE = Level.OK, Level.WARN, Level.ERROR, Level.STALE
 #: A servo with no reading for this long (bus connected) is ERROR, s.
 NO_READING_S = 0.5
 #: The comm error counters that mean a reply was lost or garbled on the wire.
@@ -116,7 +118,7 @@ class GradedStatus:
 
     name: str
     hardware_id: str
-    level: int
+    level: Level
     message: str
     values: dict
 

@@ -210,7 +210,7 @@ class CameraNode(ReaderNode):
             fps=fps, expected_fps=p.expected_fps, dropped=w.dropped,
             decode_errors=w.decode_errors)
         return [make_status(f'{NAME}: head camera', hardware_id=url,
-                            level=grade.level.as_byte(), message=grade.message, values=values)]
+                            level=grade.level, message=grade.message, values=values)]
 
     def wake_reader(self):
         sock = self._sock

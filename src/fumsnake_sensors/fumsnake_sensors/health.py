@@ -8,23 +8,12 @@ then a rate below :data:`RATE_WARN_FRACTION` of the configured one or any error 
 
 from __future__ import annotations
 
-from enum import IntEnum
 from typing import NamedTuple
+
+from fumsnake_description.levels import Level
 
 #: A rate below this fraction of the configured one is WARN.
 RATE_WARN_FRACTION = 0.9
-
-
-class Level(IntEnum):
-    """The levels of ``diagnostic_msgs/DiagnosticStatus`` (same numbers)."""
-
-    OK = 0
-    WARN = 1
-    ERROR = 2
-
-    def as_byte(self) -> bytes:
-        """The ``DiagnosticStatus.level`` field's value (a one-byte ``bytes``)."""
-        return bytes((int(self),))
 
 
 class Grade(NamedTuple):

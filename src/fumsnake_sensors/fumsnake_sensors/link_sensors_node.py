@@ -24,12 +24,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2, PointField, Range
 import serial
 
+from fumsnake_description.levels import Level
 from fumsnake_description.node_support import STREAM_QOS, make_status
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_sensors.board_tally import BoardTally
 from fumsnake_sensors.calibration import WrenchModel, load_link_sensors_config
 from fumsnake_sensors.errors import LinkPortError
-from fumsnake_sensors.health import Level, grade_board
+from fumsnake_sensors.health import grade_board
 from fumsnake_sensors.linkboard import (
     BROADCAST,
     DataFrame,
@@ -244,7 +245,7 @@ class LinkSensorsNode(ReaderNode):
             board_counters = {a: stats.board(a) for a in self._boards}
         statuses = [make_status(
             f'{NAME}: bus', hardware_id=p.port,
-            level=(Level.OK if port.connected else Level.ERROR).as_byte(),
+            level=Level.OK if port.connected else Level.ERROR,
             message='open' if port.connected else f'port down: {port.state}', values=bus_values)]
         for address, board in self._boards.items():
             c = board_counters[address]
@@ -259,7 +260,7 @@ class LinkSensorsNode(ReaderNode):
             age = period.silent_s
             statuses.append(make_status(
                 f'{NAME}: {board.link} board', hardware_id=f'linkboard@{address}',
-                level=grade.level.as_byte(), message=grade.message,
+                level=grade.level, message=grade.message,
                 values={'address': address, 'frame_rate_hz': period.rate_hz,
                         'frames': c.frames, 'crc_errors': c.crc_errors,
                         'lost_frames': c.lost_frames, 'duplicates': c.duplicates,
