@@ -36,7 +36,7 @@ sys.path[:0] = PATHS
 import numpy as np  # noqa: E402
 
 from fumsnake_description.robot_config import load_robot_config  # noqa: E402
-from fumsnake_dynamics.lookahead import BlendedWaves  # noqa: E402
+from fumsnake_dynamics.gait_follower import BlendedWaves  # noqa: E402
 from fumsnake_dynamics.model import Dynamics, SnakeModel  # noqa: E402
 from fumsnake_dynamics.model import simulation as sim  # noqa: E402
 from fumsnake_dynamics.model.trajectory import Eq20Trajectory  # noqa: E402

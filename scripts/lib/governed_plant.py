@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from fumsnake_description.robot_config import RobotConfig
+from fumsnake_dynamics.gait_follower import BlendedWaves
 from fumsnake_dynamics.governor import (
     Governor,
     GovernorSettings,
@@ -25,7 +26,6 @@ from fumsnake_dynamics.governor import (
     rejudge,
     scaled_params,
 )
-from fumsnake_dynamics.lookahead import BlendedWaves
 from fumsnake_dynamics.model import Dynamics, SnakeModel
 from fumsnake_dynamics.monitor import OverCurrentMonitor, RiskThresholds
 from fumsnake_dynamics.tracking import CommandTracker, Outcome, check_command, start_state

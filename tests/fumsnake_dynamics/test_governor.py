@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from fumsnake_dynamics.gait_follower import BlendedWaves
 from fumsnake_dynamics.governor import (
     CANDIDATE_DT_S,
     Governor,
@@ -22,7 +23,6 @@ from fumsnake_dynamics.governor import (
     scaled_params,
     scaled_values,
 )
-from fumsnake_dynamics.lookahead import BlendedWaves
 from fumsnake_dynamics.model import simulation as sim
 from fumsnake_dynamics.model.trajectory import Eq20Trajectory
 from fumsnake_dynamics.monitor import OverCurrentMonitor, RiskThresholds

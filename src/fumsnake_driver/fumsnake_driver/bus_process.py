@@ -52,7 +52,7 @@ from fumsnake_driver.controller import (
 )
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.health import BusHealth
-from fumsnake_driver.timing import (
+from fumsnake_driver.os_scheduling import (
     ANY_CPU,
     TIMER_SLACK_NS,
     check_cpu,
@@ -86,11 +86,11 @@ class BusLoopSettings:
     publish_period_s: float = 0.01
     health_period_s: float = 0.5
     nice: int = BUS_LOOP_NICE
-    #: CPU the loop is pinned to (:data:`~fumsnake_driver.timing.ANY_CPU`: not pinned).
+    #: CPU the loop is pinned to (:data:`~fumsnake_driver.os_scheduling.ANY_CPU`: not pinned).
     cpu: int = ANY_CPU
     #: Leave the node's session for one of its own, whose scheduling group (Linux autogroup)
-    #: gets ``nice`` (:func:`~fumsnake_driver.timing.set_group_nice`). Off: the loop stays in the
-    #: session it was launched in, and ``nice`` ranks it among that session's threads.
+    #: gets ``nice`` (:func:`~fumsnake_driver.os_scheduling.set_group_nice`). Off: the loop stays
+    #: in the session it was launched in, and ``nice`` ranks it among that session's threads.
     own_session: bool = False
 
     def __post_init__(self):

@@ -34,8 +34,8 @@ from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.health import HealthGrader
+from fumsnake_driver.os_scheduling import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 from fumsnake_driver.parameters import DRIVER_NODE
-from fumsnake_driver.timing import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 
 NODE_NAME = DRIVER_NODE.node
 COMMAND_TOPIC = '/fumsnake/joint_commands'

@@ -37,8 +37,8 @@ from fumsnake_driver import rx64
 from fumsnake_driver.mock.bus import Faults
 from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
 from fumsnake_driver.mock.servo import ServoPhysics
+from fumsnake_driver.os_scheduling import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 from fumsnake_driver.parameters import MOCK_BUS
-from fumsnake_driver.timing import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 
 NODE_NAME = MOCK_BUS.node
 #: The plant's last step older than this: the servo states are stale (ERROR), s.

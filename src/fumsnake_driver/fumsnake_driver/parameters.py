@@ -9,7 +9,7 @@ from fumsnake_description.param_schema import Schema, Spec, non_empty, not_below
 from fumsnake_driver.bus_process import BUS_LOOP_NICE
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.mock.pty_server import SERVE_NICE
-from fumsnake_driver.timing import ANY_CPU
+from fumsnake_driver.os_scheduling import ANY_CPU
 
 PACKAGE = 'fumsnake_driver'
 MOCK_BUS_PORT = '/tmp/fumsnake_servo_bus'

@@ -40,8 +40,8 @@ from fumsnake_description.param_schema import print_help_if_asked
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_dynamics.body import CompiledPoses
+from fumsnake_dynamics.gait_follower import GaitFollower, LookAheadRequest, run_lookahead
 from fumsnake_dynamics.governing import GovernorLink, parameter_defaults
-from fumsnake_dynamics.lookahead import GaitFollower, LookAheadRequest, run_lookahead
 from fumsnake_dynamics.messages import ModelMessages
 from fumsnake_dynamics.model import Dynamics, SnakeModel
 from fumsnake_dynamics.monitor import (

@@ -22,6 +22,7 @@ from rclpy.parameter import Parameter
 
 from fumsnake_description.levels import Level
 from fumsnake_description.ros_schema import NodeParameters
+from fumsnake_dynamics.gait_follower import MIRROR_TOL_RAD
 from fumsnake_dynamics.governor import (
     SCALED_PARAMETERS,
     Governor,
@@ -36,7 +37,6 @@ from fumsnake_dynamics.governor import (
     rejudge,
     scaled_values,
 )
-from fumsnake_dynamics.lookahead import MIRROR_TOL_RAD
 from fumsnake_dynamics.model import DynamicsError
 from fumsnake_dynamics.parameters import GOVERNOR
 from fumsnake_dynamics.status import governor_report

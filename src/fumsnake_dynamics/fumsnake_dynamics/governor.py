@@ -424,12 +424,12 @@ class Situation:
     """Everything one search needs, taken on the executor thread (then read-only).
 
     ``running``: what the gait node runs now (the dynamics node's
-    :class:`~fumsnake_dynamics.lookahead.BlendedWaves` mirror); ``state``: the model's latest
+    :class:`~fumsnake_dynamics.gait_follower.BlendedWaves` mirror); ``state``: the model's latest
     state; ``request``: the user's gait (SI); ``blend_s``: the gait node's blend.
     """
 
     state: object                    # fumsnake_dynamics.model.simulation.ModelState
-    running: object                  # fumsnake_dynamics.lookahead.BlendedWaves
+    running: object                  # fumsnake_dynamics.gait_follower.BlendedWaves
     request: GaitParams
     blend_s: float
     budgets_nm: np.ndarray

@@ -57,7 +57,7 @@ def model_report(tracker, follower, *, commands: int, stepped: int, step_time_s:
     commands came but no state is kept) and the look-ahead's counters.
 
     ``tracker``: a :class:`~fumsnake_dynamics.tracking.CommandTracker`; ``follower``: a
-    :class:`~fumsnake_dynamics.lookahead.GaitFollower`.
+    :class:`~fumsnake_dynamics.gait_follower.GaitFollower`.
     """
     tr = tracker
     if tr.state is not None:

@@ -40,7 +40,7 @@ from fumsnake_driver.mock.loads import servo_torques
 from fumsnake_driver.mock.plant_link import PlantLink
 from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.mock.servo import GoalWrite, ServoPhysics
-from fumsnake_driver.timing import (
+from fumsnake_driver.os_scheduling import (
     ANY_CPU,
     GIL_SWITCH_INTERVAL_S,
     keep_threads_off_cpu,

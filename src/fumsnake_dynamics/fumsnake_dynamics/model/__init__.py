@@ -1,6 +1,6 @@
 """Pure dynamics core (no rclpy): the paper's kinematics, ground and Gibbs-Appell model."""
 
-from fumsnake_dynamics.model.dynamics import PIVOT_TOL, Dynamics, Mixed, Trajectory
+from fumsnake_dynamics.model.dynamics import PIVOT_TOL, Dynamics, IntegratedRun, Mixed
 from fumsnake_dynamics.model.errors import (
     DynamicsError,
     NonFiniteState,
@@ -20,5 +20,5 @@ from fumsnake_dynamics.model.robot import (
 __all__ = [
     'N_VSOP', 'PIVOT_TOL', 'VSOP_NAMES', 'VSOP_UNITS', 'Dynamics', 'DynamicsError',
     'GroundParams', 'Mixed', 'NonFiniteState', 'SingularVSOPBlock', 'SnakeModel', 'Terms',
-    'Trajectory', 'TrajectoryMismatch', 'dh_table',
+    'IntegratedRun', 'TrajectoryMismatch', 'dh_table',
 ]

@@ -31,7 +31,7 @@ class Mixed(NamedTuple):
     pivot: float             # smallest scaled Cholesky pivot of the VSOP block
 
 
-class Trajectory(NamedTuple):
+class IntegratedRun(NamedTuple):
     """An integrated run: state, joint torques and ground forces at every step.
 
     ``vsop`` / ``vsop_rate`` are in each row's VSOP chart ``charts[chart[k]]`` (see
@@ -165,7 +165,7 @@ class Dynamics:
     def integrate(self, t0_s: float, y0: np.ndarray, qa: np.ndarray, qda: np.ndarray,
                   qdda: np.ndarray, dt_s: float, *, base=None,
                   rechart_roll_rad: float | None = DEFAULT_RECHART_ROLL_RAD, progress=None,
-                  chunk_steps: int = 1000) -> Trajectory:
+                  chunk_steps: int = 1000) -> IntegratedRun:
         """RK4 over ``K`` steps of ``dt_s``; joints given on the half-step grid (2K+1 rows).
 
         Args:
@@ -234,11 +234,11 @@ class Dynamics:
             if progress is not None:
                 progress(stop)
         t = t0_s + dt_s * np.arange(n_steps + 1)
-        return Trajectory(t=t, vsop=out_y[:, :6], vsop_rate=out_y[:, 6:], tau=out_tau,
+        return IntegratedRun(t=t, vsop=out_y[:, :6], vsop_rate=out_y[:, 6:], tau=out_tau,
                           contact=out_contact, min_pivot=float(worst), chart=chart_of_row,
                           charts=tuple(charts))
 
-    def _integrate_numpy(self, t0_s, y0, qa, qda, qdda, dt_s, chart) -> Trajectory:
+    def _integrate_numpy(self, t0_s, y0, qa, qda, qdda, dt_s, chart) -> IntegratedRun:
         n_steps = (qa.shape[0] - 1) // 2
         out_y = np.empty((n_steps + 1, 12))
         out_tau = np.empty((n_steps + 1, self.model.n_joints))
@@ -267,7 +267,7 @@ class Dynamics:
             k4, _ = rate(y + dt_s * k3, 2 * k + 2)
             y = y + dt_s / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         t = t0_s + dt_s * np.arange(n_steps + 1)
-        return Trajectory(t=t, vsop=out_y[:, :6], vsop_rate=out_y[:, 6:], tau=out_tau,
+        return IntegratedRun(t=t, vsop=out_y[:, :6], vsop_rate=out_y[:, 6:], tau=out_tau,
                           contact=out_contact, min_pivot=float(worst),
                           chart=np.zeros(n_steps + 1, dtype=np.int64), charts=(chart,))
 

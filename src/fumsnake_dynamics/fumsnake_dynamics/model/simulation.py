@@ -13,7 +13,7 @@ import numpy as np
 
 from fumsnake_dynamics.model import fast
 from fumsnake_dynamics.model.chart import paper_angles
-from fumsnake_dynamics.model.dynamics import Dynamics, Trajectory
+from fumsnake_dynamics.model.dynamics import Dynamics, IntegratedRun
 from fumsnake_dynamics.model.errors import DynamicsError, TrajectoryMismatch
 from fumsnake_dynamics.model.kinematics import forward_kinematics
 from fumsnake_dynamics.model.robot import N_VSOP
@@ -133,7 +133,7 @@ def impulsive_joint_velocity(dyn: Dynamics, state: ModelState,
     return ModelState(state.t_s, state.q.copy(), qd, state.qdd_joints.copy(), state.base)
 
 
-def _final_chart(trajectory: Trajectory):
+def _final_chart(trajectory: IntegratedRun):
     chart = trajectory.charts[trajectory.chart[-1]]
     return None if np.array_equal(chart, np.eye(3)) else chart
 
@@ -147,7 +147,7 @@ def _grid(duration_s: float, dt_s: float) -> int:
 
 
 def run(dyn: Dynamics, state: ModelState, source, *, duration_s: float,
-        dt_s: float = DEFAULT_DT_S, progress=None, impulsive: bool = True) -> Trajectory:
+        dt_s: float = DEFAULT_DT_S, progress=None, impulsive: bool = True) -> IntegratedRun:
     """Follow ``source`` from ``state`` for ``duration_s``: RK4 of the VSOP, Eq. 19 torques.
 
     The source's joint positions at ``state.t_s`` must equal the state's (else
@@ -171,7 +171,7 @@ def run(dyn: Dynamics, state: ModelState, source, *, duration_s: float,
                          progress=progress)
 
 
-def state_at(trajectory: Trajectory, source, index: int = -1) -> ModelState:
+def state_at(trajectory: IntegratedRun, source, index: int = -1) -> ModelState:
     """The :class:`ModelState` at one row of a run (joints re-sampled from its source)."""
     t = float(trajectory.t[index])
     q_j, qd_j, qdd_j = (x[0] for x in source.sample(np.array([t])))

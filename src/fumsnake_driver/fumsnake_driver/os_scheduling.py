@@ -1,4 +1,4 @@
-"""Precise timing for the threads that serve the bus (the driver's bus loop, the mock's
+"""OS scheduling for the threads that serve the bus (the driver's bus loop, the mock's
 serving thread): timer slack, scheduling priority, CPU affinity and a sleep to a deadline. Pure
 (no rclpy); Linux-specific parts degrade to a no-op elsewhere.
 

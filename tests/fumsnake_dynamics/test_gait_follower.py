@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fumsnake_dynamics.lookahead import BlendedWaves, fit_phases
+from fumsnake_dynamics.gait_follower import BlendedWaves, fit_phases
 from fumsnake_gait.gait import GaitGenerator, GaitParams, GeneratorSettings, preset, preset_degrees
 
 N_UJ = 5
@@ -132,7 +132,7 @@ VALUES = {**preset_degrees('sidewinding'), 'gait': 'sidewinding', 'blend_s': 1.0
 
 
 def follower():
-    from fumsnake_dynamics.lookahead import GaitFollower
+    from fumsnake_dynamics.gait_follower import GaitFollower
 
     return GaitFollower(N_UJ, periods=1.0)
 
