@@ -290,11 +290,11 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
                 if expected is None or not (SENSORS.ir_min_range_m + 0.01 <= expected
                                             <= SENSORS.ir_max_range_m - 0.01):
                     continue
-                window = [_expected_range(poses, t + dt, k, mount, half) for dt in offsets_s]
-                if any(e is None for e in window):
-                    continue
+                # the moments of the window the truth has a reference for (the stamp's among them)
+                window = [e for e in (_expected_range(poses, t + dt, k, mount, half)
+                                      for dt in offsets_s) if e is not None]
                 at_stamp.append(abs(msg.range - expected))
-                in_window.append(min(abs(msg.range - e) for e in window))
+                in_window.append(min(abs(msg.range - e) for e in [expected, *window]))
                 if worst is None or in_window[-1] > worst[0]:
                     worst = (in_window[-1], f'{link} ir{j + 1} at {t:.2f} s: {msg.range:.3f} m')
     assert len(at_stamp) > 40, len(at_stamp)    # ~5-10 a second see the wall while approaching
