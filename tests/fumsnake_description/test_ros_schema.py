@@ -11,7 +11,6 @@ from rclpy.parameter import Parameter
 from fumsnake_description.errors import ParameterError
 from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_driver.parameters import DRIVER_NODE, MOCK_BUS
-from fumsnake_sensors.parameters import LINK_SENSORS_NODE
 from support.rclpy_helpers import Spinner, ros_context
 
 
@@ -30,9 +29,20 @@ def _describe(context, node, names):
     return {d.name: d for d in result.descriptors}
 
 
-@pytest.mark.parametrize('schema', [DRIVER_NODE, MOCK_BUS, LINK_SENSORS_NODE],
-                         ids=lambda s: s.node)
+def _every_node_schema():
+    """The schema of every node executable (as scripts/param_docs.py documents them)."""
+    import sys
+
+    from support.workspace import REPO
+    sys.path.insert(0, str(REPO / 'scripts'))
+    import param_docs
+    return list(param_docs.schemas().values())
+
+
+@pytest.mark.parametrize('schema', _every_node_schema(), ids=lambda s: s.node)
 def test_descriptors_show_closed_ranges_units_and_read_only(schema):
+    """Every node's parameters as ``ros2 param describe`` shows them (the nodes declare through
+    NodeParameters only: tests/test_parameter_schemas.py)."""
     with ros_context() as context:
         node = Node(schema.node, context=context)
         NodeParameters(node, schema).declare()
