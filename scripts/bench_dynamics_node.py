@@ -39,7 +39,7 @@ from fumsnake_description.robot_config import load_robot_config  # noqa: E402
 from fumsnake_dynamics.gait_follower import BlendedWaves  # noqa: E402
 from fumsnake_dynamics.model import Dynamics, SnakeModel  # noqa: E402
 from fumsnake_dynamics.model import simulation as sim  # noqa: E402
-from fumsnake_dynamics.model.trajectory import Eq20Trajectory  # noqa: E402
+from fumsnake_dynamics.model.trajectory import Eq20Trajectory, GeneratorTrajectory  # noqa: E402
 from fumsnake_gait.gait import (  # noqa: E402
     GaitGenerator,
     GaitParams,
@@ -190,7 +190,7 @@ def bench_lookahead(repeat: int) -> dict:
                                           max_speed_rad_s=6.0), old)
     out = {}
     for name, source, duration in (('period', mirror, period), ('horizon', mirror, horizon),
-                                   ('generator', gen, period)):
+                                   ('generator', GeneratorTrajectory(gen), period)):
         times = []
         for _ in range(repeat):
             began = time.perf_counter()
