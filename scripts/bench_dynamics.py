@@ -26,12 +26,10 @@ import time
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 from bench_table import Row, report
 import ros_env
+from workspace import SOURCE_PATHS, use_sources
 
 ros_env.apply()
-REPO = Path(__file__).resolve().parents[1]
-for pkg in sorted((REPO / 'src').iterdir()):
-    if (pkg / 'package.xml').is_file():
-        sys.path.insert(0, str(pkg))
+use_sources()
 
 import mujoco  # noqa: E402
 from numba import njit  # noqa: E402
@@ -214,7 +212,7 @@ def main() -> int:
     # -- process start-up with the cache on disk ---------------------------------------------
     probe = (
         'import sys, time; t0 = time.perf_counter(); '
-        f'sys.path[:0] = {[str(p) for p in (REPO / "src").iterdir() if p.is_dir()]!r}; '
+        f'sys.path[:0] = {list(SOURCE_PATHS)!r}; '
         'import numpy as np; '
         'from fumsnake_description.robot_config import load_robot_config; '
         'from fumsnake_dynamics.model import Dynamics, SnakeModel; '

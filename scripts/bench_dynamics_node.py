@@ -27,11 +27,10 @@ import time
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 from bench_table import Row, report
 import ros_env
+from workspace import use_sources
 
 ros_env.apply()
-REPO = Path(__file__).resolve().parents[1]
-PATHS = [str(p) for p in sorted((REPO / 'src').iterdir()) if (p / 'package.xml').is_file()]
-sys.path[:0] = PATHS
+PATHS = use_sources()
 
 import numpy as np  # noqa: E402
 

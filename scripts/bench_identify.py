@@ -21,12 +21,10 @@ import time
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 from bench_table import Row, exit_code, report
 import ros_env
+from workspace import use_sources
 
 ros_env.apply()
-REPO = Path(__file__).resolve().parents[1]
-for pkg in sorted((REPO / 'src').iterdir()):
-    if (pkg / 'package.xml').is_file():
-        sys.path.insert(0, str(pkg))
+use_sources()
 
 import numpy as np  # noqa: E402
 

@@ -34,9 +34,10 @@ from pathlib import Path
 import subprocess
 import sys
 
-REPO = Path(__file__).resolve().parents[1]
-PATHS = [str(p) for p in sorted((REPO / 'src').iterdir()) if (p / 'package.xml').is_file()]
-sys.path[:0] = [*PATHS, str(REPO / 'scripts' / 'lib')]
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
+from workspace import REPO, use_sources
+
+use_sources()
 
 import numpy as np  # noqa: E402
 

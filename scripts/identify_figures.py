@@ -25,11 +25,10 @@ import sys
 import tempfile
 import time
 
-REPO = Path(__file__).resolve().parents[1]
-for pkg in sorted((REPO / 'src').iterdir()):
-    if (pkg / 'package.xml').is_file():
-        sys.path.insert(0, str(pkg))
-sys.path.insert(0, str(REPO / 'scripts' / 'lib'))
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
+from workspace import use_sources
+
+use_sources()
 
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402

@@ -17,6 +17,15 @@ import time
 REPO = Path(__file__).resolve().parents[2]  # scripts/lib/workspace.py -> repo
 SRC = REPO / 'src'
 PACKAGES = tuple(sorted(p.name for p in SRC.iterdir() if (p / 'package.xml').is_file()))
+#: Every package's source folder: what a script run from the tree imports, without an install.
+SOURCE_PATHS = tuple(str(SRC / name) for name in PACKAGES)
+
+
+def use_sources() -> tuple[str, ...]:
+    """Put every package's source folder first on ``sys.path`` (before a ``tests/<pkg>`` folder
+    that would be taken for the package); returns them, e.g. for a child's PYTHONPATH."""
+    sys.path[:0] = [p for p in SOURCE_PATHS if p not in sys.path]
+    return SOURCE_PATHS
 
 
 def colcon_build(base: Path) -> Path:
