@@ -33,6 +33,7 @@ use_sources()
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
+from fumsnake_description.levels import Level  # noqa: E402
 from fumsnake_description.robot_config import (  # noqa: E402
     load_robot_config,
     parse_robot_config,
@@ -51,7 +52,6 @@ from fumsnake_dynamics.identification.replay import CommandSource, replay  # noq
 from fumsnake_dynamics.identification.report import fitted_config, plot  # noqa: E402
 from fumsnake_dynamics.model import SnakeModel  # noqa: E402
 from fumsnake_dynamics.monitor.overcurrent import (  # noqa: E402
-    WARN,
     OverCurrentMonitor,
     RiskThresholds,
 )
@@ -227,7 +227,7 @@ def _first_flags(rep, rec, thresholds, joints):
     for k in range(1, len(t)):
         monitor.update(tau[k], t[k] - t[k - 1])
         for j, risk in enumerate(monitor.assess()):
-            if risk.level >= WARN:
+            if risk.level >= Level.WARN:
                 if risk.peak_torque_nm > thresholds.continuous_torque_nm and \
                         t[k] - t[0] >= TRANSIENT_S:
                     torque_at[j] = min(torque_at[j], t[k] - t[0])

@@ -5,8 +5,6 @@ from __future__ import annotations
 import math
 import threading
 
-LEVEL = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
-
 
 class StackStatus:
     """Subscribes to /diagnostics and /fumsnake/predicted_effort on ``node``."""
@@ -38,6 +36,8 @@ class StackStatus:
 
     def line(self, elapsed_s: float) -> str:
         """One line; the torque peaks are those since the previous line."""
+        from fumsnake_description.levels import Level, level_name
+
         with self._lock:
             peaks, self._peaks = self._peaks, {}
             statuses = dict(self.statuses)
@@ -48,15 +48,15 @@ class StackStatus:
             rate = f'{float(rate):.0f}'
         except ValueError:
             pass
-        flags = [f'{name.split(": ", 1)[1]} {LEVEL.get(level, level)}'
+        flags = [f'{name.split(": ", 1)[1]} {level_name(level)}'
                  for name, (level, _, _) in sorted(statuses.items())
-                 if name.startswith('dynamics_node: joint') and level >= 1]
+                 if name.startswith('dynamics_node: joint') and level >= Level.WARN]
         errors = sorted(name for name, (level, _, _) in statuses.items()
-                        if level >= 2 and not name.startswith('dynamics_node: joint'))
+                        if level >= Level.ERROR and not name.startswith('dynamics_node: joint'))
         torque = ' '.join(f'{name.replace("joint", "")}={peak:.2f}'
                           for name, peak in sorted(peaks.items()))
         return (f't={elapsed_s:5.0f}s | {gait.get("gait", "?")} ({gait.get("state", "?")}) | '
-                f'driver {rate} Hz {LEVEL.get(bus[0], "?")} | peak N·m {torque or "-"} | '
+                f'driver {rate} Hz {level_name(bus[0])} | peak N·m {torque or "-"} | '
                 f'risk {", ".join(flags) or "none"}'
                 + (f' | ERROR: {", ".join(errors)}' if errors else ''))
 

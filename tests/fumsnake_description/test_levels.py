@@ -2,7 +2,7 @@
 
 import pytest
 
-from fumsnake_description.levels import Level, as_level
+from fumsnake_description.levels import Level, as_level, level_name
 
 
 def test_levels_are_the_diagnostic_status_values_and_combine_with_max():
@@ -30,8 +30,12 @@ def test_as_level_refuses_what_is_not_a_level(bad):
 def test_make_status_takes_either_and_sends_the_byte():
     from diagnostic_msgs.msg import DiagnosticStatus
 
-    from fumsnake_description.node_support import WARN, make_status
+    from fumsnake_description.node_support import make_status
 
-    for level in (Level.WARN, 1, WARN):
+    for level in (Level.WARN, 1, b'\x01'):
         status = make_status('x', hardware_id='h', level=level, message='m')
         assert status.level == DiagnosticStatus.WARN
+
+
+def test_a_level_is_named_and_a_byte_that_is_none_stays_a_number():
+    assert [level_name(v) for v in (0, 1, 2, 3, 7)] == ['OK', 'WARN', 'ERROR', 'STALE', '7']

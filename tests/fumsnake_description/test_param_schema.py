@@ -145,3 +145,35 @@ def test_help_and_markdown_list_every_parameter_with_unit_range_and_default():
 ])
 def test_wants_help_only_before_ros_args(argv, expected):
     assert wants_help(argv) is expected
+
+
+def test_the_settings_type_has_a_typed_frozen_field_per_parameter_in_order():
+    import dataclasses
+
+    settings_type = SCHEMA.settings_type('DemoSettings')
+    fields = dataclasses.fields(settings_type)
+    assert [f.name for f in fields] == ['rate_hz', 'fraction', 'delay_us', 'mode', 'ids',
+                                        'links', 'flag', 'low_s', 'high_s']
+    assert [f.type for f in fields] == [float, float, int, str, list[int], list[str], bool,
+                                        float, float]
+    assert settings_type.SCHEMA is SCHEMA
+    values = SCHEMA.validate_all({'rate_hz': 50.0, 'ids': [3, 1]})
+    settings = settings_type.from_values(dict(values, not_a_parameter=1))
+    assert (settings.rate_hz, settings.ids, settings.mode) == (50.0, [3, 1], 'tcp')
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        settings.rate_hz = 10.0
+    with pytest.raises(KeyError, match='high_s'):
+        settings_type.from_values({k: v for k, v in values.items() if k != 'high_s'})
+
+
+def test_a_subclass_of_the_settings_type_adds_what_is_derived():
+    class Derived(SCHEMA.settings_type('DemoValues')):
+        @property
+        def period_s(self) -> float:
+            return 1.0 / self.rate_hz
+
+    derived = Derived.from_values(SCHEMA.validate_all({'rate_hz': 250.0}))
+    assert isinstance(derived, Derived)
+    assert derived.period_s == pytest.approx(0.004)
+    assert repr(derived).startswith('test_a_subclass_of_the_settings_type_adds_what_is_derived.'
+                                    '<locals>.Derived(rate_hz=250.0,')

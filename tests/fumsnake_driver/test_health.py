@@ -9,14 +9,11 @@ import pickle
 
 import pytest
 
+from fumsnake_description.levels import Level
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.bus_process import BusLoopSettings, make_controller
 from fumsnake_driver.controller import REJECT_KINDS, DriverSettings
 from fumsnake_driver.health import (
-    ERROR,
-    OK,
-    STALE,
-    WARN,
     BusHealth,
     CommErrors,
     Counters,
@@ -49,16 +46,16 @@ def errors(no_reply=0, corrupt=0, rejected=0):
 
 
 @pytest.mark.parametrize('now, before, level', [
-    (errors(), errors(), OK),
-    (errors(no_reply=3), errors(no_reply=3), OK),          # old errors: OK again
-    (errors(no_reply=4), errors(no_reply=3), WARN),        # one lost reply since the last report
-    (errors(corrupt=7), errors(corrupt=2), WARN),
-    (errors(rejected=5), errors(), OK),                    # a refused instruction is not the wire
+    (errors(), errors(), Level.OK),
+    (errors(no_reply=3), errors(no_reply=3), Level.OK),          # old errors: OK again
+    (errors(no_reply=4), errors(no_reply=3), Level.WARN),  # one lost reply since the last report
+    (errors(corrupt=7), errors(corrupt=2), Level.WARN),
+    (errors(rejected=5), errors(), Level.OK),  # a refused instruction is not the wire
 ])
 def test_fresh_readings_with_lost_or_corrupted_replies_warn(now, before, level):
     got, message = servo_level(servo(comm_errors=now), connected=True, previous_errors=before)
     assert got == level
-    if level == WARN:
+    if level == Level.WARN:
         lost = now.no_reply - before.no_reply
         bad = now.corrupt - before.corrupt
         assert f'{lost} replies lost, {bad} corrupted' in message
@@ -66,16 +63,16 @@ def test_fresh_readings_with_lost_or_corrupted_replies_warn(now, before, level):
 
 def test_first_report_has_nothing_to_compare_with():
     assert servo_level(servo(comm_errors=errors(no_reply=9)), connected=True,
-                       previous_errors=None) == (OK, 'ok')
+                       previous_errors=None) == (Level.OK, 'ok')
 
 
 @pytest.mark.parametrize('changes, connected, level', [
-    ({'age_s': 0.6}, True, ERROR),
-    ({'age_s': 0.6}, False, STALE),
-    ({'alarm': True, 'error': 32, 'error_flags': 'overload'}, True, ERROR),
-    ({'error': 1, 'error_flags': 'input_voltage'}, True, WARN),
-    ({'stuck': True}, True, ERROR),
-    ({'stuck': True}, False, STALE),
+    ({'age_s': 0.6}, True, Level.ERROR),
+    ({'age_s': 0.6}, False, Level.STALE),
+    ({'alarm': True, 'error': 32, 'error_flags': 'overload'}, True, Level.ERROR),
+    ({'error': 1, 'error_flags': 'input_voltage'}, True, Level.WARN),
+    ({'stuck': True}, True, Level.ERROR),
+    ({'stuck': True}, False, Level.STALE),
 ])
 def test_the_other_conditions_keep_their_levels(changes, connected, level):
     assert servo_level(servo(**changes), connected=connected, previous_errors=None)[0] == level
@@ -84,16 +81,16 @@ def test_the_other_conditions_keep_their_levels(changes, connected, level):
 def test_a_disconnected_bus_stays_stale_whatever_was_lost():
     got, _ = servo_level(servo(comm_errors=errors(no_reply=50)), connected=False,
                          previous_errors=errors())
-    assert got == STALE
+    assert got == Level.STALE
 
 
 @pytest.mark.parametrize('changes, failures, level, message', [
-    ({}, 0, OK, 'running'),
-    ({'holding': True}, 0, OK, 'running, holding (no fresh command)'),
-    ({}, 2, WARN, 'running'),
-    ({'connected': False, 'last_error': 'no reply from IDs [1]'}, 0, ERROR,
+    ({}, 0, Level.OK, 'running'),
+    ({'holding': True}, 0, Level.OK, 'running, holding (no fresh command)'),
+    ({}, 2, Level.WARN, 'running'),
+    ({'connected': False, 'last_error': 'no reply from IDs [1]'}, 0, Level.ERROR,
      'disconnected: no reply from IDs [1]'),
-    ({'connected': False}, 1, ERROR, 'disconnected: connecting'),
+    ({'connected': False}, 1, Level.ERROR, 'disconnected: connecting'),
 ])
 def test_bus_status_levels_and_messages(changes, failures, level, message):
     status = bus_status(bus(**changes), node_name='driver_node', port='/dev/ttyUSB0',
@@ -118,16 +115,16 @@ def test_the_grader_names_each_servo_and_warns_on_new_lost_replies_only():
                          last_failure='')
     assert [s.name for s in first] == ['driver_node: bus', 'driver_node: servo 3 (joint2_yaw)']
     servo_status = first[1]
-    assert servo_status.hardware_id == 'rx64-id3' and servo_status.level == OK
+    assert servo_status.hardware_id == 'rx64-id3' and servo_status.level == Level.OK
     assert {k: servo_status.values[k] for k in ('no_reply', 'corrupt', 'rejected')} == {
         'no_reply': 2, 'corrupt': 0, 'rejected': 0}
     assert servo_status.values['loop_rate_hz'] == 250.0
     second = grader.grade(bus(servos=(servo(comm_errors=errors(no_reply=3)),)), failures=0,
                           last_failure='')
-    assert second[1].level == WARN and '1 replies lost, 0 corrupted' in second[1].message
+    assert second[1].level == Level.WARN and '1 replies lost, 0 corrupted' in second[1].message
     third = grader.grade(bus(servos=(servo(comm_errors=errors(no_reply=3)),)), failures=0,
                          last_failure='')
-    assert third[1].level == OK
+    assert third[1].level == Level.OK
 
 
 def test_counters_add_the_commands_rejected_by_the_node():

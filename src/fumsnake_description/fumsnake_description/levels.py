@@ -31,3 +31,12 @@ def as_level(value: int | bytes) -> Level:
             raise ValueError(f'a diagnostic level is one byte, got {value!r}')
         value = value[0]
     return Level(value)
+
+
+def level_name(value: int) -> str:
+    """The name of a level (``'WARN'``), or the number as text when it is none (a bag may hold
+    any byte)."""
+    try:
+        return Level(value).name
+    except ValueError:
+        return str(value)

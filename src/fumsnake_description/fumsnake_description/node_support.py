@@ -32,12 +32,6 @@ from fumsnake_description.command_sources import (
 from fumsnake_description.errors import ConfigError
 from fumsnake_description.levels import Level, as_level
 
-#: The message's level bytes, kept for nodes that still pass them; :func:`make_status` takes
-#: these or a :class:`~fumsnake_description.levels.Level` (the one vocabulary of the cores).
-#: The levels for :func:`make_status` (the one vocabulary, :class:`Level`; a message's byte is
-#: made only there).
-OK, WARN, ERROR, STALE = Level.OK, Level.WARN, Level.ERROR, Level.STALE
-
 #: QoS of every command and state stream: reliable, volatile, keep-last 100 (what
 #: ``ros2 bag record`` and ``ros2 topic echo`` match). The depth is a second of a 100 Hz stream:
 #: a reliable reader that falls behind for a moment (a recorder on a loaded board, a base

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import array
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, make_dataclass
 import math
 import re
 import sys
@@ -40,6 +40,8 @@ SCALAR_TYPES = ('bool', 'int', 'float', 'str')
 TYPES = SCALAR_TYPES + tuple(f'{t}[]' for t in SCALAR_TYPES)
 _TYPE_WORDS = {'bool': ('a bool (true or false)', 'bools'), 'int': ('an integer', 'integers'),
                'float': ('a number', 'numbers'), 'str': ('a string', 'non-empty strings')}
+#: The Python type of a value :meth:`Spec.validate` returns, per item type.
+_PYTHON_TYPES = {'bool': bool, 'int': int, 'float': float, 'str': str}
 _INTERVAL = re.compile(r'^\s*([\[(])\s*([^,\s]*)\s*,\s*([^\]\s)]*)\s*([\])])\s*$')
 
 Rule = Callable[[Mapping[str, object]], None]
@@ -312,6 +314,27 @@ class Schema:
 
     def defaults(self) -> dict[str, object]:
         return {s.name: s.default for s in self.specs}
+
+    def settings_type(self, class_name: str) -> type:
+        """The typed settings a node hands to its core, made from this schema (as
+        generate_parameter_library generates a ``Params`` struct): a frozen dataclass with one
+        field per parameter, in declaration order, typed as :meth:`Spec.validate` returns the
+        value (an array as a list). ``from_values(values)`` builds one from validated values
+        (other keys ignored); the class attribute ``SCHEMA`` is this schema. Subclass it to add
+        what is derived from the values."""
+        fields = [(s.name, list[_PYTHON_TYPES[s.item_type]] if s.is_array
+                   else _PYTHON_TYPES[s.type]) for s in self.specs]
+        names = self.names
+
+        def from_values(cls, values: Mapping[str, object]):
+            return cls(**{name: values[name] for name in names})
+
+        settings_type = make_dataclass(class_name, fields, frozen=True, namespace={
+            'SCHEMA': self, 'from_values': classmethod(from_values),
+            '__doc__': f"The parameters of {self.node} (its schema's fields)."})
+        # the caller's module, as make_dataclass does from Python 3.12 (repr, pickle)
+        settings_type.__module__ = sys._getframe(1).f_globals.get('__name__', __name__)
+        return settings_type
 
     # -- validation ----------------------------------------------------------------------------
     def validate(self, name: str, value):

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 from fumsnake_description.levels import Level
 
-OK, WARN, ERROR, STALE = Level.OK, Level.WARN, Level.ERROR, Level.STALE
 #: A servo with no reading for this long (bus connected) is ERROR, s.
 NO_READING_S = 0.5
 #: The comm error counters that mean a reply was lost or garbled on the wire.
@@ -136,27 +135,27 @@ def servo_level(servo: ServoHealth, *, connected: bool,
             still delivers fresh readings, so the reading's age alone never shows it.
     """
     problems = []
-    level = OK
+    level = Level.OK
     if not connected:
-        level = STALE
+        level = Level.STALE
         problems.append('bus disconnected')
     if servo.alarm:
-        level = max(level, ERROR) if level != STALE else level
+        level = max(level, Level.ERROR) if level != Level.STALE else level
         problems.append(f'alarm shutdown ({servo.error_flags}), recovering')
     elif servo.error:
-        level = max(level, WARN) if level != STALE else level
+        level = max(level, Level.WARN) if level != Level.STALE else level
         problems.append(f'error flags {servo.error_flags}')
     if servo.stuck:
-        level = ERROR if level != STALE else level
+        level = Level.ERROR if level != Level.STALE else level
         problems.append('not following its goal (stuck?)')
     if servo.age_s > NO_READING_S and connected:
-        level = ERROR
+        level = Level.ERROR
         problems.append(f'no reading for {servo.age_s:.2f} s')
     if previous_errors is not None and connected:
         new = {k: getattr(servo.comm_errors, k) - getattr(previous_errors, k)
                for k in WIRE_ERRORS}
         if any(n > 0 for n in new.values()):
-            level = max(level, WARN)
+            level = max(level, Level.WARN)
             problems.append(f'{new["no_reply"]} replies lost, {new["corrupt"]} corrupted since '
                             'the last report')
     return level, '; '.join(problems) or 'ok'
@@ -171,13 +170,13 @@ def bus_status(health: BusHealth, *, node_name: str, port: str, failures: int,
         last_failure: the text of the last one.
     """
     if health.connected:
-        level, message = OK, 'running'
+        level, message = Level.OK, 'running'
         if health.holding:
             message = 'running, holding (no fresh command)'
     else:
-        level, message = ERROR, f'disconnected: {health.last_error or "connecting"}'
+        level, message = Level.ERROR, f'disconnected: {health.last_error or "connecting"}'
     if failures:
-        level = max(level, WARN)
+        level = max(level, Level.WARN)
     values = {'port': port, 'state': health.state, 'loop_rate_hz': health.loop_rate_hz,
               'torque_wanted': health.torque_wanted, 'thread_errors': failures,
               'last_thread_error': last_failure, 'last_error': health.last_error,

@@ -21,10 +21,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
+from fumsnake_description.levels import Level
 from fumsnake_description.node_support import (
-    ERROR,
-    OK,
-    WARN,
     DiagnosticsPublisher,
     make_status,
     run_node,
@@ -176,13 +174,13 @@ class MockBusNode(Node):
     def _publish_diagnostics(self) -> None:
         status = self.server.status
         stats = status['stats']
-        level = OK if status['present'] else WARN
+        level = Level.OK if status['present'] else Level.WARN
         if status['thread_errors'] or not self.server.alive:
-            level = ERROR
+            level = Level.ERROR
         message = ('serving' if status['present'] else 'adapter unplugged (port_present=false)')
         plant_age = status.get('plant_age_s')
         if plant_age is not None and plant_age > PLANT_STALE_S:
-            level = ERROR
+            level = Level.ERROR
             message = f'the plant has not stepped for {plant_age:.1f} s: servo states are stale'
         if not self.server.alive:
             message = self.server.exit_text or 'mock bus server not running'

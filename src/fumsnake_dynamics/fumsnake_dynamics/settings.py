@@ -2,30 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from fumsnake_dynamics.monitor import RiskThresholds
+from fumsnake_dynamics.parameters import DYNAMICS_NODE
 
 
-@dataclass(frozen=True)
-class DynamicsNodeSettings:
-    """The node's parameters (:data:`~fumsnake_dynamics.parameters.DYNAMICS_NODE`), validated
-    by the schema; the torque fractions default to the robot config's."""
-
-    robot_config: str
-    max_command_gap_s: float
-    settle_s: float
-    continuous_torque_fraction: float
-    peak_torque_fraction: float
-    thermal_warn: float
-    thermal_error: float
-    residual_threshold_nm: float
-    residual_hold_s: float
-    lookahead_periods: float
-    gait_node: str
-    allowed_command_sources: list
-    marker_rate_hz: float
-    odometry_rate_hz: float
+class DynamicsNodeSettings(DYNAMICS_NODE.settings_type('DynamicsNodeValues')):
+    """The node's parameters (:data:`~fumsnake_dynamics.parameters.DYNAMICS_NODE`, one field
+    each), validated by the schema; the torque fractions default to the robot config's."""
 
     @property
     def gait_node_name(self) -> str:

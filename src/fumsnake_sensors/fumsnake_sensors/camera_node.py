@@ -12,7 +12,6 @@ module is the ROS adapter around them.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 import socket
 import threading
 import time
@@ -37,28 +36,14 @@ from fumsnake_sensors.camera import (
 from fumsnake_sensors.frame_accounting import FrameAccounting, percentiles_ms
 from fumsnake_sensors.health import grade_camera
 from fumsnake_sensors.parameters import CAMERA_NODE
-from fumsnake_sensors.reader_node import ReaderNode, SchemaValues, node_main
+from fumsnake_sensors.reader_node import ReaderNode, node_main
 from fumsnake_sensors.reconnecting_reader import ReaderStatus, ReconnectingReader
 
 NAME = 'camera_node'
 
 
-@dataclass(frozen=True)
-class CameraParams(SchemaValues):
-    SCHEMA = CAMERA_NODE
-
-    url: str
-    image_topic: str
-    frame_id: str
-    camera_info: str
-    expected_fps: float
-    connect_timeout_s: float
-    stale_timeout_s: float
-    rtsp_transport: str
-    reconnect_min_s: float
-    reconnect_max_s: float
-    jpeg_quality: int
-    diagnostics_rate_hz: float
+#: The node's parameters as one typed value (fields: the schema's).
+CameraParams = CAMERA_NODE.settings_type('CameraParams')
 
 
 def camera_info_msg(info: CameraInfoData, frame_id: str) -> CameraInfo:

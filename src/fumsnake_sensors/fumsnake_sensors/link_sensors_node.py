@@ -11,7 +11,6 @@ latches every frame's status bits). The executor only runs the diagnostics timer
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import os
 import select
 import threading
@@ -42,7 +41,7 @@ from fumsnake_sensors.parameters import LINK_SENSORS_NODE
 from fumsnake_sensors.poll_schedule import PollSchedule, PollStamps
 from fumsnake_sensors.port_io import write_all
 from fumsnake_sensors.raw_cdr import RawCloud, RawRange, RawWrench
-from fumsnake_sensors.reader_node import ReaderNode, SchemaValues, node_main
+from fumsnake_sensors.reader_node import ReaderNode, node_main
 from fumsnake_sensors.reconnecting_reader import ReaderStatus, ReconnectingReader
 
 NAME = 'link_sensors_node'
@@ -50,22 +49,8 @@ NAME = 'link_sensors_node'
 _CLOUD_FIELDS = ('x', 'y', 'z', 'normal_x', 'normal_y', 'normal_z', 'force')
 
 
-@dataclass(frozen=True)
-class LinkSensorsParams(SchemaValues):
-    SCHEMA = LINK_SENSORS_NODE
-
-    robot_config: str
-    sensors_config: str
-    port: str
-    baud: int
-    rate_hz: float
-    ir_rate_hz: float
-    topic_prefix: str
-    silent_timeout_s: float
-    reconnect_min_s: float
-    reconnect_max_s: float
-    diagnostics_rate_hz: float
-    status_hold_s: float
+class LinkSensorsParams(LINK_SENSORS_NODE.settings_type('LinkSensorsValues')):
+    """The node's parameters, and the IR decimation they give."""
 
     @property
     def ir_decimation(self) -> int:

@@ -10,10 +10,8 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
+from fumsnake_description.levels import Level
 from fumsnake_description.node_support import (
-    ERROR,
-    OK,
-    WARN,
     DiagnosticsPublisher,
     make_status,
     run_node,
@@ -80,16 +78,16 @@ class MockCamera(Node):
             s = self.server
         if not v['camera_present']:
             status = make_status(f'{NAME}: server', hardware_id=f'127.0.0.1:{v["port"]}',
-                                 level=WARN, message='camera off (camera_present=false)',
+                                 level=Level.WARN, message='camera off (camera_present=false)',
                                  values=self._fault_values())
         elif s is None or not s.present:
             status = make_status(f'{NAME}: server',
                                  hardware_id=f'127.0.0.1:{v["port"]}',
-                                 level=ERROR, message=f'cannot listen: {self._bind_error}')
+                                 level=Level.ERROR, message=f'cannot listen: {self._bind_error}')
         else:
             status = make_status(
                 f'{NAME}: server', hardware_id=self.url,
-                level=WARN if v['stall'] else OK,
+                level=Level.WARN if v['stall'] else Level.OK,
                 message='stalled (stall=true)' if v['stall'] else 'serving',
                 values={'clients': s.clients, 'frames_sent': s.frames_sent,
                         'frames_skipped': s.frames_skipped,

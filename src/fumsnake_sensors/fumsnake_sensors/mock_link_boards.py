@@ -13,9 +13,8 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
+from fumsnake_description.levels import Level
 from fumsnake_description.node_support import (
-    OK,
-    WARN,
     DiagnosticsPublisher,
     make_status,
     run_node,
@@ -96,7 +95,7 @@ class MockLinkBoards(Node):
         present = b.present
         self._diag.publish([make_status(
             f'{NAME}: bus', hardware_id=b.slave_name or str(b.link_path),
-            level=OK if present else WARN,
+            level=Level.OK if present else Level.WARN,
             message='serving' if present else 'adapter unplugged (port_present=false)',
             values={'port_link': str(b.link_path), 'port_present': present,
                     'silent_links': ','.join(sorted(f.silent_links)) or 'none',

@@ -1,7 +1,8 @@
 """The ROS skeleton both sensor nodes share: parameters, reader thread, diagnostics, main.
 
 ROS adapter code (imports rclpy). A :class:`ReaderNode` reads its parameters once into a frozen
-dataclass (:class:`SchemaValues`, rebuilt on every accepted set), runs its hardware I/O in one
+dataclass (its schema's :meth:`~fumsnake_description.param_schema.Schema.settings_type`,
+rebuilt on every accepted set), runs its hardware I/O in one
 :class:`~fumsnake_sensors.reconnecting_reader.ReconnectingReader` (back-off, lost-port
 handling, open and loss counters) and publishes what :meth:`ReaderNode.statuses` returns on
 ``/diagnostics`` at ``diagnostics_rate_hz``; the executor never waits on the I/O.
@@ -9,7 +10,7 @@ handling, open and loss counters) and publishes what :meth:`ReaderNode.statuses`
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 import time
 from typing import ClassVar
 
@@ -23,17 +24,6 @@ from fumsnake_sensors.reconnect_backoff import ReconnectBackoff
 from fumsnake_sensors.reconnecting_reader import ReaderStatus, ReconnectingReader
 
 
-class SchemaValues:
-    """A frozen dataclass of one schema's values (field names = parameter names)."""
-
-    SCHEMA: ClassVar[Schema]
-
-    @classmethod
-    def from_values(cls, values: Mapping[str, object]):
-        """From the values :attr:`SCHEMA` validated."""
-        return cls(**{spec.name: values[spec.name] for spec in cls.SCHEMA})
-
-
 class ReaderNode(Node):
     """Parameters in :attr:`params`; reader thread and diagnostics timer: :meth:`start_reader`.
 
@@ -43,7 +33,7 @@ class ReaderNode(Node):
     #: How long shutdown waits for the reader thread, s.
     READER_JOIN_S: ClassVar[float] = 2.0
 
-    def __init__(self, name: str, params_type: type[SchemaValues]):
+    def __init__(self, name: str, params_type: type):
         super().__init__(name)
         self._params_type = params_type
         self._schema_params = NodeParameters(self, params_type.SCHEMA)

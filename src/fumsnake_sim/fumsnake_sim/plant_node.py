@@ -40,11 +40,9 @@ from fumsnake_description.frames import (
     link_from_tail_joint,
     plant_frame,
 )
+from fumsnake_description.levels import Level
 from fumsnake_description.node_support import (
-    ERROR,
-    OK,
     STREAM_QOS,
-    WARN,
     DiagnosticsPublisher,
     make_status,
     run_node,
@@ -170,11 +168,11 @@ class PlantNode(Node):
         rtf = (sim - sim0) / (now - wall0) if now > wall0 and sim0 else float('nan')
         self._last_status_wall = (now, sim)
         weight = self.process.info['mass_kg'] * self.robot.ground.gravity_m_s2
-        level, message = OK, 'stepping'
+        level, message = Level.OK, 'stepping'
         if not self.process.alive:
-            level, message = ERROR, self.process.exit_text or 'plant process not running'
+            level, message = Level.ERROR, self.process.exit_text or 'plant process not running'
         elif lag > LAG_WARN_S:
-            level, message = WARN, f'plant {lag:.2f} s behind the wall clock'
+            level, message = Level.WARN, f'plant {lag:.2f} s behind the wall clock'
         values = {'sim_time_s': sim, 'real_time_factor': rtf,
                   'slipped_s': float(status.get('slipped_s', 0.0)),
                   'overruns': status.get('overruns', 0),

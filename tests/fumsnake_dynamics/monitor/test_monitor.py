@@ -5,11 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from fumsnake_description.levels import Level
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_dynamics.monitor import (
-    ERROR,
-    OK,
-    WARN,
     OverCurrentMonitor,
     RiskThresholds,
     UnexpectedLoadDetector,
@@ -37,7 +35,7 @@ def test_instantaneous_levels_for_exactly_the_joints_over_the_thresholds():
     monitor = OverCurrentMonitor(JOINTS, thresholds())
     monitor.update([0.5, -1.0, 3.5], dt_s=0.0)  # dt 0: no heating
     levels = [risk.level for risk in monitor.assess()]
-    assert levels == [OK, WARN, ERROR]
+    assert levels == [Level.OK, Level.WARN, Level.ERROR]
     risk = monitor.assess()[2]
     assert risk.torque_fraction == pytest.approx(3.5 / 4.0)
     assert 'torque above the error threshold' in risk.reasons
@@ -70,9 +68,9 @@ def test_heating_warns_after_the_predicted_time_at_sustained_overload():
 def test_lookahead_grades_before_the_torque_arrives():
     monitor = OverCurrentMonitor(JOINTS, thresholds())
     monitor.update([0.1, 0.1, 0.1], 0.01)
-    assert all(r.level == OK for r in monitor.assess())
+    assert all(r.level == Level.OK for r in monitor.assess())
     monitor.set_lookahead([0.2, 1.0, 4.0])
-    assert [r.level for r in monitor.assess()] == [OK, WARN, ERROR]
+    assert [r.level for r in monitor.assess()] == [Level.OK, Level.WARN, Level.ERROR]
     assert monitor.assess()[2].lookahead_peak_nm == 4.0
 
 
@@ -160,9 +158,9 @@ def test_warnings_come_before_the_servos_own_shutdown(fraction):
         monitor.update(tau, dt)
         t += dt
         level = monitor.assess()[0].level
-        if level >= WARN:
+        if level >= Level.WARN:
             first_warn = min(first_warn, t)
-        if level >= ERROR:
+        if level >= Level.ERROR:
             first_error = min(first_error, t)
         if monitor.thermal[0] >= th.thermal_warn:
             first_heat_warn = min(first_heat_warn, t)
@@ -185,10 +183,10 @@ def test_peak_since_the_last_report_is_graded():
     monitor = OverCurrentMonitor(JOINTS, thresholds())
     monitor.update([0.1, 0.1, 0.1], 0.01, peak_nm=[0.1, 1.0, 0.1])  # a substep peak
     monitor.update([0.1, 0.1, 0.1], 0.01)
-    assert [r.level for r in monitor.assess()] == [OK, WARN, OK]
+    assert [r.level for r in monitor.assess()] == [Level.OK, Level.WARN, Level.OK]
     assert monitor.assess()[1].peak_torque_nm == 1.0
     monitor.reset_window()
-    assert [r.level for r in monitor.assess()] == [OK, OK, OK]
+    assert [r.level for r in monitor.assess()] == [Level.OK, Level.OK, Level.OK]
 
 
 def test_prediction_history_gives_the_latest_at_or_before_a_time():

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from fumsnake_description.levels import Level, level_name
 from fumsnake_dynamics.analysis.bag import JointSeries, Run
 
-LEVEL_NAMES = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 #: A gap: more than this many median periods between two messages of one topic.
 GAP_FACTOR = 3.0
 #: Lags searched when estimating the servo's tracking delay (s).
@@ -188,15 +188,15 @@ def risk_figures(run: Run) -> dict:
     for name, samples in sorted(by_name.items()):
         samples.sort(key=lambda s: s.t)
         times = [s.t for s in samples] + [run.duration_s]
-        held = {1: 0.0, 2: 0.0}
+        held = {Level.WARN: 0.0, Level.ERROR: 0.0}
         for sample, t_next in zip(samples, times[1:], strict=True):
             if sample.level in held:
                 held[sample.level] += max(0.0, t_next - sample.t)
         worst = max(s.level for s in samples)
-        first_warn = next((s.t for s in samples if s.level in (1, 2)), None)
-        out[name] = {'reports': len(samples), 'worst': LEVEL_NAMES.get(worst, str(worst)),
-                     'warn_s': held[1], 'error_s': held[2], 'first_warn_s': first_warn,
-                     'last_message': samples[-1].message}
+        first_warn = next((s.t for s in samples if s.level in held), None)
+        out[name] = {'reports': len(samples), 'worst': level_name(worst),
+                     'warn_s': held[Level.WARN], 'error_s': held[Level.ERROR],
+                     'first_warn_s': first_warn, 'last_message': samples[-1].message}
     return out
 
 

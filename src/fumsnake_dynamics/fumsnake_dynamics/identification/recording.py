@@ -28,6 +28,8 @@ import math
 
 import numpy as np
 
+from fumsnake_description.levels import Level
+
 #: Present Load full scale (counts) of the RX-64.
 LOAD_FULL_SCALE = 1023
 DEFAULT_EFFORT_ACCURACY_FRACTION = 0.01
@@ -142,7 +144,7 @@ def fault_spans(diagnostics, *, margin_s: float = DEFAULT_FAULT_MARGIN_S,
     are not faults of the measurements and are ignored (``ignore_prefixes``).
     """
     times = sorted(d.t for d in diagnostics
-                   if d.level != 0 and not d.name.lower().startswith(ignore_prefixes))
+                   if d.level != Level.OK and not d.name.lower().startswith(ignore_prefixes))
     spans: list[list[float]] = []
     for t in times:
         if spans and t - margin_s <= spans[-1][1]:

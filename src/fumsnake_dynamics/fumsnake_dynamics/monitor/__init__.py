@@ -1,9 +1,6 @@
 """Pure monitors of the dynamics node (no rclpy): over-current risk and unexpected load."""
 
 from fumsnake_dynamics.monitor.overcurrent import (
-    ERROR,
-    OK,
-    WARN,
     JointRisk,
     OverCurrentMonitor,
     RiskThresholds,
@@ -14,5 +11,5 @@ from fumsnake_dynamics.monitor.residual import (
     in_joint_order,
 )
 
-__all__ = ['ERROR', 'OK', 'WARN', 'JointRisk', 'OverCurrentMonitor', 'PredictionHistory',
-           'RiskThresholds', 'UnexpectedLoadDetector', 'in_joint_order']
+__all__ = ['JointRisk', 'OverCurrentMonitor', 'PredictionHistory', 'RiskThresholds',
+           'UnexpectedLoadDetector', 'in_joint_order']

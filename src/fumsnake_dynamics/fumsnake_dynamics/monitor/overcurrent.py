@@ -32,8 +32,6 @@ import numpy as np
 from fumsnake_description.checks import require_positive
 from fumsnake_description.levels import Level
 
-OK, WARN, ERROR = Level.OK, Level.WARN, Level.ERROR
-
 
 @dataclass(frozen=True)
 class RiskThresholds:
@@ -140,13 +138,13 @@ class OverCurrentMonitor:
             if math.isfinite(ahead):
                 checks.append((ahead, th.continuous_torque_nm, th.peak_torque_nm,
                                'look-ahead peak torque'))
-            level, reasons = OK, []
+            level, reasons = Level.OK, []
             for value, warn_at, error_at, what in checks:
                 if value > error_at:
-                    level = ERROR
+                    level = Level.ERROR
                     reasons.append(f'{what} above the error threshold')
                 elif value > warn_at:
-                    level = max(level, WARN)
+                    level = max(level, Level.WARN)
                     reasons.append(f'{what} above the warning threshold')
             out.append(JointRisk(joint, level, tau, tau / th.available_torque_nm,
                                  float(self.window_peak_nm[i]), heat, ahead, tuple(reasons)))
