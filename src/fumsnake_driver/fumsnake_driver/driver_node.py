@@ -42,8 +42,8 @@ COMMAND_TOPIC = '/fumsnake/joint_commands'
 JOINT_STATES_TOPIC = '/joint_states'
 
 class DriverNode(Node):
-    def __init__(self):
-        super().__init__(NODE_NAME)
+    def __init__(self, **node_kwargs):
+        super().__init__(NODE_NAME, **node_kwargs)
         parameters = NodeParameters(self, DRIVER_NODE)
         values = parameters.declare()
         parameters.guard()   # every parameter is read-only

@@ -45,8 +45,8 @@ FAULT_NAMES = tuple(s.name for s in MOCK_BUS if not s.read_only)
 
 
 class MockBusNode(Node):
-    def __init__(self):
-        super().__init__(NODE_NAME)
+    def __init__(self, **node_kwargs):
+        super().__init__(NODE_NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, MOCK_BUS)
         values = self._schema_params.declare()
         self.config = load_robot_config(values['robot_config'] or None)

@@ -62,8 +62,8 @@ def camera_info_msg(info: CameraInfoData, frame_id: str) -> CameraInfo:
 class CameraNode(ReaderNode):
     READER_JOIN_S = 3.0
 
-    def __init__(self):
-        super().__init__(NAME, CameraParams)
+    def __init__(self, **node_kwargs):
+        super().__init__(NAME, CameraParams, **node_kwargs)
         p = self.params
         self._url = StreamUrl.parse(p.url)
         self._av = None

@@ -113,8 +113,8 @@ class _Board:
 
 
 class LinkSensorsNode(ReaderNode):
-    def __init__(self):
-        super().__init__(NAME, LinkSensorsParams)
+    def __init__(self, **node_kwargs):
+        super().__init__(NAME, LinkSensorsParams, **node_kwargs)
         p = self.params
         self.robot = load_robot_config(p.robot_config)
         self.config = load_link_sensors_config(p.sensors_config, self.robot)

@@ -25,8 +25,8 @@ NAME = MOCK_CAMERA.node
 
 
 class MockCamera(Node):
-    def __init__(self):
-        super().__init__(NAME)
+    def __init__(self, **node_kwargs):
+        super().__init__(NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, MOCK_CAMERA)
         self._values = self._schema_params.declare()
         self.server: MockCameraServer | None = None

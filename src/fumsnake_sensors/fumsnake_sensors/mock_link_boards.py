@@ -33,8 +33,8 @@ NAME = MOCK_LINK_BOARDS.node
 
 
 class MockLinkBoards(Node):
-    def __init__(self):
-        super().__init__(NAME)
+    def __init__(self, **node_kwargs):
+        super().__init__(NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, MOCK_LINK_BOARDS)
         values = self._schema_params.declare()
         robot = load_robot_config(values['robot_config'])

@@ -33,8 +33,8 @@ class ReaderNode(Node):
     #: How long shutdown waits for the reader thread, s.
     READER_JOIN_S: ClassVar[float] = 2.0
 
-    def __init__(self, name: str, params_type: type):
-        super().__init__(name)
+    def __init__(self, name: str, params_type: type, **node_kwargs):
+        super().__init__(name, **node_kwargs)
         self._params_type = params_type
         self._schema_params = NodeParameters(self, params_type.SCHEMA)
         self.params = params_type.from_values(self._schema_params.declare())
