@@ -12,7 +12,6 @@ This module never imports rclpy.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -20,6 +19,7 @@ from typing import Any
 
 import yaml
 
+from fumsnake_description.config_reader import ConfigReader
 from fumsnake_description.errors import ConfigError
 
 PACKAGE_NAME = 'fumsnake_description'
@@ -179,96 +179,13 @@ def joint_names_for(link_count: int) -> tuple[str, ...]:
     return tuple(names)
 
 
-class _Reader:
-    """Walks a mapping, converting and checking values, naming the key path in every error."""
-
-    def __init__(self, data: Any, key: str, source: str):
-        self.key = key
-        self.source = source
-        if not isinstance(data, Mapping):
-            self.fail(f'expected a mapping, got {type(data).__name__}')
-        self.data = data
-        self.used: set[str] = set()
-
-    def fail(self, message: str, key: str | None = None):
-        raise ConfigError(message, source=self.source, key=key or self.key)
-
-    def _path(self, name: str) -> str:
-        return f'{self.key}.{name}' if self.key else name
-
-    def _raw(self, name: str) -> Any:
-        self.used.add(name)
-        if name not in self.data:
-            self.fail('missing required key', self._path(name))
-        return self.data[name]
-
-    def child(self, name: str) -> _Reader:
-        return _Reader(self._raw(name), self._path(name), self.source)
-
-    def list(self, name: str) -> list[_Reader]:
-        value = self._raw(name)
-        if not isinstance(value, list) or not value:
-            self.fail('expected a non-empty list', self._path(name))
-        return [_Reader(item, f'{self._path(name)}[{i}]', self.source)
-                for i, item in enumerate(value)]
-
-    def str(self, name: str) -> str:
-        value = self._raw(name)
-        if not isinstance(value, str) or not value:
-            self.fail(f'expected a non-empty string, got {value!r}', self._path(name))
-        return value
-
-    def int(self, name: str, *, low: int | None = None, high: int | None = None,
-            choices: tuple[int, ...] | None = None) -> int:
-        value = self._raw(name)
-        if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(f'expected an integer, got {value!r}', self._path(name))
-        self._check_range(name, value, low, high)
-        if choices is not None and value not in choices:
-            self.fail(f'must be one of {list(choices)}, got {value}', self._path(name))
-        return value
-
-    def float(self, name: str, *, low: float | None = None, high: float | None = None,
-              low_exclusive: bool = False) -> float:
-        value = self._raw(name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(f'expected a number, got {value!r}', self._path(name))
-        value = float(value)
-        if not math.isfinite(value):
-            self.fail(f'must be finite, got {value}', self._path(name))
-        if low_exclusive and low is not None and value <= low:
-            self.fail(f'must be > {low}, got {value}', self._path(name))
-        self._check_range(name, value, None if low_exclusive else low, high)
-        return value
-
-    def _check_range(self, name, value, low, high):
-        if low is not None and value < low:
-            self.fail(f'must be >= {low}, got {value}', self._path(name))
-        if high is not None and value > high:
-            self.fail(f'must be <= {high}, got {value}', self._path(name))
-
-    def has(self, name: str) -> bool:
-        return name in self.data
-
-    def choice(self, name: str, choices: tuple[str, ...]) -> str:
-        value = self.str(name)
-        if value not in choices:
-            self.fail(f'must be one of {list(choices)}, got {value!r}', self._path(name))
-        return value
-
-    def done(self):
-        unknown = sorted(set(self.data) - self.used)
-        if unknown:
-            self.fail(f'unknown key(s) {unknown} (a typo?)')
-
-
 def parse_robot_config(data: Any, *, source: str = '<memory>') -> RobotConfig:
     """Validate a parsed robot file (the mapping under ``robot:``) into a :class:`RobotConfig`.
 
     Raises:
         ConfigError: naming the key and the reason for the first problem found.
     """
-    top = _Reader(data, '', source)
+    top = ConfigReader(data, '', source)
     robot = top.child('robot')
     top.done()
 
@@ -352,18 +269,16 @@ def parse_robot_config(data: Any, *, source: str = '<memory>') -> RobotConfig:
     return config
 
 
-def _parse_ground(reader: _Reader) -> GroundModel:
-    friction = (reader.choice('friction', FRICTION_LAWS) if reader.has('friction')
-                else DEFAULT_FRICTION_LAW)
+def _parse_ground(reader: ConfigReader) -> GroundModel:
+    friction = reader.choice('friction', FRICTION_LAWS, default=DEFAULT_FRICTION_LAW)
     coulomb = {}
     for name in ('coulomb_tangential', 'coulomb_normal'):
         if reader.has(name):
             coulomb[name] = reader.float(name, low=0.0, high=5.0)
         elif friction != 'viscous':
-            reader.fail(f'required with friction: {friction}', f'{reader.key}.{name}')
-    if reader.has('coulomb_regularisation_m_s'):
-        coulomb['coulomb_regularisation_m_s'] = reader.float(
-            'coulomb_regularisation_m_s', low=0.0, high=1.0, low_exclusive=True)
+            reader.fail(f'required with friction: {friction}', reader.path(name))
+    regularisation = reader.float('coulomb_regularisation_m_s', low=0.0, high=1.0,
+                                  low_exclusive=True, default=DEFAULT_COULOMB_REGULARISATION_M_S)
     ground = GroundModel(
         stiffness_n_m=reader.float('stiffness_n_m', low=0.0),
         damping_n_s_m=reader.float('damping_n_s_m', low=0.0),
@@ -371,13 +286,14 @@ def _parse_ground(reader: _Reader) -> GroundModel:
         friction_normal_s_m=reader.float('friction_normal_s_m', low=0.0),
         gravity_m_s2=reader.float('gravity_m_s2', low=0.0),
         friction=friction,
+        coulomb_regularisation_m_s=regularisation,
         **coulomb,
     )
     reader.done()
     return ground
 
 
-def _parse_sim(reader: _Reader) -> SimSpec:
+def _parse_sim(reader: ConfigReader) -> SimSpec:
     servo_reader = reader.child('servo')
     servo = SimServo(
         stall_current_a=servo_reader.float('stall_current_a', low=0.0, low_exclusive=True),
