@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from fumsnake_description.config_reader import ConfigReader
 from fumsnake_description.robot_config import RobotConfig, read_yaml, resolve_config_path
 from fumsnake_sensors.errors import SensorsConfigError
 from fumsnake_sensors.linkboard import MAX_ADDRESS, N_CELLS, N_IR
@@ -189,117 +190,79 @@ class WrenchModel:
 
 # --- loading --------------------------------------------------------------------------------
 
-class _Reader:
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, key: str, message: str):
-        raise SensorsConfigError(message, source=self.source, key=key)
-
-    def get(self, data: Any, key: str, path: str):
-        if not isinstance(data, dict) or key not in data:
-            self.fail(f'{path}.{key}', 'missing')
-        return data[key]
-
-    def number(self, value: Any, path: str, *, low=None, high=None, positive=False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(path, f'must be a number, got {value!r}')
-        value = float(value)
-        if not math.isfinite(value):
-            self.fail(path, f'must be finite, got {value}')
-        if positive and value <= 0.0:
-            self.fail(path, f'must be > 0, got {value}')
-        if low is not None and value < low or high is not None and value > high:
-            self.fail(path, f'must be in [{low}, {high}], got {value}')
-        return value
-
-    def vector(self, value: Any, path: str, length: int, **kw) -> tuple[float, ...]:
-        if not isinstance(value, list) or len(value) != length:
-            self.fail(path, f'must be a list of {length} numbers, got {value!r}')
-        return tuple(self.number(v, f'{path}[{i}]', **kw) for i, v in enumerate(value))
-
-    def mounts(self, data: Any, path: str, count: int, radius_limit_m: float) -> tuple[Mount, ...]:
-        if not isinstance(data, list) or len(data) != count:
-            self.fail(path, f'must list exactly {count} sensors')
-        out = []
-        for i, item in enumerate(data):
-            where = f'{path}[{i}]'
-            name = self.get(item, 'name', where)
-            if not isinstance(name, str) or not name.isidentifier():
-                self.fail(f'{where}.name', f'must be an identifier, got {name!r}')
-            pos = self.vector(self.get(item, 'position_m', where), f'{where}.position_m', 3)
-            if math.hypot(pos[1], pos[2]) > radius_limit_m * 1.5:
-                self.fail(f'{where}.position_m',
-                          f'lies outside the link (radius {radius_limit_m} m)')
-            d = np.array(self.vector(self.get(item, 'direction', where), f'{where}.direction', 3))
-            norm = float(np.linalg.norm(d))
-            if norm < 1e-9:
-                self.fail(f'{where}.direction', 'must not be the zero vector')
-            out.append(Mount(name, pos, tuple(float(x) for x in d / norm)))
-        if len({m.name for m in out}) != count:
-            self.fail(path, 'sensor names must be unique')
-        return tuple(out)
+def _mounts(parent: ConfigReader, name: str, count: int,
+            radius_limit_m: float) -> tuple[Mount, ...]:
+    out = []
+    for entry in parent.list(name, length=count):
+        name = entry.str('name')
+        if not name.isidentifier():
+            entry.fail(f'must be an identifier, got {name!r}', entry.path('name'))
+        pos = entry.vector('position_m', 3)
+        if math.hypot(pos[1], pos[2]) > radius_limit_m * 1.5:
+            entry.fail(f'lies outside the link (radius {radius_limit_m} m)',
+                       entry.path('position_m'))
+        d = np.array(entry.vector('direction', 3))
+        norm = float(np.linalg.norm(d))
+        if norm < 1e-9:
+            entry.fail('must not be the zero vector', entry.path('direction'))
+        entry.done()
+        out.append(Mount(name, pos, tuple(float(x) for x in d / norm)))
+    if len({m.name for m in out}) != len(out):
+        parent.fail('sensor names must be unique', parent.path(name))
+    return tuple(out)
 
 
 def parse_link_sensors_config(data: Any, robot: RobotConfig, *,
                               source: str = '<memory>') -> LinkSensorsConfig:
-    """Validate a parsed calibration file against ``robot`` (one board per robot link)."""
-    r = _Reader(source)
-    root = r.get(data, 'link_sensors', '')
-    if not isinstance(root, dict):
-        r.fail('link_sensors', 'must be a mapping')
-    p = 'link_sensors'
+    """Validate a parsed calibration file against ``robot`` (one board per robot link).
+
+    Raises:
+        SensorsConfigError: naming the key and the reason (an unknown key is one).
+    """
+    top = ConfigReader(data, '', source, error=SensorsConfigError)
+    root = top.child('link_sensors')
+    top.done()
     radius = robot.links.radius_m
-    cells = r.mounts(r.get(root, 'cells', p), f'{p}.cells', N_CELLS, radius)
-    irs = r.mounts(r.get(root, 'ir_sensors', p), f'{p}.ir_sensors', N_IR, radius)
-    curve_data = r.get(root, 'ir_curve', p)
-    raw = r.get(curve_data, 'raw_counts', f'{p}.ir_curve')
-    rng = r.get(curve_data, 'range_m', f'{p}.ir_curve')
-    if not isinstance(raw, list) or not isinstance(rng, list):
-        r.fail(f'{p}.ir_curve', 'raw_counts and range_m must be lists')
+    cells = _mounts(root, 'cells', N_CELLS, radius)
+    irs = _mounts(root, 'ir_sensors', N_IR, radius)
+    curve_reader = root.child('ir_curve')
+    raw = curve_reader.vector('raw_counts', low=0, high=65535)
     try:
-        curve = IrCurve(r.vector(raw, f'{p}.ir_curve.raw_counts', len(raw), low=0, high=65535),
-                        r.vector(rng, f'{p}.ir_curve.range_m', len(rng), positive=True))
+        curve = IrCurve(raw, curve_reader.vector('range_m', positive=True))
     except ValueError as exc:
         if isinstance(exc, SensorsConfigError):
             raise
-        raise SensorsConfigError(str(exc), source=source, key=f'{p}.ir_curve') from exc
-    min_m = r.number(r.get(root, 'ir_min_range_m', p), f'{p}.ir_min_range_m', positive=True)
-    max_m = r.number(r.get(root, 'ir_max_range_m', p), f'{p}.ir_max_range_m', positive=True)
+        raise SensorsConfigError(str(exc), source=source, key=curve_reader.key) from exc
+    curve_reader.done()
+    min_m = root.float('ir_min_range_m', positive=True)
+    max_m = root.float('ir_max_range_m', positive=True)
     if max_m <= min_m:
-        r.fail(f'{p}.ir_max_range_m', f'must exceed ir_min_range_m ({min_m})')
-    fov_deg = r.number(r.get(root, 'ir_field_of_view_deg', p), f'{p}.ir_field_of_view_deg',
-                       low=0.0, high=180.0)
-    default = r.get(root, 'default_calibration', p)
-    d_gain = r.number(r.get(default, 'gain_n_per_count', f'{p}.default_calibration'),
-                      f'{p}.default_calibration.gain_n_per_count')
-    d_off = r.number(r.get(default, 'offset_counts', f'{p}.default_calibration'),
-                     f'{p}.default_calibration.offset_counts', low=_INT16[0], high=_INT16[1])
-    boards_data = root.get('boards', {}) or {}
-    if not isinstance(boards_data, dict):
-        r.fail(f'{p}.boards', 'must be a mapping link name → board')
-    unknown = sorted(set(boards_data) - set(robot.link_names))
+        root.fail(f'must exceed ir_min_range_m ({min_m})', root.path('ir_max_range_m'))
+    fov_deg = root.float('ir_field_of_view_deg', low=0.0, high=180.0)
+    default = root.child('default_calibration')
+    d_gain = default.float('gain_n_per_count')
+    d_off = default.float('offset_counts', low=_INT16[0], high=_INT16[1])
+    default.done()
+    boards_data = root.entries('boards', optional=True)
+    unknown = sorted(set(boards_data) - set(robot.link_names), key=str)
     if unknown:
-        r.fail(f'{p}.boards', f'links {unknown} are not links of robot {robot.name!r} '
-                              f'({robot.link_names[0]}..{robot.link_names[-1]})')
+        root.fail(f'links {unknown} are not links of robot {robot.name!r} '
+                  f'({robot.link_names[0]}..{robot.link_names[-1]})', root.path('boards'))
     boards = []
     for index, link in enumerate(robot.link_names, start=1):
-        item = boards_data.get(link, {}) or {}
-        where = f'{p}.boards.{link}'
-        address = item.get('address', index)
-        if isinstance(address, bool) or not isinstance(address, int) or \
-                not 0 <= address <= MAX_ADDRESS:
-            r.fail(f'{where}.address', f'must be an integer 0..{MAX_ADDRESS}, got {address!r}')
-        gains = item.get('gain_n_per_count', [d_gain] * N_CELLS)
-        offsets = item.get('offset_counts', [d_off] * N_CELLS)
+        item = boards_data.get(link) or ConfigReader({}, f'{root.path("boards")}.{link}', source,
+                                                     error=SensorsConfigError)
         boards.append(BoardCalibration(
-            link=link, address=address,
-            gain_n_per_count=r.vector(gains, f'{where}.gain_n_per_count', N_CELLS),
-            offset_counts=r.vector(offsets, f'{where}.offset_counts', N_CELLS,
-                                   low=_INT16[0], high=_INT16[1])))
+            link=link, address=item.int('address', low=0, high=MAX_ADDRESS, default=index),
+            gain_n_per_count=item.vector('gain_n_per_count', N_CELLS,
+                                         default=(d_gain,) * N_CELLS),
+            offset_counts=item.vector('offset_counts', N_CELLS, low=_INT16[0], high=_INT16[1],
+                                      default=(d_off,) * N_CELLS)))
+        item.done()
     addresses = [b.address for b in boards]
     if len(set(addresses)) != len(addresses):
-        r.fail(f'{p}.boards', f'board addresses must be unique, got {addresses}')
+        root.fail(f'board addresses must be unique, got {addresses}', root.path('boards'))
+    root.done()
     return LinkSensorsConfig(cells=cells, ir_sensors=irs, ir_curve=curve, ir_min_range_m=min_m,
                              ir_max_range_m=max_m, ir_field_of_view_rad=math.radians(fov_deg),
                              boards=tuple(boards), source=source)

@@ -13,7 +13,6 @@ import base64
 from dataclasses import dataclass
 import importlib
 import io
-import math
 from pathlib import Path
 import re
 import socket
@@ -21,6 +20,7 @@ import time
 from typing import Any, NamedTuple
 from urllib.parse import unquote, urlsplit
 
+from fumsnake_description.config_reader import ConfigReader
 from fumsnake_description.robot_config import read_yaml, resolve_config_path
 from fumsnake_sensors.errors import (
     BackendUnavailableError,
@@ -462,47 +462,32 @@ class CameraInfoData:
 
 
 def parse_camera_info(data: Any, *, source: str = '<memory>') -> CameraInfoData:
-    def fail(key, message):
-        raise SensorsConfigError(message, source=source, key=key)
+    """Validate a parsed camera_info YAML (the keys camera_calibration writes, no others).
 
-    if not isinstance(data, dict):
-        fail('', 'must be a mapping')
+    Raises:
+        SensorsConfigError: naming the key and the reason (an unknown key is one).
+    """
+    top = ConfigReader(data, '', source, error=SensorsConfigError)
 
-    def matrix(key, rows, cols):
-        m = data.get(key)
-        if not isinstance(m, dict):
-            fail(key, 'missing or not a {rows, cols, data} mapping')
-        if m.get('rows') != rows or (cols is not None and m.get('cols') != cols):
-            fail(key, f'must be {rows}x{cols}, got {m.get("rows")}x{m.get("cols")}')
-        values = m.get('data')
-        expect = rows * (cols if cols is not None else m.get('cols', 0))
-        if not isinstance(values, list) or len(values) != expect:
-            fail(f'{key}.data', f'must list {expect} numbers')
-        out = []
-        for i, v in enumerate(values):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                fail(f'{key}.data[{i}]', f'must be a finite number, got {v!r}')
-            out.append(float(v))
-        return tuple(out)
+    def matrix(name: str, rows: int, cols: int | None) -> tuple[float, ...]:
+        m = top.child(name)
+        got = (m.int('rows'), m.int('cols', low=1))
+        if got[0] != rows or cols is not None and got[1] != cols:
+            m.fail(f'must be {rows}x{cols}, got {got[0]}x{got[1]}')
+        values = m.vector('data', rows * got[1])
+        m.done()
+        return values
 
-    for key in ('image_width', 'image_height'):
-        v = data.get(key)
-        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-            fail(key, f'must be a positive integer, got {v!r}')
-    name = data.get('camera_name', '')
-    model = data.get('distortion_model')
-    if not isinstance(model, str) or not model:
-        fail('distortion_model', 'missing (e.g. plumb_bob)')
-    dist = data.get('distortion_coefficients')
-    if not isinstance(dist, dict):
-        fail('distortion_coefficients', 'missing')
-    return CameraInfoData(
-        image_width=data['image_width'], image_height=data['image_height'],
-        camera_name=str(name), camera_matrix=matrix('camera_matrix', 3, 3),
-        distortion_model=model,
+    info = CameraInfoData(
+        image_width=top.int('image_width', low=1), image_height=top.int('image_height', low=1),
+        camera_name=top.str('camera_name', default=''),
+        camera_matrix=matrix('camera_matrix', 3, 3),
+        distortion_model=top.str('distortion_model'),
         distortion_coefficients=matrix('distortion_coefficients', 1, None),
         rectification_matrix=matrix('rectification_matrix', 3, 3),
         projection_matrix=matrix('projection_matrix', 3, 4))
+    top.done()
+    return info
 
 
 def load_camera_info(path: str | Path | None) -> CameraInfoData:

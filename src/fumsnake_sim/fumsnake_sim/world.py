@@ -32,7 +32,9 @@ from dataclasses import dataclass, field
 import math
 from typing import Any
 
+from fumsnake_description.config_reader import ConfigReader
 from fumsnake_description.robot_config import RobotConfig
+from fumsnake_sensors.mock.scene import MOCK_SECTIONS, PLANT_SECTION
 from fumsnake_sim.errors import SimConfigError
 
 #: Geom groups: the scene's bodies, the robot's shell, the floor (the IR rays see bodies and
@@ -86,75 +88,41 @@ def parse_world(data: Any, *, source: str = '<memory>') -> World:
               - {name: post, shape: cylinder, radius_m: 0.05, height_m: 0.4,
                  position_m: [0.5, 0.6, 0.2], mass_kg: 0.0}
 
+    The rest of ``scene:`` is the mock link boards' (:mod:`fumsnake_sensors.mock.scene`); a key
+    that neither reads, here or in ``world:``, is an error.
+
     Raises:
         SimConfigError: naming the key and the reason.
     """
-    root = data.get('scene') if isinstance(data, dict) else None
-    world = root.get('world') if isinstance(root, dict) else None
-    if world is None:
+    if data is None:
         return World()
-
-    def fail(key: str, message: str):
-        raise SimConfigError(message, source=source,
-                             key=f'scene.world.{key}' if key else 'scene.world')
-
-    if not isinstance(world, dict):
-        fail('', 'must be a mapping')
-    unknown = set(world) - {'start', 'bodies'}
-    if unknown:
-        fail('', f'unknown key(s) {sorted(unknown)}')
-
-    def number(item, key, where, default=None, *, positive=False):
-        value = item.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value):
-            fail(f'{where}.{key}', f'must be a finite number, got {value!r}')
-        if positive and value <= 0:
-            fail(f'{where}.{key}', f'must be > 0, got {value}')
-        return float(value)
-
-    def vector(item, key, where, *, positive=False):
-        value = item.get(key)
-        if not isinstance(value, list) or len(value) != 3:
-            fail(f'{where}.{key}', f'must be a list of 3 numbers, got {value!r}')
-        return tuple(number({'v': v}, 'v', f'{where}.{key}[{i}]', positive=positive)
-                     for i, v in enumerate(value))
-
-    start_data = world.get('start') or {}
-    if not isinstance(start_data, dict) or set(start_data) - {'x_m', 'y_m', 'yaw_deg'}:
-        fail('start', 'must be a mapping of x_m, y_m, yaw_deg')
-    start = StartPose(number(start_data, 'x_m', 'start', 0.0),
-                      number(start_data, 'y_m', 'start', 0.0),
-                      number(start_data, 'yaw_deg', 'start', 0.0))
-    bodies, names = [], set()
-    for i, item in enumerate(world.get('bodies') or []):
-        where = f'bodies[{i}]'
-        if not isinstance(item, dict):
-            fail(where, 'must be a mapping')
-        name = item.get('name')
-        if not isinstance(name, str) or not name.isidentifier() or name in names:
-            fail(f'{where}.name', f'must be a unique identifier, got {name!r}')
-        names.add(name)
-        shape = item.get('shape')
-        common = {'name', 'shape', 'position_m', 'yaw_deg', 'mass_kg'}
-        allowed = common | ({'size_m'} if shape == 'box' else {'radius_m', 'height_m'})
-        if shape not in ('box', 'cylinder'):
-            fail(f'{where}.shape', f"must be 'box' or 'cylinder', got {shape!r}")
-        if set(item) - allowed:
-            fail(where, f'unknown key(s) {sorted(set(item) - allowed)} for a {shape}')
-        mass = number(item, 'mass_kg', where, 0.0)
-        if mass < 0:
-            fail(f'{where}.mass_kg', 'must be >= 0 (0 = fixed)')
-        body = SceneBody(name=name, shape=shape, position_m=vector(item, 'position_m', where),
-                         yaw_deg=number(item, 'yaw_deg', where, 0.0), mass_kg=mass)
+    top = ConfigReader(data, '', source, error=SimConfigError)
+    root = top.child('scene', optional=True)
+    top.done()
+    root.ignore(*MOCK_SECTIONS)   # the mock link boards' (fumsnake_sensors.mock.scene)
+    world = root.child(PLANT_SECTION, optional=True)
+    root.done()
+    start_reader = world.child('start', optional=True)
+    start = StartPose(*(start_reader.float(name, default=0.0)
+                        for name in ('x_m', 'y_m', 'yaw_deg')))
+    start_reader.done()
+    bodies: list[SceneBody] = []
+    for entry in world.list('bodies', optional=True):
+        name = entry.str('name')
+        if not name.isidentifier() or name in {b.name for b in bodies}:
+            entry.fail(f'must be a unique identifier, got {name!r}', entry.path('name'))
+        shape = entry.choice('shape', ('box', 'cylinder'))
+        common = {'name': name, 'shape': shape, 'position_m': entry.vector('position_m', 3),
+                  'yaw_deg': entry.float('yaw_deg', default=0.0),
+                  'mass_kg': entry.float('mass_kg', low=0.0, default=0.0)}   # 0 = fixed
         if shape == 'box':
-            body = SceneBody(**{**vars(body), 'size_m': vector(item, 'size_m', where,
-                                                               positive=True)})
+            body = SceneBody(**common, size_m=entry.vector('size_m', 3, positive=True))
         else:
-            body = SceneBody(**{**vars(body),
-                                'radius_m': number(item, 'radius_m', where, positive=True),
-                                'height_m': number(item, 'height_m', where, positive=True)})
+            body = SceneBody(**common, radius_m=entry.float('radius_m', positive=True),
+                             height_m=entry.float('height_m', positive=True))
+        entry.done()
         bodies.append(body)
+    world.done()
     return World(tuple(bodies), start)
 
 

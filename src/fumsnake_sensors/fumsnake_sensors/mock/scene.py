@@ -3,7 +3,8 @@
 Pure: no rclpy, no I/O. ``SceneBoards.raw_readings(board, t)`` gives the raw counts a real board
 would send at scene time ``t`` (s) so that the node's calibration recovers the scripted values.
 
-Scene YAML (every key optional)::
+Scene YAML (every key optional, an unknown one an error naming it; the file's ``world:``
+section is the plant's, :mod:`fumsnake_sim.world`)::
 
     scene:
       noise_counts: 0.0     # std. dev. of Gaussian noise added to every raw reading (counts)
@@ -32,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from fumsnake_description.config_reader import ConfigReader
 from fumsnake_description.errors import ConfigError
 from fumsnake_description.robot_config import read_yaml, resolve_config_path
 from fumsnake_sensors.calibration import BoardCalibration, LinkSensorsConfig
@@ -39,6 +41,11 @@ from fumsnake_sensors.errors import SensorsConfigError
 from fumsnake_sensors.linkboard import STATUS_CELL_SATURATED
 
 _INT16 = (-32768, 32767)
+#: The scene's keys the mock boards read (the module docstring); the scene file's ``world:``
+#: section is the plant's (fumsnake_sim.world), which reads none of these.
+MOCK_SECTIONS = ('noise_counts', 'seed', 'contacts', 'obstacles', 'silent', 'corrupt',
+                 'line_noise_bytes')
+PLANT_SECTION = 'world'
 _UINT16 = (0, 65535)
 
 
@@ -97,67 +104,52 @@ class Scene:
 
 
 def parse_scene(data: Any, config: LinkSensorsConfig, *, source: str = '<memory>') -> Scene:
-    """Validate a scene against the calibration (links, sensor names)."""
+    """Validate a scene against the calibration (links, sensor names); an empty file (None) is
+    a scene where nothing happens.
+
+    Raises:
+        SensorsConfigError: naming the key and the reason (an unknown key is one).
+    """
     if data is None:
         return Scene()
-    root = data.get('scene') if isinstance(data, dict) else None
-    if not isinstance(root, dict):
-        raise SensorsConfigError('top-level key `scene` must be a mapping', source=source)
-    links = {b.link for b in config.boards}
-    irs = {m.name for m in config.ir_sensors}
+    top = ConfigReader(data, '', source, error=SensorsConfigError)
+    root = top.child('scene')
+    top.done()
+    root.ignore(PLANT_SECTION)
+    links = tuple(b.link for b in config.boards)
+    irs = tuple(m.name for m in config.ir_sensors)
 
-    def fail(key, msg):
-        raise SensorsConfigError(msg, source=source, key=key)
+    def window(entry: ConfigReader) -> dict[str, float]:
+        return {'start_s': entry.float('start_s', default=0.0),
+                'end_s': entry.float('end_s', allow_inf=True, default=math.inf)}
 
-    def num(item, key, where, default=None):
-        v = item.get(key, default)
-        if v is None or isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
-            fail(f'{where}.{key}', f'must be a number, got {v!r}')
-        return float(v)
-
-    def link(item, where):
-        name = item.get('link') if isinstance(item, dict) else None
-        if name not in links:
-            fail(f'{where}.link', f'must be one of {sorted(links)}, got {name!r}')
-        return name
-
-    contacts, obstacles, silent = [], [], []
-    for i, item in enumerate(root.get('contacts', []) or []):
-        where = f'scene.contacts[{i}]'
-        f = item.get('force_n')
-        if not isinstance(f, list) or len(f) != 3:
-            fail(f'{where}.force_n', 'must be [fx, fy, fz] in N')
-        contacts.append(Contact(link(item, where), tuple(float(x) for x in f),
-                                num(item, 'x_m', where, 0.0), num(item, 'start_s', where, 0.0),
-                                num(item, 'end_s', where, math.inf)))
-    for i, item in enumerate(root.get('obstacles', []) or []):
-        where = f'scene.obstacles[{i}]'
-        if item.get('sensor') not in irs:
-            fail(f'{where}.sensor', f'must be one of {sorted(irs)}')
-        obstacles.append(Obstacle(link(item, where), item['sensor'],
-                                  num(item, 'start_m', where), num(item, 'end_m', where),
-                                  num(item, 'start_s', where, 0.0),
-                                  num(item, 'duration_s', where, 0.0)))
-    for i, item in enumerate(root.get('silent', []) or []):
-        where = f'scene.silent[{i}]'
-        silent.append(Silence(link(item, where), num(item, 'start_s', where, 0.0),
-                              num(item, 'end_s', where, math.inf)))
+    contacts = []
+    for entry in root.list('contacts', optional=True):
+        contacts.append(Contact(entry.choice('link', links), entry.vector('force_n', 3),
+                                entry.float('x_m', default=0.0), **window(entry)))
+        entry.done()
+    obstacles = []
+    for entry in root.list('obstacles', optional=True):
+        obstacles.append(Obstacle(entry.choice('link', links), entry.choice('sensor', irs),
+                                  entry.float('start_m'), entry.float('end_m'),
+                                  entry.float('start_s', default=0.0),
+                                  entry.float('duration_s', default=0.0)))
+        entry.done()
+    silent = []
+    for entry in root.list('silent', optional=True):
+        silent.append(Silence(entry.choice('link', links), **window(entry)))
+        entry.done()
     corrupt = []
-    for i, item in enumerate(root.get('corrupt', []) or []):
-        where = f'scene.corrupt[{i}]'
-        every = item.get('every_n')
-        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
-            fail(f'{where}.every_n', f'must be an integer >= 1, got {every!r}')
-        corrupt.append(Corruption(link(item, where), every, num(item, 'start_s', where, 0.0),
-                                  num(item, 'end_s', where, math.inf)))
-    noise = num(root, 'noise_counts', 'scene', 0.0)
-    if noise < 0:
-        fail('scene.noise_counts', 'must be >= 0')
-    line_noise = root.get('line_noise_bytes', 0)
-    if isinstance(line_noise, bool) or not isinstance(line_noise, int) or line_noise < 0:
-        fail('scene.line_noise_bytes', f'must be an integer >= 0, got {line_noise!r}')
-    return Scene(tuple(contacts), tuple(obstacles), tuple(silent), noise,
-                 int(root.get('seed', 1)), tuple(corrupt), line_noise)
+    for entry in root.list('corrupt', optional=True):
+        corrupt.append(Corruption(entry.choice('link', links), entry.int('every_n', low=1),
+                                  **window(entry)))
+        entry.done()
+    scene = Scene(tuple(contacts), tuple(obstacles), tuple(silent),
+                  noise_counts=root.float('noise_counts', low=0.0, default=0.0),
+                  seed=root.int('seed', low=0, default=1), corrupt=tuple(corrupt),
+                  line_noise_bytes=root.int('line_noise_bytes', low=0, default=0))
+    root.done()
+    return scene
 
 
 def load_scene(path: str | Path | None, config: LinkSensorsConfig) -> Scene:
