@@ -84,6 +84,33 @@ def test_bad_config_names_the_key(raw_yaml, robot, path, value, match):
         parse_link_sensors_config(_broken(raw_yaml, path, value), robot)
 
 
+@pytest.mark.parametrize('path, key', [
+    (('boards', 'link2', 'adress'), 'link_sensors.boards.link2'),
+    (('cells', 3, 'dir'), 'link_sensors.cells[3]'),
+    (('ir_curve', 'raw'), 'link_sensors.ir_curve'),
+    (('default_calibration', 'gain'), 'link_sensors.default_calibration'),
+    (('ir_max_range',), 'link_sensors'),
+])
+def test_unknown_key_is_rejected_naming_its_path(raw_yaml, robot, path, key):
+    with pytest.raises(SensorsConfigError) as info:
+        parse_link_sensors_config(_broken(raw_yaml, path, 1), robot, source='cal.yaml')
+    assert info.value.key == key
+    assert str(info.value) == f"cal.yaml: {key}: unknown key(s) ['{path[-1]}'] (a typo?)"
+    data = copy.deepcopy(raw_yaml)
+    data['link_sensor'] = {}
+    with pytest.raises(SensorsConfigError, match=r"unknown key\(s\) \['link_sensor'\]"):
+        parse_link_sensors_config(data, robot)
+
+
+def test_board_entries_may_be_empty_and_get_the_defaults(raw_yaml, robot):
+    data = copy.deepcopy(raw_yaml)
+    data['link_sensors']['boards'] = {'link2': None, 'link4': {'address': 9}}
+    config = parse_link_sensors_config(data, robot)
+    assert [b.address for b in config.boards] == [1, 2, 3, 9, 5]
+    assert all(b.gain_n_per_count == (0.01,) * 8 and b.offset_counts == (0.0,) * 8
+               for b in config.boards)
+
+
 def test_missing_file_is_a_config_error(robot, tmp_path):
     with pytest.raises(ConfigError, match='no such file'):
         load_link_sensors_config(str(tmp_path / 'nope.yaml'), robot)

@@ -199,6 +199,35 @@ def test_camera_info_errors(repo_root, key, value, match):
         camera.parse_camera_info(data)
 
 
+@pytest.mark.parametrize('path, key', [
+    (('camera_matrix', 'type'), 'camera_matrix'),
+    (('distortion_coefficients', 'model'), 'distortion_coefficients'),
+    (('distortion_coefficents',), ''),                 # a typo of distortion_coefficients
+])
+def test_camera_info_unknown_key_is_rejected_naming_its_path(repo_root, path, key):
+    data = yaml.safe_load((repo_root / 'config' / 'head_camera.yaml').read_text())
+    node = data
+    for name in path[:-1]:
+        node = node[name]
+    node[path[-1]] = 1
+    with pytest.raises(SensorsConfigError) as info:
+        camera.parse_camera_info(data, source='cam.yaml')
+    assert info.value.key == key
+    where = f'cam.yaml: {key}' if key else 'cam.yaml'
+    assert str(info.value) == f"{where}: unknown key(s) ['{path[-1]}'] (a typo?)"
+
+
+def test_camera_info_distortion_of_any_length(repo_root):
+    data = yaml.safe_load((repo_root / 'config' / 'head_camera.yaml').read_text())
+    data['distortion_model'] = 'rational_polynomial'
+    data['distortion_coefficients'] = {'rows': 1, 'cols': 8, 'data': [0.5] * 8}
+    assert camera.parse_camera_info(data).distortion_coefficients == (0.5,) * 8
+    data['distortion_coefficients']['cols'] = 5
+    with pytest.raises(SensorsConfigError, match=r'distortion_coefficients\.data: expected a '
+                                                 'list of 5 numbers'):
+        camera.parse_camera_info(data)
+
+
 @pytest.mark.parametrize('image, info', [
     ('/fumsnake/head_camera/image_raw', '/fumsnake/head_camera/camera_info'),
     ('image_raw', 'camera_info'),

@@ -9,6 +9,8 @@ import pytest
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_dynamics.model.kinematics import forward_kinematics
 from fumsnake_dynamics.model.robot import SnakeModel
+from fumsnake_sensors.calibration import load_link_sensors_config
+from fumsnake_sensors.mock.scene import MOCK_SECTIONS, parse_scene
 from fumsnake_sim.errors import SimConfigError
 from fumsnake_sim.world import SceneBody, StartPose, World, mjcf, parse_world
 
@@ -113,3 +115,34 @@ def test_bad_scene_bodies_name_their_key(world, key):
 def test_no_world_section_is_an_empty_floor():
     assert parse_world({'scene': {'noise_counts': 2.0}}) == World()
     assert parse_world(None) == World()
+
+
+@pytest.mark.parametrize('scene, key, unknown', [
+    ({'world': {'bodies': [{'name': 'a', 'shape': 'box', 'size_m': [1, 1, 1],
+                            'position_m': [0, 0, 0], 'colour': 'red'}]}},
+     'scene.world.bodies[0]', 'colour'),
+    ({'world': {'start': {'x_m': 0.0, 'z_m': 0.1}}}, 'scene.world.start', 'z_m'),
+    ({'wrold': {'bodies': []}}, 'scene', 'wrold'),        # a typo of the section itself
+])
+def test_unknown_key_is_rejected_naming_its_path(scene, key, unknown):
+    with pytest.raises(SimConfigError) as info:
+        parse_world({'scene': scene}, source='scene.yaml')
+    assert info.value.key == key
+    assert str(info.value) == f"scene.yaml: {key}: unknown key(s) ['{unknown}'] (a typo?)"
+    with pytest.raises(SimConfigError, match=r"unknown key\(s\) \['sceen'\]"):
+        parse_world({'sceen': scene})
+
+
+def test_the_mock_boards_sections_and_the_world_share_one_scene_file():
+    """Each reader accepts the other's sections: a scene with all of them parses in both."""
+    robot = load_robot_config('fumsnake5.yaml')
+    example = {'noise_counts': 1.0, 'seed': 2, 'line_noise_bytes': 1,
+               'contacts': [{'link': 'link2', 'force_n': [0.0, 1.0, 0.0]}],
+               'obstacles': [{'link': 'link5', 'sensor': 'ir3', 'start_m': 0.7, 'end_m': 0.2}],
+               'silent': [{'link': 'link4', 'start_s': 1.0}],
+               'corrupt': [{'link': 'link3', 'every_n': 10}],
+               'world': {'start': {'yaw_deg': 45.0}}}
+    assert sorted(example) == sorted((*MOCK_SECTIONS, 'world'))
+    assert parse_world({'scene': example}).start == StartPose(0.0, 0.0, 45.0)
+    scene = parse_scene({'scene': example}, load_link_sensors_config('', robot))
+    assert (scene.seed, len(scene.corrupt)) == (2, 1)

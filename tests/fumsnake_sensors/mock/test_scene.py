@@ -95,3 +95,37 @@ def test_noise_is_seeded_and_bounded(config):
 def test_bad_scene_is_rejected(config, scene, match):
     with pytest.raises(SensorsConfigError, match=match):
         parse_scene(scene, config)
+
+
+@pytest.mark.parametrize('scene, key, unknown', [
+    ({'obstacle': []}, 'scene', 'obstacle'),                        # for `obstacles:`
+    ({'contacts': [{'link': 'link1', 'force_n': [0, 0, 1], 'strat_s': 1.0}]},
+     'scene.contacts[0]', 'strat_s'),
+    ({'obstacles': [{'link': 'link1', 'sensor': 'ir1', 'start_m': 0.5, 'end_m': 0.2,
+                     'duration': 2.0}]}, 'scene.obstacles[0]', 'duration'),
+    ({'silent': [{'link': 'link2', 'start_s': 1.0, 'until_s': 2.0}]}, 'scene.silent[0]',
+     'until_s'),
+    ({'corrupt': [{'link': 'link3', 'every_n': 2, 'bits': 1}]}, 'scene.corrupt[0]', 'bits'),
+])
+def test_unknown_key_is_rejected_naming_its_path(config, scene, key, unknown):
+    with pytest.raises(SensorsConfigError) as info:
+        parse_scene({'scene': scene}, config, source='scene.yaml')
+    assert info.value.key == key
+    assert str(info.value) == f"scene.yaml: {key}: unknown key(s) ['{unknown}'] (a typo?)"
+    with pytest.raises(SensorsConfigError, match=r"unknown key\(s\) \['sceen'\]"):
+        parse_scene({'scene': {}, 'sceen': scene}, config)
+
+
+def test_defaults_and_the_plants_world_section(config):
+    scene = parse_scene({'scene': {'world': {'bodies': 'not read here'},
+                                   'silent': [{'link': 'link2'}],
+                                   'contacts': [{'link': 'link1', 'force_n': [1, 2, 3]}],
+                                   'corrupt': [{'link': 'link3', 'every_n': 4,
+                                                'end_s': math.inf}]}}, config)
+    assert scene.silent[0].start_s == 0.0 and scene.silent[0].end_s == math.inf
+    assert scene.contacts[0].force_n == (1.0, 2.0, 3.0)
+    assert (scene.noise_counts, scene.seed, scene.line_noise_bytes) == (0.0, 1, 0)
+    assert parse_scene(None, config) == parse_scene({'scene': {}}, config)
+    with pytest.raises(SensorsConfigError, match=r'scene\.contacts\[0\]\.end_s: must not be NaN'):
+        parse_scene({'scene': {'contacts': [{'link': 'link1', 'force_n': [1, 2, 3],
+                                             'end_s': math.nan}]}}, config)
