@@ -193,3 +193,15 @@ def test_other_robots_and_the_command_line(tmp_path, capsys):
     bad.write_text('link_sensors: {cells: [{name: c, position_m: [0, 0]}]}\n')
     with pytest.raises(ConfigError, match='link_sensors'):
         read_sensor_mounts(bad)
+
+
+def test_a_sensor_mount_with_an_unknown_key_is_rejected_naming_its_path(tmp_path):
+    bad = tmp_path / 'sensors.yaml'
+    bad.write_text('link_sensors:\n  ir_sensors:\n'
+                   '    - {name: ir1, position_m: [0, 0, 0], direction: [2, 0, 0]}\n'
+                   '    - {name: ir2, position_m: [0, 0, 0], direction: [0, 1, 0], fov_deg: 6}\n'
+                   '  cells: []\n')
+    with pytest.raises(ConfigError) as info:
+        read_sensor_mounts(bad)
+    assert info.value.key == 'link_sensors.ir_sensors[1]'
+    assert "unknown key(s) ['fov_deg']" in str(info.value)

@@ -37,6 +37,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from fumsnake_description.config_reader import ConfigReader
 from fumsnake_description.errors import ConfigError
 from fumsnake_description.robot_config import (
     RobotConfig,
@@ -73,26 +74,30 @@ def read_sensor_mounts(path: str | Path | None = None) -> tuple[SensorMount, ...
         ConfigError: the file is missing, or a mount lacks a name, position or direction.
     """
     resolved = resolve_config_path(path or DEFAULT_LINK_SENSORS)
-    data = read_yaml(resolved)
-    source = str(resolved)
-    try:
-        section = data['link_sensors']
-        entries = list(section['ir_sensors']) + list(section['cells'])
-    except (TypeError, KeyError) as exc:
-        raise ConfigError(f'missing {exc}', source=source, key='link_sensors') from exc
+    top = ConfigReader(read_yaml(resolved), '', str(resolved))
+    section = top.child('link_sensors')
+    top.done()
+    return read_mounts(section, 'ir_sensors') + read_mounts(section, 'cells')
+
+
+def read_mounts(section: ConfigReader, name: str, *,
+                count: int | None = None) -> tuple[SensorMount, ...]:
+    """The list of mounts under ``name`` (``count`` of them if given): each a unique
+    identifier ``name``, a ``position_m`` and a non-zero ``direction`` (normalised here)."""
     mounts = []
-    for entry in entries:
-        try:
-            position = tuple(float(v) for v in entry['position_m'])
-            direction = np.asarray(entry['direction'], dtype=float)
-            name = str(entry['name'])
-        except (TypeError, KeyError, ValueError) as exc:
-            raise ConfigError(f'bad sensor mount {entry!r}', source=source,
-                              key='link_sensors') from exc
-        norm = float(np.linalg.norm(direction)) if direction.shape == (3,) else 0.0
-        if len(position) != 3 or not norm > 0.0:
-            raise ConfigError(f'bad sensor mount {entry!r}', source=source, key='link_sensors')
-        mounts.append(SensorMount(name, position, tuple(float(v) for v in direction / norm)))
+    for entry in section.list(name, length=count):
+        label = entry.str('name')
+        if not label.isidentifier():
+            entry.fail(f'must be an identifier, got {label!r}', entry.path('name'))
+        position = entry.vector('position_m', 3)
+        direction = np.array(entry.vector('direction', 3))
+        norm = float(np.linalg.norm(direction))
+        if norm < 1e-9:
+            entry.fail('must not be the zero vector', entry.path('direction'))
+        entry.done()
+        mounts.append(SensorMount(label, position, tuple(float(v) for v in direction / norm)))
+    if len({m.name for m in mounts}) != len(mounts):
+        section.fail('sensor names must be unique', section.path(name))
     return tuple(mounts)
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from fumsnake_description.config_reader import ConfigReader
 from fumsnake_description.robot_config import RobotConfig, read_yaml, resolve_config_path
+from fumsnake_description.urdf import SensorMount, read_mounts
 from fumsnake_sensors.errors import SensorsConfigError
 from fumsnake_sensors.linkboard import MAX_ADDRESS, N_CELLS, N_IR
 
@@ -30,13 +31,9 @@ DEFAULT_LINK_SENSORS_CONFIG = 'link_sensors.yaml'
 _INT16 = (-32768, 32767)
 
 
-@dataclass(frozen=True)
-class Mount:
-    """Where a sensor sits on the link and which way it measures (link frame, m / unit)."""
-
-    name: str
-    position_m: tuple[float, float, float]
-    direction: tuple[float, float, float]
+#: Where a sensor sits on the link and which way it measures (link frame, m / unit): the
+#: URDF's sensor frames and the boards' calibration share the one type and reader.
+Mount = SensorMount
 
 
 @dataclass(frozen=True)
@@ -192,24 +189,12 @@ class WrenchModel:
 
 def _mounts(parent: ConfigReader, name: str, count: int,
             radius_limit_m: float) -> tuple[Mount, ...]:
-    out = []
-    for entry in parent.list(name, length=count):
-        name = entry.str('name')
-        if not name.isidentifier():
-            entry.fail(f'must be an identifier, got {name!r}', entry.path('name'))
-        pos = entry.vector('position_m', 3)
-        if math.hypot(pos[1], pos[2]) > radius_limit_m * 1.5:
-            entry.fail(f'lies outside the link (radius {radius_limit_m} m)',
-                       entry.path('position_m'))
-        d = np.array(entry.vector('direction', 3))
-        norm = float(np.linalg.norm(d))
-        if norm < 1e-9:
-            entry.fail('must not be the zero vector', entry.path('direction'))
-        entry.done()
-        out.append(Mount(name, pos, tuple(float(x) for x in d / norm)))
-    if len({m.name for m in out}) != len(out):
-        parent.fail('sensor names must be unique', parent.path(name))
-    return tuple(out)
+    mounts = read_mounts(parent, name, count=count)
+    for i, mount in enumerate(mounts):
+        if math.hypot(mount.position_m[1], mount.position_m[2]) > radius_limit_m * 1.5:
+            parent.fail(f'lies outside the link (radius {radius_limit_m} m)',
+                        f'{parent.path(name)}[{i}].position_m')
+    return mounts
 
 
 def parse_link_sensors_config(data: Any, robot: RobotConfig, *,
