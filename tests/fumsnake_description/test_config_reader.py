@@ -97,19 +97,6 @@ def test_optional_child_and_list_may_be_absent_null_or_empty():
         ConfigReader({'items': [{}, {}]}).list('items', length=3)
 
 
-def test_entries_name_each_entry_and_read_null_as_empty():
-    reader = ConfigReader({'boards': {'link1': {'address': 3}, 'link2': None}})
-    boards = reader.entries('boards')
-    assert sorted(boards) == ['link1', 'link2']
-    assert boards['link1'].int('address') == 3
-    assert boards['link2'].int('address', default=2) == 2
-    reader.done()
-    with pytest.raises(ConfigError) as info:
-        boards['link1'].str('name')
-    assert info.value.key == 'boards.link1.name'
-    assert ConfigReader({}).entries('boards', optional=True) == {}
-
-
 @pytest.mark.parametrize('value, checks, message', [
     (-0.5, {'low': 0.0}, 'must be >= 0.0, got -0.5'),
     (2.0, {'high': 1.5}, 'must be <= 1.5, got 2.0'),

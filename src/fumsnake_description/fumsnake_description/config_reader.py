@@ -18,8 +18,8 @@ Sketch::
     scene.done()
 
 Absent keys with a ``default`` return the default unchecked; a key present with the value
-``null`` is not absent (it fails the type check), except for an ``optional`` child, list or
-entries mapping, where ``null`` means empty (``boards:`` with nothing under it).
+``null`` is not absent (it fails the type check), except for an ``optional`` child or list,
+where ``null`` means empty (``boards:`` with nothing under it).
 
 This module never imports rclpy.
 """
@@ -109,15 +109,6 @@ class ConfigReader:
         if not value and not optional and length is None:
             self.fail('expected a non-empty list', self.path(name))
         return [self._reader(item, f'{self.path(name)}[{i}]') for i, item in enumerate(value)]
-
-    def entries(self, name: str, *, optional: bool = False) -> dict[str, ConfigReader]:
-        """A mapping of names to mappings (``boards: {link1: {...}}``), each entry named
-        ``name.<entry>`` in errors; an entry that is null reads as empty. The caller checks
-        the entry names."""
-        mapping = self.child(name, optional=optional)
-        mapping.ignore(*mapping.data)
-        return {entry: self._reader({} if value is None else value, mapping.path(entry))
-                for entry, value in mapping.data.items()}
 
     def done(self) -> None:
         """Reject the keys nobody read (a typo?), naming them and this mapping's path."""

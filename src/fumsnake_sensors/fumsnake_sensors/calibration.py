@@ -228,15 +228,14 @@ def parse_link_sensors_config(data: Any, robot: RobotConfig, *,
     d_gain = default.float('gain_n_per_count')
     d_off = default.float('offset_counts', low=_INT16[0], high=_INT16[1])
     default.done()
-    boards_data = root.entries('boards', optional=True)
-    unknown = sorted(set(boards_data) - set(robot.link_names), key=str)
+    boards_reader = root.child('boards', optional=True)
+    unknown = sorted(set(boards_reader.data) - set(robot.link_names), key=str)
     if unknown:
-        root.fail(f'links {unknown} are not links of robot {robot.name!r} '
-                  f'({robot.link_names[0]}..{robot.link_names[-1]})', root.path('boards'))
+        boards_reader.fail(f'links {unknown} are not links of robot {robot.name!r} '
+                           f'({robot.link_names[0]}..{robot.link_names[-1]})')
     boards = []
     for index, link in enumerate(robot.link_names, start=1):
-        item = boards_data.get(link) or ConfigReader({}, f'{root.path("boards")}.{link}', source,
-                                                     error=SensorsConfigError)
+        item = boards_reader.child(link, optional=True)   # absent or empty: the defaults
         boards.append(BoardCalibration(
             link=link, address=item.int('address', low=0, high=MAX_ADDRESS, default=index),
             gain_n_per_count=item.vector('gain_n_per_count', N_CELLS,
@@ -244,9 +243,10 @@ def parse_link_sensors_config(data: Any, robot: RobotConfig, *,
             offset_counts=item.vector('offset_counts', N_CELLS, low=_INT16[0], high=_INT16[1],
                                       default=(d_off,) * N_CELLS)))
         item.done()
+    boards_reader.done()
     addresses = [b.address for b in boards]
     if len(set(addresses)) != len(addresses):
-        root.fail(f'board addresses must be unique, got {addresses}', root.path('boards'))
+        boards_reader.fail(f'board addresses must be unique, got {addresses}')
     root.done()
     return LinkSensorsConfig(cells=cells, ir_sensors=irs, ir_curve=curve, ir_min_range_m=min_m,
                              ir_max_range_m=max_m, ir_field_of_view_rad=math.radians(fov_deg),

@@ -41,12 +41,12 @@ from fumsnake_sensors.errors import SensorsConfigError
 from fumsnake_sensors.linkboard import STATUS_CELL_SATURATED
 
 _INT16 = (-32768, 32767)
+_UINT16 = (0, 65535)
 #: The scene's keys the mock boards read (the module docstring); the scene file's ``world:``
 #: section is the plant's (fumsnake_sim.world), which reads none of these.
 MOCK_SECTIONS = ('noise_counts', 'seed', 'contacts', 'obstacles', 'silent', 'corrupt',
                  'line_noise_bytes')
 PLANT_SECTION = 'world'
-_UINT16 = (0, 65535)
 
 
 @dataclass(frozen=True)
