@@ -35,6 +35,13 @@ def run_benchmark(name: str, rows_file: Path) -> tuple[subprocess.CompletedProce
     return result, read_rows(rows_file)
 
 
+def crashed(result: subprocess.CompletedProcess, rows: list[Row]) -> bool:
+    """Whether a benchmark ended without its verdict: an exit status other than 0 and 1, or 1
+    (some figure failed) with no failed figure reported (a traceback exits 1 too)."""
+    return result.returncode not in (0, 1) or (
+        result.returncode == 1 and not any(r.result == 'fail' for r in rows))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--only', nargs='*', default=None, help='benchmark scripts to run')
@@ -46,9 +53,10 @@ def main(argv=None) -> int:
             start = time.monotonic()
             result, reported = run_benchmark(name, Path(tmp) / 'rows.jsonl')
             print(result.stdout[-6000:])
-            if result.returncode not in (0, 1):
+            if crashed(result, reported):
                 print(result.stderr[-3000:])
-                rows.append(Row(f'{name}: ran', f'exit {result.returncode}', 'exit 0/1', 'fail'))
+                rows.append(Row(f'{name[6:-3]}: ran', f'exit {result.returncode}',
+                                'exit 0, or 1 with a failed figure', 'fail'))
             rows += [Row(f'{name[6:-3]}: {r.figure}', r.measured, r.target, r.result)
                      for r in reported if r.graded]
             print(f'({name}: {time.monotonic() - start:.0f} s)')

@@ -50,6 +50,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     ros_env.apply()
     install = Install(colcon_build(REPO / '.ws'))
+    install.use()      # sim.start_stack reads the installed robot config and plant port
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp)
         (run_dir / 'logs').mkdir()

@@ -37,7 +37,7 @@ CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 
 def plant_alone(install: Install, sim_seconds: float = 20.0) -> tuple[float, float, float]:
     """(µs per physics step, real-time factor, µs per step of MuJoCo + servos only)."""
-    sys.path[:0] = install.env()['PYTHONPATH'].split(os.pathsep)
+    install.use()
     import numpy as np
 
     from fumsnake_gait.gait import preset

@@ -44,7 +44,7 @@ def compare(install: Install, config: str, duration_s: float, gait: str) -> str:
                             *extra], env=install.env(), check=True, capture_output=True,
                            timeout=600)
         model, plant = read_csv(model_csv), read_csv(plant_csv)
-    sys.path[:0] = install.env()['PYTHONPATH'].split(':')
+    install.use()
     from fumsnake_description.robot_config import load_robot_config
     from fumsnake_gait.gait import preset
     robot = load_robot_config(REPO / 'config' / config)

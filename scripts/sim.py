@@ -219,7 +219,7 @@ def main(argv=None) -> int:
     print(f'sim: building the workspace (colcon) into {REPO / ".ws"} ...', file=sys.stderr)
     install = Install(colcon_build(REPO / '.ws'))
     # the installed packages: the recorder's bag writer, the robot config loader, the port
-    sys.path[:0] = install.env()['PYTHONPATH'].split(os.pathsep)
+    install.use()
     share_config = install.package_prefix('fumsnake_description') / 'share' / \
         'fumsnake_description' / 'config'
     robot_file = Path(args.config) if Path(args.config).is_file() else share_config / args.config

@@ -442,7 +442,7 @@ def main(argv=None) -> int:
         return 2
     duration_s = 60.0 * args.minutes
     install = Install(args.install) if args.install else Install(colcon_build(REPO / '.ws'))
-    sys.path[:0] = install.env()['PYTHONPATH'].split(os.pathsep)
+    install.use()
     robot, servos, links = robot_tables(install)
     schedule = soak_schedule.make_schedule(args.seed, duration_s, servos=servos, links=links,
                                            killed=args.kill)

@@ -65,6 +65,12 @@ class Install:
         env.update(extra or {})
         return env
 
+    def use(self) -> None:
+        """Put the installed packages first on this process's ``sys.path`` (what sourcing
+        ``install/setup.bash`` does for a Python program started after it)."""
+        sites = self.env()['PYTHONPATH'].split(os.pathsep)
+        sys.path[:0] = [p for p in sites if p not in sys.path]
+
 
 class NodeProcess:
     """An installed executable in a process group of its own, stopped with SIGINT to the group.

@@ -68,13 +68,17 @@ def test_bench_collects_graded_rows_from_each_benchmark(tmp_path, monkeypatch, c
         sys.exit(1)
     """))
     (tmp_path / 'bench_crash.py').write_text('raise SystemExit(3)\n')
+    # a traceback exits 1 as a failed figure does, but reports no figure
+    (tmp_path / 'bench_traceback.py').write_text("raise ModuleNotFoundError('no fumsnake')\n")
     monkeypatch.setattr(bench, 'SCRIPTS', tmp_path)
-    assert bench.main(['--only', 'bench_fake.py', 'bench_crash.py']) == 1
+    assert bench.main(['--only', 'bench_fake.py', 'bench_crash.py', 'bench_traceback.py']) == 1
     out = capsys.readouterr().out
     table = out[out.index('===== all benchmarks'):]
     rows = [[c.strip() for c in line.split('|')] for line in table.splitlines() if '|' in line]
     assert rows == [['figure', 'measured', 'target', 'result'],
                     ['fake: fast', '1 ms', '<= 2 ms', 'pass'],
                     ['fake: slow', '3 ms', '<= 2 ms', 'fail'],
-                    ['bench_crash.py: ran', 'exit 3', 'exit 0/1', 'fail']]
-    assert '1 passed, 2 failed' in out
+                    ['crash: ran', 'exit 3', 'exit 0, or 1 with a failed figure', 'fail'],
+                    ['traceback: ran', 'exit 1', 'exit 0, or 1 with a failed figure', 'fail']]
+    assert 'ModuleNotFoundError: no fumsnake' in out      # its stderr is shown
+    assert '1 passed, 3 failed' in out
