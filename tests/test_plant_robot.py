@@ -156,19 +156,25 @@ def test_the_load_cells_carry_the_robots_weight(plant_only):
     topics = {f'/fumsnake/{link}/contact_wrench' for link in links}
     bag = read_bag(plant_only, topics | {'/fumsnake/plant/link_poses'})
     poses = bag['/fumsnake/plant/link_poses']
-    cells = [bag[f'/fumsnake/{link}/contact_wrench'] for link in links]
-    grid = poses.t[(poses.t > STEADY_FROM_S) & (poses.t < poses.t[-1] - 0.5)]
-    totals = []
-    for t in grid:
-        _, rotations, _ = poses_at(poses, t)
-        total = 0.0
-        for k, series in enumerate(cells):
-            i = min(int(np.searchsorted(series.t, t)), len(series.t) - 1)
-            f = series.msgs[i].wrench.force
-            total += (rotations[k] @ np.array([f.x, f.y, f.z]))[2]
-        totals.append(total)
-    assert len(totals) > 250          # 50 Hz over the >= 6 s steady stretch of the bag
-    assert np.mean(totals) == pytest.approx(WEIGHT_N, rel=0.05)
+    end_s = poses.t[-1] - 0.5
+    # each link's vertical load: the time average of every reading of its cells in the steady
+    # stretch, each turned to the world by the link's pose at its stamp (the cells sample a
+    # spiky spring-damper contact, 0.4 x the weight RMS per reading: averaging every reading
+    # rather than those next to a truth sample halves the run-to-run spread, ~1 % here)
+    vertical_n, seconds = [], np.arange(STEADY_FROM_S, end_s - 1.0, 1.0)
+    per_second = np.zeros(len(seconds))
+    for k, link in enumerate(links):
+        series = bag[f'/fumsnake/{link}/contact_wrench']
+        steady = [(t, m) for t, m in zip(series.t, series.msgs, strict=True)
+                  if STEADY_FROM_S < t < end_s]
+        assert len(steady) > 300, (link, len(steady))    # ~90 a second over >= 6 s
+        t = np.array([t for t, _ in steady])
+        z = np.array([(poses_at(poses, t)[1][k] @ [m.wrench.force.x, m.wrench.force.y,
+                                                   m.wrench.force.z])[2] for t, m in steady])
+        vertical_n.append(np.mean(z))
+        per_second += [np.mean(z[(t >= a) & (t < a + 1.0)]) for a in seconds]
+    assert sum(vertical_n) == pytest.approx(WEIGHT_N, rel=0.05), \
+        f'1 s means / weight: {np.round(per_second / WEIGHT_N, 3)}'
 
 
 def test_the_servos_report_the_plants_temperature_and_every_stream_is_there(plant_only):
@@ -244,16 +250,18 @@ def first_contact_s(poses: Series) -> float:
     return math.inf
 
 
-def _expected_range(poses: Series, t: float, k: int, mount, half: float):
+def _expected_range(poses: Series, t: float, k: int, mount, half: float, *,
+                    max_incidence_deg: float = MAX_INCIDENCE_DEG):
     """The wall's range along link ``k``'s ``mount`` beam from the truth at ``t``; None where
-    the truth stream stalled around ``t`` or the beam grazes the wall."""
+    the truth stream stalled around ``t`` or the beam meets the wall further than
+    ``max_incidence_deg`` from its normal."""
     origins, rotations, interval = poses_at(poses, t)
     if interval > 0.03:              # the truth stream stalled here: no reference
         return None
     rot = rotations[k]
     point = origins[k] + rot @ (np.array(mount.position_m) + [half, 0.0, 0.0])
     beam = rot @ np.array(mount.direction)
-    if -beam[0] < math.cos(math.radians(MAX_INCIDENCE_DEG)):
+    if -beam[0] < math.cos(math.radians(max_incidence_deg)):
         return None                  # grazing: the 6 deg beam has no one range
     return wall_distance(point, beam)
 
@@ -290,8 +298,14 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
                 if expected is None or not (SENSORS.ir_min_range_m + 0.01 <= expected
                                             <= SENSORS.ir_max_range_m - 0.01):
                     continue
-                # the moments of the window the truth has a reference for (the stamp's among them)
-                window = [e for e in (_expected_range(poses, t + dt, k, mount, half)
+                # the moments of the window the truth has a reference for (the stamp's among
+                # them), at any incidence: the grazing cut-off picks which readings are
+                # compared, but the plant casts one exact ray, and the moment a reading was
+                # sensed can lie just past the cut-off while its stamp lies inside (a range
+                # that matched the geometry 14 ms before its stamp at 60.2 deg was once taken
+                # for 5 mm off)
+                window = [e for e in (_expected_range(poses, t + dt, k, mount, half,
+                                                      max_incidence_deg=90.0)
                                       for dt in offsets_s) if e is not None]
                 at_stamp.append(abs(msg.range - expected))
                 in_window.append(min(abs(msg.range - e) for e in [expected, *window]))
