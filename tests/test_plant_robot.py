@@ -30,8 +30,14 @@ ROBOT = load_robot_config('fumsnake5.yaml')
 SENSORS = load_link_sensors_config('', ROBOT)
 WEIGHT_N = ROBOT.links.count * ROBOT.links.mass_kg * ROBOT.ground.gravity_m_s2
 GAIT_PERIOD_S = 360.0 / 110.0      # Eq. 21: omega = 110 deg/s
-#: Gait start-up (ramp) and the nodes' start: steady from here on (s into the bag).
+#: Gait start-up (ramp) and the nodes' start: steady from here on (s into the bag), in a run
+#: whose joints walk by WALKING_BY_S; a stack that came up later (:func:`late_s`) shifts it.
 STEADY_FROM_S = 8.0
+#: The joints reach WALKING_ANGLE_RAD (Eq. 21's amplitude is 25 deg, 0.44 rad) ~2.2 s into the
+#: bag; on a loaded 2-core machine the driver's first /joint_states once came at 6.8 s and the
+#: joints walked from 9.3 s.
+WALKING_BY_S = 6.0
+WALKING_ANGLE_RAD = 0.3
 #: The plant's ground truth at its internal rate (every 20 ms) for these comparisons (the
 #: default publishes it at 25 Hz).
 TRUTH_RATE_HZ = 50.0
@@ -45,6 +51,16 @@ def run_sim(out, *args, duration_s):
     run_dirs = sorted(out.iterdir())
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return run_dirs[0]
+
+
+def late_s(run_dir) -> float:
+    """How much later than WALKING_BY_S this run's measured joints began to walk (0 if not):
+    the stack's start-up time depends on the machine's load, the physics after it does not."""
+    states = read_bag(run_dir, {'/joint_states'})['/joint_states']
+    swing = np.abs(np.array([m.position for m in states.msgs])).max(axis=1)
+    walking = np.flatnonzero(swing > WALKING_ANGLE_RAD)
+    assert walking.size, 'the joints never walked'
+    return max(0.0, float(states.t[walking[0]]) - WALKING_BY_S)
 
 
 class Series:
@@ -126,12 +142,13 @@ def test_the_measured_efforts_are_the_plants_torques_and_follow_the_gait(plant_o
     names = list(measured.msgs[0].name)
     assert names == list(ROBOT.joint_names)
     effort = np.array([m.effort for m in measured.msgs])
+    steady_from_s = STEADY_FROM_S + late_s(plant_only)
     true = np.array([m.effort for m in truth.msgs])
     # compare where the truth brackets a measurement within 25 ms (the plant node publishes
     # every 20 ms; a stalled moment of either stream would be interpolated across, not seen)
     after = np.clip(np.searchsorted(truth.t, measured.t), 1, len(truth.t) - 1)
     bracketed = ((truth.t[after] - truth.t[after - 1] < 0.025)
-                 & (measured.t > STEADY_FROM_S) & (measured.t < truth.t[-1]))
+                 & (measured.t > steady_from_s) & (measured.t < truth.t[-1]))
     assert np.count_nonzero(bracketed) > 300
     t = measured.t[bracketed]
     for j, name in enumerate(names):
@@ -157,16 +174,17 @@ def test_the_load_cells_carry_the_robots_weight(plant_only):
     bag = read_bag(plant_only, topics | {'/fumsnake/plant/link_poses'})
     poses = bag['/fumsnake/plant/link_poses']
     end_s = poses.t[-1] - 0.5
+    steady_from_s = STEADY_FROM_S + late_s(plant_only)
     # each link's vertical load: the time average of every reading of its cells in the steady
     # stretch, each turned to the world by the link's pose at its stamp (the cells sample a
     # spiky spring-damper contact, 0.4 x the weight RMS per reading: averaging every reading
     # rather than those next to a truth sample halves the run-to-run spread, ~1 % here)
-    vertical_n, seconds = [], np.arange(STEADY_FROM_S, end_s - 1.0, 1.0)
+    vertical_n, seconds = [], np.arange(steady_from_s, end_s - 1.0, 1.0)
     per_second = np.zeros(len(seconds))
     for k, link in enumerate(links):
         series = bag[f'/fumsnake/{link}/contact_wrench']
         steady = [(t, m) for t, m in zip(series.t, series.msgs, strict=True)
-                  if STEADY_FROM_S < t < end_s]
+                  if steady_from_s < t < end_s]
         assert len(steady) > 300, (link, len(steady))    # ~90 a second over >= 6 s
         t = np.array([t for t, _ in steady])
         z = np.array([(poses_at(poses, t)[1][k] @ [m.wrench.force.x, m.wrench.force.y,
@@ -281,6 +299,7 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
     bag = read_bag(wall_run, topics | {'/fumsnake/plant/link_poses'})
     poses = bag['/fumsnake/plant/link_poses']
     contact_s = first_contact_s(poses)
+    stack_up_s = STACK_UP_S + late_s(wall_run)
     half = ROBOT.links.length_m / 2
     offsets_s = np.arange(SENSED_WINDOW_S[0], SENSED_WINDOW_S[1] + 1e-9, 0.002)
     at_stamp, in_window, worst = [], [], None
@@ -288,7 +307,7 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
         for j, mount in enumerate(SENSORS.ir_sensors):
             series = bag[f'/fumsnake/{link}/ir{j + 1}']
             for t, msg in zip(series.t, series.msgs, strict=True):
-                if t < STACK_UP_S:
+                if t < stack_up_s:
                     continue
                 if t >= contact_s:
                     break
@@ -325,13 +344,14 @@ def test_pushing_into_the_wall_raises_the_unexpected_load_flag_from_physics(wall
     poses = read_bag(wall_run, {'/fumsnake/plant/link_poses'})['/fumsnake/plant/link_poses']
     contact_s = first_contact_s(poses)
     assert contact_s < WALL_S - 6.0, 'the body did not reach the wall in time'
-    assert contact_s > STEADY_FROM_S + 2.0
+    steady_from_s = STEADY_FROM_S + late_s(wall_run)
+    assert contact_s > steady_from_s + 2.0
     flags = {}
     for d in run.diagnostics:
         if d.name.startswith('dynamics_node: joint') and d.values.get('unexpected_load') == \
                 'True':
             flags.setdefault(d.name.split(': ')[1], []).append(d.t)
-    before = {j: ts for j, ts in flags.items() if any(STEADY_FROM_S < t < contact_s for t in ts)}
+    before = {j: ts for j, ts in flags.items() if any(steady_from_s < t < contact_s for t in ts)}
     after = {j: ts for j, ts in flags.items() if any(t > contact_s for t in ts)}
     assert not before, f'flagged before the wall: {before}'
     assert after, 'no joint flagged after the body reached the wall'
@@ -339,7 +359,7 @@ def test_pushing_into_the_wall_raises_the_unexpected_load_flag_from_physics(wall
     states = run.joint_states
     for joint in after:
         j = states.names.index(joint)
-        early = (states.t > STEADY_FROM_S) & (states.t < contact_s)
+        early = (states.t > steady_from_s) & (states.t < contact_s)
         late = states.t > contact_s
         rms_before = np.sqrt(np.nanmean(states.effort[early, j] ** 2))
         rms_after = np.sqrt(np.nanmean(states.effort[late, j] ** 2))
