@@ -261,6 +261,28 @@ def test_the_compiled_packing_equals_the_contacts_link_by_link():
                                                atol=1e-9)
 
 
+def test_the_compiled_packing_is_one_version_whatever_the_contact_count():
+    """Resting (many contacts) and lifted clear of the floor (none): one compiled version of
+    the packing, so no compiling happens mid-run the first time the count changes kind."""
+    import mujoco
+
+    from fumsnake_sim.plant import _pack_contacts
+
+    p = plant()
+    counts, wrench = np.zeros(p.n_links), np.zeros((p.n_links, 6))
+    packed = np.zeros((p.n_links, 8, 6))
+    assert p.data.ncon > 1
+    p.pack_contacts(counts, packed, wrench)
+    assert counts.sum() == p.data.ncon
+    base = p.model.jnt_qposadr[p.model.joint('base').id]
+    p.data.qpos[base + 2] += 0.5            # link1's free joint: the whole body 0.5 m up
+    mujoco.mj_forward(p.model, p.data)
+    assert p.data.ncon == 0
+    p.pack_contacts(counts, packed, wrench)
+    assert counts.sum() == 0 and not wrench.any()
+    assert len(_pack_contacts.signatures) == 1, _pack_contacts.signatures
+
+
 @pytest.mark.parametrize('seed', [1, 2, 3])
 def test_compiled_ir_rays_equal_mujocos_own(seed):
     """ir_ranges (compiled ray-box, ray-cylinder and floor intersections) against mj_ray beam

@@ -251,9 +251,13 @@ class Plant:
             mujoco.mj_contactForce(m, d, i, force6)
             forces[i] = force6[:3]
         if n:
-            geoms = d.contact.geom[:n]
-            frames = d.contact.frame[:n]
-            points = d.contact.pos[:n]
+            # contiguous copies: a slice of MuJoCo's contact records is a strided view, except
+            # with one contact, where numpy calls it contiguous; each layout is a machine-code
+            # version of its own, and the second was compiled the first time the gait lifted
+            # the body onto one contact (~1 s inside the plant loop after a fresh build)
+            geoms = np.ascontiguousarray(d.contact.geom[:n])
+            frames = np.ascontiguousarray(d.contact.frame[:n])
+            points = np.ascontiguousarray(d.contact.pos[:n])
         else:
             geoms = np.zeros((0, 2), dtype=np.int32)
             frames, points = np.zeros((0, 9)), np.zeros((0, 3))
