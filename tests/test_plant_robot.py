@@ -9,6 +9,7 @@ Two runs of scripts/sim.py (the README's run command) with the installed executa
   unexpected-load flag rises on the joints that push, from physics alone (no fault switch).
 """
 
+import functools
 import json
 import math
 import os
@@ -53,9 +54,11 @@ def run_sim(out, *args, duration_s):
     return run_dirs[0]
 
 
+@functools.cache
 def late_s(run_dir) -> float:
     """How much later than WALKING_BY_S this run's measured joints began to walk (0 if not):
-    the stack's start-up time depends on the machine's load, the physics after it does not."""
+    the stack's start-up time depends on the machine's load, the physics after it does not.
+    Read once per run (two tests share each run)."""
     states = read_bag(run_dir, {'/joint_states'})['/joint_states']
     swing = np.abs(np.array([m.position for m in states.msgs])).max(axis=1)
     walking = np.flatnonzero(swing > WALKING_ANGLE_RAD)
