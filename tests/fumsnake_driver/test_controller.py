@@ -1,6 +1,7 @@
 """Controller (start-up, cycle, watchdog, alarms, reconnection) against the mock bus on a pty,
 in-process and without ROS. Expected register values are computed here from the RX-64 units."""
 
+import dataclasses
 import math
 import time
 
@@ -16,6 +17,7 @@ from fumsnake_driver.errors import (
     GoalOutOfRangeError,
     ServoCheckError,
 )
+from fumsnake_driver.jam import RETRY_S
 from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.mock.servo import ServoPhysics
@@ -130,6 +132,8 @@ def test_moving_speed_adds_catch_up_on_the_position_error(rig):
     mock, _, ctrl = rig
     run(ctrl, 0.1)  # connected, holding the start pose (0 rad)
     mock.set_faults(Faults(stuck_ids=frozenset({1})))  # servo 1 stays at 0 rad
+    for ch in ctrl.channels:   # a lasting error, not yet judged a jam (test_jam.py)
+        ch.jam.settings = dataclasses.replace(ch.jam.settings, hold_s=10.0)
     target = 0.3
     end = time.monotonic() + 0.4  # the guard brings the goal to 0.3 rad in ~0.12 s
     while time.monotonic() < end:
@@ -225,12 +229,36 @@ def test_dropped_and_corrupt_replies_are_counted_not_fatal(rig):
     assert ctrl.connected
 
 
-def test_stuck_servo_is_flagged(rig):
+def test_a_jammed_servo_is_relaxed_the_others_hold_and_it_clears_when_it_moves(rig):
+    """The mock's jammed servo (no plant: its load rises over the compliance slope to the
+    limit, its shaft does not move): found with its evidence, relaxed to its shaft (no more
+    push), every other servo holds; once free it is cleared at its next retry and the servos
+    follow again. (The detector against the plant: test_jam.py.)"""
     mock, _, ctrl = rig
     run(ctrl, 0.1)
     mock.set_faults(Faults(stuck_ids=frozenset({4})))
-    run(ctrl, 0.8, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
-    assert ctrl.channels[3].stuck and not ctrl.channels[2].stuck
+    run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
+    jammed = ctrl.channels[3]
+    assert jammed.jam.jammed and jammed.reported_jam and not ctrl.channels[2].jam.jammed
+    health = ctrl.health(time.monotonic())
+    assert health.servos[3].stuck and health.servos[3].jam.load_fraction >= 0.9
+    assert 'goal travelled' in health.servos[3].jam.evidence
+    assert health.holding and ctrl.counters['jam_holds'] >= 1
+    # relaxed: its goal is its shaft (the mock's jam torque is 0 there)
+    assert abs(mock.servo(4).get(rx64.Addr.GOAL_POSITION)
+               - mock.servo(4).get(rx64.Addr.PRESENT_POSITION)) <= 1
+    # the others hold: a new command for servo 3 is not followed
+    before = mock.servo(3).get(rx64.Addr.GOAL_POSITION)
+    run(ctrl, 0.3, [0.0, 0.0, 0.3, 0.4] + [0.0] * 4)
+    assert mock.servo(3).get(rx64.Addr.GOAL_POSITION) == before
+    mock.set_faults(Faults())
+    run(ctrl, RETRY_S + 1.0, [0.0, 0.0, 0.3, 0.4] + [0.0] * 4)
+    assert not jammed.jam.jammed and not jammed.reported_jam
+    assert not ctrl.health(time.monotonic()).servos[3].stuck
+    assert jammed.position_rad == pytest.approx(0.4, abs=0.05)
+    assert ctrl.channels[2].position_rad == pytest.approx(0.3, abs=0.05)
+    # the probe's stiff slopes are never left behind
+    assert mock.servo(4).get(rx64.Addr.CW_COMPLIANCE_SLOPE) == 32
 
 
 def test_start_up_with_lost_replies_fails_cleanly_or_succeeds(rig):

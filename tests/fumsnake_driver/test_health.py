@@ -18,9 +18,11 @@ from fumsnake_driver.health import (
     CommErrors,
     Counters,
     HealthGrader,
+    JamReport,
     ServoHealth,
     bus_status,
     servo_level,
+    servo_status,
 )
 
 CONFIG = load_robot_config('fumsnake5.yaml')
@@ -103,7 +105,7 @@ def test_bus_status_values_are_the_documented_keys_then_every_counter():
     status = bus_status(bus(counters=Counters(cycles=7, refused_goals=1)), node_name='driver_node',
                         port='/tmp/bus', failures=1, last_failure='ValueError: x')
     head = ['port', 'state', 'loop_rate_hz', 'torque_wanted', 'thread_errors',
-            'last_thread_error', 'last_error']
+            'last_thread_error', 'last_error', 'jammed']
     assert list(status.values)[:len(head)] == head
     assert list(status.values)[len(head):] == [f.name for f in dataclasses.fields(Counters)]
     assert status.values['cycles'] == 7 and status.values['thread_errors'] == 1
@@ -154,3 +156,25 @@ def test_the_controllers_health_crosses_a_pipe_unchanged():
     assert [s.id for s in copy.servos] == [s.id for s in health.servos]
     with pytest.raises(dataclasses.FrozenInstanceError):
         health.connected = True
+
+
+def test_a_jammed_servo_is_error_with_its_evidence_and_the_bus_says_every_servo_holds():
+    report = JamReport(state='jammed', jams=1, probes=2, goal_travel_rad=0.2,
+                       shaft_travel_rad=0.005, load_fraction=1.0, still_s=0.6,
+                       evidence='goal travelled 11.5 deg, shaft 0.3 deg in 0.60 s, load 100 % '
+                                'of the torque limit')
+    jammed = servo(stuck=True, jam=report)
+    level, message = servo_level(jammed, connected=True, previous_errors=None)
+    assert level == Level.ERROR
+    assert 'jammed' in message and 'goal travelled 11.5 deg, shaft 0.3 deg' in message
+    assert 'load 100 % of the torque limit' in message
+    status = servo_status(jammed, node_name='driver_node', connected=True, loop_rate_hz=100.0,
+                          previous_errors=None)
+    assert status.values['stuck'] is True and status.values['jam_state'] == 'jammed'
+    assert status.values['jam_goal_travel_rad'] == 0.2
+    assert status.values['jam_load_fraction'] == 1.0 and status.values['jams'] == 1
+    bus_report = bus_status(bus(servos=(jammed,), holding=True), node_name='driver_node',
+                            port='/tmp/bus', failures=0, last_failure='')
+    assert bus_report.level == Level.WARN
+    assert 'every servo holds: servo 3 (joint2_yaw) jammed' in bus_report.message
+    assert bus_report.values['jammed'] == 'servo 3 (joint2_yaw)'

@@ -277,7 +277,9 @@ def test_fault_stuck_servo(rig):
     probe.set_mock(stuck_ids=[5])
     probe.commander.positions = [0.05, 0.05, 0.05, 0.05, 0.35, 0.05, 0.05, 0.05]
     status = probe.wait_status('servo 5 ', lambda s: level(s) == ERROR)
-    assert 'not following' in status.message
+    assert 'not following' in status.message and 'goal travelled' in status.message
+    assert float(value(status, 'jam_load_fraction')) >= 0.9
+    assert 'servo 5 (joint3_h) jammed' in probe.status(': bus').message
     probe.set_mock(stuck_ids=[])
     probe.wait_status('servo 5 ', lambda s: level(s) == OK)
     wait_joint(probe, 4, 0.35)

@@ -14,7 +14,8 @@ node -> bus loop
 bus loop -> node
     ``('sample', JointSample)`` at most at the publish rate (a
     :class:`~fumsnake_description.pacing.RateGate`), ``('health', BusHealth)`` every
-    ``health_period_s``, ``('applied', seq)`` after the cycle whose start sent a torque request,
+    ``health_period_s`` and at once when a servo's jam was found or cleared,
+    ``('applied', seq)`` after the cycle whose start sent a torque request,
     ``('error', text)`` when the controller's last error changes ('' once it clears),
     ``('failed', text)`` for an unexpected exception in a cycle (the loop goes on),
     ``('warning', text)`` (e.g. its priority could not be raised).
@@ -206,7 +207,9 @@ class _Loop:
         if ctrl.last_error != self.last_error:
             self.last_error = ctrl.last_error
             self.tx.send(('error', self.last_error))
-        if now_s >= self.next_health_s:
+        if now_s >= self.next_health_s or ctrl.jam_changed:
+            # a jam found or cleared goes out at once (the node reports it at once)
+            ctrl.jam_changed = False
             self.next_health_s = now_s + self.loop.health_period_s
             self.tx.send(('health', ctrl.health(now_s)))
 
@@ -240,7 +243,8 @@ class BusProcess:
         on_sample: called (from a receiver thread) with each :class:`JointSample`.
         on_event: called (from a receiver thread) with ``(kind, text)`` for ``'error'`` (the
             bus's last error changed; '' when it cleared), ``'failed'`` (an exception in a
-            cycle), ``'exited'`` (the child died; a new one is started) and ``'warning'``.
+            cycle), ``'exited'`` (the child died; a new one is started), ``'warning'`` and
+            ``'jam'`` (the jammed servos changed; the text names them, '' for none).
     """
 
     def __init__(self, config: RobotConfig, settings: DriverSettings, loop: BusLoopSettings, *,
@@ -326,7 +330,11 @@ class BusProcess:
             self._on_sample(msg[1])
         elif kind == 'health':
             with self._lock:
+                before = self._health
                 self._health, self._health_s = msg[1], time.monotonic()
+            if [s.stuck for s in before.servos] != [s.stuck for s in msg[1].servos]:
+                self._on_event('jam', ', '.join(f'servo {s.id} ({s.joint})'
+                                                for s in msg[1].servos if s.stuck))
         elif kind == 'applied':
             with self._changed:
                 self._applied_seq = max(self._applied_seq, msg[1])

@@ -31,7 +31,8 @@ from fumsnake_driver.errors import (
     ServoRejectedError,
 )
 from fumsnake_driver.guard import GoalLimits, limit_goal, stopping_point
-from fumsnake_driver.health import BusHealth, CommErrors, Counters, ServoHealth
+from fumsnake_driver.health import BusHealth, CommErrors, Counters, JamReport, ServoHealth
+from fumsnake_driver.jam import PROBE_SLOPE_UNITS, Action, JamDetector, JamSettings, State
 from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
 from fumsnake_driver.rx64 import Addr
 
@@ -64,8 +65,12 @@ class DriverSettings:
     alarm_clear_s: float = 0.5
     reconnect_min_s: float = 0.2
     reconnect_max_s: float = 5.0
-    stuck_error_rad: float = 0.1
-    stuck_timeout_s: float = 0.5
+    #: The jam detector (fumsnake_driver.jam): the goal error beyond which a servo holding its
+    #: load at the torque limit is jammed without its goal travelling (the held-load case), rad;
+    #: 0 = its compliance band (margin + slope, read from the servo) plus the still band.
+    stuck_error_rad: float = 0.0
+    #: ... and how long a still shaft must hold its load at the torque limit, s.
+    stuck_timeout_s: float = 0.15
     torque_on_start: bool = True
     #: Speed limit of every goal, rad/s; 0 = the servo model's rated no-load speed at the
     #: supply voltage (a value above that is refused by the Controller, which knows it).
@@ -78,10 +83,13 @@ class DriverSettings:
         for name in ('command_timeout_s', 'slow_read_period_s', 'min_speed_rad_s',
                      'speed_margin', 'tracking_gain_per_s', 'resume_speed_rad_s',
                      'alarm_clear_s', 'reconnect_min_s',
-                     'reconnect_max_s', 'stuck_error_rad', 'stuck_timeout_s'):
+                     'reconnect_max_s', 'stuck_timeout_s'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be a finite number > 0, got {value}')
+        if not (math.isfinite(self.stuck_error_rad) and self.stuck_error_rad >= 0):
+            raise ValueError(f'stuck_error_rad must be >= 0 (0 = the compliance band), got '
+                             f'{self.stuck_error_rad}')
         if not (math.isfinite(self.max_goal_accel_rad_s2) and self.max_goal_accel_rad_s2 > 0):
             raise ValueError(f'max_goal_accel_rad_s2 must be a finite number > 0, got '
                              f'{self.max_goal_accel_rad_s2}')
@@ -178,8 +186,14 @@ class ServoChannel:
     #: start-up, torque-on or recovery WRITE, and the next SYNC_WRITE repeats it).
     goal_velocity_rad_s: float = 0.0
     goal_s: float | None = None
-    stuck: bool = False
-    stuck_since_s: float | None = None
+    #: the jam detector (fumsnake_driver.jam) and the servo's own compliance slopes (registers
+    #: 28/29, read at start-up: what a probe's stiffening is undone to)
+    jam: JamDetector = field(default_factory=JamDetector)
+    own_slopes: tuple[int, int] = (32, 32)
+    #: the slopes last written by the jam detector's actions (None: the servo's own)
+    stiff: bool = False
+    #: the jam is on /diagnostics (from the first verdict until it clears)
+    reported_jam: bool = False
     last_error_text: str = ''
     #: (position rad, velocity rad/s, effort N·m) of the last state read; NaN before the first.
     joint_state: tuple[float, float, float] = (math.nan, math.nan, math.nan)
@@ -188,6 +202,19 @@ class ServoChannel:
     def position_rad(self) -> float:
         """Joint position of the last state read, rad (NaN before the first)."""
         return self.joint_state[0]
+
+
+def jam_report(detector: JamDetector) -> JamReport:
+    """The jam detector's state and last evidence, for health."""
+    ev = detector.evidence
+    nan = math.nan
+    return JamReport(state=detector.state.value, jams=detector.jams, probes=detector.probes,
+                     retries=detector.retries,
+                     goal_travel_rad=ev.goal_travel_rad if ev else nan,
+                     shaft_travel_rad=ev.shaft_travel_rad if ev else nan,
+                     load_fraction=ev.load_fraction if ev else nan,
+                     still_s=ev.still_s if ev else nan, probed=bool(ev and ev.probed),
+                     evidence=ev.text() if ev else '')
 
 
 @dataclass(frozen=True)
@@ -246,6 +273,11 @@ class Controller:
         #: the event counters by name (the fields of health.Counters), counted in place
         self.counters = dataclasses.asdict(Counters())
         self.holding = True
+        #: servos whose compliance slopes are to be written after this cycle's reads
+        #: (True: the probe's, False: their own)
+        self._slope_writes: list[tuple[ServoChannel, bool]] = []
+        #: a jam was found or cleared this cycle: health is sent at once (bus_process)
+        self.jam_changed = False
         self.sample: JointSample | None = None
 
     # -- inputs (any thread) -------------------------------------------------------------------
@@ -369,6 +401,20 @@ class Controller:
             raise ServoCheckError(f'settings did not read back: {bad}', servo_id=sid)
         # RAM: Torque Limit back to Max Torque (it may be 0 after an alarm shutdown).
         self.bus.write(sid, Addr.TORQUE_LIMIT, u16(self.settings.max_torque_register))
+        # RAM: the compliance the jam detector's thresholds come from (factory: margin 1,
+        # slope 32); a probe's stiff slope left behind by a lost connection is undone
+        compliance = self.bus.read_block(sid, Addr.CW_COMPLIANCE_MARGIN, 4)
+        margin = max(compliance.u8(0), compliance.u8(1))
+        slopes = (compliance.u8(2), compliance.u8(3))
+        if ch.stiff or slopes == (PROBE_SLOPE_UNITS, PROBE_SLOPE_UNITS):
+            slopes = ch.own_slopes
+            self.bus.write(sid, Addr.CW_COMPLIANCE_SLOPE, bytes(slopes))
+        ch.own_slopes, ch.stiff = slopes, False
+        held = self.settings.stuck_error_rad / rx64.POSITION_UNIT_RAD
+        ch.jam.settings = JamSettings(margin_units=margin, slope_units=max(slopes),
+                                      hold_s=self.settings.stuck_timeout_s,
+                                      held_error_units=held, unit_rad=rx64.POSITION_UNIT_RAD)
+        ch.jam.reset()
 
     @staticmethod
     def _start_goal(ch: ServoChannel, goal_reg: int) -> None:
@@ -440,11 +486,14 @@ class Controller:
                 del self._cycle_times[:-200]
         self._last_cycle_s = now_s
         fresh = command is not None and now_s - command_s <= self.settings.command_timeout_s
-        if not fresh and not self.holding:
+        jammed = self.jammed_servos()
+        if fresh and jammed and not self.holding:
+            self.counters['jam_holds'] += 1
+        elif not fresh and not self.holding:
             self.counters['interlock_holds' if dropped else 'watchdog_holds'] += 1
-        self.holding = not fresh
+        self.holding = not fresh or bool(jammed)
         if self.torque_wanted:
-            self._write_goals(command if fresh else None, now_s)
+            self._write_goals(command if fresh else None, now_s, hold_others=bool(jammed))
         recover = self._read_states(now_s, while_waiting)
         if now_s >= self._next_slow_s:
             self._next_slow_s = now_s + self.settings.slow_read_period_s / len(self.channels)
@@ -453,14 +502,25 @@ class Controller:
             self._read_slow(ch, now_s)
         for ch in recover:
             self._recover(ch)
+        self._write_slopes()
         self.counters['cycles'] += 1
         self._publish_sample(now_s)
 
-    def _write_goals(self, command: JointCommand | None, now_s: float) -> None:
+    def jammed_servos(self) -> list[ServoChannel]:
+        """The servos the jam detector holds as jammed (relaxed, or being retried)."""
+        return [ch for ch in self.channels if ch.jam.jammed]
+
+    def _write_goals(self, command: JointCommand | None, now_s: float, *,
+                     hold_others: bool = False) -> None:
         """The cycle's SYNC_WRITE: each servo's target (the command, clamped to the joint
         limit; without a fresh command, where its goal can stop) through the guard
         (:func:`~fumsnake_driver.guard.limit_goal`: the servo's rated speed, the acceleration
-        limit, the resume ramp), relative to the last goal sent to it."""
+        limit, the resume ramp), relative to the last goal sent to it.
+
+        While a servo is jammed (``hold_others``) every other servo holds (its target is where
+        its goal can stop, as without a command); the jammed one keeps the goal it was relaxed
+        to (its shaft), except while it is retried: then it follows the command (with the
+        resume ramp, from its shaft)."""
         items = {}
         clamped_joints = 0
         settings = self.settings
@@ -478,7 +538,13 @@ class Controller:
             measured = ch.position_rad
             if ch.goal_rad is None:  # never happens after connect()
                 self._start_goal(ch, ch.position_reg)
-            if command is not None:
+            jam_state = ch.jam.state
+            if jam_state is State.JAMMED:  # relaxed: the goal stays at the jammed shaft
+                ch.goal_velocity_rad_s, ch.goal_s = 0.0, now_s
+                items[ch.spec.id] = _GOAL_SLICE.pack(ch.goal_reg, rx64.speed_register(
+                    min(min_speed, max_speed)))
+                continue
+            if command is not None and (not hold_others or jam_state is State.RETRYING):
                 target, velocity = command.positions[i], command.velocities[i]
                 if abs(target) > limit:
                     clamped_joints += 1
@@ -593,7 +659,7 @@ class Controller:
         ch.error = status.error
 
     def _supervise(self, ch: ServoChannel, now_s: float) -> bool:
-        """Alarm and stuck detection on the state just read; True when the servo's alarm has
+        """Alarm and jam detection on the state just read; True when the servo's alarm has
         stayed clear long enough for :meth:`_recover` (which the caller runs once the bus is
         free)."""
         shutdown_bits = ch.error & self.settings.alarm_shutdown
@@ -611,19 +677,58 @@ class Controller:
                 ch.alarm_clear_since_s = now_s
             elif now_s - ch.alarm_clear_since_s >= self.settings.alarm_clear_s:
                 recover = True
-        # Stuck: torque on, goal far from the measured position, and not moving.
-        if (self.torque_wanted and not ch.alarm and ch.goal_reg is not None
-                and ch.position_reg is not None):
-            err = abs(ch.goal_reg - ch.position_reg) * rx64.POSITION_UNIT_RAD
-            if err > self.settings.stuck_error_rad and rx64.decode_directional(ch.speed_reg) == 0:
-                if ch.stuck_since_s is None:
-                    ch.stuck_since_s = now_s
-                elif now_s - ch.stuck_since_s >= self.settings.stuck_timeout_s:
-                    ch.stuck = True
-            else:
-                ch.stuck_since_s = None
-                ch.stuck = False
+        # Jams (fumsnake_driver.jam): torque on, no alarm, a goal sent and the shaft read
+        if not self.torque_wanted or ch.alarm or ch.goal_reg is None or ch.torque_limit_reg == 0:
+            if ch.jam.state is not State.FOLLOWING or ch.stiff:
+                self._jam_action(ch, Action.CLEAR if ch.jam.jammed else Action.RESTORE)
+            ch.jam.reset()
+        else:
+            action = ch.jam.update(now_s, goal=ch.goal_reg, position=ch.position_reg,
+                                   load_fraction=abs(rx64.decode_directional(ch.load_reg))
+                                   / ch.torque_limit_reg)
+            if action is not Action.NONE:
+                self._jam_action(ch, action)
         return recover
+
+    def _jam_action(self, ch: ServoChannel, action: Action) -> None:
+        """Carry out what the jam detector asked (the slope writes wait until the cycle's reads
+        are done: :meth:`_write_slopes`)."""
+        if action in (Action.STIFFEN, Action.RETRY):
+            self._slope_writes.append((ch, True))
+        elif ch.stiff or any(c is ch for c, _ in self._slope_writes):
+            self._slope_writes.append((ch, False))
+        if action is Action.RELAX:
+            # stop pushing into the jam: the goal goes to the shaft and stays there
+            self._start_goal(ch, min(max(ch.position_reg, ch.mapping.register_limits[0]),
+                                     ch.mapping.register_limits[1]))
+            if not ch.reported_jam:
+                ch.reported_jam = self.jam_changed = True
+            ch.last_error_text = f'jammed: {ch.jam.evidence.text()}'
+        elif action is Action.RETRY:
+            self._start_goal(ch, min(max(ch.position_reg, ch.mapping.register_limits[0]),
+                                     ch.mapping.register_limits[1]))
+        elif action is Action.CLEAR:
+            ch.reported_jam, self.jam_changed = False, True
+            ch.last_error_text = ''
+            if not self.jammed_servos():   # every servo back to the gait, ramped
+                for other in self.channels:
+                    other.resuming = True
+                    other.resume_gap_rad = 0.0
+
+    def _write_slopes(self) -> None:
+        """The compliance slopes the jam detector asked for this cycle (a probe's, or the
+        servo's own), after the reads. A servo that does not answer keeps its request for the
+        next cycle."""
+        writes, self._slope_writes = self._slope_writes, []
+        for ch, stiff in writes:
+            slopes = (PROBE_SLOPE_UNITS, PROBE_SLOPE_UNITS) if stiff else ch.own_slopes
+            try:
+                self.bus.write(ch.spec.id, Addr.CW_COMPLIANCE_SLOPE, bytes(slopes))
+            except (NoReplyError, CorruptReplyError, ServoRejectedError) as exc:
+                ch.last_error_text = f'compliance write failed: {exc}'
+                self._slope_writes.append((ch, stiff))
+                continue
+            ch.stiff = stiff
 
     def _recover(self, ch: ServoChannel) -> None:
         """Re-enable a servo after its alarm cleared, starting from its measured position."""
@@ -665,13 +770,14 @@ class Controller:
         with self._lock:
             counters = Counters(**self.counters)
         servos = tuple(ServoHealth(
-            id=ch.spec.id, joint=ch.spec.joint, alarm=ch.alarm, stuck=ch.stuck,
+            id=ch.spec.id, joint=ch.spec.joint, alarm=ch.alarm, stuck=ch.reported_jam,
             error=ch.error, error_flags='+'.join(error_names(ch.error)) or 'none',
             temperature_c=ch.temperature_c, voltage_v=ch.voltage_v,
             age_s=math.inf if ch.last_ok_s is None else max(0.0, now_s - ch.last_ok_s),
             alarms=ch.alarms, recoveries=ch.recoveries, comm_errors=CommErrors(**ch.comm_errors),
             position_rad=ch.position_rad, goal_register=ch.goal_reg,
-            last_error=ch.last_error_text, resuming=ch.resuming) for ch in self.channels)
+            last_error=ch.last_error_text, resuming=ch.resuming,
+            jam=jam_report(ch.jam)) for ch in self.channels)
         return BusHealth(state=self.state, connected=self.connected, last_error=self.last_error,
                          loop_rate_hz=self.loop_rate_hz(), counters=counters,
                          torque_wanted=self.torque_wanted, holding=self.holding, servos=servos)

@@ -84,6 +84,9 @@ class DriverNode(Node):
         self.create_service(Trigger, '~/estop', self._on_estop)
         self.create_service(SetBool, '~/torque_enable', self._on_torque_enable)
         self.create_timer(1.0 / values['diagnostics_rate_hz'], self._publish_diagnostics)
+        # a jam found or cleared is published at once, on the executor (the receiver thread
+        # only triggers it)
+        self._jam_report = self.create_guard_condition(self._publish_diagnostics)
         self.get_logger().info(f'driving {len(self.config.servos)} servos on {self.port} '
                                f'at {values["baud"]} bps')
 
@@ -95,6 +98,13 @@ class DriverNode(Node):
             self._last_logged_error = text
         elif kind == 'warning':
             self.get_logger().warning(text)
+        elif kind == 'jam':
+            if text:
+                self.get_logger().error(f'jammed: {text}: every servo holds; the jammed one is '
+                                        'relaxed at its shaft and retried (docs/driver.md)')
+            else:
+                self.get_logger().info('jam cleared: the servos follow the commands again')
+            self._jam_report.trigger()
         else:  # 'failed' (a cycle raised) or 'exited' (the bus process died, restarted)
             self.get_logger().error(f'bus cycle failed: {text}')
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 import dataclasses
 from dataclasses import dataclass
+import math
 
 from fumsnake_description.levels import Level
 
@@ -53,6 +54,8 @@ class Counters:
     refused_goals: int = 0
     watchdog_holds: int = 0
     interlock_holds: int = 0
+    #: times every servo was held because one was jammed
+    jam_holds: int = 0
 
     def with_rejected(self, rejected: Mapping[str, int]) -> Counters:
         """These counters plus commands rejected elsewhere (per kind: ``nonfinite``, ...)."""
@@ -61,6 +64,24 @@ class Counters:
         return dataclasses.replace(self, **changes,
                                    rejected_commands=self.rejected_commands
                                    + sum(rejected.values()))
+
+
+@dataclass(frozen=True)
+class JamReport:
+    """One servo's jam detector (fumsnake_driver.jam): its state, counts and the evidence of
+    its last verdict (NaN before one)."""
+
+    state: str = 'following'
+    jams: int = 0
+    probes: int = 0
+    retries: int = 0
+    goal_travel_rad: float = math.nan
+    shaft_travel_rad: float = math.nan
+    load_fraction: float = math.nan
+    still_s: float = math.nan
+    probed: bool = False
+    #: the evidence in words (:meth:`fumsnake_driver.jam.Evidence.text`)
+    evidence: str = ''
 
 
 @dataclass(frozen=True)
@@ -85,6 +106,7 @@ class ServoHealth:
     goal_register: int | None
     last_error: str
     resuming: bool
+    jam: JamReport = JamReport()
 
 
 @dataclass(frozen=True)
@@ -147,7 +169,9 @@ def servo_level(servo: ServoHealth, *, connected: bool,
         problems.append(f'error flags {servo.error_flags}')
     if servo.stuck:
         level = Level.ERROR if level != Level.STALE else level
-        problems.append('not following its goal (stuck?)')
+        retried = (f', retried {servo.jam.retries} times' if servo.jam.retries else '')
+        problems.append(f'jammed, not following its goal: {servo.jam.evidence}; relaxed at its '
+                        f'shaft, every servo holds{retried}')
     if servo.age_s > NO_READING_S and connected:
         level = Level.ERROR
         problems.append(f'no reading for {servo.age_s:.2f} s')
@@ -169,9 +193,12 @@ def bus_status(health: BusHealth, *, node_name: str, port: str, failures: int,
         failures: exceptions in a cycle and deaths of the bus process so far (WARN if any).
         last_failure: the text of the last one.
     """
+    jammed = [f'servo {s.id} ({s.joint})' for s in health.servos if s.stuck]
     if health.connected:
         level, message = Level.OK, 'running'
-        if health.holding:
+        if jammed:
+            level, message = Level.WARN, f'running, every servo holds: {", ".join(jammed)} jammed'
+        elif health.holding:
             message = 'running, holding (no fresh command)'
     else:
         level, message = Level.ERROR, f'disconnected: {health.last_error or "connecting"}'
@@ -180,6 +207,7 @@ def bus_status(health: BusHealth, *, node_name: str, port: str, failures: int,
     values = {'port': port, 'state': health.state, 'loop_rate_hz': health.loop_rate_hz,
               'torque_wanted': health.torque_wanted, 'thread_errors': failures,
               'last_thread_error': last_failure, 'last_error': health.last_error,
+              'jammed': ', '.join(jammed),
               **dataclasses.asdict(health.counters)}
     return GradedStatus(f'{node_name}: bus', port, level, message, values)
 
@@ -196,7 +224,11 @@ def servo_status(servo: ServoHealth, *, node_name: str, connected: bool, loop_ra
               'rejected': errors.rejected, 'alarms': servo.alarms,
               'recoveries': servo.recoveries, 'stuck': servo.stuck,
               'goal_register': servo.goal_register, 'last_error': servo.last_error,
-              'loop_rate_hz': loop_rate_hz}
+              'loop_rate_hz': loop_rate_hz, 'jam_state': servo.jam.state,
+              'jams': servo.jam.jams, 'jam_probes': servo.jam.probes,
+              'jam_goal_travel_rad': servo.jam.goal_travel_rad,
+              'jam_shaft_travel_rad': servo.jam.shaft_travel_rad,
+              'jam_load_fraction': servo.jam.load_fraction}
     return GradedStatus(f'{node_name}: servo {servo.id} ({servo.joint})',
                         f'rx64-id{servo.id}', level, message, values)
 

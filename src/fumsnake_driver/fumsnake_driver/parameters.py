@@ -71,10 +71,16 @@ DRIVER_NODE = Schema('driver_node', (
          'up to reconnect_max_s)', unit='s', range='(0, inf)'),
     Spec('reconnect_max_s', 'float', _D.reconnect_max_s, 'longest back-off', unit='s',
          range='(0, inf)'),
-    Spec('stuck_error_rad', 'float', _D.stuck_error_rad, 'goal-position error of a servo '
-         'reported as not following', unit='rad', range='(0, inf)'),
-    Spec('stuck_timeout_s', 'float', _D.stuck_timeout_s, 'how long the error must last with '
-         'zero speed', unit='s', range='(0, inf)'),
+    Spec('stuck_error_rad', 'float', _D.stuck_error_rad, 'jam detector: a servo whose shaft '
+         'stands still while its load is at the torque limit for `stuck_timeout_s` is jammed '
+         'once its goal travelled away, or, without goal travel (e.g. at a standstill), once its '
+         'goal is this far from the shaft; 0 = its compliance band (margin + slope, read from '
+         'the servo: 33 units = 0.17 rad at the factory values) plus 2 units (docs/driver.md, '
+         '"Jams")', unit='rad', range='[0, inf)'),
+    Spec('stuck_timeout_s', 'float', _D.stuck_timeout_s, 'jam detector: how long a still shaft '
+         'must hold its load at the torque limit (a shaft free to move at the slowest Moving '
+         'Speed sent, `min_speed_rad_s`, leaves the 2-unit still band in 34 ms)', unit='s',
+         range='(0, inf)'),
     Spec('torque_on_start', 'bool', _D.torque_on_start, 'enable torque (holding the measured '
          'position) once the servos are verified'),
     Spec('max_goal_speed_rad_s', 'float', _D.max_goal_speed_rad_s, "speed limit of every goal "

@@ -1,0 +1,284 @@
+"""The jam detector: is a servo's shaft following its goal? (pure: no I/O, no rclpy).
+
+The RX-64 has no following error in firmware (ros2_control's trajectory controller checks path
+tolerances, Dynamixel X servos raise a Following Error; the RX-64 does neither), so the driver
+judges every servo from what it reads each cycle: Goal Position (what it sent), Present
+Position, Present Load and Torque Limit. The judgement compares how far the **goal travelled**
+with how far the **shaft travelled**, not the size of the error: a payload or a wall offsets a
+servo's shaft from its goal by up to its whole compliance band, but a loaded servo still moves
+with its goal.
+
+Why the load decides, and when the driver asks the servo to push (docs/driver.md, "Jams"):
+
+- A shaft that stood still while its goal moved away is *suspect*, never jammed by that alone.
+  On the simulated robot's floor a healthy servo's shaft stands still at every reversal of the
+  gait while its goal swings through the friction band of its links (up to 28 position units,
+  8°, on a robot with a payload), and in a gait of 2° it never moves at all (the compliance
+  torque at 7 units, a fifth of the torque limit, does not break the links' floor friction): the
+  registers of such a servo are those of a jammed one.
+- What a load cannot do is hold a shaft still against the servo's whole torque limit for long:
+  a shaft that stays still (within :data:`STILL_BAND_UNITS`) while the servo's Present Load sits
+  at its Torque Limit (:data:`LOAD_AT_LIMIT`) for ``hold_s``, after its goal travelled away from
+  it, is jammed; so is one held at the limit against a goal beyond the compliance band (the
+  held-load case, e.g. at a standstill).
+- A large gait brings a jammed servo's goal beyond the compliance band (margin + slope, 33
+  units, 9.7°) within a fraction of a gait period, so the servo reaches its limit by itself. A
+  small one (the goal's swing under :data:`PROBE_SWING_UNITS`, e.g. 2° to 10°, or the governor's
+  lowest scale) may never: there a suspect servo is **probed**: its compliance slope is set to
+  the RX-64's stiffest step (:data:`PROBE_SLOPE_UNITS`) for at most :data:`PROBE_MAX_S`, so the
+  goal error it has already asks for the full torque limit. A free servo follows (its shaft
+  moves: cleared at once, slope back); a jammed one holds its load at the limit without moving.
+
+Once jammed, the servo is relaxed (its goal := its shaft, so it stops pushing into the jam) and
+every :data:`RETRY_S` it is asked to follow again, stiff: its shaft moving with the goal clears
+the jam; its load at the limit with a still shaft confirms it.
+
+Units: position registers (0.29°), loads as a fraction of the servo's Torque Limit, seconds.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+import enum
+import math
+
+#: A shaft whose position readings stay within this many units is standing still: one unit of
+#: resolution (0.29°) plus one of quantisation flicker or gear backlash.
+STILL_BAND_UNITS = 2
+#: The goal moved while the shaft stood still when it travelled more than the still band.
+GOAL_TRAVEL_UNITS = 3
+#: Present Load at or above this fraction of the Torque Limit is "at the limit": a stalled RX-64
+#: reads about 1023 of 1023 (UM110), less the back-EMF term of a shaft that creeps.
+LOAD_AT_LIMIT = 0.9
+#: A shaft the driver lets move at its slowest Moving Speed (``min_speed_rad_s``, 0.3 rad/s)
+#: crosses the still band in 34 ms; still at the torque limit for ``hold_s`` (default 0.15 s,
+#: four times that) it is not following.
+DEFAULT_HOLD_S = 0.15
+#: Suspect: still for this long after its goal travelled away (a shaft following at the
+#: slowest Moving Speed would have left the still band six times over).
+SUSPECT_S = 0.2
+#: ... and in a large gait (a swing of at least :data:`PROBE_SWING_UNITS`), where a healthy
+#: servo's shaft sticks at every reversal, for this long: longer than the sticks of a loaded
+#: servo at the reversals of a large gait (at most 0.45 s on the plant: 1.5 kg per link, 30°,
+#: the wall scene), so a walking robot's healthy servos are not probed.
+SUSPECT_LARGE_S = 0.5
+#: Below this swing of the goal (peak to peak over :data:`SWING_WINDOW_S`) a jammed servo's goal
+#: may never leave the compliance band (two bands, 2 x 35 units, 20°): suspects are probed
+#: after :data:`SUSPECT_S`; above it after :data:`SUSPECT_LARGE_S`.
+PROBE_SWING_UNITS = 70
+SWING_WINDOW_S = 4.0
+#: The probe's compliance slope (registers 28/29; the RX-64's stiffest of its seven steps): an
+#: error of 3 units asks for the whole torque limit.
+PROBE_SLOPE_UNITS = 2
+#: A probe needs the goal at least this far from the shaft to push at the limit.
+PROBE_ERROR_UNITS = 3
+#: A probe (and a retry) ends after this long without a verdict (the goal stayed near the
+#: shaft). Stiff, a servo whose goal is near its shaft pushes little; the overload alarm needs
+#: the load at the limit for ~0.5 s without a break (the mock's ``overload_trip_s``), and the
+#: verdict comes after ``hold_s`` (0.2 s) of it.
+PROBE_MAX_S = 1.0
+#: A jammed servo is asked to follow again this often.
+RETRY_S = 2.0
+
+
+class State(enum.Enum):
+    FOLLOWING = 'following'
+    PROBING = 'probing'
+    JAMMED = 'jammed'
+    RETRYING = 'retrying'
+
+
+class Action(enum.Enum):
+    """What the detector asks its driver to do after an update."""
+
+    NONE = 'none'
+    #: set the servo's compliance slopes to :data:`PROBE_SLOPE_UNITS`
+    STIFFEN = 'stiffen'
+    #: set the servo's compliance slopes back to its own
+    RESTORE = 'restore'
+    #: jammed: slopes back, goal := the shaft's position, hold it there
+    RELAX = 'relax'
+    #: let the servo follow its command again, stiff (slopes := probe slope)
+    RETRY = 'retry'
+    #: the jam is over: slopes back, follow the command (from the shaft, with the resume ramp)
+    CLEAR = 'clear'
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """Why a servo was found jammed (or cleared): what its goal and shaft did."""
+
+    #: how far the goal travelled while the shaft stood still, rad
+    goal_travel_rad: float
+    #: how far the shaft moved meanwhile, rad
+    shaft_travel_rad: float
+    #: Present Load as a fraction of the Torque Limit when it was judged
+    load_fraction: float
+    #: how long the shaft has stood still, s
+    still_s: float
+    #: the goal's distance from the shaft, rad
+    error_rad: float
+    #: the servo was probed (its compliance made stiff) for the verdict
+    probed: bool
+
+    def text(self) -> str:
+        probe = ', probed stiff' if self.probed else ''
+        return (f'goal travelled {math.degrees(self.goal_travel_rad):.1f} deg, shaft '
+                f'{math.degrees(self.shaft_travel_rad):.1f} deg in {self.still_s:.2f} s, load '
+                f'{100 * self.load_fraction:.0f} % of the torque limit{probe}')
+
+
+@dataclass(frozen=True)
+class JamSettings:
+    """Thresholds of one servo: from its compliance registers and the driver's settings."""
+
+    #: Compliance Margin (registers 26/27, the larger), position units
+    margin_units: int = 1
+    #: Compliance Slope (registers 28/29, the larger), position units
+    slope_units: int = 32
+    #: the still time at the torque limit that makes a jam, s
+    hold_s: float = DEFAULT_HOLD_S
+    #: the goal error beyond which a servo held at the limit is jammed without goal travel;
+    #: 0 = the compliance band (margin + slope) plus the still band
+    held_error_units: float = 0.0
+    #: rad per position unit
+    unit_rad: float = math.radians(300.0 / 1023.0)
+
+    def __post_init__(self):
+        if not (math.isfinite(self.hold_s) and self.hold_s > 0):
+            raise ValueError(f'hold_s must be > 0, got {self.hold_s}')
+        if self.margin_units < 0 or self.slope_units < 1:
+            raise ValueError(f'compliance margin {self.margin_units} / slope '
+                             f'{self.slope_units} out of range')
+        if not (math.isfinite(self.held_error_units) and self.held_error_units >= 0):
+            raise ValueError(f'held_error_units must be >= 0, got {self.held_error_units}')
+
+    @property
+    def held_error(self) -> float:
+        """The held-load case's goal error, position units."""
+        return self.held_error_units or float(self.margin_units + self.slope_units
+                                              + STILL_BAND_UNITS)
+
+
+class JamDetector:
+    """One servo's jam state, fed one reading per cycle (:meth:`update`)."""
+
+    def __init__(self, settings: JamSettings = JamSettings()):
+        self.settings = settings
+        self.state = State.FOLLOWING
+        self.evidence: Evidence | None = None
+        self.jams = 0
+        self.probes = 0
+        self.retries = 0
+        self._swing: deque[tuple[float, int]] = deque()
+        self._reset_still(None, None, None)
+        self._since_s = 0.0           # when the present state began
+        self._at_limit_since_s: float | None = None
+
+    # -- the still interval ---------------------------------------------------------------------
+    def _reset_still(self, t_s, position, goal) -> None:
+        self._still_since_s = t_s
+        self._lo = self._hi = position
+        self._goal_lo = self._goal_hi = goal
+        self._at_limit_since_s = None
+
+    @property
+    def jammed(self) -> bool:
+        """The servo is held as jammed (relaxed, or being retried)."""
+        return self.state in (State.JAMMED, State.RETRYING)
+
+    def reset(self) -> None:
+        """Forget everything but the counts (torque off, an alarm, a reconnection): the servo
+        is judged afresh."""
+        self.state = State.FOLLOWING
+        self.evidence = None
+        self._reset_still(None, None, None)
+
+    def swing_units(self) -> int:
+        """The goal's peak-to-peak over the last :data:`SWING_WINDOW_S`."""
+        if not self._swing:
+            return 0
+        goals = [g for _, g in self._swing]
+        return max(goals) - min(goals)
+
+    def _evidence(self, t_s: float, goal: int, position: int, load: float) -> Evidence:
+        u = self.settings.unit_rad
+        return Evidence(goal_travel_rad=(self._goal_hi - self._goal_lo) * u,
+                        shaft_travel_rad=(self._hi - self._lo) * u, load_fraction=load,
+                        still_s=t_s - self._still_since_s, error_rad=abs(goal - position) * u,
+                        probed=self.state in (State.PROBING, State.RETRYING))
+
+    # -- one reading -----------------------------------------------------------------------------
+    def update(self, t_s: float, *, goal: int, position: int, load_fraction: float) -> Action:
+        """Judge one reading: ``goal`` (Goal Position sent), ``position`` (Present Position),
+        ``load_fraction`` (|Present Load| / Torque Limit; >= 1 at the limit). Returns what the
+        driver is to do now."""
+        swing = self._swing
+        swing.append((t_s, goal))
+        while swing and swing[0][0] < t_s - SWING_WINDOW_S:
+            swing.popleft()
+        if self._still_since_s is None:
+            self._reset_still(t_s, position, goal)
+        lo, hi = min(self._lo, position), max(self._hi, position)
+        moved = hi - lo > STILL_BAND_UNITS
+        if moved:
+            self._reset_still(t_s, position, goal)
+        else:
+            self._lo, self._hi = lo, hi
+            self._goal_lo, self._goal_hi = min(self._goal_lo, goal), max(self._goal_hi, goal)
+        at_limit = load_fraction >= LOAD_AT_LIMIT
+        if not at_limit:
+            self._at_limit_since_s = None
+        elif self._at_limit_since_s is None:
+            self._at_limit_since_s = t_s
+        held = (at_limit and t_s - self._at_limit_since_s >= self.settings.hold_s)
+        travelled = self._goal_hi - self._goal_lo >= GOAL_TRAVEL_UNITS
+        error = abs(goal - position)
+        state = self.state
+        if state is State.FOLLOWING:
+            if held and (travelled or error >= self.settings.held_error):
+                return self._jam(t_s, goal, position, load_fraction)
+            suspect_s = (SUSPECT_S if self.swing_units() < PROBE_SWING_UNITS
+                         else SUSPECT_LARGE_S)
+            if (not moved and travelled and not at_limit and error >= PROBE_ERROR_UNITS
+                    and t_s - self._still_since_s >= suspect_s):
+                self.state, self._since_s = State.PROBING, t_s
+                self.probes += 1
+                return Action.STIFFEN
+            return Action.NONE
+        if state is State.PROBING:
+            if held:
+                return self._jam(t_s, goal, position, load_fraction)
+            if moved or t_s - self._since_s >= PROBE_MAX_S:
+                # one probe per still interval: the next needs the shaft still again, and the
+                # goal travelling away, from now
+                self.state = State.FOLLOWING
+                self._reset_still(t_s, position, goal)
+                return Action.RESTORE
+            return Action.NONE
+        if state is State.JAMMED:
+            if t_s - self._since_s >= RETRY_S:
+                self.state, self._since_s = State.RETRYING, t_s
+                self.retries += 1
+                self._reset_still(t_s, position, goal)
+                return Action.RETRY
+            return Action.NONE
+        # RETRYING: following its command again, stiff
+        if held and travelled:
+            return self._jam(t_s, goal, position, load_fraction)
+        if moved:
+            self.state, self._since_s = State.FOLLOWING, t_s
+            self.evidence = self._evidence(t_s, goal, position, load_fraction)
+            return Action.CLEAR
+        if t_s - self._since_s >= PROBE_MAX_S:   # no verdict: relaxed again, retried later
+            self.state, self._since_s = State.JAMMED, t_s
+            return Action.RELAX
+        return Action.NONE
+
+    def _jam(self, t_s: float, goal: int, position: int, load: float) -> Action:
+        if self.state is not State.RETRYING:
+            self.jams += 1
+        self.evidence = self._evidence(t_s, goal, position, load)
+        self.state, self._since_s = State.JAMMED, t_s
+        return Action.RELAX
