@@ -22,6 +22,9 @@ robot:
     peak_torque_fraction: 0.8         # short peaks above this fraction of stall are an error
     thermal_time_constant_s: 60.0     # servo heating time constant (I²t over-current estimate;
                                       # the mock bus's temperature model uses the same 60 s)
+    temperature_limit_c: 80.0         # the overheating alarm (RX-64 Temperature Limit, factory)
+    ambient_c: 25.0                   # where the robot works: heating budgets start here
+    continuous_rise_k: 24.6           # steady winding rise at the continuous rating (I²t 1)
   # One entry per servo. `joint` is the joint it drives (tail = 1; `_h` bends in the ground plane,
   # `_v` lifts; DH order puts _h first). `sign` maps joint angle to servo angle (+1 or -1);
   # `zero_offset_deg` is the servo angle, relative to its 150 deg centre, at joint angle zero.

@@ -20,6 +20,9 @@ robot:
     continuous_torque_fraction: 0.2
     peak_torque_fraction: 0.8
     thermal_time_constant_s: 60.0
+    temperature_limit_c: 80.0         # the overheating alarm (RX-64 Temperature Limit, factory)
+    ambient_c: 25.0                   # where the robot works: heating budgets start here
+    continuous_rise_k: 24.6           # steady winding rise at the continuous rating (I²t 1)
   servos:
     - {id: 1, joint: joint1_h, sign: 1, zero_offset_deg: 0.0}
     - {id: 2, joint: joint1_v, sign: 1, zero_offset_deg: 0.0}

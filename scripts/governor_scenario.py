@@ -47,28 +47,43 @@ import ros_env  # noqa: E402
 ros_env.apply()   # discovery on this machine, a domain of its own (before rclpy is imported)
 
 SWEEP_SCALES = (1.0, 0.9, 0.8, 0.75, 0.7, 0.65, 0.6, 0.5)
-GOVERNOR = {'governor_torque_fraction': 0.8,   # peaks: the over-current ERROR threshold
-            'governor_heating_level': 2.0}     # the I2t ERROR level: 74 C on the plant
 START_S = 3.0                     # speeds from here on: the gait node's 2 s ramp is over
 EMPTY_SCENE = 'scene:\n  world:\n    start: {x_m: 0.0, y_m: 0.0, yaw_deg: 0.0}\n'
 
 
-def payload_config(out: Path, mass_kg: float) -> Path:
-    """fumsnake5.yaml with ``mass_kg`` per link, written into ``out``."""
+def payload_config(out: Path, mass_kg: float, *, friction: tuple[float, float] | None = None
+                   ) -> Path:
+    """fumsnake5.yaml with ``mass_kg`` per link (and the plant's floor at ``friction``: Coulomb
+    along, across), written into ``out``."""
     source = REPO / 'src' / 'fumsnake_description' / 'config' / 'fumsnake5.yaml'
     text = source.read_text()
-    old = 'mass_kg: 0.8375'
-    if old not in text:
-        raise SystemExit(f'{source}: no "{old}" to replace')
-    path = out / f'fumsnake5_payload_{mass_kg:g}kg.yaml'
-    path.write_text(text.replace(old, f'mass_kg: {mass_kg}', 1).replace(
-        'name: fumsnake5', f'name: fumsnake5_payload_{mass_kg:g}kg', 1))
+    name = f'fumsnake5_payload_{mass_kg:g}kg'
+    changes = [('mass_kg: 0.8375', f'mass_kg: {mass_kg}'), ('name: fumsnake5', f'name: {name}')]
+    if friction is not None:
+        name += f'_floor_{friction[0]:g}_{friction[1]:g}'
+        changes += [('friction_along: 0.3 ', f'friction_along: {friction[0]} '),
+                    ('friction_across: 0.5 ', f'friction_across: {friction[1]} '),
+                    ('name: fumsnake5', f'name: {name}')]
+    for old, new in changes:
+        if old not in text:
+            raise SystemExit(f'{source}: no "{old}" to replace')
+        text = text.replace(old, new, 1)
+    path = out / f'{name}.yaml'
+    path.write_text(text)
     return path
 
 
+def default_governor(config: Path) -> dict:
+    """The stack's default governor budgets for this robot (governor.default_budget)."""
+    from fumsnake_dynamics.governor import default_budget
+    torque, heating = default_budget(load_robot_config(str(config)).servo_model)
+    return {'governor_torque_fraction': torque, 'governor_heating_level': heating}
+
+
 def offline_run(config: Path, amplitude_deg: float, minutes: float, *, scale: float = 1.0,
-                governor: bool = False) -> dict:
-    """One run of the loop closed offline (scripts/lib/governed_plant.py)."""
+                governor: bool = False, budgets: dict | None = None) -> dict:
+    """One run of the loop closed offline (scripts/lib/governed_plant.py); ``budgets``: the
+    governor's settings (default: the stack's defaults)."""
     import governed_plant
 
     from fumsnake_dynamics.governor import GovernorSettings, scaled_params
@@ -78,9 +93,10 @@ def offline_run(config: Path, amplitude_deg: float, minutes: float, *, scale: fl
     request = dataclasses.replace(preset('sidewinding'),
                                   amplitude_h_rad=math.radians(amplitude_deg),
                                   amplitude_v_rad=math.radians(amplitude_deg))
+    budgets = budgets or default_governor(config)
     settings = GovernorSettings(
-        torque_fraction=GOVERNOR['governor_torque_fraction'],
-        heating_level=GOVERNOR['governor_heating_level']) if governor else None
+        torque_fraction=budgets['governor_torque_fraction'],
+        heating_level=budgets['governor_heating_level']) if governor else None
     run = governed_plant.run(robot, scaled_params(request, scale), minutes * 60.0,
                              settings=settings)
     period = 2.0 * math.pi / request.omega_h_rad_s
@@ -102,11 +118,12 @@ def sweep(config: Path, amplitude_deg: float, minutes: float) -> list[dict]:
 
 
 def stack_run(name: str, config: Path, scene: Path, amplitude_deg: float, minutes: float,
-              out: Path, *, governor: bool) -> Path:
+              out: Path, *, governor: bool, budgets: dict | None = None) -> Path:
+    """The whole simulated robot; the governor at the stack's defaults unless ``budgets``."""
     sets = [f'gait_node:amplitude_h_deg:={amplitude_deg}',
             f'gait_node:amplitude_v_deg:={amplitude_deg}',
             f'dynamics_node:governor_enabled:={"true" if governor else "false"}']
-    sets += [f'dynamics_node:{k}:={v}' for k, v in GOVERNOR.items()]
+    sets += [f'dynamics_node:{k}:={v}' for k, v in (budgets or {}).items()]
     folder = out / name
     folder.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, str(REPO / 'scripts' / 'sim.py'), '--duration', str(minutes * 60.0),
@@ -153,7 +170,7 @@ def evaluate(run_dir: Path, period_s: float) -> dict:
             'speed_m_s': speed, 'governor': governor, 'run': run, 'dir': str(run_dir)}
 
 
-def plot(out: Path, governed: dict, plain: dict, joints) -> Path:
+def plot(out: Path, governed: dict, plain: dict, joints, heating_level: float) -> Path:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -174,7 +191,7 @@ def plot(out: Path, governed: dict, plain: dict, joints) -> Path:
     axes[1].plot(t, budget, 'k--', label='budget')
     axes[1].set_ylabel('predicted peak, N m')
     axes[1].legend(ncol=5, fontsize=7)
-    axes[2].axhline(GOVERNOR['governor_heating_level'], color='k', ls='--',
+    axes[2].axhline(heating_level, color='k', ls='--',
                     label='heating level')
     axes[2].set_ylabel('I2t heating (measured)')
     axes[2].set_xlabel('s')
@@ -212,8 +229,9 @@ def main(argv=None) -> int:
                                   args.out, governor=True), period_s)
     safe = [r for r in rows if r['trip_s'] is None]
     best = max(safe, key=lambda r: r['scale']) if safe else None
+    budgets = default_governor(config)
     print(f'\ngovernor scenario: {config.name}, sidewinding at {args.amplitude:g} deg, '
-          f'{args.minutes:g} min, governor {GOVERNOR}')
+          f'{args.minutes:g} min, governor at its defaults {budgets}')
     print(f'{"run":<34} | {"trips":>5} | {"first trip":>10} | {"max T":>7} | '
           f'{"speed":>10}')
     for r in rows:
@@ -241,7 +259,7 @@ def main(argv=None) -> int:
     for name, ok in rows_graded:
         print(f'{name:<52} | {"PASS" if ok else "FAIL"}')
     joints = list(load_robot_config(str(config)).joint_names)
-    print(f'plot: {plot(args.out, governed, plain, joints)}')
+    print(f'plot: {plot(args.out, governed, plain, joints, budgets["governor_heating_level"])}')
     summary = {'config': str(config), 'sweep': rows, 'offline_governed': twin,
                'plain': {k: v for k, v in plain.items() if k not in ('governor', 'run')},
                'governed': {k: v for k, v in governed.items() if k not in ('governor', 'run')}}

@@ -98,6 +98,12 @@ _DELETE = object()
      'robot.servo_model.thermal_time_constant_s', 'missing required key'),
     (('robot', 'servo_model', 'peak_torque_fraction'), 0.1,
      'robot.servo_model.peak_torque_fraction', '>= continuous_torque_fraction'),
+    (('robot', 'servo_model', 'continuous_rise_k'), 30.0,
+     'robot.servo_model.continuous_rise_k', "the plant's servo (sim.servo) rises 24.6 K"),
+    (('robot', 'servo_model', 'temperature_limit_c'), 20.0,
+     'robot.servo_model.temperature_limit_c', 'must be above ambient_c'),
+    (('robot', 'sim', 'servo', 'ambient_c'), 30.0, 'robot.sim.servo.ambient_c',
+     'servo_model.ambient_c is 25 C'),
     (('robot', 'ground', 'stiffness_n_m'), -1.0, 'robot.ground.stiffness_n_m', 'must be >= 0'),
     (('robot', 'ground', 'damping_n_s_m'), True, 'robot.ground.damping_n_s_m',
      'expected a number'),
@@ -131,3 +137,18 @@ def test_unreadable_files(tmp_path):
     empty.write_text('')
     with pytest.raises(ConfigError, match='expected a mapping'):
         load_robot_config(empty)
+
+
+def test_the_winding_limits_heating_levels_and_defaults():
+    """fumsnake5's RX-64: 80 °C alarm, 25 °C ambient, 24.6 K at the continuous rating (the
+    plant's winding: 20 K/W x (0.848 N m / 2.04 N m/A)^2 x 7.12 ohm); a file without the keys
+    gets the RX-64's values."""
+    servo = load_robot_config('fumsnake5.yaml').servo_model
+    assert (servo.temperature_limit_c, servo.ambient_c, servo.continuous_rise_k) == \
+        (80.0, 25.0, 24.6)
+    assert servo.heating_level_for(80.0) == pytest.approx(55.0 / 24.6)
+    assert servo.heating_level_for(25.0) == 0.0
+    data = _base()
+    for key in ('temperature_limit_c', 'ambient_c', 'continuous_rise_k'):
+        del data['robot']['servo_model'][key]
+    assert parse_robot_config(data).servo_model == servo

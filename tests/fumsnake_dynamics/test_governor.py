@@ -8,6 +8,7 @@ import pytest
 from fumsnake_dynamics.gait_follower import BlendedWaves
 from fumsnake_dynamics.governor import (
     CANDIDATE_DT_S,
+    HEATING_MARGIN_K,
     Governor,
     GovernorError,
     GovernorSettings,
@@ -15,6 +16,7 @@ from fumsnake_dynamics.governor import (
     Situation,
     Verdict,
     budgets_nm,
+    default_budget,
     heating_after,
     judge,
     largest_scale,
@@ -283,3 +285,22 @@ def test_measured_load_heats_as_the_monitor_and_says_what_the_model_missed():
                           continuous_torque_nm=tc, time_constant_s=T, horizon_s=30.0,
                           extra_drive=load.unexplained_drive())
     assert ahead[0] == pytest.approx(monitor.thermal[0], rel=0.03)
+
+
+def test_default_budgets_come_from_the_ratings_of_what_they_protect():
+    """Peaks: the servo's peak rating. Heating: the level at which the plant's own winding
+    (fumsnake_sim's electromechanics, an independent description of the same servo) settles
+    HEATING_MARGIN_K below the temperature limit, at the torque that level means."""
+    from fumsnake_description.robot_config import load_robot_config
+    from fumsnake_sim.servo import ServoElectromechanics
+    robot = load_robot_config('fumsnake5.yaml')
+    servo = robot.servo_model
+    torque_fraction, heating_level = default_budget(servo)
+    assert torque_fraction == servo.peak_torque_fraction == 0.8
+    # level L = (tau / tau_continuous)^2 steady: the RMS torque of that level
+    tau = math.sqrt(heating_level) * servo.continuous_torque_fraction \
+        * servo.available_stall_torque_nm
+    winding = ServoElectromechanics.from_config(robot)
+    steady_c = winding.ambient_c + winding.steady_rise_k(tau)
+    assert steady_c == pytest.approx(servo.temperature_limit_c - HEATING_MARGIN_K, abs=0.1)
+    assert heating_level == pytest.approx(2.03, abs=0.005)

@@ -5,7 +5,7 @@ ever exceeds the joint limit or the servos' speed."""
 
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -45,6 +45,13 @@ def governor_status(diagnostics):
             if status.name == 'dynamics_node: governor':
                 return status, {kv.key: kv.value for kv in status.values}
     return None, {}
+
+
+def driver_report(stuck: str) -> DiagnosticArray:
+    """The driver's status of servo 4 as driver_node publishes it (docs/driver.md "Jams")."""
+    return DiagnosticArray(status=[DiagnosticStatus(
+        name='driver_node: servo 4 (joint2_v)', level=b'\x02' if stuck == 'True' else b'\x00',
+        values=[KeyValue(key='stuck', value=stuck), KeyValue(key='jam_state', value='jammed')])])
 
 
 def test_governor_scales_the_request_follows_the_user_and_restores_it(paper_config):
@@ -104,6 +111,22 @@ def test_governor_scales_the_request_follows_the_user_and_restores_it(paper_conf
                 new_scale = link.governor.scale
                 assert 0.3 < new_scale < 1.0
                 assert amplitudes(gait) == (30.0 * new_scale, 30.0 * new_scale)
+                # the driver reports a jammed servo (it holds every servo): the governor
+                # holds its scale and does not learn from the measured efforts; it judges
+                # again once the jam is cleared
+                jam_pub = probe.create_publisher(DiagnosticArray, '/diagnostics', 10)
+                held_scale, measured_t = link.governor.scale, link.measured.thermal.copy()
+                for stuck in ('True', 'True', 'False'):
+                    jam_pub.publish(driver_report(stuck))
+                    if stuck == 'True':
+                        wait_for(lambda: 'jammed' in link.holding, 5.0, 'the hold', link)
+                        assert 'servo 4 (joint2_v) jammed' in link.governor.reason
+                        link.measured_effort(0.0, np.ones(len(node.joint_names)) * 3.0,
+                                             np.zeros(len(node.joint_names)))
+                        assert np.array_equal(link.measured.thermal, measured_t)
+                        assert link.governor.scale == held_scale
+                wait_for(lambda: 'jammed' not in link.governor.reason and not link._searching,
+                         5.0, 'judging again after the jam', link)
                 # switched off: the request runs again, through the gait node's blend
                 node.set_parameters([Parameter('governor_enabled', value=False)])
                 wait_for(lambda: amplitudes(gait) == (30.0, 30.0), 5.0, 'the request restored',

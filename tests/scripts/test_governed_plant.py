@@ -12,7 +12,7 @@ import governed_plant
 import pytest
 
 from fumsnake_description.robot_config import load_robot_config, parse_robot_config, read_yaml
-from fumsnake_dynamics.governor import GovernorSettings
+from fumsnake_dynamics.governor import GovernorSettings, default_budget
 from fumsnake_gait.gait import preset
 
 DURATION_S = 90.0
@@ -35,7 +35,8 @@ def request_30():
 def test_the_plain_gait_trips_and_the_governed_one_does_not(payload_robot, request_30):
     plain = governed_plant.run(payload_robot, request_30, DURATION_S, settings=None)
     assert plain.first_trip_s is not None and plain.first_trip_s < DURATION_S
-    settings = GovernorSettings(torque_fraction=0.8, heating_level=2.0)
+    torque_fraction, heating_level = default_budget(payload_robot.servo_model)   # the stack's
+    settings = GovernorSettings(torque_fraction=torque_fraction, heating_level=heating_level)
     governed = governed_plant.run(payload_robot, request_30, DURATION_S, settings=settings)
     assert governed.first_trip_s is None
     assert governed.temperature_c.max() < governed_plant.TEMPERATURE_LIMIT_C

@@ -59,6 +59,19 @@ class ServoModel:
     continuous_torque_fraction: float
     peak_torque_fraction: float
     thermal_time_constant_s: float   # first-order heating of the servo (I²t model), s
+    #: winding temperature at which the servo's overheating alarm shuts it down, °C (RX-64:
+    #: Temperature Limit, register 11, factory value 80 °C, its operating maximum)
+    temperature_limit_c: float = 80.0
+    #: the ambient the robot works in, °C: the heating budget is the rise from it to the limit
+    ambient_c: float = 25.0
+    #: steady winding temperature rise above ambient when running at the continuous rating
+    #: (I²t heating level 1), K
+    continuous_rise_k: float = 24.6
+
+    def heating_level_for(self, temperature_c: float) -> float:
+        """The I²t heating level (1 = steady at the continuous rating) whose steady winding
+        temperature is ``temperature_c``: the rise scales with the level (I² R)."""
+        return (temperature_c - self.ambient_c) / self.continuous_rise_k
 
     @property
     def available_stall_torque_nm(self) -> float:
@@ -216,8 +229,16 @@ def parse_robot_config(data: Any, *, source: str = '<memory>') -> RobotConfig:
             'peak_torque_fraction', low=0.0, high=1.0, low_exclusive=True),
         thermal_time_constant_s=model_reader.float('thermal_time_constant_s', low=0.0,
                                                    low_exclusive=True),
+        temperature_limit_c=model_reader.float('temperature_limit_c', low=10.0, high=99.0,
+                                               default=ServoModel.temperature_limit_c),
+        ambient_c=model_reader.float('ambient_c', low=-40.0, high=80.0,
+                                     default=ServoModel.ambient_c),
+        continuous_rise_k=model_reader.float('continuous_rise_k', low=0.0, low_exclusive=True,
+                                             default=ServoModel.continuous_rise_k),
     )
     model_reader.done()
+    if servo_model.temperature_limit_c <= servo_model.ambient_c:
+        model_reader.fail('must be above ambient_c', 'robot.servo_model.temperature_limit_c')
     if servo_model.peak_torque_fraction < servo_model.continuous_torque_fraction:
         model_reader.fail('must be >= continuous_torque_fraction',
                           'robot.servo_model.peak_torque_fraction')
@@ -254,6 +275,8 @@ def parse_robot_config(data: Any, *, source: str = '<memory>') -> RobotConfig:
 
     ground = _parse_ground(robot.child('ground'))
     sim = _parse_sim(robot.child('sim')) if 'sim' in robot.data else None
+    if sim is not None:
+        _check_sim_heating(robot, servo_model, sim.servo)
 
     config = RobotConfig(
         name=robot.str('name'),
@@ -291,6 +314,29 @@ def _parse_ground(reader: ConfigReader) -> GroundModel:
     )
     reader.done()
     return ground
+
+
+def continuous_rise_of(servo_model: ServoModel, sim_servo: SimServo) -> float:
+    """The steady winding rise (K) at the continuous rating of a plant servo: its I²R heat
+    (``I = tau / k_t``, ``k_t`` = rated stall torque / stall current, winding resistance = rated
+    voltage / stall current) times its thermal resistance."""
+    torque = servo_model.continuous_torque_fraction * servo_model.available_stall_torque_nm
+    current = torque * sim_servo.stall_current_a / servo_model.stall_torque_nm
+    resistance = servo_model.rated_voltage_v / sim_servo.stall_current_a
+    return sim_servo.thermal_resistance_k_w * current * current * resistance
+
+
+def _check_sim_heating(robot: ConfigReader, servo_model: ServoModel,
+                       sim_servo: SimServo) -> None:
+    """The plant's servo heats as the servo model says (one description of the winding)."""
+    rise = continuous_rise_of(servo_model, sim_servo)
+    if abs(rise - servo_model.continuous_rise_k) > 0.02 * servo_model.continuous_rise_k:
+        robot.fail(f"{servo_model.continuous_rise_k:g} K, but the plant's servo (sim.servo) "
+                   f'rises {rise:.3g} K at the continuous rating',
+                   'robot.servo_model.continuous_rise_k')
+    if sim_servo.ambient_c != servo_model.ambient_c:
+        robot.fail(f'{sim_servo.ambient_c:g} C, but servo_model.ambient_c is '
+                   f'{servo_model.ambient_c:g} C', 'robot.sim.servo.ambient_c')
 
 
 def _parse_sim(reader: ConfigReader) -> SimSpec:

@@ -42,6 +42,7 @@ from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_dynamics.body import CompiledPoses
 from fumsnake_dynamics.gait_follower import GaitFollower, LookAheadRequest, run_lookahead
 from fumsnake_dynamics.governing import GovernorLink, parameter_defaults
+from fumsnake_dynamics.governor import default_budget
 from fumsnake_dynamics.messages import ModelMessages
 from fumsnake_dynamics.model import Dynamics, SnakeModel
 from fumsnake_dynamics.monitor import (
@@ -139,8 +140,11 @@ class DynamicsNode(Node):
         self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
                                  qos_profile_parameter_events, **quiet_sub)
         self._get_params = self.create_client(GetParameters, f'{self._gait_node}/get_parameters')
+        # peaks: the node's ERROR threshold (default: the servo's peak rating); heating: the
+        # winding's temperature limit less a margin (governor.default_budget)
+        _, heating_level = default_budget(self.robot.servo_model)
         self.governing = GovernorLink(self, gait_node=self._gait_node, defaults=parameter_defaults(
-            torque_fraction=s.continuous_torque_fraction, heating_level=s.thermal_warn,
+            torque_fraction=s.peak_torque_fraction, heating_level=heating_level,
             residual_margin_nm=s.residual_threshold_nm))
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_timer)
         self.get_logger().info(

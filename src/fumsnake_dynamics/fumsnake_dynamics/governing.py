@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import math
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
@@ -46,6 +47,37 @@ from fumsnake_gait.gait import apply_changes, params_from_values
 PENDING_TIMEOUT_S = 2.0
 #: The gait node's values are taken as the scale's when within this (degrees).
 SAME_DEG = 1e-6
+#: A driver's report of a jammed servo counts this long (s): the driver reports at 2 Hz, and
+#: at once when a jam is found or cleared; a driver that died while a servo was jammed is
+#: forgotten after this.
+JAM_REPORT_S = 3.0
+
+
+class DriverJams:
+    """The servos the driver reports jammed (``<driver>: servo <id> (<joint>)`` statuses on
+    ``/diagnostics`` whose ``stuck`` is true; docs/driver.md "Jams"). While one is, the driver
+    holds every servo: what the servos measure is not the gait's, and the governor holds its
+    scale and does not learn from it."""
+
+    def __init__(self):
+        self._seen: dict[str, float] = {}
+
+    def update(self, statuses, now_s: float) -> None:
+        for status in statuses:
+            if ': servo ' not in status.name:
+                continue
+            stuck = next((kv.value for kv in status.values if kv.key == 'stuck'), None)
+            if stuck is None:
+                continue
+            if stuck == 'True':
+                self._seen[status.name] = now_s
+            else:
+                self._seen.pop(status.name, None)
+
+    def jammed(self, now_s: float) -> list[str]:
+        """The names of the servos reported jammed (the status names' servo part)."""
+        self._seen = {n: t for n, t in self._seen.items() if now_s - t <= JAM_REPORT_S}
+        return sorted(n.split(': ', 1)[1] for n in self._seen)
 
 
 @dataclass(frozen=True)
@@ -92,6 +124,10 @@ class GovernorLink:
         self.user_changes = 0
         self.last_search: Search | None = None
         self.holding = ''
+        self.jams = DriverJams()
+        self._was_jammed = False
+        self._diagnostics = node.create_subscription(DiagnosticArray, '/diagnostics',
+                                                     self._on_diagnostics, 50)
         self._schema_params.guard(check=self._validate, apply=self._apply)
         node.create_timer(self.params.period_s, self.trigger)
 
@@ -155,8 +191,20 @@ class GovernorLink:
         return judged
 
     def measured_effort(self, t_s: float, measured_nm, predicted_nm) -> None:
-        """A /joint_states effort with the prediction at its stamp (N·m, the node's order)."""
+        """A /joint_states effort with the prediction at its stamp (N·m, the node's order);
+        not taken while the driver holds the robot for a jam (the efforts are the held robot's
+        and the jam's, not the gait's)."""
+        if self.jams.jammed(time.monotonic()):
+            return
         self.measured.update(t_s, measured_nm, predicted_nm)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        now = time.monotonic()
+        self.jams.update(msg.status, now)
+        jammed = bool(self.jams.jammed(now))
+        if jammed != self._was_jammed:
+            self._was_jammed = jammed
+            self.trigger()   # hold at once, or judge again once the jam is over
 
     # -- searching ----------------------------------------------------------------------------
     def trigger(self) -> None:
@@ -179,6 +227,10 @@ class GovernorLink:
 
     def _situation(self) -> tuple[Situation | None, str]:
         node = self.node
+        jammed = self.jams.jammed(time.monotonic())
+        if jammed:
+            return None, (f'the driver holds the robot: {", ".join(jammed)} jammed '
+                          "(its efforts are not the gait's)")
         state, mirror = node.tracker.state, node.follower.mirror
         if state is None:
             return None, ('the model is settling (start or a gap in the commands)'

@@ -45,8 +45,31 @@ from fumsnake_gait.gait import GaitParams
 SCALED_PARAMETERS = ('amplitude_h_deg', 'amplitude_v_deg')
 
 
+#: The heating budget's margin below the winding's temperature limit, K: the live stack ran
+#: 2.2 K hotter than its offline twin on the governor scenario (78.8 against 76.6 °C at heating
+#: level 2.0: blends, and the second between two judgements), and the winding's steady rise is
+#: reached from below; 5 K leaves that lag and as much again.
+HEATING_MARGIN_K = 5.0
+
+
 class GovernorError(ValueError):
     """A governor setting or input is invalid."""
+
+
+def default_budget(servo_model) -> tuple[float, float]:
+    """The governor's default budgets for a robot config's ``servo_model``, each from the
+    rating of what it protects: (torque fraction, heating level).
+
+    - Peaks: the servo's peak rating (``peak_torque_fraction``, 0.8 of the available stall
+      torque for the RX-64: above it the over-current monitor reports ERROR). A walking robot's
+      peaks always pass the continuous rating (0.2); the continuous rating is what the heating
+      budget protects, over time.
+    - Heating: the I²t level whose steady winding temperature is the servo's temperature limit
+      less :data:`HEATING_MARGIN_K` (``servo_model.heating_level_for``): 2.03 for the RX-64
+      (75 °C at 25 °C ambient; the overheating alarm is at 80 °C, level 2.24).
+    """
+    return (servo_model.peak_torque_fraction,
+            servo_model.heating_level_for(servo_model.temperature_limit_c - HEATING_MARGIN_K))
 
 
 @dataclass(frozen=True)

@@ -54,12 +54,18 @@ GOVERNOR = Schema('dynamics_node', (
     Spec('governor_enabled', 'bool', True, "the torque governor scales the gait node's "
          'amplitudes when the model predicts a servo beyond its budget; `false` gives the '
          "request back (through the gait node's blend)", read_only=False),
-    Spec('governor_torque_fraction', 'float', 0.2, "each joint's peak budget as a fraction of the "
+    Spec('governor_torque_fraction', 'float', 0.8, "each joint's peak budget as a fraction of the "
          'available stall torque (less the measured RMS residual beyond '
-         '`governor_residual_margin_nm`)', range='(0, 1]', read_only=False,
-         default_text=_CONFIG.format('continuous_torque_fraction')),
-    Spec('governor_heating_level', 'float', 1.0, 'the I²t heating no joint may reach within the '
-         'next 10 s', range='(0, inf)', read_only=False, default_text='`thermal_warn`'),
+         "`governor_residual_margin_nm`); default: the servo's peak rating, where the "
+         "over-current monitor reports ERROR (a walking robot's peaks always pass the "
+         "continuous rating; heating is `governor_heating_level`'s)", range='(0, 1]',
+         read_only=False, default_text='`peak_torque_fraction`'),
+    Spec('governor_heating_level', 'float', 2.03, 'the I²t heating (1 = steady at the '
+         'continuous rating) no joint may reach within the next 10 s; default: the level whose '
+         "steady winding temperature is 5 K below the servo's temperature limit (robot config "
+         '`servo_model`: (80 - 5 - 25 °C) / 24.6 K = 2.03; the overheating alarm is at 2.24)',
+         range='(0, inf)', read_only=False,
+         default_text='robot config `servo_model` (temperature limit - 5 K)'),
     Spec('governor_residual_margin_nm', 'float', 0.5, 'measured − predicted RMS effort beyond '
          "this lowers that joint's budget", unit='N·m', range='[0, inf)', read_only=False,
          default_text='`residual_threshold_nm`'),
