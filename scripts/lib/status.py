@@ -37,6 +37,7 @@ class StackStatus:
     def line(self, elapsed_s: float) -> str:
         """One line; the torque peaks are those since the previous line."""
         from fumsnake_description.levels import Level, level_name
+        from fumsnake_description.startup import CONNECTING_KEY
 
         with self._lock:
             peaks, self._peaks = self._peaks, {}
@@ -45,9 +46,22 @@ class StackStatus:
         bus = statuses.get('driver_node: bus', (3, 'no report', {}))
         rate = bus[2].get('loop_rate_hz', '?')
         try:
-            rate = f'{float(rate):.0f}'
+            rate = f'{float(rate):.0f} Hz'
         except ValueError:
             pass
+        # nodes still connecting to their hardware at start (fumsnake_description.startup)
+        connecting: dict[str, float] = {}
+        for name, (_, _, values) in statuses.items():
+            if values.get(CONNECTING_KEY) == 'True':
+                node = name.split(': ', 1)[0]
+                try:
+                    took = float(values.get('connecting_s', 'nan'))
+                except ValueError:
+                    took = math.nan
+                connecting[node] = max(connecting.get(node, 0.0), took)
+        driver = (f'driver connecting {connecting["driver_node"]:.0f} s'
+                  if 'driver_node' in connecting and bus[0] < Level.ERROR
+                  else f'driver {rate} {level_name(bus[0])}')
         flags = [f'{name.split(": ", 1)[1]} {level_name(level)}'
                  for name, (level, _, _) in sorted(statuses.items())
                  if name.startswith('dynamics_node: joint') and level >= Level.WARN]
@@ -55,9 +69,11 @@ class StackStatus:
                         if level >= Level.ERROR and not name.startswith('dynamics_node: joint'))
         torque = ' '.join(f'{name.replace("joint", "")}={peak:.2f}'
                           for name, peak in sorted(peaks.items()))
+        waiting = ', '.join(f'{node} {took:.0f} s' for node, took in sorted(connecting.items()))
         return (f't={elapsed_s:5.0f}s | {gait.get("gait", "?")} ({gait.get("state", "?")}) | '
-                f'driver {rate} Hz {level_name(bus[0])} | peak N·m {torque or "-"} | '
+                f'{driver} | peak N·m {torque or "-"} | '
                 f'risk {", ".join(flags) or "none"}'
+                + (f' | connecting: {waiting}' if waiting else '')
                 + (f' | ERROR: {", ".join(errors)}' if errors else ''))
 
     def close(self):

@@ -11,6 +11,7 @@ import pytest
 
 from fumsnake_description.levels import Level
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_description.startup import Startup
 from fumsnake_driver.bus_process import BusLoopSettings, make_controller
 from fumsnake_driver.controller import REJECT_KINDS, DriverSettings
 from fumsnake_driver.health import (
@@ -178,3 +179,25 @@ def test_a_jammed_servo_is_error_with_its_evidence_and_the_bus_says_every_servo_
     assert bus_report.level == Level.WARN
     assert 'every servo holds: servo 3 (joint2_yaw) jammed' in bus_report.message
     assert bus_report.values['jammed'] == 'servo 3 (joint2_yaw)'
+
+
+def test_while_the_driver_connects_at_start_the_bus_warns_and_the_servos_are_stale():
+    """Never connected since the node started: WARN "connecting ... for 2.0 s" (the last error
+    in brackets), the servos STALE "connecting", every status with connecting true; ERROR
+    after startup_timeout_s; once it was up, a lost bus is ERROR at once."""
+    down = bus(connected=False, state='disconnected', last_error='no reply from IDs [3]')
+    start = Startup(started_s=10.0, timeout_s=20.0)
+    grader = HealthGrader('driver_node', '/tmp/bus')
+    statuses = grader.grade(down, failures=0, last_failure='', startup=start, now_s=12.0)
+    assert statuses[0].level == Level.WARN
+    assert statuses[0].message == ('connecting to the servo bus on /tmp/bus for 2.0 s (last: '
+                                   'no reply from IDs [3])')
+    assert statuses[1].level == Level.STALE and 'connecting for 2.0 s' in statuses[1].message
+    assert all(s.values['connecting'] is True for s in statuses)
+    late = grader.grade(down, failures=0, last_failure='', startup=start, now_s=31.0)
+    assert late[0].level == Level.ERROR and 'not connected after 21.0 s' in late[0].message
+    start.up(32.0)
+    lost = grader.grade(down, failures=0, last_failure='', startup=start, now_s=40.0)
+    assert lost[0].level == Level.ERROR and lost[0].message.startswith('disconnected')
+    assert lost[1].level == Level.STALE and 'bus disconnected' in lost[1].message
+    assert lost[0].values['connecting'] is False and lost[0].values['connecting_s'] == 22.0

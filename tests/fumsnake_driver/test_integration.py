@@ -122,7 +122,7 @@ def level(status: DiagnosticStatus) -> int:
     return status.level[0] if isinstance(status.level, bytes) else int(status.level)
 
 
-OK, WARN, ERROR = 0, 1, 2
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
 
 @pytest.fixture(scope='module')
@@ -381,23 +381,34 @@ def test_shutdown_torques_off_and_exits_zero(rig):
 
 
 def test_driver_alone_reports_error_and_keeps_running(colcon_install, tmp_path):
+    """No bus: WARN "connecting" (with the port's error) until startup_timeout_s, servos STALE
+    "connecting", then ERROR; the node keeps running."""
     driver = NodeProcess(colcon_install, 'fumsnake_driver', 'driver_node', log_dir=tmp_path,
                          params={'port': str(tmp_path / 'nothing_here'),
-                                 'diagnostics_rate_hz': 5.0})
+                                 'diagnostics_rate_hz': 5.0, 'startup_timeout_s': 8.0})
     try:
         with ros_context() as context:
             node = rclpy.create_node('driver_alone_probe', context=context)
             diag = Collector(node, DiagnosticArray, '/diagnostics')
 
-            def bus_error():
+            def bus_at(wanted):
                 for array in diag.snapshot():
                     for s in array.status:
-                        if s.name == 'driver_node: bus' and level(s) == ERROR \
+                        if s.name == 'driver_node: bus' and level(s) == wanted \
                                 and 'nothing_here' in s.message:
-                            return True
-                return False
+                            return s
+                return None
+
+            def servo_connecting():
+                return any(s.name.startswith('driver_node: servo') and level(s) == STALE
+                           and 'connecting for' in s.message
+                           for array in diag.snapshot() for s in array.status)
             with Spinner(context, node):
-                assert wait_for(bus_error, 15.0), driver.output()
+                assert wait_for(lambda: bus_at(WARN), 15.0), driver.output()
+                assert bus_at(WARN).message.startswith('connecting to the servo bus on ')
+                assert servo_connecting()
+                assert wait_for(lambda: bus_at(ERROR), 20.0), driver.output()
+                assert 'not connected after' in bus_at(ERROR).message
                 time.sleep(1.0)
                 assert driver.alive()
             node.destroy_node()

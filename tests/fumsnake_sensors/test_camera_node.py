@@ -146,15 +146,22 @@ def test_withheld_frames_are_counted_as_dropped(colcon_install, tmp_path):
 
 
 def test_comes_up_without_camera_and_reports_error(colcon_install, tmp_path):
+    """No camera: WARN "connecting" with for how long, then ERROR after startup_timeout_s."""
     node = NodeProcess(colcon_install, PKG, 'camera_node', log_dir=tmp_path, params={
-        'url': f'http://127.0.0.1:{free_port()}/stream', 'diagnostics_rate_hz': 5.0})
+        'url': f'http://127.0.0.1:{free_port()}/stream', 'diagnostics_rate_hz': 5.0,
+        'startup_timeout_s': 8.0})
     try:
         with ros_context() as ctx:
             probe = Node('camera_probe_nohw', context=ctx)
             diag = Collector(probe, DiagnosticArray, '/diagnostics')
             with Spinner(ctx, probe):
+                assert wait_for(lambda: level_is(diag, DiagnosticStatus.WARN, 0.0), 15.0)
+                first = latest(diag, STATUS, 0.0)
+                assert first.message.startswith('connecting to the camera at http://')
+                assert {v.key: v.value for v in first.values}['connecting'] == 'True'
                 assert wait_for(lambda: level_is(diag, DiagnosticStatus.ERROR, 0.0), 15.0)
-                assert 'cannot connect' in latest(diag, STATUS, 0.0).message
+                message = latest(diag, STATUS, 0.0).message
+                assert 'not connected after' in message and 'cannot connect' in message
                 assert node.alive()
             probe.destroy_node()
     finally:

@@ -232,16 +232,25 @@ def set_parameters(probe, params, node='/link_sensors_node'):
 def test_comes_up_without_hardware_and_reports_error(colcon_install, tmp_path):
     node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
                        params={'port': str(tmp_path / 'no_such_port'),
-                               'diagnostics_rate_hz': 5.0})
+                               'diagnostics_rate_hz': 5.0, 'startup_timeout_s': 8.0})
     try:
         with ros_context() as ctx:
             probe = Node('sensors_probe_nohw', context=ctx)
             diag = Collector(probe, DiagnosticArray, '/diagnostics')
             with Spinner(ctx, probe):
+                # connecting (WARN, how long) until startup_timeout_s, then ERROR
+                assert wait_for(lambda: level_is(diag, 'link_sensors_node: bus',
+                                                 DiagnosticStatus.WARN, 0.0), 15.0), \
+                    node.output()
+                assert latest(diag, 'link_sensors_node: bus').message.startswith(
+                    'connecting to the link-board bus on ')
+                board = latest(diag, 'link_sensors_node: link1 board')
+                assert board.level == DiagnosticStatus.WARN and 'connecting' in board.message
                 assert wait_for(lambda: level_is(diag, 'link_sensors_node: bus',
                                                  DiagnosticStatus.ERROR, 0.0), 15.0), \
                     node.output()
-                assert 'cannot open' in latest(diag, 'link_sensors_node: bus').message
+                message = latest(diag, 'link_sensors_node: bus').message
+                assert 'not connected after' in message and 'cannot open' in message
                 assert node.alive()
                 # the executor answers parameter services while the port keeps failing
                 results = set_parameters(probe, [

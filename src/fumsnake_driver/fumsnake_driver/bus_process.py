@@ -43,6 +43,7 @@ import time
 
 from fumsnake_description.pacing import RateGate
 from fumsnake_description.robot_config import RobotConfig
+from fumsnake_description.startup import STARTUP_TIMEOUT_S, Startup
 from fumsnake_driver.bus import Rx64Bus
 from fumsnake_driver.controller import (
     REJECT_KINDS,
@@ -93,12 +94,15 @@ class BusLoopSettings:
     #: gets ``nice`` (:func:`~fumsnake_driver.os_scheduling.set_group_nice`). Off: the loop stays
     #: in the session it was launched in, and ``nice`` ranks it among that session's threads.
     own_session: bool = False
+    #: never connected for this long since the node started: ERROR (before: WARN connecting)
+    startup_timeout_s: float = STARTUP_TIMEOUT_S
 
     def __post_init__(self):
         if not -20 <= self.nice <= 19:
             raise ValueError(f'nice must be -20..19, got {self.nice}')
         check_cpu(self.cpu)
-        for name in ('reply_timeout_s', 'publish_period_s', 'health_period_s'):
+        for name in ('reply_timeout_s', 'publish_period_s', 'health_period_s',
+                     'startup_timeout_s'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be > 0, got {value}')
@@ -261,6 +265,9 @@ class BusProcess:
         self._changed = threading.Condition(self._lock)
         # health until the child's first report (validates the config here, in the node)
         self._health = make_controller(config, settings, loop).health(time.monotonic())
+        #: the node's start: connecting until the bus loop first reports a connected bus (a
+        #: restarted loop does not start connecting again: its bus was up before)
+        self.startup = Startup(time.monotonic(), loop.startup_timeout_s)
         self._health_s: float | None = None
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         self.failures = 0
@@ -332,6 +339,8 @@ class BusProcess:
             with self._lock:
                 before = self._health
                 self._health, self._health_s = msg[1], time.monotonic()
+                if msg[1].connected:
+                    self.startup.up(self._health_s)
             if [s.stuck for s in before.servos] != [s.stuck for s in msg[1].servos]:
                 self._on_event('jam', ', '.join(f'servo {s.id} ({s.joint})'
                                                 for s in msg[1].servos if s.stuck))

@@ -61,7 +61,8 @@ class DriverNode(Node):
                                health_period_s=min(0.5, 0.5 / values['diagnostics_rate_hz']),
                                nice=int(values['bus_loop_nice']),
                                cpu=int(values['bus_loop_cpu']),
-                               own_session=bool(values['bus_loop_own_session']))
+                               own_session=bool(values['bus_loop_own_session']),
+                               startup_timeout_s=values['startup_timeout_s'])
         self._last_logged_error = ''
         self.sources = CommandSourceFilter(self, COMMAND_TOPIC, STREAM_QOS,
                                            values['allowed_command_sources'],
@@ -182,9 +183,10 @@ class DriverNode(Node):
         return response
 
     def _publish_diagnostics(self) -> None:
-        graded = self._grader.grade(self.bus.health(time.monotonic()),
-                                    failures=self.bus.failures,
-                                    last_failure=self.bus.last_failure)
+        now = time.monotonic()
+        graded = self._grader.grade(self.bus.health(now), failures=self.bus.failures,
+                                    last_failure=self.bus.last_failure,
+                                    startup=self.bus.startup, now_s=now)
         statuses = [make_status(g.name, hardware_id=g.hardware_id, level=g.level,
                                 message=g.message, values=g.values) for g in graded]
         statuses.append(self.sources.status(NODE_NAME))

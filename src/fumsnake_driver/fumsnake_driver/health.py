@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import math
 
 from fumsnake_description.levels import Level
+from fumsnake_description.startup import Startup
 
 #: A servo with no reading for this long (bus connected) is ERROR, s.
 NO_READING_S = 0.5
@@ -144,8 +145,8 @@ class GradedStatus:
     values: dict
 
 
-def servo_level(servo: ServoHealth, *, connected: bool,
-                previous_errors: CommErrors | None) -> tuple[int, str]:
+def servo_level(servo: ServoHealth, *, connected: bool, previous_errors: CommErrors | None,
+                connecting_s: float | None = None) -> tuple[int, str]:
     """(level, message) of one servo.
 
     Args:
@@ -155,12 +156,16 @@ def servo_level(servo: ServoHealth, *, connected: bool,
             Replies lost or corrupted since then make the servo WARN: a bus that drops or garbles
             a share of its replies (noise, a loose connector, replies later than the timeout)
             still delivers fresh readings, so the reading's age alone never shows it.
+        connecting_s: the driver has been connecting to the bus this long and never was
+            connected (None: it was): the servo is STALE, "connecting" (fumsnake_description.
+            startup), not a lost bus.
     """
     problems = []
     level = Level.OK
     if not connected:
         level = Level.STALE
-        problems.append('bus disconnected')
+        problems.append('bus disconnected' if connecting_s is None
+                        else f'connecting for {connecting_s:.1f} s: no reading yet')
     if servo.alarm:
         level = max(level, Level.ERROR) if level != Level.STALE else level
         problems.append(f'alarm shutdown ({servo.error_flags}), recovering')
@@ -186,12 +191,16 @@ def servo_level(servo: ServoHealth, *, connected: bool,
 
 
 def bus_status(health: BusHealth, *, node_name: str, port: str, failures: int,
-               last_failure: str) -> GradedStatus:
+               last_failure: str, startup: Startup | None = None,
+               now_s: float = 0.0) -> GradedStatus:
     """The ``<node>: bus`` status: connection, holding, the loop's failures and every counter.
 
     Args:
         failures: exceptions in a cycle and deaths of the bus process so far (WARN if any).
         last_failure: the text of the last one.
+        startup: the node's start (None: connected before): never connected yet, it is WARN
+            "connecting" until its ``startup_timeout_s``, then ERROR.
+        now_s: the time of the report (monotonic s), for ``startup``.
     """
     jammed = [f'servo {s.id} ({s.joint})' for s in health.servos if s.stuck]
     if health.connected:
@@ -200,6 +209,10 @@ def bus_status(health: BusHealth, *, node_name: str, port: str, failures: int,
             level, message = Level.WARN, f'running, every servo holds: {", ".join(jammed)} jammed'
         elif health.holding:
             message = 'running, holding (no fresh command)'
+    elif startup is not None and startup.connecting:
+        level, message = startup.grade(now_s, f'the servo bus on {port}', health.last_error)
+        if level == Level.WARN and health.last_error:
+            message += f' (last: {health.last_error})'
     else:
         level, message = Level.ERROR, f'disconnected: {health.last_error or "connecting"}'
     if failures:
@@ -208,14 +221,18 @@ def bus_status(health: BusHealth, *, node_name: str, port: str, failures: int,
               'torque_wanted': health.torque_wanted, 'thread_errors': failures,
               'last_thread_error': last_failure, 'last_error': health.last_error,
               'jammed': ', '.join(jammed),
+              **(startup.values(now_s) if startup is not None else {}),
               **dataclasses.asdict(health.counters)}
     return GradedStatus(f'{node_name}: bus', port, level, message, values)
 
 
 def servo_status(servo: ServoHealth, *, node_name: str, connected: bool, loop_rate_hz: float,
-                 previous_errors: CommErrors | None) -> GradedStatus:
+                 previous_errors: CommErrors | None, startup: Startup | None = None,
+                 now_s: float = 0.0) -> GradedStatus:
     """The ``<node>: servo <id> (<joint>)`` status (level: :func:`servo_level`)."""
-    level, message = servo_level(servo, connected=connected, previous_errors=previous_errors)
+    connecting = startup is not None and startup.connecting and not connected
+    level, message = servo_level(servo, connected=connected, previous_errors=previous_errors,
+                                 connecting_s=startup.elapsed_s(now_s) if connecting else None)
     errors = servo.comm_errors
     values = {'joint': servo.joint, 'position_rad': servo.position_rad,
               'temperature_c': servo.temperature_c, 'voltage_v': servo.voltage_v,
@@ -228,7 +245,8 @@ def servo_status(servo: ServoHealth, *, node_name: str, connected: bool, loop_ra
               'jams': servo.jam.jams, 'jam_probes': servo.jam.probes,
               'jam_goal_travel_rad': servo.jam.goal_travel_rad,
               'jam_shaft_travel_rad': servo.jam.shaft_travel_rad,
-              'jam_load_fraction': servo.jam.load_fraction}
+              'jam_load_fraction': servo.jam.load_fraction,
+              **(startup.values(now_s) if startup is not None else {})}
     return GradedStatus(f'{node_name}: servo {servo.id} ({servo.joint})',
                         f'rx64-id{servo.id}', level, message, values)
 
@@ -242,15 +260,18 @@ class HealthGrader:
         self.port = port
         self._previous: dict[int, CommErrors] = {}
 
-    def grade(self, health: BusHealth, *, failures: int,
-              last_failure: str) -> list[GradedStatus]:
-        """The bus status, then one per servo in config order."""
+    def grade(self, health: BusHealth, *, failures: int, last_failure: str,
+              startup: Startup | None = None, now_s: float = 0.0) -> list[GradedStatus]:
+        """The bus status, then one per servo in config order (``startup``: see
+        :func:`bus_status`)."""
         statuses = [bus_status(health, node_name=self.node_name, port=self.port,
-                               failures=failures, last_failure=last_failure)]
+                               failures=failures, last_failure=last_failure, startup=startup,
+                               now_s=now_s)]
         for servo in health.servos:
             statuses.append(servo_status(servo, node_name=self.node_name,
                                          connected=health.connected,
                                          loop_rate_hz=health.loop_rate_hz,
-                                         previous_errors=self._previous.get(servo.id)))
+                                         previous_errors=self._previous.get(servo.id),
+                                         startup=startup, now_s=now_s))
             self._previous[servo.id] = servo.comm_errors
         return statuses

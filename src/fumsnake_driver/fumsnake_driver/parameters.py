@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from fumsnake_description.command_sources import DEFAULT_COMMAND_SOURCES
 from fumsnake_description.param_schema import Schema, Spec, non_empty, not_below
+from fumsnake_description.startup import STARTUP_TIMEOUT_S
 from fumsnake_driver.bus_process import BUS_LOOP_NICE
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.mock.pty_server import SERVE_NICE
@@ -35,6 +36,10 @@ DRIVER_NODE = Schema('driver_node', (
          range='(0, inf)'),
     Spec('diagnostics_rate_hz', 'float', 2.0, '/diagnostics publication rate', unit='Hz',
          range='(0, inf)'),
+    Spec('startup_timeout_s', 'float', STARTUP_TIMEOUT_S, 'at start: the bus not connected '
+         "this long after the node started is ERROR; before, the bus is WARN and the servos "
+         "STALE, 'connecting' with for how long (a bus lost after it was up is ERROR at once)",
+         unit='s', range='(0, inf)'),
     Spec('reply_timeout_s', 'float', 0.01, 'wait for a state reply beyond its wire time (raise '
          'to >= 0.02 on an FTDI adapter whose latency timer is not 1 ms)', unit='s',
          range='(0, inf)'),

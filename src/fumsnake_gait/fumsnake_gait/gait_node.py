@@ -128,6 +128,10 @@ class GaitNode(Node):
         point.time_from_start = Duration(sec=0, nanosec=0)
         msg.points = [point]
         self.publisher.publish(msg)
+        if self.published_count == 0:
+            # the rate counts from the first command, not from the node's start (its timer
+            # begins after the set-up, which on a loaded host took seconds: "0.5 Hz", ERROR)
+            self._window_start, self._window_count = time.monotonic(), 0
         self.published_count += 1
         self._window_count += 1
 

@@ -34,7 +34,7 @@ from fumsnake_sensors.camera import (
     require_pyav,
 )
 from fumsnake_sensors.frame_accounting import FrameAccounting, percentiles_ms
-from fumsnake_sensors.health import grade_camera
+from fumsnake_sensors.health import Grade, grade_camera
 from fumsnake_sensors.parameters import CAMERA_NODE
 from fumsnake_sensors.reader_node import ReaderNode, node_main
 from fumsnake_sensors.reconnecting_reader import ReaderStatus, ReconnectingReader
@@ -189,11 +189,17 @@ class CameraNode(ReaderNode):
                           decode_errors_in_period=w.decode_errors)
             values.update(percentiles_ms('decode_latency', w.decode_latencies_s))
             values.update(percentiles_ms('processing', w.processing_s))
+        if last is not None:
+            self.startup.up(last)
+        values.update(self.startup.values(now))
         grade = grade_camera(
             connected=link.connected, state=link.state,
             silent_s=None if last is None else now - last, stale_timeout_s=p.stale_timeout_s,
             fps=fps, expected_fps=p.expected_fps, dropped=w.dropped,
             decode_errors=w.decode_errors)
+        if self.startup.connecting:   # no frame yet since the start: WARN until the timeout
+            grade = Grade(*self.startup.grade(
+                now, f'the camera at {url}', link.state))
         return [make_status(f'{NAME}: head camera', hardware_id=url,
                             level=grade.level, message=grade.message, values=values)]
 

@@ -29,7 +29,7 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_sensors.board_tally import BoardTally
 from fumsnake_sensors.calibration import WrenchModel, load_link_sensors_config
 from fumsnake_sensors.errors import LinkPortError
-from fumsnake_sensors.health import grade_board
+from fumsnake_sensors.health import Grade, grade_board
 from fumsnake_sensors.linkboard import (
     BROADCAST,
     DataFrame,
@@ -228,10 +228,14 @@ class LinkSensorsNode(ReaderNode):
                     shortest_poll_gap_ms='none yet' if gap is None else f'{1e3 * gap:.3f}',
                     polls_held_back=schedule.held_back, poll_grid_restarts=schedule.restarts)
             board_counters = {a: stats.board(a) for a in self._boards}
-        statuses = [make_status(
-            f'{NAME}: bus', hardware_id=p.port,
-            level=Level.OK if port.connected else Level.ERROR,
-            message='open' if port.connected else f'port down: {port.state}', values=bus_values)]
+        # at start the port has not opened yet: WARN connecting until startup_timeout_s
+        opening = not port.connected and port.connects == 0
+        level, message = (Level.OK, 'open') if port.connected else (
+            self.startup.grade(now, f'the link-board bus on {p.port}', port.state) if opening
+            else (Level.ERROR, f'port down: {port.state}'))
+        bus_values.update(self.startup.values(now, connecting=opening))
+        statuses = [make_status(f'{NAME}: bus', hardware_id=p.port, level=level,
+                                message=message, values=bus_values)]
         for address, board in self._boards.items():
             c = board_counters[address]
             period = board.tally.tick(now_s=now, dt_s=dt, crc_errors=c.crc_errors,
@@ -243,6 +247,9 @@ class LinkSensorsNode(ReaderNode):
                 new_lost_frames=period.new_lost_frames,
                 events=board.tally.events_text(now, p.status_hold_s))
             age = period.silent_s
+            if age is None:   # not heard since the start: WARN connecting until the timeout
+                grade = Grade(*self.startup.grade(
+                    now, f'the {board.link} board (address {address})', 'no frame'))
             statuses.append(make_status(
                 f'{NAME}: {board.link} board', hardware_id=f'linkboard@{address}',
                 level=grade.level, message=grade.message,
@@ -251,7 +258,8 @@ class LinkSensorsNode(ReaderNode):
                         'lost_frames': c.lost_frames, 'duplicates': c.duplicates,
                         'restarts': c.restarts, 'status_flags': board.tally.last_status,
                         'silent_s': 'never heard' if age is None else f'{age:.3f}',
-                        **board.tally.status_values()}))
+                        **board.tally.status_values(),
+                        **self.startup.values(now, connecting=age is None)}))
         return statuses
 
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from fumsnake_description.param_schema import Schema, Spec, non_empty, not_above, not_below
+from fumsnake_description.startup import STARTUP_TIMEOUT_S
 from fumsnake_sensors.camera import RTSP_TRANSPORTS, StreamUrl
 from fumsnake_sensors.linkboard import BAUD, FRAME_RATE_HZ
 
@@ -50,6 +51,10 @@ LINK_SENSORS_NODE = Schema('link_sensors_node', (
          range='[0.01, 600]'),
     Spec('diagnostics_rate_hz', 'float', 1.0, '`/diagnostics` publish rate', unit='Hz',
          range='[0.1, 50]'),
+    Spec('startup_timeout_s', 'float', STARTUP_TIMEOUT_S, 'at start: the bus port not open, '
+         'or a board not heard, this long after the node started is ERROR; before, WARN '
+         "'connecting' with for how long (a port or board lost after it answered is ERROR at "
+         'once)', unit='s', range='[0.1, 600]'),
     Spec('status_hold_s', 'float', 5.0, 'a board is WARN for this long after a frame with a '
          'status bit set (brown-out, power-up after its first frame, saturated cell, IR fault)',
          unit='s', range='[0.1, 3600]', read_only=False),
@@ -74,6 +79,10 @@ CAMERA_NODE = Schema('camera_node', (
          'whole session set-up', unit='s', range='[0.05, 60]'),
     Spec('stale_timeout_s', 'float', 1.0, 'no frame for this long: ERROR and reconnect',
          unit='s', range='[0.05, 60]'),
+    Spec('startup_timeout_s', 'float', STARTUP_TIMEOUT_S, 'at start: no frame yet this long '
+         "after the node started is ERROR; before, WARN 'connecting' with for how long (a "
+         'camera lost after its first frame is ERROR at once)', unit='s',
+         range='[0.1, 600]'),
     Spec('rtsp_transport', 'str', 'tcp', 'RTSP only: RTP over `tcp` (interleaved in the RTSP '
          'connection: nothing lost, no reordering wait) or `udp`', choices=RTSP_TRANSPORTS),
     Spec('reconnect_min_s', 'float', 0.5, 'first reconnect delay', unit='s',

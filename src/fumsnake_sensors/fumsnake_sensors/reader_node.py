@@ -20,6 +20,7 @@ from rclpy.node import Node
 from fumsnake_description.node_support import DiagnosticsPublisher, run_node
 from fumsnake_description.param_schema import Schema, print_help_if_asked
 from fumsnake_description.ros_schema import NodeParameters
+from fumsnake_description.startup import Startup
 from fumsnake_sensors.reconnect_backoff import ReconnectBackoff
 from fumsnake_sensors.reconnecting_reader import ReaderStatus, ReconnectingReader
 
@@ -40,6 +41,8 @@ class ReaderNode(Node):
         self.params = params_type.from_values(self._schema_params.declare())
         self._diag = DiagnosticsPublisher(self)
         self._tick_s = time.monotonic()
+        #: the node's start: its hardware connecting (fumsnake_description.startup)
+        self.startup = Startup(self._tick_s, self.params.startup_timeout_s)
         self._reader: ReconnectingReader | None = None
 
     def start_reader(self, session: Callable[[ReconnectingReader], None], *,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from fumsnake_description.levels import Level, level_name
+from fumsnake_description.startup import CONNECTING_KEY
 from fumsnake_dynamics.analysis.bag import JointSeries, Run
 
 #: A gap: more than this many median periods between two messages of one topic.
@@ -177,9 +178,15 @@ def odometry_figures(run: Run) -> dict | None:
 
 
 def risk_figures(run: Run) -> dict:
-    """Per diagnostic status name: worst level, seconds at WARN and at ERROR, first WARN time.
+    """Per diagnostic status name: worst level, seconds at WARN and at ERROR, first WARN time,
+    and how long its node was connecting at start.
 
-    A status holds its level until the next report of the same name.
+    A status holds its level until the next report of the same name. The reports a node sends
+    while it is still connecting to its hardware at start (key ``connecting`` true:
+    fumsnake_description.startup; WARN, or STALE for values not read yet) are its start-up,
+    not its health: they count in ``connecting_s`` (from the first report to the first one
+    that is not connecting), not in the worst level or the WARN/ERROR seconds; ``worst`` is
+    ``-`` for a status that never finished connecting.
     """
     by_name: dict[str, list] = {}
     for sample in run.diagnostics:
@@ -189,14 +196,21 @@ def risk_figures(run: Run) -> dict:
         samples.sort(key=lambda s: s.t)
         times = [s.t for s in samples] + [run.duration_s]
         held = {Level.WARN: 0.0, Level.ERROR: 0.0}
-        for sample, t_next in zip(samples, times[1:], strict=True):
-            if sample.level in held:
+        connecting = [s.values.get(CONNECTING_KEY) in ('True', True) for s in samples]
+        up = next((k for k, c in enumerate(connecting) if not c), None)
+        health = [] if up is None else [s for s, c in zip(samples, connecting, strict=True)
+                                        if not c]
+        for sample, t_next, c in zip(samples, times[1:], connecting, strict=True):
+            if sample.level in held and not c:
                 held[sample.level] += max(0.0, t_next - sample.t)
-        worst = max(s.level for s in samples)
-        first_warn = next((s.t for s in samples if s.level in held), None)
-        out[name] = {'reports': len(samples), 'worst': level_name(worst),
+        worst = level_name(max(s.level for s in health)) if health else '-'
+        first_warn = next((s.t for s in health if s.level in held), None)
+        connecting_s = ((samples[up].t if up is not None else run.duration_s) - samples[0].t
+                        if connecting[0] else 0.0)
+        out[name] = {'reports': len(samples), 'worst': worst,
                      'warn_s': held[Level.WARN], 'error_s': held[Level.ERROR],
-                     'first_warn_s': first_warn, 'last_message': samples[-1].message}
+                     'first_warn_s': first_warn, 'connecting_s': connecting_s,
+                     'last_message': samples[-1].message}
     return out
 
 
@@ -262,9 +276,12 @@ def summary_text(summary: dict) -> str:
             lines.append(f'  direction error {odometry["direction_error_deg"]:+.0f} deg, speed '
                          f'error {odometry["speed_error"] * 100:+.0f} %')
     if summary['diagnostics']:
-        lines += ['', 'Diagnostics (risk flags and health)',
-                  f'  {"status":52} {"worst":>5} {"warn s":>7} {"error s":>7}  last message']
+        lines += ['', 'Diagnostics (risk flags and health; "connecting": its node connecting to '
+                      'its hardware at start, left out of the rest)',
+                  f'  {"status":52} {"worst":>5} {"warn s":>7} {"error s":>7} '
+                  f'{"connecting s":>12}  last message']
         for name, f in summary['diagnostics'].items():
             lines.append(f'  {name[:52]:52} {f["worst"]:>5} {f["warn_s"]:7.1f} '
-                         f'{f["error_s"]:7.1f}  {f["last_message"][:60]}')
+                         f'{f["error_s"]:7.1f} {f.get("connecting_s", 0.0):12.1f}  '
+                         f'{f["last_message"][:60]}')
     return '\n'.join(lines) + '\n'
