@@ -34,6 +34,7 @@ from workspace import REPO, use_sources
 use_sources()
 
 import governor_scenario as scenario  # noqa: E402
+from robot_variants import payload_config  # noqa: E402
 
 #: The cases: (kg per link, the plant floor's Coulomb along / across, amplitude deg). The
 #: governor scenario of docs/dynamics.md; the issue's loaded robot on a grippier floor; the
@@ -63,7 +64,7 @@ def run_case(name: str, args) -> dict:
     mass, friction, amplitude = CASES[name]
     out = args.out / name
     out.mkdir(parents=True, exist_ok=True)
-    config = scenario.payload_config(out, mass, friction=friction)
+    config = payload_config(out, mass, friction=friction)
     defaults = scenario.default_governor(config)
     offline = []
     for point in GRID:

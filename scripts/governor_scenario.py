@@ -40,6 +40,7 @@ from workspace import REPO, use_sources
 use_sources()
 
 import numpy as np  # noqa: E402
+from robot_variants import payload_config  # noqa: E402
 
 from fumsnake_description.robot_config import load_robot_config  # noqa: E402
 import ros_env  # noqa: E402
@@ -49,28 +50,6 @@ ros_env.apply()   # discovery on this machine, a domain of its own (before rclpy
 SWEEP_SCALES = (1.0, 0.9, 0.8, 0.75, 0.7, 0.65, 0.6, 0.5)
 START_S = 3.0                     # speeds from here on: the gait node's 2 s ramp is over
 EMPTY_SCENE = 'scene:\n  world:\n    start: {x_m: 0.0, y_m: 0.0, yaw_deg: 0.0}\n'
-
-
-def payload_config(out: Path, mass_kg: float, *, friction: tuple[float, float] | None = None
-                   ) -> Path:
-    """fumsnake5.yaml with ``mass_kg`` per link (and the plant's floor at ``friction``: Coulomb
-    along, across), written into ``out``."""
-    source = REPO / 'src' / 'fumsnake_description' / 'config' / 'fumsnake5.yaml'
-    text = source.read_text()
-    name = f'fumsnake5_payload_{mass_kg:g}kg'
-    changes = [('mass_kg: 0.8375', f'mass_kg: {mass_kg}'), ('name: fumsnake5', f'name: {name}')]
-    if friction is not None:
-        name += f'_floor_{friction[0]:g}_{friction[1]:g}'
-        changes += [('friction_along: 0.3 ', f'friction_along: {friction[0]} '),
-                    ('friction_across: 0.5 ', f'friction_across: {friction[1]} '),
-                    ('name: fumsnake5', f'name: {name}')]
-    for old, new in changes:
-        if old not in text:
-            raise SystemExit(f'{source}: no "{old}" to replace')
-        text = text.replace(old, new, 1)
-    path = out / f'{name}.yaml'
-    path.write_text(text)
-    return path
 
 
 def default_governor(config: Path) -> dict:

@@ -64,10 +64,14 @@ def parse_args(argv=None):
                         help='a colcon install folder to use (default: build into .ws/)')
     parser.add_argument('--schedule-only', action='store_true',
                         help='print the fault schedule and exit')
-    parser.add_argument('--governor', action='store_true',
-                        help="keep the dynamics node's torque governor on (default: off; the "
-                             "schedule's overloads heat the windings until it holds the gait "
-                             'at a fifth of its amplitude, where a jam is not detectable)')
+    parser.add_argument('--no-governor', action='store_true',
+                        help="switch the dynamics node's torque governor off (default: on, as "
+                             'on the robot)')
+    parser.add_argument('--payload-kg', type=float, default=None,
+                        help='kg per link: fumsnake5 carrying a payload spread along its body '
+                             '(default: its own 0.8375 kg)')
+    parser.add_argument('--scene', default='sim_scene.yaml',
+                        help="the plant's scene (default: %(default)s: the wall and the crate)")
     parser.add_argument('--quiet', action='store_true', help='no live status line')
     return parser.parse_args(argv)
 
@@ -452,11 +456,18 @@ def main(argv=None) -> int:
     run_dir = args.out / time.strftime('soak-%Y%m%d-%H%M%S')
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     (run_dir / 'schedule.txt').write_text(schedule.describe() + '\n')
-    sim_args = sim.parse_args(['--quiet'] + ([] if args.governor else
-                                             ['--set', 'dynamics_node:governor_enabled:=false']))
+    config = 'fumsnake5.yaml'
+    if args.payload_kg is not None:
+        from robot_variants import payload_config
+        config = str(payload_config(run_dir, args.payload_kg))
+    sim_args = sim.parse_args(['--quiet', '--config', config, '--scene', args.scene]
+                              + (['--set', 'dynamics_node:governor_enabled:=false']
+                                 if args.no_governor else []))
     share_config = install.package_prefix('fumsnake_description') / 'share' / \
         'fumsnake_description' / 'config'
-    (run_dir / 'robot.yaml').write_bytes((share_config / sim_args.config).read_bytes())
+    robot_file = Path(sim_args.config) if Path(sim_args.config).is_file() else \
+        share_config / sim_args.config
+    (run_dir / 'robot.yaml').write_bytes(robot_file.read_bytes())
     os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(share_config / 'fastdds.xml'))
     sim.warm_up_model(install, sim_args.config)
     stop = threading.Event()
@@ -499,6 +510,8 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
         return (ros_clock.now().nanoseconds - t0_ns) * 1e-9
 
     log = soak_eval.DiagnosticsLog()
+    connecting: set[str] = set()            # statuses whose node is still connecting
+    jam_reports: list[tuple[float, str]] = []   # (t, name) of every servo status saying jammed
     transitions = open(run_dir / 'diagnostics.jsonl', 'w')
     last_level: dict[str, int] = {}
     last_kind: dict[str, tuple] = {}
@@ -519,6 +532,10 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
                             counters[kv.key] = float(kv.value)
                         except ValueError:
                             pass
+                    elif kv.key == 'connecting':
+                        (connecting.add if kv.value == 'True' else connecting.discard)(s.name)
+                    elif kv.key == 'stuck' and kv.value == 'True':
+                        jam_reports.append((t, s.name))
                 log.add(t, s.name, level, counters)
                 last_level[s.name] = level
                 kind = (level, re.sub(r'[0-9.]+', '#', s.message))
@@ -561,6 +578,15 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
     active: list = []
     next_print = [0.0]
     finished = threading.Event()
+    # A fault is thrown only at a stack that can see it (soak_eval.unseen: its statuses fresh,
+    # not connecting, below ERROR; a kill: the node's last restart reported OK). Until then it
+    # waits, and the later faults of its lane wait as long (the gaps stay); a fault that no
+    # longer fits before the tail is left out (said in the table).
+    lane_delay: dict[str, float] = {}
+    clear_at: dict[int, float] = {}
+    waited: dict[int, tuple[float, str]] = {}
+    postponed: list[tuple[str, float, str]] = []
+    skipped: list[tuple[str, str]] = []
 
     def step():
         """The schedule, on the monitor's executor thread: every rclpy call of the soak (the
@@ -569,13 +595,32 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
         if now >= schedule.duration_s:
             finished.set()
             return
-        for fault in [f for f in pending if f.start_s <= now]:
-            if fault.kind.action == 'kill' and not back_up(fault.kind.node):
-                continue     # its last restart has not reported OK yet: later
+        for fault in list(pending):
+            lane = fault.kind.lane
+            delay = lane_delay.get(lane, 0.0)
+            if fault.start_s + delay > now:
+                continue
+            if fault.kind.action == 'kill':
+                why = '' if back_up(fault.kind.node) else \
+                    f'{fault.kind.node}: its last restart has not reported OK yet'
+            else:
+                with diag_lock:
+                    why = soak_eval.unseen(fault, log, now, connecting)
+            if why:   # later, and the rest of its lane with it
+                lane_delay[lane] = now - fault.start_s + 0.01
+                waited[fault.index] = (lane_delay[lane] - delay
+                                       + waited.get(fault.index, (0.0, ''))[0], why)
+                if fault.end_s + lane_delay[lane] > schedule.duration_s - soak_schedule.TAIL_S:
+                    pending.remove(fault)
+                    skipped.append((fault.name, f'waited to {now:.1f} s: {why}'))
+                continue
             pending.remove(fault)
+            if fault.index in waited:
+                postponed.append((fault.name, *waited[fault.index]))
+            clear_at[fault.index] = fault.end_s + delay
             thrower.inject(fault)
             active.append(fault)
-        for fault in [f for f in active if f.end_s <= now]:
+        for fault in [f for f in active if clear_at[f.index] <= now]:
             thrower.clear(fault)
             active.remove(fault)
         thrower.check_pending()
@@ -594,6 +639,7 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
         with diag_lock:   # the schedule's clock starts now
             t0_ns = ros_clock.now().nanoseconds
             log.clear()
+            jam_reports.clear()
             transitions.write(json.dumps({'t_s': 0.0, 'name': 'soak', 'level': 0,
                                           'message': f'schedule starts ({ready_s:.1f} s after '
                                                      'the nodes)'}) + '\n')
@@ -642,7 +688,8 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
         [thrower.records[f.index] for f in schedule.faults if f.index in thrower.records],
         log, streams, kinds=schedule.kinds(), exits=exits, goals_beyond_limit=beyond,
         goal_writes=writes, rss=supervisor.rss, start_s=min(f.start_s for f in schedule.faults),
-        end_s=end_s, latencies=latencies)
+        end_s=end_s, latencies=latencies, jam_reports=jam_reports, postponed=postponed,
+        skipped=skipped)
     table = soak_eval.format_table(report)
     (run_dir / 'soak.txt').write_text(schedule.describe() + '\n\n' + table + '\n')
     (run_dir / 'soak.json').write_text(json.dumps({**report_json(report), 't0_ns': t0_ns},
@@ -668,6 +715,8 @@ def report_json(report: soak_eval.Report) -> dict:
         'rss': {m.node: {'start_b': m.start_b, 'from_b': m.from_b, 'end_b': m.end_b,
                          'growth_b': m.growth_b, 'restarts': m.restarts}
                 for m in report.memory},
+        'false_jams': report.false_jams, 'jam_reports': report.jam_reports,
+        'postponed': report.postponed, 'skipped': report.skipped,
         'failures': report.failures(),
     }
 

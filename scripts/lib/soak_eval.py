@@ -132,6 +132,11 @@ class DiagnosticsLog:
             i += 1
         return first
 
+    def last_report(self, name: str) -> tuple[float, int] | None:
+        """(time, level) of the latest report of ``name`` (None: never reported)."""
+        times = self._times.get(name)
+        return (times[-1], self._levels[name][-1]) if times else None
+
     def ok_again(self, name: str, after_s: float, at_most: int = 0) -> float | None:
         """Time of the first report after ``after_s`` at level ``at_most`` or better."""
         times, levels = self._times[name], self._levels[name]
@@ -139,6 +144,40 @@ class DiagnosticsLog:
             if levels[i] <= at_most:
                 return times[i]
         return None
+
+
+def unseen(fault, log: DiagnosticsLog, now_s: float, connecting: set[str]) -> str:
+    """Why the stack could not see ``fault`` now ('' = it can): each of its statuses must have
+    reported within :data:`STALE_S`, its node no longer connecting at start
+    (fumsnake_description.startup), and below ERROR, so that the fault's ERROR (or STALE) is a
+    change. A fault thrown at a stack that cannot see it is the schedule's bug, not the
+    stack's: the schedule waits (soak.py)."""
+    for pattern in fault.statuses:
+        names = log.names(pattern)
+        if not names:
+            return f'{pattern}: no report yet'
+        for name in names:
+            t, level = log.last_report(name)
+            if now_s - t > STALE_S:
+                return f'{name}: no report for {now_s - t:.1f} s'
+            if name in connecting:
+                return f'{name}: still connecting'
+            if level >= 2:
+                return f'{name}: at ERROR already'
+    return ''
+
+
+def jam_reports_outside(reports: list[tuple[float, str]], injections, *,
+                        settle_s: float = 5.0) -> list[tuple[float, str]]:
+    """The jam reports (``(t, status name)`` of a servo status that said jammed) outside the
+    windows of the injected stuck servos: from the injection until ``settle_s`` after the
+    clearing (the driver retries a jammed servo every 2 s and clears it when it follows). A
+    jam reported on any other servo, or at any other time, is a false report."""
+    windows = [(inj.injected_s, inj.cleared_s + settle_s, name)
+               for inj in injections if inj.fault.kind.name == 'stuck servo'
+               for name in inj.fault.statuses]
+    return [(t, name) for t, name in reports
+            if not any(a <= t <= b and fnmatchcase(name, pattern) for a, b, pattern in windows)]
 
 
 def starts_with_header(typestore, msgtype: str) -> bool:
@@ -337,6 +376,14 @@ class Report:
     goal_writes: int
     memory: list[Memory]
     duration_s: float
+    #: jam reports outside the injected stuck servos' windows (:func:`jam_reports_outside`)
+    false_jams: list[tuple[float, str]] = field(default_factory=list)
+    #: every jam report (t, status name)
+    jam_reports: int = 0
+    #: faults the schedule held back until the stack could see them: (name, s, why)
+    postponed: list[tuple[str, float, str]] = field(default_factory=list)
+    #: faults it had no room for after waiting: (name, why)
+    skipped: list[tuple[str, str]] = field(default_factory=list)
 
     @property
     def unplanned_exits(self) -> list[NodeExit]:
@@ -358,6 +405,8 @@ class Report:
         out += [f'{m.node}: RSS grew {m.growth_b / 2**20:.1f} MB from minute 2'
                 for m in self.memory
                 if m.growth_b is not None and m.growth_b > MAX_RSS_GROWTH_B]
+        out += [f'{name} reported jammed at {t:.1f} s, no jam injected there'
+                for t, name in self.false_jams]
         return out
 
 
@@ -403,6 +452,16 @@ def format_table(report: Report) -> str:
                         for e in report.unplanned_exits),
               'planned kills: ' + (', '.join(f'{e.node} at {e.t_s:.1f} s' for e in report.exits
                                              if e.planned) or 'none'),
+              f'jam reports outside the injected stuck servos: {len(report.false_jams)} '
+              f'(of {report.jam_reports} jam reports; must be 0)'
+              + ''.join(f'\n  {name} at {t:.1f} s' for t, name in report.false_jams),
+              f'faults held back until the stack could see them: {len(report.postponed)}'
+              + (f' (longest {max(w for _, w, _ in report.postponed):.1f} s)'
+                 if report.postponed else '')
+              + ''.join(f'\n  {name}: waited {w:.1f} s ({why})'
+                        for name, w, why in report.postponed if w >= 1.0),
+              f'faults with no room left after waiting: {len(report.skipped)}'
+              + ''.join(f'\n  {name} ({why})' for name, why in report.skipped),
               '',
               f'{"stream":52} | {"msgs":>7} | {"Hz":>6} | {"outside windows s":>17} | '
               f'{"missing s":>9} | {"covered":>8} | {"p99 latency s":>13}',
@@ -435,10 +494,13 @@ def evaluate(injections: list[Injection], log: DiagnosticsLog, streams: dict[str
              *, kinds: list[str], exits: list[NodeExit], goals_beyond_limit: int,
              goal_writes: int, rss: dict[str, list[tuple[float, int, int]]], start_s: float,
              end_s: float, min_rate_hz: float = 1.0,
-             latencies: dict[str, list[float]] | None = None) -> Report:
+             latencies: dict[str, list[float]] | None = None,
+             jam_reports: list[tuple[float, str]] | None = None,
+             postponed: list | None = None, skipped: list | None = None) -> Report:
     """The whole verdict. ``streams``: topic -> receive times (s, in order); only streams of at
     least ``min_rate_hz`` are judged for coverage. ``latencies``: topic -> header stamp to
-    receive time of each message (s), reported as its 99th percentile."""
+    receive time of each message (s), reported as its 99th percentile. ``jam_reports``: every
+    servo status that said jammed (t, name); outside the stuck servos' windows a failure."""
     latencies = latencies or {}
     outcomes = [evaluate_fault(inj, log, streams, end_s=end_s) for inj in injections]
     coverage = []
@@ -453,5 +515,8 @@ def evaluate(injections: list[Injection], log: DiagnosticsLog, streams: dict[str
                                         start_s=start_s, end_s=end_s,
                                         latency_p99_s=percentile(lags, 99) if lags else None))
     mem = [memory(node, samples) for node, samples in sorted(rss.items()) if samples]
+    jams = jam_reports or []
     return Report(outcomes, kinds, coverage, exits, goals_beyond_limit, goal_writes, mem,
-                  end_s - start_s)
+                  end_s - start_s, false_jams=jam_reports_outside(jams, injections),
+                  jam_reports=len(jams), postponed=list(postponed or []),
+                  skipped=list(skipped or []))

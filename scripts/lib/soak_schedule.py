@@ -126,6 +126,9 @@ KILL_STATUSES = {'driver_node': ('driver_node: bus',),
                  'gait_node': ('gait_node: gait',)}
 
 
+#: Every fault is cleared this long before the end of the run (its recovery is seen), s.
+TAIL_S = 8.0
+
 #: Lane time a SIGKILL takes: the respawn delay (2 s), the node's start and its first reports.
 KILL_WINDOW_S = 8.0
 
@@ -206,7 +209,7 @@ class Schedule:
 
 
 def make_schedule(seed: int, duration_s: float, *, servos: dict[int, str], links: list[str],
-                  settle_s: float = 4.0, tail_s: float = 8.0, gap_s: float = 4.0,
+                  settle_s: float = 4.0, tail_s: float = TAIL_S, gap_s: float = 4.0,
                   killed: str | None = None) -> Schedule:
     """The faults of a soak of ``duration_s``, from ``seed`` alone.
 

@@ -211,3 +211,50 @@ def test_latency_is_reported_as_the_99th_percentile():
     assert se.percentile([0.01] * 98 + [2.0, 3.0], 99) == 2.0
     cover = se.stream_coverage('/x', [0.0, 1.0], [], start_s=0.0, end_s=1.0, latency_p99_s=0.5)
     assert cover.latency_p99_s == 0.5
+
+
+STUCK = next(k for k in ss.KINDS if k.name == 'stuck servo')
+EVERY = next(k for k in ss.KINDS if k.name == 'dropped replies')
+
+
+def test_a_fault_waits_until_the_stack_can_see_it():
+    """Its statuses must have reported within STALE_S, their node no longer connecting, and be
+    below ERROR (an ERROR already there could not show the fault)."""
+    log = se.DiagnosticsLog()
+    servo1, servo2 = 'driver_node: servo 1 (joint1_h)', 'driver_node: servo 2 (joint1_v)'
+    assert se.unseen(fault(), log, 5.0, set()) == \
+        'driver_node: servo 1 (joint1_h): no report yet'
+    reports(log, servo1, [(1.0, 3)])                                      # STALE: connecting
+    assert se.unseen(fault(), log, 1.5, {servo1}) == f'{servo1}: still connecting'
+    assert se.unseen(fault(), log, 5.0, set()) == f'{servo1}: no report for 4.0 s'
+    reports(log, servo1, [(4.8, 2)])
+    assert se.unseen(fault(), log, 5.0, set()) == f'{servo1}: at ERROR already'
+    reports(log, servo1, [(5.5, 1)])                                      # WARN: visible
+    assert se.unseen(fault(), log, 6.0, set()) == ''
+    # a fault of every servo waits for each of them
+    reports(log, servo2, [(3.0, 0)])
+    assert se.unseen(fault(EVERY), log, 6.0, set()) == f'{servo2}: no report for 3.0 s'
+    # the burst has no status to wait for
+    assert se.unseen(fault(BURST), log, 6.0, set()) == ''
+
+
+def test_jam_reports_count_only_inside_the_injected_stuck_servos_windows():
+    stuck = se.Injection(ss.Fault(0, STUCK, 20.0, 23.0, 2, 'joint1_v', ''), 20.1, 23.2)
+    other = se.Injection(fault(), 10.0, 13.0)
+    jams = [(20.8, 'driver_node: servo 2 (joint1_v)'),     # the injected jam
+            (27.9, 'driver_node: servo 2 (joint1_v)'),     # cleared at its retry: inside
+            (28.5, 'driver_node: servo 2 (joint1_v)'),     # 5.3 s after the clearing: false
+            (21.0, 'driver_node: servo 1 (joint1_h)'),     # another servo meanwhile: false
+            (11.0, 'driver_node: servo 1 (joint1_h)')]     # an absent servo is no jam: false
+    assert se.jam_reports_outside(jams, [stuck, other]) == [jams[2], jams[3], jams[4]]
+    log = se.DiagnosticsLog()
+    report = se.evaluate([], log, {}, kinds=[], exits=[], goals_beyond_limit=0, goal_writes=0,
+                         rss={}, start_s=0.0, end_s=30.0, jam_reports=jams[3:4],
+                         postponed=[('overload', 3.2, 'driver_node: bus: still connecting')],
+                         skipped=[])
+    assert report.failures() == ['driver_node: servo 1 (joint1_h) reported jammed at 21.0 s, '
+                                 'no jam injected there']
+    table = se.format_table(report)
+    assert 'jam reports outside the injected stuck servos: 1 (of 1 jam reports; must be 0)' \
+        in table
+    assert 'overload: waited 3.2 s (driver_node: bus: still connecting)' in table
