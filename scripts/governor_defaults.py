@@ -67,9 +67,13 @@ def run_case(name: str, args) -> dict:
     config = payload_config(out, mass, friction=friction)
     defaults = scenario.default_governor(config)
     offline = []
+    earlier = {json.dumps(r['budgets'], sort_keys=True): r for r in args.earlier.get(name, [])}
     for point in GRID:
         budgets = budgets_of(point, defaults)
-        r = scenario.offline_run(config, amplitude, args.minutes, governor=True, budgets=budgets)
+        r = earlier.get(json.dumps(budgets, sort_keys=True))
+        if r is None:
+            r = scenario.offline_run(config, amplitude, args.minutes, governor=True,
+                                     budgets=budgets)
         r['budgets'], r['default'] = budgets, point is None
         offline.append(r)
         print(f'{name}: offline {label(budgets)}: trip {r["trip_s"]}, max '
@@ -139,7 +143,12 @@ def main(argv=None) -> int:
                         help='stack runs of the best offline settings that beat the defaults')
     parser.add_argument('--out', type=Path, default=REPO / 'runs' / 'governor_defaults')
     parser.add_argument('--offline-only', action='store_true')
+    parser.add_argument('--offline-from', type=Path,
+                        help="an earlier run's governor_defaults.json: its offline rows of the "
+                             'same settings are taken instead of running them again')
     args = parser.parse_args(argv)
+    args.earlier = {} if args.offline_from is None else {
+        r['case']: r['offline'] for r in json.loads(args.offline_from.read_text())}
     args.out.mkdir(parents=True, exist_ok=True)
     results = [run_case(name, args) for name in (args.case or CASES)]
     text = table(results)
