@@ -43,6 +43,8 @@ _STATE_BLOCK = struct.Struct(f'<{STATE_LENGTH // 2}H')
 #: The longest time between two goals the guard counts (s): after a longer pause of the bus
 #: loop the next goal still moves at most this long's worth of speed.
 MAX_GOAL_DT_S = 0.1
+#: A compliance-slope write the servo did not answer is tried again after this long, s.
+SLOPE_RETRY_S = 1.0
 #: Kinds of a rejected command (CommandRejectedError.kind), each counted as rejected_<kind>:
 #: NaN/inf values, unknown/duplicate/missing joint names, wrong array lengths, not one point.
 REJECT_KINDS = ('nonfinite', 'names', 'lengths', 'points')
@@ -194,6 +196,8 @@ class ServoChannel:
     stiff: bool = False
     #: the jam is on /diagnostics (from the first verdict until it clears)
     reported_jam: bool = False
+    #: a compliance write that failed is tried again from this time (monotonic s)
+    slope_retry_s: float = 0.0
     last_error_text: str = ''
     #: (position rad, velocity rad/s, effort N·m) of the last state read; NaN before the first.
     joint_state: tuple[float, float, float] = (math.nan, math.nan, math.nan)
@@ -502,7 +506,7 @@ class Controller:
             self._read_slow(ch, now_s)
         for ch in recover:
             self._recover(ch)
-        self._write_slopes()
+        self._write_slopes(now_s)
         self.counters['cycles'] += 1
         self._publish_sample(now_s)
 
@@ -693,9 +697,11 @@ class Controller:
     def _jam_action(self, ch: ServoChannel, action: Action) -> None:
         """Carry out what the jam detector asked (the slope writes wait until the cycle's reads
         are done: :meth:`_write_slopes`)."""
+        pending = any(c is ch for c, _ in self._slope_writes)
+        self._slope_writes = [(c, st) for c, st in self._slope_writes if c is not ch]
         if action in (Action.STIFFEN, Action.RETRY):
             self._slope_writes.append((ch, True))
-        elif ch.stiff or any(c is ch for c, _ in self._slope_writes):
+        elif ch.stiff or pending:
             self._slope_writes.append((ch, False))
         if action is Action.RELAX:
             # stop pushing into the jam: the goal goes to the shaft and stays there
@@ -715,17 +721,22 @@ class Controller:
                     other.resuming = True
                     other.resume_gap_rad = 0.0
 
-    def _write_slopes(self) -> None:
+    def _write_slopes(self, now_s: float) -> None:
         """The compliance slopes the jam detector asked for this cycle (a probe's, or the
-        servo's own), after the reads. A servo that does not answer keeps its request for the
-        next cycle."""
+        servo's own), after the reads. A servo that does not answer keeps its request, tried
+        again at most every :data:`SLOPE_RETRY_S` (a WRITE without a reply costs the SDK's
+        34 ms timeout: an absent servo must not stall every cycle)."""
         writes, self._slope_writes = self._slope_writes, []
         for ch, stiff in writes:
+            if now_s < ch.slope_retry_s:
+                self._slope_writes.append((ch, stiff))
+                continue
             slopes = (PROBE_SLOPE_UNITS, PROBE_SLOPE_UNITS) if stiff else ch.own_slopes
             try:
                 self.bus.write(ch.spec.id, Addr.CW_COMPLIANCE_SLOPE, bytes(slopes))
             except (NoReplyError, CorruptReplyError, ServoRejectedError) as exc:
                 ch.last_error_text = f'compliance write failed: {exc}'
+                ch.slope_retry_s = now_s + SLOPE_RETRY_S
                 self._slope_writes.append((ch, stiff))
                 continue
             ch.stiff = stiff
