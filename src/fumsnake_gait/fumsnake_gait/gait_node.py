@@ -13,6 +13,7 @@ NaN, or names an unknown preset) is rejected with the reason and the running gai
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 import time
 
 from builtin_interfaces.msg import Duration
@@ -44,6 +45,10 @@ from fumsnake_gait.parameters import GAIT_NODE, SETTINGS
 NODE_NAME = GAIT_NODE.node
 COMMAND_TOPIC = '/fumsnake/joint_commands'
 DIAGNOSTICS_PERIOD_S = 1.0
+#: For this long after its first command a publishing rate under half of ``rate_hz`` is WARN,
+#: not ERROR: the stack's other nodes start on the same CPUs (seven of them on a loaded 2-core
+#: host took up to 14 s), s.
+START_GRACE_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -84,6 +89,7 @@ class GaitNode(Node):
         self.rejected_count = 0
         self.last_rejection = ''
         self.published_count = 0
+        self._first_command_s = math.inf
         self._window_start = time.monotonic()
         self._window_count = 0
         self._achieved_rate_hz = 0.0
@@ -131,7 +137,8 @@ class GaitNode(Node):
         if self.published_count == 0:
             # the rate counts from the first command, not from the node's start (its timer
             # begins after the set-up, which on a loaded host took seconds: "0.5 Hz", ERROR)
-            self._window_start, self._window_count = time.monotonic(), 0
+            self._first_command_s = time.monotonic()
+            self._window_start, self._window_count = self._first_command_s, 0
         self.published_count += 1
         self._window_count += 1
 
@@ -149,8 +156,12 @@ class GaitNode(Node):
         if new_clamps:
             level, message = Level.WARN, f'{state.value}; {new_clamps} joint positions clamped'
         if self._achieved_rate_hz < 0.5 * self.settings.rate_hz and self.published_count > 0:
-            level = Level.ERROR
-            message = f'{state.value}; publishing at {self._achieved_rate_hz:.1f} Hz'
+            # the first seconds of commands share the CPU with every node starting around
+            # this one: a low rate there is WARN, not yet ERROR
+            starting = now_wall - self._first_command_s < START_GRACE_S
+            level = Level.WARN if starting else Level.ERROR
+            message = (f'{state.value}; publishing at {self._achieved_rate_hz:.1f} Hz'
+                       + (' (starting up)' if starting else ''))
         values = {'state': state.value, 'gait': self.get_parameter('gait').value,
                   'rate_hz': self.settings.rate_hz, 'achieved_rate_hz': self._achieved_rate_hz,
                   'published': self.published_count, 'clamped_positions_total': clamps,
