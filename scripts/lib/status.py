@@ -65,8 +65,9 @@ class StackStatus:
         flags = [f'{name.split(": ", 1)[1]} {level_name(level)}'
                  for name, (level, _, _) in sorted(statuses.items())
                  if name.startswith('dynamics_node: joint') and level >= Level.WARN]
-        errors = sorted(name for name, (level, _, _) in statuses.items()
-                        if level >= Level.ERROR and not name.startswith('dynamics_node: joint'))
+        errors = sorted(name for name, (level, _, values) in statuses.items()
+                        if level >= Level.ERROR and not name.startswith('dynamics_node: joint')
+                        and values.get(CONNECTING_KEY) != 'True')   # STALE while connecting
         torque = ' '.join(f'{name.replace("joint", "")}={peak:.2f}'
                           for name, peak in sorted(peaks.items()))
         waiting = ', '.join(f'{node} {took:.0f} s' for node, took in sorted(connecting.items()))
