@@ -64,3 +64,12 @@ def test_the_killed_node_came_back(soak):
     assert kills, table
     assert all(f['detail'].get('restarted_s') is not None for f in kills), table
     assert report['rss']['camera_node']['restarts'] == len(kills), table
+
+
+def test_no_jam_is_reported_but_the_injected_ones(soak):
+    """The governor on (the stack's default), the wall scene: a servo loaded by the wall, by
+    the other faults or by the governor's small gaits is never called jammed; the injected
+    stuck servo is (test_every_fault_was_detected_and_recovered)."""
+    report, table = soak
+    assert report['false_jams'] == [], table
+    assert report['jam_reports'] > 0, table
