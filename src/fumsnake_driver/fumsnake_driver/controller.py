@@ -32,7 +32,14 @@ from fumsnake_driver.errors import (
 )
 from fumsnake_driver.guard import GoalLimits, limit_goal, stopping_point
 from fumsnake_driver.health import BusHealth, CommErrors, Counters, JamReport, ServoHealth
-from fumsnake_driver.jam import PROBE_SLOPE_UNITS, Action, JamDetector, JamSettings, State
+from fumsnake_driver.jam import (
+    DEFAULT_HOLD_S,
+    PROBE_SLOPE_UNITS,
+    Action,
+    JamDetector,
+    JamSettings,
+    State,
+)
 from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
 from fumsnake_driver.rx64 import Addr
 
@@ -72,7 +79,7 @@ class DriverSettings:
     #: 0 = its compliance band (margin + slope, read from the servo) plus the still band.
     stuck_error_rad: float = 0.0
     #: ... and how long a still shaft must hold its load at the torque limit, s.
-    stuck_timeout_s: float = 0.15
+    stuck_timeout_s: float = DEFAULT_HOLD_S
     torque_on_start: bool = True
     #: Speed limit of every goal, rad/s; 0 = the servo model's rated no-load speed at the
     #: supply voltage (a value above that is refused by the Controller, which knows it).
