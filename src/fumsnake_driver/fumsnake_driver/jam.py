@@ -171,7 +171,9 @@ class JamDetector:
         self.jams = 0
         self.probes = 0
         self.retries = 0
-        self._swing: deque[tuple[float, int]] = deque()
+        # the goal's running max and min over SWING_WINDOW_S (monotonic queues: O(1) a cycle)
+        self._swing_max: deque[tuple[float, int]] = deque()
+        self._swing_min: deque[tuple[float, int]] = deque()
         self._reset_still(None, None, None)
         self._since_s = 0.0           # when the present state began
         self._at_limit_since_s: float | None = None
@@ -197,10 +199,23 @@ class JamDetector:
 
     def swing_units(self) -> int:
         """The goal's peak-to-peak over the last :data:`SWING_WINDOW_S`."""
-        if not self._swing:
+        if not self._swing_max:
             return 0
-        goals = [g for _, g in self._swing]
-        return max(goals) - min(goals)
+        return self._swing_max[0][1] - self._swing_min[0][1]
+
+    def _track_swing(self, t_s: float, goal: int) -> None:
+        high, low = self._swing_max, self._swing_min
+        while high and high[-1][1] <= goal:
+            high.pop()
+        high.append((t_s, goal))
+        while low and low[-1][1] >= goal:
+            low.pop()
+        low.append((t_s, goal))
+        oldest = t_s - SWING_WINDOW_S
+        while high[0][0] < oldest:
+            high.popleft()
+        while low[0][0] < oldest:
+            low.popleft()
 
     def _evidence(self, t_s: float, goal: int, position: int, load: float) -> Evidence:
         u = self.settings.unit_rad
@@ -214,10 +229,7 @@ class JamDetector:
         """Judge one reading: ``goal`` (Goal Position sent), ``position`` (Present Position),
         ``load_fraction`` (|Present Load| / Torque Limit; >= 1 at the limit). Returns what the
         driver is to do now."""
-        swing = self._swing
-        swing.append((t_s, goal))
-        while swing and swing[0][0] < t_s - SWING_WINDOW_S:
-            swing.popleft()
+        self._track_swing(t_s, goal)
         if self._still_since_s is None:
             self._reset_still(t_s, position, goal)
         lo, hi = min(self._lo, position), max(self._hi, position)
@@ -239,10 +251,10 @@ class JamDetector:
         if state is State.FOLLOWING:
             if held and (travelled or error >= self.settings.held_error):
                 return self._jam(t_s, goal, position, load_fraction)
-            suspect_s = (SUSPECT_S if self.swing_units() < PROBE_SWING_UNITS
-                         else SUSPECT_LARGE_S)
             if (not moved and travelled and not at_limit and error >= PROBE_ERROR_UNITS
-                    and t_s - self._still_since_s >= suspect_s):
+                    and t_s - self._still_since_s >= (
+                        SUSPECT_S if self.swing_units() < PROBE_SWING_UNITS
+                        else SUSPECT_LARGE_S)):
                 self.state, self._since_s = State.PROBING, t_s
                 self.probes += 1
                 return Action.STIFFEN
