@@ -167,14 +167,21 @@ def unseen(fault, log: DiagnosticsLog, now_s: float, connecting: set[str]) -> st
     return ''
 
 
+#: The fault kinds after which a servo cannot follow its goal: a jam, and an overload (1.5 x
+#: its stall torque on its shaft: pushed off its goal and held there at its torque limit, what
+#: the driver's jam detector calls "held at the limit against a goal it does not reach").
+JAM_KINDS = ('stuck servo', 'overload')
+
+
 def jam_reports_outside(reports: list[tuple[float, str]], injections, *,
-                        settle_s: float = 5.0) -> list[tuple[float, str]]:
+                        settle_s: float = 5.0, kinds=JAM_KINDS) -> list[tuple[float, str]]:
     """The jam reports (``(t, status name)`` of a servo status that said jammed) outside the
-    windows of the injected stuck servos: from the injection until ``settle_s`` after the
-    clearing (the driver retries a jammed servo every 2 s and clears it when it follows). A
-    jam reported on any other servo, or at any other time, is a false report."""
+    windows of the faults of ``kinds`` injected on that servo: from the injection until
+    ``settle_s`` after the clearing (the driver retries a jammed servo every 2 s and clears it
+    when it follows; on a loaded host a mock takes a cleared switch late). A jam reported on
+    any other servo, or at any other time, is a false report."""
     windows = [(inj.injected_s, inj.cleared_s + settle_s, name)
-               for inj in injections if inj.fault.kind.name == 'stuck servo'
+               for inj in injections if inj.fault.kind.name in kinds
                for name in inj.fault.statuses]
     return [(t, name) for t, name in reports
             if not any(a <= t <= b and fnmatchcase(name, pattern) for a, b, pattern in windows)]
@@ -376,10 +383,13 @@ class Report:
     goal_writes: int
     memory: list[Memory]
     duration_s: float
-    #: jam reports outside the injected stuck servos' windows (:func:`jam_reports_outside`)
+    #: jam reports outside the injected stuck servos' and overloads' windows
+    #: (:func:`jam_reports_outside`)
     false_jams: list[tuple[float, str]] = field(default_factory=list)
     #: every jam report (t, status name)
     jam_reports: int = 0
+    #: of them, inside an injected overload's window
+    overload_jams: int = 0
     #: faults the schedule held back until the stack could see them: (name, s, why)
     postponed: list[tuple[str, float, str]] = field(default_factory=list)
     #: faults it had no room for after waiting: (name, why)
@@ -452,8 +462,9 @@ def format_table(report: Report) -> str:
                         for e in report.unplanned_exits),
               'planned kills: ' + (', '.join(f'{e.node} at {e.t_s:.1f} s' for e in report.exits
                                              if e.planned) or 'none'),
-              f'jam reports outside the injected stuck servos: {len(report.false_jams)} '
-              f'(of {report.jam_reports} jam reports; must be 0)'
+              f'jam reports outside the injected stuck servos and overloads: '
+              f'{len(report.false_jams)} (of {report.jam_reports} jam reports, '
+              f'{report.overload_jams} of them on an overloaded servo; must be 0)'
               + ''.join(f'\n  {name} at {t:.1f} s' for t, name in report.false_jams),
               f'faults held back until the stack could see them: {len(report.postponed)}'
               + (f' (longest {max(w for _, w, _ in report.postponed):.1f} s)'
@@ -516,7 +527,10 @@ def evaluate(injections: list[Injection], log: DiagnosticsLog, streams: dict[str
                                         latency_p99_s=percentile(lags, 99) if lags else None))
     mem = [memory(node, samples) for node, samples in sorted(rss.items()) if samples]
     jams = jam_reports or []
+    outside_stuck = jam_reports_outside(jams, injections, kinds=('stuck servo',))
+    false_jams = jam_reports_outside(jams, injections)
     return Report(outcomes, kinds, coverage, exits, goals_beyond_limit, goal_writes, mem,
-                  end_s - start_s, false_jams=jam_reports_outside(jams, injections),
-                  jam_reports=len(jams), postponed=list(postponed or []),
+                  end_s - start_s, false_jams=false_jams, jam_reports=len(jams),
+                  overload_jams=len(outside_stuck) - len(false_jams),
+                  postponed=list(postponed or []),
                   skipped=list(skipped or []))

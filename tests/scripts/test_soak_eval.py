@@ -214,6 +214,7 @@ def test_latency_is_reported_as_the_99th_percentile():
 
 
 STUCK = next(k for k in ss.KINDS if k.name == 'stuck servo')
+OVERLOAD = next(k for k in ss.KINDS if k.name == 'overload')
 EVERY = next(k for k in ss.KINDS if k.name == 'dropped replies')
 
 
@@ -239,22 +240,29 @@ def test_a_fault_waits_until_the_stack_can_see_it():
 
 
 def test_jam_reports_count_only_inside_the_injected_stuck_servos_windows():
+    """And those of an injected overload on that servo: pushed off its goal by 1.5 x its stall
+    torque and held there at its limit, it does not follow either."""
     stuck = se.Injection(ss.Fault(0, STUCK, 20.0, 23.0, 2, 'joint1_v', ''), 20.1, 23.2)
     other = se.Injection(fault(), 10.0, 13.0)
+    overload = se.Injection(ss.Fault(0, OVERLOAD, 40.0, 42.0, 1, 'joint1_h', ''), 40.0, 42.0)
     jams = [(20.8, 'driver_node: servo 2 (joint1_v)'),     # the injected jam
             (27.9, 'driver_node: servo 2 (joint1_v)'),     # cleared at its retry: inside
             (28.5, 'driver_node: servo 2 (joint1_v)'),     # 5.3 s after the clearing: false
             (21.0, 'driver_node: servo 1 (joint1_h)'),     # another servo meanwhile: false
-            (11.0, 'driver_node: servo 1 (joint1_h)')]     # an absent servo is no jam: false
-    assert se.jam_reports_outside(jams, [stuck, other]) == [jams[2], jams[3], jams[4]]
+            (11.0, 'driver_node: servo 1 (joint1_h)'),     # an absent servo is no jam: false
+            (40.6, 'driver_node: servo 1 (joint1_h)'),     # the overloaded servo
+            (40.6, 'driver_node: servo 2 (joint1_v)')]     # its neighbour: false
+    assert se.jam_reports_outside(jams, [stuck, other, overload]) == \
+        [jams[2], jams[3], jams[4], jams[6]]
     log = se.DiagnosticsLog()
-    report = se.evaluate([], log, {}, kinds=[], exits=[], goals_beyond_limit=0, goal_writes=0,
-                         rss={}, start_s=0.0, end_s=30.0, jam_reports=jams[3:4],
+    report = se.evaluate([overload], log, {}, kinds=[], exits=[], goals_beyond_limit=0,
+                         goal_writes=0, rss={}, start_s=0.0, end_s=50.0,
+                         jam_reports=jams[3:4] + jams[5:6],
                          postponed=[('overload', 3.2, 'driver_node: bus: still connecting')],
                          skipped=[])
-    assert report.failures() == ['driver_node: servo 1 (joint1_h) reported jammed at 21.0 s, '
-                                 'no jam injected there']
+    assert [f for f in report.failures() if 'jammed' in f] == [
+        'driver_node: servo 1 (joint1_h) reported jammed at 21.0 s, no jam injected there']
     table = se.format_table(report)
-    assert 'jam reports outside the injected stuck servos: 1 (of 1 jam reports; must be 0)' \
-        in table
+    assert ('jam reports outside the injected stuck servos and overloads: 1 (of 2 jam reports, '
+            '1 of them on an overloaded servo; must be 0)') in table
     assert 'overload: waited 3.2 s (driver_node: bus: still connecting)' in table
