@@ -41,6 +41,8 @@ RESPAWNED = ('driver_node', 'link_sensors_node', 'camera_node', 'gait_node', 'dy
 RESPAWN_DELAY_S = 2.0
 #: Every node's RSS (with its children) is sampled this often, s.
 RSS_PERIOD_S = 5.0
+#: How long the end waits for the executor threads to leave their wait, s.
+SPINNER_JOIN_S = 120.0
 #: Parameter sets in one burst (half to gait_node, half to driver_node).
 BURST_SETS = 60
 BURST_IN_FLIGHT = 4
@@ -664,8 +666,15 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
         # the executors stop before anything they spin is destroyed from this thread
         executor.shutdown()
         rogue_executor.shutdown()
+        # the spinners must be out of their wait before the recorder destroys its
+        # subscriptions: destroying one that a waiting executor still holds blocks with the
+        # GIL held, and the executor cannot return without it (the whole soak hung there on a
+        # host at load 40, where 5 s were not enough)
         for spinner in spinners:
-            spinner.join(timeout=5.0)
+            spinner.join(timeout=SPINNER_JOIN_S)
+        if any(spinner.is_alive() for spinner in spinners):
+            print(f'soak: an executor thread did not end within {SPINNER_JOIN_S:g} s',
+                  file=sys.stderr)
         try:
             recorder.close()
         except RecordingError as exc:
