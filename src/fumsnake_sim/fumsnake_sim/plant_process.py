@@ -40,7 +40,9 @@ MAX_LAG_S = 0.05
 STATUS_PERIOD_S = 1.0
 #: Default niceness of the stepping thread (the mock bus's serving thread runs at the same).
 PLANT_NICE = -10
-REPLY_TIMEOUT_S = 30.0
+#: How long the node waits for its stepping process to start (as long as the mock bus waits for
+#: its server: fumsnake_driver.mock.serve_process.START_TIMEOUT_S), s.
+REPLY_TIMEOUT_S = 120.0
 
 
 @dataclass(frozen=True)

@@ -110,7 +110,7 @@ def test_the_server_stays_in_the_session_of_its_node(tmp_path):
 
 def test_the_node_waits_for_a_slow_server_start_as_long_as_for_the_plant(tmp_path, monkeypatch):
     """A busy host: the server's fresh interpreter took more than 5 s to start in the soak and
-    mock_bus exited ("did not start within 5.0 s"); it gets the plant process's 30 s."""
+    mock_bus exited ("did not start within 5.0 s"); it gets the plant process's 120 s."""
     from fumsnake_driver.mock import serve_process
     from fumsnake_sim import plant_process
 
@@ -126,4 +126,4 @@ def test_the_node_waits_for_a_slow_server_start_as_long_as_for_the_plant(tmp_pat
     with pytest.raises(RuntimeError, match='not started'):
         MockBusProcess(spec, Faults(), 14.8, True, on_goal_writes=list, on_exit=print)
     assert asked == [plant_process.REPLY_TIMEOUT_S]
-    assert asked[0] >= 30.0
+    assert asked[0] >= 120.0

@@ -57,8 +57,10 @@ REPLY_TIMEOUT_S = 5.0
 #: How long the node waits for the server process to start (a fresh interpreter importing
 #: numpy and the servo law): a launch starts nine nodes at once, and on a busy 2-core host the
 #: child took more than 5 s (the soak saw mock_bus exit with "did not start within 5.0 s").
-#: The plant waits as long for its own process.
-START_TIMEOUT_S = 30.0
+#: The plant waits as long for its own process. 30 s were not enough either on a host at load
+#: 30-50 (several whole simulated robots and test suites on 2 cores): the soak's mock_bus and
+#: plant exited at start, and nothing of the servo bus could be judged.
+START_TIMEOUT_S = 120.0
 
 
 @dataclass(frozen=True)
