@@ -363,8 +363,9 @@ READY_STATUSES = ('driver_node: bus', 'link_sensors_node: bus', 'camera_node: he
                   'mock_link_boards: bus', 'mock_camera: server', 'plant: world')
 MUST_BE_OK = ('driver_node: bus', 'link_sensors_node: bus', 'camera_node: head camera',
               'driver_node: servo *')
-#: The schedule starts after this long whatever the stack says, s.
-READY_TIMEOUT_S = 60.0
+#: The schedule starts after this long whatever the stack says, s (the mocks' processes get
+#: 120 s to start on a loaded host; each fault still waits until the stack can see it).
+READY_TIMEOUT_S = 180.0
 
 
 def wait_until_up(levels: dict, lock: threading.Lock, robot, stop: threading.Event) -> float:
