@@ -514,7 +514,8 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
 
     log = soak_eval.DiagnosticsLog()
     connecting: set[str] = set()            # statuses whose node is still connecting
-    jam_reports: list[tuple[float, str]] = []   # (t, name) of every servo status saying jammed
+    jam_reports: list[tuple[float, str]] = []   # (t, name) of every jam found (rising edge)
+    jammed_now: set[str] = set()
     transitions = open(run_dir / 'diagnostics.jsonl', 'w')
     last_level: dict[str, int] = {}
     last_kind: dict[str, tuple] = {}
@@ -537,8 +538,10 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
                             pass
                     elif kv.key == 'connecting':
                         (connecting.add if kv.value == 'True' else connecting.discard)(s.name)
-                    elif kv.key == 'stuck' and kv.value == 'True':
-                        jam_reports.append((t, s.name))
+                    elif kv.key == 'stuck':   # a jam reported: counted once, when it begins
+                        if kv.value == 'True' and s.name not in jammed_now:
+                            jam_reports.append((t, s.name))
+                        (jammed_now.add if kv.value == 'True' else jammed_now.discard)(s.name)
                 log.add(t, s.name, level, counters)
                 last_level[s.name] = level
                 kind = (level, re.sub(r'[0-9.]+', '#', s.message))

@@ -175,8 +175,8 @@ JAM_KINDS = ('stuck servo', 'overload')
 
 def jam_reports_outside(reports: list[tuple[float, str]], injections, *,
                         settle_s: float = 5.0, kinds=JAM_KINDS) -> list[tuple[float, str]]:
-    """The jam reports (``(t, status name)`` of a servo status that said jammed) outside the
-    windows of the faults of ``kinds`` injected on that servo: from the injection until
+    """The jam reports (``(t, status name)`` when a servo status began to say jammed) outside
+    the windows of the faults of ``kinds`` injected on that servo: from the injection until
     ``settle_s`` after the clearing (the driver retries a jammed servo every 2 s and clears it
     when it follows; on a loaded host a mock takes a cleared switch late). A jam reported on
     any other servo, or at any other time, is a false report."""

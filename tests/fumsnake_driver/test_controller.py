@@ -208,6 +208,25 @@ def test_port_loss_reconnect_and_resume(rig):
     assert ctrl.latest_sample().positions[0] == pytest.approx(0.2, abs=0.05)
 
 
+def test_a_reconnection_ends_a_jam_report_and_a_jam_still_there_is_found_again(rig):
+    mock, server, ctrl = rig
+    run(ctrl, 0.1)
+    mock.set_faults(Faults(stuck_ids=frozenset({4})))
+    run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
+    assert ctrl.channels[3].reported_jam
+    server.set_present(False)
+    run(ctrl, 0.3, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
+    server.set_present(True)
+    ctrl.jam_changed = False
+    end = time.monotonic() + 2.0
+    while not ctrl.connected and time.monotonic() < end:
+        run(ctrl, 0.05, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
+    assert ctrl.connected and not ctrl.channels[3].reported_jam and ctrl.jam_changed
+    assert not ctrl.health(time.monotonic()).servos[3].stuck
+    run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)   # still jammed: found again
+    assert ctrl.channels[3].reported_jam and ctrl.channels[3].jam.jams == 2
+
+
 def test_estop_torques_off_every_servo(rig):
     mock, _, ctrl = rig
     run(ctrl, 0.1)

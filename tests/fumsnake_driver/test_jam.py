@@ -17,12 +17,14 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.jam import (
     LOAD_AT_LIMIT,
     PROBE_MAX_S,
+    RETRY_NUDGE_UNITS,
     RETRY_S,
     STILL_BAND_UNITS,
     Action,
     JamDetector,
     JamSettings,
     State,
+    retry_goal,
 )
 from support.jam_plant import UNIT_RAD, JamRig
 
@@ -241,3 +243,13 @@ def test_settings_validate():
         JamSettings(slope_units=0)
     assert JamSettings().held_error == 35.0
     assert JamSettings(held_error_units=50).held_error == 50
+
+
+def test_a_retry_takes_the_goal_at_least_the_nudge_from_the_shaft():
+    nudge = RETRY_NUDGE_UNITS * UNIT_RAD
+    limit = math.radians(30.0)
+    kw = {'limit_rad': limit, 'unit_rad': UNIT_RAD}
+    assert retry_goal(0.1, 0.3, **kw) == 0.3                      # the command is far enough
+    assert retry_goal(0.1, 0.1, **kw) == pytest.approx(0.1 + nudge)   # none: nudged
+    assert retry_goal(0.1, 0.09, **kw) == pytest.approx(0.1 - nudge)  # towards the command
+    assert retry_goal(limit - 0.001, limit, **kw) == pytest.approx(limit - 0.001 - nudge)

@@ -18,7 +18,14 @@ import math
 import numpy as np
 
 from fumsnake_description.robot_config import RobotConfig
-from fumsnake_driver.jam import PROBE_SLOPE_UNITS, Action, JamDetector, JamSettings
+from fumsnake_driver.jam import (
+    PROBE_SLOPE_UNITS,
+    Action,
+    JamDetector,
+    JamSettings,
+    State,
+    retry_goal,
+)
 from fumsnake_gait.gait import preset
 from fumsnake_gait.gait.generator import GaitGenerator, GeneratorSettings
 from fumsnake_sim import offline
@@ -125,6 +132,10 @@ class JamRig:
             for j, held in enumerate(self.held_goal):
                 if held is not None:
                     goals[j] = held
+                elif self.detectors[j].state is State.RETRYING:   # as the controller does
+                    goals[j] = retry_goal(float(plant.servo_angle()[j]), float(goals[j]),
+                                          limit_rad=self.robot.joint_limit_rad,
+                                          unit_rad=UNIT_RAD)
             goal, position, load = self.registers()
             for jam in self.jams:
                 j = jam.joint

@@ -39,6 +39,7 @@ from fumsnake_driver.jam import (
     JamDetector,
     JamSettings,
     State,
+    retry_goal,
 )
 from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
 from fumsnake_driver.rx64 import Addr
@@ -425,7 +426,10 @@ class Controller:
         ch.jam.settings = JamSettings(margin_units=margin, slope_units=max(slopes),
                                       hold_s=self.settings.stuck_timeout_s,
                                       held_error_units=held, unit_rad=rx64.POSITION_UNIT_RAD)
-        ch.jam.reset()
+        ch.jam.reset()   # judged afresh from the connection on; a jam still there is found
+        if ch.reported_jam:   # again (every goal starts from its measured position)
+            ch.reported_jam, self.jam_changed = False, True
+            ch.last_error_text = ''
 
     @staticmethod
     def _start_goal(ch: ServoChannel, goal_reg: int) -> None:
@@ -563,6 +567,11 @@ class Controller:
             else:  # hold: where the goal comes to rest (no overshoot and return)
                 target = stopping_point(limits, ch.goal_rad, ch.goal_velocity_rad_s)
                 velocity = 0.0
+            if jam_state is State.RETRYING:
+                # a retry needs the goal away from the shaft: at least RETRY_NUDGE_UNITS,
+                # towards the command (a command near the shaft, or none, proves nothing)
+                target = retry_goal(ch.position_rad, target, limit_rad=limit,
+                                    unit_rad=rx64.POSITION_UNIT_RAD)
             dt = 0.0 if ch.goal_s is None else min(now_s - ch.goal_s, MAX_GOAL_DT_S)
             if ch.resuming:
                 before = target - ch.goal_rad   # the gait now against the goal sent last

@@ -80,6 +80,24 @@ PROBE_ERROR_UNITS = 3
 PROBE_MAX_S = 1.0
 #: A jammed servo is asked to follow again this often.
 RETRY_S = 2.0
+#: A retry takes the goal at least this far from the shaft (towards the command): a command
+#: near the shaft, or none (the servos hold for a rogue publisher), would prove nothing, and a
+#: freed shaft must move to be cleared. 5 units (1.5°) is beyond the still band and, stiff,
+#: asks for the whole torque limit.
+RETRY_NUDGE_UNITS = 5
+
+
+def retry_goal(shaft_rad: float, target_rad: float, *, limit_rad: float,
+               unit_rad: float) -> float:
+    """A retried jam's goal target (rad): the command's ``target_rad``, but at least
+    :data:`RETRY_NUDGE_UNITS` from the shaft, towards the target (inward at the joint limit)."""
+    nudge = RETRY_NUDGE_UNITS * unit_rad
+    if abs(target_rad - shaft_rad) >= nudge:
+        return target_rad
+    side = 1.0 if target_rad >= shaft_rad else -1.0
+    if abs(shaft_rad + side * nudge) > limit_rad:
+        side = -side
+    return shaft_rad + side * nudge
 
 
 class State(enum.Enum):
