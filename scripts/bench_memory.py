@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 from bench_table import Row, report
 import ros_env
 import sim
-from workspace import REPO, Install, colcon_build
+from workspace import REPO, Install, colcon_build, warm_up
 
 TARGET_ROBOT_SIDE_MB = 400.0
 
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
         run_dir = Path(tmp)
         (run_dir / 'logs').mkdir()
         sim_args = sim.parse_args(['--no-record'])
-        sim.warm_up_model(install, sim_args.config)
+        warm_up(install, sim_args.config)
         nodes = sim.start_stack(install, sim_args, run_dir)
         try:
             time.sleep(args.seconds)

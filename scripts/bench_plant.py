@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 from bench_table import Row, exit_code, report
 import ros_env
 import sim
-from workspace import REPO, Install, colcon_build
+from workspace import REPO, Install, colcon_build, warm_up
 
 TARGET_REAL_TIME_FACTOR = 20.0
 TARGET_EXTRA_CORE = 0.25
@@ -129,7 +129,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     ros_env.apply()
     install = Install(colcon_build(REPO / '.ws'))
-    sim.warm_up_model(install, 'fumsnake5.yaml')
+    warm_up(install, 'fumsnake5.yaml')
     per_step_us, rtf, physics_us = plant_alone(install)
     print(f'plant alone: {per_step_us:.1f} us per step, {rtf:.1f}x', flush=True)
     # alternated, twice each: the machine's own drift falls on both alike

@@ -16,6 +16,7 @@ and plots (``ros2 run fumsnake_dynamics analyze`` on the bag).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -33,13 +34,13 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
 import ros_env
-from workspace import REPO, Install, NodeProcess, colcon_build, wait_for
+from workspace import REPO, Install, NodeProcess, colcon_build, wait_for, warm_up
 
 #: The simulated robot, in start order: (package, executable). The plant first (the mocks wait
-#: for its port), then the dynamics node: it needs nothing from the others and has the longest
-#: start-up (numba, its compiled kernels, the model), which behind seven starting nodes and a
-#: running bus took up to 6 s on 2 cores. Then the mocks, so the nodes find their hardware at
-#: once. The same nodes as src/fumsnake_bringup/launch/robot.launch.py (use_mock:=true).
+#: for its port), then the dynamics node, waited for: it needs nothing from the others and has
+#: the longest start-up (numba, its compiled kernels, the model). Then the mocks, so the nodes
+#: find their hardware at once. The same nodes as src/fumsnake_bringup/launch/robot.launch.py
+#: (use_mock:=true).
 SIM_NODES = (
     ('fumsnake_sim', 'plant'),
     ('fumsnake_dynamics', 'dynamics_node'),
@@ -52,6 +53,8 @@ SIM_NODES = (
     ('fumsnake_gait', 'gait_node'),
     ('robot_state_publisher', 'robot_state_publisher'),   # a stand-in: started first (below)
 )
+#: How long the stack's start waits for dynamics_node to come up (s; ~4 s on 2 idle cores).
+DYNAMICS_START_TIMEOUT_S = 60.0
 #: Development stand-ins (dev/) for nodes the robot has from apt: robot_state_publisher has no
 #: PyPI wheel, a small Python publisher of the same TF runs in its place here.
 DEV_COMMANDS = {
@@ -79,6 +82,9 @@ def parse_args(argv=None):
                              "a gravity-only load, the boards on the scene's script)")
     parser.add_argument('--out', type=Path, default=REPO / 'runs',
                         help='parent folder of the run folder (default: %(default)s)')
+    parser.add_argument('--install', type=Path, default=None,
+                        help='a colcon install folder to run (default: build src/ into .ws/); '
+                             'its compiled kernels are warmed once per install')
     parser.add_argument('--no-record', action='store_true', help='no bag, no analysis')
     parser.add_argument('--quiet', action='store_true', help='no live status line')
     parser.add_argument('--set', action='append', default=[], metavar='NODE:NAME:=VALUE',
@@ -129,20 +135,6 @@ def node_parameters(args, run_dir: Path, install: Install) -> dict[str, dict]:
     return {exe: values for exe, values in params.items() if exe in running}
 
 
-def warm_up_model(install: Install, config: str) -> None:
-    """Compile the dynamics model and the plant's servo law once (numba caches them in the
-    install) before the stack starts.
-
-    A first start after a fresh build otherwise compiles inside dynamics_node and the plant
-    while the other nodes start on the same two cores, and every stream stalls for a moment.
-    """
-    for package, exe, extra in (('fumsnake_dynamics', 'simulate', ['--no-progress']),
-                                ('fumsnake_sim', 'run_plant', [])):
-        subprocess.run([str(install.executable(package, exe)), '--config', config,
-                        '--duration', '0.05', '--settle', '0.05', *extra],
-                       env=install.env(), capture_output=True, timeout=600, check=True)
-
-
 def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
     """Start every node with the shipped sim.params.yaml, then this run's own parameter file.
 
@@ -176,7 +168,18 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
             time.sleep(0.3)  # let the pty symlinks appear before their clients start
         if exe == 'plant':
             wait_for(plant_port_path(overrides).exists, 30.0)  # the mocks attach to its port
+        if exe == 'dynamics_node':
+            # up before the others start: its start-up (numba, the compiled kernels, the
+            # model) needs ~4 s of a core, and among eight starting nodes beside the running
+            # plant and bus (nice -10) it got a ninth of what is left: up ~25 s late, its
+            # streams missing from a 20 s run. Its first log line ends its construction.
+            wait_for(functools.partial(_logged_or_gone, nodes[-1], f'[{exe}]'),
+                     DYNAMICS_START_TIMEOUT_S)
     return nodes
+
+
+def _logged_or_gone(node: NodeProcess, text: str) -> bool:
+    return text in node.output() or not node.alive()
 
 
 def run_parameters(run_dir: Path) -> dict:
@@ -216,8 +219,11 @@ def main(argv=None) -> int:
         return 2
     run_dir = args.out / time.strftime('%Y%m%d-%H%M%S')
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
-    print(f'sim: building the workspace (colcon) into {REPO / ".ws"} ...', file=sys.stderr)
-    install = Install(colcon_build(REPO / '.ws'))
+    if args.install is not None:
+        install = Install(args.install.resolve())
+    else:
+        print(f'sim: building the workspace (colcon) into {REPO / ".ws"} ...', file=sys.stderr)
+        install = Install(colcon_build(REPO / '.ws'))
     # the installed packages: the recorder's bag writer, the robot config loader, the port
     install.use()
     share_config = install.package_prefix('fumsnake_description') / 'share' / \
@@ -231,7 +237,7 @@ def main(argv=None) -> int:
     # the stack's Fast DDS profile as robot.launch.py sets it (FASTRTPS_DEFAULT_PROFILES_FILE,
     # unless set): reliable streams repair a lost sample within 0.1 s, not 3 s
     ros_env.apply(fastdds_profile=share_config / 'fastdds.xml')
-    warm_up_model(install, args.config)
+    warm_up(install, args.config)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -33,7 +33,7 @@ import soak_eval
 import soak_schedule
 
 import sim
-from workspace import REPO, Install, NodeProcess, colcon_build
+from workspace import REPO, Install, NodeProcess, colcon_build, warm_up
 
 #: Nodes restarted when they exit (robot.launch.py: respawn=True), after RESPAWN_DELAY_S.
 RESPAWNED = ('driver_node', 'link_sensors_node', 'camera_node', 'gait_node', 'dynamics_node')
@@ -458,7 +458,7 @@ def main(argv=None) -> int:
         'fumsnake_description' / 'config'
     (run_dir / 'robot.yaml').write_bytes((share_config / sim_args.config).read_bytes())
     os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(share_config / 'fastdds.xml'))
-    sim.warm_up_model(install, sim_args.config)
+    warm_up(install, sim_args.config)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -8,10 +8,10 @@ from pathlib import Path
 import re
 import subprocess
 import sys
-import time
 import xml.etree.ElementTree as ET
 
 import pytest
+import yaml
 
 from support.interfaces_doc import IMPLICIT, documented_parameters
 from support.workspace import PACKAGES, REPO, SRC, NodeProcess
@@ -88,9 +88,16 @@ def test_colcon_installs_every_executable_where_ros2_run_finds_it(colcon_install
     assert {p.name for p in (REPO / 'config').iterdir()} <= {p.name for p in shared.iterdir()}
 
 
+#: How long every node may take to come up and report (s; ~3-6 s for nine at once on 2 cores).
+UP_TIMEOUT_S = 60.0
+
+
 @pytest.mark.integration
 def test_every_executable_starts(colcon_install, tmp_path):
-    """Nodes come up and stay up without hardware, and exit 0 on SIGINT; tools answer --help."""
+    """The one exit-status test of every executable: the nodes come up without hardware (all at
+    once, their defaults: every one reports on /diagnostics, which it does from its timers once
+    constructed, and is still alive), declare exactly the parameters docs/interfaces.md lists,
+    and exit 0 on SIGINT; the tools answer --help and exit 0."""
     nodes = []
     for package, exe in ALL_EXECUTABLES:
         if exe in CLI_TOOLS:
@@ -101,11 +108,9 @@ def test_every_executable_starts(colcon_install, tmp_path):
             assert 'usage' in result.stdout.lower()
         else:
             nodes.append(NodeProcess(colcon_install, package, exe, log_dir=tmp_path))
+    names = [Path(n.argv[0]).name for n in nodes]
     try:
-        time.sleep(6.0)
-        for node in nodes:
-            assert node.alive(), f'{node.argv[0]} died:\n{node.output()}'
-        declared = declared_parameters([Path(n.argv[0]).name for n in nodes])
+        declared = up_and_declared(nodes, names)
     finally:
         codes = {Path(node.argv[0]).name: node.stop() for node in nodes}
     for node in nodes:
@@ -118,28 +123,42 @@ def test_every_executable_starts(colcon_install, tmp_path):
         assert params - IMPLICIT == documented[name], f'{name}: declared vs documented'
 
 
-def declared_parameters(node_names) -> dict[str, set[str]]:
-    """Ask each running node for its parameter names (rcl_interfaces ListParameters)."""
+def up_and_declared(nodes, node_names) -> dict[str, set[str]]:
+    """Wait until every node reported on /diagnostics (its status names start with its own
+    name), check each is alive, and ask each for its parameter names (ListParameters)."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from rcl_interfaces.srv import ListParameters
+    from rclpy.node import Node
 
-    from support.rclpy_helpers import ros_context
+    from support.rclpy_helpers import Collector, Spinner, ros_context
+    from support.workspace import wait_for
 
     out = {}
     with ros_context() as context:
-        from rclpy.node import Node
         probe = Node('packaging_probe', context=context)
-        from rclpy.executors import SingleThreadedExecutor
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(probe)
-        for name in node_names:
-            client = probe.create_client(ListParameters, f'/{name}/list_parameters')
-            if not client.wait_for_service(timeout_sec=10.0):
-                out[name] = {'<no list_parameters service: node name != executable name?>'}
-                continue
-            future = client.call_async(ListParameters.Request())
-            executor.spin_until_future_complete(future, timeout_sec=10.0)
-            out[name] = set(future.result().result.names)
-        executor.shutdown()
+        reports = Collector(probe, DiagnosticArray, '/diagnostics', 100)
+
+        def reported() -> set[str]:
+            return {status.name.split(':')[0] for array in reports.snapshot()
+                    for status in array.status}
+
+        with Spinner(context, probe):
+            for node in nodes:
+                # the node's own failure at once, not after the timeout
+                assert wait_for(lambda n=node: not n.alive() or Path(n.argv[0]).name
+                                in reported(), UP_TIMEOUT_S), \
+                    f'{node.argv[0]}: no report in {UP_TIMEOUT_S} s:\n{node.output()}'
+                assert node.alive(), f'{node.argv[0]} died:\n{node.output()}'
+            for name in node_names:
+                client = probe.create_client(ListParameters, f'/{name}/list_parameters')
+                if not client.wait_for_service(timeout_sec=10.0):
+                    out[name] = {'<no list_parameters service: node name != executable name?>'}
+                    continue
+                future = client.call_async(ListParameters.Request())
+                assert wait_for(future.done, 10.0), f'{name}: ListParameters unanswered'
+                out[name] = set(future.result().result.names)
+            for node in nodes:
+                assert node.alive(), f'{node.argv[0]} died:\n{node.output()}'
         probe.destroy_node()
     return out
 
@@ -237,15 +256,21 @@ def test_launch_files_are_declarative_and_name_what_exists(path):
             assert (REPO / 'config' / node.value).is_file(), node.value
 
 
-@pytest.mark.integration
-def test_gait_node_takes_the_shipped_parameter_file(colcon_install, tmp_path):
-    params = colcon_install.package_prefix('fumsnake_description') / 'share' / \
-        'fumsnake_description' / 'config' / 'gait_node.yaml'
-    node = NodeProcess(colcon_install, 'fumsnake_gait', 'gait_node', log_dir=tmp_path,
-                       args=['--ros-args', '--params-file', str(params), '-p', 'rate_hz:=50'])
-    try:
-        time.sleep(4.0)
-        assert node.alive(), node.output()
-    finally:
-        assert node.stop() == 0
-    assert "gait 'sidewinding' at 50 Hz" in node.output()
+def test_gait_node_takes_the_shipped_parameter_file():
+    """config/gait_node.yaml as ``ros2 run fumsnake_gait gait_node --ros-args --params-file``
+    passes it (the node built in-process from that command line), a ``-p`` after it winning."""
+    from fumsnake_gait.gait_node import GaitNode
+    from support.rclpy_helpers import ros_context
+
+    params = REPO / 'config' / 'gait_node.yaml'
+    with ros_context(['--ros-args', '--params-file', str(params), '-p', 'rate_hz:=50']) as ctx:
+        node = GaitNode(context=ctx)
+        try:
+            assert node.get_parameter('rate_hz').value == 50.0
+            shipped = yaml.safe_load(params.read_text())
+            (section,) = shipped.values()
+            for name, value in section['ros__parameters'].items():
+                if name != 'rate_hz':
+                    assert node.get_parameter(name).value == value, name
+        finally:
+            node.destroy_node()

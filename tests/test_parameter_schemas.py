@@ -2,9 +2,8 @@
 fault switches are documented, and every node executable's --help lists its parameters
 without starting ROS."""
 
-import os
+import importlib
 import re
-import subprocess
 import sys
 
 import pytest
@@ -51,13 +50,16 @@ def test_fault_switches_are_documented_as_name_type_default_meaning(doc, node):
 
 
 @pytest.mark.parametrize('node', sorted(MODULES))
-def test_help_lists_every_parameter_without_starting_ros(node, tmp_path):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(p) for p in sorted(SRC.iterdir())),
-               ROS_LOG_DIR=str(tmp_path))
-    result = subprocess.run([sys.executable, '-m', MODULES[node], '--help'], env=env,
-                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith('usage: ros2 run fumsnake_')
+def test_help_lists_every_parameter_without_starting_ros(node, capsys):
+    """``<executable> --help`` (the node module's ``main``, in-process: the installed
+    executables run exactly that, tests/test_packaging.py starts each): the schema's
+    parameters, and rclpy never initialised."""
+    import rclpy
+
+    module = importlib.import_module(MODULES[node])
+    assert module.main(['--help']) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith('usage: ros2 run fumsnake_')
     for spec in SCHEMAS[node]:
-        assert f'  {spec.name} ({spec.type}; default ' in result.stdout, spec.name
-    assert not list(tmp_path.iterdir()), 'rclpy was started (it wrote a log)'
+        assert f'  {spec.name} ({spec.type}; default ' in printed, spec.name
+    assert not rclpy.ok(), 'rclpy was started'

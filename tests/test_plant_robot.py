@@ -2,7 +2,8 @@
 
 Two runs of scripts/sim.py (the README's run command) with the installed executables:
 
-- the plant alone behind the mocks (``--without dynamics_node``): the measured efforts are the
+- the session's default run (tests/support/sim_runs.py, shared with
+  tests/test_simulated_robot.py; the plant's truth at 50 Hz): the measured efforts are the
   plant's servo torques and follow the gait; the load cells carry the robot's weight;
 - a wall across the snake's path (a scene file of this test): the IR ranges to it match the
   geometry of the plant's ground truth, and once the body pushes into it the dynamics node's
@@ -12,9 +13,6 @@ Two runs of scripts/sim.py (the README's run command) with the installed executa
 import functools
 import json
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -22,10 +20,10 @@ import yaml
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_sensors.calibration import load_link_sensors_config
-from support import ros_env
-from support.workspace import REPO
+from support import bags
+from support.sim_runs import TRUTH_RATE_HZ, run_sim
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.stack]
 
 ROBOT = load_robot_config('fumsnake5.yaml')
 SENSORS = load_link_sensors_config('', ROBOT)
@@ -39,21 +37,6 @@ STEADY_FROM_S = 8.0
 #: joints walked from 9.3 s.
 WALKING_BY_S = 6.0
 WALKING_ANGLE_RAD = 0.3
-#: The plant's ground truth at its internal rate (every 20 ms) for these comparisons (the
-#: default publishes it at 25 Hz).
-TRUTH_RATE_HZ = 50.0
-
-
-def run_sim(out, *args, duration_s):
-    env = ros_env.apply(dict(os.environ))
-    result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'sim.py'),
-                             '--duration', str(duration_s), '--quiet', '--out', str(out),
-                             *args], env=env, capture_output=True, text=True, timeout=400)
-    run_dirs = sorted(out.iterdir())
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    return run_dirs[0]
-
-
 @functools.cache
 def late_s(run_dir) -> float:
     """How much later than WALKING_BY_S this run's measured joints began to walk (0 if not):
@@ -74,22 +57,16 @@ class Series:
 
 
 def read_bag(run_dir, topics) -> dict[str, Series]:
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
-
-    typestore = get_typestore(Stores.ROS2_JAZZY)
+    """``topics``' messages of the run's bag (read once per session, tests/support/bags.py),
+    ordered by their header stamps."""
+    bag = bags.read_bag(run_dir / 'bag')
     out = {}
-    with Reader(run_dir / 'bag') as reader:
-        t0 = reader.start_time
-        conns = [c for c in reader.connections if c.topic in topics]
-        for conn, _, raw in reader.messages(connections=conns):
-            msg = typestore.deserialize_cdr(raw, conn.msgtype)
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            series = out.setdefault(conn.topic, Series())
-            series.t.append((stamp - t0) * 1e-9)
-            series.msgs.append(msg)
+    for m in bag.of(*topics):
+        series = out.setdefault(m.topic, Series())
+        series.t.append((m.stamp_ns - bag.start_ns) * 1e-9)
+        series.msgs.append(m.msg)
     for series in out.values():
-        order = np.argsort(series.t)
+        order = np.argsort(series.t, kind='stable')
         series.t = np.array(series.t)[order]
         series.msgs = [series.msgs[i] for i in order]
     return out
@@ -127,25 +104,26 @@ class _Quat:
         self.w, self.x, self.y, self.z = w, x, y, z
 
 
-# --- the plant alone behind the mocks -----------------------------------------------------
-
-PLANT_ONLY_S = 20
+# --- the plant's truth against what the mocks report -------------------------------------
 
 
 @pytest.fixture(scope='module')
-def plant_only(colcon_install, tmp_path_factory):
-    return run_sim(tmp_path_factory.mktemp('plant_only'), '--without', 'dynamics_node',
-                   '--set', f'plant:publish_rate_hz:={TRUTH_RATE_HZ}', duration_s=PLANT_ONLY_S)
+def truth_run(default_run):
+    """The session's default run, the plant's truth at TRUTH_RATE_HZ (until 2026-12 a run of
+    its own, the plant alone behind the mocks: ``--without dynamics_node``, whose node list
+    tests/scripts/test_sim.py checks)."""
+    run_dir, _ = default_run
+    return run_dir
 
 
-def test_the_measured_efforts_are_the_plants_torques_and_follow_the_gait(plant_only):
-    bag = read_bag(plant_only, {'/joint_states', '/fumsnake/plant/joint_states'})
+def test_the_measured_efforts_are_the_plants_torques_and_follow_the_gait(truth_run):
+    bag = read_bag(truth_run, {'/joint_states', '/fumsnake/plant/joint_states'})
     measured, truth = bag['/joint_states'], bag['/fumsnake/plant/joint_states']
     assert len(measured.t) > 500 and len(truth.t) > 300
     names = list(measured.msgs[0].name)
     assert names == list(ROBOT.joint_names)
     effort = np.array([m.effort for m in measured.msgs])
-    steady_from_s = STEADY_FROM_S + late_s(plant_only)
+    steady_from_s = STEADY_FROM_S + late_s(truth_run)
     true = np.array([m.effort for m in truth.msgs])
     # compare where the truth brackets a measurement within 25 ms (the plant node publishes
     # every 20 ms; a stalled moment of either stream would be interpolated across, not seen)
@@ -171,13 +149,13 @@ def test_the_measured_efforts_are_the_plants_torques_and_follow_the_gait(plant_o
         assert np.corrcoef(seen[keep], lagged)[0, 1] > 0.6, name
 
 
-def test_the_load_cells_carry_the_robots_weight(plant_only):
+def test_the_load_cells_carry_the_robots_weight(truth_run):
     links = ROBOT.link_names
     topics = {f'/fumsnake/{link}/contact_wrench' for link in links}
-    bag = read_bag(plant_only, topics | {'/fumsnake/plant/link_poses'})
+    bag = read_bag(truth_run, topics | {'/fumsnake/plant/link_poses'})
     poses = bag['/fumsnake/plant/link_poses']
     end_s = poses.t[-1] - 0.5
-    steady_from_s = STEADY_FROM_S + late_s(plant_only)
+    steady_from_s = STEADY_FROM_S + late_s(truth_run)
     # each link's vertical load: the time average of every reading of its cells in the steady
     # stretch, each turned to the world by the link's pose at its stamp (the cells sample a
     # spiky spring-damper contact, 0.4 x the weight RMS per reading: averaging every reading
@@ -198,12 +176,11 @@ def test_the_load_cells_carry_the_robots_weight(plant_only):
         f'1 s means / weight: {np.round(per_second / WEIGHT_N, 3)}'
 
 
-def test_the_servos_report_the_plants_temperature_and_every_stream_is_there(plant_only):
-    summary = json.loads((plant_only / 'summary.json').read_text())
+def test_the_servos_report_the_plants_temperature_and_every_stream_is_there(truth_run):
+    summary = json.loads((truth_run / 'summary.json').read_text())
     topics = set(summary['topics'])
     assert {'/fumsnake/plant/joint_states', '/fumsnake/plant/odometry',
             '/fumsnake/plant/link_poses'} <= topics
-    assert '/fumsnake/predicted_effort' not in topics          # the model was off
     assert 'plant: world' in summary['diagnostics']
     assert summary['diagnostics']['plant: world']['worst'] in ('OK', 'WARN')
 
@@ -239,15 +216,16 @@ def wall_run(colcon_install, tmp_path_factory):
         'bodies': [{'name': 'wall', 'shape': 'box',
                     'size_m': [0.1, 2 * WALL_HALF_WIDTH_M, WALL_HEIGHT_M],
                     'position_m': [WALL_FACE_X - 0.05, 0.0, WALL_HEIGHT_M / 2]}]}}}))
-    out = folder / 'runs'
-    out.mkdir()
-    return run_sim(out, '--scene', str(scene), '--set', f'plant:publish_rate_hz:={TRUTH_RATE_HZ}',
-                   '--set', f'dynamics_node:residual_threshold_nm:={RESIDUAL_THRESHOLD_NM}',
-                   '--set', f'dynamics_node:residual_hold_s:={RESIDUAL_HOLD_S}',
-                   # the flag from the wall's physics alone: the governor would lower the gait
-                   # as the body pushes (the unexplained load eats the budget)
-                   '--set', 'dynamics_node:governor_enabled:=false',
-                   duration_s=WALL_S)
+    run_dir, _ = run_sim(
+        colcon_install, folder / 'runs', '--scene', str(scene),
+        '--set', f'plant:publish_rate_hz:={TRUTH_RATE_HZ}',
+        '--set', f'dynamics_node:residual_threshold_nm:={RESIDUAL_THRESHOLD_NM}',
+        '--set', f'dynamics_node:residual_hold_s:={RESIDUAL_HOLD_S}',
+        # the flag from the wall's physics alone: the governor would lower the gait as the
+        # body pushes (the unexplained load eats the budget)
+        '--set', 'dynamics_node:governor_enabled:=false',
+        duration_s=WALL_S)
+    return run_dir
 
 
 def wall_distance(origin, direction) -> float:
@@ -341,9 +319,7 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
 
 
 def test_pushing_into_the_wall_raises_the_unexpected_load_flag_from_physics(wall_run):
-    from fumsnake_dynamics.analysis.bag import read_run
-
-    run = read_run(wall_run / 'bag')
+    run = bags.read_run(wall_run / 'bag')
     poses = read_bag(wall_run, {'/fumsnake/plant/link_poses'})['/fumsnake/plant/link_poses']
     contact_s = first_contact_s(poses)
     assert contact_s < WALL_S - 6.0, 'the body did not reach the wall in time'

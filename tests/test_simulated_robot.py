@@ -1,5 +1,6 @@
-"""End to end: 14 s of the simulated robot from the installed executables (scripts/sim.py, the
-README's run command), recorded, analysed, and checked against the run itself.
+"""End to end: 20 s of the simulated robot from the installed executables (scripts/sim.py, the
+README's run command; the session's one run of it, tests/support/sim_runs.py), recorded,
+analysed, and checked against the run itself.
 
 Stated bounds: after a 3 s warm-up every joint tracks its command within 5 deg RMS and 15 deg at
 worst. The servos are joints of the plant now, loaded by the floor: the RX-64's P loop with its
@@ -11,9 +12,6 @@ driver's cycle add 20-30 ms of lag on 110 deg/s x 25 deg waves.
 
 import json
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -23,17 +21,18 @@ import yaml
 
 from fumsnake_description.robot_config import load_robot_config
 import sim
-from support import ros_env
+from support.bags import read_bag, read_run
+from support.sim_runs import DEFAULT_RUN_S, KERNELS_FILE, TRUTH_RATE_HZ
 from support.workspace import REPO
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.stack]
 
 STEADY_RMS_DEG = 5.0
 STEADY_MAX_DEG = 15.0
 #: Length of the simulated run, s, and the steady stretch at its end the gap checks need: the
 #: last stream starts ~3-4 s into the bag on 2 cores (7 s once in CI, when the dynamics node
 #: still started last, behind the seven others).
-RUN_S = 14
+RUN_S = DEFAULT_RUN_S
 STEADY_WINDOW_S = 3.0
 ROBOT = load_robot_config('fumsnake5.yaml')
 LINKS = ROBOT.link_names
@@ -64,16 +63,8 @@ def expected_statuses():
 
 
 @pytest.fixture(scope='module')
-def run(colcon_install, tmp_path_factory):
-    out = tmp_path_factory.mktemp('sim')
-    env = ros_env.apply(dict(os.environ))
-    result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'sim.py'),
-                             '--duration', str(RUN_S), '--quiet', '--out', str(out)],
-                            env=env, capture_output=True, text=True, timeout=300)
-    run_dirs = sorted(out.iterdir())
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    assert len(run_dirs) == 1
-    return run_dirs[0], result.stdout
+def run(default_run):
+    return default_run
 
 
 def test_every_node_ran_and_exited_cleanly(run):
@@ -81,6 +72,18 @@ def test_every_node_ran_and_exited_cleanly(run):
     codes = json.loads((run_dir / 'exit_codes.json').read_text())
     assert set(codes) == {exe for _, exe in sim.SIM_NODES}
     assert all(code == 0 for code in codes.values()), codes
+
+
+def test_no_node_compiled_a_kernel_while_the_stack_ran(run):
+    """The install's warm-up (fumsnake_dynamics.kernels, fumsnake_sim.kernels) covers every
+    compiled kernel the nodes call: none was compiled, and none cached, during the run (a
+    kernel left out compiles inside a starting node and stalls the stack)."""
+    run_dir, _ = run
+    kernels = json.loads((run_dir.parent / KERNELS_FILE).read_text())
+    assert kernels['before'], 'the install was not warmed'
+    changed = {name for name in set(kernels['before']) | set(kernels['after'])
+               if kernels['before'].get(name) != kernels['after'].get(name)}
+    assert not changed, f'compiled during the run: {sorted(changed)}'
 
 
 def test_no_goal_beyond_the_limit_ever_reached_the_bus(run):
@@ -97,7 +100,6 @@ def test_no_goal_beyond_the_limit_ever_reached_the_bus(run):
 
 def _diagnostic_values(run_dir, name):
     """(stamp s since the bag start, key-values) of every report of status ``name``."""
-    from fumsnake_dynamics.analysis.bag import read_run
     return [(d.t, d.values) for d in read_run(run_dir / 'bag').diagnostics if d.name == name]
 
 
@@ -122,24 +124,14 @@ class _Stream:
 def streams(run) -> dict:
     """Every topic's receive times and header stamps (s since the bag's first message), read
     straight from the bag with rosbags (not through the analysis under test)."""
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
-
     run_dir, _ = run
-    typestore = get_typestore(Stores.ROS2_JAZZY)
+    bag = read_bag(run_dir / 'bag')
     streams = {}
-    with Reader(run_dir / 'bag') as reader:
-        t0_ns = reader.start_time
-        for conn, receive_ns, raw in reader.messages():
-            msg = typestore.deserialize_cdr(raw, conn.msgtype)
-            header = getattr(msg, 'header', None)
-            if header is None and getattr(msg, 'markers', None):
-                header = msg.markers[0].header
-            stream = streams.setdefault(conn.topic, _Stream())
-            stream.receive_s.append((receive_ns - t0_ns) * 1e-9)
-            if header is not None:
-                stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
-                stream.stamp_s.append((stamp_ns - t0_ns) * 1e-9)
+    for m in bag.messages:
+        stream = streams.setdefault(m.topic, _Stream())
+        stream.receive_s.append((m.receive_ns - bag.start_ns) * 1e-9)
+        if m.stamp_ns is not None:
+            stream.stamp_s.append((m.stamp_ns - bag.start_ns) * 1e-9)
     for stream in streams.values():
         stream.receive_s = np.sort(stream.receive_s)
         stream.stamp_s = np.sort(stream.stamp_s)
@@ -178,8 +170,6 @@ def test_the_bag_holds_every_topic_without_gaps(run, streams):
 def test_no_command_published_between_two_reports_is_missing_from_the_bag(run):
     """gait_node counts what it publishes: between any two of its reports the bag has exactly
     that many commands (the recorder lost none)."""
-    from fumsnake_dynamics.analysis.bag import read_run
-
     run_dir, _ = run
     bag = read_run(run_dir / 'bag')
     reports = [(d.t, int(d.values['published'])) for d in bag.diagnostics
@@ -195,20 +185,13 @@ def test_no_command_published_between_two_reports_is_missing_from_the_bag(run):
 
 
 def test_camera_frames_in_order_and_only_the_reported_drops_missing(run):
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
-
     run_dir, _ = run
-    typestore = get_typestore(Stores.ROS2_JAZZY)
     indices, received_ns = [], []
-    with Reader(run_dir / 'bag') as reader:
-        conns = [c for c in reader.connections
-                 if c.topic == '/fumsnake/head_camera/image_raw/compressed']
-        for conn, receive_ns, raw in reader.messages(connections=conns):
-            data = bytes(typestore.deserialize_cdr(raw, conn.msgtype).data)
-            marker = data.index(b'fumsnake-frame index=') + len(b'fumsnake-frame index=')
-            indices.append(int(data[marker:data.index(b' ', marker)]))
-            received_ns.append(receive_ns)
+    for m in read_bag(run_dir / 'bag').of('/fumsnake/head_camera/image_raw/compressed'):
+        data = bytes(m.msg.data)
+        marker = data.index(b'fumsnake-frame index=') + len(b'fumsnake-frame index=')
+        indices.append(int(data[marker:data.index(b' ', marker)]))
+        received_ns.append(m.receive_ns)
     streamed_s = (received_ns[-1] - received_ns[0]) * 1e-9
     assert streamed_s > 4.0  # the camera streamed for most of the run
     fps = yaml.safe_load((REPO / 'config' / 'sim.params.yaml').read_text())[
@@ -255,17 +238,13 @@ def test_joint_tracking_within_the_stated_bound(run):
 
 def test_analysis_figures_match_the_bag(run):
     """Recompute one figure straight from the bag with rclpy's deserialiser."""
-    from rosbags.rosbag2 import Reader
-
     run_dir, printed = run
     summary = json.loads((run_dir / 'summary.json').read_text())
     peaks = {name: 0.0 for name in ROBOT.joint_names}
-    with Reader(run_dir / 'bag') as reader:
-        conns = [c for c in reader.connections if c.topic == '/joint_states']
-        for _, _, raw in reader.messages(connections=conns):
-            msg = deserialize_message(raw, JointState)
-            for name, position in zip(msg.name, msg.position, strict=True):
-                peaks[name] = max(peaks[name], abs(position))
+    for m in read_bag(run_dir / 'bag').of('/joint_states'):
+        msg = deserialize_message(m.raw, JointState)
+        for name, position in zip(msg.name, msg.position, strict=True):
+            peaks[name] = max(peaks[name], abs(position))
     for joint, peak in peaks.items():
         assert summary['tracking'][joint]['max_abs_measured_rad'] == pytest.approx(peak)
     for name in ('summary.txt', 'tracking.png', 'effort.png', 'risk.png'):
@@ -291,36 +270,30 @@ TF_MAX_GAP_S = 0.3
 def tf_bag(run):
     """The bag's TF tree, every other message's frame ids with their stamps, and the samples of
     the plant's /fumsnake/plant/link_poses (read with rosbags, not through the analysis)."""
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
-
     from support.tf_tree import TfTree
 
     run_dir, _ = run
-    typestore = get_typestore(Stores.ROS2_JAZZY)
     tree, frames, poses, tf_samples = TfTree(), [], {}, {}
-    with Reader(run_dir / 'bag') as reader:
-        for conn, _, raw in reader.messages():
-            msg = typestore.deserialize_cdr(raw, conn.msgtype)
-            if conn.topic in ('/tf', '/tf_static'):
-                for t in msg.transforms:
-                    ns = t.header.stamp.sec * 1_000_000_000 + t.header.stamp.nanosec
-                    tree.add(t.header.frame_id, t.child_frame_id, ns,
-                             static=conn.topic == '/tf_static')
-                    tf_samples.setdefault((t.header.frame_id, t.child_frame_id), []).append(
-                        (ns, t.transform))
-                continue
-            headers = [msg.header] if hasattr(msg, 'header') else []
-            headers += [m.header for m in getattr(msg, 'markers', [])]
-            for header in headers:
-                if header.frame_id:
-                    ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
-                    frames.append((conn.topic, header.frame_id, ns))
-                    if getattr(msg, 'child_frame_id', ''):
-                        frames.append((conn.topic, msg.child_frame_id, ns))
-            if conn.topic == '/fumsnake/plant/link_poses':
-                ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                poses[ns] = msg.poses
+    for m in read_bag(run_dir / 'bag').messages:
+        msg = m.msg
+        if m.topic in ('/tf', '/tf_static'):
+            for t in msg.transforms:
+                ns = t.header.stamp.sec * 1_000_000_000 + t.header.stamp.nanosec
+                tree.add(t.header.frame_id, t.child_frame_id, ns,
+                         static=m.topic == '/tf_static')
+                tf_samples.setdefault((t.header.frame_id, t.child_frame_id), []).append(
+                    (ns, t.transform))
+            continue
+        headers = [msg.header] if hasattr(msg, 'header') else []
+        headers += [marker.header for marker in getattr(msg, 'markers', [])]
+        for header in headers:
+            if header.frame_id:
+                ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+                frames.append((m.topic, header.frame_id, ns))
+                if getattr(msg, 'child_frame_id', ''):
+                    frames.append((m.topic, msg.child_frame_id, ns))
+        if m.topic == '/fumsnake/plant/link_poses':
+            poses[m.stamp_ns] = msg.poses
     tree.finish()
     return tree, frames, poses, tf_samples
 
@@ -350,12 +323,16 @@ def test_every_frame_id_has_a_tf_path_to_odom_at_its_stamp(tf_bag):
             'plant/link1'} <= {frame for _, frame in seen}
 
 
-def test_tf_rates_and_static_frames_as_documented(tf_bag):
+def test_tf_rates_and_static_frames_as_documented(run, tf_bag):
     """docs/interfaces.md "TF tree": the bag's transforms are the table's (by index pattern),
-    static ones on /tf_static, dynamic ones at the table's rate (±15 %)."""
+    static ones on /tf_static, dynamic ones at the table's rate (±15 %), or at the value this
+    run gave the parameter the table names for it (the plant's truth at TRUTH_RATE_HZ)."""
     from support.interfaces_doc import tf_rows
     from support.tf_tree import frame_pattern
 
+    run_dir, _ = run
+    set_here = sim.run_parameters(run_dir)
+    assert float(set_here['plant']['publish_rate_hz']) == TRUTH_RATE_HZ
     tree, _, _, _ = tf_bag
     first_ns, last_ns = tree.span_ns()
     documented = {(r.parent, r.child): r for r in tf_rows()}
@@ -373,7 +350,9 @@ def test_tf_rates_and_static_frames_as_documented(tf_bag):
                 continue
             stamps = np.array([s for s in edge.stamps_ns if first_ns <= s <= last_ns])
             rate = (stamps.size - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
-            assert rate == pytest.approx(row.rate_hz, rel=0.15), (key, rate)
+            expected = float(set_here.get(row.publisher, {}).get(row.rate_parameter,
+                                                                 row.rate_hz))
+            assert rate == pytest.approx(expected, rel=0.15), (key, rate)
     n = len(LINKS)
     assert sum(1 for e in tree.edges.values() if e.static) == n * 16 + n + 2 + 1
 

@@ -29,6 +29,27 @@ def default_domain_id(pid: int | None = None) -> int:
     return 1 + (os.getpid() if pid is None else pid) % 100
 
 
+def worker_domain_id(session_domain_id: int, worker: str) -> int:
+    """The domain of pytest-xdist worker ``worker`` (``gw0``, ``gw1``, ...) in a session whose
+    domain is ``session_domain_id``: the session's for gw0, then every 37th of 1..100 (37 is
+    prime to 100: the first 100 workers all differ), so workers never see each other's
+    nodes."""
+    index = int(worker.removeprefix('gw'))
+    if index == 0:
+        return session_domain_id
+    return 1 + (session_domain_id - 1 + 37 * index) % 100
+
+
+def apply_for_worker(worker: str | None,
+                     environ: MutableMapping[str, str] | None = None) -> MutableMapping[str, str]:
+    """:func:`apply`, then, in pytest-xdist worker ``worker`` (None: not a worker), the
+    worker's own domain (:func:`worker_domain_id` of the session's)."""
+    env = apply(environ)
+    if worker:
+        env['ROS_DOMAIN_ID'] = str(worker_domain_id(int(env['ROS_DOMAIN_ID']), worker))
+    return env
+
+
 def apply(environ: MutableMapping[str, str] | None = None, *,
           fastdds_profile: Path | None = None) -> MutableMapping[str, str]:
     """Set up ``environ`` (default ``os.environ``) for ROS; returns it.

@@ -28,6 +28,10 @@ def use_sources() -> tuple[str, ...]:
     return SOURCE_PATHS
 
 
+#: Written into an install once its compiled kernels are cached (:func:`warm_up`).
+WARM_STAMP = '.fumsnake-warm'
+
+
 def colcon_build(base: Path) -> Path:
     """``colcon build`` every package under src/ into ``base``; returns the install folder."""
     base.mkdir(parents=True, exist_ok=True)
@@ -36,6 +40,8 @@ def colcon_build(base: Path) -> Path:
            '--build-base', str(base / 'build'), '--install-base', str(base / 'install')]
     result = subprocess.run(cmd, cwd=base, capture_output=True, text=True, timeout=600,
                             env=os.environ.copy())
+    # whatever was compiled into the install before may be stale now
+    (base / 'install' / WARM_STAMP).unlink(missing_ok=True)
     if result.returncode != 0:
         raise RuntimeError(f'colcon build failed:\n{result.stdout}\n{result.stderr}')
     return base / 'install'
@@ -70,6 +76,36 @@ class Install:
         ``install/setup.bash`` does for a Python program started after it)."""
         sites = self.env()['PYTHONPATH'].split(os.pathsep)
         sys.path[:0] = [p for p in sites if p not in sys.path]
+
+
+def warm_up(install: Install, config: str = 'fumsnake5.yaml') -> bool:
+    """Compile every numba kernel of the install once (numba caches them in it) before a
+    stack starts; returns False when it was warm already.
+
+    A first start after a fresh build otherwise compiles inside dynamics_node and the plant
+    while the other nodes start on the same two cores, and every stream stalls for a moment.
+    Each package lists its kernels in its ``kernels`` module (fumsnake_dynamics.kernels,
+    fumsnake_sim.kernels), run here from the install, side by side (one a core). The compiled
+    code does not depend on the robot config (its arrays' types do not), so one warm-up
+    serves every config; the stamp records that it was done, and every script or test handed
+    the same install skips it.
+    """
+    stamp = install.prefix / WARM_STAMP
+    if stamp.is_file():
+        return False
+    runs = [subprocess.Popen([sys.executable, '-m', f'{package}.kernels', config],
+                             cwd=install.prefix, env=install.env(), stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True)
+            for package in ('fumsnake_dynamics', 'fumsnake_sim')]
+    failed = []
+    for run in runs:
+        output, _ = run.communicate(timeout=600)
+        if run.returncode != 0:
+            failed.append(f'{" ".join(run.args)} exited {run.returncode}:\n{output[-3000:]}')
+    if failed:
+        raise RuntimeError('warm-up failed: ' + '\n'.join(failed))
+    stamp.write_text(f'warmed with {config}\n')
+    return True
 
 
 class NodeProcess:
@@ -147,3 +183,26 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(('127.0.0.1', 0))
         return s.getsockname()[1]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``workspace.py build BASE [--warm-up]``: colcon-build src/ into BASE (and warm the
+    install's compiled kernels); prints the install folder."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    sub = parser.add_subparsers(dest='command', required=True)
+    build = sub.add_parser('build', help='colcon build into BASE; prints BASE/install')
+    build.add_argument('base', type=Path)
+    build.add_argument('--warm-up', action='store_true',
+                       help="compile the model's and the plant's kernels into the install")
+    args = parser.parse_args(argv)
+    install = Install(colcon_build(args.base.resolve()))
+    if args.warm_up:
+        warm_up(install)
+    print(install.prefix)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

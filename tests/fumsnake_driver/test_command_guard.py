@@ -2,18 +2,25 @@
 installed mock_bus, driver_node and gait_node processes (issue 17, command path).
 
 The bus is watched through the mock's ground truth (every goal register value written, with
-its time): an observer independent of the driver. Between two writes to a servo its goal may
-change by at most the servo's rated speed (RX-64 at 14.8 V: 5.36 rad/s, computed here from the
-ROBOTIS figures) times the time between them, plus one register unit of rounding and
-STAMP_JITTER_S for the mock's stamps: a write is stamped with its servo's physics clock, which
-the mock steps when a packet arrives, in steps of at least 2 ms, and the arrival is a pty
-delivery through a kernel worker that a loaded machine delays by milliseconds (3 ms seen at a
-load of 4, 8 ms at 10: a write stamped late, the next on time). A write stamped late is told
-by the short interval after it (under half the median): it is left out, and the step over it
-is checked from the write before to the one after. Over every window of WINDOW_S or more the
-same bound holds the goal to the rated speed within 5 %. The stamps are on the servo clock, not
-the test's: parts of the log are taken by its length at a moment (the mock flushes it every
-0.1 s).
+its time): an observer independent of the driver. The guard promises (fumsnake_driver.guard)
+that between two of its writes a servo's goal changes by at most the servo's rated speed
+(RX-64 at 14.8 V: 5.36 rad/s, computed here from the ROBOTIS figures) times the interval the
+driver measured between them, to one register unit of rounding. The mock sees the intervals
+differently: it stamps a write with its servo's physics clock, which it steps when a packet
+arrives, in steps of at least 2 ms, and the arrival is a pty delivery through a kernel worker
+that a loaded machine delays by milliseconds (3 ms seen at a load of 4, 8 ms at 10). A write
+stamped late makes the next interval look short (a step of 11 units in 5.7 ms, once, where the
+driver had ~10 ms). So the promise is checked in terms that hold whatever the host does:
+
+- every step against the rated speed over its interval plus STAMP_DELAY_S, the most a stamp
+  may lag its write (a goal that jumps, as issue 17's did by 204 units from one write to the
+  next, is far beyond it);
+- over every window of WINDOW_S or more, the goal's path (the sum of its steps) against the
+  rated speed over the window plus STAMP_DELAY_S: the speed limit within 4 %.
+
+Where the goal must have run at the limit, the steepest 0.1 s window shows it. The stamps are
+on the servo clock, not the test's: parts of the log are taken by its length at a moment (the
+mock flushes it every 0.1 s).
 
 The tests run in file order on one rig; the last one replaces the rig's driver.
 """
@@ -38,23 +45,29 @@ from fumsnake_description.robot_config import load_robot_config
 from support.rclpy_helpers import Collector, Spinner, ros_context
 from support.workspace import NodeProcess, wait_for
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.stack]
 
 CONFIG = load_robot_config('fumsnake5.yaml')
 NAMES = CONFIG.joint_names
 UNIT_RAD = math.radians(300.0 / 1023.0)           # one position register unit
 RATED_RAD_S = 64.0 * (14.8 / 18.5) * 2 * math.pi / 60   # 64 rpm at 18.5 V, scaled to 14.8 V
-STAMP_JITTER_S = 0.003
-#: Windows of writes at least this long are held to the rated speed within 5 %.
-WINDOW_S = 0.1
+#: The most the mock may stamp a goal write later than the driver sent it (its 2 ms clock
+#: steps and a pty delivery on a loaded host), s.
+STAMP_DELAY_S = 0.02
+#: Windows of writes at least this long hold the goal's path to the rated speed within
+#: STAMP_DELAY_S / WINDOW_S = 4 %.
+WINDOW_S = 0.5
+#: The window in which a goal chasing a far target must reach the rated speed.
+SPEED_WINDOW_S = 0.1
 CENTRE = 512
 GAIT_REGS = round(math.radians(25.0) / UNIT_RAD)  # the sidewinding amplitude: 85 units
 COMMAND_TOPIC = '/fumsnake/joint_commands'
 
 
 def allowed_step(dt_s: float, speed_rad_s: float = RATED_RAD_S) -> float:
-    """The largest goal change (register units) a servo can follow between two writes."""
-    return speed_rad_s * (dt_s + STAMP_JITTER_S) / UNIT_RAD + 1.0
+    """The largest goal change (register units) a servo's goal may make over ``dt_s`` of the
+    mock's clock: the speed over the interval as the driver may have had it."""
+    return speed_rad_s * (dt_s + STAMP_DELAY_S) / UNIT_RAD + 1.0
 
 
 #: How long a goal write takes at most to reach the mock's file (s): its 0.1 s flush period
@@ -85,38 +98,58 @@ class GoalLog:
         return out
 
 
-def worst_step_ratio(writes: dict, speed_rad_s: float = RATED_RAD_S,
-                     window_s: float = 0.0) -> tuple[float, str]:
-    """The largest goal change between two writes (``window_s`` 0: consecutive ones; else
-    each write and the first one at least ``window_s`` later) over what the speed allows
-    (<= 1: within the limit), and where."""
+def worst_step_ratio(writes: dict, speed_rad_s: float = RATED_RAD_S) -> tuple[float, str]:
+    """The largest goal change between two consecutive writes over what the speed allows
+    (:func:`allowed_step`; <= 1: within the limit), and where."""
     worst, where = 0.0, ''
     for sid, seq in writes.items():
-        seq = without_late_stamps(seq)
-        j = 0
-        for i, (t0, g0) in enumerate(seq):
-            j = max(j, i + 1)
-            while j < len(seq) and seq[j][0] < t0 + window_s:
-                j += 1
-            if j == len(seq):
-                break
-            t1, g1 = seq[j]
+        for (t0, g0), (t1, g1) in zip(seq, seq[1:], strict=False):
             ratio = abs(g1 - g0) / allowed_step(t1 - t0, speed_rad_s)
             if ratio > worst:
                 worst, where = ratio, f'servo {sid}: {g0} -> {g1} in {1e3 * (t1 - t0):.2f} ms'
     return worst, where
 
 
-def without_late_stamps(seq: list) -> list:
-    """The writes but those stamped late: followed by an interval under half the median
-    (the driver writes at a steady loop rate; a delivery delayed by the machine shortens the
-    interval after it)."""
-    intervals = sorted(b[0] - a[0] for a, b in zip(seq, seq[1:], strict=False))
-    if len(intervals) < 10:
-        return seq
-    short = 0.5 * intervals[len(intervals) // 2]
-    return [w for w, after in zip(seq, seq[1:] + [None], strict=True)
-            if after is None or after[0] - w[0] >= short]
+def windows(seq: list, window_s: float):
+    """Each write's window: (its index, the index of the first write ``window_s`` or more
+    after it)."""
+    j = 0
+    for i, (t0, _) in enumerate(seq):
+        j = max(j, i + 1)
+        while j < len(seq) and seq[j][0] < t0 + window_s:
+            j += 1
+        if j == len(seq):
+            return
+        yield i, j
+
+
+def worst_path_ratio(writes: dict, speed_rad_s: float = RATED_RAD_S,
+                     window_s: float = WINDOW_S) -> tuple[float, str]:
+    """Over every window of ``window_s`` or more, the goal's path (the sum of its register
+    steps) over what the speed allows in it (:func:`allowed_step` of the window, one more
+    unit of rounding at each turn of the goal), and where."""
+    worst, where = 0.0, ''
+    for sid, seq in writes.items():
+        steps = [g1 - g0 for (_, g0), (_, g1) in zip(seq, seq[1:], strict=False)]
+        for i, j in windows(seq, window_s):
+            moves = [d for d in steps[i:j] if d]
+            turns = sum(1 for a, b in zip(moves, moves[1:], strict=False) if (a > 0) != (b > 0))
+            path = sum(abs(d) for d in moves)
+            ratio = path / (allowed_step(seq[j][0] - seq[i][0], speed_rad_s) + turns)
+            if ratio > worst:
+                worst, where = ratio, (f'servo {sid}: {path} units in '
+                                       f'{1e3 * (seq[j][0] - seq[i][0]):.1f} ms from {seq[i]}')
+    return worst, where
+
+
+def fastest_window(writes: dict, window_s: float = SPEED_WINDOW_S) -> float:
+    """The goal's highest mean speed over a window of ``window_s`` or more, rad/s."""
+    fastest = 0.0
+    for seq in writes.values():
+        for i, j in windows(seq, window_s):
+            (t0, g0), (t1, g1) = seq[i], seq[j]
+            fastest = max(fastest, abs(g1 - g0) * UNIT_RAD / (t1 - t0))
+    return fastest
 
 
 class Rogue:
@@ -279,6 +312,8 @@ def test_a_publisher_not_allowed_is_refused_reported_and_the_servos_hold(rig):
     assert all(abs(g - CENTRE) <= GAIT_REGS + 1 for seq in writes.values() for _, g in seq)
     worst, where = worst_step_ratio(writes)
     assert worst <= 1.0, where
+    worst, where = worst_path_ratio(writes)
+    assert worst <= 1.0, where
 
 
 def test_an_allowed_second_publisher_is_reported_and_its_wild_commands_are_approached(rig):
@@ -296,7 +331,12 @@ def test_an_allowed_second_publisher_is_reported_and_its_wild_commands_are_appro
     try:
         status = probe.wait_status('driver_node: command sources', lambda s: level(s) == 1)
         assert status.message.startswith('2 publishers') and 'gait_node' in status.message
-        time.sleep(3.0)
+
+        def both_extremes_reached() -> bool:   # the rogue's 45 and -60 deg, clamped to 30
+            seen = log.writes(start)
+            return all(seq and max(g for _, g in seq) >= CENTRE + 100
+                       and min(g for _, g in seq) <= CENTRE - 100 for seq in seen.values())
+        assert wait_for(both_extremes_reached, 15.0)
         bus = probe.wait_status('driver_node: bus', lambda s: int(value(s, 'rejected_names'))
                                 > rejected['rejected_names'] + 50)
         assert int(value(bus, 'rejected_nonfinite')) > rejected['rejected_nonfinite'] + 50
@@ -313,10 +353,11 @@ def test_an_allowed_second_publisher_is_reported_and_its_wild_commands_are_appro
     assert all(410 <= g <= 614 for g in values)                          # never beyond +-30 deg
     worst, where = worst_step_ratio(writes)
     assert worst <= 1.0, where
-    # over 0.1 s windows: within 5 % of the rated speed, and the goals did run at it (the
-    # rogue's 45 and -60 deg were approached at the servo's speed, not slower)
-    worst, where = worst_step_ratio(writes, window_s=WINDOW_S)
-    assert 0.8 <= worst <= 1.0, where
+    # over windows: the rated speed within 4 %, and the goals did run at it (the rogue's 45
+    # and -60 deg were approached at the servo's speed, not slower)
+    worst, where = worst_path_ratio(writes)
+    assert worst <= 1.0, where
+    assert fastest_window(writes) >= 0.8 * RATED_RAD_S
     assert probe.ground_truth()['refused_goals'] == 0
 
 
@@ -344,7 +385,9 @@ def test_a_killed_driver_restarts_from_the_measured_positions_without_a_jump(rig
     restarted_at = time.monotonic()
     # ramping in, then walking: at 0.5 rad/s the ramp chases a gait that moves at up to
     # 0.84 rad/s, so it meets the gait within about a gait period (3.3 s), as the wave turns
-    time.sleep(5.0)
+    assert wait_for(lambda: goals_follow_the_gait(probe) is None, 15.0), \
+        goals_follow_the_gait(probe)
+    time.sleep(LOG_DELAY_S)
     writes = log.writes(start)
     messages = probe.commands.snapshot()
     received = probe.commands.receive_times[:len(messages)]
@@ -362,24 +405,37 @@ def test_a_killed_driver_restarts_from_the_measured_positions_without_a_jump(rig
         ramp = [(t, g) for t, g in seq if t <= seq[0][0] + distance / (resume + 0.84)]
         worst, where = worst_step_ratio({spec.id: ramp}, resume)
         assert worst <= 1.0, where
+        worst, where = worst_path_ratio({spec.id: ramp}, resume)
+        assert worst <= 1.0, where
     worst, where = worst_step_ratio(writes)
+    assert worst <= 1.0, where
+    worst, where = worst_path_ratio(writes)
     assert worst <= 1.0, where
     # and then the goals follow the gait: sampled through the mock's service, every goal lies
     # within the positions the gait commanded around that moment (+- 3 units)
     for _ in range(10):
-        asked = time.monotonic()
-        goals = probe.ground_truth()['goal_position']
-        answered = time.monotonic()
-        messages = probe.commands.snapshot()
-        received = probe.commands.receive_times[:len(messages)]
-        window = messages[bisect.bisect_left(received, asked - 0.05):
-                          bisect.bisect_right(received, answered)]
-        assert window
-        for spec in CONFIG.servos:
-            regs = [CENTRE + spec.sign * m.points[0].positions[
-                list(m.joint_names).index(spec.joint)] / UNIT_RAD for m in window]
-            assert min(regs) - 3 <= goals[str(spec.id)] <= max(regs) + 3, (
-                spec.id, goals[str(spec.id)], regs[:3],
-                probe.status('driver_node: command sources').message,
-                [(kv.key, kv.value) for kv in probe.status('driver_node: bus').values])
+        off = goals_follow_the_gait(probe)
+        bus = probe.status('driver_node: bus')
+        assert off is None, (off, probe.status('driver_node: command sources').message,
+                             [(kv.key, kv.value) for kv in bus.values])
         time.sleep(0.1)
+
+
+def goals_follow_the_gait(probe) -> tuple | None:
+    """None when every servo's goal, read through the mock's service, lies within the positions
+    the gait commanded around that moment (+- 3 units); else the first that does not: (servo,
+    goal, the first commanded registers)."""
+    asked = time.monotonic()
+    goals = probe.ground_truth()['goal_position']
+    answered = time.monotonic()
+    messages = probe.commands.snapshot()
+    received = probe.commands.receive_times[:len(messages)]
+    window = messages[bisect.bisect_left(received, asked - 0.05):
+                      bisect.bisect_right(received, answered)]
+    assert window, 'no gait command around the moment'
+    for spec in CONFIG.servos:
+        regs = [CENTRE + spec.sign * m.points[0].positions[
+            list(m.joint_names).index(spec.joint)] / UNIT_RAD for m in window]
+        if not min(regs) - 3 <= goals[str(spec.id)] <= max(regs) + 3:
+            return spec.id, goals[str(spec.id)], regs[:3]
+    return None

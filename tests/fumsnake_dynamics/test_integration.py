@@ -1,6 +1,7 @@
 """The simulated robot's plant, mock_bus, driver_node, gait_node and dynamics_node as installed
-processes: a load the model does not know on one servo (an external overload, or a stuck servo
-driving into its jam) is flagged as unexpected load on that joint, from the plant's physics.
+processes (one stack for the module): a load the model does not know on one servo (an external
+overload, or a stuck servo driving into its jam) is flagged as unexpected load on that joint,
+from the plant's physics; each fault is cleared after its test and the flags with it.
 
 The residual of free walking is what the model and the plant disagree by (docs/dynamics.md,
 "The model against the plant": up to ~1.6 N m on fumsnake5 with Eq. 21 offline, ~2.5 N m with
@@ -21,7 +22,7 @@ from fumsnake_description.robot_config import load_robot_config
 from support.rclpy_helpers import Collector, Spinner, ros_context
 from support.workspace import NodeProcess, wait_for
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.stack]
 
 ROBOT = load_robot_config('fumsnake5.yaml')
 RESIDUAL_THRESHOLD_NM = 3.0
@@ -37,8 +38,13 @@ def joint_statuses(array):
     return out
 
 
-@pytest.fixture
-def robot(colcon_install, tmp_path):
+#: Free walking before a fault: this long without an unexpected-load flag on any joint (s).
+HEALTHY_S = 2.0
+
+
+@pytest.fixture(scope='module')
+def robot(colcon_install, tmp_path_factory):
+    tmp_path = tmp_path_factory.mktemp('five_nodes')
     port = str(tmp_path / 'servo_bus')
     plant_port = str(tmp_path / 'plant')
     procs = [
@@ -84,23 +90,46 @@ def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint(robot, fault, alon
     residuals, diagnostics, mock_params, procs = robot
     assert wait_for(lambda: len(residuals.snapshot()) > 100, 30.0), \
         '\n'.join(p.output()[-1500:] for p in procs)
-    time.sleep(2.0)   # walking on the plant's floor
-    healthy_from = len(diagnostics.snapshot())
-    time.sleep(2.0)
-    for array in diagnostics.snapshot()[healthy_from:]:
-        for joint, status in joint_statuses(array).items():
-            assert 'unexpected load' not in status.message, (joint, status.message)
+    # walking on the plant's floor (after the previous test's fault: it was cleared), no joint
+    # flagged for HEALTHY_S
+    assert wait_for(lambda: flagged_for(diagnostics, HEALTHY_S) == set(), 30.0), \
+        flagged_for(diagnostics, HEALTHY_S)
     # what the model and the plant disagree by in free walking: not zero, under the threshold
     recent = residuals.snapshot()[-50:]
     worst = max(abs(e) for m in recent for e in m.effort)
     assert 0.05 < worst < RESIDUAL_THRESHOLD_NM
 
     servo = next(s for s in ROBOT.servos if s.joint == 'joint3_v')
+    set_fault(mock_params, fault, [servo.id])
+    try:
+        check_flagged(residuals, diagnostics, alone)
+    finally:
+        set_fault(mock_params, fault, [])
+
+
+def set_fault(mock_params, fault: str, servo_ids: list[int]) -> None:
     request = SetParameters.Request(parameters=[
-        Parameter(fault, Parameter.Type.INTEGER_ARRAY, [servo.id]).to_parameter_msg()])
+        Parameter(fault, Parameter.Type.INTEGER_ARRAY, servo_ids).to_parameter_msg()])
     assert mock_params.wait_for_service(timeout_sec=5.0)
     future = mock_params.call_async(request)
     assert wait_for(future.done, 5.0) and future.result().results[0].successful
+
+
+def flagged_for(diagnostics, seconds: float) -> set[str] | None:
+    """The joints flagged with unexpected load in the reports of the last ``seconds`` (by the
+    probe's clock); None while the reports cover less than that."""
+    arrays = diagnostics.snapshot()
+    times = diagnostics.receive_times[:len(arrays)]
+    if not times or times[-1] - times[0] < seconds:
+        return None
+    recent = [a for a, t in zip(arrays, times, strict=True) if t >= times[-1] - seconds]
+    return {joint for array in recent for joint, status in joint_statuses(array).items()
+            if 'unexpected load' in status.message}
+
+
+def check_flagged(residuals, diagnostics, alone: bool) -> None:
+    """The injected load on joint3_v is flagged there, with the largest residual (and, when
+    ``alone``, nowhere else)."""
     injected_from = len(diagnostics.snapshot())
     residuals_from = len(residuals.snapshot())
 

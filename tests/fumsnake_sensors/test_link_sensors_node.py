@@ -4,6 +4,7 @@ every run-time fault switch of the mock is seen and recovered from; polls keep t
 
 import math
 import os
+import re
 import signal
 import time
 
@@ -260,15 +261,34 @@ def test_comes_up_without_hardware_and_reports_error(colcon_install, tmp_path):
     assert code == 0, node.log_path.read_text()
 
 
-@pytest.mark.parametrize('params, match', [
+BAD_PARAMETERS = [
     ({'rate_hz': 0.0}, 'rate_hz'),
     ({'rate_hz': 20.0, 'ir_rate_hz': 25.0}, 'ir_rate_hz'),
     # five boards need 80 us + 5 x 500 us = 2.58 ms between polls: at most 387.6 Hz
     ({'rate_hz': 400.0}, 'reply slots of the configured boards allow (2.58 ms, at most 387.6 Hz)'),
     ({'topic_prefix': '/bad prefix'}, 'topic_prefix'),
     ({'sensors_config': 'no_such_calibration.yaml'}, 'no_such_calibration.yaml'),
-])
-def test_bad_parameter_is_a_clear_start_error(colcon_install, tmp_path, params, match):
+]
+
+
+@pytest.mark.parametrize('params, match', BAD_PARAMETERS)
+def test_bad_parameter_is_a_clear_start_error(params, match):
+    """Built in-process as ``main`` builds it: the construction raises the one error that
+    ``main`` prints as its FATAL line (the exit-status test below runs the executable)."""
+    from rclpy.parameter import Parameter as RclpyParameter
+
+    from fumsnake_description.errors import ConfigError
+    from fumsnake_sensors.link_sensors_node import LinkSensorsNode
+
+    with ros_context() as ctx:
+        with pytest.raises((ConfigError, ValueError), match=re.escape(match)):
+            node = LinkSensorsNode(context=ctx, parameter_overrides=[
+                RclpyParameter(name, value=value) for name, value in params.items()])
+            node.destroy_node()
+
+
+def test_a_bad_parameter_exits_2_with_one_fatal_line(colcon_install, tmp_path):
+    params, match = BAD_PARAMETERS[0]
     node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
                        params=params)
     try:

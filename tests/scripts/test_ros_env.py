@@ -67,3 +67,20 @@ def test_no_script_or_test_sets_the_discovery_environment_itself():
                        if p.name not in ('ros_env.py', 'test_ros_env.py')
                        and '__pycache__' not in p.parts and own.search(p.read_text()))
     assert offenders == []
+
+
+@pytest.mark.parametrize('session', [0, 1, 37, 64, 100, 101])
+def test_every_xdist_worker_has_a_safe_domain_of_its_own(session):
+    """pytest-xdist workers (gw0, gw1, ...) of one session never share a domain: gw0 keeps the
+    session's, the others are spread over 1..100 (37 is prime to 100)."""
+    domains = [ros_env.worker_domain_id(session, f'gw{k}') for k in range(8)]
+    assert domains[0] == session
+    assert len(set(domains)) == len(domains)
+    assert all(d in ros_env.SAFE_DOMAIN_IDS for d in domains)
+
+
+def test_a_worker_gets_its_domain_and_the_rest_of_the_set_up():
+    env = ros_env.apply_for_worker('gw1', {'ROS_DOMAIN_ID': '10'})
+    assert env['ROS_DOMAIN_ID'] == str(1 + (10 - 1 + 37) % 100) == '47'
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert ros_env.apply_for_worker(None, {'ROS_DOMAIN_ID': '10'})['ROS_DOMAIN_ID'] == '10'

@@ -14,7 +14,7 @@ import pytest
 from support import ros_env
 from support.workspace import REPO
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.stack]
 
 SEED = 7
 

@@ -48,12 +48,15 @@ def documented_parameters(doc: Path = DOC) -> dict[str, set[str]]:
 
 @dataclass(frozen=True)
 class TfRow:
-    """One row of the "TF tree" table: a transform pattern, its topic and rate (None = static)."""
+    """One row of the "TF tree" table: a transform pattern, its topic, its rate (None = static)
+    and the publisher's parameter that sets it (None: none named)."""
 
     parent: str
     child: str
     topic: str
+    publisher: str
     rate_hz: float | None
+    rate_parameter: str | None
 
 
 def tf_rows(doc: Path = DOC) -> list[TfRow]:
@@ -68,7 +71,8 @@ def tf_rows(doc: Path = DOC) -> list[TfRow]:
             in_table = True
         elif in_table and not set(cells[0]) <= set('-: '):
             parent, child = re.findall(r'`([^`]+)`', cells[0])[:2]
-            rate = re.match(r'([\d.]+) Hz', cells[3])
-            rows.append(TfRow(parent, child, cells[1].strip('`'),
-                              float(rate.group(1)) if rate else None))
+            rate = re.match(r'([\d.]+) Hz(?: \(`(\w+)`\))?', cells[3])
+            rows.append(TfRow(parent, child, cells[1].strip('`'), cells[2].split(':')[0],
+                              float(rate.group(1)) if rate else None,
+                              rate.group(2) if rate else None))
     return rows

@@ -13,10 +13,12 @@ from rclpy.node import Node
 
 
 @contextlib.contextmanager
-def ros_context():
-    """A fresh rclpy Context (own domain from the environment), shut down afterwards."""
+def ros_context(args: list[str] | None = None):
+    """A fresh rclpy Context (own domain from the environment), shut down afterwards;
+    ``args``: its command line (e.g. ``['--ros-args', '--params-file', path]``), which every
+    node built in it reads as ``ros2 run`` gives it."""
     context = Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, args=args)
     try:
         yield context
     finally:

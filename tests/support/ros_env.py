@@ -7,6 +7,14 @@ import sys
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'scripts' / 'lib'))
 
-from ros_env import FASTDDS_PROFILE, SAFE_DOMAIN_IDS, apply, default_domain_id
+from ros_env import (
+    FASTDDS_PROFILE,
+    SAFE_DOMAIN_IDS,
+    apply,
+    apply_for_worker,
+    default_domain_id,
+    worker_domain_id,
+)
 
-__all__ = ['FASTDDS_PROFILE', 'SAFE_DOMAIN_IDS', 'apply', 'default_domain_id']
+__all__ = ['FASTDDS_PROFILE', 'SAFE_DOMAIN_IDS', 'apply', 'apply_for_worker',
+           'default_domain_id', 'worker_domain_id']

@@ -14,7 +14,8 @@ from workspace import (
     colcon_build,
     free_port,
     wait_for,
+    warm_up,
 )
 
 __all__ = ['PACKAGES', 'REPO', 'SRC', 'Install', 'NodeProcess', 'colcon_build', 'free_port',
-           'wait_for']
+           'wait_for', 'warm_up']
