@@ -2,8 +2,10 @@
 xdist worker), one colcon build per test session."""
 
 import fcntl
+import functools
 import os
 from pathlib import Path
+import re
 import sys
 
 import pytest
@@ -24,6 +26,25 @@ ros_env.apply_for_worker(os.environ.get('PYTEST_XDIST_WORKER'))
 for package_dir in sorted(SRC.iterdir()):
     if (package_dir / 'package.xml').is_file():
         sys.path.insert(0, str(package_dir))
+
+
+#: What makes a test module's tests depend on the machine's time: processes, threads, sockets,
+#: ROS (executors, timers, discovery), sleeps. scripts/test runs such tests (marker
+#: ``realtime``, given here) at the normal priority and never beside the stack tests; the
+#: others are pure (inputs in, numbers out) and run at the lowest priority beside them.
+REALTIME_SOURCE = re.compile(r'\b(rclpy|subprocess|multiprocessing|threading|socket|'
+                             r'NodeProcess|PtyServer|RtspServer)\b|time\.sleep\(')
+
+
+@functools.cache
+def _uses_real_time(path: Path) -> bool:
+    return bool(REALTIME_SOURCE.search(path.read_text()))
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if not item.get_closest_marker('stack') and _uses_real_time(Path(item.path)):
+            item.add_marker(pytest.mark.realtime)
 
 
 @pytest.fixture(scope='session')

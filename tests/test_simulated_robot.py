@@ -146,13 +146,23 @@ def test_the_bag_holds_every_topic_without_gaps(run, streams):
     assert expected_topics() <= set(topics), expected_topics() - set(topics)
     for topic in expected_topics():
         assert topics[topic]['count'] == recorded[topic]  # the analysis read every message
-    assert topics['/fumsnake/joint_commands']['rate_hz'] == pytest.approx(100, rel=0.1)
-    assert topics['/joint_states']['rate_hz'] > 80
     # /diagnostics gathers 1-2 Hz reports of many nodes: not one periodic stream
     streams = {topic: stream for topic, stream in streams.items()
                if topic in expected_topics() - {'/diagnostics'}}
     steady_from = max(stream.receive_s[0] for stream in streams.values()) + SETTLE_S
     assert steady_from < RUN_S - STEADY_WINDOW_S, 'the stack took too long to start'
+    # the gait's commands and the driver's samples come at the rates the two nodes report
+    # achieving (the gait's 100 Hz timer; one sample a bus cycle, at most 100 Hz): how fast the
+    # host lets them run is a benchmark's figure (scripts/bench_gait.py, bench_driver.py)
+    for topic, status, key, cap_hz in (
+            ('/fumsnake/joint_commands', 'gait_node: gait', 'achieved_rate_hz', 100.0),
+            ('/joint_states', 'driver_node: bus', 'loop_rate_hz', 100.0)):
+        reported = [float(v[key]) for t, v in _diagnostic_values(run_dir, status)
+                    if t > steady_from]
+        stamps = streams[topic].stamp_s[streams[topic].stamp_s > steady_from]
+        rate = (stamps.size - 1) / (stamps[-1] - stamps[0])
+        assert len(reported) >= 2 and rate == pytest.approx(
+            min(float(np.median(reported)), cap_hz), rel=0.1), (topic, rate, reported)
     for topic, stream in streams.items():
         if topics[topic]['rate_hz'] < 5.0:
             continue

@@ -29,6 +29,20 @@ def default_domain_id(pid: int | None = None) -> int:
     return 1 + (os.getpid() if pid is None else pid) % 100
 
 
+#: Domains a lane of a session is shifted by (pytest runs beside the first, scripts/test): the
+#: lanes 0-2 and two workers of each (:func:`worker_domain_id`: 37 apart) all differ.
+LANE_SHIFT = 25
+
+
+def lane_domain_id(session_domain_id: int, lane: int) -> int:
+    """The domain of lane ``lane`` (0: the session's own) of a session whose domain is
+    ``session_domain_id``: shifted by :data:`LANE_SHIFT` within 1..100, clear of the lane-0
+    workers' (:func:`worker_domain_id`: 37 apart)."""
+    if lane == 0:
+        return session_domain_id
+    return 1 + (session_domain_id - 1 + LANE_SHIFT * lane) % 100
+
+
 def worker_domain_id(session_domain_id: int, worker: str) -> int:
     """The domain of pytest-xdist worker ``worker`` (``gw0``, ``gw1``, ...) in a session whose
     domain is ``session_domain_id``: the session's for gw0, then every 37th of 1..100 (37 is
@@ -69,13 +83,18 @@ def apply(environ: MutableMapping[str, str] | None = None, *,
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print the settings of :func:`apply` on the current environment as shell lines."""
+    """Print the settings of :func:`apply` on the current environment as shell lines;
+    ``--lane N``: with the domain of lane N of the current one (:func:`lane_domain_id`)."""
     args = sys.argv[1:] if argv is None else argv
-    if args:
-        print('usage: ros_env.py   (prints export lines: eval "$(python ros_env.py)")',
+    lane = 0
+    if len(args) == 2 and args[0] == '--lane' and args[1].isdigit():
+        lane = int(args[1])
+    elif args:
+        print('usage: ros_env.py [--lane N]   (prints export lines: eval "$(python ros_env.py)")',
               file=sys.stderr)
         return 2
     env = apply(dict(os.environ))
+    env['ROS_DOMAIN_ID'] = str(lane_domain_id(int(env['ROS_DOMAIN_ID']), lane))
     print('unset ROS_STATIC_PEERS')
     for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID'):
         print(f'export {name}={shlex.quote(env[name])}')

@@ -4,6 +4,7 @@ in-process and without ROS. Expected register values are computed here from the 
 import math
 import time
 
+import numpy as np
 import pytest
 
 from fumsnake_description.robot_config import load_robot_config
@@ -71,14 +72,19 @@ def rig(tmp_path):
         server.stop()
 
 
-def run(ctrl, seconds, command=None, period_s=0.01):
+def run(ctrl, seconds, command=None, period_s=0.01) -> list[float]:
+    """Cycle ``ctrl`` every ``period_s`` for ``seconds`` (wall clock); returns the cycle times
+    it was given."""
     end = time.monotonic() + seconds
+    times = []
     while time.monotonic() < end:
         now = time.monotonic()
+        times.append(now)
         if command is not None:
             ctrl.submit_command(NAMES, command, [0.0] * 8, now)
         ctrl.cycle(now)
         time.sleep(max(0.0, period_s - (time.monotonic() - now)))
+    return times
 
 
 def test_start_up_writes_and_verifies_settings(rig):
@@ -110,11 +116,11 @@ def test_missing_and_wrong_servos_are_named(rig):
 
 def test_command_is_clamped_and_followed(rig):
     mock, _, ctrl = rig
-    run(ctrl, 0.1)
+    times = run(ctrl, 0.1)
     assert ctrl.connected
     command = [math.radians(45.0), -math.radians(45.0), 0.2] + [0.0] * 5
     mock.take_goal_writes()
-    run(ctrl, 1.0, command)
+    times += run(ctrl, 1.0, command)
     writes = mock.take_goal_writes()
     assert max(w.value for w in writes if w.servo_id == 1) == 614
     assert min(w.value for w in writes if w.servo_id == 2) == 410
@@ -123,7 +129,48 @@ def test_command_is_clamped_and_followed(rig):
     sample = ctrl.latest_sample()
     assert math.degrees(sample.positions[0]) == pytest.approx(102 * 300 / 1023, abs=0.01)
     assert sample.positions[2] == pytest.approx(0.2, abs=rx64.POSITION_UNIT_RAD)
-    assert ctrl.loop_rate_hz() == pytest.approx(100, rel=0.2)
+    # the loop rate it reports is that of the cycles it was given (over its last 100; the
+    # first two, connecting and the first connected one, count no interval): how fast a loaded
+    # host lets the loop run is scripts/bench_driver.py's figure
+    last = times[2:][-100:]
+    assert ctrl.loop_rate_hz() == pytest.approx((len(last) - 1) / (last[-1] - last[0]))
+
+
+def test_each_goal_moves_by_the_rated_speed_over_the_measured_interval(rig):
+    """The guard's step is the servo's rated speed times the interval the controller measured
+    since its last write to that servo (the cycle times it is given, irregular here: 2-60 ms,
+    and once a pause beyond the cap), never a nominal period's worth; at most
+    MAX_GOAL_DT_S's worth after any pause. Far targets (+-45 deg) keep the goals at the limit."""
+    from fumsnake_driver.controller import MAX_GOAL_DT_S
+
+    mock, _, ctrl = rig
+    run(ctrl, 0.1)
+    assert ctrl.connected
+    rated = CONFIG.servo_model.no_load_speed_rad_s
+    rng = np.random.default_rng(3)
+    intervals = np.concatenate([rng.uniform(0.002, 0.06, 60), [0.25],
+                                rng.uniform(0.002, 0.06, 40)])
+    now = time.monotonic()
+    ctrl.cycle(now)
+    mock.take_goal_writes()
+    steps = []   # (interval, largest change of any servo's goal), one per cycle
+    previous = {s.id: s.get(rx64.Addr.GOAL_POSITION) for s in mock.servos}
+    for k, dt in enumerate(intervals):
+        now += dt
+        target = math.radians(45.0) * (1 if (k // 20) % 2 == 0 else -1)
+        ctrl.submit_command(NAMES, [target] * 8, [0.0] * 8, now)
+        ctrl.cycle(now)
+        writes = mock.take_goal_writes()
+        assert {w.servo_id for w in writes} == set(CONFIG.servo_ids)   # one write each
+        change = max(abs(w.value - previous[w.servo_id]) for w in writes)
+        previous.update({w.servo_id: w.value for w in writes})
+        steps.append((dt, change))
+    for dt, change in steps:
+        allowed = rated * min(dt, MAX_GOAL_DT_S) / rx64.POSITION_UNIT_RAD + 1.0
+        assert change <= allowed, (dt, change, allowed)
+    # and the goals did move at the rated speed where the intervals were long
+    assert max(change / (rated * min(dt, MAX_GOAL_DT_S) / rx64.POSITION_UNIT_RAD)
+               for dt, change in steps if dt > 0.03) > 0.8
 
 
 def test_moving_speed_adds_catch_up_on_the_position_error(rig):

@@ -84,3 +84,25 @@ def test_a_worker_gets_its_domain_and_the_rest_of_the_set_up():
     assert env['ROS_DOMAIN_ID'] == str(1 + (10 - 1 + 37) % 100) == '47'
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert ros_env.apply_for_worker(None, {'ROS_DOMAIN_ID': '10'})['ROS_DOMAIN_ID'] == '10'
+
+
+@pytest.mark.parametrize('session', [0, 1, 37, 50, 64, 100, 101])
+def test_the_lanes_and_their_workers_never_meet(session):
+    """scripts/test runs three lanes of pytest (the stack tests in one process, the pure and
+    the realtime tests with two workers each): every process its own domain, all safe."""
+    domains = [ros_env.worker_domain_id(ros_env.lane_domain_id(session, lane), f'gw{k}')
+               for lane in range(3) for k in range(2)]
+    assert len(set(domains)) == len(domains) and all(d in ros_env.SAFE_DOMAIN_IDS
+                                                     for d in domains)
+    assert ros_env.lane_domain_id(session, 0) == session
+
+
+def test_the_shell_form_takes_a_lane():
+    env = {k: v for k, v in os.environ.items() if not k.startswith('ROS_')}
+    env['ROS_DOMAIN_ID'] = '20'
+    out = subprocess.run([sys.executable, str(SCRIPT), '--lane', '1'], env=env,
+                         capture_output=True, text=True, check=True).stdout
+    assert 'export ROS_DOMAIN_ID=45' in out
+    bad = subprocess.run([sys.executable, str(SCRIPT), '--lane'], env=env,
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and 'usage' in bad.stderr

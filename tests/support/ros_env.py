@@ -13,8 +13,9 @@ from ros_env import (
     apply,
     apply_for_worker,
     default_domain_id,
+    lane_domain_id,
     worker_domain_id,
 )
 
 __all__ = ['FASTDDS_PROFILE', 'SAFE_DOMAIN_IDS', 'apply', 'apply_for_worker',
-           'default_domain_id', 'worker_domain_id']
+           'default_domain_id', 'lane_domain_id', 'worker_domain_id']
