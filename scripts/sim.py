@@ -162,12 +162,13 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
     for package, exe in sim_nodes(args):
         if exe in DEV_COMMANDS:
             continue
+        if exe in ('mock_bus', 'mock_link_boards') and 'plant' in overrides:
+            # they attach to its port (the plant and the dynamics node start side by side)
+            wait_for(plant_port_path(overrides).exists, 30.0)
         nodes.append(NodeProcess(install, package, exe, log_dir=run_dir / 'logs',
                                  args=['--ros-args', *files]))
         if exe in ('mock_bus', 'mock_link_boards'):
             time.sleep(0.3)  # let the pty symlinks appear before their clients start
-        if exe == 'plant':
-            wait_for(plant_port_path(overrides).exists, 30.0)  # the mocks attach to its port
         if exe == 'dynamics_node':
             # up before the others start: its start-up (numba, the compiled kernels, the
             # model) needs ~4 s of a core, and among eight starting nodes beside the running
@@ -180,6 +181,27 @@ def start_stack(install: Install, args, run_dir: Path) -> list[NodeProcess]:
 
 def _logged_or_gone(node: NodeProcess, text: str) -> bool:
     return text in node.output() or not node.alive()
+
+
+#: The order the stack stops in, a wave at a time (each wave's nodes together): the robot's
+#: nodes first, then the mocks and the model, the plant last: the driver never sees its bus
+#: vanish, nor a mock its plant.
+STOP_WAVES = (set(ROBOT_SIDE) | set(DEV_COMMANDS),
+              {'mock_bus', 'mock_link_boards', 'mock_camera', 'dynamics_node'},
+              {'plant'})
+
+
+def stop_stack(nodes: list[NodeProcess]) -> dict[str, int | None]:
+    """Stop ``nodes`` by :data:`STOP_WAVES` (SIGINT to a wave's nodes at once, then wait for
+    each); returns every node's exit code."""
+    codes = {}
+    waves = [[n for n in nodes if n.name in wave] for wave in STOP_WAVES]
+    waves.append([n for n in nodes if not any(n.name in wave for wave in STOP_WAVES)])
+    for wave in waves:
+        for node in wave:
+            node.interrupt()
+        codes.update({node.name: node.stop() for node in wave})
+    return codes
 
 
 def run_parameters(run_dir: Path) -> dict:
@@ -247,8 +269,7 @@ def main(argv=None) -> int:
     try:
         status = monitor(nodes, args, run_dir, stop)
     finally:
-        # robot nodes first, mocks and plant last: the driver never sees its bus vanish
-        codes = {n.name: n.stop() for n in reversed(nodes)}
+        codes = stop_stack(nodes)
         if 'plant' not in args.without:
             Path(run_parameters(run_dir)['plant']['port']).unlink(missing_ok=True)
     bad = {name: code for name, code in codes.items() if code not in (0, None)}

@@ -182,9 +182,10 @@ class Supervisor:
     def stop(self) -> dict[str, int | None]:
         """Stop every node; exit codes by node (None: its exit was recorded already: it
         waits for its restart, or it is gone)."""
-        # robot nodes first, mocks and plant last: the driver never sees its bus vanish
+        # robot nodes first, mocks and plant last (sim.STOP_WAVES): the driver never sees its
+        # bus vanish
         done = set(self._restart_at) | self.gone
-        codes = {name: node.stop() for name, node in reversed(list(self.nodes.items()))}
+        codes = sim.stop_stack(list(self.nodes.values()))
         return {name: None if name in done else code for name, code in codes.items()}
 
 

@@ -130,6 +130,7 @@ class NodeProcess:
                 argv += ['-p', f'{key}:={_param_text(value)}']
         self.argv = argv
         self.log_path = Path(log_dir) / f'{name}.log'
+        self._interrupted = False
         self._log = open(self.log_path, 'w')
         # stdin closed: a background process group reading the terminal would be stopped
         self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=self._log,
@@ -139,13 +140,21 @@ class NodeProcess:
     def alive(self) -> bool:
         return self.proc.poll() is None
 
-    def stop(self, timeout_s: float = 10.0) -> int:
-        """SIGINT the process group, wait; SIGKILL after ``timeout_s``. Returns the exit code."""
-        if self.proc.poll() is None:
+    def interrupt(self) -> None:
+        """SIGINT the process group once (as Ctrl-C does), without waiting: :meth:`stop`
+        waits. A second Ctrl-C would interrupt the node's own clean shutdown."""
+        if self.proc.poll() is None and not self._interrupted:
+            self._interrupted = True
             try:
                 os.killpg(self.proc.pid, signal.SIGINT)
             except ProcessLookupError:
                 pass
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        """SIGINT the process group (unless :meth:`interrupt` did), wait; SIGKILL after
+        ``timeout_s``. Returns the exit code."""
+        if self.proc.poll() is None:
+            self.interrupt()
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:

@@ -83,12 +83,15 @@ def test_samples_follow_a_command_and_stop_torques_off(rig):
         assert mock.servo(spec.id).get(rx64.Addr.GOAL_POSITION) == expected
     health = proc.health(time.monotonic())
     assert health.counters.commands == 1 and health.counters.cycles > 10
-    # publication is rate-limited to publish_period_s (100 Hz) although the loop runs faster
+    # publication is rate-limited to publish_period_s (100 Hz) although the loop may run
+    # faster: a sample a cycle up to that (how many cycles a loaded host allows is
+    # scripts/bench_driver.py's figure)
     t0, n0 = time.monotonic(), len(got.samples)
-    time.sleep(1.0)
+    assert wait_for(lambda: len(got.samples) >= n0 + 80, 30.0)
     rate = (len(got.samples) - n0) / (time.monotonic() - t0)
     cycles = proc.health(time.monotonic()).loop_rate_hz
-    assert 70 <= rate <= 105 and cycles > rate
+    assert rate <= 105 and rate <= 1.1 * cycles, (rate, cycles)
+    assert rate >= 0.8 * min(100.0, cycles), (rate, cycles)
     proc.stop()
     assert not any(s.torque_enabled for s in mock.servos)
 

@@ -14,6 +14,7 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_gait.gait import GaitState, eq20, preset
 from fumsnake_gait.gait_node import COMMAND_TOPIC, GaitNode
 from support.rclpy_helpers import Collector, Spinner, ros_context
+from support.workspace import wait_for
 
 LIMIT = math.radians(30.0)
 
@@ -38,16 +39,18 @@ def stamp_s(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
+def stamp_period_s(commands, count: int) -> float:
+    """The median time between the stamps of the next ``count`` commands (the node's timer:
+    how often a loaded host lets it fire is scripts/bench_gait.py's figure)."""
+    first = len(commands.snapshot())
+    assert wait_for(lambda: len(commands.snapshot()) >= first + count, 30.0)
+    return float(np.median(np.diff([stamp_s(m) for m in commands.snapshot()[first:]])))
+
+
 def test_publishes_at_the_configured_rate_with_stamped_commands(gait):
     node, _, commands, _ = gait
-    time.sleep(0.5)  # discovery
-    first = len(commands.snapshot())
-    time.sleep(2.0)
+    assert stamp_period_s(commands, 150) == pytest.approx(0.01, abs=0.001)
     msgs = commands.snapshot()
-    rate = (len(msgs) - first) / 2.0
-    assert rate == pytest.approx(100.0, rel=0.15)
-    periods = np.diff([stamp_s(m) for m in msgs[first:]])
-    assert np.median(periods) == pytest.approx(0.01, abs=0.001)
     msg = msgs[-1]
     robot = load_robot_config('fumsnake5.yaml')
     assert list(msg.joint_names) == list(robot.joint_names)
@@ -120,8 +123,9 @@ def test_rejected_parameter_set_leaves_the_running_gait_untouched(gait, changes,
     assert {name: node.get_parameter(name).value for name in changes} == values_before
     assert node.rejected_count == 1
     count = len(commands.snapshot())
-    time.sleep(1.2)
-    assert len(commands.snapshot()) > count + 50  # still publishing
+    assert wait_for(lambda: len(commands.snapshot()) > count + 50, 30.0)  # still publishing
+    reports = len(diagnostics.snapshot())
+    assert wait_for(lambda: len(diagnostics.snapshot()) > reports, 10.0)  # a report since
     status = diagnostics.snapshot()[-1].status[0]
     values = {kv.key: kv.value for kv in status.values}
     assert values['rejected_parameter_sets'] == '1'
@@ -144,10 +148,8 @@ def test_valid_change_applies_and_a_preset_fills_the_other_parameters(gait):
 def test_rate_change_takes_effect(gait):
     node, _, commands, _ = gait
     assert node.set_parameters([Parameter('rate_hz', value=50.0)])[0].successful
-    time.sleep(0.3)
-    first = len(commands.snapshot())
-    time.sleep(2.0)
-    assert (len(commands.snapshot()) - first) / 2.0 == pytest.approx(50.0, rel=0.15)
+    stamp_period_s(commands, 5)    # the timer made anew
+    assert stamp_period_s(commands, 60) == pytest.approx(0.02, abs=0.002)
 
 
 def test_invalid_overrides_at_start_are_one_clear_error():

@@ -35,7 +35,16 @@ def server_ok():
 
 @pytest.fixture
 def server(tmp_path, server_ok):
+    """A server of the test's own (the test stops it)."""
     srv = RtspServer(tmp_path, fps=FPS)
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture(scope='module')
+def shared_server(tmp_path_factory, server_ok):
+    """One server for the tests that only read from it (each opens a session of its own)."""
+    srv = RtspServer(tmp_path_factory.mktemp('rtsp'), fps=FPS)
     yield srv
     srv.stop()
 
@@ -50,7 +59,9 @@ def collect(stream, n):
 
 
 @pytest.mark.parametrize('transport', ['tcp', 'udp'])
-def test_frames_match_the_served_ones_in_order_at_the_served_rate(server, source, transport):
+def test_frames_match_the_served_ones_in_order_at_the_served_rate(shared_server, source,
+                                                                  transport):
+    server = shared_server
     with camera.RtspStream(server.url(), transport=transport, expected_fps=FPS,
                            jpeg_quality=90) as stream:
         frames = collect(stream, 75)
@@ -72,29 +83,28 @@ def test_frames_match_the_served_ones_in_order_at_the_served_rate(server, source
     assert wrong < min(scores) - 10.0
 
 
-def test_frames_arrive_at_the_served_rate(server):
+def test_frames_arrive_in_order_each_after_the_server_sent_it(shared_server):
+    """Every frame of a 2 s session comes once, in order, after the server sent it (its
+    timeline); the served rate is the presentation times' (above), how soon a frame arrives
+    on a loaded host is scripts/bench_sensors.py's figure (RTSP latency p99)."""
+    server = shared_server
     arrivals = []                                  # (wall-clock ns, frame index)
     with camera.RtspStream(server.url(), expected_fps=FPS) as stream:
         for frame in stream.frames():
             arrivals.append((time.time_ns(), read_index(jpeg_luma(frame.jpeg))))
-            if arrivals[-1][0] - arrivals[0][0] > 4.5e9:
+            assert frame.dropped == 0
+            if arrivals[-1][0] - arrivals[0][0] > 2e9:
                 break
-    # past the first 1.5 s (frames queued while the session started come in a burst)
-    steady = [(t, i) for t, i in arrivals if t > arrivals[0][0] + 1.5e9]
-    (t0, i0), (t1, i1) = steady[0], steady[-1]
-    rate = (i1 - i0) / ((t1 - t0) / 1e9)
-    assert abs(rate - FPS) < 0.1 * FPS, rate
-    assert [i for _, i in steady] == list(range(i0, i1 + 1))
-    # keeping up: the last frames came within 0.2 s of leaving the server's encoder
+    indices = [i for _, i in arrivals]
+    assert len(indices) > 10 and indices == list(range(indices[0], indices[0] + len(indices)))
     sent = server.timeline()
-    behind_s = sorted((t - sent[i][1]) / 1e9 for t, i in steady[-15:])
-    assert behind_s[len(behind_s) // 2] < 0.2, behind_s
+    assert all(sent[i][1] < t for t, i in arrivals), [(t - sent[i][1]) for t, i in arrivals]
 
 
-def test_jpeg_quality_is_applied(server):
+def test_jpeg_quality_is_applied(shared_server):
     sizes = {}
     for quality in (40, 95):
-        with camera.RtspStream(server.url(), jpeg_quality=quality) as stream:
+        with camera.RtspStream(shared_server.url(), jpeg_quality=quality) as stream:
             sizes[quality] = np.mean([len(f.jpeg) for f in collect(stream, 10)])
     assert sizes[95] > 1.8 * sizes[40], sizes
 

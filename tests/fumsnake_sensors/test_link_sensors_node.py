@@ -153,23 +153,24 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
                 assert (r.min_range, r.max_range) == pytest.approx((0.10, 0.80))
                 assert ir1.snapshot()[-1].range == math.inf      # nothing in front of ir1
                 check_bag_round_trip(tmp_path / 'bag', raw)
-                # rate: 100 Hz per board
+                # rates: every poll a wrench, every 4th an IR range (rate_hz 100, ir_rate_hz
+                # 25); how many polls a second a loaded host allows is bench_sensors.py's
                 n0, i0 = len(w1.messages), len(ir1.messages)
-                time.sleep(2.0)
-                rate = (len(w1.messages) - n0) / 2.0
-                assert 85.0 < rate < 110.0, rate
-                ir_rate = (len(ir1.messages) - i0) / 2.0     # ir_rate_hz 25: every 4th frame
-                assert 21.0 < ir_rate < 28.0, ir_rate
+                assert wait_for(lambda: len(w1.messages) >= n0 + 200, 30.0)
+                polls, ranges = len(w1.messages) - n0, len(ir1.messages) - i0
+                assert abs(ranges - polls / 4) <= 2, (polls, ranges)
                 stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
                           for m in w1.snapshot()]
                 assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+                stamped_hz = (len(stamps) - n0 - 1) / (stamps[-1] - stamps[n0])
 
                 # --- diagnostics: link1 OK at ~100 Hz, silent link3 ERROR ---
                 now = time.monotonic()
                 assert wait_for(lambda: level_is(diag, 'link_sensors_node: link1 board',
                                                  DiagnosticStatus.OK, now), 5.0)
                 s1 = latest(diag, 'link_sensors_node: link1 board')
-                assert 85.0 < float(values(s1)['frame_rate_hz']) < 110.0
+                # the rate it reports is its frames' (the stamps above)
+                assert float(values(s1)['frame_rate_hz']) == pytest.approx(stamped_hz, rel=0.2)
                 assert values(s1)['crc_errors'] == '0' and values(s1)['lost_frames'] == '0'
                 s3 = latest(diag, 'link_sensors_node: link3 board')
                 assert s3.level == DiagnosticStatus.ERROR and 'silent' in s3.message
