@@ -189,10 +189,11 @@ def test_the_servos_report_the_plants_temperature_and_every_stream_is_there(trut
 
 #: The wall's face (x of its side towards the snake), its extent, and the run: the first shell
 #: reaches the face ~10 s after the joints start walking (18.9 s into a run whose stack came up
-#: 3.1 s late), and the run goes on long enough after it for the flag to rise.
+#: 3.1 s late), and the run goes on long enough after it for the body to push and the flag to
+#: rise (a 32 s run ended before it did, once).
 WALL_FACE_X = -0.15
 WALL_HALF_WIDTH_M, WALL_HEIGHT_M = 2.0, 1.0
-WALL_S = 32
+WALL_S = 40
 #: The dynamics node's unexpected-load threshold for this run: above what the model and the
 #: plant disagree by in free motion on this gait (max 1.6 N m at joint2_v after the start,
 #: docs/dynamics.md "The model against the plant"), so only something the model does not know

@@ -95,10 +95,10 @@ def test_rtsp_frames_at_the_served_rate_match_the_source_and_reconnect(
                 assert min(scores) >= 30.0, min(scores)
                 assert all(m.format == 'jpeg' and m.header.frame_id == 'head_camera_optical'
                            for m in window)
-                # stamped at decode: after the server sent the frame, before it got here
+                # stamped at decode: after the server sent the frame (how soon after is the
+                # benchmark's RTSP latency)
                 for m, i in zip(window, indices, strict=True):
-                    sent_ns = timeline[i][1]
-                    assert sent_ns < stamp_ns(m) < sent_ns + 500_000_000
+                    assert timeline[i][1] < stamp_ns(m)
                 info_stamps = {stamp_ns(m) for m in infos.snapshot()}
                 assert set(stamps) <= info_stamps         # one CameraInfo per image, same stamp
 

@@ -33,7 +33,22 @@ def test_wrench(frame_id):
         expect.header.stamp = stamp
         (expect.wrench.force.x, expect.wrench.force.y, expect.wrench.force.z,
          expect.wrench.torque.x, expect.wrench.torque.y, expect.wrench.torque.z) = values
-        assert raw.fill(stamp, values) == serialize_message(expect)
+        filled, serialized = raw.fill(stamp, values), serialize_message(expect)
+        # the CDR padding before the doubles (after the frame id) is whatever the serializer's
+        # buffer held (seen to differ between two serializations of one message, so byte
+        # equality failed by chance): every other byte agrees
+        pad = padding(frame_id)
+        assert len(filled) == len(serialized) and len(pad) < 8
+        assert [b for i, b in enumerate(filled) if i not in pad] == \
+            [b for i, b in enumerate(serialized) if i not in pad]
+
+
+def padding(frame_id: str) -> range:
+    """The byte offsets of a WrenchStamped's CDR padding: after the encapsulation (4), the
+    stamp (8), the string's length (4) and its bytes with the terminating NUL, to the
+    doubles' 8-byte alignment (counted from the end of the encapsulation)."""
+    end = 4 + 8 + 4 + len(frame_id.encode()) + 1
+    return range(end, end + (-(end - 4)) % 8)
 
 
 @pytest.mark.parametrize('value', [0.0, 0.1234, 0.8, math.inf, -math.inf])
