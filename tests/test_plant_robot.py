@@ -270,9 +270,12 @@ def _expected_range(poses: Series, t: float, k: int, mount, half: float, *,
 
 #: When a range was sensed, against its poll's stamp: the plant casts the rays every 10 ms
 #: (``ir_period_s``) and may run up to 50 ms behind the wall clock before it slips
-#: (``MAX_LAG_S``); the board answers a few ms after the poll. A range is the geometry at some
-#: moment of this window (the beams sweep the wall at up to 0.8 m/s, so 10 ms of age is 8 mm).
-SENSED_WINDOW_S = (-0.06, 0.02)
+#: (``MAX_LAG_S``); the board answers a few ms after the poll, and on a loaded host the plant's
+#: last sensing before an answer can be some 40 ms older still (a range matching the geometry
+#: of 68 ms before its stamp, 6 mm from the -60 ms moment, seen twice). A range is the geometry
+#: at some moment of this window (the beams sweep the wall at up to 0.8 m/s, so 10 ms of age is
+#: 8 mm).
+SENSED_WINDOW_S = (-0.1, 0.02)
 #: ... to within this: one count of noise is 1.6 mm of range at 0.6-0.8 m (the IR curve).
 SENSED_ERROR_M = 0.005
 

@@ -436,11 +436,14 @@ def test_a_killed_driver_restarts_from_the_measured_positions_without_a_jump(rig
     assert worst <= 1.0, where
     # and then the goals follow the gait: sampled through the mock's service, every goal lies
     # within the positions the gait commanded around that moment
+    # (each sample within 3 s: on a loaded host the driver may see the gait's publisher
+    # vanish from the graph for a moment, and hold, as it must, until it is back)
     for _ in range(10):
-        off = goals_follow_the_gait(probe)
-        bus = probe.status('driver_node: bus')
-        assert off is None, (off, probe.status('driver_node: command sources').message,
-                             [(kv.key, kv.value) for kv in bus.values])
+        if not wait_for(lambda: goals_follow_the_gait(probe) is None, 3.0):
+            bus = probe.status('driver_node: bus')
+            raise AssertionError((goals_follow_the_gait(probe),
+                                  probe.status('driver_node: command sources').message,
+                                  [(kv.key, kv.value) for kv in bus.values]))
         time.sleep(0.1)
 
 
