@@ -291,7 +291,10 @@ def test_lookahead_warns_before_the_torque_arrives(paper_config, executor_class)
         node = DynamicsNode(context=context, parameter_overrides=[
             Parameter('robot_config', value='paper_sim.yaml'),
             Parameter('continuous_torque_fraction', value=fraction),
-            Parameter('governor_enabled', value=False)])   # the warning, not the governor
+            # the warning, not the governor; and not a gap of the stream: both nodes share
+            # this process's GIL, which a loaded host once held from them for 0.254 s
+            Parameter('max_command_gap_s', value=2.0),
+            Parameter('governor_enabled', value=False)])
         probe = Node('dynamics_probe', context=context)
         efforts = Collector(probe, JointState, PREDICTED_EFFORT_TOPIC, DEEP)
         diagnostics = Collector(probe, DiagnosticArray, '/diagnostics', DEEP)
