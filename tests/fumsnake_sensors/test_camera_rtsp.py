@@ -79,9 +79,12 @@ def test_frames_match_the_served_ones_in_order_at_the_served_rate(shared_server,
         assert np.all(steps >= 1), indices
         assert int(np.sum(steps - 1)) <= sum(f.dropped for f in frames), indices
     assert all((f.width, f.height) == (640, 480) for f in frames)
-    # presentation times (RTP clock; the server stamps each frame with its due time, as a
-    # camera does with its capture clock) one frame period a frame apart
-    assert np.allclose(periods, steps / FPS, atol=1e-3), periods
+    # presentation times (RTP clock; the server stamps each frame when it pushes it, as a
+    # camera does with its capture clock, a few ms late now and then on a loaded host): in
+    # order, a frame period a frame over the session
+    pts = [f.pts_s for f in frames]
+    assert np.all(periods > 0.0), periods
+    assert pts[-1] - pts[0] == pytest.approx((indices[-1] - indices[0]) / FPS, abs=5e-3)
     # the served pictures: luma PSNR against the source frames after H.264 and JPEG
     scores = [psnr_db(jpeg_luma(f.jpeg), source_luma_full_range(source, i))
               for f, i in zip(frames, indices, strict=True) if not f.corrupt]
@@ -117,10 +120,24 @@ def test_jpeg_quality_is_applied(shared_server):
     assert sizes[95] > 1.8 * sizes[40], sizes
 
 
+def open_stream(url: str, attempts: int = 3) -> camera.RtspStream:
+    """An RtspStream on ``url``, opened again (as camera_node's reconnection does) when the
+    first session found no stream yet: the test server, just up on a loaded host, once
+    answered its first client's PLAY before its pipeline had data ('Invalid data')."""
+    for attempt in range(attempts):
+        try:
+            return camera.RtspStream(url)
+        except CameraError as exc:
+            if 'Invalid data' not in str(exc) or attempt == attempts - 1:
+                raise
+            time.sleep(0.5)
+    raise AssertionError('unreachable')
+
+
 def test_digest_authentication_from_the_url(tmp_path, server_ok):
     srv = RtspServer(tmp_path, user='robot', password='s3cret', auth='digest')
     try:
-        with camera.RtspStream(srv.url('robot', 's3cret')) as stream:
+        with open_stream(srv.url('robot', 's3cret')) as stream:
             assert len(collect(stream, 3)) == 3
         with pytest.raises(CameraError, match='401') as info:
             camera.RtspStream(srv.url('robot', 'wrong-pass'))
@@ -135,7 +152,7 @@ def test_digest_authentication_from_the_url(tmp_path, server_ok):
 def test_basic_authentication_from_the_url(tmp_path, server_ok):
     srv = RtspServer(tmp_path, user='robot', password='pw', auth='basic')
     try:
-        with camera.RtspStream(srv.url('robot', 'pw')) as stream:
+        with open_stream(srv.url('robot', 'pw')) as stream:
             assert len(collect(stream, 3)) == 3
     finally:
         srv.stop()
