@@ -18,6 +18,8 @@
   <exec_depend>fumsnake_driver</exec_depend>
   <exec_depend>fumsnake_sensors</exec_depend>
   <exec_depend>fumsnake_dynamics</exec_depend>
+  <!-- use_mock:=true / sim.launch.py start its plant (MuJoCo: an optional pip pin, README) -->
+  <exec_depend>fumsnake_sim</exec_depend>
 
   <export>
     <build_type>ament_python</build_type>

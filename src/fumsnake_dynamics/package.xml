@@ -21,19 +21,24 @@
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>fumsnake_description</exec_depend>
   <exec_depend>fumsnake_gait</exec_depend>
+  <!-- identify: the link boards' calibration and geometry -->
+  <exec_depend>fumsnake_sensors</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- rosdep key python3-numba exists (rosdistro python.yaml: debian; ubuntu bionic/focal only
-       in the version checked): on Ubuntu noble install numba==0.68.1 with pip if rosdep cannot -->
+  <!-- python3-numba gives Ubuntu's numba; the README's pip pin numba==0.68.1 (the version the
+       model is tested with) is the one imported (user site before dist-packages) -->
   <exec_depend>python3-numba</exec_depend>
-  <!-- analyze / reindex read and write rosbag2 bags with rosbags==0.11.9 and mcap==1.6.0
-       (pure Python; installed with pip, README "On the robot") -->
+  <!-- analyze / reindex / identify read and write rosbag2 bags with rosbags==0.11.9 and
+       mcap==1.6.0, damaged chunks with lz4 and backports.zstd: pip pins of the README (no apt
+       package; rosdep's python3-rosbags-pip is unpinned) -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <!-- MuJoCo (pip mujoco==4.0.1, no rosdep key): the independent engine of the model tests -->
+  <!-- MuJoCo (pip mujoco==4.0.1; rosdep's python3-mujoco-pip is unpinned): the independent
+       engine of the model tests -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -4,7 +4,7 @@
   <name>fumsnake_sim</name>
   <version>0.1.0</version>
   <description>
-    The simulated FUM-Snake 5's physics: one MuJoCo world (the robot of the robot config, its RX-64 servos, the floor, the scene's bodies) behind the mock servo bus and the mock link boards, and the ground truth it publishes. Development machines and CI only; the robot does not need it.
+    The simulated FUM-Snake 5's physics: one MuJoCo world (the robot of the robot config, its RX-64 servos, the floor, the scene's bodies) behind the mock servo bus and the mock link boards, and the ground truth it publishes. On the robot only for sim.launch.py (optional: MuJoCo is a pip pin of the README).
   </description>
   <maintainer email="fumsnake@example.org">FUM-Snake 5 developers</maintainer>
   <license>Apache-2.0</license>
@@ -21,9 +21,11 @@
   <exec_depend>fumsnake_gait</exec_depend>
   <exec_depend>fumsnake_dynamics</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <!-- rosdep key python3-numba: see fumsnake_dynamics/package.xml (pip numba==0.68.1) -->
+  <!-- python3-numba: see fumsnake_dynamics/package.xml (pip numba==0.68.1 is imported) -->
   <exec_depend>python3-numba</exec_depend>
-  <!-- MuJoCo has no rosdep key: pip install mujoco==4.0.1 (requirements.txt) -->
+  <!-- run_plant's bag: rosbags==0.11.9, a pip pin of the README (see fumsnake_dynamics) -->
+  <!-- MuJoCo: the README's optional pip pin mujoco==4.0.1 (rosdep has only the unpinned
+       python3-mujoco-pip; the plant is validated against 4.0.1) -->
 
   <test_depend>python3-pytest</test_depend>
 
