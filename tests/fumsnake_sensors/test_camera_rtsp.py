@@ -1,6 +1,7 @@
 """RtspStream (PyAV) against a real RTSP server: the GStreamer RTSP server of the distribution
 serving H.264 (x264) of known frames on 127.0.0.1; plus the pure helpers around it."""
 
+import re
 import time
 import types
 
@@ -185,9 +186,24 @@ def test_without_pyav_is_a_clear_error():
 
 
 def test_pyav_without_h264_is_a_clear_error():
-    fake = types.SimpleNamespace(__version__='0.0', codecs_available={'mjpeg'})
+    fake = types.SimpleNamespace(__version__='12.0.0', codecs_available={'mjpeg'})
     with pytest.raises(BackendUnavailableError, match='no H.264 decoder'):
         camera.require_pyav(lambda: fake)
+
+
+@pytest.mark.parametrize('version, supported', [
+    ('10.0.0', False), ('10.99', False), ('11.0.0', True), ('11.0.0rc1', True),
+    ('12.3.0', True), ('18.1.1', True), ('100.0', True)])
+def test_pyav_older_than_the_oldest_supported_is_a_clear_error(version, supported):
+    """Debian 12's python3-av is 10.0.0: below MIN_PYAV (Ubuntu 24.04's 11.0.0)."""
+    fake = types.SimpleNamespace(__version__=version, codecs_available={'h264'})
+    if supported:
+        assert camera.require_pyav(lambda: fake) is fake
+    else:
+        with pytest.raises(BackendUnavailableError,
+                           match=rf'PyAV 11\.0 or later .*PyAV {re.escape(version)} is too old'):
+            camera.require_pyav(lambda: fake)
+    assert camera.MIN_PYAV == (11, 0)
 
 
 def test_the_pinned_pyav_decodes_h264():

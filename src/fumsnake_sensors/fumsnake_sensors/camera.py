@@ -242,12 +242,26 @@ def open_mjpeg(url: StreamUrl, *, timeout_s: float) -> tuple[socket.socket, Mjpe
 # --- RTSP/H.264 (PyAV: FFmpeg's RTSP client and H.264 decoder) -----------------------------
 
 RTSP_TRANSPORTS = ('tcp', 'udp')
-_PYAV_HINT = ('RTSP/H.264 needs PyAV (pip: av, pinned in requirements.txt; robot: apt install '
-              'python3-av, see docs/sensors.md); MJPEG over http:// needs nothing extra')
+#: The oldest PyAV the RTSP path supports: Ubuntu 24.04's python3-av 11.0.0, the robot's
+#: (docs/sensors.md, "PyAV versions"; scripts/test_pyav_oldest runs the camera's tests on it).
+MIN_PYAV = (11, 0)
+_PYAV_HINT = (f'RTSP/H.264 needs PyAV {MIN_PYAV[0]}.{MIN_PYAV[1]} or later (pip: av, pinned in '
+              'requirements.txt; robot: apt install python3-av, see docs/sensors.md); MJPEG over '
+              'http:// needs nothing extra')
+
+
+def pyav_release(version: str) -> tuple[int, ...]:
+    """The numeric release of a PyAV ``__version__`` (``'11.0.0'`` -> ``(11, 0, 0)``; a
+    pre-release suffix is dropped)."""
+    match = re.match(r'\d+(?:\.\d+)*', version.strip())
+    if match is None:
+        raise ValueError(f'not a version: {version!r}')
+    return tuple(int(part) for part in match.group(0).split('.'))
 
 
 def require_pyav(importer=None):
-    """Return the ``av`` module if it is importable and has an H.264 decoder.
+    """Return the ``av`` module if it is importable, at least :data:`MIN_PYAV` and has an
+    H.264 decoder.
 
     Raises:
         BackendUnavailableError: with the reason and what to install.
@@ -256,6 +270,12 @@ def require_pyav(importer=None):
         av = importer() if importer is not None else importlib.import_module('av')
     except ImportError as exc:
         raise BackendUnavailableError(f'{_PYAV_HINT}: cannot import av ({exc})') from exc
+    try:
+        too_old = pyav_release(av.__version__) < MIN_PYAV
+    except ValueError:
+        too_old = False  # an unusual version string: let the decoder check decide
+    if too_old:
+        raise BackendUnavailableError(f'{_PYAV_HINT}: PyAV {av.__version__} is too old')
     if 'h264' not in av.codecs_available:
         raise BackendUnavailableError(
             f'{_PYAV_HINT}: PyAV {av.__version__} has no H.264 decoder')
