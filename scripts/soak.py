@@ -33,7 +33,7 @@ import soak_eval
 import soak_schedule
 
 import sim
-from workspace import REPO, Install, NodeProcess, colcon_build
+from workspace import REPO, Install, NodeProcess, colcon_build, warm_up
 
 #: Nodes restarted when they exit (robot.launch.py: respawn=True), after RESPAWN_DELAY_S.
 RESPAWNED = ('driver_node', 'link_sensors_node', 'camera_node', 'gait_node', 'dynamics_node')
@@ -188,9 +188,10 @@ class Supervisor:
     def stop(self) -> dict[str, int | None]:
         """Stop every node; exit codes by node (None: its exit was recorded already: it
         waits for its restart, or it is gone)."""
-        # robot nodes first, mocks and plant last: the driver never sees its bus vanish
+        # robot nodes first, mocks and plant last (sim.STOP_WAVES): the driver never sees its
+        # bus vanish
         done = set(self._restart_at) | self.gone
-        codes = {name: node.stop() for name, node in reversed(list(self.nodes.items()))}
+        codes = sim.stop_stack(list(self.nodes.values()))
         return {name: None if name in done else code for name, code in codes.items()}
 
 
@@ -472,7 +473,7 @@ def main(argv=None) -> int:
         share_config / sim_args.config
     (run_dir / 'robot.yaml').write_bytes(robot_file.read_bytes())
     os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(share_config / 'fastdds.xml'))
-    sim.warm_up_model(install, sim_args.config)
+    warm_up(install, sim_args.config)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
