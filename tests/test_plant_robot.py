@@ -50,10 +50,11 @@ def late_s(run_dir) -> float:
 
 
 class Series:
-    """One topic's messages: header stamps (s since the bag's start) and the messages."""
+    """One topic's messages: header stamps and the recorder's receive times (s since the bag's
+    start), and the messages."""
 
     def __init__(self):
-        self.t, self.msgs = [], []
+        self.t, self.received, self.msgs = [], [], []
 
 
 def read_bag(run_dir, topics) -> dict[str, Series]:
@@ -64,10 +65,12 @@ def read_bag(run_dir, topics) -> dict[str, Series]:
     for m in bag.of(*topics):
         series = out.setdefault(m.topic, Series())
         series.t.append((m.stamp_ns - bag.start_ns) * 1e-9)
+        series.received.append((m.receive_ns - bag.start_ns) * 1e-9)
         series.msgs.append(m.msg)
     for series in out.values():
         order = np.argsort(series.t, kind='stable')
         series.t = np.array(series.t)[order]
+        series.received = np.array(series.received)[order]
         series.msgs = [series.msgs[i] for i in order]
     return out
 
@@ -270,12 +273,16 @@ def _expected_range(poses: Series, t: float, k: int, mount, half: float, *,
 
 #: When a range was sensed, against its poll's stamp: the plant casts the rays every 10 ms
 #: (``ir_period_s``) and may run up to 50 ms behind the wall clock before it slips
-#: (``MAX_LAG_S``); the board answers a few ms after the poll, and on a loaded host the plant's
-#: last sensing before an answer can be some 40 ms older still (a range matching the geometry
-#: of 68 ms before its stamp, 6 mm from the -60 ms moment, seen twice). A range is the geometry
-#: at some moment of this window (the beams sweep the wall at up to 0.8 m/s, so 10 ms of age is
-#: 8 mm).
-SENSED_WINDOW_S = (-0.1, 0.02)
+#: (``MAX_LAG_S``), so the ranges a board answers with can be some 60 ms older than the poll
+#: (a range matching the geometry of 68 ms before its stamp, 6 mm from the -60 ms moment, was
+#: seen twice on a loaded host). Their latest moment is not a guess: the board answers after the
+#: poll, and no range was sensed after the recorder received it, however late a busy host ran
+#: the mock board (the old bound, the poll's +20 ms, once left a range 10 mm off). A range is the
+#: geometry at some moment from ``SENSED_EARLIEST_S`` before its stamp to its receipt (the
+#: beams sweep the wall at up to 0.8 m/s, so 10 ms of age is 8 mm).
+SENSED_EARLIEST_S = -0.1
+#: The grid the window is searched on, s.
+SENSED_STEP_S = 0.002
 #: ... to within this: one count of noise is 1.6 mm of range at 0.6-0.8 m (the IR curve).
 SENSED_ERROR_M = 0.005
 
@@ -288,12 +295,11 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
     contact_s = first_contact_s(poses)
     stack_up_s = STACK_UP_S + late_s(wall_run)
     half = ROBOT.links.length_m / 2
-    offsets_s = np.arange(SENSED_WINDOW_S[0], SENSED_WINDOW_S[1] + 1e-9, 0.002)
     at_stamp, in_window, worst = [], [], None
     for k, link in enumerate(links):
         for j, mount in enumerate(SENSORS.ir_sensors):
             series = bag[f'/fumsnake/{link}/ir{j + 1}']
-            for t, msg in zip(series.t, series.msgs, strict=True):
+            for t, received, msg in zip(series.t, series.received, series.msgs, strict=True):
                 if t < stack_up_s:
                     continue
                 if t >= contact_s:
@@ -304,19 +310,22 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
                 if expected is None or not (SENSORS.ir_min_range_m + 0.01 <= expected
                                             <= SENSORS.ir_max_range_m - 0.01):
                     continue
-                # the moments of the window the truth has a reference for (the stamp's among
-                # them), at any incidence: the grazing cut-off picks which readings are
-                # compared, but the plant casts one exact ray, and the moment a reading was
-                # sensed can lie just past the cut-off while its stamp lies inside (a range
-                # that matched the geometry 14 ms before its stamp at 60.2 deg was once taken
-                # for 5 mm off)
-                window = [e for e in (_expected_range(poses, t + dt, k, mount, half,
+                # the moments of the window (SENSED_EARLIEST_S before the stamp to the receipt)
+                # the truth has a reference for (the stamp's among them), at any incidence:
+                # the grazing cut-off picks which readings are compared, but the plant casts
+                # one exact ray, and the moment a reading was sensed can lie just past the
+                # cut-off while its stamp lies inside (a range that matched the geometry 14 ms
+                # before its stamp at 60.2 deg was once taken for 5 mm off)
+                moments_s = np.arange(t + SENSED_EARLIEST_S, max(received, t) + 1e-9,
+                                      SENSED_STEP_S)
+                window = [e for e in (_expected_range(poses, moment, k, mount, half,
                                                       max_incidence_deg=90.0)
-                                      for dt in offsets_s) if e is not None]
+                                      for moment in moments_s) if e is not None]
                 at_stamp.append(abs(msg.range - expected))
                 in_window.append(min(abs(msg.range - e) for e in [expected, *window]))
                 if worst is None or in_window[-1] > worst[0]:
-                    worst = (in_window[-1], f'{link} ir{j + 1} at {t:.2f} s: {msg.range:.3f} m')
+                    worst = (in_window[-1], f'{link} ir{j + 1} at {t:.2f} s, received '
+                                            f'{received - t:+.3f} s: {msg.range:.3f} m')
     assert len(at_stamp) > 40, len(at_stamp)    # ~5-10 a second see the wall while approaching
     # each range is the geometry of a moment its sensing can be from, to within the noise
     assert worst[0] < SENSED_ERROR_M, f'{worst[0]:.4f} m off the geometry ({worst[1]})'

@@ -26,6 +26,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.stack]
 
 ROBOT = load_robot_config('fumsnake5.yaml')
 RESIDUAL_THRESHOLD_NM = 3.0
+RESIDUAL_HOLD_S = 0.3
 
 
 def joint_statuses(array):
@@ -58,7 +59,7 @@ def robot(colcon_install, tmp_path_factory):
         NodeProcess(colcon_install, 'fumsnake_gait', 'gait_node', log_dir=tmp_path,
                     params={'ramp_s': 0.5}),
         NodeProcess(colcon_install, 'fumsnake_dynamics', 'dynamics_node', log_dir=tmp_path,
-                    params={'residual_hold_s': 0.3,
+                    params={'residual_hold_s': RESIDUAL_HOLD_S,
                             'residual_threshold_nm': RESIDUAL_THRESHOLD_NM,
                             # the detection alone: the governor would lower the gait as the
                             # load rises (tests/fumsnake_dynamics/test_governor*.py)
@@ -94,10 +95,15 @@ def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint(robot, fault, alon
     # flagged for HEALTHY_S
     assert wait_for(lambda: flagged_for(diagnostics, HEALTHY_S) == set(), 30.0), \
         flagged_for(diagnostics, HEALTHY_S)
-    # what the model and the plant disagree by in free walking: not zero, under the threshold
-    recent = residuals.snapshot()[-50:]
+    # what the model and the plant disagree by in free walking: not zero, and above the
+    # threshold for less than the hold on every joint (a touch-down peak on a busy host can
+    # pass 3 N m for a sample or two: 3.4 N m was seen; that is what the hold is for)
+    recent = residuals.snapshot()[-100:]
     worst = max(abs(e) for m in recent for e in m.effort)
-    assert 0.05 < worst < RESIDUAL_THRESHOLD_NM
+    assert worst > 0.05, worst
+    longest_s, joint = longest_above(recent, RESIDUAL_THRESHOLD_NM)
+    assert longest_s < RESIDUAL_HOLD_S, (f'{joint} above {RESIDUAL_THRESHOLD_NM} N m for '
+                                         f'{longest_s:.2f} s in free walking (worst {worst:.2f})')
 
     servo = next(s for s in ROBOT.servos if s.joint == 'joint3_v')
     set_fault(mock_params, fault, [servo.id])
@@ -105,6 +111,24 @@ def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint(robot, fault, alon
         check_flagged(residuals, diagnostics, alone)
     finally:
         set_fault(mock_params, fault, [])
+
+
+def longest_above(messages, threshold_nm: float) -> tuple[float, str | None]:
+    """The longest time (by the header stamps) any joint's residual stayed above
+    ``threshold_nm`` in ``messages``, and that joint: from the first sample above to the last
+    one before it fell back (a lower bound of the monitor's persistence)."""
+    longest, joint = 0.0, None
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in messages]
+    for j, name in enumerate(messages[0].name):
+        since = None
+        for t, m in zip(stamps, messages, strict=True):
+            if abs(m.effort[j]) > threshold_nm:
+                since = t if since is None else since
+                if t - since > longest:
+                    longest, joint = t - since, name
+            else:
+                since = None
+    return longest, joint
 
 
 def set_fault(mock_params, fault: str, servo_ids: list[int]) -> None:
