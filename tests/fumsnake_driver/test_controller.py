@@ -11,7 +11,7 @@ import pytest
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
 from fumsnake_driver.bus import Rx64Bus
-from fumsnake_driver.controller import Controller, DriverSettings, validate_command
+from fumsnake_driver.controller import MAX_GOAL_DT_S, Controller, DriverSettings, validate_command
 from fumsnake_driver.errors import (
     BusError,
     CommandRejectedError,
@@ -144,8 +144,6 @@ def test_each_goal_moves_by_the_rated_speed_over_the_measured_interval(rig):
     since its last write to that servo (the cycle times it is given, irregular here: 2-60 ms,
     and once a pause beyond the cap), never a nominal period's worth; at most
     MAX_GOAL_DT_S's worth after any pause. Far targets (+-45 deg) keep the goals at the limit."""
-    from fumsnake_driver.controller import MAX_GOAL_DT_S
-
     mock, _, ctrl = rig
     run(ctrl, 0.1)
     assert ctrl.connected
@@ -234,12 +232,26 @@ def test_alarm_shutdown_recovery_without_jump(rig):
     mock.servo(2).external_torque_nm = 0.0
     mock.take_goal_writes()
     measured = mock.servo(2).get(rx64.Addr.PRESENT_POSITION)
-    run(ctrl, 0.5, [0.0, 0.2] + [0.1] * 6)
+    # each cycle's goal for servo 2, with the time the cycle was given, until it is on the
+    # command (0.2 rad at the resume speed: ~0.4 s; 3 s at most)
+    commanded = round(512 + 0.2 / rx64.POSITION_UNIT_RAD)
+    writes = []
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end and not (writes and writes[-1][1] == commanded):
+        now = time.monotonic()
+        ctrl.submit_command(NAMES, [0.0, 0.2] + [0.1] * 6, [0.0] * 8, now)
+        ctrl.cycle(now)
+        writes += [(now, w.value) for w in mock.take_goal_writes() if w.servo_id == 2]
+        time.sleep(max(0.0, 0.01 - (time.monotonic() - now)))
     assert not ch.alarm and ch.recoveries == 1
-    writes = [w.value for w in mock.take_goal_writes() if w.servo_id == 2]
-    assert writes[0] == measured                                   # restart where it is
-    steps = [abs(b - a) for a, b in zip(writes, writes[1:], strict=False)]
-    assert max(steps) * rx64.POSITION_UNIT_RAD <= 2.0 * 0.02 + 2 * rx64.POSITION_UNIT_RAD
+    assert writes[0][1] == measured                                # restart where it is
+    # then towards the command at the resume speed over each interval the controller was given
+    # (however irregular a loaded host made them), never a jump
+    resume = ctrl.settings.resume_speed_rad_s
+    for (t0, a), (t1, b) in zip(writes, writes[1:], strict=False):
+        allowed = resume * min(t1 - t0, MAX_GOAL_DT_S) / rx64.POSITION_UNIT_RAD + 1.0
+        assert abs(b - a) <= allowed, (t1 - t0, b - a, allowed)
+    assert writes[-1][1] == commanded                               # and it got there
     assert mock.servo(2).get(rx64.Addr.TORQUE_LIMIT) == 1023
 
 

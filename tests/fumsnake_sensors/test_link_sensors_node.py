@@ -23,6 +23,9 @@ from support.workspace import REPO, NodeProcess, wait_for
 
 pytestmark = pytest.mark.integration
 
+#: The scene test's start-up timeout (s): short, so its never-heard board is ERROR soon.
+STARTUP_TIMEOUT_S = 3.0
+
 PKG = 'fumsnake_sensors'
 F_LINK2 = np.array([0.0, -12.0, 4.0])
 X_LINK2 = 0.02
@@ -106,7 +109,10 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
     node = NodeProcess(colcon_install, PKG, 'link_sensors_node', log_dir=tmp_path,
                        params={'port': str(link), 'reconnect_min_s': 0.1,
                                'reconnect_max_s': 0.4, 'silent_timeout_s': 0.3,
-                               'diagnostics_rate_hz': 5.0})
+                               'diagnostics_rate_hz': 5.0,
+                               # link3 never answers: connecting (WARN) for this long, then
+                               # silent (ERROR)
+                               'startup_timeout_s': STARTUP_TIMEOUT_S})
     mock2 = None
     try:
         with ros_context() as ctx:
@@ -172,8 +178,12 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
                 # the rate it reports is its frames' (the stamps above)
                 assert float(values(s1)['frame_rate_hz']) == pytest.approx(stamped_hz, rel=0.2)
                 assert values(s1)['crc_errors'] == '0' and values(s1)['lost_frames'] == '0'
+                assert wait_for(lambda: level_is(diag, 'link_sensors_node: link3 board',
+                                                 DiagnosticStatus.ERROR, now),
+                                STARTUP_TIMEOUT_S + 5.0)
                 s3 = latest(diag, 'link_sensors_node: link3 board')
-                assert s3.level == DiagnosticStatus.ERROR and 'silent' in s3.message
+                assert 'not connected after' in s3.message and 'no frame' in s3.message, \
+                    s3.message
                 # every 10th link4 reply corrupted: WARN, CRC errors = lost frames ~ 10 %
                 s4 = latest(diag, 'link_sensors_node: link4 board')
                 v4 = values(s4)
