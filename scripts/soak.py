@@ -517,6 +517,8 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
     connecting: set[str] = set()            # statuses whose node is still connecting
     jam_reports: list[tuple[float, str]] = []   # (t, name) of every jam found (rising edge)
     jammed_now: set[str] = set()
+    alarm_shutdowns: list[tuple[float, str]] = []   # (t, name): each servo alarm shutdown
+    alarm_counts: dict[str, int] = {}
     transitions = open(run_dir / 'diagnostics.jsonl', 'w')
     last_level: dict[str, int] = {}
     last_kind: dict[str, tuple] = {}
@@ -543,6 +545,11 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
                         if kv.value == 'True' and s.name not in jammed_now:
                             jam_reports.append((t, s.name))
                         (jammed_now.add if kv.value == 'True' else jammed_now.discard)(s.name)
+                    elif kv.key == 'alarms':   # the servo's alarm shutdowns: each new one
+                        count = int(kv.value)
+                        if count > alarm_counts.get(s.name, count):
+                            alarm_shutdowns.append((t, s.name))
+                        alarm_counts[s.name] = count
                 log.add(t, s.name, level, counters)
                 last_level[s.name] = level
                 kind = (level, re.sub(r'[0-9.]+', '#', s.message))
@@ -647,6 +654,7 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
             t0_ns = ros_clock.now().nanoseconds
             log.clear()
             jam_reports.clear()
+            alarm_shutdowns.clear()
             transitions.write(json.dumps({'t_s': 0.0, 'name': 'soak', 'level': 0,
                                           'message': f'schedule starts ({ready_s:.1f} s after '
                                                      'the nodes)'}) + '\n')
@@ -702,7 +710,8 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
         [thrower.records[f.index] for f in schedule.faults if f.index in thrower.records],
         log, streams, kinds=schedule.kinds(), exits=exits, goals_beyond_limit=beyond,
         goal_writes=writes, rss=supervisor.rss, start_s=min(f.start_s for f in schedule.faults),
-        end_s=end_s, latencies=latencies, jam_reports=jam_reports, postponed=postponed,
+        end_s=end_s, latencies=latencies, jam_reports=jam_reports,
+        alarm_shutdowns=alarm_shutdowns, postponed=postponed,
         skipped=skipped)
     table = soak_eval.format_table(report)
     (run_dir / 'soak.txt').write_text(schedule.describe() + '\n\n' + table + '\n')

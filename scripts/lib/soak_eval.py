@@ -173,18 +173,44 @@ def unseen(fault, log: DiagnosticsLog, now_s: float, connecting: set[str]) -> st
 JAM_KINDS = ('stuck servo', 'overload')
 
 
+#: A jam report on a servo whose own alarm shutdown followed within this long, during an
+#: injected overload, is a stall, not a false report, s: the servo's overload alarm needs its
+#: load at the limit for ~0.5 s without a break (the mock's ``overload_trip_s``), and the jam
+#: verdict comes after ``hold_s``.
+STALL_ALARM_S = 1.0
+
+
 def jam_reports_outside(reports: list[tuple[float, str]], injections, *,
-                        settle_s: float = 5.0, kinds=JAM_KINDS) -> list[tuple[float, str]]:
+                        settle_s: float = 5.0, kinds=JAM_KINDS,
+                        alarm_shutdowns: list[tuple[float, str]] = ()
+                        ) -> list[tuple[float, str]]:
     """The jam reports (``(t, status name)`` when a servo status began to say jammed) outside
     the windows of the faults of ``kinds`` injected on that servo: from the injection until
     ``settle_s`` after the clearing (the driver retries a jammed servo every 2 s and clears it
-    when it follows; on a loaded host a mock takes a cleared switch late). A jam reported on
-    any other servo, or at any other time, is a false report."""
+    when it follows; on a loaded host a mock takes a cleared switch late).
+
+    An injected overload twists the body, and a neighbour of the overloaded servo can be held
+    at its own torque limit by it: its registers are a jam's, and it is stalled. Such a report
+    (inside an overload's window, when ``'overload'`` is among ``kinds``) is not false when the
+    servo's own alarm shutdown followed within :data:`STALL_ALARM_S` (``alarm_shutdowns``:
+    ``(t, status name)`` of each one; its ``alarms`` count rose): the servo's firmware found it
+    held at its limit too (by the time the driver reports the shutdown, the relaxed servo's
+    error flags may have cleared: its cause reads "none"). A jam reported on any other servo,
+    or at any other time, is a false report."""
     windows = [(inj.injected_s, inj.cleared_s + settle_s, name)
                for inj in injections if inj.fault.kind.name in kinds
                for name in inj.fault.statuses]
+    overloads = [(inj.injected_s, inj.cleared_s + settle_s) for inj in injections
+                 if 'overload' in kinds and inj.fault.kind.name == 'overload']
+
+    def stalled(t: float, name: str) -> bool:
+        return any(a <= t <= b for a, b in overloads) and any(
+            alarm_name == name and t <= alarm_t <= t + STALL_ALARM_S
+            for alarm_t, alarm_name in alarm_shutdowns)
+
     return [(t, name) for t, name in reports
-            if not any(a <= t <= b and fnmatchcase(name, pattern) for a, b, pattern in windows)]
+            if not any(a <= t <= b and fnmatchcase(name, pattern) for a, b, pattern in windows)
+            and not stalled(t, name)]
 
 
 def starts_with_header(typestore, msgtype: str) -> bool:
@@ -388,7 +414,8 @@ class Report:
     false_jams: list[tuple[float, str]] = field(default_factory=list)
     #: every jam report (t, status name)
     jam_reports: int = 0
-    #: of them, inside an injected overload's window
+    #: of them, on an overloaded servo or a neighbour it stalled (its own overload alarm
+    #: followed)
     overload_jams: int = 0
     #: faults the schedule held back until the stack could see them: (name, s, why)
     postponed: list[tuple[str, float, str]] = field(default_factory=list)
@@ -464,7 +491,8 @@ def format_table(report: Report) -> str:
                                              if e.planned) or 'none'),
               f'jam reports outside the injected stuck servos and overloads: '
               f'{len(report.false_jams)} (of {report.jam_reports} jam reports, '
-              f'{report.overload_jams} of them on an overloaded servo; must be 0)'
+              f'{report.overload_jams} of them on an overloaded servo or one it stalled; '
+              'must be 0)'
               + ''.join(f'\n  {name} at {t:.1f} s' for t, name in report.false_jams),
               f'faults held back until the stack could see them: {len(report.postponed)}'
               + (f' (longest {max(w for _, w, _ in report.postponed):.1f} s)'
@@ -507,11 +535,14 @@ def evaluate(injections: list[Injection], log: DiagnosticsLog, streams: dict[str
              end_s: float, min_rate_hz: float = 1.0,
              latencies: dict[str, list[float]] | None = None,
              jam_reports: list[tuple[float, str]] | None = None,
+             alarm_shutdowns: list[tuple[float, str]] | None = None,
              postponed: list | None = None, skipped: list | None = None) -> Report:
     """The whole verdict. ``streams``: topic -> receive times (s, in order); only streams of at
     least ``min_rate_hz`` are judged for coverage. ``latencies``: topic -> header stamp to
     receive time of each message (s), reported as its 99th percentile. ``jam_reports``: every
-    servo status that said jammed (t, name); outside the stuck servos' windows a failure."""
+    servo status that said jammed (t, name); outside the stuck servos' windows a failure unless
+    an injected overload stalled it (``alarm_shutdowns``: each servo alarm shutdown, (t, name);
+    :func:`jam_reports_outside`)."""
     latencies = latencies or {}
     outcomes = [evaluate_fault(inj, log, streams, end_s=end_s) for inj in injections]
     coverage = []
@@ -528,7 +559,7 @@ def evaluate(injections: list[Injection], log: DiagnosticsLog, streams: dict[str
     mem = [memory(node, samples) for node, samples in sorted(rss.items()) if samples]
     jams = jam_reports or []
     outside_stuck = jam_reports_outside(jams, injections, kinds=('stuck servo',))
-    false_jams = jam_reports_outside(jams, injections)
+    false_jams = jam_reports_outside(jams, injections, alarm_shutdowns=alarm_shutdowns or [])
     return Report(outcomes, kinds, coverage, exits, goals_beyond_limit, goal_writes, mem,
                   end_s - start_s, false_jams=false_jams, jam_reports=len(jams),
                   overload_jams=len(outside_stuck) - len(false_jams),

@@ -254,6 +254,18 @@ def test_jam_reports_count_only_inside_the_injected_stuck_servos_windows():
             (40.6, 'driver_node: servo 2 (joint1_v)')]     # its neighbour: false
     assert se.jam_reports_outside(jams, [stuck, other, overload]) == \
         [jams[2], jams[3], jams[4], jams[6]]
+    # a neighbour the overload held at its own limit: its alarm shutdown followed within
+    # STALL_ALARM_S, so it was stalled (not a false report); a shutdown later than that, or
+    # one outside an overload's window, proves nothing
+    neighbour = 'driver_node: servo 2 (joint1_v)'
+    assert se.jam_reports_outside(jams, [stuck, other, overload],
+                                  alarm_shutdowns=[(40.95, neighbour)]) == jams[2:5]
+    assert se.jam_reports_outside(jams, [stuck, other, overload],
+                                  alarm_shutdowns=[(40.6 + se.STALL_ALARM_S + 0.1, neighbour)]) \
+        == [jams[2], jams[3], jams[4], jams[6]]
+    assert se.jam_reports_outside(jams, [stuck, other, overload],
+                                  alarm_shutdowns=[(21.3, 'driver_node: servo 1 (joint1_h)')]) \
+        == [jams[2], jams[3], jams[4], jams[6]]
     log = se.DiagnosticsLog()
     report = se.evaluate([overload], log, {}, kinds=[], exits=[], goals_beyond_limit=0,
                          goal_writes=0, rss={}, start_s=0.0, end_s=50.0,
@@ -264,5 +276,5 @@ def test_jam_reports_count_only_inside_the_injected_stuck_servos_windows():
         'driver_node: servo 1 (joint1_h) reported jammed at 21.0 s, no jam injected there']
     table = se.format_table(report)
     assert ('jam reports outside the injected stuck servos and overloads: 1 (of 2 jam reports, '
-            '1 of them on an overloaded servo; must be 0)') in table
+            '1 of them on an overloaded servo or one it stalled; must be 0)') in table
     assert 'overload: waited 3.2 s (driver_node: bus: still connecting)' in table
