@@ -123,13 +123,16 @@ def test_jpeg_quality_is_applied(shared_server):
 
 def open_stream(url: str, attempts: int = 3) -> camera.RtspStream:
     """An RtspStream on ``url``, opened again (as camera_node's reconnection does) when the
-    first session found no stream yet: the test server, just up on a loaded host, once
-    answered its first client's PLAY before its pipeline had data ('Invalid data')."""
+    first session failed on the just-started test server of a loaded host: it once answered
+    its first client's PLAY before its pipeline had data ('Invalid data'), and once refused
+    the correct digest answer of its first client (FFmpeg's EPERM for a 401, 'Operation not
+    permitted'). Three refusals in a row are a real failure."""
     for attempt in range(attempts):
         try:
             return camera.RtspStream(url)
         except CameraError as exc:
-            if 'Invalid data' not in str(exc) or attempt == attempts - 1:
+            transient = 'Invalid data' in str(exc) or 'Operation not permitted' in str(exc)
+            if not transient or attempt == attempts - 1:
                 raise
             time.sleep(0.5)
     raise AssertionError('unreachable')
