@@ -9,7 +9,6 @@ the stream's timing on a busy machine), so the dynamics node runs with an unexpe
 threshold above it (``RESIDUAL_THRESHOLD_NM``); the faults hold the servo at its torque limit
 (4.24 N m) against the prediction."""
 
-import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -27,6 +26,8 @@ pytestmark = [pytest.mark.integration, pytest.mark.stack]
 
 ROBOT = load_robot_config('fumsnake5.yaml')
 RESIDUAL_THRESHOLD_NM = 3.0
+#: The driver's jam hold in this rig: longer than any test here (no jam verdict).
+JAM_DETECTION_OFF_S = 3600.0
 RESIDUAL_HOLD_S = 0.3
 
 
@@ -55,8 +56,12 @@ def robot(colcon_install, tmp_path_factory):
         # a long overload trip, so the servo keeps carrying the injected load during the test
         NodeProcess(colcon_install, 'fumsnake_driver', 'mock_bus', log_dir=tmp_path,
                     params={'port': port, 'overload_trip_s': 60.0, 'plant_port': plant_port}),
+        # the dynamics node's detection alone: the driver's jam detector would relax the
+        # faulted servo and hold every other one within a fraction of a second (the residuals
+        # of a held robot are not the walking one's); the jam detector is
+        # tests/fumsnake_driver/test_jam.py's, both together the soak's
         NodeProcess(colcon_install, 'fumsnake_driver', 'driver_node', log_dir=tmp_path,
-                    params={'port': port}),
+                    params={'port': port, 'stuck_timeout_s': JAM_DETECTION_OFF_S}),
         NodeProcess(colcon_install, 'fumsnake_gait', 'gait_node', log_dir=tmp_path,
                     params={'ramp_s': 0.5}),
         NodeProcess(colcon_install, 'fumsnake_dynamics', 'dynamics_node', log_dir=tmp_path,
@@ -85,8 +90,7 @@ def robot(colcon_install, tmp_path_factory):
     # too (the body is one mechanism): the faulted joint is flagged and carries by far the
     # largest residual
     ('overload_ids', False),
-    # the output shaft jammed: the servo drives into the jam, the others walk on, until the
-    # driver finds it jammed (then it relaxes it and holds the others: judged until then)
+    # the output shaft jammed: the servo drives into the jam, the others walk on
     ('stuck_ids', True),
 ])
 def test_an_unknown_load_on_one_servo_is_flagged_on_its_joint(robot, fault, alone):
@@ -153,13 +157,6 @@ def flagged_for(diagnostics, seconds: float) -> set[str] | None:
             if 'unexpected load' in status.message}
 
 
-def driver_says_jammed(array) -> bool:
-    """The driver reports a servo jammed in this report (its status's ``stuck`` value)."""
-    return any(status.name.startswith('driver_node: servo ')
-               and any(kv.key == 'stuck' and kv.value == 'True' for kv in status.values)
-               for status in array.status)
-
-
 def check_flagged(residuals, diagnostics, alone: bool) -> None:
     """The injected load on joint3_v is flagged there, with the largest residual (and, when
     ``alone``, nowhere else)."""
@@ -177,26 +174,14 @@ def check_flagged(residuals, diagnostics, alone: bool) -> None:
                                     for a in diagnostics.snapshot()[injected_from:]
                                     if 'joint3_v' in joint_statuses(a)]
     time.sleep(1.5)
-    # until the driver found the servo jammed (a stuck shaft: it then relaxes that servo and
-    # holds every other one, docs/driver.md "Jams"; a robot held is not the walking robot the
-    # model predicts), or 1.5 s after the flag
-    arrays = diagnostics.snapshot()
-    jammed_at = next((t for a, t in zip(arrays[injected_from:],
-                                        diagnostics.receive_times[injected_from:len(arrays)],
-                                        strict=True) if driver_says_jammed(a)), math.inf)
     names = list(residuals.snapshot()[-1].name)
-    after = [m for m, t in zip(residuals.snapshot()[residuals_from:],
-                               residuals.receive_times[residuals_from:], strict=False)
-             if t <= jammed_at]
+    after = residuals.snapshot()[residuals_from:]
     mean_abs = {name: sum(abs(m.effort[j]) for m in after) / len(after)
                 for j, name in enumerate(names)}
     others = max(v for name, v in mean_abs.items() if name != 'joint3_v')
     assert mean_abs['joint3_v'] > 1.5 * others, mean_abs
     if alone:
-        for array, t in zip(arrays[injected_from:], diagnostics.receive_times[injected_from:],
-                            strict=False):
-            if t > jammed_at:
-                break
+        for array in diagnostics.snapshot()[injected_from:]:
             for joint, status in joint_statuses(array).items():
                 if joint != 'joint3_v':
                     assert 'unexpected load' not in status.message, (joint, status.message)
