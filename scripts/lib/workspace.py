@@ -93,6 +93,8 @@ def warm_up(install: Install, config: str = 'fumsnake5.yaml') -> bool:
     stamp = install.prefix / WARM_STAMP
     if stamp.is_file():
         return False
+    if Path(config).is_file():   # a file named from here: the runs start in the install
+        config = str(Path(config).resolve())
     runs = [subprocess.Popen([sys.executable, '-m', f'{package}.kernels', config],
                              cwd=install.prefix, env=install.env(), stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True)
