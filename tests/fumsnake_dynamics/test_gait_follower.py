@@ -193,3 +193,25 @@ def test_follower_counts_results_and_failures():
     assert f.count == 1 and f.last['worst_joint'] == 'b' and f.last['horizon_s'] == 1.5
     f.failed('boom')
     assert f.failures == 1 and f.last == {'error': 'boom'}
+
+
+def test_a_mirror_fitted_in_the_start_ramp_is_fitted_again_once_the_gait_walks():
+    """The dynamics node up before the gait began: its first fit fell in the gait node's start
+    ramp and the mirror never matched the walking commands after it (the governor held its
+    scale for whole runs). ``resync`` fits the running gait again from the commands, at most
+    every RESYNC_S."""
+    from fumsnake_dynamics.gait_follower import MIRROR_TOL_RAD, RESYNC_S
+
+    f = follower()
+    assert f.resync(3.0, History(walking([3.0]))) is None          # values not known yet
+    change = f.take_values(VALUES, 0.1)
+    assert f.plan(change, History(walking([0.05, 0.1]))) is not None   # fitted in the ramp
+    later = walking(np.arange(300, 311) * 0.01)
+    _, command = later[-1]
+    assert f.mirror.mismatch_rad(command.t_s, command.q) > MIRROR_TOL_RAD
+    request = f.resync(3.1, History(later))
+    assert request is not None and f.resyncs == 1
+    for _, command in walking(np.arange(310, 400, 7) * 0.01):   # and it holds from there
+        assert f.mirror.mismatch_rad(command.t_s, command.q) < MIRROR_TOL_RAD, command.t_s
+    assert f.resync(3.1 + RESYNC_S / 2, History(later)) is None      # not again so soon
+    assert f.resync(3.11 + RESYNC_S, History(later)) is not None and f.resyncs == 2

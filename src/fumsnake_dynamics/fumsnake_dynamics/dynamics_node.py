@@ -281,6 +281,10 @@ class DynamicsNode(Node):
             if not judged:
                 self._submit_lookahead(request)
 
+    def resync_gait(self, t_s: float) -> None:
+        """The gait mirror fitted again to the commands (GaitFollower.resync)."""
+        self._submit_lookahead(self.follower.resync(t_s, self.tracker))
+
     def release_lookahead(self) -> None:
         """Submit the look-ahead held back while the governor judged a change."""
         self._submit_lookahead(self.follower.release())

@@ -48,6 +48,9 @@ STILL_HORIZON_S = 1.0
 CORRECTION_S = 0.2
 #: The rebuilt gait must match the commands to this (rad), else its phase is fitted again.
 MIRROR_TOL_RAD = 1e-3
+#: A mirror that stopped matching the commands with no change pending is fitted again at most
+#: this often (s): one fit needs the gait past its start ramp or its stop.
+RESYNC_S = 1.0
 #: gait_node's blend and rate (its schema's defaults), taken until it reports numbers.
 GAIT_DEFAULTS = {name: GAIT_NODE[name].default for name in ('blend_s', 'rate_hz')}
 
@@ -228,6 +231,8 @@ class GaitFollower:
     waiting: GaitChange | None = None   # seen before the model had a state
     deferred: LookAheadRequest | None = None   # held while the governor judges the change
     _seq: int = 0
+    resyncs: int = 0                    # mirrors fitted again with no change pending
+    _resync_s: float = -math.inf
 
     def take_values(self, values: dict, t_s: float) -> GaitChange | None:
         """The gait node's values, first read (``FOLLOWED`` -> value): the change to look
@@ -299,6 +304,20 @@ class GaitFollower:
         request = LookAheadRequest(state, source, duration, change.t_change_s, self._seq)
         self.deferred = request if hold else None
         return request
+
+    def resync(self, t_s: float, history) -> LookAheadRequest | None:
+        """The running gait, unchanged, fitted again to the commands before ``t_s``: the mirror
+        stopped matching them with no change pending (its first fit fell in the gait node's
+        start ramp, when this node was up before the gait began; or the gait stopped and
+        started). The look-ahead to run, or None (values unknown, fitted less than
+        :data:`RESYNC_S` ago, or no state yet)."""
+        if self.values is None or t_s - self._resync_s < RESYNC_S:
+            return None
+        self._resync_s = t_s
+        self.resyncs += 1
+        params = params_from_values(self.values)
+        self.mirror = None   # from the commands, not from the mirror that went wrong
+        return self.plan(GaitChange(params, params, t_s, float(self.values['blend_s'])), history)
 
     def retry_waiting(self, history) -> LookAheadRequest | None:
         """The look-ahead of a change kept while the model had no state (None: none kept)."""

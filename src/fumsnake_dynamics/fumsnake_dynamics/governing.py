@@ -240,6 +240,7 @@ class GovernorLink:
             return None, "the gait node's gait is not known yet"
         joints = state.joints
         if mirror.mismatch_rad(state.t_s, joints[0]) > MIRROR_TOL_RAD:
+            node.resync_gait(state.t_s)   # fitted again, if it went wrong with no change
             return None, 'the gait is not the mirrored wave (starting, stopping or ramping)'
         try:
             request = params_from_values(self.request)
