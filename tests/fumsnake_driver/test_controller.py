@@ -53,6 +53,10 @@ def test_settings_validate():
         DriverSettings(return_delay_us=3)
 
 
+#: The rig's reply timeout (s): the real bus's is 10 ms (Rx64Bus).
+RIG_REPLY_TIMEOUT_S = 0.05
+
+
 @pytest.fixture
 def rig(tmp_path):
     physics = ServoPhysics(stall_torque_nm=CONFIG.servo_model.available_stall_torque_nm,
@@ -66,7 +70,11 @@ def rig(tmp_path):
     settings = DriverSettings(alarm_clear_s=0.2, reconnect_min_s=0.05, reconnect_max_s=0.2,
                               resume_speed_rad_s=2.0, stuck_timeout_s=0.2,
                               min_speed_rad_s=1.5)
-    ctrl = Controller(CONFIG, settings, Rx64Bus(str(tmp_path / 'bus'), 1_000_000))
+    # the rig's replies come from a thread of this process: on a loaded host it can miss the
+    # real bus's 10 ms (a servo "absent" at connect failed four tests at once at load 10-12);
+    # these tests judge the controller's logic, the reply timing is test_bus's and the rigs'
+    ctrl = Controller(CONFIG, settings, Rx64Bus(str(tmp_path / 'bus'), 1_000_000,
+                                                reply_timeout_s=RIG_REPLY_TIMEOUT_S))
     try:
         yield mock, server, ctrl
     finally:
@@ -387,7 +395,7 @@ def test_holding_before_the_first_command_keeps_the_resume_ramp(rig):
     holding is not the end of the ramp (CI once saw a restarted driver jump: 11 register units
     in 8 ms when the gait's first command came a few cycles late)."""
     mock, _, ctrl = rig
-    run(ctrl, 0.15)                          # connected, holding: no command at all
+    held = run(ctrl, 0.15)                   # connected, holding: no command at all
     start = ctrl.channels[0].goal_rad
     target = start + 0.6
     goals = []
@@ -399,6 +407,9 @@ def test_holding_before_the_first_command_keeps_the_resume_ramp(rig):
         goals.append((now, ctrl.channels[0].goal_rad))
         time.sleep(max(0.0, 0.01 - (time.monotonic() - now)))
     assert ctrl.channels[0].resuming              # 0.6 rad at 2 rad/s takes 0.3 s
-    elapsed = goals[-1][0] - goals[0][0]
+    # from the last holding write (the guard counts from it) to the last goal: at most the
+    # resume speed over the time the controller was given, however late a loaded host ran
+    # the first commanded cycle
+    elapsed = goals[-1][0] - held[-1]
     moved = goals[-1][1] - start
-    assert 0.0 < moved <= 2.0 * (elapsed + 0.02) + 1e-6, (moved, elapsed)
+    assert 0.0 < moved <= 2.0 * elapsed + 1e-6, (moved, elapsed)

@@ -116,12 +116,12 @@ def test_frames_arrive_in_order_each_after_the_server_sent_it(shared_server):
 def test_jpeg_quality_is_applied(shared_server):
     sizes = {}
     for quality in (40, 95):
-        with camera.RtspStream(shared_server.url(), jpeg_quality=quality) as stream:
+        with open_stream(shared_server.url(), jpeg_quality=quality) as stream:
             sizes[quality] = np.mean([len(f.jpeg) for f in collect(stream, 10)])
     assert sizes[95] > 1.8 * sizes[40], sizes
 
 
-def open_stream(url: str, attempts: int = 3) -> camera.RtspStream:
+def open_stream(url: str, attempts: int = 3, **options) -> camera.RtspStream:
     """An RtspStream on ``url``, opened again (as camera_node's reconnection does) when the
     first session failed on the just-started test server of a loaded host: it once answered
     its first client's PLAY before its pipeline had data ('Invalid data'), and once refused
@@ -129,7 +129,7 @@ def open_stream(url: str, attempts: int = 3) -> camera.RtspStream:
     permitted'). Three refusals in a row are a real failure."""
     for attempt in range(attempts):
         try:
-            return camera.RtspStream(url)
+            return camera.RtspStream(url, **options)
         except CameraError as exc:
             transient = 'Invalid data' in str(exc) or 'Operation not permitted' in str(exc)
             if not transient or attempt == attempts - 1:
