@@ -82,12 +82,20 @@ def rig(tmp_path):
         server.stop()
 
 
-def run(ctrl, seconds, command=None, period_s=0.01) -> list[float]:
-    """Cycle ``ctrl`` every ``period_s`` for ``seconds`` (wall clock); returns the cycle times
-    it was given."""
-    end = time.monotonic() + seconds
+#: How long a rig may take to connect (s): the start-up's reads and writes of eight servos
+#: took a little more than 0.1 s on a quiet host once, where 0.1 s was all a test gave it.
+CONNECT_TIMEOUT_S = 5.0
+
+
+def run(ctrl, seconds, command=None, period_s=0.01, *, connect=False) -> list[float]:
+    """Cycle ``ctrl`` every ``period_s`` for ``seconds`` (wall clock), and with ``connect``
+    until it is connected too (at most CONNECT_TIMEOUT_S); returns the cycle times it was
+    given."""
+    start = time.monotonic()
+    end = start + seconds
     times = []
-    while time.monotonic() < end:
+    while time.monotonic() < end or (connect and not ctrl.connected
+                                     and time.monotonic() < start + CONNECT_TIMEOUT_S):
         now = time.monotonic()
         times.append(now)
         if command is not None:
@@ -126,7 +134,7 @@ def test_missing_and_wrong_servos_are_named(rig):
 
 def test_command_is_clamped_and_followed(rig):
     mock, _, ctrl = rig
-    times = run(ctrl, 0.1)
+    times = run(ctrl, 0.1, connect=True)
     assert ctrl.connected
     command = [math.radians(45.0), -math.radians(45.0), 0.2] + [0.0] * 5
     mock.take_goal_writes()
@@ -153,7 +161,7 @@ def test_each_goal_moves_by_the_rated_speed_over_the_measured_interval(rig):
     and once a pause beyond the cap), never a nominal period's worth; at most
     MAX_GOAL_DT_S's worth after any pause. Far targets (+-45 deg) keep the goals at the limit."""
     mock, _, ctrl = rig
-    run(ctrl, 0.1)
+    run(ctrl, 0.1, connect=True)
     assert ctrl.connected
     rated = CONFIG.servo_model.no_load_speed_rad_s
     rng = np.random.default_rng(3)
@@ -184,7 +192,7 @@ def test_each_goal_moves_by_the_rated_speed_over_the_measured_interval(rig):
 
 def test_moving_speed_adds_catch_up_on_the_position_error(rig):
     mock, _, ctrl = rig
-    run(ctrl, 0.1)  # connected, holding the start pose (0 rad)
+    run(ctrl, 0.1, connect=True)  # connected, holding the start pose (0 rad)
     mock.set_faults(Faults(stuck_ids=frozenset({1})))  # servo 1 stays at 0 rad
     for ch in ctrl.channels:   # a lasting error, not yet judged a jam (test_jam.py)
         ch.jam.settings = dataclasses.replace(ch.jam.settings, hold_s=10.0)
@@ -207,7 +215,7 @@ def test_moving_speed_adds_catch_up_on_the_position_error(rig):
 
 def test_goal_outside_limit_is_never_written(rig, monkeypatch):
     mock, _, ctrl = rig
-    run(ctrl, 0.1)
+    run(ctrl, 0.1, connect=True)
     mock.take_goal_writes()
     monkeypatch.setattr(rx64.JointMapping, 'to_register', lambda self, q: (700, False))
     with pytest.raises(GoalOutOfRangeError, match='700'):
@@ -218,7 +226,7 @@ def test_goal_outside_limit_is_never_written(rig, monkeypatch):
 
 def test_watchdog_holds_position(rig):
     mock, _, ctrl = rig
-    run(ctrl, 0.6, [0.3] + [0.0] * 7)
+    run(ctrl, 0.6, [0.3] + [0.0] * 7, connect=True)
     assert not ctrl.holding
     run(ctrl, 0.7)  # command_timeout_s = 0.5
     assert ctrl.holding and ctrl.counters['watchdog_holds'] == 1
@@ -229,7 +237,7 @@ def test_watchdog_holds_position(rig):
 
 def test_alarm_shutdown_recovery_without_jump(rig):
     mock, _, ctrl = rig
-    run(ctrl, 0.1)
+    run(ctrl, 0.1, connect=True)
     mock.set_faults(Faults(overload_ids=frozenset({2})))
     run(ctrl, 0.6, [0.0, 0.2] + [0.1] * 6)
     ch = ctrl.channels[1]
@@ -265,7 +273,7 @@ def test_alarm_shutdown_recovery_without_jump(rig):
 
 def test_port_loss_reconnect_and_resume(rig):
     mock, server, ctrl = rig
-    run(ctrl, 0.2, [0.2] * 8)
+    run(ctrl, 0.2, [0.2] * 8, connect=True)
     server.set_present(False)
     run(ctrl, 0.3, [0.2] * 8)
     assert not ctrl.connected and ctrl.counters['port_errors'] >= 1
@@ -278,7 +286,7 @@ def test_port_loss_reconnect_and_resume(rig):
 
 def test_a_reconnection_ends_a_jam_report_and_a_jam_still_there_is_found_again(rig):
     mock, server, ctrl = rig
-    run(ctrl, 0.1)
+    run(ctrl, 0.1, connect=True)
     mock.set_faults(Faults(stuck_ids=frozenset({4})))
     run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
     assert ctrl.channels[3].reported_jam
@@ -297,7 +305,7 @@ def test_a_reconnection_ends_a_jam_report_and_a_jam_still_there_is_found_again(r
 
 def test_estop_torques_off_every_servo(rig):
     mock, _, ctrl = rig
-    run(ctrl, 0.1)
+    run(ctrl, 0.1, connect=True)
     ctrl.request_torque(False)
     run(ctrl, 0.05)
     assert [s.get(rx64.Addr.TORQUE_ENABLE) for s in mock.servos] == [0] * 8
@@ -308,7 +316,7 @@ def test_estop_torques_off_every_servo(rig):
 
 def test_dropped_and_corrupt_replies_are_counted_not_fatal(rig):
     mock, _, ctrl = rig
-    run(ctrl, 0.1)
+    run(ctrl, 0.1, connect=True)
     mock.set_faults(Faults(drop_reply_rate=0.2, corrupt_checksum_rate=0.2))
     run(ctrl, 0.5, [0.1] * 8)
     errors = [ch.comm_errors for ch in ctrl.channels]
@@ -322,7 +330,7 @@ def test_a_jammed_servo_is_relaxed_the_others_hold_and_it_clears_when_it_moves(r
     push), every other servo holds; once free it is cleared at its next retry and the servos
     follow again. (The detector against the plant: test_jam.py.)"""
     mock, _, ctrl = rig
-    run(ctrl, 0.1)
+    run(ctrl, 0.1, connect=True)
     mock.set_faults(Faults(stuck_ids=frozenset({4})))
     run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
     jammed = ctrl.channels[3]
@@ -362,7 +370,7 @@ def test_start_up_with_lost_replies_fails_cleanly_or_succeeds(rig):
         ctrl.bus.close()
     assert outcomes
     mock.set_faults(Faults())
-    run(ctrl, 0.3)
+    run(ctrl, 0.3, connect=True)
     assert ctrl.connected
 
 
@@ -395,7 +403,7 @@ def test_holding_before_the_first_command_keeps_the_resume_ramp(rig):
     holding is not the end of the ramp (CI once saw a restarted driver jump: 11 register units
     in 8 ms when the gait's first command came a few cycles late)."""
     mock, _, ctrl = rig
-    held = run(ctrl, 0.15)                   # connected, holding: no command at all
+    held = run(ctrl, 0.15, connect=True)     # connected, holding: no command at all
     start = ctrl.channels[0].goal_rad
     target = start + 0.6
     goals = []
