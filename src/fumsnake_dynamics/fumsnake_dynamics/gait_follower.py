@@ -311,8 +311,9 @@ class GaitFollower:
         start ramp, when this node was up before the gait began; or the gait stopped and
         started). The look-ahead to run, or None (values unknown, fitted less than
         :data:`RESYNC_S` ago, or no state yet)."""
-        if self.values is None or t_s - self._resync_s < RESYNC_S:
-            return None
+        if (self.values is None or self.waiting is not None or self.deferred is not None
+                or t_s - self._resync_s < RESYNC_S):
+            return None   # unknown, a change pending (waiting or held), or fitted just now
         self._resync_s = t_s
         self.resyncs += 1
         params = params_from_values(self.values)
