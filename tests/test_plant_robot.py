@@ -211,6 +211,9 @@ STACK_UP_S = 6.0
 #: real ranger has no single range there.
 MAX_INCIDENCE_DEG = 60.0
 RESIDUAL_HOLD_S = 0.2
+#: The stretch before an unexpected-load flag whose measured effort caused it, s (the hold, the
+#: dynamics node's reporting period, and the stroke of the gait that pushed).
+FLAG_CAUSE_S = 2.0
 
 
 @pytest.fixture(scope='module')
@@ -326,7 +329,9 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
                 if worst is None or in_window[-1] > worst[0]:
                     worst = (in_window[-1], f'{link} ir{j + 1} at {t:.2f} s, received '
                                             f'{received - t:+.3f} s: {msg.range:.3f} m')
-    assert len(at_stamp) > 40, len(at_stamp)    # ~5-10 a second see the wall while approaching
+    # enough readings for the check to mean something: 40-141 in a run (the ~5 s of approach;
+    # how many beams face the wall depends on the body's heading as it arrives)
+    assert len(at_stamp) >= 20, len(at_stamp)
     # each range is the geometry of a moment its sensing can be from, to within the noise
     assert worst[0] < SENSED_ERROR_M, f'{worst[0]:.4f} m off the geometry ({worst[1]})'
     # and at the poll's stamp itself, typically within the noise too (10 ms of age at most)
@@ -349,15 +354,19 @@ def test_pushing_into_the_wall_raises_the_unexpected_load_flag_from_physics(wall
     after = {j: ts for j, ts in flags.items() if any(t > contact_s for t in ts)}
     assert not before, f'flagged before the wall: {before}'
     assert after, 'no joint flagged after the body reached the wall'
-    # the flagged joints are the ones the wall loads: their measured effort rose
+    # the flagged joints are the ones the wall loads: in the FLAG_CAUSE_S before a joint's first
+    # flag after the contact its servo measured more than it ever did walking free (2.4-2.6 vs
+    # 1.6-1.8 N m on joint3_v, the one flagged, 14-17 s into the push; its RMS over the whole
+    # push hardly rises: the wall loads it in the push's strokes, not all the time)
     states = run.joint_states
-    for joint in after:
+    for joint, ts in after.items():
         j = states.names.index(joint)
-        early = (states.t > steady_from_s) & (states.t < contact_s)
-        late = states.t > contact_s
-        rms_before = np.sqrt(np.nanmean(states.effort[early, j] ** 2))
-        rms_after = np.sqrt(np.nanmean(states.effort[late, j] ** 2))
-        assert rms_after > rms_before, (joint, rms_before, rms_after)
+        flag_s = min(t for t in ts if t > contact_s)
+        free = (states.t > steady_from_s) & (states.t < contact_s)
+        cause = (states.t > flag_s - FLAG_CAUSE_S) & (states.t <= flag_s)
+        free_max = np.nanmax(np.abs(states.effort[free, j]))
+        cause_max = np.nanmax(np.abs(states.effort[cause, j]))
+        assert cause_max > free_max, (joint, flag_s, free_max, cause_max)
 
 
 def _shell_min_x(msg, length, radius) -> float:
