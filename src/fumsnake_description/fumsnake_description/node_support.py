@@ -7,8 +7,10 @@ This is ROS adapter code (it imports rclpy); the pure cores of the packages neve
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
+import faulthandler
 import logging
 import math
+import signal
 import sys
 import time
 
@@ -57,7 +59,12 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
     A :class:`ConfigError` or ``ValueError`` raised while the node is constructed (bad robot file,
     invalid parameter overrides) is printed as one clear error and the exit code is 2. Errors
     raised later, inside callbacks, are not start-up errors: they propagate with their traceback.
+
+    SIGUSR1 writes every thread's Python stack to stderr (``kill -USR1 <pid>``): where a node
+    that does not stop, or stops answering, is stuck (the stack's scripts send it before they
+    kill a node that did not exit on SIGINT).
     """
+    faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     try:
