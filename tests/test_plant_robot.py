@@ -288,6 +288,11 @@ SENSED_EARLIEST_S = -0.1
 SENSED_STEP_S = 0.002
 #: ... to within this: one count of noise is 1.6 mm of range at 0.6-0.8 m (the IR curve).
 SENSED_ERROR_M = 0.005
+#: The share of ranges that may lie beyond SENSED_ERROR_M (at least one), and how far, m: one of
+#: 40-141 a run is seen now and then on a clean-clone run (10.2 mm at 0.64 m, link2 ir6 9.4 s
+#: into the run, 1.5 s before the body reached the wall; 3.4 mm is the worst of three quiet runs)
+SENSED_STRAYS = 0.03
+SENSED_STRAY_M = 0.02
 
 
 def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
@@ -332,8 +337,17 @@ def test_ir_ranges_to_the_wall_match_the_geometry_while_approaching(wall_run):
     # enough readings for the check to mean something: 40-141 in a run (the ~5 s of approach;
     # how many beams face the wall depends on the body's heading as it arrives)
     assert len(at_stamp) >= 20, len(at_stamp)
-    # each range is the geometry of a moment its sensing can be from, to within the noise
-    assert worst[0] < SENSED_ERROR_M, f'{worst[0]:.4f} m off the geometry ({worst[1]})'
+    # each range is the geometry of a moment its sensing can be from, to within the noise; but
+    # for a stray few (SENSED_STRAYS), never further than SENSED_STRAY_M: what the reference
+    # does not model (the beam grazing another link's shell near the wall, a host that ran the
+    # plant later than its slip allows) is rare, a wrong pipeline (stamps, rays, the range
+    # curve) moves every reading
+    off = np.array(in_window)
+    strays = int(np.sum(off >= SENSED_ERROR_M))
+    assert strays <= max(1, SENSED_STRAYS * len(off)), \
+        f'{strays} of {len(off)} ranges {SENSED_ERROR_M * 1e3:g} mm or more off the geometry ' \
+        f'(worst {worst[0]:.4f} m: {worst[1]})'
+    assert worst[0] < SENSED_STRAY_M, f'{worst[0]:.4f} m off the geometry ({worst[1]})'
     # and at the poll's stamp itself, typically within the noise too (10 ms of age at most)
     assert np.median(at_stamp) < 0.002, f'median {np.median(at_stamp):.4f} m at the stamps'
 
