@@ -161,12 +161,19 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
                 check_bag_round_trip(tmp_path / 'bag', raw)
                 # rates: every poll a wrench, every 4th an IR range (rate_hz 100, ir_rate_hz
                 # 25); how many polls a second a loaded host allows is bench_sensors.py's
-                n0, i0 = len(w1.messages), len(ir1.messages)
-                assert wait_for(lambda: len(w1.messages) >= n0 + 200, 30.0)
-                polls, ranges = len(w1.messages) - n0, len(ir1.messages) - i0
-                assert abs(ranges - polls / 4) <= 2, (polls, ranges)
-                stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-                          for m in w1.snapshot()]
+                # 25), counted by their polls' stamps over 200 polls (not by how many of each
+                # the probe had taken at two moments: the two streams arrive in bursts of
+                # their own, once 53 ranges against 200 wrenches)
+                def stamp_s(m):
+                    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+
+                n0 = len(w1.messages)
+                assert wait_for(lambda: len(w1.messages) >= n0 + 201, 30.0)
+                stamps = [stamp_s(m) for m in w1.snapshot()]
+                first, last = stamps[n0], stamps[n0 + 200]   # 200 polls
+                assert wait_for(lambda: ir1.messages and stamp_s(ir1.messages[-1]) >= last, 5.0)
+                ranges = [t for t in map(stamp_s, ir1.snapshot()) if first <= t < last]
+                assert abs(len(ranges) - 200 / 4) <= 1, len(ranges)
                 assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
                 stamped_hz = (len(stamps) - n0 - 1) / (stamps[-1] - stamps[n0])
 
