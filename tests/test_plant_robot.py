@@ -191,10 +191,11 @@ def test_the_servos_report_the_plants_temperature_and_every_stream_is_there(trut
 # --- a wall across the path ---------------------------------------------------------------
 
 #: The wall's face (x of its side towards the snake), its extent, and the run: the first shell
-#: reaches the face ~10 s after the joints start walking (18.9 s into a run whose stack came up
-#: 3.1 s late), and the run goes on long enough after it for the body to push and the flag to
-#: rise (a 32 s run ended before it did, once).
-WALL_FACE_X = -0.15
+#: reaches the face some 10 s after the joints start walking, and the run goes on long enough
+#: after it for the body to push and the flag to rise (a 32 s run ended before it did, once).
+#: At 0.15 m the body once reached it 9.96 s into the bag, before the 2 s of steady free walking
+#: the flag's test compares with (the stack up sooner since its byte code is compiled once).
+WALL_FACE_X = -0.20
 WALL_HALF_WIDTH_M, WALL_HEIGHT_M = 2.0, 1.0
 WALL_S = 40
 #: The dynamics node's unexpected-load threshold for this run: above what the model and the
