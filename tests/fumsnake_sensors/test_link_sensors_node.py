@@ -119,6 +119,7 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
             probe = Node('sensors_probe', context=ctx)
             w1 = Collector(probe, WrenchStamped, '/fumsnake/link1/contact_wrench')
             w2 = Collector(probe, WrenchStamped, '/fumsnake/link2/contact_wrench')
+            w5 = Collector(probe, WrenchStamped, '/fumsnake/link5/contact_wrench')
             cells2 = Collector(probe, PointCloud2, '/fumsnake/link2/cell_forces')
             ir3 = Collector(probe, Range, '/fumsnake/link5/ir3')
             ir1 = Collector(probe, Range, '/fumsnake/link5/ir1')
@@ -167,13 +168,18 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
                 def stamp_s(m):
                     return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
 
+                # (link5's ranges against link5's own frames: each board has frames of its own)
+                n5 = len(w5.messages)
+                assert wait_for(lambda: len(w5.messages) >= n5 + 201, 30.0)
+                frames = [stamp_s(m) for m in w5.snapshot()]
+                first, last = frames[n5], frames[n5 + 200]   # 200 polls
+                assert wait_for(lambda: ir1.messages and stamp_s(ir1.messages[-1]) >= last, 5.0)
+                ranges = [t for t in map(stamp_s, ir1.snapshot()) if first <= t < last]
+                assert set(ranges) <= set(frames), 'a range not stamped as a frame of its board'
+                assert abs(len(ranges) - 200 / 4) <= 1, len(ranges)
                 n0 = len(w1.messages)
                 assert wait_for(lambda: len(w1.messages) >= n0 + 201, 30.0)
                 stamps = [stamp_s(m) for m in w1.snapshot()]
-                first, last = stamps[n0], stamps[n0 + 200]   # 200 polls
-                assert wait_for(lambda: ir1.messages and stamp_s(ir1.messages[-1]) >= last, 5.0)
-                ranges = [t for t in map(stamp_s, ir1.snapshot()) if first <= t < last]
-                assert abs(len(ranges) - 200 / 4) <= 1, len(ranges)
                 assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
                 stamped_hz = (len(stamps) - n0 - 1) / (stamps[-1] - stamps[n0])
 
