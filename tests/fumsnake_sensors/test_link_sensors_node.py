@@ -119,7 +119,6 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
             probe = Node('sensors_probe', context=ctx)
             w1 = Collector(probe, WrenchStamped, '/fumsnake/link1/contact_wrench')
             w2 = Collector(probe, WrenchStamped, '/fumsnake/link2/contact_wrench')
-            w5 = Collector(probe, WrenchStamped, '/fumsnake/link5/contact_wrench')
             cells2 = Collector(probe, PointCloud2, '/fumsnake/link2/cell_forces')
             ir3 = Collector(probe, Range, '/fumsnake/link5/ir3')
             ir1 = Collector(probe, Range, '/fumsnake/link5/ir1')
@@ -161,24 +160,13 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
                 assert ir1.snapshot()[-1].range == math.inf      # nothing in front of ir1
                 check_bag_round_trip(tmp_path / 'bag', raw)
                 # rates: every poll a wrench, every 4th an IR range (rate_hz 100, ir_rate_hz
-                # 25; how many polls a second a loaded host allows is bench_sensors.py's),
-                # from the stamps: the median step between link5's ranges is four of the
-                # median steps between link5's own frames (medians: a message the probe lost
-                # under load, or a late poll, does not move them; counting messages taken at
-                # two moments, or over 200 of another board's frames, once gave 53 and 52)
-                def stamp_s(m):
-                    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-
-                n5, r5 = len(w5.messages), len(ir1.messages)
-                assert wait_for(lambda: len(w5.messages) >= n5 + 200
-                                and len(ir1.messages) >= r5 + 50, 30.0)
-                frame_step = np.median(np.diff([stamp_s(m) for m in w5.snapshot()[n5:]]))
-                range_step = np.median(np.diff([stamp_s(m) for m in ir1.snapshot()[r5:]]))
-                assert range_step / frame_step == pytest.approx(4.0, abs=0.25), \
-                    (range_step, frame_step)
-                n0 = len(w1.messages)
-                assert wait_for(lambda: len(w1.messages) >= n0 + 201, 30.0)
-                stamps = [stamp_s(m) for m in w1.snapshot()]
+                # 25); how many polls a second a loaded host allows is bench_sensors.py's
+                n0, i0 = len(w1.messages), len(ir1.messages)
+                assert wait_for(lambda: len(w1.messages) >= n0 + 200, 30.0)
+                polls, ranges = len(w1.messages) - n0, len(ir1.messages) - i0
+                assert abs(ranges - polls / 4) <= 2, (polls, ranges)
+                stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+                          for m in w1.snapshot()]
                 assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
                 stamped_hz = (len(stamps) - n0 - 1) / (stamps[-1] - stamps[n0])
 
