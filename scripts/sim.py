@@ -191,6 +191,10 @@ STOP_WAVES = (set(ROBOT_SIDE) | set(DEV_COMMANDS),
               {'plant'})
 
 
+#: How much of a failed node's log a run prints at its end.
+LOG_TAIL_CHARS = 4000
+
+
 def stop_stack(nodes: list[NodeProcess]) -> dict[str, int | None]:
     """Stop ``nodes`` by :data:`STOP_WAVES` (SIGINT to a wave's nodes at once, then wait for
     each); returns every node's exit code."""
@@ -276,6 +280,11 @@ def main(argv=None) -> int:
     if bad:
         print(f'sim: nodes exited with errors: {bad} (logs in {run_dir / "logs"})',
               file=sys.stderr)
+        for node in nodes:   # the end of each failed node's log: why (a hang: its stacks)
+            if node.name in bad:
+                tail = node.output()[-LOG_TAIL_CHARS:]
+                print(f'--- {node.name} (exit {bad[node.name]}), the end of its log:\n{tail}',
+                      file=sys.stderr)
         status = status or 1
     if not args.no_record:
         status = finish(install, run_dir) or status

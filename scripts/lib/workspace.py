@@ -110,6 +110,11 @@ def warm_up(install: Install, config: str = 'fumsnake5.yaml') -> bool:
     return True
 
 
+#: How long a node that did not stop on SIGINT gets to write its stacks (SIGUSR1) before the
+#: SIGKILL, s.
+STACK_DUMP_S = 1.0
+
+
 class NodeProcess:
     """An installed executable in a process group of its own, stopped with SIGINT to the group.
 
@@ -153,14 +158,21 @@ class NodeProcess:
                 pass
 
     def stop(self, timeout_s: float = 10.0) -> int:
-        """SIGINT the process group (unless :meth:`interrupt` did), wait; SIGKILL after
-        ``timeout_s``. Returns the exit code."""
+        """SIGINT the process group (unless :meth:`interrupt` did), wait; after ``timeout_s``
+        SIGUSR1 (a node run by ``node_support.run_node`` writes its threads' stacks to its log:
+        where it hung) and SIGKILL :data:`STACK_DUMP_S` later. Returns the exit code."""
         if self.proc.poll() is None:
             self.interrupt()
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
+                try:
+                    os.kill(self.proc.pid, signal.SIGUSR1)
+                    self.proc.wait(timeout=STACK_DUMP_S)
+                except (ProcessLookupError, subprocess.TimeoutExpired):
+                    pass
+                if self.proc.poll() is None:
+                    os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
         self._log.close()
         return self.proc.returncode

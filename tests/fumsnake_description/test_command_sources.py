@@ -8,14 +8,21 @@ import pytest
 import rclpy
 from std_msgs.msg import String
 
+from fumsnake_description import node_support
 from fumsnake_description.command_sources import (
+    UNNAMED,
     CommandPublisher,
     CommandSources,
     PublicationRate,
     check_sources,
     message_gid,
+    only_discovery,
 )
-from fumsnake_description.node_support import STREAM_QOS, CommandSourceFilter
+from fumsnake_description.node_support import (
+    DISCOVERY_GRACE_S,
+    STREAM_QOS,
+    CommandSourceFilter,
+)
 from support.rclpy_helpers import Spinner, ros_context
 from support.workspace import wait_for
 
@@ -65,6 +72,52 @@ def test_a_matched_publisher_the_graph_does_not_show_yet_blocks():
     sources.update([GAIT], matched=2)
     source, topic_wide = sources.judge(None)
     assert topic_wide and 'not yet in the ROS graph' in source and not sources.settled
+
+
+@pytest.mark.parametrize('reason, expected', [
+    (UNNAMED, True),
+    ('1 publisher(s) not yet in the ROS graph', True),
+    (f'{UNNAMED}, 2 publisher(s) not yet in the ROS graph', True),
+    ('/intruder', False),
+    (f'/intruder, {UNNAMED}', False),     # a named foreign publisher among them: not a start
+    ('a flood of ~900 commands/s (above max_command_rate_hz 200)', False),
+    ('', False),
+])
+def test_only_discovery(reason, expected):
+    assert only_discovery(reason) is expected
+
+
+def test_refusals_for_want_of_discovery_warn_for_the_grace_then_are_an_error(monkeypatch):
+    """A publisher matched but not yet named (the stack's start): its refused commands are
+    WARN 'waiting for discovery' for DISCOVERY_GRACE_S from the first, ERROR after; a refusal
+    for a real reason is an ERROR at once; a status with nothing refused starts afresh."""
+    with ros_context() as context:
+        listener = rclpy.create_node('grace_listener', context=context)
+        filt = CommandSourceFilter(listener, '/test_grace', STREAM_QOS, ['gait_node'])
+        filt.attach(lambda: listener.create_subscription(String, '/test_grace',
+                                                         lambda msg: None, STREAM_QOS))
+        clock = [1000.0]
+        monkeypatch.setattr(node_support.time, 'monotonic', lambda: clock[0])
+        reason = [UNNAMED]
+        monkeypatch.setattr(filt, '_judge', lambda info, now_s: (reason[0], False))
+
+        def refused_then_status(after_s: float):
+            clock[0] += after_s
+            assert filt.refusal(None) == (reason[0], False)
+            return filt.status('grace_listener')
+
+        status = refused_then_status(0.0)
+        assert status.level == b'\x01' and 'waiting for discovery' in status.message
+        assert refused_then_status(DISCOVERY_GRACE_S - 0.1).level == b'\x01'
+        status = refused_then_status(0.2)
+        assert status.level == b'\x02' and UNNAMED in status.message
+        clock[0] += 1.0
+        assert filt.status('grace_listener').level == b'\x00'   # nothing refused: afresh
+        assert refused_then_status(0.5).level == b'\x01'
+        reason[0] = '/intruder'
+        status = refused_then_status(0.1)
+        assert status.level == b'\x02' and '/intruder' in status.message
+        listener.destroy_node()
 
 
 def test_with_the_senders_gid_only_its_commands_are_refused():

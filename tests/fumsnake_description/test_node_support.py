@@ -4,9 +4,11 @@ Runs in a subprocess each: run_node owns rclpy's default context (init, spin, sh
 other in-process tests of this session leave to their own contexts.
 """
 
+import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -86,6 +88,37 @@ def test_a_bad_configuration_at_start_up_is_one_clear_error_and_exit_code_2():
     assert result.returncode == 2
     assert 'cannot start: links.count: must be at least 2' in result.stderr
     assert 'Traceback' not in result.stderr
+
+
+def test_a_node_that_hangs_on_sigint_writes_its_stacks_before_it_is_killed(colcon_install,
+                                                                           tmp_path):
+    """NodeProcess.stop (scripts/lib/workspace.py): a node still running ``timeout_s`` after
+    SIGINT gets SIGUSR1 (run_node registered faulthandler: every thread's stack to stderr, its
+    log) and then SIGKILL; the log says where it hung."""
+    from support.workspace import REPO
+    sys.path.insert(0, str(REPO / 'scripts' / 'lib'))
+    from workspace import NodeProcess
+    script = tmp_path / 'hanging_node.py'
+    script.write_text(PRELUDE + textwrap.dedent("""
+        import threading, time
+        class Hanging(Node):
+            def __init__(self):
+                super().__init__('hanging_node')
+                self.create_timer(0.05, lambda: print('spinning', flush=True))
+            def destroy_node(self):
+                threading.Event().wait()   # a stop that never ends
+        sys.exit(run_node(Hanging, []))
+    """))
+    node = NodeProcess(colcon_install, '', 'hanging_node', command=[sys.executable, script],
+                       log_dir=tmp_path)
+    deadline = time.monotonic() + 30.0
+    while 'spinning' not in node.output() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert 'spinning' in node.output(), node.output()
+    assert node.stop(timeout_s=1.0) == -signal.SIGKILL
+    log = node.output()
+    assert 'most recent call first' in log, log
+    assert 'in destroy_node' in log, log
 
 
 class _FrozenClock:

@@ -279,9 +279,18 @@ def test_port_loss_reconnect_and_resume(rig):
     assert not ctrl.connected and ctrl.counters['port_errors'] >= 1
     assert ctrl.last_error
     server.set_present(True)
-    run(ctrl, 0.5, [0.2] * 8)
+    run(ctrl, 0.1, [0.2] * 8, connect=True)
     assert ctrl.connected and ctrl.counters['reconnects'] == 2
-    assert ctrl.latest_sample().positions[0] == pytest.approx(0.2, abs=0.05)
+    # back on the command from where it was read: the resume ramp (~0.4 s here), cycled until
+    # it is there (a fixed 0.5 s after the port came back once ended on 0.0, at load ~5)
+    def position():   # None until the reconnected bus was read
+        sample = ctrl.latest_sample()
+        return None if sample is None else sample.positions[0]
+
+    end = time.monotonic() + CONNECT_TIMEOUT_S
+    while (position() is None or abs(position() - 0.2) > 0.05) and time.monotonic() < end:
+        run(ctrl, 0.05, [0.2] * 8)
+    assert position() == pytest.approx(0.2, abs=0.05)
 
 
 def test_a_reconnection_ends_a_jam_report_and_a_jam_still_there_is_found_again(rig):

@@ -198,14 +198,17 @@ def test_follower_counts_results_and_failures():
 def test_a_mirror_fitted_in_the_start_ramp_is_fitted_again_once_the_gait_walks():
     """The dynamics node up before the gait began: its first fit fell in the gait node's start
     ramp and the mirror never matched the walking commands after it (the governor held its
-    scale for whole runs). ``resync`` fits the running gait again from the commands, at most
-    every RESYNC_S."""
+    scale for whole runs, and the look-ahead of the ramp's fit stayed an ERROR). ``resync`` fits
+    the running gait again from the commands, at most every RESYNC_S."""
     from fumsnake_dynamics.gait_follower import MIRROR_TOL_RAD, RESYNC_S
 
     f = follower()
     assert f.resync(3.0, History(walking([3.0]))) is None          # values not known yet
     change = f.take_values(VALUES, 0.1)
-    assert f.plan(change, History(walking([0.05, 0.1]))) is not None   # fitted in the ramp
+    # fitted in the ramp: the commands are no steady wave of the parameters, and nothing is
+    # predicted from it (a look-ahead of a gait that does not run: ERROR at every start)
+    assert f.plan(change, History(walking([0.05, 0.1]))) is None
+    assert f.unsteady == 1 and f.mirror is not None and f.count == 0
     later = walking(np.arange(300, 311) * 0.01)
     _, command = later[-1]
     assert f.mirror.mismatch_rad(command.t_s, command.q) > MIRROR_TOL_RAD

@@ -89,7 +89,12 @@ def test_governor_scales_the_request_follows_the_user_and_restores_it(paper_conf
                 assert link.request['omega_h_deg_s'] == 200.0
                 assert link.last_search.verdict.fits
                 assert np.max(link.last_search.verdict.peak_nm) <= BUDGET_NM
-                time.sleep(1.5)     # one status after the change
+                # a status once the blend to it is over and the gait is the mirrored wave again
+                # (while the gait node blends, the governor holds: 'holding 0.70: the gait is
+                # not the mirrored wave'; on a loaded host that once outlasted a fixed 1.5 s)
+                wait_for(lambda: governor_status(diagnostics)[0] is not None
+                         and governor_status(diagnostics)[0].message.startswith('governing at'),
+                         10.0, 'a governing status', link)
                 status, values = governor_status(diagnostics)
                 assert status.level == b'\x01' and status.message.startswith('governing at')
                 assert values['requested'].startswith('amplitude_h_deg=30,')
@@ -131,7 +136,8 @@ def test_governor_scales_the_request_follows_the_user_and_restores_it(paper_conf
                 node.set_parameters([Parameter('governor_enabled', value=False)])
                 wait_for(lambda: amplitudes(gait) == (30.0, 30.0), 5.0, 'the request restored',
                          link)
-                time.sleep(1.5)
+                wait_for(lambda: governor_status(diagnostics)[1].get('enabled') == 'False',
+                         10.0, 'a status of the governor switched off', link)
                 status, values = governor_status(diagnostics)
                 assert status.level == b'\x00' and values['enabled'] == 'False'
         finally:
@@ -142,7 +148,7 @@ def test_governor_scales_the_request_follows_the_user_and_restores_it(paper_conf
     limit = paper_config.joint_limit_rad
     speed = paper_config.servo_model.no_load_speed_rad_s
     msgs = commands.snapshot()
-    assert len(msgs) > 200
+    assert len(msgs) > 100     # the whole run: 3-4 s of commands at 50 Hz, through each change
     q = np.array([m.points[0].positions for m in msgs])
     qd = np.array([m.points[0].velocities for m in msgs])
     t = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in msgs])

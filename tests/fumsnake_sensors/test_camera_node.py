@@ -106,9 +106,16 @@ def test_pass_through_in_order_unplug_and_recovery(colcon_install, tmp_path):
                     node.output()
                 replugged = time.monotonic()
                 assert wait_for(lambda: level_is(diag, DiagnosticStatus.OK, replugged), 5.0)
-                after = indices(images, n_before + 2)
-                assert after == list(range(after[0], after[0] + len(after)))
+                # in order again, and a frame skipped by a camera that fell behind is counted
+                # as dropped, as before the unplug (one skipped after the replug once, at
+                # load ~5)
+                dropped_before = int(kv['dropped_frames'])
+                after = np.array(indices(images, n_before + 2))
                 kv = {v.key: v.value for v in latest(diag, STATUS, replugged).values}
+                assert np.all(np.diff(after) >= 1), after
+                assert int(np.sum(np.diff(after) - 1)) <= \
+                    int(kv['dropped_frames']) - dropped_before, (after, kv['dropped_frames'])
+                assert len(after) > 25 and kv['duplicate_frames'] == '0'
                 assert int(kv['connects']) >= 2 and int(kv['connection_losses']) >= 1
                 assert node.alive()
             probe.destroy_node()

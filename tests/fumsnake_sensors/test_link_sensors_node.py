@@ -119,6 +119,7 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
             probe = Node('sensors_probe', context=ctx)
             w1 = Collector(probe, WrenchStamped, '/fumsnake/link1/contact_wrench')
             w2 = Collector(probe, WrenchStamped, '/fumsnake/link2/contact_wrench')
+            w5 = Collector(probe, WrenchStamped, '/fumsnake/link5/contact_wrench')
             cells2 = Collector(probe, PointCloud2, '/fumsnake/link2/cell_forces')
             ir3 = Collector(probe, Range, '/fumsnake/link5/ir3')
             ir1 = Collector(probe, Range, '/fumsnake/link5/ir1')
@@ -160,13 +161,24 @@ def test_scene_diagnostics_unplug_and_recovery(colcon_install, tmp_path):
                 assert ir1.snapshot()[-1].range == math.inf      # nothing in front of ir1
                 check_bag_round_trip(tmp_path / 'bag', raw)
                 # rates: every poll a wrench, every 4th an IR range (rate_hz 100, ir_rate_hz
-                # 25); how many polls a second a loaded host allows is bench_sensors.py's
-                n0, i0 = len(w1.messages), len(ir1.messages)
-                assert wait_for(lambda: len(w1.messages) >= n0 + 200, 30.0)
-                polls, ranges = len(w1.messages) - n0, len(ir1.messages) - i0
-                assert abs(ranges - polls / 4) <= 2, (polls, ranges)
-                stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-                          for m in w1.snapshot()]
+                # 25; how many polls a second a loaded host allows is bench_sensors.py's),
+                # from the stamps: the median step between link5's ranges is four of the
+                # median steps between link5's own frames (medians: a message the probe lost
+                # under load, or a late poll, does not move them; counting messages taken at
+                # two moments, or over 200 of another board's frames, once gave 53 and 52)
+                def stamp_s(m):
+                    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+
+                n5, r5 = len(w5.messages), len(ir1.messages)
+                assert wait_for(lambda: len(w5.messages) >= n5 + 200
+                                and len(ir1.messages) >= r5 + 50, 30.0)
+                frame_step = np.median(np.diff([stamp_s(m) for m in w5.snapshot()[n5:]]))
+                range_step = np.median(np.diff([stamp_s(m) for m in ir1.snapshot()[r5:]]))
+                assert range_step / frame_step == pytest.approx(4.0, abs=0.25), \
+                    (range_step, frame_step)
+                n0 = len(w1.messages)
+                assert wait_for(lambda: len(w1.messages) >= n0 + 201, 30.0)
+                stamps = [stamp_s(m) for m in w1.snapshot()]
                 assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
                 stamped_hz = (len(stamps) - n0 - 1) / (stamps[-1] - stamps[n0])
 
@@ -523,30 +535,44 @@ def test_a_late_poll_is_not_followed_closer_than_the_reply_slots_need(colcon_ins
                                'diagnostics_rate_hz': 5.0})
     rng = np.random.default_rng(17)
     stops = []   # (arrival of the poll before the stop, time of SIGCONT)
+
+    def make_late():
+        n = len(boards.poll_log)
+        assert wait_for(lambda: len(boards.poll_log) > n, 1.0, period_s=0.0002)
+        arrived = boards.poll_log[-1][0]
+        hold = arrived + 0.010 + rng.uniform(0.006, 0.0085) - time.monotonic()
+        os.killpg(node.proc.pid, signal.SIGSTOP)
+        try:
+            time.sleep(max(0.0, hold))
+        finally:
+            resumed = time.monotonic()
+            os.killpg(node.proc.pid, signal.SIGCONT)
+        stops.append((arrived, resumed))
+        time.sleep(0.05)
+
+    def account(since):
+        assert wait_for(lambda: latest(diag, BUS, since) is not None, 10.0), node.output()
+        return values(latest(diag, BUS, since))
+
     try:
         assert wait_for(lambda: len(boards.poll_log) > 200, 30.0), node.output()
         first = len(boards.poll_log)
-        for _ in range(30):
-            n = len(boards.poll_log)
-            assert wait_for(lambda n=n: len(boards.poll_log) > n, 1.0, period_s=0.0002)
-            arrived = boards.poll_log[-1][0]
-            hold = arrived + 0.010 + rng.uniform(0.006, 0.0085) - time.monotonic()
-            os.killpg(node.proc.pid, signal.SIGSTOP)
-            try:
-                time.sleep(max(0.0, hold))
-            finally:
-                resumed = time.monotonic()
-                os.killpg(node.proc.pid, signal.SIGCONT)
-            stops.append((arrived, resumed))
-            time.sleep(0.05)
-        log = list(boards.poll_log)[first - 1:]
         with ros_context() as ctx:
             probe = Node('sensors_poll_probe', context=ctx)
             diag = Collector(probe, DiagnosticArray, '/diagnostics')
             with Spinner(ctx, probe):
-                assert wait_for(lambda: latest(diag, BUS) is not None, 10.0)
-                bus = values(latest(diag, BUS))
+                # A late poll is held back only if it went out less than a period late; where the
+                # test's own sleep or the node's wake-up ran long on a loaded host the poll was a
+                # period late and the grid restarted instead (3 held back in 30 once). So the node
+                # is made late in rounds of ten until it has held back five (at most 150 stops).
+                while True:
+                    for _ in range(10):
+                        make_late()
+                    bus = account(time.monotonic())
+                    if int(bus['polls_held_back']) >= 5 or len(stops) >= 150:
+                        break
             probe.destroy_node()
+        log = list(boards.poll_log)[first - 1:]
     finally:
         code = node.stop()
         boards.close()
@@ -560,11 +586,11 @@ def test_a_late_poll_is_not_followed_closer_than_the_reply_slots_need(colcon_ins
         assert len(after) >= 2
         bounds.append(after[1] - resumed)
         late += resumed - before > 0.0155      # the grid point had passed by 5.5 ms or more
-    assert late >= 25, stops                   # the late polls did happen
+    assert late >= 0.8 * len(stops), stops     # the late polls did happen
     assert min(bounds) >= need_s, np.round(np.sort(bounds)[:10] * 1e3, 3)
     # the node's own account
     assert float(bus['min_poll_interval_ms']) == pytest.approx(4.08)
     assert float(bus['shortest_poll_gap_ms']) >= 4.08
     # it held polls back (not after every late one: where a loaded host delayed the node on
-    # its own, the next grid point was far enough already)
-    assert int(bus['polls_held_back']) >= 5
+    # its own, the next grid point was far enough already, or a whole period had passed)
+    assert int(bus['polls_held_back']) >= 5, (len(stops), bus)

@@ -89,9 +89,10 @@ def test_a_worker_gets_its_domain_and_the_rest_of_the_set_up():
 @pytest.mark.parametrize('session', [0, 1, 37, 50, 64, 100, 101])
 def test_the_lanes_and_their_workers_never_meet(session):
     """scripts/test runs three lanes of pytest (the stack tests in one process, the pure and
-    the realtime tests with two workers each): every process its own domain, all safe."""
+    the realtime tests with two and three workers): every process its own domain, all safe,
+    for up to three workers in every lane."""
     domains = [ros_env.worker_domain_id(ros_env.lane_domain_id(session, lane), f'gw{k}')
-               for lane in range(3) for k in range(2)]
+               for lane in range(3) for k in range(3)]
     assert len(set(domains)) == len(domains) and all(d in ros_env.SAFE_DOMAIN_IDS
                                                      for d in domains)
     assert ros_env.lane_domain_id(session, 0) == session

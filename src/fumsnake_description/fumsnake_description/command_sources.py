@@ -24,6 +24,15 @@ ANY_SOURCE = '*'
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
 #: How such a publisher is reported (its node's name arrives a moment after its endpoint).
 UNNAMED = '(a node not yet named by discovery)'
+#: The reason given for a matched publisher the graph does not list yet.
+NOT_IN_GRAPH = 'publisher(s) not yet in the ROS graph'
+
+
+def only_discovery(reason: str) -> bool:
+    """Whether a refusal's ``reason`` (:meth:`CommandSources.judge`'s source, or its
+    ``blocking`` joined by ', ') is only that discovery has not named a publisher yet."""
+    parts = [part.strip() for part in reason.split(', ') if part.strip()]
+    return bool(parts) and all(part == UNNAMED or part.endswith(NOT_IN_GRAPH) for part in parts)
 
 
 def check_sources(names: Sequence[str]) -> tuple[str, ...]:
@@ -105,7 +114,7 @@ class CommandSources:
                     if p.reaches and not self.allows(p.node)]
         unidentified = matched - sum(p.reaches for p in self.publishers)
         if unidentified > 0:
-            blocking.append(f'{unidentified} publisher(s) not yet in the ROS graph')
+            blocking.append(f'{unidentified} {NOT_IN_GRAPH}')
         self.blocking = tuple(blocking)
 
     def knows(self, gid: bytes | None) -> bool:

@@ -7,8 +7,10 @@ This is ROS adapter code (it imports rclpy); the pure cores of the packages neve
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
+import faulthandler
 import logging
 import math
+import signal
 import sys
 import time
 
@@ -28,6 +30,7 @@ from fumsnake_description.command_sources import (
     PublicationRate,
     full_node_name,
     message_gid,
+    only_discovery,
 )
 from fumsnake_description.errors import ConfigError
 from fumsnake_description.levels import Level, as_level
@@ -57,7 +60,12 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
     A :class:`ConfigError` or ``ValueError`` raised while the node is constructed (bad robot file,
     invalid parameter overrides) is printed as one clear error and the exit code is 2. Errors
     raised later, inside callbacks, are not start-up errors: they propagate with their traceback.
+
+    SIGUSR1 writes every thread's Python stack to stderr (``kill -USR1 <pid>``): where a node
+    that does not stop, or stops answering, is stuck (the stack's scripts send it before they
+    kill a node that did not exit on SIGINT).
     """
+    faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     try:
@@ -175,6 +183,12 @@ SOURCES_POLL_S = 0.1
 #: After a flood (commands published faster than max_command_rate_hz) every command is
 #: refused, and the node unsubscribed, for this long (s); then it listens again.
 FLOOD_PAUSE_S = 1.0
+#: Commands refused only because discovery has not named their publisher yet (a node just
+#: started, or this one) are WARN for this long from the first of them (s), ERROR after it:
+#: on a loaded two-core robot the nine nodes of the stack start together and a publisher
+#: can be matched before the graph lists it (one command refused at 4.2 s into a healthy
+#: simulated run); a publisher unnamed for longer is not a start any more.
+DISCOVERY_GRACE_S = 5.0
 
 
 class CommandSourceFilter:
@@ -224,6 +238,8 @@ class CommandSourceFilter:
         #: Unsubscribed while every command is refused (``pause``).
         self.paused = False
         self.pauses = 0
+        #: When commands began to be refused only for want of discovery (None: they are not).
+        self._discovering_since_s: float | None = None
 
     def attach(self, subscribe: Callable[[], object], *, pause: bool = False,
                on_block: Callable[[str], None] | None = None,
@@ -295,6 +311,11 @@ class CommandSourceFilter:
         if verdict is not None:
             self.refused += 1
             self.last_refused = verdict[0]
+            if only_discovery(verdict[0]):
+                if self._discovering_since_s is None:
+                    self._discovering_since_s = now_s
+            else:
+                self._discovering_since_s = None
         return verdict
 
     def _judge(self, info, now_s: float) -> tuple[str, bool] | None:
@@ -330,7 +351,8 @@ class CommandSourceFilter:
 
     def status(self, node_name: str) -> DiagnosticStatus:
         """``<node>: command sources``: ERROR while commands are or were refused since the
-        last status, WARN with more than one publisher on the topic, else OK."""
+        last status (WARN for the first :data:`DISCOVERY_GRACE_S` of refusals only for want
+        of discovery), WARN with more than one publisher on the topic, else OK."""
         now_s = time.monotonic()
         self.refresh(now_s)
         sources = self.sources
@@ -338,7 +360,18 @@ class CommandSourceFilter:
         refused_now = self.refused - self._refused_reported
         self._refused_reported = self.refused
         blocking = self.blocking(now_s)
-        if blocking:
+        reason = blocking or (self.last_refused if refused_now else '')
+        if not reason or not only_discovery(reason):
+            self._discovering_since_s = None   # nothing refused, or refused for a real reason
+        elif self._discovering_since_s is None:
+            self._discovering_since_s = now_s
+        discovering_s = None if self._discovering_since_s is None else \
+            now_s - self._discovering_since_s
+        if discovering_s is not None and discovering_s < DISCOVERY_GRACE_S:
+            level = Level.WARN
+            message = (f'waiting for discovery to name the publisher on {self.topic} '
+                       f'({discovering_s:.1f} s; {refused_now} commands refused meanwhile)')
+        elif blocking:
             level = Level.ERROR
             message = f'refusing every command on {self.topic}: {blocking}'
             if sources.blocking:

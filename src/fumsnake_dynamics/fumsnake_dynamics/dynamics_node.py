@@ -40,7 +40,12 @@ from fumsnake_description.param_schema import print_help_if_asked
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_dynamics.body import CompiledPoses
-from fumsnake_dynamics.gait_follower import GaitFollower, LookAheadRequest, run_lookahead
+from fumsnake_dynamics.gait_follower import (
+    MIRROR_TOL_RAD,
+    GaitFollower,
+    LookAheadRequest,
+    run_lookahead,
+)
 from fumsnake_dynamics.governing import GovernorLink, parameter_defaults
 from fumsnake_dynamics.governor import default_budget
 from fumsnake_dynamics.messages import ModelMessages
@@ -241,7 +246,21 @@ class DynamicsNode(Node):
     def _on_timer(self) -> None:
         self.worker.take_results()   # normally empty: each result wakes the executor itself
         self._fetch_gait_parameters()
+        self._check_mirror()
         self._publish_diagnostics()
+
+    def _check_mirror(self) -> None:
+        """A look-ahead is judged only while its gait is the one the commands show. When the
+        mirror stops matching them with no change pending (its fit fell in the gait node's
+        start ramp; the gait stopped or started), the look-ahead is withdrawn (not judged, not
+        a stale ERROR held for the whole run) and the mirror fitted again (at most once a
+        second: GaitFollower.resync), with or without the governor."""
+        state, mirror = self.tracker.state, self.follower.mirror
+        if state is None or mirror is None:
+            return
+        if mirror.mismatch_rad(state.t_s, state.joints[0]) > MIRROR_TOL_RAD:
+            self.monitor.clear_lookahead()
+            self.resync_gait(state.t_s)
 
     def _fetch_gait_parameters(self) -> None:
         if self.follower.values is not None or self._fetching \

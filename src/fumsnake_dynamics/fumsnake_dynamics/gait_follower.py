@@ -232,6 +232,7 @@ class GaitFollower:
     deferred: LookAheadRequest | None = None   # held while the governor judges the change
     _seq: int = 0
     resyncs: int = 0                    # mirrors fitted again with no change pending
+    unsteady: int = 0                   # plans skipped: the commands were no steady wave
     _resync_s: float = -math.inf
 
     def take_values(self, values: dict, t_s: float) -> GaitChange | None:
@@ -273,8 +274,10 @@ class GaitFollower:
     def plan(self, change: GaitChange, history, *, hold: bool = False) -> LookAheadRequest | None:
         """The look-ahead of ``change``, from the model state before it (``history``: a
         :class:`~fumsnake_dynamics.tracking.CommandTracker`). None: nothing to run now (no
-        state yet: kept in :attr:`waiting`; or the gait cannot be rebuilt: counted in
-        :attr:`failures`). ``hold``: kept in :attr:`deferred` too, until :meth:`release`."""
+        state yet: kept in :attr:`waiting`; the gait cannot be rebuilt: counted in
+        :attr:`failures`; the commands are no steady wave of its parameters, e.g. the gait
+        node's start ramp: counted in :attr:`unsteady`, fitted again by :meth:`resync`).
+        ``hold``: kept in :attr:`deferred` too, until :meth:`release`."""
         picked = history.state_before(change.t_change_s)
         if picked is None or history.state is None:
             self.waiting = change
@@ -294,6 +297,15 @@ class GaitFollower:
                                              qd_fit=command.qd, t_change_s=change.t_change_s,
                                              blend_s=change.blend_s)
             self.mirror = mirror
+            if mirror.mismatch_rad(command.t_s, command.q) > MIRROR_TOL_RAD:
+                # the commands are no steady wave of these parameters (the gait node's start
+                # ramp, a stop): a look-ahead from them would predict a gait that does not run
+                # (4.7 N m on joint2_v from a fit in the start ramp, where the servo feels 2).
+                # Nothing is predicted until resync() fits a wave the commands show
+                self.unsteady += 1
+                self.last = {'skipped': 'the commands are not a steady wave of the gait '
+                                        "node's parameters (a start ramp or a stop)"}
+                return None
             joints = state.joints
             source = mirror.starting_at(state.t_s, joints[0], joints[1])
             duration = source.horizon_s(state.t_s, self.periods)
