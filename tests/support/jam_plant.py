@@ -24,6 +24,7 @@ from fumsnake_driver.jam import (
     JamDetector,
     JamSettings,
     State,
+    hold_target,
     retry_goal,
 )
 from fumsnake_gait.gait import preset
@@ -73,6 +74,11 @@ class JamRig:
     amplitude_deg: float
     world: World | None = None
     ramp_s: float = 2.0
+    #: while a servo is jammed, hold every other one as driver_node does (at its goal of the
+    #: hold's start, through :func:`~fumsnake_driver.jam.hold_target` unless ``yield_at_limit``
+    #: is off); off: the others follow the gait (the detector alone)
+    hold_others: bool = False
+    yield_at_limit: bool = True
     verdicts: list[Verdict] = field(default_factory=list)
     jams: list[Jam] = field(default_factory=list)
 
@@ -91,6 +97,7 @@ class JamRig:
         self.detectors = [JamDetector(JamSettings()) for _ in range(self.n)]
         self.own_slope = self.plant.servos.column('cw_slope_rad').copy()
         self.held_goal: list[float | None] = [None] * self.n
+        self.hold_goal: list[float | None] = [None] * self.n   # the others' while one is jammed
         self.t_s = 0.0
         self.stall_nm = self.plant.em.stall_torque_nm
 
@@ -126,16 +133,27 @@ class JamRig:
         plant = self.plant
         steps = round(PERIOD_S / plant.dt_s)
         for _ in range(round(seconds / PERIOD_S)):
+            holding = self.hold_others and any(d.jammed for d in self.detectors)
+            last_goals = plant.servos.column('goal_rad').copy()
+            _, _, last_load = self.registers()
             sample = self.gait.command(self.t_s).sample
             offline.command(plant, sample.q, sample.qd)
             goals = plant.servos.column('goal_rad')
+            shafts = plant.servo_angle()
             for j, held in enumerate(self.held_goal):
                 if held is not None:
                     goals[j] = held
                 elif self.detectors[j].state is State.RETRYING:   # as the controller does
-                    goals[j] = retry_goal(float(plant.servo_angle()[j]), float(goals[j]),
+                    goals[j] = retry_goal(float(shafts[j]), float(goals[j]),
                                           limit_rad=self.robot.joint_limit_rad,
                                           unit_rad=UNIT_RAD)
+                elif holding:
+                    hold = last_goals[j] if self.hold_goal[j] is None else self.hold_goal[j]
+                    if self.yield_at_limit:
+                        hold = hold_target(hold, float(shafts[j]), float(last_load[j]))
+                    self.hold_goal[j] = goals[j] = hold
+            if not holding:
+                self.hold_goal = [None] * self.n
             goal, position, load = self.registers()
             for jam in self.jams:
                 j = jam.joint

@@ -39,6 +39,7 @@ from fumsnake_driver.jam import (
     JamDetector,
     JamSettings,
     State,
+    hold_target,
     retry_goal,
 )
 from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
@@ -567,6 +568,9 @@ class Controller:
             else:  # hold: where the goal comes to rest (no overshoot and return)
                 target = stopping_point(limits, ch.goal_rad, ch.goal_velocity_rad_s)
                 velocity = 0.0
+                if hold_others and jam_state is State.FOLLOWING:
+                    # another servo is jammed: one at its torque limit yields to its shaft
+                    target = hold_target(target, measured, self._load_fraction(ch))
             if jam_state is State.RETRYING:
                 # a retry needs the goal away from the shaft: at least RETRY_NUDGE_UNITS,
                 # towards the command (a command near the shaft, or none, proves nothing)
@@ -704,11 +708,17 @@ class Controller:
             ch.jam.reset()
         else:
             action = ch.jam.update(now_s, goal=ch.goal_reg, position=ch.position_reg,
-                                   load_fraction=abs(rx64.decode_directional(ch.load_reg))
-                                   / ch.torque_limit_reg)
+                                   load_fraction=self._load_fraction(ch))
             if action is not Action.NONE:
                 self._jam_action(ch, action)
         return recover
+
+    @staticmethod
+    def _load_fraction(ch: ServoChannel) -> float:
+        """|Present Load| as a fraction of the servo's Torque Limit (0 while it is 0)."""
+        if not ch.torque_limit_reg:
+            return 0.0
+        return abs(rx64.decode_directional(ch.load_reg)) / ch.torque_limit_reg
 
     def _jam_action(self, ch: ServoChannel, action: Action) -> None:
         """Carry out what the jam detector asked (the slope writes wait until the cycle's reads

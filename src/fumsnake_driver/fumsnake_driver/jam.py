@@ -33,6 +33,11 @@ Once jammed, the servo is relaxed (its goal := its shaft, so it stops pushing in
 every :data:`RETRY_S` it is asked to follow again, stiff: its shaft moving with the goal clears
 the jam; its load at the limit with a still shaft confirms it.
 
+While one servo is jammed the driver holds every other one (:func:`hold_target`): where its goal
+comes to rest, unless it holds its load at the limit there (a payload it cannot lift, a link
+against a wall): such a servo yields to its shaft instead, so it neither heats against a goal it
+cannot reach nor looks jammed itself (the held-load case) because another servo is.
+
 Units: position registers (0.29°), loads as a fraction of the servo's Torque Limit, seconds.
 """
 
@@ -98,6 +103,17 @@ def retry_goal(shaft_rad: float, target_rad: float, *, limit_rad: float,
     if abs(shaft_rad + side * nudge) > limit_rad:
         side = -side
     return shaft_rad + side * nudge
+
+
+def hold_target(stop_rad: float, shaft_rad: float, load_fraction: float) -> float:
+    """Where a servo held while another is jammed is sent (rad): ``stop_rad``, where its goal
+    comes to rest; its shaft ``shaft_rad`` while its load is at the limit (``load_fraction``
+    >= :data:`LOAD_AT_LIMIT`). A held goal does not travel, so a servo that cannot reach it
+    sits at its torque limit with a still shaft and a goal error, which is the held-load case
+    of a jam (a payload-stalled vertical joint, seen in the soak: one jam hold made others);
+    yielding, the shaft sinks to where the servo can hold its load below the limit and the goal
+    stays there."""
+    return shaft_rad if load_fraction >= LOAD_AT_LIMIT else stop_rad
 
 
 class State(enum.Enum):
