@@ -365,6 +365,30 @@ def test_a_jammed_servo_is_relaxed_the_others_hold_and_it_clears_when_it_moves(r
     assert mock.servo(4).get(rx64.Addr.CW_COMPLIANCE_SLOPE) == 32
 
 
+def test_while_one_servo_is_jammed_one_held_at_its_limit_yields_to_its_shaft(rig):
+    """The jam hold: every other servo holds where its goal stops, but one whose load sits at
+    its torque limit there (a payload it cannot lift, a link pushed into the floor: a soak once
+    found joint3_v 'jammed' so, 0.1 s into a hold) is sent to its shaft; one below the limit
+    keeps its hold. (The simple mock has no payload: the readings of such a servo are set on
+    its channel before the cycle, as the bus would have read them.)"""
+    mock, _, ctrl = rig
+    run(ctrl, 0.1, connect=True)
+    mock.set_faults(Faults(stuck_ids=frozenset({4})))
+    run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
+    assert ctrl.channels[3].jam.jammed
+    loaded, light = ctrl.channels[5], ctrl.channels[6]
+    for ch, load in ((loaded, 1.0), (light, 0.5)):
+        ch.goal_rad, ch.goal_velocity_rad_s = ch.position_rad + 0.1, 0.0
+        ch.load_reg = round(load * ch.torque_limit_reg)   # the direction bit clear: CCW
+    shafts = (loaded.position_rad, light.position_rad)
+    ctrl.cycle(time.monotonic())
+    assert abs(loaded.goal_rad - shafts[0]) < 0.1 - 1e-3      # on its way to the shaft
+    assert light.goal_rad == pytest.approx(shafts[1] + 0.1)   # held where it stopped
+    run(ctrl, 0.2)
+    assert abs(loaded.goal_rad - loaded.position_rad) <= 2 * rx64.POSITION_UNIT_RAD
+    assert not loaded.jam.jammed and not light.jam.jammed
+
+
 def test_start_up_with_lost_replies_fails_cleanly_or_succeeds(rig):
     mock, _, ctrl = rig
     mock.set_faults(Faults(drop_reply_rate=0.3))

@@ -4,8 +4,9 @@ the plant's own locked joint and a healthy servo is loaded by the floor, a paylo
 
 "Reported within 1 s of the goal moving away": the verdict within REPORT_BUDGET_S of the first
 moment the goal is 4 units (1.2°, beyond the compliance margin, the resolution and a unit of
-flicker) from the locked shaft and farther than when it locked; the driver publishes a verdict at
-once (the bus loop sends its health in the same cycle, the node publishes on a guard condition).
+flicker) from the locked shaft, farther than when it locked, and 3 units (the detector's
+resolution of goal travel) from the goal's place at the lock: a step of a unit or two at a
+reversal of a small gait is no moving away; the driver publishes a verdict at once (the bus loop sends its health in the same cycle, the node publishes on a guard condition).
 """
 
 from dataclasses import replace
@@ -15,6 +16,7 @@ import pytest
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.jam import (
+    CONFIRM_S,
     LOAD_AT_LIMIT,
     PROBE_MAX_S,
     RETRY_NUDGE_UNITS,
@@ -191,7 +193,9 @@ def test_the_held_load_case_needs_no_goal_travel():
     the load at the limit: jammed; at 30 units, held at the limit, not (a payload can do that
     within the band)."""
     det = JamDetector()
-    assert feed(det, [(40, 0, 1.0)] * 30)[-1][1] is Action.RELAX
+    actions = feed(det, [(40, 0, 1.0)] * 40)   # let go at its shaft first, and it stayed
+    assert [a for _, a in actions] == [Action.YIELD, Action.RELAX]
+    assert actions[1][0] - actions[0][0] == pytest.approx(CONFIRM_S, abs=0.015)
     det = JamDetector()
     assert feed(det, [(30, 0, 1.0)] * 100) == []
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver.jam import (
+    GOAL_TRAVEL_UNITS,
     PROBE_SLOPE_UNITS,
     Action,
     JamDetector,
@@ -39,6 +40,11 @@ LOAD_FULL_SCALE = 1023
 #: The goal has moved away from a locked shaft when it is this far from it: beyond the RX-64's
 #: compliance margin (1 unit), its resolution and one unit of flicker (1.2°).
 AWAY_UNITS = 4
+#: ... farther from it than at the lock, and after the goal itself travelled at least the
+#: detector's resolution of goal travel (jam.GOAL_TRAVEL_UNITS: the still band and one) from
+#: where it was at the lock: at a reversal of a small gait the goal steps a unit or two on
+#: and comes back (2 deg: 6 units off a locked shaft at the lock, 7 at the turn; 3 deg: 2, then
+#: 4), which no reading of the registers can tell from flicker
 
 
 @dataclass
@@ -59,9 +65,11 @@ class Jam:
     locked_s: float
     shaft_reg: int | None = None
     distance_at_lock: int | None = None
+    goal_at_lock: int | None = None
     #: the first time after the lock the goal was :data:`AWAY_UNITS` or more from the locked
-    #: shaft and farther from it than at the lock: the goal moving away (at a reversal of the
-    #: gait the goal may be a few units off the shaft when it locks, and comes back)
+    #: shaft, farther from it than at the lock, and the goal 3 units from its place at the lock
+    #: (:data:`AWAY_UNITS`): the goal moving away (at a reversal of the gait the goal may be a
+    #: few units off the shaft when it locks, and comes back)
     away_s: float | None = None
     released_s: float | None = None
 
@@ -160,9 +168,11 @@ class JamRig:
                 if jam.shaft_reg is None:
                     jam.shaft_reg = int(position[j])
                     jam.distance_at_lock = abs(int(goal[j]) - jam.shaft_reg)
+                    jam.goal_at_lock = int(goal[j])
                 distance = abs(int(goal[j]) - jam.shaft_reg)
                 if (jam.away_s is None and distance >= AWAY_UNITS
-                        and distance > jam.distance_at_lock):
+                        and distance > jam.distance_at_lock
+                        and abs(int(goal[j]) - jam.goal_at_lock) >= GOAL_TRAVEL_UNITS):
                     jam.away_s = self.t_s
             for j, det in enumerate(self.detectors):
                 action = det.update(self.t_s, goal=int(goal[j]), position=int(position[j]),
@@ -175,10 +185,10 @@ class JamRig:
                     self._slope(j, PROBE_SLOPE_UNITS)
                 else:
                     self._slope(j, None)
-                if action is Action.RELAX:
+                if action in (Action.RELAX, Action.YIELD):
                     self.held_goal[j] = float(plant.servo_angle()[j])
                     goals[j] = self.held_goal[j]
-                elif action in (Action.RETRY, Action.CLEAR):
+                elif action in (Action.RETRY, Action.CLEAR, Action.RESUME):
                     self.held_goal[j] = None
             plant.step(steps)
             self.t_s += PERIOD_S
