@@ -44,8 +44,9 @@ CASES = {
     'loaded_grippy': (1.3, (0.4, 0.6), 28.0),
     'grippy_floor': (0.8375, (0.5, 0.8), 25.0),
 }
-#: Offline grid: (peak budget, heating level); None = the defaults.
-GRID = (None, (0.6, 2.03), (0.8, 1.83), (0.8, 2.1), (0.8, 2.15))
+#: Offline grid: (peak budget, heating level); None = the defaults; (0.8, 2.03) the first
+#: defaults (a 5 K heating margin).
+GRID = (None, (0.6, 2.03), (0.8, 1.83), (0.8, 2.03), (0.8, 2.1), (0.8, 2.15))
 TARGET_SHARE = 0.8
 
 

@@ -303,4 +303,4 @@ def test_default_budgets_come_from_the_ratings_of_what_they_protect():
     winding = ServoElectromechanics.from_config(robot)
     steady_c = winding.ambient_c + winding.steady_rise_k(tau)
     assert steady_c == pytest.approx(servo.temperature_limit_c - HEATING_MARGIN_K, abs=0.1)
-    assert heating_level == pytest.approx(2.03, abs=0.005)
+    assert heating_level == pytest.approx(2.07, abs=0.005)

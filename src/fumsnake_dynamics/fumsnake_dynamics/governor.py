@@ -45,11 +45,13 @@ from fumsnake_gait.gait import GaitParams
 SCALED_PARAMETERS = ('amplitude_h_deg', 'amplitude_v_deg')
 
 
-#: The heating budget's margin below the winding's temperature limit, K: the live stack ran
-#: 2.2 K hotter than its offline twin on the governor scenario (78.8 against 76.6 °C at heating
-#: level 2.0: blends, and the second between two judgements), and the winding's steady rise is
-#: reached from below; 5 K leaves that lag and as much again.
-HEATING_MARGIN_K = 5.0
+#: The heating budget's margin below the winding's temperature limit, K: governed on the whole
+#: simulated robot the windings peaked up to 1.8 K above the level's steady temperature (76.5 to
+#: 76.8 °C at the level of 75 °C, on the three cases of scripts/governor_defaults.py: blends,
+#: and the second between two judgements); 4 K leaves that and as much again below the alarm.
+#: (5 K, the first choice, from a 2.2 K lag seen before the gait mirror was refitted live, cost
+#: the loaded robot on the grippy floor 22 % of the speed a 3 K margin gave.)
+HEATING_MARGIN_K = 4.0
 
 
 class GovernorError(ValueError):
@@ -65,8 +67,8 @@ def default_budget(servo_model) -> tuple[float, float]:
       peaks always pass the continuous rating (0.2); the continuous rating is what the heating
       budget protects, over time.
     - Heating: the I²t level whose steady winding temperature is the servo's temperature limit
-      less :data:`HEATING_MARGIN_K` (``servo_model.heating_level_for``): 2.03 for the RX-64
-      (75 °C at 25 °C ambient; the overheating alarm is at 80 °C, level 2.24).
+      less :data:`HEATING_MARGIN_K` (``servo_model.heating_level_for``): 2.07 for the RX-64
+      (76 °C at 25 °C ambient; the overheating alarm is at 80 °C, level 2.24).
     """
     return (servo_model.peak_torque_fraction,
             servo_model.heating_level_for(servo_model.temperature_limit_c - HEATING_MARGIN_K))

@@ -60,12 +60,12 @@ GOVERNOR = Schema('dynamics_node', (
          "over-current monitor reports ERROR (a walking robot's peaks always pass the "
          "continuous rating; heating is `governor_heating_level`'s)", range='(0, 1]',
          read_only=False, default_text='`peak_torque_fraction`'),
-    Spec('governor_heating_level', 'float', 2.03, 'the I²t heating (1 = steady at the '
+    Spec('governor_heating_level', 'float', 2.07, 'the I²t heating (1 = steady at the '
          'continuous rating) no joint may reach within the next 10 s; default: the level whose '
-         "steady winding temperature is 5 K below the servo's temperature limit (robot config "
-         '`servo_model`: (80 - 5 - 25 °C) / 24.6 K = 2.03; the overheating alarm is at 2.24)',
+         "steady winding temperature is 4 K below the servo's temperature limit (robot config "
+         '`servo_model`: (80 - 4 - 25 °C) / 24.6 K = 2.07; the overheating alarm is at 2.24)',
          range='(0, inf)', read_only=False,
-         default_text='robot config `servo_model` (temperature limit - 5 K)'),
+         default_text='robot config `servo_model` (temperature limit - 4 K)'),
     Spec('governor_residual_margin_nm', 'float', 0.5, 'measured − predicted RMS effort beyond '
          "this lowers that joint's budget", unit='N·m', range='[0, inf)', read_only=False,
          default_text='`residual_threshold_nm`'),
