@@ -16,7 +16,6 @@ import pytest
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.jam import (
-    CONFIRM_S,
     LOAD_AT_LIMIT,
     PROBE_MAX_S,
     RETRY_NUDGE_UNITS,
@@ -193,9 +192,7 @@ def test_the_held_load_case_needs_no_goal_travel():
     the load at the limit: jammed; at 30 units, held at the limit, not (a payload can do that
     within the band)."""
     det = JamDetector()
-    actions = feed(det, [(40, 0, 1.0)] * 40)   # let go at its shaft first, and it stayed
-    assert [a for _, a in actions] == [Action.YIELD, Action.RELAX]
-    assert actions[1][0] - actions[0][0] == pytest.approx(CONFIRM_S, abs=0.015)
+    assert feed(det, [(40, 0, 1.0)] * 30)[-1][1] is Action.RELAX
     det = JamDetector()
     assert feed(det, [(30, 0, 1.0)] * 100) == []
 

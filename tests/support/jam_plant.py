@@ -185,10 +185,10 @@ class JamRig:
                     self._slope(j, PROBE_SLOPE_UNITS)
                 else:
                     self._slope(j, None)
-                if action in (Action.RELAX, Action.YIELD):
+                if action is Action.RELAX:
                     self.held_goal[j] = float(plant.servo_angle()[j])
                     goals[j] = self.held_goal[j]
-                elif action in (Action.RETRY, Action.CLEAR, Action.RESUME):
+                elif action in (Action.RETRY, Action.CLEAR):
                     self.held_goal[j] = None
             plant.step(steps)
             self.t_s += PERIOD_S

@@ -555,8 +555,7 @@ class Controller:
             if ch.goal_rad is None:  # never happens after connect()
                 self._start_goal(ch, ch.position_reg)
             jam_state = ch.jam.state
-            if jam_state in (State.JAMMED, State.CONFIRMING):  # relaxed: the goal stays at the
-                # shaft (jammed, or let go to see whether its load pushes it along)
+            if jam_state is State.JAMMED:  # relaxed: the goal stays at the jammed shaft
                 ch.goal_velocity_rad_s, ch.goal_s = 0.0, now_s
                 items[ch.spec.id] = _GOAL_SLICE.pack(ch.goal_reg, rx64.speed_register(
                     min(min_speed, max_speed)))
@@ -730,15 +729,7 @@ class Controller:
             self._slope_writes.append((ch, True))
         elif ch.stiff or pending:
             self._slope_writes.append((ch, False))
-        if action is Action.YIELD:
-            # held at the limit: let go at the shaft and see (not reported; RESUME or RELAX next)
-            self._start_goal(ch, min(max(ch.position_reg, ch.mapping.register_limits[0]),
-                                     ch.mapping.register_limits[1]))
-        elif action is Action.RESUME:
-            # its load pushed the relaxed shaft along: not jammed, it follows the command again
-            # from where it is (ramped: _start_goal at YIELD); nothing was reported
-            self.counters['jam_loaded'] += 1
-        elif action is Action.RELAX:
+        if action is Action.RELAX:
             # stop pushing into the jam: the goal goes to the shaft and stays there
             self._start_goal(ch, min(max(ch.position_reg, ch.mapping.register_limits[0]),
                                      ch.mapping.register_limits[1]))

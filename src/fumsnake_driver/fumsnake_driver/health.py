@@ -57,9 +57,6 @@ class Counters:
     interlock_holds: int = 0
     #: times every servo was held because one was jammed
     jam_holds: int = 0
-    #: servos found held at their torque limit whose relaxed shaft their load pushed along:
-    #: loaded, not jammed (fumsnake_driver.jam, CONFIRMING)
-    jam_loaded: int = 0
 
     def with_rejected(self, rejected: Mapping[str, int]) -> Counters:
         """These counters plus commands rejected elsewhere (per kind: ``nonfinite``, ...)."""

@@ -29,20 +29,9 @@ Why the load decides, and when the driver asks the servo to push (docs/driver.md
   goal error it has already asks for the full torque limit. A free servo follows (its shaft
   moves: cleared at once, slope back); a jammed one holds its load at the limit without moving.
 
-- A servo can also be held at its limit by its load: a heavy payload at a reversal of the gait,
-  or the body twisted by a neighbour's fault (an overload, a servo gone limp). Its registers are
-  a jam's for as long as that lasts. What tells them apart is letting go: a servo found held at
-  the limit without a probe is first **relaxed at its shaft** (goal := shaft, its own slopes;
-  not reported yet) and watched for :data:`CONFIRM_S`. A jammed shaft stays where it is and its
-  load falls (nothing pushes it); a shaft that a load held at the limit is pushed back by that
-  load (:data:`CONFIRM_PUSH_UNITS` away from the goal it pushed towards): not jammed, it
-  follows its command again (from the shaft, ramped). A servo held at its limit by friction
-  alone (a link pushed sideways over a grippy floor) is not pushed back: to the driver it is
-  a servo that cannot follow, reported as a jam.
-
-Once jammed, the servo stays relaxed (its goal at its shaft, so it stops pushing into the jam)
-and every :data:`RETRY_S` it is asked to follow again, stiff: its shaft moving with the goal
-clears the jam; its load at the limit with a still shaft confirms it.
+Once jammed, the servo is relaxed (its goal := its shaft, so it stops pushing into the jam) and
+every :data:`RETRY_S` it is asked to follow again, stiff: its shaft moving with the goal clears
+the jam; its load at the limit with a still shaft confirms it.
 
 While one servo is jammed the driver holds every other one (:func:`hold_target`): where its goal
 comes to rest, unless it holds its load at the limit there (a payload it cannot lift, a link
@@ -94,19 +83,6 @@ PROBE_ERROR_UNITS = 3
 #: the load at the limit for ~0.5 s without a break (the mock's ``overload_trip_s``), and the
 #: verdict comes after ``hold_s`` (0.2 s) of it.
 PROBE_MAX_S = 1.0
-#: A servo found held at its limit is relaxed at its shaft and watched this long before it is
-#: called jammed, s. A load that held it at the torque limit pushes a relaxed shaft beyond the
-#: still band within a few cycles (the compliance torque falls to nothing at goal = shaft, the
-#: load does not); 0.15 s also leaves the verdict inside the overload alarm's 0.5 s at the limit
-#: (a relaxed jammed servo pushes no more).
-CONFIRM_S = 0.15
-#: ... and it is loaded, not jammed, when its shaft is pushed back (away from the goal it
-#: pushed towards) by at least this many units (1.8 deg). Let go at its shaft, a servo whose
-#: load held it at the limit gives way until its compliance carries the load again: some 29 of
-#: the 33 units of margin and slope at 90 % of the limit; a locked shaft flickers by up to
-#: 3 units either way (the plant's locked joint, its noise count), so the still band's 2 are
-#: not the test.
-CONFIRM_PUSH_UNITS = 6
 #: A jammed servo is asked to follow again this often.
 RETRY_S = 2.0
 #: A retry takes the goal at least this far from the shaft (towards the command): a command
@@ -143,8 +119,6 @@ def hold_target(stop_rad: float, shaft_rad: float, load_fraction: float) -> floa
 class State(enum.Enum):
     FOLLOWING = 'following'
     PROBING = 'probing'
-    #: held at the limit: relaxed at its shaft, watched for CONFIRM_S (not reported)
-    CONFIRMING = 'confirming'
     JAMMED = 'jammed'
     RETRYING = 'retrying'
 
@@ -157,12 +131,6 @@ class Action(enum.Enum):
     STIFFEN = 'stiffen'
     #: set the servo's compliance slopes back to its own
     RESTORE = 'restore'
-    #: held at the limit, to be confirmed: slopes back, goal := the shaft's position, hold it
-    #: there (not a jam yet: nothing is reported)
-    YIELD = 'yield'
-    #: the relaxed shaft was pushed along by its load: not jammed; follow the command again
-    #: (from the shaft, with the resume ramp)
-    RESUME = 'resume'
     #: jammed: slopes back, goal := the shaft's position, hold it there
     RELAX = 'relax'
     #: let the servo follow its command again, stiff (slopes := probe slope)
@@ -237,11 +205,7 @@ class JamDetector:
         self.jams = 0
         self.probes = 0
         self.retries = 0
-        #: suspects held at the limit whose relaxed shaft their load pushed along (not jams)
-        self.loaded = 0
-        self._candidate: Evidence | None = None
-        self._confirm_from, self._confirm_push = 0, 1
-        self._probe_from, self._probe_push = 0, 1
+        self._probe_from = 0          # the shaft where a probe began
         # the goal's running max and min over SWING_WINDOW_S (monotonic queues: O(1) a cycle)
         self._swing_max: deque[tuple[float, int]] = deque()
         self._swing_min: deque[tuple[float, int]] = deque()
@@ -267,7 +231,7 @@ class JamDetector:
         """Forget everything but the counts (torque off, an alarm, a reconnection): the servo
         is judged afresh."""
         self.state = State.FOLLOWING
-        self.evidence = self._candidate = None
+        self.evidence = None
         self._reset_still(None, None, None)
 
     def swing_units(self) -> int:
@@ -333,7 +297,7 @@ class JamDetector:
                 self.state, self._since_s = State.PROBING, t_s
                 self.probes += 1
                 self._probe_limit_s = 0.0
-                self._probe_from, self._probe_push = position, (1 if goal >= position else -1)
+                self._probe_from = position
                 return Action.STIFFEN
             return Action.NONE
         if state is State.PROBING:
@@ -350,27 +314,14 @@ class JamDetector:
             # ended there found a jam 1.1 s after the goal moved away). The goal coming back
             # to the shaft is no sign (a reversal of a small gait brings it to a locked shaft:
             # a probe that ended there found a 2 deg jam 1.35 s after the goal moved away)
-            followed = (position - self._probe_from) * self._probe_push > STILL_BAND_UNITS
+            side = 1 if goal >= self._probe_from else -1     # the goal's side now
+            followed = (position - self._probe_from) * side > STILL_BAND_UNITS
             if followed or t_s - self._since_s >= PROBE_MAX_S:
                 # one probe per still interval: the next needs the shaft still again, and the
                 # goal travelling away, from now
                 self.state = State.FOLLOWING
                 self._reset_still(t_s, position, goal)
                 return Action.RESTORE
-            return Action.NONE
-        if state is State.CONFIRMING:
-            pushed_back = (self._confirm_from - position) * self._confirm_push >= \
-                CONFIRM_PUSH_UNITS
-            if pushed_back:   # its load pushed the let-go shaft back: loaded, not jammed
-                self.loaded += 1
-                self.state, self._since_s = State.FOLLOWING, t_s
-                self._candidate = None
-                return Action.RESUME
-            if t_s - self._since_s >= CONFIRM_S:   # let go, and it stayed: jammed
-                self.jams += 1
-                self.evidence, self._candidate = self._candidate, None
-                self.state, self._since_s = State.JAMMED, t_s
-                return Action.RELAX
             return Action.NONE
         if state is State.JAMMED:
             if t_s - self._since_s >= RETRY_S:
@@ -392,21 +343,8 @@ class JamDetector:
         return Action.NONE
 
     def _jam(self, t_s: float, goal: int, position: int, load: float) -> Action:
-        """Held at the limit: a retried jam is confirmed at once (it was let go before), so is
-        a probed one (made stiff in a small gait, still at the limit: the probe was its test,
-        and the report within 1 s has no room for another); any other suspect is relaxed and
-        watched first (:data:`CONFIRM_S`)."""
-        evidence = self._evidence(t_s, goal, position, load)
-        if self.state in (State.RETRYING, State.PROBING):
-            if self.state is State.PROBING:
-                self.jams += 1
-            self.evidence = evidence
-            self.state, self._since_s = State.JAMMED, t_s
-            return Action.RELAX
-        self._candidate = evidence
-        self.state, self._since_s = State.CONFIRMING, t_s
-        # the side the servo pushed towards (its goal's); its load pushes the other way
-        self._confirm_from, self._confirm_push = position, (1 if goal >= position else -1)
-        # the watch starts from the relaxed shaft: any move beyond the still band from here
-        self._reset_still(t_s, position, goal)
-        return Action.YIELD
+        if self.state is not State.RETRYING:
+            self.jams += 1
+        self.evidence = self._evidence(t_s, goal, position, load)
+        self.state, self._since_s = State.JAMMED, t_s
+        return Action.RELAX
