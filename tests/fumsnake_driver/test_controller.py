@@ -18,6 +18,7 @@ from fumsnake_driver.errors import (
     GoalOutOfRangeError,
     ServoCheckError,
 )
+from fumsnake_driver.health import SILENT_HOLD_S, bus_status
 from fumsnake_driver.jam import RETRY_S
 from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
@@ -387,6 +388,28 @@ def test_while_one_servo_is_jammed_one_held_at_its_limit_yields_to_its_shaft(rig
     run(ctrl, 0.2)
     assert abs(loaded.goal_rad - loaded.position_rad) <= 2 * rx64.POSITION_UNIT_RAD
     assert not loaded.jam.jammed and not light.jam.jammed
+
+
+def test_a_servo_that_stops_answering_holds_the_others_until_it_answers_again(rig):
+    """A servo gone from the bus (its data line broken, its power on: the mock's absent ID
+    keeps its last goal) is a joint that no longer moves with the gait: after SILENT_HOLD_S
+    every other servo holds as for a jam; once it answers again they follow, ramped."""
+    mock, _, ctrl = rig
+    run(ctrl, 0.3, [0.0] * 8, connect=True)
+    mock.set_faults(Faults(absent_ids=frozenset({2})))
+    run(ctrl, SILENT_HOLD_S + 0.2, [0.0] * 8)
+    assert [ch.spec.id for ch in ctrl.silent_servos(time.monotonic())] == [2]
+    assert ctrl.holding and ctrl.counters['silent_holds'] == 1
+    held = mock.servo(5).get(rx64.Addr.GOAL_POSITION)
+    run(ctrl, 0.3, [0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
+    assert mock.servo(5).get(rx64.Addr.GOAL_POSITION) == held     # not followed
+    assert 'not answering' in bus_status(ctrl.health(time.monotonic()), node_name='driver_node',
+                                         port='bus', failures=0, last_failure='').message
+    mock.set_faults(Faults())
+    run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
+    assert not ctrl.silent_servos(time.monotonic()) and not ctrl.holding
+    assert ctrl.channels[4].position_rad == pytest.approx(0.3, abs=0.05)
+    assert ctrl.counters['silent_holds'] == 1 and ctrl.counters['jam_holds'] == 0
 
 
 def test_start_up_with_lost_replies_fails_cleanly_or_succeeds(rig):

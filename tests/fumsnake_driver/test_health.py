@@ -94,6 +94,16 @@ def test_a_disconnected_bus_stays_stale_whatever_was_lost():
     ({'connected': False, 'last_error': 'no reply from IDs [1]'}, 0, Level.ERROR,
      'disconnected: no reply from IDs [1]'),
     ({'connected': False}, 1, Level.ERROR, 'disconnected: connecting'),
+    # a servo that has not answered for SILENT_HOLD_S (0.2 s): every servo holds
+    ({'holding': True, 'servos': (servo(age_s=0.25),)}, 0, Level.WARN,
+     'running, every servo holds: servo 3 (joint2_yaw) not answering'),
+    ({'servos': (servo(age_s=0.15),)}, 0, Level.OK, 'running'),
+    ({'holding': True, 'servos': (servo(age_s=0.25, alarm=True),)}, 0, Level.OK,
+     'running, holding (no fresh command)'),    # an alarm is the servo's own report
+    ({'holding': True, 'servos': (servo(stuck=True), servo(id=5, joint='joint3_yaw',
+                                                            age_s=0.3))}, 0, Level.WARN,
+     'running, every servo holds: servo 3 (joint2_yaw) jammed, servo 5 (joint3_yaw) not '
+     'answering'),
 ])
 def test_bus_status_levels_and_messages(changes, failures, level, message):
     status = bus_status(bus(**changes), node_name='driver_node', port='/dev/ttyUSB0',

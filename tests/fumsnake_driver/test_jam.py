@@ -6,7 +6,8 @@ the plant's own locked joint and a healthy servo is loaded by the floor, a paylo
 moment the goal is 4 units (1.2°, beyond the compliance margin, the resolution and a unit of
 flicker) from the locked shaft, farther than when it locked, and 3 units (the detector's
 resolution of goal travel) from the goal's place at the lock: a step of a unit or two at a
-reversal of a small gait is no moving away; the driver publishes a verdict at once (the bus loop sends its health in the same cycle, the node publishes on a guard condition).
+reversal of a small gait is no moving away; the driver publishes a verdict at once (the bus
+loop sends its health in the same cycle, the node publishes on a guard condition).
 """
 
 from dataclasses import replace

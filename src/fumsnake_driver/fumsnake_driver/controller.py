@@ -31,7 +31,14 @@ from fumsnake_driver.errors import (
     ServoRejectedError,
 )
 from fumsnake_driver.guard import GoalLimits, limit_goal, stopping_point
-from fumsnake_driver.health import BusHealth, CommErrors, Counters, JamReport, ServoHealth
+from fumsnake_driver.health import (
+    SILENT_HOLD_S,
+    BusHealth,
+    CommErrors,
+    Counters,
+    JamReport,
+    ServoHealth,
+)
 from fumsnake_driver.jam import (
     DEFAULT_HOLD_S,
     PROBE_SLOPE_UNITS,
@@ -286,6 +293,7 @@ class Controller:
         #: the event counters by name (the fields of health.Counters), counted in place
         self.counters = dataclasses.asdict(Counters())
         self.holding = True
+        self._silent_hold = False   # holding for a servo that does not answer
         #: servos whose compliance slopes are to be written after this cycle's reads
         #: (True: the probe's, False: their own)
         self._slope_writes: list[tuple[ServoChannel, bool]] = []
@@ -503,13 +511,21 @@ class Controller:
         self._last_cycle_s = now_s
         fresh = command is not None and now_s - command_s <= self.settings.command_timeout_s
         jammed = self.jammed_servos()
+        silent = self.silent_servos(now_s)
         if fresh and jammed and not self.holding:
             self.counters['jam_holds'] += 1
+        elif fresh and silent and not self.holding:
+            self.counters['silent_holds'] += 1
         elif not fresh and not self.holding:
             self.counters['interlock_holds' if dropped else 'watchdog_holds'] += 1
-        self.holding = not fresh or bool(jammed)
+        if self._silent_hold and not silent:   # it answers again: back to the gait, ramped
+            for ch in self.channels:
+                ch.resuming, ch.resume_gap_rad = True, 0.0
+        self._silent_hold = bool(silent)
+        self.holding = not fresh or bool(jammed) or bool(silent)
         if self.torque_wanted:
-            self._write_goals(command if fresh else None, now_s, hold_others=bool(jammed))
+            self._write_goals(command if fresh else None, now_s,
+                              hold_others=bool(jammed) or bool(silent))
         recover = self._read_states(now_s, while_waiting)
         if now_s >= self._next_slow_s:
             self._next_slow_s = now_s + self.settings.slow_read_period_s / len(self.channels)
@@ -525,6 +541,13 @@ class Controller:
     def jammed_servos(self) -> list[ServoChannel]:
         """The servos the jam detector holds as jammed (relaxed, or being retried)."""
         return [ch for ch in self.channels if ch.jam.jammed]
+
+    def silent_servos(self, now_s: float) -> list[ServoChannel]:
+        """The servos that have not answered for :data:`SILENT_HOLD_S` (torque on, no alarm)."""
+        if not self.torque_wanted:
+            return []
+        return [ch for ch in self.channels if not ch.alarm and ch.last_ok_s is not None
+                and now_s - ch.last_ok_s > SILENT_HOLD_S]
 
     def _write_goals(self, command: JointCommand | None, now_s: float, *,
                      hold_others: bool = False) -> None:

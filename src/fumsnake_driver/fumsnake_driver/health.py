@@ -22,6 +22,13 @@ from fumsnake_description.startup import Startup
 
 #: A servo with no reading for this long (bus connected) is ERROR, s.
 NO_READING_S = 0.5
+#: A servo that has not answered for this long, the bus up, is one the driver no longer
+#: controls (a broken data line: powered, it holds its last goal), s: every other servo holds,
+#: as for a jam, until it answers again; the gait would otherwise bend the robot around a joint
+#: that does not move (three of a payload soak's false jam verdicts came 0.5-3.5 s into an
+#: absent servo, on servos the plant shows held dead still at their limit). 20 cycles at
+#: 100 Hz: lost replies one at a time do not hold the robot (30 % lost: 0.3^20 per cycle).
+SILENT_HOLD_S = 0.2
 #: The comm error counters that mean a reply was lost or garbled on the wire.
 WIRE_ERRORS = ('no_reply', 'corrupt')
 
@@ -57,6 +64,8 @@ class Counters:
     interlock_holds: int = 0
     #: times every servo was held because one was jammed
     jam_holds: int = 0
+    #: times every servo was held because one did not answer (SILENT_HOLD_S)
+    silent_holds: int = 0
 
     def with_rejected(self, rejected: Mapping[str, int]) -> Counters:
         """These counters plus commands rejected elsewhere (per kind: ``nonfinite``, ...)."""
@@ -203,10 +212,14 @@ def bus_status(health: BusHealth, *, node_name: str, port: str, failures: int,
         now_s: the time of the report (monotonic s), for ``startup``.
     """
     jammed = [f'servo {s.id} ({s.joint})' for s in health.servos if s.stuck]
+    silent = [f'servo {s.id} ({s.joint})' for s in health.servos
+              if not s.alarm and health.torque_wanted and SILENT_HOLD_S < s.age_s < math.inf]
     if health.connected:
         level, message = Level.OK, 'running'
-        if jammed:
-            level, message = Level.WARN, f'running, every servo holds: {", ".join(jammed)} jammed'
+        if jammed or silent:
+            why = ', '.join([f'{", ".join(jammed)} jammed'] * bool(jammed)
+                            + [f'{", ".join(silent)} not answering'] * bool(silent))
+            level, message = Level.WARN, f'running, every servo holds: {why}'
         elif health.holding:
             message = 'running, holding (no fresh command)'
     elif startup is not None and startup.connecting:
