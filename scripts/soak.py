@@ -423,6 +423,27 @@ def read_stream_times(bag: Path, t0_ns: int) -> tuple[dict[str, list[float]],
     return times, latencies
 
 
+def read_plant_blocked(bag: Path, t0_ns: int, robot) -> soak_eval.PlantBlocked:
+    """The plant's ground truth from the bag (/fumsnake/plant/joint_states): when each joint
+    stood at its servo's torque limit (the available stall torque), and where."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import ReaderError
+
+    from fumsnake_sim.plant_node import TOPIC_PREFIX
+
+    topic = f'{TOPIC_PREFIX}/joint_states'
+    plant = soak_eval.PlantBlocked(robot.servo_model.available_stall_torque_nm)
+    try:
+        with AnyReader([bag]) as reader:
+            connections = [c for c in reader.connections if c.topic == topic]
+            for connection, receive_ns, raw in reader.messages(connections=connections):
+                msg = reader.deserialize(raw, connection.msgtype)
+                plant.add((receive_ns - t0_ns) * 1e-9, msg.name, msg.position, msg.effort)
+    except (ReaderError, OSError) as exc:
+        print(f"soak: the plant's joint states read only in part ({exc})", file=sys.stderr)
+    return plant
+
+
 def goals_beyond(goals_path: Path, robot) -> tuple[int, int]:
     """(goal writes beyond the joint limit, goal writes) from the mock bus's JSON lines."""
     if not goals_path.exists():
@@ -703,6 +724,7 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
     (run_dir / 'exit_codes.json').write_text(json.dumps(codes))
     beyond, writes = goals_beyond(run_dir / 'goals.jsonl', robot)
     streams, latencies = read_stream_times(run_dir / 'bag', t0_ns)
+    plant = read_plant_blocked(run_dir / 'bag', t0_ns, robot)
     exits = list(supervisor.exits)
     exits += [soak_eval.NodeExit(end_s, name, code, False) for name, code in codes.items()
               if code not in (0, None)]
@@ -712,7 +734,7 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
         goal_writes=writes, rss=supervisor.rss, start_s=min(f.start_s for f in schedule.faults),
         end_s=end_s, latencies=latencies, jam_reports=jam_reports,
         alarm_shutdowns=alarm_shutdowns, postponed=postponed,
-        skipped=skipped)
+        skipped=skipped, plant=plant)
     table = soak_eval.format_table(report)
     (run_dir / 'soak.txt').write_text(schedule.describe() + '\n\n' + table + '\n')
     (run_dir / 'soak.json').write_text(json.dumps({**report_json(report), 't0_ns': t0_ns},

@@ -15,6 +15,7 @@ from bisect import bisect_left, bisect_right
 from dataclasses import dataclass, field
 from fnmatch import fnmatchcase
 import math
+import re
 import statistics
 
 #: A status with no report for this long is STALE (diagnostic_aggregator's default is 5 s;
@@ -178,12 +179,59 @@ JAM_KINDS = ('stuck servo', 'overload')
 #: load at the limit for ~0.5 s without a break (the mock's ``overload_trip_s``), and the jam
 #: verdict comes after ``hold_s``.
 STALL_ALARM_S = 1.0
+#: ... or when the plant (the simulated robot's ground truth, /fumsnake/plant/joint_states)
+#: shows that servo's joint not following at its torque limit: the torque its servo delivered
+#: at least :data:`LIMIT_SHARE` of the limit in every sample for :data:`BLOCKED_S`, within the
+#: :data:`BLOCKED_WINDOW_S` before the report, while the joint stayed within
+#: :data:`STILL_RAD` (the detector's still band of 2 units, 0.6 deg, and as much again for the
+#: contact chatter of a stalled link: +-0.3 rad/s about a still mean). What the report says is
+#: then what happened: an overload of 1.5 x stall twists the whole body, and a payload soak
+#: saw servos two to four joints from the overloaded one held at their limits so.
+STILL_RAD = math.radians(1.2)
+LIMIT_SHARE = 0.9
+BLOCKED_S = 0.1
+BLOCKED_WINDOW_S = 0.5
+
+
+class PlantBlocked:
+    """When each joint of the plant stood at its servo's torque limit (ground truth)."""
+
+    def __init__(self, limit_nm: float):
+        self.limit_nm = limit_nm
+        self._rows: dict[str, list[tuple[float, float, bool]]] = {}
+
+    def add(self, t_s: float, names, positions, efforts) -> None:
+        for name, q, tau in zip(names, positions, efforts, strict=True):
+            self._rows.setdefault(name, []).append(
+                (t_s, q, abs(tau) >= LIMIT_SHARE * self.limit_nm))
+
+    def before(self, t_s: float, joint: str) -> bool:
+        """In the BLOCKED_WINDOW_S before ``t_s`` the joint stood at the limit, within
+        STILL_RAD, for BLOCKED_S in a row."""
+        run: list[tuple[float, float]] = []
+        for t, q, at_limit in self._rows.get(joint, ()):
+            if t < t_s - BLOCKED_WINDOW_S:
+                continue
+            if t > t_s:
+                break
+            run = [*run, (t, q)] if at_limit else []
+            while run and max(p for _, p in run) - min(p for _, p in run) > STILL_RAD:
+                run.pop(0)
+            if run and run[-1][0] - run[0][0] >= BLOCKED_S:
+                return True
+        return False
+
+
+def joint_of(status_name: str) -> str:
+    """'driver_node: servo 4 (joint2_v)' -> 'joint2_v' ('' without one)."""
+    m = re.search(r'\(([^)]+)\)\s*$', status_name)
+    return m.group(1) if m else ''
 
 
 def jam_reports_outside(reports: list[tuple[float, str]], injections, *,
                         settle_s: float = 5.0, kinds=JAM_KINDS,
-                        alarm_shutdowns: list[tuple[float, str]] = ()
-                        ) -> list[tuple[float, str]]:
+                        alarm_shutdowns: list[tuple[float, str]] = (),
+                        plant: PlantBlocked | None = None) -> list[tuple[float, str]]:
     """The jam reports (``(t, status name)`` when a servo status began to say jammed) outside
     the windows of the faults of ``kinds`` injected on that servo: from the injection until
     ``settle_s`` after the clearing (the driver retries a jammed servo every 2 s and clears it
@@ -195,8 +243,9 @@ def jam_reports_outside(reports: list[tuple[float, str]], injections, *,
     servo's own alarm shutdown followed within :data:`STALL_ALARM_S` (``alarm_shutdowns``:
     ``(t, status name)`` of each one; its ``alarms`` count rose): the servo's firmware found it
     held at its limit too (by the time the driver reports the shutdown, the relaxed servo's
-    error flags may have cleared: its cause reads "none"). A jam reported on any other servo,
-    or at any other time, is a false report."""
+    error flags may have cleared: its cause reads "none"), or when the plant shows its joint
+    blocked at its limit before the report (``plant``: :class:`PlantBlocked`). A jam reported
+    on any other servo, or at any other time, is a false report."""
     windows = [(inj.injected_s, inj.cleared_s + settle_s, name)
                for inj in injections if inj.fault.kind.name in kinds
                for name in inj.fault.statuses]
@@ -204,9 +253,11 @@ def jam_reports_outside(reports: list[tuple[float, str]], injections, *,
                  if 'overload' in kinds and inj.fault.kind.name == 'overload']
 
     def stalled(t: float, name: str) -> bool:
-        return any(a <= t <= b for a, b in overloads) and any(
-            alarm_name == name and t <= alarm_t <= t + STALL_ALARM_S
-            for alarm_t, alarm_name in alarm_shutdowns)
+        if not any(a <= t <= b for a, b in overloads):
+            return False
+        return any(alarm_name == name and t <= alarm_t <= t + STALL_ALARM_S
+                   for alarm_t, alarm_name in alarm_shutdowns) or (
+            plant is not None and plant.before(t, joint_of(name)))
 
     return [(t, name) for t, name in reports
             if not any(a <= t <= b and fnmatchcase(name, pattern) for a, b, pattern in windows)
@@ -536,13 +587,14 @@ def evaluate(injections: list[Injection], log: DiagnosticsLog, streams: dict[str
              latencies: dict[str, list[float]] | None = None,
              jam_reports: list[tuple[float, str]] | None = None,
              alarm_shutdowns: list[tuple[float, str]] | None = None,
-             postponed: list | None = None, skipped: list | None = None) -> Report:
+             postponed: list | None = None, skipped: list | None = None,
+             plant: PlantBlocked | None = None) -> Report:
     """The whole verdict. ``streams``: topic -> receive times (s, in order); only streams of at
     least ``min_rate_hz`` are judged for coverage. ``latencies``: topic -> header stamp to
     receive time of each message (s), reported as its 99th percentile. ``jam_reports``: every
     servo status that said jammed (t, name); outside the stuck servos' windows a failure unless
     an injected overload stalled it (``alarm_shutdowns``: each servo alarm shutdown, (t, name);
-    :func:`jam_reports_outside`)."""
+    ``plant``: the plant's ground truth, :class:`PlantBlocked`; :func:`jam_reports_outside`)."""
     latencies = latencies or {}
     outcomes = [evaluate_fault(inj, log, streams, end_s=end_s) for inj in injections]
     coverage = []
@@ -559,7 +611,8 @@ def evaluate(injections: list[Injection], log: DiagnosticsLog, streams: dict[str
     mem = [memory(node, samples) for node, samples in sorted(rss.items()) if samples]
     jams = jam_reports or []
     outside_stuck = jam_reports_outside(jams, injections, kinds=('stuck servo',))
-    false_jams = jam_reports_outside(jams, injections, alarm_shutdowns=alarm_shutdowns or [])
+    false_jams = jam_reports_outside(jams, injections, alarm_shutdowns=alarm_shutdowns or [],
+                                     plant=plant)
     return Report(outcomes, kinds, coverage, exits, goals_beyond_limit, goal_writes, mem,
                   end_s - start_s, false_jams=false_jams, jam_reports=len(jams),
                   overload_jams=len(outside_stuck) - len(false_jams),

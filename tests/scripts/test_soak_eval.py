@@ -266,6 +266,25 @@ def test_jam_reports_count_only_inside_the_injected_stuck_servos_windows():
     assert se.jam_reports_outside(jams, [stuck, other, overload],
                                   alarm_shutdowns=[(21.3, 'driver_node: servo 1 (joint1_h)')]) \
         == [jams[2], jams[3], jams[4], jams[6]]
+    # or one the plant shows at its limit and not following before the report (a payload
+    # soak: 4.1-4.5 N m of 4.24, the joint within 0.6 deg for 0.3 s while its goal went 4.7)
+    plant = se.PlantBlocked(limit_nm=4.24)
+    for k in range(30):     # 25 Hz, 39.4-40.6 s: at the limit and still from 40.2 s
+        t = 39.4 + 0.04 * k
+        still = t >= 40.2
+        q = 0.002 * (-1) ** k if still else 0.01 * k
+        plant.add(t, ['joint1_h', 'joint1_v'], [0.0, q], [1.0, 4.2 if still else 2.0])
+    assert plant.before(40.6, 'joint1_v') and not plant.before(40.6, 'joint1_h')
+    assert not plant.before(40.25, 'joint1_v')      # not yet for BLOCKED_S
+    assert se.jam_reports_outside(jams, [stuck, other, overload], plant=plant) == jams[2:5]
+    # the same outside an overload's window proves nothing: 21.0 s stays false
+    assert (21.0, 'driver_node: servo 1 (joint1_h)') in se.jam_reports_outside(
+        jams, [stuck, other, overload], plant=plant)
+    moving = se.PlantBlocked(limit_nm=4.24)     # at the limit but moving with its goal
+    for k in range(30):
+        moving.add(39.4 + 0.04 * k, ['joint1_v'], [0.01 * k], [4.2])
+    assert not moving.before(40.6, 'joint1_v')
+    assert se.joint_of('driver_node: servo 4 (joint2_v)') == 'joint2_v'
     log = se.DiagnosticsLog()
     report = se.evaluate([overload], log, {}, kinds=[], exits=[], goals_beyond_limit=0,
                          goal_writes=0, rss={}, start_s=0.0, end_s=50.0,
