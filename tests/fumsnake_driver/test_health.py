@@ -94,14 +94,13 @@ def test_a_disconnected_bus_stays_stale_whatever_was_lost():
     ({'connected': False, 'last_error': 'no reply from IDs [1]'}, 0, Level.ERROR,
      'disconnected: no reply from IDs [1]'),
     ({'connected': False}, 1, Level.ERROR, 'disconnected: connecting'),
-    # a servo that has not answered for SILENT_HOLD_S (0.2 s): every servo holds
-    ({'holding': True, 'servos': (servo(age_s=0.25),)}, 0, Level.WARN,
+    # a servo the cycle found silent for SILENT_HOLD_S (0.2 s): every servo holds
+    ({'holding': True, 'silent_ids': (3,)}, 0, Level.WARN,
      'running, every servo holds: servo 3 (joint2_yaw) not answering'),
-    ({'servos': (servo(age_s=0.15),)}, 0, Level.OK, 'running'),
-    ({'holding': True, 'servos': (servo(age_s=0.25, alarm=True),)}, 0, Level.OK,
-     'running, holding (no fresh command)'),    # an alarm is the servo's own report
-    ({'holding': True, 'servos': (servo(stuck=True), servo(id=5, joint='joint3_yaw',
-                                                            age_s=0.3))}, 0, Level.WARN,
+    # readings 0.3 s old in a late report are no silence (the cycle reads them every 10 ms)
+    ({'servos': (servo(age_s=0.3),)}, 0, Level.OK, 'running'),
+    ({'holding': True, 'silent_ids': (5,),
+      'servos': (servo(stuck=True), servo(id=5, joint='joint3_yaw', age_s=0.3))}, 0, Level.WARN,
      'running, every servo holds: servo 3 (joint2_yaw) jammed, servo 5 (joint3_yaw) not '
      'answering'),
 ])

@@ -293,7 +293,8 @@ class Controller:
         #: the event counters by name (the fields of health.Counters), counted in place
         self.counters = dataclasses.asdict(Counters())
         self.holding = True
-        self._silent_hold = False   # holding for a servo that does not answer
+        #: the servos the last cycle found silent (IDs): every other one holds for them
+        self._silent_ids: tuple[int, ...] = ()
         #: servos whose compliance slopes are to be written after this cycle's reads
         #: (True: the probe's, False: their own)
         self._slope_writes: list[tuple[ServoChannel, bool]] = []
@@ -518,10 +519,10 @@ class Controller:
             self.counters['silent_holds'] += 1
         elif not fresh and not self.holding:
             self.counters['interlock_holds' if dropped else 'watchdog_holds'] += 1
-        if self._silent_hold and not silent:   # it answers again: back to the gait, ramped
+        if self._silent_ids and not silent:   # it answers again: back to the gait, ramped
             for ch in self.channels:
                 ch.resuming, ch.resume_gap_rad = True, 0.0
-        self._silent_hold = bool(silent)
+        self._silent_ids = tuple(ch.spec.id for ch in silent)
         self.holding = not fresh or bool(jammed) or bool(silent)
         if self.torque_wanted:
             self._write_goals(command if fresh else None, now_s,
@@ -840,4 +841,5 @@ class Controller:
             jam=jam_report(ch.jam)) for ch in self.channels)
         return BusHealth(state=self.state, connected=self.connected, last_error=self.last_error,
                          loop_rate_hz=self.loop_rate_hz(), counters=counters,
-                         torque_wanted=self.torque_wanted, holding=self.holding, servos=servos)
+                         torque_wanted=self.torque_wanted, holding=self.holding, servos=servos,
+                         silent_ids=self._silent_ids if self.connected else ())

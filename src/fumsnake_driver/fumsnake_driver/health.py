@@ -131,6 +131,9 @@ class BusHealth:
     torque_wanted: bool
     holding: bool
     servos: tuple[ServoHealth, ...]
+    #: the servos every other one holds for, as the cycle found them silent (IDs;
+    #: SILENT_HOLD_S): the cycle's own judgement, not the readings' age in a late report
+    silent_ids: tuple[int, ...] = ()
 
     def aged(self, late_s: float) -> BusHealth:
         """The same report ``late_s`` later: every servo's reading that much older."""
@@ -212,8 +215,7 @@ def bus_status(health: BusHealth, *, node_name: str, port: str, failures: int,
         now_s: the time of the report (monotonic s), for ``startup``.
     """
     jammed = [f'servo {s.id} ({s.joint})' for s in health.servos if s.stuck]
-    silent = [f'servo {s.id} ({s.joint})' for s in health.servos
-              if not s.alarm and health.torque_wanted and SILENT_HOLD_S < s.age_s < math.inf]
+    silent = [f'servo {s.id} ({s.joint})' for s in health.servos if s.id in health.silent_ids]
     if health.connected:
         level, message = Level.OK, 'running'
         if jammed or silent:
