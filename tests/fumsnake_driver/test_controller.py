@@ -18,6 +18,7 @@ from fumsnake_driver.errors import (
     GoalOutOfRangeError,
     ServoCheckError,
 )
+from fumsnake_driver.health import SILENT_HOLD_S, bus_status
 from fumsnake_driver.jam import RETRY_S
 from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
@@ -363,6 +364,52 @@ def test_a_jammed_servo_is_relaxed_the_others_hold_and_it_clears_when_it_moves(r
     assert ctrl.channels[2].position_rad == pytest.approx(0.3, abs=0.05)
     # the probe's stiff slopes are never left behind
     assert mock.servo(4).get(rx64.Addr.CW_COMPLIANCE_SLOPE) == 32
+
+
+def test_while_one_servo_is_jammed_one_held_at_its_limit_yields_to_its_shaft(rig):
+    """The jam hold: every other servo holds where its goal stops, but one whose load sits at
+    its torque limit there (a payload it cannot lift, a link pushed into the floor: a soak once
+    found joint3_v 'jammed' so, 0.1 s into a hold) is sent to its shaft; one below the limit
+    keeps its hold. (The simple mock has no payload: the readings of such a servo are set on
+    its channel before the cycle, as the bus would have read them.)"""
+    mock, _, ctrl = rig
+    run(ctrl, 0.1, connect=True)
+    mock.set_faults(Faults(stuck_ids=frozenset({4})))
+    run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.4] + [0.0] * 4)
+    assert ctrl.channels[3].jam.jammed
+    loaded, light = ctrl.channels[5], ctrl.channels[6]
+    for ch, load in ((loaded, 1.0), (light, 0.5)):
+        ch.goal_rad, ch.goal_velocity_rad_s = ch.position_rad + 0.1, 0.0
+        ch.load_reg = round(load * ch.torque_limit_reg)   # the direction bit clear: CCW
+    shafts = (loaded.position_rad, light.position_rad)
+    ctrl.cycle(time.monotonic())
+    assert abs(loaded.goal_rad - shafts[0]) < 0.1 - 1e-3      # on its way to the shaft
+    assert light.goal_rad == pytest.approx(shafts[1] + 0.1)   # held where it stopped
+    run(ctrl, 0.2)
+    assert abs(loaded.goal_rad - loaded.position_rad) <= 2 * rx64.POSITION_UNIT_RAD
+    assert not loaded.jam.jammed and not light.jam.jammed
+
+
+def test_a_servo_that_stops_answering_holds_the_others_until_it_answers_again(rig):
+    """A servo gone from the bus (its data line broken, its power on: the mock's absent ID
+    keeps its last goal) is a joint that no longer moves with the gait: after SILENT_HOLD_S
+    every other servo holds as for a jam; once it answers again they follow, ramped."""
+    mock, _, ctrl = rig
+    run(ctrl, 0.3, [0.0] * 8, connect=True)
+    mock.set_faults(Faults(absent_ids=frozenset({2})))
+    run(ctrl, SILENT_HOLD_S + 0.2, [0.0] * 8)
+    assert [ch.spec.id for ch in ctrl.silent_servos(time.monotonic())] == [2]
+    assert ctrl.holding and ctrl.counters['silent_holds'] == 1
+    held = mock.servo(5).get(rx64.Addr.GOAL_POSITION)
+    run(ctrl, 0.3, [0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
+    assert mock.servo(5).get(rx64.Addr.GOAL_POSITION) == held     # not followed
+    assert 'not answering' in bus_status(ctrl.health(time.monotonic()), node_name='driver_node',
+                                         port='bus', failures=0, last_failure='').message
+    mock.set_faults(Faults())
+    run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
+    assert not ctrl.silent_servos(time.monotonic()) and not ctrl.holding
+    assert ctrl.channels[4].position_rad == pytest.approx(0.3, abs=0.05)
+    assert ctrl.counters['silent_holds'] == 1 and ctrl.counters['jam_holds'] == 0
 
 
 def test_start_up_with_lost_replies_fails_cleanly_or_succeeds(rig):

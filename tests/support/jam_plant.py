@@ -19,11 +19,13 @@ import numpy as np
 
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver.jam import (
+    GOAL_TRAVEL_UNITS,
     PROBE_SLOPE_UNITS,
     Action,
     JamDetector,
     JamSettings,
     State,
+    hold_target,
     retry_goal,
 )
 from fumsnake_gait.gait import preset
@@ -38,6 +40,11 @@ LOAD_FULL_SCALE = 1023
 #: The goal has moved away from a locked shaft when it is this far from it: beyond the RX-64's
 #: compliance margin (1 unit), its resolution and one unit of flicker (1.2°).
 AWAY_UNITS = 4
+#: ... farther from it than at the lock, and after the goal itself travelled at least the
+#: detector's resolution of goal travel (jam.GOAL_TRAVEL_UNITS: the still band and one) from
+#: where it was at the lock: at a reversal of a small gait the goal steps a unit or two on
+#: and comes back (2 deg: 6 units off a locked shaft at the lock, 7 at the turn; 3 deg: 2, then
+#: 4), which no reading of the registers can tell from flicker
 
 
 @dataclass
@@ -58,9 +65,11 @@ class Jam:
     locked_s: float
     shaft_reg: int | None = None
     distance_at_lock: int | None = None
+    goal_at_lock: int | None = None
     #: the first time after the lock the goal was :data:`AWAY_UNITS` or more from the locked
-    #: shaft and farther from it than at the lock: the goal moving away (at a reversal of the
-    #: gait the goal may be a few units off the shaft when it locks, and comes back)
+    #: shaft, farther from it than at the lock, and the goal 3 units from its place at the lock
+    #: (:data:`AWAY_UNITS`): the goal moving away (at a reversal of the gait the goal may be a
+    #: few units off the shaft when it locks, and comes back)
     away_s: float | None = None
     released_s: float | None = None
 
@@ -73,6 +82,11 @@ class JamRig:
     amplitude_deg: float
     world: World | None = None
     ramp_s: float = 2.0
+    #: while a servo is jammed, hold every other one as driver_node does (at its goal of the
+    #: hold's start, through :func:`~fumsnake_driver.jam.hold_target` unless ``yield_at_limit``
+    #: is off); off: the others follow the gait (the detector alone)
+    hold_others: bool = False
+    yield_at_limit: bool = True
     verdicts: list[Verdict] = field(default_factory=list)
     jams: list[Jam] = field(default_factory=list)
 
@@ -91,6 +105,7 @@ class JamRig:
         self.detectors = [JamDetector(JamSettings()) for _ in range(self.n)]
         self.own_slope = self.plant.servos.column('cw_slope_rad').copy()
         self.held_goal: list[float | None] = [None] * self.n
+        self.hold_goal: list[float | None] = [None] * self.n   # the others' while one is jammed
         self.t_s = 0.0
         self.stall_nm = self.plant.em.stall_torque_nm
 
@@ -126,25 +141,38 @@ class JamRig:
         plant = self.plant
         steps = round(PERIOD_S / plant.dt_s)
         for _ in range(round(seconds / PERIOD_S)):
+            holding = self.hold_others and any(d.jammed for d in self.detectors)
+            last_goals = plant.servos.column('goal_rad').copy()
+            _, _, last_load = self.registers()
             sample = self.gait.command(self.t_s).sample
             offline.command(plant, sample.q, sample.qd)
             goals = plant.servos.column('goal_rad')
+            shafts = plant.servo_angle()
             for j, held in enumerate(self.held_goal):
                 if held is not None:
                     goals[j] = held
                 elif self.detectors[j].state is State.RETRYING:   # as the controller does
-                    goals[j] = retry_goal(float(plant.servo_angle()[j]), float(goals[j]),
+                    goals[j] = retry_goal(float(shafts[j]), float(goals[j]),
                                           limit_rad=self.robot.joint_limit_rad,
                                           unit_rad=UNIT_RAD)
+                elif holding:
+                    hold = last_goals[j] if self.hold_goal[j] is None else self.hold_goal[j]
+                    if self.yield_at_limit:
+                        hold = hold_target(hold, float(shafts[j]), float(last_load[j]))
+                    self.hold_goal[j] = goals[j] = hold
+            if not holding:
+                self.hold_goal = [None] * self.n
             goal, position, load = self.registers()
             for jam in self.jams:
                 j = jam.joint
                 if jam.shaft_reg is None:
                     jam.shaft_reg = int(position[j])
                     jam.distance_at_lock = abs(int(goal[j]) - jam.shaft_reg)
+                    jam.goal_at_lock = int(goal[j])
                 distance = abs(int(goal[j]) - jam.shaft_reg)
                 if (jam.away_s is None and distance >= AWAY_UNITS
-                        and distance > jam.distance_at_lock):
+                        and distance > jam.distance_at_lock
+                        and abs(int(goal[j]) - jam.goal_at_lock) >= GOAL_TRAVEL_UNITS):
                     jam.away_s = self.t_s
             for j, det in enumerate(self.detectors):
                 action = det.update(self.t_s, goal=int(goal[j]), position=int(position[j]),

@@ -31,7 +31,14 @@ from fumsnake_driver.errors import (
     ServoRejectedError,
 )
 from fumsnake_driver.guard import GoalLimits, limit_goal, stopping_point
-from fumsnake_driver.health import BusHealth, CommErrors, Counters, JamReport, ServoHealth
+from fumsnake_driver.health import (
+    SILENT_HOLD_S,
+    BusHealth,
+    CommErrors,
+    Counters,
+    JamReport,
+    ServoHealth,
+)
 from fumsnake_driver.jam import (
     DEFAULT_HOLD_S,
     PROBE_SLOPE_UNITS,
@@ -39,6 +46,7 @@ from fumsnake_driver.jam import (
     JamDetector,
     JamSettings,
     State,
+    hold_target,
     retry_goal,
 )
 from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
@@ -285,6 +293,8 @@ class Controller:
         #: the event counters by name (the fields of health.Counters), counted in place
         self.counters = dataclasses.asdict(Counters())
         self.holding = True
+        #: the servos the last cycle found silent (IDs): every other one holds for them
+        self._silent_ids: tuple[int, ...] = ()
         #: servos whose compliance slopes are to be written after this cycle's reads
         #: (True: the probe's, False: their own)
         self._slope_writes: list[tuple[ServoChannel, bool]] = []
@@ -502,13 +512,21 @@ class Controller:
         self._last_cycle_s = now_s
         fresh = command is not None and now_s - command_s <= self.settings.command_timeout_s
         jammed = self.jammed_servos()
+        silent = self.silent_servos(now_s)
         if fresh and jammed and not self.holding:
             self.counters['jam_holds'] += 1
+        elif fresh and silent and not self.holding:
+            self.counters['silent_holds'] += 1
         elif not fresh and not self.holding:
             self.counters['interlock_holds' if dropped else 'watchdog_holds'] += 1
-        self.holding = not fresh or bool(jammed)
+        if self._silent_ids and not silent:   # it answers again: back to the gait, ramped
+            for ch in self.channels:
+                ch.resuming, ch.resume_gap_rad = True, 0.0
+        self._silent_ids = tuple(ch.spec.id for ch in silent)
+        self.holding = not fresh or bool(jammed) or bool(silent)
         if self.torque_wanted:
-            self._write_goals(command if fresh else None, now_s, hold_others=bool(jammed))
+            self._write_goals(command if fresh else None, now_s,
+                              hold_others=bool(jammed) or bool(silent))
         recover = self._read_states(now_s, while_waiting)
         if now_s >= self._next_slow_s:
             self._next_slow_s = now_s + self.settings.slow_read_period_s / len(self.channels)
@@ -524,6 +542,13 @@ class Controller:
     def jammed_servos(self) -> list[ServoChannel]:
         """The servos the jam detector holds as jammed (relaxed, or being retried)."""
         return [ch for ch in self.channels if ch.jam.jammed]
+
+    def silent_servos(self, now_s: float) -> list[ServoChannel]:
+        """The servos that have not answered for :data:`SILENT_HOLD_S` (torque on, no alarm)."""
+        if not self.torque_wanted:
+            return []
+        return [ch for ch in self.channels if not ch.alarm and ch.last_ok_s is not None
+                and now_s - ch.last_ok_s > SILENT_HOLD_S]
 
     def _write_goals(self, command: JointCommand | None, now_s: float, *,
                      hold_others: bool = False) -> None:
@@ -567,6 +592,9 @@ class Controller:
             else:  # hold: where the goal comes to rest (no overshoot and return)
                 target = stopping_point(limits, ch.goal_rad, ch.goal_velocity_rad_s)
                 velocity = 0.0
+                if hold_others and jam_state is State.FOLLOWING:
+                    # another servo is jammed: one at its torque limit yields to its shaft
+                    target = hold_target(target, measured, self._load_fraction(ch))
             if jam_state is State.RETRYING:
                 # a retry needs the goal away from the shaft: at least RETRY_NUDGE_UNITS,
                 # towards the command (a command near the shaft, or none, proves nothing)
@@ -704,11 +732,17 @@ class Controller:
             ch.jam.reset()
         else:
             action = ch.jam.update(now_s, goal=ch.goal_reg, position=ch.position_reg,
-                                   load_fraction=abs(rx64.decode_directional(ch.load_reg))
-                                   / ch.torque_limit_reg)
+                                   load_fraction=self._load_fraction(ch))
             if action is not Action.NONE:
                 self._jam_action(ch, action)
         return recover
+
+    @staticmethod
+    def _load_fraction(ch: ServoChannel) -> float:
+        """|Present Load| as a fraction of the servo's Torque Limit (0 while it is 0)."""
+        if not ch.torque_limit_reg:
+            return 0.0
+        return abs(rx64.decode_directional(ch.load_reg)) / ch.torque_limit_reg
 
     def _jam_action(self, ch: ServoChannel, action: Action) -> None:
         """Carry out what the jam detector asked (the slope writes wait until the cycle's reads
@@ -807,4 +841,5 @@ class Controller:
             jam=jam_report(ch.jam)) for ch in self.channels)
         return BusHealth(state=self.state, connected=self.connected, last_error=self.last_error,
                          loop_rate_hz=self.loop_rate_hz(), counters=counters,
-                         torque_wanted=self.torque_wanted, holding=self.holding, servos=servos)
+                         torque_wanted=self.torque_wanted, holding=self.holding, servos=servos,
+                         silent_ids=self._silent_ids if self.connected else ())

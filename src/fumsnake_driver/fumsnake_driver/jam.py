@@ -33,6 +33,11 @@ Once jammed, the servo is relaxed (its goal := its shaft, so it stops pushing in
 every :data:`RETRY_S` it is asked to follow again, stiff: its shaft moving with the goal clears
 the jam; its load at the limit with a still shaft confirms it.
 
+While one servo is jammed the driver holds every other one (:func:`hold_target`): where its goal
+comes to rest, unless it holds its load at the limit there (a payload it cannot lift, a link
+against a wall): such a servo yields to its shaft instead, so it neither heats against a goal it
+cannot reach nor looks jammed itself (the held-load case) because another servo is.
+
 Units: position registers (0.29°), loads as a fraction of the servo's Torque Limit, seconds.
 """
 
@@ -98,6 +103,17 @@ def retry_goal(shaft_rad: float, target_rad: float, *, limit_rad: float,
     if abs(shaft_rad + side * nudge) > limit_rad:
         side = -side
     return shaft_rad + side * nudge
+
+
+def hold_target(stop_rad: float, shaft_rad: float, load_fraction: float) -> float:
+    """Where a servo held while another is jammed is sent (rad): ``stop_rad``, where its goal
+    comes to rest; its shaft ``shaft_rad`` while its load is at the limit (``load_fraction``
+    >= :data:`LOAD_AT_LIMIT`). A held goal does not travel, so a servo that cannot reach it
+    sits at its torque limit with a still shaft and a goal error, which is the held-load case
+    of a jam (a payload-stalled vertical joint, seen in the soak: one jam hold made others);
+    yielding, the shaft sinks to where the servo can hold its load below the limit and the goal
+    stays there."""
+    return shaft_rad if load_fraction >= LOAD_AT_LIMIT else stop_rad
 
 
 class State(enum.Enum):
@@ -189,12 +205,15 @@ class JamDetector:
         self.jams = 0
         self.probes = 0
         self.retries = 0
+        self._probe_from = 0          # the shaft where a probe began
         # the goal's running max and min over SWING_WINDOW_S (monotonic queues: O(1) a cycle)
         self._swing_max: deque[tuple[float, int]] = deque()
         self._swing_min: deque[tuple[float, int]] = deque()
         self._reset_still(None, None, None)
         self._since_s = 0.0           # when the present state began
         self._at_limit_since_s: float | None = None
+        self._last_t_s: float | None = None
+        self._probe_limit_s = 0.0     # a probe's time at the limit, added up
 
     # -- the still interval ---------------------------------------------------------------------
     def _reset_still(self, t_s, position, goal) -> None:
@@ -248,6 +267,8 @@ class JamDetector:
         ``load_fraction`` (|Present Load| / Torque Limit; >= 1 at the limit). Returns what the
         driver is to do now."""
         self._track_swing(t_s, goal)
+        dt = 0.0 if self._last_t_s is None else max(0.0, t_s - self._last_t_s)
+        self._last_t_s = t_s
         if self._still_since_s is None:
             self._reset_still(t_s, position, goal)
         lo, hi = min(self._lo, position), max(self._hi, position)
@@ -275,12 +296,27 @@ class JamDetector:
                         else SUSPECT_LARGE_S)):
                 self.state, self._since_s = State.PROBING, t_s
                 self.probes += 1
+                self._probe_limit_s = 0.0
+                self._probe_from = position
                 return Action.STIFFEN
             return Action.NONE
         if state is State.PROBING:
-            if held:
+            # the probe's time at the limit adds up: where the goal turns back across a locked
+            # shaft the push pauses (30 deg: 0.13 s at the limit, the turn, 0.16 s more), and a
+            # free servo pushed at its limit would have moved in either stretch
+            if at_limit:
+                self._probe_limit_s += dt
+            if held or self._probe_limit_s >= self.settings.hold_s:
                 return self._jam(t_s, goal, position, load_fraction)
-            if moved or t_s - self._since_s >= PROBE_MAX_S:
+            # it follows when its shaft goes towards the goal, beyond the still band; a locked
+            # shaft the stiff servo pushes gives a unit or so (the plant's locked joint: 1
+            # unit, which with the flicker before it left the still band, and a probe that
+            # ended there found a jam 1.1 s after the goal moved away). The goal coming back
+            # to the shaft is no sign (a reversal of a small gait brings it to a locked shaft:
+            # a probe that ended there found a 2 deg jam 1.35 s after the goal moved away)
+            side = 1 if goal >= self._probe_from else -1     # the goal's side now
+            followed = (position - self._probe_from) * side > STILL_BAND_UNITS
+            if followed or t_s - self._since_s >= PROBE_MAX_S:
                 # one probe per still interval: the next needs the shaft still again, and the
                 # goal travelling away, from now
                 self.state = State.FOLLOWING
