@@ -18,7 +18,7 @@ from fumsnake_driver.errors import (
     GoalOutOfRangeError,
     ServoCheckError,
 )
-from fumsnake_driver.health import SILENT_HOLD_S, bus_status
+from fumsnake_driver.health import SILENT_HOLD_READS, bus_status
 from fumsnake_driver.jam import RETRY_S
 from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
@@ -366,6 +366,44 @@ def test_a_jammed_servo_is_relaxed_the_others_hold_and_it_clears_when_it_moves(r
     assert mock.servo(4).get(rx64.Addr.CW_COMPLIANCE_SLOPE) == 32
 
 
+def test_a_jammed_servos_alarm_keeps_it_jammed_and_the_others_held(rig):
+    """The jammed servo's own overload alarm (torque off) does not free its shaft: it stays
+    jammed and every other servo holds; it is retried after it recovers and cleared when it
+    follows (a soak: the hold ended at the alarm, the gait resumed, and the neighbour on the
+    same universal joint stalled against the locked axis)."""
+    mock, _, ctrl = rig
+    run(ctrl, 0.1, connect=True)
+    mock.set_faults(Faults(stuck_ids=frozenset({4})))
+    command = [0.0, 0.0, 0.0, 0.4] + [0.0] * 4
+    run(ctrl, 1.0, command)
+    jammed = ctrl.channels[3]
+    assert jammed.jam.jammed
+    mock.set_faults(Faults(stuck_ids=frozenset({4}), overload_ids=frozenset({4})))
+    assert wait_cycles(ctrl, lambda: jammed.alarm, 3.0, command)
+    assert jammed.jam.jammed and ctrl.holding and jammed.reported_jam
+    before = mock.servo(3).get(rx64.Addr.GOAL_POSITION)
+    command = [0.0, 0.0, 0.3, 0.4] + [0.0] * 4
+    run(ctrl, 0.3, command)
+    assert mock.servo(3).get(rx64.Addr.GOAL_POSITION) == before     # still held
+    mock.set_faults(Faults())
+    mock.servo(4).external_torque_nm = 0.0
+    assert wait_cycles(ctrl, lambda: not jammed.alarm and not jammed.jam.jammed,
+                       RETRY_S + 3.0, command)
+    run(ctrl, 0.5, command)
+    assert ctrl.channels[2].position_rad == pytest.approx(0.3, abs=0.05)
+    assert jammed.position_rad == pytest.approx(0.4, abs=0.05)
+
+
+def wait_cycles(ctrl, predicate, timeout_s, command) -> bool:
+    """Cycle ``ctrl`` with ``command`` until ``predicate()`` or ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run(ctrl, 0.05, command)
+        if predicate():
+            return True
+    return False
+
+
 def test_while_one_servo_is_jammed_one_held_at_its_limit_yields_to_its_shaft(rig):
     """The jam hold: every other servo holds where its goal stops, but one whose load sits at
     its torque limit there (a payload it cannot lift, a link pushed into the floor: a soak once
@@ -392,13 +430,19 @@ def test_while_one_servo_is_jammed_one_held_at_its_limit_yields_to_its_shaft(rig
 
 def test_a_servo_that_stops_answering_holds_the_others_until_it_answers_again(rig):
     """A servo gone from the bus (its data line broken, its power on: the mock's absent ID
-    keeps its last goal) is a joint that no longer moves with the gait: after SILENT_HOLD_S
-    every other servo holds as for a jam; once it answers again they follow, ramped."""
+    keeps its last goal) is a joint that no longer moves with the gait: after SILENT_HOLD_READS
+    unanswered reads every other servo holds as for a jam; once it answers again they follow,
+    ramped. A loop the host delayed is no silence."""
     mock, _, ctrl = rig
     run(ctrl, 0.3, [0.0] * 8, connect=True)
+    time.sleep(0.5)         # the loop delayed: every reading 0.5 s old, every servo answers
+    run(ctrl, 0.05, [0.0] * 8)
+    assert not ctrl.silent_servos(time.monotonic()) and not ctrl.holding
     mock.set_faults(Faults(absent_ids=frozenset({2})))
-    run(ctrl, SILENT_HOLD_S + 0.2, [0.0] * 8)
+    assert wait_cycles(ctrl, lambda: ctrl.silent_servos(time.monotonic()), 5.0, [0.0] * 8)
+    assert ctrl.channels[1].unanswered >= SILENT_HOLD_READS
     assert [ch.spec.id for ch in ctrl.silent_servos(time.monotonic())] == [2]
+    run(ctrl, 0.05, [0.0] * 8)    # the next cycle holds (a cycle decides before its reads)
     assert ctrl.holding and ctrl.counters['silent_holds'] == 1
     held = mock.servo(5).get(rx64.Addr.GOAL_POSITION)
     run(ctrl, 0.3, [0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
@@ -406,6 +450,8 @@ def test_a_servo_that_stops_answering_holds_the_others_until_it_answers_again(ri
     assert 'not answering' in bus_status(ctrl.health(time.monotonic()), node_name='driver_node',
                                          port='bus', failures=0, last_failure='').message
     mock.set_faults(Faults())
+    assert wait_cycles(ctrl, lambda: not ctrl.holding, 5.0,
+                       [0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
     run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
     assert not ctrl.silent_servos(time.monotonic()) and not ctrl.holding
     assert ctrl.channels[4].position_rad == pytest.approx(0.3, abs=0.05)

@@ -94,7 +94,7 @@ def test_a_disconnected_bus_stays_stale_whatever_was_lost():
     ({'connected': False, 'last_error': 'no reply from IDs [1]'}, 0, Level.ERROR,
      'disconnected: no reply from IDs [1]'),
     ({'connected': False}, 1, Level.ERROR, 'disconnected: connecting'),
-    # a servo the cycle found silent for SILENT_HOLD_S (0.2 s): every servo holds
+    # a servo the cycle found silent (SILENT_HOLD_READS unanswered reads): every servo holds
     ({'holding': True, 'silent_ids': (3,)}, 0, Level.WARN,
      'running, every servo holds: servo 3 (joint2_yaw) not answering'),
     # readings 0.3 s old in a late report are no silence (the cycle reads them every 10 ms)

@@ -32,7 +32,7 @@ from fumsnake_driver.errors import (
 )
 from fumsnake_driver.guard import GoalLimits, limit_goal, stopping_point
 from fumsnake_driver.health import (
-    SILENT_HOLD_S,
+    SILENT_HOLD_READS,
     BusHealth,
     CommErrors,
     Counters,
@@ -189,6 +189,8 @@ class ServoChannel:
     temperature_c: float = math.nan
     error: int = 0
     last_ok_s: float | None = None
+    #: state reads in a row without a reply (health.SILENT_HOLD_READS)
+    unanswered: int = 0
     comm_errors: dict = field(default_factory=lambda: {'no_reply': 0, 'corrupt': 0,
                                                        'rejected': 0})
     alarm: bool = False
@@ -544,11 +546,13 @@ class Controller:
         return [ch for ch in self.channels if ch.jam.jammed]
 
     def silent_servos(self, now_s: float) -> list[ServoChannel]:
-        """The servos that have not answered for :data:`SILENT_HOLD_S` (torque on, no alarm)."""
+        """The servos that left the last :data:`SILENT_HOLD_READS` reads in a row unanswered
+        (torque on, no alarm). Counted in reads, not seconds: a loop the host delayed has
+        old readings of every servo, and no servo is silent for that."""
         if not self.torque_wanted:
             return []
-        return [ch for ch in self.channels if not ch.alarm and ch.last_ok_s is not None
-                and now_s - ch.last_ok_s > SILENT_HOLD_S]
+        return [ch for ch in self.channels
+                if not ch.alarm and ch.unanswered >= SILENT_HOLD_READS]
 
     def _write_goals(self, command: JointCommand | None, now_s: float, *,
                      hold_others: bool = False) -> None:
@@ -654,16 +658,20 @@ class Controller:
                                                else None)
             except NoReplyError as exc:
                 ch.comm_errors['no_reply'] += 1
+                ch.unanswered += 1
                 ch.last_error_text = str(exc)
                 continue
-            except CorruptReplyError as exc:
+            except CorruptReplyError as exc:   # it answered, garbled
                 ch.comm_errors['corrupt'] += 1
+                ch.unanswered = 0
                 ch.last_error_text = str(exc)
                 continue
             except ServoRejectedError as exc:
                 ch.comm_errors['rejected'] += 1
+                ch.unanswered = 0
                 ch.last_error_text = str(exc)
                 continue
+            ch.unanswered = 0
             self._take_state(ch, status, now_s)
             if self._supervise(ch, now_s):
                 recover.append(ch)
@@ -725,8 +733,16 @@ class Controller:
                 ch.alarm_clear_since_s = now_s
             elif now_s - ch.alarm_clear_since_s >= self.settings.alarm_clear_s:
                 recover = True
-        # Jams (fumsnake_driver.jam): torque on, no alarm, a goal sent and the shaft read
-        if not self.torque_wanted or ch.alarm or ch.goal_reg is None or ch.torque_limit_reg == 0:
+        # Jams (fumsnake_driver.jam): torque on, no alarm, a goal sent and the shaft read. A
+        # jammed servo's alarm keeps it jammed and every other servo held (a soak: a jammed
+        # joint2_h's overload alarm ended the hold, the others resumed the gait and its
+        # neighbour on the same universal joint stalled 0.2 s later)
+        if ch.alarm and self.torque_wanted and ch.jam.jammed:
+            action = ch.jam.alarmed(now_s)
+            if action is not Action.NONE:
+                self._jam_action(ch, action)
+        elif not self.torque_wanted or ch.alarm or ch.goal_reg is None \
+                or ch.torque_limit_reg == 0:
             if ch.jam.state is not State.FOLLOWING or ch.stiff:
                 self._jam_action(ch, Action.CLEAR if ch.jam.jammed else Action.RESTORE)
             ch.jam.reset()

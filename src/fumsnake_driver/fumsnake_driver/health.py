@@ -22,13 +22,14 @@ from fumsnake_description.startup import Startup
 
 #: A servo with no reading for this long (bus connected) is ERROR, s.
 NO_READING_S = 0.5
-#: A servo that has not answered for this long, the bus up, is one the driver no longer
-#: controls (a broken data line: powered, it holds its last goal), s: every other servo holds,
-#: as for a jam, until it answers again; the gait would otherwise bend the robot around a joint
-#: that does not move (three of a payload soak's false jam verdicts came 0.5-3.5 s into an
-#: absent servo, on servos the plant shows held dead still at their limit). 20 cycles at
-#: 100 Hz: lost replies one at a time do not hold the robot (30 % lost: 0.3^20 per cycle).
-SILENT_HOLD_S = 0.2
+#: A servo that left this many state reads in a row unanswered, the bus up, is one the driver
+#: no longer controls (a broken data line: powered, it holds its last goal): every other servo
+#: holds, as for a jam, until it answers again; the gait would otherwise bend the robot around
+#: a joint that does not move (three of a payload soak's false jam verdicts came 0.5-3.5 s into
+#: an absent servo, on servos the plant shows held dead still at their limit). 0.2 s at
+#: 100 Hz; lost replies one at a time do not hold the robot (30 % lost: 0.3^20 a read), nor
+#: does a loop the host delayed (counted in reads, not in seconds).
+SILENT_HOLD_READS = 20
 #: The comm error counters that mean a reply was lost or garbled on the wire.
 WIRE_ERRORS = ('no_reply', 'corrupt')
 
@@ -64,7 +65,7 @@ class Counters:
     interlock_holds: int = 0
     #: times every servo was held because one was jammed
     jam_holds: int = 0
-    #: times every servo was held because one did not answer (SILENT_HOLD_S)
+    #: times every servo was held because one did not answer (SILENT_HOLD_READS)
     silent_holds: int = 0
 
     def with_rejected(self, rejected: Mapping[str, int]) -> Counters:
@@ -132,7 +133,7 @@ class BusHealth:
     holding: bool
     servos: tuple[ServoHealth, ...]
     #: the servos every other one holds for, as the cycle found them silent (IDs;
-    #: SILENT_HOLD_S): the cycle's own judgement, not the readings' age in a late report
+    #: SILENT_HOLD_READS): the cycle's own judgement, not the readings' age in a late report
     silent_ids: tuple[int, ...] = ()
 
     def aged(self, late_s: float) -> BusHealth:

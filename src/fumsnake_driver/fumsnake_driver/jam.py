@@ -227,6 +227,16 @@ class JamDetector:
         """The servo is held as jammed (relaxed, or being retried)."""
         return self.state in (State.JAMMED, State.RETRYING)
 
+    def alarmed(self, t_s: float) -> Action:
+        """The servo's alarm shut it down (torque off) while it is held as jammed: its shaft is
+        no freer for that (the alarm is the jam's own doing, an overload from pushing it before
+        the verdict), so it stays jammed and is retried :data:`RETRY_S` after it recovers.
+        A retry the alarm cut short is relaxed again (``Action.RELAX``: slopes back)."""
+        was = self.state
+        self.state, self._since_s = State.JAMMED, t_s
+        self._reset_still(None, None, None)
+        return Action.RELAX if was is State.RETRYING else Action.NONE
+
     def reset(self) -> None:
         """Forget everything but the counts (torque off, an alarm, a reconnection): the servo
         is judged afresh."""
