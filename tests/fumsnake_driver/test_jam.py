@@ -224,6 +224,22 @@ def test_a_probed_servo_held_at_the_limit_is_jammed_and_retried():
     assert det.state is State.RETRYING and det.jammed
 
 
+def test_a_probes_time_at_the_limit_adds_up_only_while_the_shaft_is_still():
+    """0.1 s at the limit, a pause (the goal turning back across the shaft), 0.06 s more: a
+    jam (0.15 s). The same with the shaft leaving the still band in the pause: it moved, the
+    count starts again, no verdict (pushed back, away from the goal's side: not followed
+    either, the probe goes on)."""
+    det = JamDetector()
+    feed(det, [(min(k // 4, 5), 0, 0.1) for k in range(21)])
+    assert det.state is State.PROBING
+    readings = [(5, 0, 1.0)] * 10 + [(0, 0, 0.2)] * 5 + [(-5, 0, 1.0)] * 6
+    assert feed(det, readings, t0=0.21)[-1][1] is Action.RELAX
+    det = JamDetector()
+    feed(det, [(min(k // 4, 5), 0, 0.1) for k in range(21)])
+    readings = [(5, 0, 1.0)] * 10 + [(0, -3, 0.2)] * 5 + [(-5, -3, 1.0)] * 6
+    assert Action.RELAX not in [a for _, a in feed(det, readings, t0=0.21)]
+
+
 def test_a_large_gait_is_not_probed_before_its_stick_is_long():
     """A 100-unit swing (a walking gait): a shaft standing 0.3 s at a reversal with its goal
     moving on is a healthy stick; it is probed only after SUSPECT_LARGE_S (0.5 s)."""

@@ -221,6 +221,7 @@ class JamDetector:
         self._lo = self._hi = position
         self._goal_lo = self._goal_hi = goal
         self._at_limit_since_s = None
+        self._probe_limit_s = 0.0     # a probe's time at the limit counts while the shaft is still
 
     @property
     def jammed(self) -> bool:
@@ -311,9 +312,11 @@ class JamDetector:
                 return Action.STIFFEN
             return Action.NONE
         if state is State.PROBING:
-            # the probe's time at the limit adds up: where the goal turns back across a locked
-            # shaft the push pauses (30 deg: 0.13 s at the limit, the turn, 0.16 s more), and a
-            # free servo pushed at its limit would have moved in either stretch
+            # the probe's time at the limit adds up while the shaft stays still: where the goal
+            # turns back across a locked shaft the push pauses (30 deg: 0.13 s at the limit,
+            # the turn, 0.16 s more), and a free servo pushed at its limit would have moved in
+            # either stretch; a shaft that left the still band starts it again (a soak: a
+            # probed servo found 'jammed' the moment its shaft moved, its readings a third lost)
             if at_limit:
                 self._probe_limit_s += dt
             if held or self._probe_limit_s >= self.settings.hold_s:
