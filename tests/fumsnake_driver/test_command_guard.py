@@ -341,7 +341,11 @@ def test_an_allowed_second_publisher_is_reported_and_its_wild_commands_are_appro
     start = log.mark()
     rogue = Rogue(context, 'gait_node')
     try:
-        status = probe.wait_status('driver_node: command sources', lambda s: level(s) == 1)
+        # WARN "2 publishers"; before it, for a moment, the second publisher's first commands
+        # may be refused only for want of discovery (WARN "waiting for discovery to name the
+        # publisher", node_support.DISCOVERY_GRACE_S: once the only WARN the test saw)
+        status = probe.wait_status('driver_node: command sources', lambda s: level(s) == 1
+                                   and s.message.startswith('2 publishers'))
         assert status.message.startswith('2 publishers') and 'gait_node' in status.message
 
         def both_extremes_reached() -> bool:   # the rogue's 45 and -60 deg, clamped to 30
