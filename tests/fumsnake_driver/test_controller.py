@@ -437,11 +437,11 @@ def test_a_servo_that_stops_answering_holds_the_others_until_it_answers_again(ri
     run(ctrl, 0.3, [0.0] * 8, connect=True)
     time.sleep(0.5)         # the loop delayed: every reading 0.5 s old, every servo answers
     run(ctrl, 0.05, [0.0] * 8)
-    assert not ctrl.silent_servos(time.monotonic()) and not ctrl.holding
+    assert not ctrl.silent_servos() and not ctrl.holding
     mock.set_faults(Faults(absent_ids=frozenset({2})))
-    assert wait_cycles(ctrl, lambda: ctrl.silent_servos(time.monotonic()), 5.0, [0.0] * 8)
+    assert wait_cycles(ctrl, lambda: ctrl.silent_servos(), 5.0, [0.0] * 8)
     assert ctrl.channels[1].unanswered >= SILENT_HOLD_READS
-    assert [ch.spec.id for ch in ctrl.silent_servos(time.monotonic())] == [2]
+    assert [ch.spec.id for ch in ctrl.silent_servos()] == [2]
     run(ctrl, 0.05, [0.0] * 8)    # the next cycle holds (a cycle decides before its reads)
     assert ctrl.holding and ctrl.counters['silent_holds'] == 1
     held = mock.servo(5).get(rx64.Addr.GOAL_POSITION)
@@ -453,7 +453,7 @@ def test_a_servo_that_stops_answering_holds_the_others_until_it_answers_again(ri
     assert wait_cycles(ctrl, lambda: not ctrl.holding, 5.0,
                        [0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
     run(ctrl, 1.0, [0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
-    assert not ctrl.silent_servos(time.monotonic()) and not ctrl.holding
+    assert not ctrl.silent_servos() and not ctrl.holding
     assert ctrl.channels[4].position_rad == pytest.approx(0.3, abs=0.05)
     assert ctrl.counters['silent_holds'] == 1 and ctrl.counters['jam_holds'] == 0
 

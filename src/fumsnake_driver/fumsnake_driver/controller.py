@@ -514,7 +514,7 @@ class Controller:
         self._last_cycle_s = now_s
         fresh = command is not None and now_s - command_s <= self.settings.command_timeout_s
         jammed = self.jammed_servos()
-        silent = self.silent_servos(now_s)
+        silent = self.silent_servos()
         if fresh and jammed and not self.holding:
             self.counters['jam_holds'] += 1
         elif fresh and silent and not self.holding:
@@ -545,7 +545,7 @@ class Controller:
         """The servos the jam detector holds as jammed (relaxed, or being retried)."""
         return [ch for ch in self.channels if ch.jam.jammed]
 
-    def silent_servos(self, now_s: float) -> list[ServoChannel]:
+    def silent_servos(self) -> list[ServoChannel]:
         """The servos that left the last :data:`SILENT_HOLD_READS` reads in a row unanswered
         (torque on, no alarm). Counted in reads, not seconds: a loop the host delayed has
         old readings of every servo, and no servo is silent for that."""

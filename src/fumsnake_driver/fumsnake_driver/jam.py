@@ -213,7 +213,6 @@ class JamDetector:
         self._since_s = 0.0           # when the present state began
         self._at_limit_since_s: float | None = None
         self._last_t_s: float | None = None
-        self._probe_limit_s = 0.0     # a probe's time at the limit, added up
 
     # -- the still interval ---------------------------------------------------------------------
     def _reset_still(self, t_s, position, goal) -> None:
