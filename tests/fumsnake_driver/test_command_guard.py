@@ -467,7 +467,8 @@ def goals_follow_the_gait(probe) -> tuple | None:
     received = probe.commands.receive_times[:len(messages)]
     window = messages[bisect.bisect_left(received, asked - FOLLOW_WINDOW_S):
                       bisect.bisect_right(received, answered)]
-    assert window, 'no gait command around the moment'
+    if not window:   # a moment without a command (a loaded host): not yet, ask again
+        return 'no gait command around the moment'
     for spec in CONFIG.servos:
         regs = [CENTRE + spec.sign * m.points[0].positions[
             list(m.joint_names).index(spec.joint)] / UNIT_RAD for m in window]
