@@ -86,6 +86,9 @@ def parse_args(argv=None):
                         help='a colcon install folder to run (default: build src/ into .ws/); '
                              'its compiled kernels are warmed once per install')
     parser.add_argument('--no-record', action='store_true', help='no bag, no analysis')
+    parser.add_argument('--no-plots', action='store_true',
+                        help="the analysis without its figures (summary.txt only; its plots "
+                             "take 4-5 s of a 20 s run's analysis)")
     parser.add_argument('--quiet', action='store_true', help='no live status line')
     parser.add_argument('--set', action='append', default=[], metavar='NODE:NAME:=VALUE',
                         help='extra parameter for one node, e.g. mock_bus:stuck_ids:=[4]')
@@ -287,7 +290,7 @@ def main(argv=None) -> int:
                       file=sys.stderr)
         status = status or 1
     if not args.no_record:
-        status = finish(install, run_dir) or status
+        status = finish(install, run_dir, plots=not args.no_plots) or status
     (run_dir / 'exit_codes.json').write_text(json.dumps(codes))
     return status
 
@@ -352,8 +355,9 @@ def monitor(nodes, args, run_dir: Path, stop: threading.Event) -> int:
     return result
 
 
-def finish(install: Install, run_dir: Path) -> int:
-    """Analyse the bag with the installed ``analyze``; add the bus ground truth to the summary.
+def finish(install: Install, run_dir: Path, *, plots: bool = True) -> int:
+    """Analyse the bag with the installed ``analyze`` (its figures unless not ``plots``); add
+    the bus ground truth to the summary.
 
     A bag that is only partly readable (analyze's exit 3: the recorder did not close it, or
     part of it is damaged) is analysed as far as it reads, then reindexed into a standard bag
@@ -366,7 +370,8 @@ def finish(install: Install, run_dir: Path) -> int:
     bag = run_dir / 'bag'
     result = subprocess.run(
         [str(install.executable('fumsnake_dynamics', 'analyze')), str(bag), '--out',
-         str(run_dir)], env=install.env(), capture_output=True, text=True, timeout=300)
+         str(run_dir), *(() if plots else ('--no-plots',))],
+        env=install.env(), capture_output=True, text=True, timeout=300)
     status = 0
     if result.returncode == EXIT_PARTIAL:
         print(f'sim: the bag was only partly readable; analysed what was recovered:\n'

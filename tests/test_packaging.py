@@ -97,22 +97,33 @@ def test_every_executable_starts(colcon_install, tmp_path):
     """The one exit-status test of every executable: the nodes come up without hardware (all at
     once, their defaults: every one reports on /diagnostics, which it does from its timers once
     constructed, and is still alive), declare exactly the parameters docs/interfaces.md lists,
-    and exit 0 on SIGINT; the tools answer --help and exit 0."""
-    nodes = []
+    and exit 0 on SIGINT; the tools answer --help and exit 0 (asked while the nodes come up:
+    each imports its packages for a second or two)."""
+    nodes, helps = [], {}
     for package, exe in ALL_EXECUTABLES:
         if exe in CLI_TOOLS:
-            result = subprocess.run([str(colcon_install.executable(package, exe)), '--help'],
-                                    env=colcon_install.env(), capture_output=True, text=True,
-                                    timeout=120)
-            assert result.returncode == 0, f'{exe} --help: {result.stderr}'
-            assert 'usage' in result.stdout.lower()
+            helps[exe] = subprocess.Popen(
+                [str(colcon_install.executable(package, exe)), '--help'],
+                env=colcon_install.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                text=True)
         else:
             nodes.append(NodeProcess(colcon_install, package, exe, log_dir=tmp_path))
     names = [Path(n.argv[0]).name for n in nodes]
     try:
         declared = up_and_declared(nodes, names)
     finally:
+        for node in nodes:      # all at once, then each waited for
+            node.interrupt()
         codes = {Path(node.argv[0]).name: node.stop() for node in nodes}
+        answers = {}
+        for exe, process in helps.items():
+            try:
+                answers[exe] = (*process.communicate(timeout=120), process.returncode)
+            finally:
+                process.kill()
+    for exe, (stdout, stderr, code) in answers.items():
+        assert code == 0, f'{exe} --help: exit {code}: {stderr}'
+        assert 'usage' in stdout.lower(), f'{exe} --help: {stdout}'
     for node in nodes:
         name = Path(node.argv[0]).name
         assert codes[name] == 0, f'{name} exit {codes[name]}:\n{node.output()}'
@@ -149,12 +160,16 @@ def up_and_declared(nodes, node_names) -> dict[str, set[str]]:
                                 in reported(), UP_TIMEOUT_S), \
                     f'{node.argv[0]}: no report in {UP_TIMEOUT_S} s:\n{node.output()}'
                 assert node.alive(), f'{node.argv[0]} died:\n{node.output()}'
-            for name in node_names:
-                client = probe.create_client(ListParameters, f'/{name}/list_parameters')
+            # every node asked at once (one at a time, discovery and the answers took 4 s)
+            clients = {name: probe.create_client(ListParameters, f'/{name}/list_parameters')
+                       for name in node_names}
+            futures = {}
+            for name, client in clients.items():
                 if not client.wait_for_service(timeout_sec=10.0):
                     out[name] = {'<no list_parameters service: node name != executable name?>'}
                     continue
-                future = client.call_async(ListParameters.Request())
+                futures[name] = client.call_async(ListParameters.Request())
+            for name, future in futures.items():
                 assert wait_for(future.done, 10.0), f'{name}: ListParameters unanswered'
                 out[name] = set(future.result().result.names)
             for node in nodes:

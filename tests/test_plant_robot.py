@@ -82,29 +82,42 @@ def quaternion_matrix(q) -> np.ndarray:
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
-def poses_at(poses: Series, t: float):
-    """The plant's link frames at ``t`` (origins (n, 3), rotations (n, 3, 3)), interpolated
-    between the two samples around it (linear, normalised quaternion), and the interval."""
+def rotation_matrices(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4), w first."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)],
+        -2)
+
+
+def pose_arrays(poses: Series) -> tuple[np.ndarray, np.ndarray]:
+    """Every sample's link frames as arrays, made once per series: origins (N, n, 3) and
+    quaternions (N, n, 4), w first (the IR check asks for some 30 000 moments)."""
+    if not hasattr(poses, 'arrays'):
+        poses.arrays = (
+            np.array([[[p.position.x, p.position.y, p.position.z] for p in m.poses]
+                      for m in poses.msgs]),
+            np.array([[[p.orientation.w, p.orientation.x, p.orientation.y, p.orientation.z]
+                       for p in m.poses] for m in poses.msgs]))
+    return poses.arrays
+
+
+def poses_at(poses: Series, t: float, links=slice(None)):
+    """The plant's link frames at ``t`` (origins (n, 3), rotations (n, 3, 3); of ``links``
+    only when given), interpolated between the two samples around it (linear, normalised
+    quaternion), and the interval."""
     i = int(np.clip(np.searchsorted(poses.t, t), 1, len(poses.t) - 1))
     t0, t1 = poses.t[i - 1], poses.t[i]
     a = float(np.clip((t - t0) / (t1 - t0), 0.0, 1.0)) if t1 > t0 else 0.0
-    origins, rotations = [], []
-    for p0, p1 in zip(poses.msgs[i - 1].poses, poses.msgs[i].poses, strict=True):
-        x0 = np.array([p0.position.x, p0.position.y, p0.position.z])
-        x1 = np.array([p1.position.x, p1.position.y, p1.position.z])
-        q0 = np.array([p0.orientation.w, p0.orientation.x, p0.orientation.y, p0.orientation.z])
-        q1 = np.array([p1.orientation.w, p1.orientation.x, p1.orientation.y, p1.orientation.z])
-        q1 = q1 if q0 @ q1 >= 0 else -q1
-        q = (1 - a) * q0 + a * q1
-        q /= np.linalg.norm(q)
-        origins.append((1 - a) * x0 + a * x1)
-        rotations.append(quaternion_matrix(_Quat(*q)))
-    return np.array(origins), np.array(rotations), t1 - t0
-
-
-class _Quat:
-    def __init__(self, w, x, y, z):
-        self.w, self.x, self.y, self.z = w, x, y, z
+    origins, quaternions = pose_arrays(poses)
+    x0, x1 = origins[i - 1, links], origins[i, links]
+    q0, q1 = quaternions[i - 1, links], quaternions[i, links]
+    q1 = np.where((np.sum(q0 * q1, axis=-1) >= 0)[..., None], q1, -q1)
+    q = (1 - a) * q0 + a * q1
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return (1 - a) * x0 + a * x1, rotation_matrices(q), t1 - t0
 
 
 # --- the plant's truth against what the mocks report -------------------------------------
@@ -234,6 +247,7 @@ def wall_run(colcon_install, tmp_path_factory):
         # the flag from the wall's physics alone: the governor would lower the gait as the
         # body pushes (the unexplained load eats the budget)
         '--set', 'dynamics_node:governor_enabled:=false',
+        '--no-plots',   # its tests read the bag (the default run's figures are checked)
         duration_s=WALL_S)
     return run_dir
 
@@ -264,11 +278,11 @@ def _expected_range(poses: Series, t: float, k: int, mount, half: float, *,
     """The wall's range along link ``k``'s ``mount`` beam from the truth at ``t``; None where
     the truth stream stalled around ``t`` or the beam meets the wall further than
     ``max_incidence_deg`` from its normal."""
-    origins, rotations, interval = poses_at(poses, t)
+    origins, rotations, interval = poses_at(poses, t, k)
     if interval > 0.03:              # the truth stream stalled here: no reference
         return None
-    rot = rotations[k]
-    point = origins[k] + rot @ (np.array(mount.position_m) + [half, 0.0, 0.0])
+    rot = rotations
+    point = origins + rot @ (np.array(mount.position_m) + [half, 0.0, 0.0])
     beam = rot @ np.array(mount.direction)
     if -beam[0] < math.cos(math.radians(max_incidence_deg)):
         return None                  # grazing: the 6 deg beam has no one range

@@ -10,7 +10,6 @@ import sys
 
 import numpy as np
 import pytest
-import yourdfpy
 
 from fumsnake_description.frames import (
     as_matrix,
@@ -64,7 +63,16 @@ def test_link_frames_from_the_model_and_the_plant_frames():
     assert quaternion_multiply((0, 0, 0, 1), quaternion) == pytest.approx(quaternion)
 
 
+def _urdf_parser():
+    """yourdfpy, imported by the tests that parse: it imports trimesh (1 s), which every
+    collecting process (each lane and worker of scripts/test) would pay otherwise."""
+    import yourdfpy
+
+    return yourdfpy
+
+
 def test_the_robot_state_publisher_stand_in_gives_the_urdfs_transforms():
+    yourdfpy = _urdf_parser()
     rsp = _stand_in()
     text = robot_urdf()
     parsed = yourdfpy.URDF.load(io.StringIO(text), build_scene_graph=True, load_meshes=False)
@@ -125,7 +133,7 @@ def test_the_documented_tree_is_the_urdfs_and_the_nodes_rates():
     from fumsnake_sim.parameters import PLANT
 
     rows = tf_rows()
-    parsed = yourdfpy.URDF.load(io.StringIO(robot_urdf()), build_scene_graph=False,
+    parsed = _urdf_parser().URDF.load(io.StringIO(robot_urdf()), build_scene_graph=False,
                                 load_meshes=False)
     urdf_edges = {(frame_pattern(j.parent), frame_pattern(j.child), j.type == 'fixed')
                   for j in parsed.joint_map.values()}

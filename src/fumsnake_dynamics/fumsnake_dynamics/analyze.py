@@ -38,7 +38,7 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('bag', type=Path, help='rosbag2 folder (MCAP or sqlite3)')
     parser.add_argument('--out', type=Path, default=None, help='output folder')
-    parser.add_argument('--no-plots', action='store_true', help='figures only')
+    parser.add_argument('--no-plots', action='store_true', help='no figures: the summary only')
     args = parser.parse_args(argv)
     try:
         run = read_run(args.bag, partial=True)
