@@ -84,8 +84,10 @@ def rig(tmp_path):
 
 
 #: How long a rig may take to connect (s): the start-up's reads and writes of eight servos
-#: took a little more than 0.1 s on a quiet host once, where 0.1 s was all a test gave it.
-CONNECT_TIMEOUT_S = 5.0
+#: took a little more than 0.1 s on a quiet host once, where 0.1 s was all a test gave it; a
+#: connect fails at the first reply later than RIG_REPLY_TIMEOUT_S and is tried again after
+#: the back-off, and with three busy test workers beside it 5 s of tries once all failed.
+CONNECT_TIMEOUT_S = 20.0
 
 
 def run(ctrl, seconds, command=None, period_s=0.01, *, connect=False) -> list[float]:
