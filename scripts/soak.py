@@ -43,6 +43,8 @@ RESPAWN_DELAY_S = 2.0
 RSS_PERIOD_S = 5.0
 #: How long the end waits for the executor threads to leave their wait, s.
 SPINNER_JOIN_S = 120.0
+#: The longest an executor thread waits for work before it looks whether the end has come, s.
+SPIN_WAIT_S = 0.1
 #: Parameter sets in one burst (half to gait_node, half to driver_node).
 BURST_SETS = 60
 BURST_IN_FLIGHT = 4
@@ -590,7 +592,14 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
     executor, rogue_executor = SingleThreadedExecutor(), SingleThreadedExecutor()
     executor.add_node(node)
     rogue_executor.add_node(rogue)
-    spinners = [threading.Thread(target=e.spin, daemon=True, name=n)
+    spinning = threading.Event()
+    spinning.set()
+
+    def spin(e) -> None:   # until the end clears ``spinning``: never shut down from outside
+        while spinning.is_set():   # (that destroys its guard condition under the spinner)
+            e.spin_once(timeout_sec=SPIN_WAIT_S)
+
+    spinners = [threading.Thread(target=spin, args=(e,), daemon=True, name=n)
                 for e, n in ((executor, 'soak-executor'), (rogue_executor, 'soak-rogue'))]
     thrower.start_rogue_timer()
     for spinner in spinners:
@@ -697,18 +706,18 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
         sampler_stop.set()
         sampler.join()
         supervisor.sample_rss()
-        # the executors stop before anything they spin is destroyed from this thread
-        executor.shutdown()
-        rogue_executor.shutdown()
-        # the spinners must be out of their wait before the recorder destroys its
-        # subscriptions: destroying one that a waiting executor still holds blocks with the
-        # GIL held, and the executor cannot return without it (the whole soak hung there on a
-        # host at load 40, where 5 s were not enough)
+        # the spinners leave their loop before anything they spin is destroyed from this
+        # thread: destroying a subscription that a waiting executor still holds blocks with
+        # the GIL held, and the executor cannot return without it (the whole soak hung there
+        # on a host at load 40, where 5 s were not enough)
+        spinning.clear()
         for spinner in spinners:
             spinner.join(timeout=SPINNER_JOIN_S)
         if any(spinner.is_alive() for spinner in spinners):
             print(f'soak: an executor thread did not end within {SPINNER_JOIN_S:g} s',
                   file=sys.stderr)
+        executor.shutdown()
+        rogue_executor.shutdown()
         try:
             recorder.close()
         except RecordingError as exc:

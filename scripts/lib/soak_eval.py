@@ -138,11 +138,19 @@ class DiagnosticsLog:
         times = self._times.get(name)
         return (times[-1], self._levels[name][-1]) if times else None
 
-    def ok_again(self, name: str, after_s: float, at_most: int = 0) -> float | None:
-        """Time of the first report after ``after_s`` at level ``at_most`` or better."""
+    def ok_again(self, name: str, after_s: float, at_most: int = 0,
+                 counter: str = '') -> float | None:
+        """Time of the first report after ``after_s`` at level ``at_most`` or better; with a
+        ``counter``, also the first WARN report after ``after_s`` on which the counter did not
+        grow over the report before it: the fault's effect has stopped, and a WARN left is
+        the host's (a rate a little low on a busy machine, which may last a whole run)."""
         times, levels = self._times[name], self._levels[name]
+        values = self._counters[name]
         for i in range(bisect_right(times, after_s), len(times)):
             if levels[i] <= at_most:
+                return times[i]
+            if counter and levels[i] == 1 and i > 0 and counter in values[i] and \
+                    values[i][counter] <= values[i - 1].get(counter, math.inf):
                 return times[i]
         return None
 
@@ -309,7 +317,7 @@ def evaluate_fault(inj: Injection, log: DiagnosticsLog, streams: dict[str, list[
     recovered = None
     if not fault.statuses or names:
         after = max(inj.cleared_s, inj.recover_after_s or 0.0)
-        ok_times = [log.ok_again(n, after, baseline[n]) for n in names]
+        ok_times = [log.ok_again(n, after, baseline[n], fault.counter) for n in names]
         if all(t is not None for t in ok_times):
             status_ok = max(ok_times, default=inj.cleared_s)
             probe = streams.get(fault.probe, [])

@@ -158,6 +158,34 @@ def test_a_counter_that_grows_detects_a_fault_on_a_status_that_was_warn_already(
     assert out.recovered_s == pytest.approx(14.5 - 13.1)      # WARN again at 13.5, then data
 
 
+def test_a_counter_fault_has_recovered_when_its_counter_stops_though_a_rate_warn_stays():
+    """A board OK before the fault, WARN on a low rate after it (a busy host, for the rest of
+    the run): the CRC errors stopping is the recovery; a WARN on which they still grow is not."""
+    corrupt = next(k for k in ss.KINDS if k.name == 'corrupted frames')
+    log = se.DiagnosticsLog()
+    # reports at 1 Hz: OK with 2 errors until 10; errors 2 + 5 per report from 11 to 14 (the
+    # fault 10.2 .. 13.1: the report at 14 still counts its last period), none after; WARN from 11
+    for t in range(0, 20):
+        crc = 2 + 5 * max(0, min(t, 14) - 10)
+        log.add(float(t), 'link_sensors_node: link1 board', 0 if t <= 10 else 1,
+                {'crc_errors': crc})
+    probe = [t / 10 for t in range(200)]
+    out = se.evaluate_fault(se.Injection(ss.Fault(0, corrupt, 10.2, 13.1), 10.2, 13.1), log,
+                            {'/fumsnake/link1/cell_forces': probe}, end_s=20.0)
+    assert out.detected_s == pytest.approx(11.0 - 10.2)
+    # 14: grew from 17 to 22 (not yet); 15: 22 again: recovered, the next sample at 15.1
+    assert out.recovered_s == pytest.approx(15.1 - 13.1)
+    assert out.ok
+    # a counter that never stops growing: never recovered, whatever the level
+    log = se.DiagnosticsLog()
+    for t in range(0, 20):
+        log.add(float(t), 'link_sensors_node: link1 board', 0 if t <= 10 else 1,
+                {'crc_errors': 2 + 5 * max(0, t - 10)})
+    out = se.evaluate_fault(se.Injection(ss.Fault(0, corrupt, 10.2, 13.1), 10.2, 13.1), log,
+                            {'/fumsnake/link1/cell_forces': probe}, end_s=20.0)
+    assert out.recovered_s is None and not out.ok
+
+
 def test_the_header_stamp_is_read_from_the_cdr_bytes_of_stamped_types():
     from rclpy.serialization import serialize_message
     from rosbags.typesys import Stores, get_typestore
