@@ -3,6 +3,7 @@ xdist worker), one colcon build per test session."""
 
 import fcntl
 import functools
+import gc
 import os
 from pathlib import Path
 import re
@@ -80,3 +81,10 @@ def default_run(colcon_install, tmp_path_factory) -> tuple[Path, str]:
 
     return run_sim(colcon_install, tmp_path_factory.mktemp('default_run'), *DEFAULT_ARGS,
                    duration_s=DEFAULT_RUN_S)
+
+
+def pytest_unconfigure(config):
+    """The session's cached bags (support.bags: every message of a run deserialised, millions
+    of objects) leave the garbage collector's final passes: the stack lane's pytest took 8.5 s
+    to exit after its summary (3.2 s with one run's bag), 0.1 s frozen."""
+    gc.freeze()

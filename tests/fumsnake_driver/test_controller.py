@@ -91,15 +91,19 @@ CONNECT_TIMEOUT_S = 20.0
 
 
 def run(ctrl, seconds, command=None, period_s=0.01, *, connect=False) -> list[float]:
-    """Cycle ``ctrl`` every ``period_s`` for ``seconds`` (wall clock), and with ``connect``
-    until it is connected too (at most CONNECT_TIMEOUT_S); returns the cycle times it was
-    given."""
+    """Cycle ``ctrl`` every ``period_s`` for ``seconds`` (wall clock); with ``connect``, until
+    it is connected (at most CONNECT_TIMEOUT_S) and then ``seconds`` more (a connect that
+    took longer than ``seconds`` left no connected cycle: the hold of the connect itself was
+    seen as the test's, ci61); returns the cycle times it was given."""
     start = time.monotonic()
-    end = start + seconds
+    end = None if connect else start + seconds
     times = []
-    while time.monotonic() < end or (connect and not ctrl.connected
-                                     and time.monotonic() < start + CONNECT_TIMEOUT_S):
+    while True:
         now = time.monotonic()
+        if end is None and ctrl.connected:
+            end = now + seconds
+        if end is None and now >= start + CONNECT_TIMEOUT_S or end is not None and now >= end:
+            break
         times.append(now)
         if command is not None:
             ctrl.submit_command(NAMES, command, [0.0] * 8, now)

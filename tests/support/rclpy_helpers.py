@@ -53,9 +53,13 @@ class Spinner:
 
 
 class Collector:
-    """Subscribes to a topic and keeps every message with its receive time."""
+    """Subscribes to a topic and keeps every message with its receive time.
 
-    def __init__(self, node: Node, msg_type, topic: str, qos=10):
+    Its queue is the stack's stream queue (100, reliable: node_support.STREAM_QOS): with 10,
+    a probe whose spinning thread waited 0.3 s on a loaded host lost 9 camera frames of its
+    own, and the test counted them against the node (ci61)."""
+
+    def __init__(self, node: Node, msg_type, topic: str, qos=100):
         self.messages: list = []
         self.receive_times: list[float] = []
         self._lock = threading.Lock()
