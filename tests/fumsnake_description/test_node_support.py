@@ -141,3 +141,44 @@ def test_stamp_before_now_is_the_time_of_the_measurement(age_s, sec, nanosec):
     from fumsnake_description.node_support import stamp_before_now
     stamp = stamp_before_now(_FrozenClock(), age_s)
     assert (stamp.sec, stamp.nanosec) == (sec, nanosec)
+
+
+def test_a_node_whose_construction_fails_is_destroyed_before_the_error_goes_on():
+    """fumsnake_description.node_support.destroyed_if_init_fails: the half-built node's rcl
+    node is gone when the error arrives (a collector freeing it after its context was shut
+    down hung a test worker in Fast DDS); a destroy_node of its own that needs what was not
+    built does not hide the construction's error."""
+    from rclpy._rclpy_pybind11 import InvalidHandle
+    from rclpy.node import Node
+
+    from fumsnake_description.node_support import destroyed_if_init_fails
+    from support.rclpy_helpers import ros_context
+
+    built = []
+
+    class Failing(Node):
+        @destroyed_if_init_fails
+        def __init__(self, **node_kwargs):
+            super().__init__('failing_node', **node_kwargs)
+            built.append(self)
+            raise ValueError('rate_hz must be positive')
+
+        def destroy_node(self):
+            self.port.close()   # never opened: AttributeError
+            super().destroy_node()
+
+    class Plain(Node):   # the same without the decorator: still alive after the error
+        def __init__(self, **node_kwargs):
+            super().__init__('plain_node', **node_kwargs)
+            built.append(self)
+            raise ValueError('rate_hz must be positive')
+
+    with ros_context() as ctx:
+        with pytest.raises(ValueError, match='rate_hz must be positive'):
+            Failing(context=ctx)
+        with pytest.raises(InvalidHandle):
+            built[0].get_name()
+        with pytest.raises(ValueError):
+            Plain(context=ctx)
+        assert built[1].get_name() == 'plain_node'
+        Node.destroy_node(built[1])

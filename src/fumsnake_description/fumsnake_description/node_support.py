@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
 import faulthandler
+import functools
 import logging
 import math
 import signal
@@ -34,6 +35,31 @@ from fumsnake_description.command_sources import (
 )
 from fumsnake_description.errors import ConfigError
 from fumsnake_description.levels import Level, as_level
+
+
+def destroyed_if_init_fails(init):
+    """Decorates a node's ``__init__``: a node whose construction raises (a bad parameter, a
+    missing config) is destroyed before the error goes on. Else the half-built node keeps its
+    rcl node until the garbage collector finds it, perhaps after its context was shut down,
+    and Fast DDS then spins for ever destroying its participant: a test worker hung so, at
+    100 % of two cores, parsing a YAML file when the collector freed the node a bad-parameter
+    case before had left (ci62). Built in-process (tests, composition) the next node's
+    construction must not pay for the last one's failure."""
+
+    @functools.wraps(init)
+    def wrapper(self, *args, **kwargs):
+        try:
+            init(self, *args, **kwargs)
+        except BaseException:
+            if getattr(self, '_Node__node', None) is not None:   # rclpy's Node.__init__ ran
+                try:
+                    self.destroy_node()   # the node's own, which may need what was not built
+                except Exception:   # the construction's error is the one to raise
+                    Node.destroy_node(self)
+            raise
+
+    return wrapper
+
 
 #: QoS of every command and state stream: reliable, volatile, keep-last 100 (what
 #: ``ros2 bag record`` and ``ros2 topic echo`` match). The depth is a second of a 100 Hz stream:

@@ -23,6 +23,7 @@ from fumsnake_description.node_support import (
     STREAM_QOS,
     CommandSourceFilter,
     DiagnosticsPublisher,
+    destroyed_if_init_fails,
     make_status,
     run_node,
     stamp_before_now,
@@ -42,6 +43,7 @@ COMMAND_TOPIC = '/fumsnake/joint_commands'
 JOINT_STATES_TOPIC = '/joint_states'
 
 class DriverNode(Node):
+    @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         parameters = NodeParameters(self, DRIVER_NODE)

@@ -24,6 +24,7 @@ from std_srvs.srv import Trigger
 from fumsnake_description.levels import Level
 from fumsnake_description.node_support import (
     DiagnosticsPublisher,
+    destroyed_if_init_fails,
     make_status,
     run_node,
 )
@@ -45,6 +46,7 @@ FAULT_NAMES = tuple(s.name for s in MOCK_BUS if not s.read_only)
 
 
 class MockBusNode(Node):
+    @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, MOCK_BUS)

@@ -32,6 +32,7 @@ from fumsnake_description.node_support import (
     STREAM_QOS,
     CommandSourceFilter,
     DiagnosticsPublisher,
+    destroyed_if_init_fails,
     make_status,
     run_node,
 )
@@ -82,6 +83,7 @@ DIAGNOSTICS_PERIOD_S = 1.0
 class DynamicsNode(Node):
     """ROS adapter: commands in, predictions, odometry, markers, residuals and risk out."""
 
+    @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, DYNAMICS_NODE)

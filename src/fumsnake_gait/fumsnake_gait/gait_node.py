@@ -26,6 +26,7 @@ from fumsnake_description.levels import Level
 from fumsnake_description.node_support import (
     STREAM_QOS,
     DiagnosticsPublisher,
+    destroyed_if_init_fails,
     make_status,
     run_node,
 )
@@ -67,6 +68,7 @@ class GaitNodeSettings:
 class GaitNode(Node):
     """ROS adapter for :class:`~fumsnake_gait.gait.GaitGenerator`."""
 
+    @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, GAIT_NODE)

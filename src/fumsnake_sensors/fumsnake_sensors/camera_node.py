@@ -19,7 +19,7 @@ import time
 from rclpy.exceptions import NameValidationException
 from sensor_msgs.msg import CameraInfo, CompressedImage
 
-from fumsnake_description.node_support import STREAM_QOS, make_status
+from fumsnake_description.node_support import STREAM_QOS, destroyed_if_init_fails, make_status
 from fumsnake_sensors.camera import (
     BackendUnavailableError,
     CameraError,
@@ -62,6 +62,7 @@ def camera_info_msg(info: CameraInfoData, frame_id: str) -> CameraInfo:
 class CameraNode(ReaderNode):
     READER_JOIN_S = 3.0
 
+    @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NAME, CameraParams, **node_kwargs)
         p = self.params

@@ -24,7 +24,7 @@ from sensor_msgs.msg import PointCloud2, PointField, Range
 import serial
 
 from fumsnake_description.levels import Level
-from fumsnake_description.node_support import STREAM_QOS, make_status
+from fumsnake_description.node_support import STREAM_QOS, destroyed_if_init_fails, make_status
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_sensors.board_tally import BoardTally
 from fumsnake_sensors.calibration import WrenchModel, load_link_sensors_config
@@ -113,6 +113,7 @@ class _Board:
 
 
 class LinkSensorsNode(ReaderNode):
+    @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NAME, LinkSensorsParams, **node_kwargs)
         p = self.params

@@ -13,6 +13,7 @@ from rclpy.node import Node
 from fumsnake_description.levels import Level
 from fumsnake_description.node_support import (
     DiagnosticsPublisher,
+    destroyed_if_init_fails,
     make_status,
     run_node,
 )
@@ -25,6 +26,7 @@ NAME = MOCK_CAMERA.node
 
 
 class MockCamera(Node):
+    @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, MOCK_CAMERA)

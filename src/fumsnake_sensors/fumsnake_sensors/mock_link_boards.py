@@ -16,6 +16,7 @@ from rclpy.node import Node
 from fumsnake_description.levels import Level
 from fumsnake_description.node_support import (
     DiagnosticsPublisher,
+    destroyed_if_init_fails,
     make_status,
     run_node,
 )
@@ -33,6 +34,7 @@ NAME = MOCK_LINK_BOARDS.node
 
 
 class MockLinkBoards(Node):
+    @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, MOCK_LINK_BOARDS)

@@ -17,7 +17,11 @@ from typing import ClassVar
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 
-from fumsnake_description.node_support import DiagnosticsPublisher, run_node
+from fumsnake_description.node_support import (
+    DiagnosticsPublisher,
+    destroyed_if_init_fails,
+    run_node,
+)
 from fumsnake_description.param_schema import Schema, print_help_if_asked
 from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_description.startup import Startup
@@ -34,6 +38,7 @@ class ReaderNode(Node):
     #: How long shutdown waits for the reader thread, s.
     READER_JOIN_S: ClassVar[float] = 2.0
 
+    @destroyed_if_init_fails
     def __init__(self, name: str, params_type: type, **node_kwargs):
         super().__init__(name, **node_kwargs)
         self._params_type = params_type

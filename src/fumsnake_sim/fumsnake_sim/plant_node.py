@@ -44,6 +44,7 @@ from fumsnake_description.levels import Level
 from fumsnake_description.node_support import (
     STREAM_QOS,
     DiagnosticsPublisher,
+    destroyed_if_init_fails,
     make_status,
     run_node,
     stamp_before_now,
@@ -63,6 +64,7 @@ TOPIC_PREFIX = '/fumsnake/plant'
 LAG_WARN_S = 0.05
 
 class PlantNode(Node):
+    @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NAME, **node_kwargs)
         values = NodeParameters(self, PLANT).declare()
