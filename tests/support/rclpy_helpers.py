@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import gc
 import threading
 import time
 
@@ -22,6 +23,10 @@ def ros_context(args: list[str] | None = None):
     try:
         yield context
     finally:
+        # nodes no longer referenced (a construction that failed, a test that failed before
+        # its destroy_node) freed while their context lives: freed after its shutdown, Fast
+        # DDS spins for ever destroying the participant (ci62)
+        gc.collect()
         rclpy.try_shutdown(context=context)
 
 
