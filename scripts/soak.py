@@ -393,14 +393,21 @@ def wait_until_up(levels: dict, lock: threading.Lock, robot, stop: threading.Eve
     return time.monotonic() - start
 
 
-def read_stream_times(bag: Path, t0_ns: int) -> tuple[dict[str, list[float]],
-                                                     dict[str, list[float]]]:
-    """Every message in the bag by topic: when the recorder received it (the bag's log time,
-    DDS's reception timestamp; s after ``t0_ns``), and for types that begin with a
-    std_msgs/Header, how long after its stamp that was (s)."""
+def read_bag(bag: Path, t0_ns: int, robot) -> tuple[dict[str, list[float]],
+                                                   dict[str, list[float]],
+                                                   soak_eval.PlantBlocked]:
+    """One pass over the bag (a 10-minute soak's holds ~1.5 M messages): every message by
+    topic, when the recorder received it (the bag's log time, DDS's reception timestamp; s
+    after ``t0_ns``), and for types that begin with a std_msgs/Header, how long after its
+    stamp that was (s); and the plant's ground truth (/fumsnake/plant/joint_states): when each
+    joint stood at its servo's torque limit (the available stall torque), and where."""
     from rosbags.rosbag2 import Reader, ReaderError
     from rosbags.typesys import Stores, get_typestore
 
+    from fumsnake_sim.plant_node import TOPIC_PREFIX
+
+    plant_topic = f'{TOPIC_PREFIX}/joint_states'
+    plant = soak_eval.PlantBlocked(robot.servo_model.available_stall_torque_nm)
     typestore = get_typestore(Stores.ROS2_JAZZY)
     stamped: dict[str, bool] = {}
     times: dict[str, list[float]] = {}
@@ -411,39 +418,22 @@ def read_stream_times(bag: Path, t0_ns: int) -> tuple[dict[str, list[float]],
                 if connection.msgtype not in stamped:
                     stamped[connection.msgtype] = soak_eval.starts_with_header(
                         typestore, connection.msgtype)
-                times.setdefault(connection.topic, []).append((receive_ns - t0_ns) * 1e-9)
+                t_s = (receive_ns - t0_ns) * 1e-9
+                times.setdefault(connection.topic, []).append(t_s)
                 stamp_ns = soak_eval.header_stamp_ns(raw) if stamped[connection.msgtype] \
                     else None
                 # a stamp of another clock (sim time, or none: a trajectory's "start now")
                 if stamp_ns and abs(stamp_ns - receive_ns) < STAMP_TRUST_NS:
                     latencies.setdefault(connection.topic, []).append(
                         (receive_ns - stamp_ns) * 1e-9)
+                if connection.topic == plant_topic:
+                    msg = typestore.deserialize_cdr(raw, connection.msgtype)
+                    plant.add(t_s, msg.name, msg.position, msg.effort)
     except (ReaderError, OSError) as exc:
         print(f'soak: the bag reads only in part ({exc})', file=sys.stderr)
     for values in times.values():
         values.sort()
-    return times, latencies
-
-
-def read_plant_blocked(bag: Path, t0_ns: int, robot) -> soak_eval.PlantBlocked:
-    """The plant's ground truth from the bag (/fumsnake/plant/joint_states): when each joint
-    stood at its servo's torque limit (the available stall torque), and where."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.rosbag2 import ReaderError
-
-    from fumsnake_sim.plant_node import TOPIC_PREFIX
-
-    topic = f'{TOPIC_PREFIX}/joint_states'
-    plant = soak_eval.PlantBlocked(robot.servo_model.available_stall_torque_nm)
-    try:
-        with AnyReader([bag]) as reader:
-            connections = [c for c in reader.connections if c.topic == topic]
-            for connection, receive_ns, raw in reader.messages(connections=connections):
-                msg = reader.deserialize(raw, connection.msgtype)
-                plant.add((receive_ns - t0_ns) * 1e-9, msg.name, msg.position, msg.effort)
-    except (ReaderError, OSError) as exc:
-        print(f"soak: the plant's joint states read only in part ({exc})", file=sys.stderr)
-    return plant
+    return times, latencies, plant
 
 
 def goals_beyond(goals_path: Path, robot) -> tuple[int, int]:
@@ -732,8 +722,7 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
     thrower.note_restarts(supervisor.restarts)
     (run_dir / 'exit_codes.json').write_text(json.dumps(codes))
     beyond, writes = goals_beyond(run_dir / 'goals.jsonl', robot)
-    streams, latencies = read_stream_times(run_dir / 'bag', t0_ns)
-    plant = read_plant_blocked(run_dir / 'bag', t0_ns, robot)
+    streams, latencies, plant = read_bag(run_dir / 'bag', t0_ns, robot)
     exits = list(supervisor.exits)
     exits += [soak_eval.NodeExit(end_s, name, code, False) for name, code in codes.items()
               if code not in (0, None)]

@@ -78,9 +78,22 @@ class Install:
         sys.path[:0] = [p for p in sites if p not in sys.path]
 
 
+#: Imports the module of every executable of the install: with PYTHONPYCACHEPREFIX set (the
+#: scripts set it: the venv has no byte code) one process compiles what the nodes import, where
+#: a fresh clone's first stack start had ten processes compile the same modules at once
+#: (2.6 s of CPU each uncompiled, 1.1 s compiled) while the bus loop started beside them.
+IMPORT_EVERY_EXECUTABLE = """
+import importlib, importlib.metadata as md
+for ep in md.entry_points(group='console_scripts'):
+    if ep.dist is not None and ep.dist.name.replace('_', '-').startswith('fumsnake-'):
+        importlib.import_module(ep.module)
+"""
+
+
 def warm_up(install: Install, config: str = 'fumsnake5.yaml') -> bool:
     """Compile every numba kernel of the install once (numba caches them in it) before a
-    stack starts; returns False when it was warm already.
+    stack starts, and with PYTHONPYCACHEPREFIX the byte code of every executable's imports
+    (:data:`IMPORT_EVERY_EXECUTABLE`); returns False when it was warm already.
 
     A first start after a fresh build otherwise compiles inside dynamics_node and the plant
     while the other nodes start on the same two cores, and every stream stalls for a moment.
@@ -95,10 +108,13 @@ def warm_up(install: Install, config: str = 'fumsnake5.yaml') -> bool:
         return False
     if Path(config).is_file():   # a file named from here: the runs start in the install
         config = str(Path(config).resolve())
-    runs = [subprocess.Popen([sys.executable, '-m', f'{package}.kernels', config],
-                             cwd=install.prefix, env=install.env(), stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True)
-            for package in ('fumsnake_dynamics', 'fumsnake_sim')]
+    commands = [[sys.executable, '-m', f'{package}.kernels', config]
+                for package in ('fumsnake_dynamics', 'fumsnake_sim')]
+    if 'PYTHONPYCACHEPREFIX' in os.environ and 'PYTHONDONTWRITEBYTECODE' not in os.environ:
+        commands.append([sys.executable, '-c', IMPORT_EVERY_EXECUTABLE])
+    runs = [subprocess.Popen(command, cwd=install.prefix, env=install.env(),
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            for command in commands]
     failed = []
     for run in runs:
         output, _ = run.communicate(timeout=600)
