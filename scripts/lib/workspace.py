@@ -82,11 +82,16 @@ class Install:
 #: scripts set it: the venv has no byte code) one process compiles what the nodes import, where
 #: a fresh clone's first stack start had ten processes compile the same modules at once
 #: (2.6 s of CPU each uncompiled, 1.1 s compiled) while the bus loop started beside them.
+#: A cache only: a module that cannot be imported yet (scripts/test builds dev/'s tf2_msgs
+#: stand-in beside the workspace) is named and left to compile at its node's start.
 IMPORT_EVERY_EXECUTABLE = """
 import importlib, importlib.metadata as md
 for ep in md.entry_points(group='console_scripts'):
     if ep.dist is not None and ep.dist.name.replace('_', '-').startswith('fumsnake-'):
-        importlib.import_module(ep.module)
+        try:
+            importlib.import_module(ep.module)
+        except ImportError as exc:
+            print(f'byte code of {ep.module} not warmed: {exc}')
 """
 
 
