@@ -37,6 +37,7 @@ def test_a_config_file_named_from_here_reaches_the_kernels_as_a_full_path(tmp_pa
             return '', None
 
     monkeypatch.setattr(workspace.subprocess, 'Popen', Finished)
+    monkeypatch.delenv('PYTHONPYCACHEPREFIX', raising=False)   # the kernels' runs only
     assert warm_up(Install(install), 'runs/robot.yaml') is True
     assert [args[-1] for args, _ in started] == [str(tmp_path / 'runs' / 'robot.yaml')] * 2
     assert {cwd for _, cwd in started} == {install}
@@ -45,3 +46,34 @@ def test_a_config_file_named_from_here_reaches_the_kernels_as_a_full_path(tmp_pa
     started.clear()
     assert warm_up(Install(install), 'fumsnake5.yaml') is True
     assert [args[-1] for args, _ in started] == ['fumsnake5.yaml'] * 2
+    # with a byte-code folder, a third process imports every executable's module
+    (install / workspace.WARM_STAMP).unlink()
+    started.clear()
+    monkeypatch.setenv('PYTHONPYCACHEPREFIX', str(tmp_path / 'pycache'))
+    monkeypatch.delenv('PYTHONDONTWRITEBYTECODE', raising=False)
+    assert warm_up(Install(install), 'fumsnake5.yaml') is True
+    assert [args[1:] for args, _ in started][2:] == [['-c', workspace.IMPORT_EVERY_EXECUTABLE]]
+    # not where no byte code would be written
+    (install / workspace.WARM_STAMP).unlink()
+    started.clear()
+    monkeypatch.setenv('PYTHONDONTWRITEBYTECODE', '1')
+    assert warm_up(Install(install), 'fumsnake5.yaml') is True
+    assert len(started) == 2
+
+
+def test_the_import_warm_up_compiles_what_every_executable_imports(colcon_install, tmp_path):
+    """Run for real on the session's install into a new byte-code folder: the modules of the
+    nodes (and what they import: rclpy) have their byte code there afterwards."""
+    import subprocess
+    import sys
+
+    env = colcon_install.env({'PYTHONPYCACHEPREFIX': str(tmp_path)})
+    env.pop('PYTHONDONTWRITEBYTECODE', None)
+    result = subprocess.run([sys.executable, '-c', workspace.IMPORT_EVERY_EXECUTABLE],
+                            cwd=colcon_install.prefix, env=env, capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr
+    compiled = {p.name.split('.')[0] for p in tmp_path.rglob('*.pyc')}
+    for module in ('driver_node', 'mock_bus_node', 'gait_node', 'link_sensors_node',
+                   'camera_node', 'mock_camera', 'mock_link_boards', 'node_support', 'node'):
+        assert module in compiled, (module, result.stdout)
