@@ -358,8 +358,10 @@ def test_tf_rates_and_static_frames_as_documented(run, tf_bag):
             if edge.static:
                 assert len(edge.stamps_ns) == 1, key   # published once, latched
                 continue
-            stamps = np.array([s for s in edge.stamps_ns if first_ns <= s <= last_ns])
-            rate = (stamps.size - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
+            stamps = np.sort([s for s in edge.stamps_ns if first_ns <= s <= last_ns])
+            # the rate a publisher keeps: its median step (a timer on a busy host skips
+            # periods, and the mean rate of the plant's 50 Hz truth was once 42 Hz; ci69)
+            rate = 1.0 / (np.median(np.diff(stamps)) * 1e-9)
             expected = float(set_here.get(row.publisher, {}).get(row.rate_parameter,
                                                                  row.rate_hz))
             assert rate == pytest.approx(expected, rel=0.15), (key, rate)
