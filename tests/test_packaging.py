@@ -147,7 +147,7 @@ def up_and_declared(nodes, node_names) -> dict[str, set[str]]:
     out = {}
     with ros_context() as context:
         probe = Node('packaging_probe', context=context)
-        reports = Collector(probe, DiagnosticArray, '/diagnostics', 100)
+        reports = Collector(probe, DiagnosticArray, '/diagnostics')
 
         def reported() -> set[str]:
             return {status.name.split(':')[0] for array in reports.snapshot()

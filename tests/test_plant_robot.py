@@ -76,10 +76,8 @@ def read_bag(run_dir, topics) -> dict[str, Series]:
 
 
 def quaternion_matrix(q) -> np.ndarray:
-    w, x, y, z = q.w, q.x, q.y, q.z
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    """The rotation matrix of a geometry_msgs Quaternion."""
+    return rotation_matrices(np.array([q.w, q.x, q.y, q.z]))
 
 
 def rotation_matrices(q: np.ndarray) -> np.ndarray:

@@ -216,7 +216,7 @@ def value(status: DiagnosticStatus, key: str) -> str:
 class Probe:
     def __init__(self, node):
         self.node = node
-        self.diag = Collector(node, DiagnosticArray, '/diagnostics', 100)
+        self.diag = Collector(node, DiagnosticArray, '/diagnostics')
         self.commands = Collector(node, JointTrajectory, COMMAND_TOPIC, STREAM_QOS)
         self.truth = node.create_client(Trigger, '/mock_bus/ground_truth')
 
