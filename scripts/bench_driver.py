@@ -29,11 +29,12 @@ import time
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / 'tests'))
-sys.path.insert(0, str(REPO / 'src' / 'fumsnake_driver'))
-sys.path.insert(0, str(REPO / 'src' / 'fumsnake_description'))
 sys.path.insert(0, str(REPO / 'scripts' / 'lib'))
 from bench_table import Row, report  # noqa: E402
 import ros_env  # noqa: E402
+from workspace import use_sources  # noqa: E402
+
+SOURCES = use_sources()
 
 ros_env.apply()
 
@@ -110,13 +111,13 @@ def bare_pty_ceiling_hz(n_servos: int, baud: int, seconds: float, cpu: int) -> f
     import select
     import tty
 
-    from fumsnake_driver.os_scheduling import (
+    from fumsnake_driver.protocol1 import wire_time_s
+    from fumsnake_nodekit.os_scheduling import (
         TIMER_SLACK_NS,
         set_thread_cpu,
         set_timer_slack,
         sleep_until,
     )
-    from fumsnake_driver.protocol1 import wire_time_s
     allowed = os.sched_getaffinity(0)
     master, slave = os.openpty()
     tty.setraw(slave)
@@ -164,7 +165,7 @@ def measure_core(port: str, names, seconds: float, cpu: int) -> tuple[float, flo
     from fumsnake_description.robot_config import load_robot_config
     from fumsnake_driver.bus import Rx64Bus
     from fumsnake_driver.controller import Controller, DriverSettings
-    from fumsnake_driver.os_scheduling import set_thread_cpu
+    from fumsnake_nodekit.os_scheduling import set_thread_cpu
     config = load_robot_config('fumsnake5.yaml')
     ctrl = Controller(config, DriverSettings(loop_rate_hz=0.0), Rx64Bus(port, BAUD))
     allowed = os.sched_getaffinity(0)
@@ -204,7 +205,7 @@ def measure_node(install, tmp: Path, names, seconds: float, cpu: int, *,
     import rclpy
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from fumsnake_driver.os_scheduling import keep_threads_off_cpu
+    from fumsnake_nodekit.os_scheduling import keep_threads_off_cpu
     from support.rclpy_helpers import Collector, Spinner, ros_context
     tag = ('pinned' if cpu >= 0 else 'unpinned') + \
         ('' if bus_loop_nice is None else f'_nice{bus_loop_nice}')

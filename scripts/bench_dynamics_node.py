@@ -55,7 +55,7 @@ import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
-from fumsnake_description.node_support import STREAM_QOS, run_node
+from fumsnake_nodekit.ros_node import STREAM_QOS, run_node
 EXECUTOR = None
 if {events}:
     from rclpy.experimental import EventsExecutor as EXECUTOR
@@ -99,7 +99,7 @@ def bench_cpu(seconds: float, argv: list[str], *, listen: bool = False
     from rclpy.node import Node
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from fumsnake_description.node_support import STREAM_QOS
+    from fumsnake_nodekit.ros_node import STREAM_QOS
 
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(PATHS))
     proc = subprocess.Popen([sys.executable, *argv], env=env, stdout=subprocess.PIPE,

@@ -66,7 +66,7 @@ class Stack:
         from rclpy.qos import qos_profile_parameter_events
         from trajectory_msgs.msg import JointTrajectory
 
-        from fumsnake_description.node_support import STREAM_QOS
+        from fumsnake_nodekit.ros_node import STREAM_QOS
 
         available = load_robot_config('paper_sim.yaml').servo_model.available_stall_torque_nm
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(PATHS))

@@ -35,11 +35,12 @@ import time
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / 'tests'))
-sys.path.insert(0, str(REPO / 'src' / 'fumsnake_driver'))
-sys.path.insert(0, str(REPO / 'src' / 'fumsnake_description'))
 sys.path.insert(0, str(REPO / 'scripts' / 'lib'))
 from bench_table import Row, report  # noqa: E402
 import ros_env  # noqa: E402
+from workspace import use_sources  # noqa: E402
+
+SOURCES = use_sources()
 
 ros_env.apply()
 
@@ -51,7 +52,7 @@ FLOODER = """
 import math, signal, sys, time
 import rclpy
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-from fumsnake_description.node_support import STREAM_QOS
+from fumsnake_nodekit.ros_node import STREAM_QOS
 from fumsnake_description.robot_config import load_robot_config
 names = list(load_robot_config('fumsnake5.yaml').joint_names)
 rclpy.init()
@@ -173,7 +174,7 @@ def main() -> int:
         (tmp / 'ws').mkdir()
         install = Install(colcon_build(tmp / 'ws'))
         env = install.env({'PYTHONPATH': os.pathsep.join(
-            [str(REPO / 'src' / 'fumsnake_description'), os.environ.get('PYTHONPATH', '')])})
+            [*SOURCES, os.environ.get('PYTHONPATH', '')])})
         port = str(tmp / 'servo_bus')
         procs = [NodeProcess(install, 'fumsnake_driver', 'mock_bus', log_dir=tmp,
                              params={'port': port, 'wire_timing': True})]

@@ -34,7 +34,8 @@ import threading
 import time
 
 ROOT = Path(__file__).resolve().parents[1]
-SRC_PATHS = [str(ROOT / 'src' / p) for p in ('fumsnake_sensors', 'fumsnake_description')]
+SRC_PATHS = [str(ROOT / 'src' / p) for p in ('fumsnake_sensors', 'fumsnake_nodekit',
+                                                  'fumsnake_description')]
 TESTS = str(ROOT / 'tests')        # support/rtsp_camera.py, support/rtsp_frames.py
 sys.path[:0] = SRC_PATHS + [str(ROOT / 'scripts' / 'lib'), TESTS]
 import ros_env  # noqa: E402

@@ -33,7 +33,6 @@ use_sources()
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
-from fumsnake_description.levels import Level  # noqa: E402
 from fumsnake_description.robot_config import (  # noqa: E402
     load_robot_config,
     parse_robot_config,
@@ -57,6 +56,7 @@ from fumsnake_dynamics.monitor.overcurrent import (  # noqa: E402
 )
 from fumsnake_gait.gait import preset  # noqa: E402
 from fumsnake_gait.gait.wave import eq20  # noqa: E402
+from fumsnake_nodekit.levels import Level  # noqa: E402
 from fumsnake_sim import offline_bag  # noqa: E402
 from fumsnake_sim.plant import Plant  # noqa: E402
 import ros_env  # noqa: E402

@@ -105,7 +105,7 @@ def node_parameters(args, run_dir: Path, install: Install) -> dict[str, dict]:
     """Per-node overrides on top of config/sim.params.yaml: this run's ports and files."""
     share = install.package_prefix('fumsnake_description') / 'share' / 'fumsnake_description'
     servo_port, boards_port = run_dir / 'servo_bus', run_dir / 'link_boards'
-    from fumsnake_description.plant_port import default_port_path
+    from fumsnake_nodekit.plant_port import default_port_path
     plant_port = default_port_path(f'fumsnake_plant_{os.getpid()}')
     camera_port = free_tcp_port()
     scene = Path(args.scene) if Path(args.scene).is_file() else share / 'config' / args.scene

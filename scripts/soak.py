@@ -280,7 +280,7 @@ class FaultThrower:
         (a publisher destroyed from another thread while its timer ran killed that thread)."""
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-        from fumsnake_description.node_support import STREAM_QOS
+        from fumsnake_nodekit.ros_node import STREAM_QOS
 
         names = list(self.robot.joint_names)
         state = {'payload': None, 'pub': None, 'step': 0}

@@ -19,10 +19,12 @@ from support.workspace import PACKAGES, REPO, SRC, NodeProcess
 #: Command-line tools (run and exit); every other executable is a long-running node.
 CLI_TOOLS = {'check_config', 'simulate', 'analyze', 'reindex', 'run_plant', 'identify',
              'urdf'}
-#: Modules allowed to import rclpy, besides the modules of the node executables: ROS adapter
-#: helpers (parameter tables, pre-serialised messages, shared node support). Everything else,
-#: command-line tools included, is a pure core and must import without rclpy.
-ROS_ADAPTER = re.compile(r'(_node|node_support|ros_schema|raw_cdr|governing)$')
+#: Modules allowed to import rclpy, besides the modules of the node executables: a module's
+#: last name says it (``*_node``, ``ros_*``: fumsnake_nodekit's ros_node, ros_schema, ros_cdr,
+#: ros_command_sources), and ``governing`` (the governor's ROS side; docs/house.md renames it
+#: ros_governor). Everything else, command-line tools included, is a pure core and must import
+#: without rclpy.
+ROS_ADAPTER = re.compile(r'(_node|governing)$|^ros_')
 
 
 def entry_points(package: str) -> dict[str, str]:

@@ -173,7 +173,7 @@ def main(args=None) -> int:
 
     # the stack's main loop (signals, a Ctrl-C during start-up): fumsnake_description is on the
     # path wherever this runs (scripts/sim.py starts it in the installed workspace's environment)
-    from fumsnake_description.node_support import run_node
+    from fumsnake_nodekit.ros_node import run_node
     return run_node(StatePublisher, args)
 
 

@@ -158,7 +158,7 @@ class DiagnosticsLog:
 def unseen(fault, log: DiagnosticsLog, now_s: float, connecting: set[str]) -> str:
     """Why the stack could not see ``fault`` now ('' = it can): each of its statuses must have
     reported within :data:`STALE_S`, its node no longer connecting at start
-    (fumsnake_description.startup), and below ERROR, so that the fault's ERROR (or STALE) is a
+    (fumsnake_nodekit.startup), and below ERROR, so that the fault's ERROR (or STALE) is a
     change. A fault thrown at a stack that cannot see it is the schedule's bug, not the
     stack's: the schedule waits (soak.py)."""
     for pattern in fault.statuses:

@@ -36,8 +36,8 @@ class StackStatus:
 
     def line(self, elapsed_s: float) -> str:
         """One line; the torque peaks are those since the previous line."""
-        from fumsnake_description.levels import Level, level_name
-        from fumsnake_description.startup import CONNECTING_KEY
+        from fumsnake_nodekit.levels import Level, level_name
+        from fumsnake_nodekit.startup import CONNECTING_KEY
 
         with self._lock:
             peaks, self._peaks = self._peaks, {}
@@ -49,7 +49,7 @@ class StackStatus:
             rate = f'{float(rate):.0f} Hz'
         except ValueError:
             pass
-        # nodes still connecting to their hardware at start (fumsnake_description.startup)
+        # nodes still connecting to their hardware at start (fumsnake_nodekit.startup)
         connecting: dict[str, float] = {}
         for name, (_, _, values) in statuses.items():
             if values.get(CONNECTING_KEY) == 'True':

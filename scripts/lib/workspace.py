@@ -180,7 +180,7 @@ class NodeProcess:
 
     def stop(self, timeout_s: float = 10.0) -> int:
         """SIGINT the process group (unless :meth:`interrupt` did), wait; after ``timeout_s``
-        SIGUSR1 (a node run by ``node_support.run_node`` writes its threads' stacks to its log:
+        SIGUSR1 (a node run by ``ros_node.run_node`` writes its threads' stacks to its log:
         where it hung) and SIGKILL :data:`STACK_DUMP_S` later. Returns the exit code."""
         if self.proc.poll() is None:
             self.interrupt()

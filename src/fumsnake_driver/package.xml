@@ -16,6 +16,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>fumsnake_description</exec_depend>
+  <exec_depend>fumsnake_nodekit</exec_depend>
   <!-- dynamixel-sdk: pip dynamixel-sdk==4.1.0 (README "On the robot"), not the rosdep key
        dynamixel_sdk: its jazzy release (ros-jazzy-dynamixel-sdk 4.0.3) does not clear the
        input before a transaction (clearPort flushes the output; 4.1.0 resets the input) and,

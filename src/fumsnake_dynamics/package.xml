@@ -20,6 +20,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>fumsnake_description</exec_depend>
+  <exec_depend>fumsnake_nodekit</exec_depend>
   <exec_depend>fumsnake_gait</exec_depend>
   <!-- identify: the link boards' calibration and geometry -->
   <exec_depend>fumsnake_sensors</exec_depend>

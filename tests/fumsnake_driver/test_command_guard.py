@@ -42,9 +42,9 @@ import rclpy
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from fumsnake_description.node_support import STREAM_QOS
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.controller import MAX_GOAL_DT_S
+from fumsnake_nodekit.ros_node import STREAM_QOS
 from support.rclpy_helpers import Collector, Spinner, ros_context
 from support.workspace import NodeProcess, wait_for
 
@@ -343,7 +343,7 @@ def test_an_allowed_second_publisher_is_reported_and_its_wild_commands_are_appro
     try:
         # WARN "2 publishers"; before it, for a moment, the second publisher's first commands
         # may be refused only for want of discovery (WARN "waiting for discovery to name the
-        # publisher", node_support.DISCOVERY_GRACE_S: once the only WARN the test saw)
+        # publisher", ros_command_sources.DISCOVERY_GRACE_S: once the only WARN the test saw)
         status = probe.wait_status('driver_node: command sources', lambda s: level(s) == 1
                                    and s.message.startswith('2 publishers'))
         assert status.message.startswith('2 publishers') and 'gait_node' in status.message

@@ -9,9 +9,7 @@ import pickle
 
 import pytest
 
-from fumsnake_description.levels import Level
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_description.startup import Startup
 from fumsnake_driver.bus_process import BusLoopSettings, make_controller
 from fumsnake_driver.controller import REJECT_KINDS, DriverSettings
 from fumsnake_driver.health import (
@@ -25,6 +23,8 @@ from fumsnake_driver.health import (
     servo_level,
     servo_status,
 )
+from fumsnake_nodekit.levels import Level
+from fumsnake_nodekit.startup import Startup
 
 CONFIG = load_robot_config('fumsnake5.yaml')
 

@@ -19,7 +19,6 @@ from tf2_msgs.msg import TFMessage
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
-from fumsnake_description.node_support import STREAM_QOS
 from fumsnake_dynamics.dynamics_node import (
     COMMAND_TOPIC,
     MARKERS_TOPIC,
@@ -30,6 +29,7 @@ from fumsnake_dynamics.dynamics_node import (
 from fumsnake_dynamics.model import simulation as sim
 from fumsnake_dynamics.model.trajectory import Eq20Trajectory
 from fumsnake_gait.gait import preset
+from fumsnake_nodekit.ros_node import STREAM_QOS
 from support.rclpy_helpers import Collector, Spinner, ros_context
 from support.workspace import wait_for
 

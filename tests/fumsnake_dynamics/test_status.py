@@ -5,13 +5,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from fumsnake_description.levels import Level
 from fumsnake_dynamics.monitor import (
     OverCurrentMonitor,
     RiskThresholds,
     UnexpectedLoadDetector,
 )
 from fumsnake_dynamics.status import UNEXPECTED_LOAD, joint_reports, model_report
+from fumsnake_nodekit.levels import Level
 
 JOINTS = ('joint1_h', 'joint1_v')
 TH = RiskThresholds(available_torque_nm=10.0, continuous_torque_nm=2.0, peak_torque_nm=5.0,

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from fumsnake_description.checks import require_positive
+from fumsnake_nodekit.checks import require_positive
 
 
 def test_a_positive_finite_number_passes_through():

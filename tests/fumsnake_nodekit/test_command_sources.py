@@ -1,5 +1,5 @@
 """Who may command (command_sources: the decisions from the publishers on the topic, the
-publication rate; node_support.CommandSourceFilter: on a real subscription, nodes of one
+publication rate; ros_command_sources.CommandSourceFilter: on a real subscription, nodes of one
 context)."""
 
 import time
@@ -8,8 +8,8 @@ import pytest
 import rclpy
 from std_msgs.msg import String
 
-from fumsnake_description import node_support
-from fumsnake_description.command_sources import (
+from fumsnake_nodekit import ros_command_sources
+from fumsnake_nodekit.command_sources import (
     UNNAMED,
     CommandPublisher,
     CommandSources,
@@ -18,11 +18,8 @@ from fumsnake_description.command_sources import (
     message_gid,
     only_discovery,
 )
-from fumsnake_description.node_support import (
-    DISCOVERY_GRACE_S,
-    STREAM_QOS,
-    CommandSourceFilter,
-)
+from fumsnake_nodekit.ros_command_sources import DISCOVERY_GRACE_S, CommandSourceFilter
+from fumsnake_nodekit.ros_node import STREAM_QOS
 from support.rclpy_helpers import Spinner, ros_context
 from support.workspace import wait_for
 
@@ -97,7 +94,7 @@ def test_refusals_for_want_of_discovery_warn_for_the_grace_then_are_an_error(mon
         filt.attach(lambda: listener.create_subscription(String, '/test_grace',
                                                          lambda msg: None, STREAM_QOS))
         clock = [1000.0]
-        monkeypatch.setattr(node_support.time, 'monotonic', lambda: clock[0])
+        monkeypatch.setattr(ros_command_sources.time, 'monotonic', lambda: clock[0])
         reason = [UNNAMED]
         monkeypatch.setattr(filt, '_judge', lambda info, now_s: (reason[0], False))
 

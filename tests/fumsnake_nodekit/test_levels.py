@@ -2,7 +2,7 @@
 
 import pytest
 
-from fumsnake_description.levels import Level, as_level, level_name
+from fumsnake_nodekit.levels import Level, as_level, level_name
 
 
 def test_levels_are_the_diagnostic_status_values_and_combine_with_max():
@@ -30,7 +30,7 @@ def test_as_level_refuses_what_is_not_a_level(bad):
 def test_make_status_takes_either_and_sends_the_byte():
     from diagnostic_msgs.msg import DiagnosticStatus
 
-    from fumsnake_description.node_support import make_status
+    from fumsnake_nodekit.ros_node import make_status
 
     for level in (Level.WARN, 1, b'\x01'):
         status = make_status('x', hardware_id='h', level=level, message='m')

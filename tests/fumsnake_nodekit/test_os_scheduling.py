@@ -11,7 +11,7 @@ import time
 import pytest
 
 from fumsnake_driver.bus_process import BusLoopSettings
-from fumsnake_driver.os_scheduling import (
+from fumsnake_nodekit.os_scheduling import (
     ANY_CPU,
     keep_threads_off_cpu,
     set_group_nice,
@@ -132,7 +132,7 @@ def test_keep_threads_off_cpu_moves_every_other_thread():
 def test_group_nice_gives_the_process_a_session_and_autogroup_of_its_own():
     """Run in a child: it leaves this process's session and its autogroup gets the niceness
     (raising it needs no privilege)."""
-    code = ('import os; from pathlib import Path; from fumsnake_driver.os_scheduling import '
+    code = ('import os; from pathlib import Path; from fumsnake_nodekit.os_scheduling import '
             'set_group_nice; ok = set_group_nice(7); '
             "print(ok, os.getsid(0) == os.getpid(), Path('/proc/self/autogroup').read_text())")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fumsnake_description.pacing import SLACK_FRACTION, RateGate
+from fumsnake_nodekit.pacing import SLACK_FRACTION, RateGate
 
 
 def passed(gate, stamps):

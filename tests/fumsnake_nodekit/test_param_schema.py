@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from fumsnake_description.errors import (
+from fumsnake_nodekit.errors import (
     ParameterChoiceError,
     ParameterError,
     ParameterRangeError,
@@ -15,7 +15,7 @@ from fumsnake_description.errors import (
     ReadOnlyParameterError,
     UnknownParameterError,
 )
-from fumsnake_description.param_schema import Range, Schema, Spec, not_below, wants_help
+from fumsnake_nodekit.param_schema import Range, Schema, Spec, not_below, wants_help
 
 SCHEMA = Schema('demo_node', (
     Spec('rate_hz', 'float', 100.0, 'rate', unit='Hz', range='(0, 1000]', read_only=False),

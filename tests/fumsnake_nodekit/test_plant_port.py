@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fumsnake_description.errors import ConfigError
-from fumsnake_description.plant_port import (
+from fumsnake_nodekit.plant_port import (
     COMMAND_FIELDS,
     MAX_CONTACTS_PER_LINK,
     STATE_FIELDS,

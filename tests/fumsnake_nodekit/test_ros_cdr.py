@@ -9,7 +9,7 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import PointCloud2, PointField, Range
 
-from fumsnake_sensors.raw_cdr import RawCloud, RawRange, RawWrench
+from fumsnake_nodekit.ros_cdr import RawCloud, RawRange, RawWrench
 
 STAMPS = [Time(sec=0, nanosec=0), Time(sec=1797213859, nanosec=752793473),
           Time(sec=2**31 - 1, nanosec=999999999)]

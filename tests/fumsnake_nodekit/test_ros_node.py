@@ -1,4 +1,4 @@
-"""run_node: the shared Jazzy main() — start-up errors, clean stops, real errors.
+"""ros_node.run_node: the shared Jazzy main() — start-up errors, clean stops, real errors.
 
 Runs in a subprocess each: run_node owns rclpy's default context (init, spin, shutdown), which the
 other in-process tests of this session leave to their own contexts.
@@ -16,11 +16,11 @@ from support.workspace import SRC
 
 PRELUDE = textwrap.dedent(f"""
     import sys
-    sys.path.insert(0, {str(SRC / 'fumsnake_description')!r})
+    sys.path[:0] = [{str(SRC / 'fumsnake_nodekit')!r}, {str(SRC / 'fumsnake_description')!r}]
     import rclpy
     from rclpy.node import Node
     from fumsnake_description.errors import ConfigError
-    from fumsnake_description.node_support import run_node
+    from fumsnake_nodekit.ros_node import run_node
 """)
 
 
@@ -137,21 +137,20 @@ class _FrozenClock:
     (float('nan'), 100, 200_000_000),
 ])
 def test_stamp_before_now_is_the_time_of_the_measurement(age_s, sec, nanosec):
-    sys.path.insert(0, str(SRC / 'fumsnake_description'))
-    from fumsnake_description.node_support import stamp_before_now
+    from fumsnake_nodekit.ros_node import stamp_before_now
     stamp = stamp_before_now(_FrozenClock(), age_s)
     assert (stamp.sec, stamp.nanosec) == (sec, nanosec)
 
 
 def test_a_node_whose_construction_fails_is_destroyed_before_the_error_goes_on():
-    """fumsnake_description.node_support.destroyed_if_init_fails: the half-built node's rcl
+    """fumsnake_nodekit.ros_node.destroyed_if_init_fails: the half-built node's rcl
     node is gone when the error arrives (a collector freeing it after its context was shut
     down hung a test worker in Fast DDS); a destroy_node of its own that needs what was not
     built does not hide the construction's error."""
     from rclpy._rclpy_pybind11 import InvalidHandle
     from rclpy.node import Node
 
-    from fumsnake_description.node_support import destroyed_if_init_fails
+    from fumsnake_nodekit.ros_node import destroyed_if_init_fails
     from support.rclpy_helpers import ros_context
 
     built = []

@@ -8,9 +8,9 @@ from rcl_interfaces.srv import DescribeParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from fumsnake_description.errors import ParameterError
-from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_driver.parameters import DRIVER_NODE, MOCK_BUS
+from fumsnake_nodekit.errors import ParameterError
+from fumsnake_nodekit.ros_schema import NodeParameters
 from support.rclpy_helpers import Spinner, ros_context
 
 

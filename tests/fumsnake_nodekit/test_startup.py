@@ -1,9 +1,9 @@
-"""A node's start (fumsnake_description.startup): WARN "connecting" until its own timeout."""
+"""A node's start (fumsnake_nodekit.startup): WARN "connecting" until its own timeout."""
 
 import pytest
 
-from fumsnake_description.levels import Level
-from fumsnake_description.startup import CONNECTING_KEY, Startup
+from fumsnake_nodekit.levels import Level
+from fumsnake_nodekit.startup import CONNECTING_KEY, Startup
 
 
 def test_connecting_is_warn_with_how_long_then_error_after_the_timeout():

@@ -3,7 +3,7 @@ of docs/interfaces.md, and which one wins when several apply."""
 
 import pytest
 
-from fumsnake_description.levels import Level
+from fumsnake_nodekit.levels import Level
 from fumsnake_sensors.health import RATE_WARN_FRACTION, Grade, grade_board, grade_camera
 
 BOARD = dict(port_open=True, port_state='open at 1000000 baud', silent_s=0.01,

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from fumsnake_description.plant_port import COMMAND_FIELDS, STATE_FIELDS
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_nodekit.plant_port import COMMAND_FIELDS, STATE_FIELDS
 from fumsnake_sim.errors import SimConfigError
 from fumsnake_sim.servo import ServoBank, ServoElectromechanics, factory_command
 

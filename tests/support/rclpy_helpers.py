@@ -60,7 +60,7 @@ class Spinner:
 class Collector:
     """Subscribes to a topic and keeps every message with its receive time.
 
-    Its queue is the stack's stream queue (100, reliable: node_support.STREAM_QOS): with 10,
+    Its queue is the stack's stream queue (100, reliable: ros_node.STREAM_QOS): with 10,
     a probe whose spinning thread waited 0.3 s on a loaded host lost 9 camera frames of its
     own, and the test counted them against the node (ci61)."""
 

@@ -1,1 +1,2 @@
-"""What the FUM-Snake 5 is: robot configuration schema and loader (no rclpy)."""
+"""What the FUM-Snake 5 is: the robot config (schema, the one validating loader, the YAML
+reader), its frames and the URDF generated from it. Pure: no rclpy."""

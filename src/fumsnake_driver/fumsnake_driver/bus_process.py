@@ -13,7 +13,7 @@ node -> bus loop
     ``('torque', enabled, seq)``, ``('stop',)``.
 bus loop -> node
     ``('sample', JointSample)`` at most at the publish rate (a
-    :class:`~fumsnake_description.pacing.RateGate`), ``('health', BusHealth)`` every
+    :class:`~fumsnake_nodekit.pacing.RateGate`), ``('health', BusHealth)`` every
     ``health_period_s`` and at once when a servo's jam was found or cleared,
     ``('applied', seq)`` after the cycle whose start sent a torque request,
     ``('error', text)`` when the controller's last error changes ('' once it clears),
@@ -41,9 +41,7 @@ import signal
 import threading
 import time
 
-from fumsnake_description.pacing import RateGate
 from fumsnake_description.robot_config import RobotConfig
-from fumsnake_description.startup import STARTUP_TIMEOUT_S, Startup
 from fumsnake_driver.bus import Rx64Bus
 from fumsnake_driver.controller import (
     REJECT_KINDS,
@@ -54,7 +52,7 @@ from fumsnake_driver.controller import (
 )
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.health import BusHealth
-from fumsnake_driver.os_scheduling import (
+from fumsnake_nodekit.os_scheduling import (
     ANY_CPU,
     TIMER_SLACK_NS,
     check_cpu,
@@ -63,6 +61,8 @@ from fumsnake_driver.os_scheduling import (
     set_thread_nice,
     set_timer_slack,
 )
+from fumsnake_nodekit.pacing import RateGate
+from fumsnake_nodekit.startup import STARTUP_TIMEOUT_S, Startup
 
 _LOG = logging.getLogger('fumsnake_driver.bus_process')
 #: Niceness of the bus loop process: it runs ahead of the node's other work and of other
@@ -88,10 +88,10 @@ class BusLoopSettings:
     publish_period_s: float = 0.01
     health_period_s: float = 0.5
     nice: int = BUS_LOOP_NICE
-    #: CPU the loop is pinned to (:data:`~fumsnake_driver.os_scheduling.ANY_CPU`: not pinned).
+    #: CPU the loop is pinned to (:data:`~fumsnake_nodekit.os_scheduling.ANY_CPU`: not pinned).
     cpu: int = ANY_CPU
     #: Leave the node's session for one of its own, whose scheduling group (Linux autogroup)
-    #: gets ``nice`` (:func:`~fumsnake_driver.os_scheduling.set_group_nice`). Off: the loop stays
+    #: gets ``nice`` (:func:`~fumsnake_nodekit.os_scheduling.set_group_nice`). Off: the loop stays
     #: in the session it was launched in, and ``nice`` ranks it among that session's threads.
     own_session: bool = False
     #: never connected for this long since the node started: ERROR (before: WARN connecting)

@@ -19,24 +19,24 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from fumsnake_description.node_support import (
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
+from fumsnake_driver.controller import DriverSettings
+from fumsnake_driver.errors import CommandRejectedError
+from fumsnake_driver.health import HealthGrader
+from fumsnake_driver.parameters import DRIVER_NODE
+from fumsnake_nodekit.os_scheduling import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
+from fumsnake_nodekit.param_schema import print_help_if_asked
+from fumsnake_nodekit.ros_command_sources import CommandSourceFilter
+from fumsnake_nodekit.ros_node import (
     STREAM_QOS,
-    CommandSourceFilter,
     DiagnosticsPublisher,
     destroyed_if_init_fails,
     make_status,
     run_node,
     stamp_before_now,
 )
-from fumsnake_description.param_schema import print_help_if_asked
-from fumsnake_description.robot_config import load_robot_config
-from fumsnake_description.ros_schema import NodeParameters
-from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
-from fumsnake_driver.controller import DriverSettings
-from fumsnake_driver.errors import CommandRejectedError
-from fumsnake_driver.health import HealthGrader
-from fumsnake_driver.os_scheduling import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
-from fumsnake_driver.parameters import DRIVER_NODE
+from fumsnake_nodekit.ros_schema import NodeParameters
 
 NODE_NAME = DRIVER_NODE.node
 COMMAND_TOPIC = '/fumsnake/joint_commands'

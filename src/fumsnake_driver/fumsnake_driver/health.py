@@ -17,8 +17,8 @@ import dataclasses
 from dataclasses import dataclass
 import math
 
-from fumsnake_description.levels import Level
-from fumsnake_description.startup import Startup
+from fumsnake_nodekit.levels import Level
+from fumsnake_nodekit.startup import Startup
 
 #: A servo with no reading for this long (bus connected) is ERROR, s.
 NO_READING_S = 0.5

@@ -21,23 +21,23 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from fumsnake_description.levels import Level
-from fumsnake_description.node_support import (
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_driver import rx64
+from fumsnake_driver.mock.bus import Faults
+from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
+from fumsnake_driver.mock.servo import ServoPhysics
+from fumsnake_driver.parameters import MOCK_BUS
+from fumsnake_nodekit.levels import Level
+from fumsnake_nodekit.os_scheduling import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
+from fumsnake_nodekit.param_schema import print_help_if_asked
+from fumsnake_nodekit.plant_port import wait_and_attach
+from fumsnake_nodekit.ros_node import (
     DiagnosticsPublisher,
     destroyed_if_init_fails,
     make_status,
     run_node,
 )
-from fumsnake_description.param_schema import print_help_if_asked
-from fumsnake_description.plant_port import wait_and_attach
-from fumsnake_description.robot_config import load_robot_config
-from fumsnake_description.ros_schema import NodeParameters
-from fumsnake_driver import rx64
-from fumsnake_driver.mock.bus import Faults
-from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
-from fumsnake_driver.mock.servo import ServoPhysics
-from fumsnake_driver.os_scheduling import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
-from fumsnake_driver.parameters import MOCK_BUS
+from fumsnake_nodekit.ros_schema import NodeParameters
 
 NODE_NAME = MOCK_BUS.node
 #: The plant's last step older than this: the servo states are stale (ERROR), s.

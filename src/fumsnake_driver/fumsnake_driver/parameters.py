@@ -4,13 +4,13 @@ DriverSettings`'s own values, the one place of each."""
 
 from __future__ import annotations
 
-from fumsnake_description.command_sources import DEFAULT_COMMAND_SOURCES
-from fumsnake_description.param_schema import Schema, Spec, non_empty, not_below
-from fumsnake_description.startup import STARTUP_TIMEOUT_S
 from fumsnake_driver.bus_process import BUS_LOOP_NICE
 from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.mock.pty_server import SERVE_NICE
-from fumsnake_driver.os_scheduling import ANY_CPU
+from fumsnake_nodekit.command_sources import DEFAULT_COMMAND_SOURCES
+from fumsnake_nodekit.os_scheduling import ANY_CPU
+from fumsnake_nodekit.param_schema import Schema, Spec, non_empty, not_below
+from fumsnake_nodekit.startup import STARTUP_TIMEOUT_S
 
 PACKAGE = 'fumsnake_driver'
 MOCK_BUS_PORT = '/tmp/fumsnake_servo_bus'

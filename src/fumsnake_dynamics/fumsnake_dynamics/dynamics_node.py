@@ -28,18 +28,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from fumsnake_description.frames import TF_TOPIC
-from fumsnake_description.node_support import (
-    STREAM_QOS,
-    CommandSourceFilter,
-    DiagnosticsPublisher,
-    destroyed_if_init_fails,
-    make_status,
-    run_node,
-)
-from fumsnake_description.pacing import RateGate
-from fumsnake_description.param_schema import print_help_if_asked
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_dynamics.body import CompiledPoses
 from fumsnake_dynamics.gait_follower import (
     MIRROR_TOL_RAD,
@@ -69,6 +58,17 @@ from fumsnake_dynamics.tracking import (
 )
 from fumsnake_dynamics.worker import Worker
 from fumsnake_gait.gait import FOLLOWED
+from fumsnake_nodekit.pacing import RateGate
+from fumsnake_nodekit.param_schema import print_help_if_asked
+from fumsnake_nodekit.ros_command_sources import CommandSourceFilter
+from fumsnake_nodekit.ros_node import (
+    STREAM_QOS,
+    DiagnosticsPublisher,
+    destroyed_if_init_fails,
+    make_status,
+    run_node,
+)
+from fumsnake_nodekit.ros_schema import NodeParameters
 
 NODE_NAME = 'dynamics_node'
 COMMAND_TOPIC = '/fumsnake/joint_commands'

@@ -21,8 +21,6 @@ import numpy as np
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 
-from fumsnake_description.levels import Level
-from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_dynamics.gait_follower import MIRROR_TOL_RAD
 from fumsnake_dynamics.governor import (
     SCALED_PARAMETERS,
@@ -42,6 +40,8 @@ from fumsnake_dynamics.model import DynamicsError
 from fumsnake_dynamics.parameters import GOVERNOR
 from fumsnake_dynamics.status import governor_report
 from fumsnake_gait.gait import apply_changes, params_from_values
+from fumsnake_nodekit.levels import Level
+from fumsnake_nodekit.ros_schema import NodeParameters
 
 #: A set whose parameter event has not come back after this long is forgotten, s.
 PENDING_TIMEOUT_S = 2.0

@@ -37,9 +37,9 @@ import math
 
 import numpy as np
 
-from fumsnake_description.checks import require_positive
 from fumsnake_dynamics.model import simulation as sim
 from fumsnake_gait.gait import GaitParams
+from fumsnake_nodekit.checks import require_positive
 
 #: The gait parameters the governor scales (degrees; the gait node's names).
 SCALED_PARAMETERS = ('amplitude_h_deg', 'amplitude_v_deg')

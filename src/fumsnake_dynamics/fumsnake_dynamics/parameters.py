@@ -1,4 +1,4 @@
-"""dynamics_node's parameter schemas (pure: :mod:`fumsnake_description.param_schema`): the
+"""dynamics_node's parameter schemas (pure: :mod:`fumsnake_nodekit.param_schema`): the
 node's own (:data:`DYNAMICS_NODE`) and its torque governor's (:data:`GOVERNOR`, declared by
 :class:`~fumsnake_dynamics.governing.GovernorLink`); :data:`DYNAMICS_NODE_ALL` is both, for
 ``--help`` and the docs. Defaults marked "robot config" or naming another parameter are derived
@@ -6,9 +6,9 @@ at start; the value shown is fumsnake5.yaml's."""
 
 from __future__ import annotations
 
-from fumsnake_description.command_sources import DEFAULT_COMMAND_SOURCES
-from fumsnake_description.param_schema import Schema, Spec, non_empty, not_below
 from fumsnake_dynamics.tracking import DEFAULT_MAX_GAP_S
+from fumsnake_nodekit.command_sources import DEFAULT_COMMAND_SOURCES
+from fumsnake_nodekit.param_schema import Schema, Spec, non_empty, not_below
 
 _CONFIG = 'robot config `servo_model.{}`'
 

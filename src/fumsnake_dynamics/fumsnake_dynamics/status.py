@@ -1,14 +1,14 @@
 """The dynamics node's diagnostics, graded (pure: no rclpy).
 
 Each function returns ``(level, message, key-values)`` of one status; the node names it and
-turns it into a message (:func:`fumsnake_description.node_support.make_status`). Levels are
-:class:`fumsnake_description.levels.Level`.
+turns it into a message (:func:`fumsnake_nodekit.ros_node.make_status`). Levels are
+:class:`fumsnake_nodekit.levels.Level`.
 """
 
 from __future__ import annotations
 
-from fumsnake_description.levels import Level
 from fumsnake_dynamics.monitor import JointRisk, RiskThresholds
+from fumsnake_nodekit.levels import Level
 
 #: The reason added to a joint flagged with unexpected load.
 UNEXPECTED_LOAD = 'unexpected load: measured effort departs from the prediction'

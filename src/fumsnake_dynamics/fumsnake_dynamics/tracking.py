@@ -26,10 +26,10 @@ import math
 
 import numpy as np
 
-from fumsnake_description.checks import require_positive
 from fumsnake_dynamics.model import simulation as sim
 from fumsnake_dynamics.model.dynamics import Dynamics
 from fumsnake_dynamics.model.errors import DynamicsError
+from fumsnake_nodekit.checks import require_positive
 
 #: Default largest accepted interval between two commands before the model re-settles, s.
 DEFAULT_MAX_GAP_S = 0.25

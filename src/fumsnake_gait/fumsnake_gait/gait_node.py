@@ -22,17 +22,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from fumsnake_description.levels import Level
-from fumsnake_description.node_support import (
-    STREAM_QOS,
-    DiagnosticsPublisher,
-    destroyed_if_init_fails,
-    make_status,
-    run_node,
-)
-from fumsnake_description.param_schema import print_help_if_asked
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_description.ros_schema import NodeParameters
 from fumsnake_gait.gait import (
     PARAMETER_NAMES,
     GaitGenerator,
@@ -42,6 +32,16 @@ from fumsnake_gait.gait import (
     preset_degrees,
 )
 from fumsnake_gait.parameters import GAIT_NODE, SETTINGS
+from fumsnake_nodekit.levels import Level
+from fumsnake_nodekit.param_schema import print_help_if_asked
+from fumsnake_nodekit.ros_node import (
+    STREAM_QOS,
+    DiagnosticsPublisher,
+    destroyed_if_init_fails,
+    make_status,
+    run_node,
+)
+from fumsnake_nodekit.ros_schema import NodeParameters
 
 NODE_NAME = GAIT_NODE.node
 COMMAND_TOPIC = '/fumsnake/joint_commands'

@@ -1,4 +1,4 @@
-"""gait_node's parameter schema (pure: :mod:`fumsnake_description.param_schema`).
+"""gait_node's parameter schema (pure: :mod:`fumsnake_nodekit.param_schema`).
 
 The wave parameters default to the ``gait`` preset's values (the node declares them with the
 preset chosen at start; their ``default`` here is the default preset's); the joint-limit and
@@ -7,8 +7,8 @@ speed checks need the robot and stay in :meth:`~fumsnake_gait.gait.GaitGenerator
 
 from __future__ import annotations
 
-from fumsnake_description.param_schema import Schema, Spec
 from fumsnake_gait.gait import DEFAULT_PRESET, PARAMETER_NAMES, PRESETS, preset_degrees
+from fumsnake_nodekit.param_schema import Schema, Spec
 
 SETTINGS = ('robot_config', 'rate_hz', 'autostart', 'ramp_s', 'blend_s', 'gait')
 _WAVES = {

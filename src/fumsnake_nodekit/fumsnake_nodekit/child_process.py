@@ -17,7 +17,7 @@ import logging
 import multiprocessing
 import threading
 
-_LOG = logging.getLogger('fumsnake_description.child_process')
+_LOG = logging.getLogger('fumsnake_nodekit.child_process')
 
 
 class ChildProcess:

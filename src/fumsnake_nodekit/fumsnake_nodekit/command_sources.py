@@ -1,5 +1,6 @@
 """Who may command the joints: the decisions of the command-source filter, from what the ROS
-graph shows (the node adapter, ``node_support.CommandSourceFilter``, reads the graph). No ROS.
+graph shows (the node adapter, ``ros_command_sources.CommandSourceFilter``, reads the graph).
+No ROS.
 
 A node's ``allowed_command_sources`` names the nodes whose joint commands it takes. rclpy 7.1
 does not tell the sender of a message, so one publisher on the topic that is not allowed makes

@@ -3,7 +3,7 @@
 :class:`Level` has the values of ``diagnostic_msgs/DiagnosticStatus`` (OK=0, WARN=1, ERROR=2,
 STALE=3), as ints, so levels compare and combine with ``max``. The message's ``level`` field is
 a byte; the conversion happens only at the ROS edge
-(:func:`fumsnake_description.node_support.make_status`).
+(:func:`fumsnake_nodekit.ros_node.make_status`).
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from fumsnake_description.checks import require_positive
+from fumsnake_nodekit.checks import require_positive
 
 #: A sample up to this fraction of a period before its slot is taken (absorbs jitter).
 SLACK_FRACTION = 0.25

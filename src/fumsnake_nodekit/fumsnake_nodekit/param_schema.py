@@ -1,6 +1,6 @@
 """One declarative parameter schema per node: declaration, validation, ``--help`` and the docs.
 
-Pure (no rclpy): the ROS side is :mod:`fumsnake_description.ros_schema`. Each node's table is a
+Pure (no rclpy): the ROS side is :mod:`fumsnake_nodekit.ros_schema`. Each node's table is a
 :class:`Schema` of :class:`Spec` rows in its package's ``parameters.py``, next to the core the
 node drives. The tables are Python, not YAML: a default is the core's own constant (the driver's
 ``DriverSettings()`` values, a gait preset, a niceness constant) referenced instead of copied, a
@@ -13,7 +13,7 @@ A spec: name, type (``bool``, ``int``, ``float``, ``str`` or a typed array ``boo
 ``'[0, inf)'``, and an optional step), choices, read-only (the default) or settable at run time,
 description. Floats are always finite. A schema adds rules: functions of the whole values dict
 that raise a ``ValueError`` naming the parameters. Every error is a
-:class:`~fumsnake_description.errors.ParameterError` whose message starts with the parameter's
+:class:`~fumsnake_nodekit.errors.ParameterError` whose message starts with the parameter's
 name, as :mod:`fumsnake_description.robot_config` names the key.
 """
 
@@ -26,7 +26,7 @@ import math
 import re
 import sys
 
-from fumsnake_description.errors import (
+from fumsnake_nodekit.errors import (
     ParameterChoiceError,
     ParameterError,
     ParameterRangeError,

@@ -1,10 +1,10 @@
-"""The ROS side of :mod:`fumsnake_description.param_schema`: declare, validate, guard sets.
+"""The ROS side of :mod:`fumsnake_nodekit.param_schema`: declare, validate, guard sets.
 
 ROS adapter code (imports rclpy). :class:`NodeParameters` declares every spec of a schema with a
 ``ParameterDescriptor`` (description with unit and range, read-only, ``FloatingPointRange`` /
 ``IntegerRange`` where the range is closed at both ends: rclpy cannot express an open or missing
 end, so those are in the description and enforced here), validates the values at start (one
-:class:`~fumsnake_description.errors.ParameterError` naming the parameter: ``run_node`` makes it
+:class:`~fumsnake_nodekit.errors.ParameterError` naming the parameter: ``run_node`` makes it
 exit status 2) and, with :meth:`NodeParameters.guard`, refuses a set at run time that changes a
 read-only parameter or an invalid value, with the reason and nothing changed, before the node
 applies an accepted one.
@@ -23,8 +23,8 @@ from rcl_interfaces.msg import (
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
-from fumsnake_description.errors import ParameterError
-from fumsnake_description.param_schema import Schema, Spec
+from fumsnake_nodekit.errors import ParameterError
+from fumsnake_nodekit.param_schema import Schema, Spec
 
 #: ``check(changes, values)``: the node's own test of a set (raises ValueError / TypeError);
 #: ``apply(changes, values)``: the accepted set, after rclpy stored it.

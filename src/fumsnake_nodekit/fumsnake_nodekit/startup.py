@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
-from fumsnake_description.levels import Level
+from fumsnake_nodekit.levels import Level
 
 #: The key/value a status carries while its node is still connecting (true/false).
 CONNECTING_KEY = 'connecting'

@@ -19,7 +19,7 @@ import time
 from rclpy.exceptions import NameValidationException
 from sensor_msgs.msg import CameraInfo, CompressedImage
 
-from fumsnake_description.node_support import STREAM_QOS, destroyed_if_init_fails, make_status
+from fumsnake_nodekit.ros_node import STREAM_QOS, destroyed_if_init_fails, make_status
 from fumsnake_sensors.camera import (
     BackendUnavailableError,
     CameraError,

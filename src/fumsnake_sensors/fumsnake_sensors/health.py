@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from fumsnake_description.levels import Level
+from fumsnake_nodekit.levels import Level
 
 #: A rate below this fraction of the configured one is WARN.
 RATE_WARN_FRACTION = 0.9

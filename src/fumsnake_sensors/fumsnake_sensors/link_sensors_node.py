@@ -23,9 +23,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2, PointField, Range
 import serial
 
-from fumsnake_description.levels import Level
-from fumsnake_description.node_support import STREAM_QOS, destroyed_if_init_fails, make_status
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_nodekit.levels import Level
+from fumsnake_nodekit.ros_cdr import RawCloud, RawRange, RawWrench
+from fumsnake_nodekit.ros_node import STREAM_QOS, destroyed_if_init_fails, make_status
 from fumsnake_sensors.board_tally import BoardTally
 from fumsnake_sensors.calibration import WrenchModel, load_link_sensors_config
 from fumsnake_sensors.errors import LinkPortError
@@ -40,7 +41,6 @@ from fumsnake_sensors.linkboard import (
 from fumsnake_sensors.parameters import LINK_SENSORS_NODE
 from fumsnake_sensors.poll_schedule import PollSchedule, PollStamps
 from fumsnake_sensors.port_io import write_all
-from fumsnake_sensors.raw_cdr import RawCloud, RawRange, RawWrench
 from fumsnake_sensors.reader_node import ReaderNode, node_main
 from fumsnake_sensors.reconnecting_reader import ReaderStatus, ReconnectingReader
 

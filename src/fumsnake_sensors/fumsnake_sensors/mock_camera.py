@@ -10,15 +10,15 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
-from fumsnake_description.levels import Level
-from fumsnake_description.node_support import (
+from fumsnake_nodekit.levels import Level
+from fumsnake_nodekit.param_schema import print_help_if_asked
+from fumsnake_nodekit.ros_node import (
     DiagnosticsPublisher,
     destroyed_if_init_fails,
     make_status,
     run_node,
 )
-from fumsnake_description.param_schema import print_help_if_asked
-from fumsnake_description.ros_schema import NodeParameters
+from fumsnake_nodekit.ros_schema import NodeParameters
 from fumsnake_sensors.mock.camera_server import STREAM_PATH, MockCameraServer
 from fumsnake_sensors.parameters import MOCK_CAMERA
 

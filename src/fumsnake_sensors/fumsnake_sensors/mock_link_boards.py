@@ -13,17 +13,17 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
-from fumsnake_description.levels import Level
-from fumsnake_description.node_support import (
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_nodekit.levels import Level
+from fumsnake_nodekit.param_schema import print_help_if_asked
+from fumsnake_nodekit.plant_port import wait_and_attach
+from fumsnake_nodekit.ros_node import (
     DiagnosticsPublisher,
     destroyed_if_init_fails,
     make_status,
     run_node,
 )
-from fumsnake_description.param_schema import print_help_if_asked
-from fumsnake_description.plant_port import wait_and_attach
-from fumsnake_description.robot_config import load_robot_config
-from fumsnake_description.ros_schema import NodeParameters
+from fumsnake_nodekit.ros_schema import NodeParameters
 from fumsnake_sensors.calibration import load_link_sensors_config
 from fumsnake_sensors.mock.boards import BusFaults, PtyBoards, parse_status_events
 from fumsnake_sensors.mock.plant_source import PlantBoards

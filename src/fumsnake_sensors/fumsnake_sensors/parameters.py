@@ -1,10 +1,10 @@
 """The parameter schemas of link_sensors_node, camera_node, mock_link_boards and mock_camera
-(pure: :mod:`fumsnake_description.param_schema`; every default in one place)."""
+(pure: :mod:`fumsnake_nodekit.param_schema`; every default in one place)."""
 
 from __future__ import annotations
 
-from fumsnake_description.param_schema import Schema, Spec, non_empty, not_above, not_below
-from fumsnake_description.startup import STARTUP_TIMEOUT_S
+from fumsnake_nodekit.param_schema import Schema, Spec, non_empty, not_above, not_below
+from fumsnake_nodekit.startup import STARTUP_TIMEOUT_S
 from fumsnake_sensors.camera import RTSP_TRANSPORTS, StreamUrl
 from fumsnake_sensors.linkboard import BAUD, FRAME_RATE_HZ
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fumsnake_description.checks import require_positive
+from fumsnake_nodekit.checks import require_positive
 
 #: Polls whose stamps are remembered (replies to older polls get their receive time).
 STAMP_RING = 64

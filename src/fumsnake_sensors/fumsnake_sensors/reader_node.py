@@ -1,7 +1,7 @@
 """The ROS skeleton both sensor nodes share: parameters, reader thread, diagnostics, main.
 
 ROS adapter code (imports rclpy). A :class:`ReaderNode` reads its parameters once into a frozen
-dataclass (its schema's :meth:`~fumsnake_description.param_schema.Schema.settings_type`,
+dataclass (its schema's :meth:`~fumsnake_nodekit.param_schema.Schema.settings_type`,
 rebuilt on every accepted set), runs its hardware I/O in one
 :class:`~fumsnake_sensors.reconnecting_reader.ReconnectingReader` (back-off, lost-port
 handling, open and loss counters) and publishes what :meth:`ReaderNode.statuses` returns on
@@ -17,14 +17,14 @@ from typing import ClassVar
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 
-from fumsnake_description.node_support import (
+from fumsnake_nodekit.param_schema import Schema, print_help_if_asked
+from fumsnake_nodekit.ros_node import (
     DiagnosticsPublisher,
     destroyed_if_init_fails,
     run_node,
 )
-from fumsnake_description.param_schema import Schema, print_help_if_asked
-from fumsnake_description.ros_schema import NodeParameters
-from fumsnake_description.startup import Startup
+from fumsnake_nodekit.ros_schema import NodeParameters
+from fumsnake_nodekit.startup import Startup
 from fumsnake_sensors.reconnect_backoff import ReconnectBackoff
 from fumsnake_sensors.reconnecting_reader import ReaderStatus, ReconnectingReader
 
@@ -46,7 +46,7 @@ class ReaderNode(Node):
         self.params = params_type.from_values(self._schema_params.declare())
         self._diag = DiagnosticsPublisher(self)
         self._tick_s = time.monotonic()
-        #: the node's start: its hardware connecting (fumsnake_description.startup)
+        #: the node's start: its hardware connecting (fumsnake_nodekit.startup)
         self.startup = Startup(self._tick_s, self.params.startup_timeout_s)
         self._reader: ReconnectingReader | None = None
 

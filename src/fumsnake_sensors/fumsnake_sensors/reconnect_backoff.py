@@ -6,7 +6,7 @@ row doubles the delay up to ``max_s``; a successful open starts again from ``min
 
 from __future__ import annotations
 
-from fumsnake_description.checks import require_positive
+from fumsnake_nodekit.checks import require_positive
 
 
 class ReconnectBackoff:

@@ -1,9 +1,9 @@
-"""The plant node's parameter schema (pure: :mod:`fumsnake_description.param_schema`)."""
+"""The plant node's parameter schema (pure: :mod:`fumsnake_nodekit.param_schema`)."""
 
 from __future__ import annotations
 
-from fumsnake_description.param_schema import Schema, Spec, non_empty
-from fumsnake_description.plant_port import default_port_path
+from fumsnake_nodekit.param_schema import Schema, Spec, non_empty
+from fumsnake_nodekit.plant_port import default_port_path
 from fumsnake_sim.plant_process import PLANT_NICE
 
 PLANT = Schema('plant', (

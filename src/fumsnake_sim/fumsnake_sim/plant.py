@@ -12,7 +12,7 @@ Frames: the world is REP-103 (z up, the floor at z = 0). A link's body frame has
 the joint at the link's tail end, x along the link (the dynamics model's link frames); contact
 points and wrenches are reported in the link frame of the sensors (the same axes, origin at the
 link's centre: ``link_sensors.yaml``). Servo quantities are in the servo frame (see
-:mod:`fumsnake_description.plant_port`).
+:mod:`fumsnake_nodekit.plant_port`).
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import mujoco
 from numba import njit
 import numpy as np
 
-from fumsnake_description.plant_port import MAX_CONTACTS_PER_LINK
 from fumsnake_description.robot_config import RobotConfig
+from fumsnake_nodekit.plant_port import MAX_CONTACTS_PER_LINK
 from fumsnake_sim.servo import C_STUCK, ServoBank, ServoElectromechanics, drive_joints
 from fumsnake_sim.world import FLOOR_GROUP, WORLD_GROUP, SensorMounts, World, mjcf
 

@@ -2,7 +2,7 @@
 
 One world at one clock behind every mock: the plant process (:mod:`fumsnake_sim.plant_process`)
 steps the robot, its servos, the floor and the scene's bodies in real time and shares them
-through its port file (``port``, :mod:`fumsnake_description.plant_port`) with ``mock_bus``
+through its port file (``port``, :mod:`fumsnake_nodekit.plant_port`) with ``mock_bus``
 (servo state) and ``mock_link_boards`` (load cells, IR ranges), which take the same path as
 their ``plant_port`` parameter. Nothing of the plant reads the stack's own outputs.
 
@@ -40,8 +40,12 @@ from fumsnake_description.frames import (
     link_from_tail_joint,
     plant_frame,
 )
-from fumsnake_description.levels import Level
-from fumsnake_description.node_support import (
+from fumsnake_description.robot_config import load_robot_config
+from fumsnake_nodekit.levels import Level
+from fumsnake_nodekit.param_schema import print_help_if_asked
+from fumsnake_nodekit.plant_port import PlantPort
+from fumsnake_nodekit.ros_cdr import RawWrench
+from fumsnake_nodekit.ros_node import (
     STREAM_QOS,
     DiagnosticsPublisher,
     destroyed_if_init_fails,
@@ -49,11 +53,7 @@ from fumsnake_description.node_support import (
     run_node,
     stamp_before_now,
 )
-from fumsnake_description.param_schema import print_help_if_asked
-from fumsnake_description.plant_port import PlantPort
-from fumsnake_description.robot_config import load_robot_config
-from fumsnake_description.ros_schema import NodeParameters
-from fumsnake_sensors.raw_cdr import RawWrench
+from fumsnake_nodekit.ros_schema import NodeParameters
 from fumsnake_sim.parameters import PLANT
 from fumsnake_sim.plant_process import PlantProcess, PlantSpec
 from fumsnake_sim.scene import load_world

@@ -2,8 +2,8 @@
 
 Vectorised over the servos, in each servo's own frame (shaft angle from the centre, rad, CCW
 positive; torque on the shaft, N·m), on the arrays of the plant port: a command row per servo in
-the layout of :data:`~fumsnake_description.plant_port.COMMAND_FIELDS` (the registers the mock bus
-forwards) and a state row in that of :data:`~fumsnake_description.plant_port.STATE_FIELDS`. The
+the layout of :data:`~fumsnake_nodekit.plant_port.COMMAND_FIELDS` (the registers the mock bus
+forwards) and a state row in that of :data:`~fumsnake_nodekit.plant_port.STATE_FIELDS`. The
 law is compiled (numba, cached), because the plant runs it at every physics step.
 
 The firmware (ROBOTIS e-Manual RX-64, "Compliance", "Moving Speed", "Torque Limit"):
@@ -38,8 +38,8 @@ import math
 from numba import njit
 import numpy as np
 
-from fumsnake_description.plant_port import COMMAND_FIELDS, STATE_FIELDS
 from fumsnake_description.robot_config import RobotConfig
+from fumsnake_nodekit.plant_port import COMMAND_FIELDS, STATE_FIELDS
 from fumsnake_sim.errors import SimConfigError
 
 # column indices (the port's layout)

@@ -8,13 +8,13 @@ import math
 
 import pytest
 
-from fumsnake_description.plant_port import COMMAND_FIELDS
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
 from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.serve_process import MockBusSpec, plant_link
 from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_driver.protocol1 import ErrorBit, encode_read, encode_write, u16
+from fumsnake_nodekit.plant_port import COMMAND_FIELDS
 from fumsnake_sim.plant_process import PlantRunner, PlantSpec
 
 ROBOT = load_robot_config('fumsnake5.yaml')

@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from fumsnake_description.levels import Level
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_dynamics.monitor import (
     OverCurrentMonitor,
     RiskThresholds,
     UnexpectedLoadDetector,
 )
+from fumsnake_nodekit.levels import Level
 
 JOINTS = ('joint1_h', 'joint1_v', 'joint2_h')
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from fumsnake_description.plant_port import PlantPort, PortShape
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_nodekit.plant_port import PlantPort, PortShape
 from fumsnake_sensors.calibration import WrenchModel, load_link_sensors_config
 from fumsnake_sensors.errors import SensorsConfigError
 from fumsnake_sensors.mock.plant_source import PlantBoards

@@ -7,7 +7,7 @@ registers into the port (goal, speed, torque enable and limit, compliance, punch
 ``stuck_ids`` / ``overload_ids`` faults as a jammed shaft and a forced load) and takes back the
 shaft's angle, speed, motor torque, temperature and saturation, from which the emulator fills
 Present Position / Speed / Load / Temperature and trips Overload and Overheating. Pure (no
-rclpy); see :mod:`fumsnake_description.plant_port` for the port.
+rclpy); see :mod:`fumsnake_nodekit.plant_port` for the port.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 import time
 
-from fumsnake_description.plant_port import COMMAND_FIELDS, STATE_FIELDS, PlantPort
 from fumsnake_driver.mock.servo import ServoEmulator
+from fumsnake_nodekit.plant_port import COMMAND_FIELDS, STATE_FIELDS, PlantPort
 
 _STATE = {name: i for i, name in enumerate(STATE_FIELDS)}
 #: The plant's heartbeat older than this: the shaft state is stale (reported, not hidden), s.

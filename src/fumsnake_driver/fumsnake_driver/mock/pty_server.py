@@ -26,7 +26,7 @@ import time
 import tty
 
 from fumsnake_driver.mock.bus import MockBus
-from fumsnake_driver.os_scheduling import (
+from fumsnake_nodekit.os_scheduling import (
     ANY_CPU,
     TIMER_SLACK_NS,
     check_cpu,
@@ -53,7 +53,7 @@ class PtyServer:
         next instruction is seen when it arrives, not a select() wake-up (~50 us) later; the
         reply's wire time is counted from that moment. ``nice``: niceness of the serving thread
         (0 = unchanged; the node uses :data:`SERVE_NICE`). ``cpu``: the CPU the serving thread
-        is pinned to (:data:`~fumsnake_driver.os_scheduling.ANY_CPU`: not pinned); on the CPU of
+        is pinned to (:data:`~fumsnake_nodekit.os_scheduling.ANY_CPU`: not pinned); on the CPU of
         the driver's bus loop, a request and its reply wake the other side without an
         inter-processor interrupt, as a real servo's UART sees its bytes when they arrive."""
         check_cpu(cpu)

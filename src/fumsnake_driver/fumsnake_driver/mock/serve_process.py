@@ -31,8 +31,6 @@ import sys
 import threading
 import time
 
-from fumsnake_description.child_process import ChildProcess
-from fumsnake_description.plant_port import wait_and_attach
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver import rx64
 from fumsnake_driver.mock.bus import Faults, MockBus
@@ -40,12 +38,14 @@ from fumsnake_driver.mock.loads import servo_torques
 from fumsnake_driver.mock.plant_link import PlantLink
 from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.mock.servo import GoalWrite, ServoPhysics
-from fumsnake_driver.os_scheduling import (
+from fumsnake_nodekit.child_process import ChildProcess
+from fumsnake_nodekit.os_scheduling import (
     ANY_CPU,
     GIL_SWITCH_INTERVAL_S,
     keep_threads_off_cpu,
     set_thread_nice,
 )
+from fumsnake_nodekit.plant_port import wait_and_attach
 
 _LOG = logging.getLogger('fumsnake_driver.mock')
 #: Period of the external-load update, s.

@@ -308,7 +308,7 @@ class ServoEmulator:
     # -- driven by the plant ------------------------------------------------------------------
     def plant_command(self, overload_torque_nm: float) -> tuple[float, ...]:
         """The registers that drive the shaft, for the plant (servo frame, SI), in the order of
-        :data:`fumsnake_description.plant_port.COMMAND_FIELDS`. ``overload_torque_nm``: the
+        :data:`fumsnake_nodekit.plant_port.COMMAND_FIELDS`. ``overload_torque_nm``: the
         load an ``overload_ids`` fault forces on the shaft (0 when off)."""
         unit = rx64.POSITION_UNIT_RAD
         g = self.get

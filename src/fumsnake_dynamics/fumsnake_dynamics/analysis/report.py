@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from fumsnake_description.levels import Level, level_name
-from fumsnake_description.startup import CONNECTING_KEY
 from fumsnake_dynamics.analysis.bag import JointSeries, Run
+from fumsnake_nodekit.levels import Level, level_name
+from fumsnake_nodekit.startup import CONNECTING_KEY
 
 #: A gap: more than this many median periods between two messages of one topic.
 GAP_FACTOR = 3.0
@@ -183,7 +183,7 @@ def risk_figures(run: Run) -> dict:
 
     A status holds its level until the next report of the same name. The reports a node sends
     while it is still connecting to its hardware at start (key ``connecting`` true:
-    fumsnake_description.startup; WARN, or STALE for values not read yet) are its start-up,
+    fumsnake_nodekit.startup; WARN, or STALE for values not read yet) are its start-up,
     not its health: they count in ``connecting_s`` (from the first report to the first one
     that is not connecting), not in the worst level or the WARN/ERROR seconds; ``worst`` is
     ``-`` for a status that never finished connecting.

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from fumsnake_description.levels import Level
+from fumsnake_nodekit.levels import Level
 
 #: Present Load full scale (counts) of the RX-64.
 LOAD_FULL_SCALE = 1023

@@ -17,7 +17,7 @@ on torque against what the servo can give at its supply voltage
   the gait changes) judged against the same two thresholds, so the warning comes before the
   motion does.
 
-A joint's level is the worst of the three, a :class:`fumsnake_description.levels.Level` (the
+A joint's level is the worst of the three, a :class:`fumsnake_nodekit.levels.Level` (the
 values of diagnostic_msgs/DiagnosticStatus, as ints).
 """
 
@@ -29,8 +29,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fumsnake_description.checks import require_positive
-from fumsnake_description.levels import Level
+from fumsnake_nodekit.checks import require_positive
+from fumsnake_nodekit.levels import Level
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from fumsnake_description.checks import require_positive
+from fumsnake_nodekit.checks import require_positive
 
 
 class UnexpectedLoadDetector:

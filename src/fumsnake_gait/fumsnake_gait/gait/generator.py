@@ -26,9 +26,9 @@ import math
 
 import numpy as np
 
-from fumsnake_description.checks import require_positive
 from fumsnake_gait.gait.errors import InvalidGaitParameters
 from fumsnake_gait.gait.wave import GaitParams, Sample, eq20, validate_params
+from fumsnake_nodekit.checks import require_positive
 
 
 def smoothstep5(u):

@@ -1,7 +1,7 @@
 """The mock boards' readings from the simulated robot's plant instead of a scripted scene.
 
 With ``mock_link_boards`` parameter ``plant_port``, every board reports what the plant's world
-does to its link (:mod:`fumsnake_description.plant_port`): the load cells see the contacts on
+does to its link (:mod:`fumsnake_nodekit.plant_port`): the load cells see the contacts on
 the link's shell, resolved into the cells exactly as for a scripted contact (the lever rule
 between the two cell rings on the contact's position along the link, each cell the force's
 component along its direction, never negative: a cell is only pushed), and the IR rangers the
@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from fumsnake_description.plant_port import PlantPort
+from fumsnake_nodekit.plant_port import PlantPort
 from fumsnake_sensors.calibration import LinkSensorsConfig
 from fumsnake_sensors.errors import SensorsConfigError
 from fumsnake_sensors.mock.scene import Scene, SceneBoards
