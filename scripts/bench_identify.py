@@ -29,13 +29,13 @@ use_sources()
 import numpy as np  # noqa: E402
 
 from fumsnake_description.robot_config import load_robot_config  # noqa: E402
-from fumsnake_dynamics.analysis.bag import read_run  # noqa: E402
 from fumsnake_dynamics.identification.bag_input import recording_from_run  # noqa: E402
 from fumsnake_dynamics.identification.fit import FitSettings, fit  # noqa: E402
 from fumsnake_dynamics.identification.recording import SensorNoise  # noqa: E402
 from fumsnake_dynamics.model import SnakeModel  # noqa: E402
 from fumsnake_gait.gait import preset  # noqa: E402
 from fumsnake_gait.gait.wave import eq20  # noqa: E402
+from fumsnake_runs.bag import read_run  # noqa: E402
 from fumsnake_sim import offline_bag  # noqa: E402
 from fumsnake_sim.plant import Plant  # noqa: E402
 

@@ -121,7 +121,7 @@ def stack_run(name: str, config: Path, scene: Path, amplitude_deg: float, minute
 
 
 def evaluate(run_dir: Path, period_s: float) -> dict:
-    from fumsnake_dynamics.analysis.bag import read_run
+    from fumsnake_runs.bag import read_run
     run = read_run(run_dir / 'bag', partial=True)
     alarms: dict[str, int] = {}
     temps: dict[str, float] = {}

@@ -38,7 +38,6 @@ from fumsnake_description.robot_config import (  # noqa: E402
     parse_robot_config,
     resolve_config_path,
 )
-from fumsnake_dynamics.analysis.bag import read_run  # noqa: E402
 from fumsnake_dynamics.identification.bag_input import recording_from_run  # noqa: E402
 from fumsnake_dynamics.identification.fit import (  # noqa: E402
     SYMBOLS,
@@ -57,6 +56,7 @@ from fumsnake_dynamics.monitor.overcurrent import (  # noqa: E402
 from fumsnake_gait.gait import preset  # noqa: E402
 from fumsnake_gait.gait.wave import eq20  # noqa: E402
 from fumsnake_nodekit.levels import Level  # noqa: E402
+from fumsnake_runs.bag import read_run  # noqa: E402
 from fumsnake_sim import offline_bag  # noqa: E402
 from fumsnake_sim.plant import Plant  # noqa: E402
 import ros_env  # noqa: E402

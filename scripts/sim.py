@@ -365,11 +365,11 @@ def finish(install: Install, run_dir: Path, *, plots: bool = True) -> int:
     lost, and the status is 3. With nothing to analyse, summary.txt holds analyze's error and
     the ground truth, and the status is 1. The ground truth is written either way.
     """
-    from fumsnake_dynamics.analyze import EXIT_PARTIAL
+    from fumsnake_runs.analyze import EXIT_PARTIAL
 
     bag = run_dir / 'bag'
     result = subprocess.run(
-        [str(install.executable('fumsnake_dynamics', 'analyze')), str(bag), '--out',
+        [str(install.executable('fumsnake_runs', 'analyze')), str(bag), '--out',
          str(run_dir), *(() if plots else ('--no-plots',))],
         env=install.env(), capture_output=True, text=True, timeout=300)
     status = 0
@@ -377,7 +377,7 @@ def finish(install: Install, run_dir: Path, *, plots: bool = True) -> int:
         print(f'sim: the bag was only partly readable; analysed what was recovered:\n'
               f'{result.stderr}', file=sys.stderr)
         repaired = subprocess.run(
-            [str(install.executable('fumsnake_dynamics', 'reindex')), str(bag)],
+            [str(install.executable('fumsnake_runs', 'reindex')), str(bag)],
             env=install.env(), capture_output=True, text=True, timeout=300)
         said = (repaired.stdout.strip().splitlines() or [repaired.stderr.strip()])[-1]
         print(f'sim: reindex (exit {repaired.returncode}): {said}', file=sys.stderr)

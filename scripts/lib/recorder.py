@@ -5,7 +5,7 @@ reliable/volatile QoS). Here rosbag2 is not installable, so this recorder subscr
 ``raw=True`` (the CDR bytes, never deserialised) to every topic it discovers and writes them as
 a standard rosbag2 bag (MCAP storage ``<bag>_0.mcap``, metadata.yaml), readable by
 ``ros2 bag``, rosbags, Foxglove and the ``mcap`` library
-(:mod:`fumsnake_dynamics.analysis.bag_writer`).
+(:mod:`fumsnake_runs.bag_writer`).
 
 Subscriptions match the publishers' QoS (reliable unless a publisher is best-effort;
 transient-local when every publisher is), as ``ros2 bag record`` does, and the publishers'
@@ -20,7 +20,8 @@ per wait, and a 100 Hz stream must not fall behind when the host lets it wait le
 The writer thread closes the open chunk at least every ``chunk_period_s``
 (and at 1 MiB), flushed and fsynced: a recorder that dies (SIGKILL, power loss) loses at most
 that last chunk and what was still queued, and the rest is read back by
-``ros2 run fumsnake_dynamics analyze`` / ``reindex``.
+``ros2 run fumsnake_dynamics analyze`` / ``reindex`` (fumsnake_runs' commands; the bag is written
+with ``fumsnake_runs.bag_writer``).
 """
 
 from __future__ import annotations
@@ -74,7 +75,7 @@ class BagRecorder:
                  discovery_period_s: float = 0.25, chunk_period_s: float = CHUNK_PERIOD_S):
         from rosbags.typesys import Stores, get_typestore
 
-        from fumsnake_dynamics.analysis.bag_writer import BagWriter
+        from fumsnake_runs.bag_writer import BagWriter
 
         self._node = node
         self.path = Path(path)
@@ -96,7 +97,7 @@ class BagRecorder:
 
     def discover(self) -> None:
         """Subscribe to topics that appeared since the last call."""
-        from fumsnake_dynamics.analysis.bag_writer import TopicInfo
+        from fumsnake_runs.bag_writer import TopicInfo
 
         for topic, types in self._node.get_topic_names_and_types():
             if topic in self._subscriptions or (self._only and topic not in self._only):

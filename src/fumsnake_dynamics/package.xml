@@ -4,7 +4,7 @@
   <name>fumsnake_dynamics</name>
   <version>0.1.0</version>
   <description>
-    The paper's Gibbs-Appell dynamics model of the FUM-Snake 5, the simulate and analyze commands, and the dynamics node that predicts joint torques and flags over-current risk.
+    The paper's Gibbs-Appell dynamics model of the FUM-Snake 5, the simulate and identify commands, and the dynamics node that predicts joint torques and flags over-current risk. The analyze and reindex commands of fumsnake_runs are installed here too, under the names of the contract.
   </description>
   <maintainer email="fumsnake@example.org">FUM-Snake 5 developers</maintainer>
   <license>Apache-2.0</license>
@@ -22,6 +22,8 @@
   <exec_depend>fumsnake_description</exec_depend>
   <exec_depend>fumsnake_nodekit</exec_depend>
   <exec_depend>fumsnake_gait</exec_depend>
+  <!-- identify reads runs; the analyze and reindex executables are fumsnake_runs' main -->
+  <exec_depend>fumsnake_runs</exec_depend>
   <!-- identify: the link boards' calibration and geometry -->
   <exec_depend>fumsnake_sensors</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
@@ -31,9 +33,8 @@
   <!-- python3-numba gives Ubuntu's numba; the README's pip pin numba==0.68.1 (the version the
        model is tested with) is the one imported (user site before dist-packages) -->
   <exec_depend>python3-numba</exec_depend>
-  <!-- analyze / reindex / identify read and write rosbag2 bags with rosbags==0.11.9 and
-       mcap==1.6.0, damaged chunks with lz4 and backports.zstd: pip pins of the README (no apt
-       package; rosdep's python3-rosbags-pip is unpinned) -->
+  <!-- analyze / reindex / identify read bags through fumsnake_runs: its package.xml names
+       the README's pip pins (rosbags, mcap, lz4, backports.zstd) -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 

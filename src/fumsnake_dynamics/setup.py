@@ -23,8 +23,10 @@ setup(
         'console_scripts': [
             'simulate = fumsnake_dynamics.simulate:main',
             'dynamics_node = fumsnake_dynamics.dynamics_node:main',
-            'analyze = fumsnake_dynamics.analyze:main',
-            'reindex = fumsnake_dynamics.reindex:main',
+            # analyze and reindex are fumsnake_runs' (ros2 run fumsnake_runs analyze); installed
+            # here too, because `ros2 run fumsnake_dynamics analyze` and `reindex` are contract
+            'analyze = fumsnake_runs.analyze:main',
+            'reindex = fumsnake_runs.reindex:main',
             'identify = fumsnake_dynamics.identify:main',
         ],
     },

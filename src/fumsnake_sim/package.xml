@@ -21,10 +21,12 @@
   <exec_depend>fumsnake_sensors</exec_depend>
   <exec_depend>fumsnake_gait</exec_depend>
   <exec_depend>fumsnake_dynamics</exec_depend>
+  <!-- run_plant's bag (offline_bag) -->
+  <exec_depend>fumsnake_runs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <!-- python3-numba: see fumsnake_dynamics/package.xml (pip numba==0.68.1 is imported) -->
   <exec_depend>python3-numba</exec_depend>
-  <!-- run_plant's bag: rosbags==0.11.9, a pip pin of the README (see fumsnake_dynamics) -->
+  <!-- run_plant's bag: rosbags==0.11.9, a pip pin of the README (see fumsnake_runs) -->
   <!-- MuJoCo: the README's optional pip pin mujoco==4.0.1 (rosdep has only the unpinned
        python3-mujoco-pip; the plant is validated against 4.0.1) -->
 

@@ -15,7 +15,6 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_dynamics import identify
-from fumsnake_dynamics.analysis.bag import read_run
 from fumsnake_dynamics.dynamics_node import COMMAND_TOPIC, PREDICTED_EFFORT_TOPIC, DynamicsNode
 from fumsnake_dynamics.identification.bag_input import recording_from_run
 from fumsnake_dynamics.model import Dynamics, SnakeModel
@@ -23,6 +22,7 @@ from fumsnake_dynamics.model import simulation as sim
 from fumsnake_gait.gait import preset
 from fumsnake_gait.gait.wave import eq20
 from fumsnake_nodekit.ros_node import STREAM_QOS
+from fumsnake_runs.bag import read_run
 from fumsnake_sim import offline_bag
 from fumsnake_sim.plant import Plant
 from support.rclpy_helpers import Collector, Spinner, ros_context

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fumsnake_dynamics.analysis.bag import BagError, read_run
-from fumsnake_dynamics.analysis.report import summarize
-from fumsnake_dynamics.analyze import main
+from fumsnake_runs.analyze import main
+from fumsnake_runs.bag import BagError, read_run
+from fumsnake_runs.figures import summarize
 
 T0_NS = 1_700_000_000 * 10**9
 W = 2 * math.pi * 0.5
@@ -166,8 +166,8 @@ def test_not_a_bag(tmp_path):
 def test_the_tracking_warm_up_counts_from_the_first_command_not_the_first_measurement():
     """The driver reports joint states before the gait starts; the warm-up begins with the
     first measurement that has a command to compare with."""
-    from fumsnake_dynamics.analysis.bag import JointSeries, Run
-    from fumsnake_dynamics.analysis.report import WARMUP_S, tracking_figures
+    from fumsnake_runs.bag import JointSeries, Run
+    from fumsnake_runs.figures import WARMUP_S, tracking_figures
 
     def series(t, position):
         position = np.asarray(position, dtype=float).reshape(-1, 1)
@@ -198,7 +198,7 @@ def write_chunked_bag(path):
     (0-0.5 s, 0.5-1 s, ...), metadata.yaml at the close."""
     from rosbags.typesys import Stores, get_typestore
 
-    from fumsnake_dynamics.analysis.bag_writer import BagWriter, TopicInfo
+    from fumsnake_runs.bag_writer import BagWriter, TopicInfo
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
     writer = BagWriter(path, fsync=False)
@@ -313,7 +313,7 @@ def test_a_damaged_chunk_is_named_and_everything_before_and_after_is_analysed(
 
 
 def test_read_run_raises_on_a_partial_bag_unless_asked_for_what_can_be_read(chunked, tmp_path):
-    from fumsnake_dynamics.analysis.errors import DamagedBag
+    from fumsnake_runs.errors import DamagedBag
 
     index = chunk_at(chunked, 1.0)
     bag = damaged_copy(chunked, tmp_path, lambda data: data[:index.chunk_start_offset + 50],

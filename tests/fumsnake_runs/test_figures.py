@@ -4,9 +4,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from fumsnake_dynamics.analysis.bag import DiagnosticSample
-from fumsnake_dynamics.analysis.report import risk_figures, summary_text
 from fumsnake_nodekit.levels import Level
+from fumsnake_runs.bag import DiagnosticSample
+from fumsnake_runs.figures import risk_figures, summary_text
 
 
 def sample(t, name, level, connecting=None, message=''):

@@ -1,4 +1,4 @@
-"""analysis.report on a simulated run with the plant's ground truth: effort from two sources,
+"""figures on a simulated run with the plant's ground truth: effort from two sources,
 and the model's odometry against the plant's (runs built in memory, figures worked out here)."""
 
 import math
@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from fumsnake_dynamics.analysis.bag import JointSeries, PoseSeries, Run
-from fumsnake_dynamics.analysis.report import (
+from fumsnake_runs.bag import JointSeries, PoseSeries, Run
+from fumsnake_runs.figures import (
     WARMUP_S,
     effort_figures,
     odometry_figures,

@@ -16,8 +16,9 @@ import pytest
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
-from fumsnake_dynamics.analysis.errors import UnreadableBag
-from fumsnake_dynamics.analysis.recover import BagScan, reindex, scan
+from fumsnake_runs.bag_scan import BagScan, scan
+from fumsnake_runs.errors import UnreadableBag
+from fumsnake_runs.rewrite import rewrite_bag
 
 T0_NS = 1_700_000_000 * 10**9
 PER_CHUNK = 20
@@ -270,7 +271,7 @@ def test_reindex_makes_an_unclosed_bag_standard_and_keeps_the_original(tmp_path,
     index = chunk_indexes(closed)[7]
     crashed = closed[:index.chunk_start_offset + 100]
     bag = bag_with(tmp_path, crashed)
-    recovery = reindex(bag)
+    recovery = rewrite_bag(bag)
     assert not recovery.complete and recovery.losses[0].what == 'incomplete chunk'
     assert (bag / 'bag_0.mcap.orig').read_bytes() == crashed
     assert (bag / 'metadata.yaml').is_file()
@@ -294,7 +295,7 @@ def test_reindex_makes_an_unclosed_bag_standard_and_keeps_the_original(tmp_path,
 def test_reindex_of_a_complete_bag_keeps_its_file_and_rebuilds_metadata(tmp_path, files):
     _, closed = files
     bag = bag_with(tmp_path, closed)
-    recovery = reindex(bag)
+    recovery = rewrite_bag(bag)
     assert recovery.metadata_yaml is False and not recovery.losses
     assert (bag / 'bag_0.mcap').read_bytes() == closed
     assert not (bag / 'bag_0.mcap.orig').exists()

@@ -9,7 +9,7 @@ from pathlib import Path
 import sys
 
 REPO = Path(__file__).resolve().parents[2]
-sys.path[:0] = [str(REPO / 'scripts' / 'lib'), str(REPO / 'src' / 'fumsnake_dynamics')]
+sys.path[:0] = [str(REPO / 'scripts' / 'lib'), str(REPO / 'src' / 'fumsnake_runs')]
 
 import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

@@ -12,7 +12,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 import yaml
 
-from fumsnake_dynamics.analysis.recover import scan
+from fumsnake_runs.bag_scan import scan
 from recorder import BagRecorder, RecordingError
 from support.graph_node import GraphNode
 from support.rclpy_helpers import Spinner, ros_context
@@ -100,7 +100,7 @@ def test_a_slow_stream_reaches_the_disk_without_filling_a_chunk(tmp_path):
 
 
 def test_a_failing_disk_stops_the_writing_and_close_says_so(tmp_path, monkeypatch):
-    from fumsnake_dynamics.analysis import bag_writer
+    from fumsnake_runs import bag_writer
 
     write = bag_writer.McapFileWriter.write
     calls = []

@@ -26,7 +26,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CompressedImage, JointState
 
-from fumsnake_dynamics.analysis.recover import BagScan, reindex, scan
+from fumsnake_runs.bag_scan import BagScan, scan
+from fumsnake_runs.rewrite import rewrite_bag
 from support.rclpy_helpers import ros_context
 
 CHILD = Path(__file__).with_name('recorder_process.py')
@@ -175,7 +176,7 @@ def test_reindex_makes_the_killed_bag_a_standard_one(killed_run, tmp_path):
     copy = tmp_path / 'bag'
     shutil.copytree(bag, copy)
     before = scan(copy)
-    reindex(copy)
+    rewrite_bag(copy)
     assert scan(copy).complete
     with Reader(copy) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}

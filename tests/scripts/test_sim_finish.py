@@ -24,7 +24,7 @@ def write_run(run_dir, *, chunks_kept: int | None):
     after that many chunks and half of the next, drop metadata.yaml (a killed recorder)."""
     from rosbags.typesys import Stores, get_typestore
 
-    from fumsnake_dynamics.analysis.bag_writer import BagWriter, TopicInfo
+    from fumsnake_runs.bag_writer import BagWriter, TopicInfo
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
     types = typestore.types

@@ -59,7 +59,7 @@ def read_bag(folder: Path) -> Bag:
 
 @functools.cache
 def read_run(folder: Path):
-    """The analysis' reading of the bag (fumsnake_dynamics.analysis.bag.read_run)."""
-    from fumsnake_dynamics.analysis.bag import read_run as analysis_read_run
+    """The analysis' reading of the bag (fumsnake_runs.bag.read_run)."""
+    from fumsnake_runs.bag import read_run as analysis_read_run
 
     return analysis_read_run(Path(folder))

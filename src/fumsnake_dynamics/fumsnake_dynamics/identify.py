@@ -24,13 +24,13 @@ import sys
 
 from fumsnake_description.errors import ConfigError
 from fumsnake_description.robot_config import load_robot_config, resolve_config_path
-from fumsnake_dynamics.analysis.bag import BagError, read_run
 from fumsnake_dynamics.identification.bag_input import recording_from_run
 from fumsnake_dynamics.identification.errors import NotEnoughData, ReplayFailed
 from fumsnake_dynamics.identification.fit import PARAMETERS, FitSettings, fit
 from fumsnake_dynamics.identification.recording import SensorNoise
 from fumsnake_dynamics.identification.report import fitted_config, format_report, plot
 from fumsnake_dynamics.model import SnakeModel
+from fumsnake_runs.bag import BagError, read_run
 
 EXIT_NOTHING = 2
 EXIT_REPLAY = 4

@@ -8,7 +8,7 @@ until its hardware first answered) its status is WARN (or STALE, for values not 
 ``connecting_s``; ERROR only once the node's ``startup_timeout_s`` has passed. Once the
 hardware has answered, a loss is a fault at once (ERROR: disconnected), as before. The run
 summary leaves the connecting reports out of a status's worst level and says how long it took
-(fumsnake_dynamics.analysis.report).
+(fumsnake_runs.figures).
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""``ros2 run fumsnake_dynamics analyze BAG``: plots and a text summary of a recorded run.
+"""``ros2 run fumsnake_dynamics analyze BAG`` (or ``ros2 run fumsnake_runs analyze BAG``):
+plots and a text summary of a recorded run.
 
 Works on a bag from the robot (``ros2 bag record``) or from the simulated robot. Writes, into
 ``--out`` (default: ``<bag>_analysis`` beside the bag): ``summary.txt`` (also printed),
@@ -23,9 +24,9 @@ import json
 from pathlib import Path
 import sys
 
-from fumsnake_dynamics.analysis.bag import BagError, read_run
-from fumsnake_dynamics.analysis.plots import plot_effort, plot_risk, plot_tracking
-from fumsnake_dynamics.analysis.report import summarize, summary_text
+from fumsnake_runs.bag import BagError, read_run
+from fumsnake_runs.figures import summarize, summary_text
+from fumsnake_runs.plots import plot_effort, plot_risk, plot_tracking
 
 #: Exit status of a partial analysis (a bag that was not closed, or is damaged).
 EXIT_PARTIAL = 3

@@ -1,7 +1,7 @@
 """Read a rosbag2 (MCAP or sqlite3) of the stack into plain numpy series.
 
 MCAP bags are read record by record with every chunk checked
-(:class:`~fumsnake_dynamics.analysis.recover.BagScan`), so a bag whose recorder died, or whose
+(:class:`~fumsnake_runs.bag_scan.BagScan`), so a bag whose recorder died, or whose
 file is damaged, is read up to and around the damage; sqlite3 and file-compressed bags are read
 with the pure-Python ``rosbags`` library. Runs wherever Python does (the robot, a base station,
 CI) without a ROS installation. Times are seconds relative to the bag's first message
@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fumsnake_dynamics.analysis.errors import BagError, DamagedBag, UnreadableBag
-from fumsnake_dynamics.analysis.recover import BagScan, Loss, Recovery, needs_rosbags
+from fumsnake_runs.bag_scan import BagScan, needs_rosbags
+from fumsnake_runs.errors import BagError, DamagedBag, UnreadableBag
+from fumsnake_runs.losses import Loss, Recovery
 
 __all__ = ['BagError', 'DamagedBag', 'DiagnosticSample', 'JointSeries', 'Run', 'TopicStats',
            'UnreadableBag', 'WrenchSeries', 'read_run']

@@ -6,7 +6,7 @@ The MCAP file is written with the ``mcap`` library the way rosbag2's MCAP storag
 needs: every chunk carries the CRC of its records, and :meth:`McapFileWriter.close_chunk`
 writes the open chunk to the disk (flush + fsync) whenever the caller decides (the recorder:
 at least every half second). A writer that dies leaves every closed chunk readable by
-:mod:`fumsnake_dynamics.analysis.recover`. A clean :meth:`BagWriter.close` adds the summary
+:mod:`fumsnake_runs.file_scan`. A clean :meth:`BagWriter.close` adds the summary
 and footer, and metadata.yaml, the same as ``ros2 bag record`` leaves.
 
 Nothing here is thread-safe: one thread owns a writer.

@@ -14,7 +14,7 @@ class UnreadableBag(BagError):
 class DamagedBag(BagError):
     """Part of the bag is lost (the recorder died, or bytes are damaged); the rest is readable.
 
-    ``recovery`` (:class:`fumsnake_dynamics.analysis.recover.Recovery`) says what was read and
+    ``recovery`` (:class:`fumsnake_runs.losses.Recovery`) says what was read and
     what was lost. Raised by readers asked for the whole bag; readers asked for what can be
     read (``partial=True``) return it with the same ``recovery`` instead.
     """

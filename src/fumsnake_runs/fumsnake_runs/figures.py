@@ -1,6 +1,6 @@
 """Figures of one run: topic rates and gaps, joint tracking, predicted vs measured effort, risk.
 
-Every function takes a :class:`~fumsnake_dynamics.analysis.bag.Run` and returns plain numbers,
+Every function takes a :class:`~fumsnake_runs.bag.Run` and returns plain numbers,
 so the summary text, the JSON and the tests all read the same figures.
 """
 
@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from fumsnake_dynamics.analysis.bag import JointSeries, Run
 from fumsnake_nodekit.levels import Level, level_name
 from fumsnake_nodekit.startup import CONNECTING_KEY
+from fumsnake_runs.bag import JointSeries, Run
 
 #: A gap: more than this many median periods between two messages of one topic.
 GAP_FACTOR = 3.0

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fumsnake_dynamics.analysis.bag import Run
+from fumsnake_runs.bag import Run
 
 
 def _figure(n_panels: int, title: str):

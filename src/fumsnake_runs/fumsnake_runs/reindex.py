@@ -1,4 +1,5 @@
-"""``ros2 run fumsnake_dynamics reindex BAG``: make a bag whose recorder died a standard one.
+"""``ros2 run fumsnake_dynamics reindex BAG`` (or ``ros2 run fumsnake_runs reindex BAG``):
+make a bag whose recorder died a standard one.
 
 What ``ros2 bag reindex`` does for metadata.yaml, for MCAP bags that are not closed or are
 damaged as well: every storage file is read record by record (every chunk checked); a file
@@ -20,9 +21,9 @@ import argparse
 from pathlib import Path
 import sys
 
-from fumsnake_dynamics.analysis.errors import BagError
-from fumsnake_dynamics.analysis.recover import reindex
-from fumsnake_dynamics.analyze import EXIT_PARTIAL, EXIT_UNREADABLE
+from fumsnake_runs.analyze import EXIT_PARTIAL, EXIT_UNREADABLE
+from fumsnake_runs.errors import BagError
+from fumsnake_runs.rewrite import rewrite_bag
 
 
 def main(argv=None) -> int:
@@ -31,7 +32,7 @@ def main(argv=None) -> int:
     parser.add_argument('bag', type=Path, help='rosbag2 folder (MCAP storage)')
     args = parser.parse_args(argv)
     try:
-        recovery = reindex(args.bag)
+        recovery = rewrite_bag(args.bag)
     except BagError as exc:
         print(f'reindex: {exc}', file=sys.stderr)
         return EXIT_UNREADABLE

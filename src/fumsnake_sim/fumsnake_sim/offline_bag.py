@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fumsnake_dynamics.analysis.bag_writer import BagWriter, TopicInfo
+from fumsnake_runs.bag_writer import BagWriter, TopicInfo
 from fumsnake_sim import offline
 from fumsnake_sim.plant import Plant
 

@@ -1,4 +1,4 @@
-"""A recorded run (:func:`fumsnake_dynamics.analysis.bag.read_run`) as a :class:`Recording`.
+"""A recorded run (:func:`fumsnake_runs.bag.read_run`) as a :class:`Recording`.
 
 - Commands: ``/fumsnake/joint_commands`` (positions, velocities and, when recorded, the
   accelerations; else differentiated from the velocities), in the robot's joint order; repeated
@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from fumsnake_dynamics.analysis.bag import Run
 from fumsnake_dynamics.identification.errors import NotEnoughData
 from fumsnake_dynamics.identification.recording import (
     DEFAULT_FAULT_MARGIN_S,
     Recording,
     fault_spans,
 )
+from fumsnake_runs.bag import Run
 
 
 def _reorder(series, names: tuple[str, ...], what: str) -> list[np.ndarray]:
