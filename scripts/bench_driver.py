@@ -38,6 +38,7 @@ SOURCES = use_sources()
 
 ros_env.apply()
 
+from fumsnake_description import topics  # noqa: E402
 from support.workspace import Install, NodeProcess, colcon_build, wait_for  # noqa: E402
 
 N_SERVOS = 8
@@ -226,8 +227,8 @@ def measure_node(install, tmp: Path, names, seconds: float, cpu: int, *,
     try:
         with ros_context() as context:
             node = rclpy.create_node('bench_driver_probe', context=context)
-            diag = Collector(node, DiagnosticArray, '/diagnostics')
-            pub = node.create_publisher(JointTrajectory, '/fumsnake/joint_commands', 10)
+            diag = Collector(node, DiagnosticArray, topics.DIAGNOSTICS)
+            pub = node.create_publisher(JointTrajectory, topics.JOINT_COMMANDS, 10)
             stop = threading.Event()
 
             def command_stream():

@@ -34,6 +34,7 @@ PATHS = use_sources()
 
 import numpy as np  # noqa: E402
 
+from fumsnake_description import topics  # noqa: E402
 from fumsnake_description.robot_config import load_robot_config  # noqa: E402
 from fumsnake_dynamics.gait_follower import BlendedWaves  # noqa: E402
 from fumsnake_dynamics.model import Dynamics, SnakeModel  # noqa: E402
@@ -55,6 +56,7 @@ import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
+from fumsnake_description.topics import JOINT_COMMANDS
 from fumsnake_nodekit.ros_node import STREAM_QOS, run_node
 EXECUTOR = None
 if {events}:
@@ -63,7 +65,7 @@ class BareNode(Node):
     def __init__(self):
         super().__init__('bench_bare_node')
         self.pub = self.create_publisher(JointState, '/bench/bare', STREAM_QOS)
-        self.create_subscription(JointTrajectory, '/fumsnake/joint_commands', self.cb,
+        self.create_subscription(JointTrajectory, JOINT_COMMANDS, self.cb,
                                  STREAM_QOS)
     def cb(self, msg):
         self.pub.publish(JointState(header=msg.header, name=msg.joint_names,
@@ -78,10 +80,10 @@ def cpu_seconds(pid: int) -> float:
 
 
 #: The dynamics node's outputs, listened to in the ``listen`` run: (topic, type module, type).
-OUTPUTS = (('/fumsnake/predicted_effort', 'sensor_msgs.msg', 'JointState'),
-           ('/fumsnake/model/odometry', 'nav_msgs.msg', 'Odometry'),
-           ('/fumsnake/model/markers', 'visualization_msgs.msg', 'MarkerArray'),
-           ('/diagnostics', 'diagnostic_msgs.msg', 'DiagnosticArray'))
+OUTPUTS = ((topics.PREDICTED_EFFORT, 'sensor_msgs.msg', 'JointState'),
+           (topics.MODEL_ODOMETRY, 'nav_msgs.msg', 'Odometry'),
+           (topics.MODEL_MARKERS, 'visualization_msgs.msg', 'MarkerArray'),
+           (topics.DIAGNOSTICS, 'diagnostic_msgs.msg', 'DiagnosticArray'))
 
 
 def bench_cpu(seconds: float, argv: list[str], *, listen: bool = False
@@ -106,7 +108,7 @@ def bench_cpu(seconds: float, argv: list[str], *, listen: bool = False
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     rclpy.init()
     node = Node('bench_dynamics_node_commands')
-    pub = node.create_publisher(JointTrajectory, '/fumsnake/joint_commands', STREAM_QOS)
+    pub = node.create_publisher(JointTrajectory, topics.JOINT_COMMANDS, STREAM_QOS)
     config = load_robot_config('paper_sim.yaml')
     source = Eq20Trajectory(preset('sidewinding'), config.n_universal_joints)
     names = list(config.joint_names)
@@ -117,7 +119,7 @@ def bench_cpu(seconds: float, argv: list[str], *, listen: bool = False
         msg_type = getattr(importlib.import_module(module), type_name)
         node.create_subscription(msg_type, topic,
                                  lambda _msg, seen=received[topic]: seen.append(time.monotonic()),
-                                 STREAM_QOS if topic != '/diagnostics' else 10)
+                                 STREAM_QOS if topic != topics.DIAGNOSTICS else 10)
     executor.add_node(node)
 
     def spin():

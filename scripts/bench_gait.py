@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
 from bench_table import Row, report
 import ros_env
-from workspace import REPO, Install, NodeProcess, colcon_build
+from workspace import REPO, Install, NodeProcess, colcon_build, use_sources
 
 TARGET_P99_MS = 2.0
 
@@ -32,10 +32,13 @@ def main(argv=None) -> int:
     parser.add_argument('--rate-hz', type=float, default=100.0)
     args = parser.parse_args(argv)
     ros_env.apply()
+    use_sources()
 
     import numpy as np
     import rclpy
     from trajectory_msgs.msg import JointTrajectory
+
+    from fumsnake_description import topics
 
     install = Install(colcon_build(REPO / '.ws'))
     with tempfile.TemporaryDirectory() as logs:
@@ -49,7 +52,7 @@ def main(argv=None) -> int:
             arrivals.append(time.monotonic())
             stamps.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
 
-        probe.create_subscription(JointTrajectory, '/fumsnake/joint_commands', on_msg, 100)
+        probe.create_subscription(JointTrajectory, topics.JOINT_COMMANDS, on_msg, 100)
         try:
             deadline = time.monotonic() + 30.0
             while not stamps and time.monotonic() < deadline:

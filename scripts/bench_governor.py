@@ -35,6 +35,7 @@ PATHS = use_sources()
 
 import numpy as np  # noqa: E402
 
+from fumsnake_description import topics  # noqa: E402
 from fumsnake_description.robot_config import load_robot_config  # noqa: E402
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -91,9 +92,9 @@ class Stack:
         self.events: list[tuple[int, dict]] = []     # (stamp ns, changed values) of gait_node
         self.commands: list[int] = []                 # command stamps, ns
         self.lock = threading.Lock()
-        self.node.create_subscription(ParameterEvent, '/parameter_events', self._on_event,
+        self.node.create_subscription(ParameterEvent, topics.PARAMETER_EVENTS, self._on_event,
                                       qos_profile_parameter_events)
-        self.node.create_subscription(JointTrajectory, '/fumsnake/joint_commands',
+        self.node.create_subscription(JointTrajectory, topics.JOINT_COMMANDS,
                                       self._on_command, STREAM_QOS)
         self.set_client = self.node.create_client(SetParametersAtomically,
                                                   '/gait_node/set_parameters_atomically')

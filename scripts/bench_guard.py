@@ -44,6 +44,7 @@ SOURCES = use_sources()
 
 ros_env.apply()
 
+from fumsnake_description import topics  # noqa: E402
 from support.workspace import Install, NodeProcess, colcon_build, wait_for  # noqa: E402
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -52,12 +53,13 @@ FLOODER = """
 import math, signal, sys, time
 import rclpy
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-from fumsnake_nodekit.ros_node import STREAM_QOS
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_description.topics import JOINT_COMMANDS
+from fumsnake_nodekit.ros_node import STREAM_QOS
 names = list(load_robot_config('fumsnake5.yaml').joint_names)
 rclpy.init()
 node = rclpy.create_node(sys.argv[1])
-pub = node.create_publisher(JointTrajectory, '/fumsnake/joint_commands', STREAM_QOS)
+pub = node.create_publisher(JointTrajectory, JOINT_COMMANDS, STREAM_QOS)
 msgs = []
 for k in range(6):
     q = [math.radians(45.0 if k % 2 else -60.0)] * 8
@@ -144,8 +146,8 @@ class Probe:
         from std_srvs.srv import SetBool
 
         from support.rclpy_helpers import Collector
-        self.joints = Collector(node, JointState, '/joint_states')
-        self.diag = Collector(node, DiagnosticArray, '/diagnostics', 50)
+        self.joints = Collector(node, JointState, topics.JOINT_STATES)
+        self.diag = Collector(node, DiagnosticArray, topics.DIAGNOSTICS, 50)
         self.torque = node.create_client(SetBool, '/driver_node/torque_enable')
 
     def bus(self) -> dict:

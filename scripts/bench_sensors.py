@@ -45,6 +45,7 @@ ros_env.apply()
 import yaml  # noqa: E402
 
 from bench_table import Row, exit_code, report  # noqa: E402
+from fumsnake_description import topics  # noqa: E402
 from workspace import free_port  # noqa: E402
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -139,7 +140,7 @@ def bench_link_boards(seconds: float, tmp: Path, node, ir_rate_hz: float):
 
     subs = []
     for i in range(1, 9):
-        base = f'/fumsnake/link{i}'
+        base = f'{topics.NAMESPACE}/link{i}'
         subs.append(node.create_subscription(WrenchStamped, f'{base}/contact_wrench',
                                              counter('wrench'), 10))
         subs.append(node.create_subscription(PointCloud2, f'{base}/cell_forces',
@@ -198,7 +199,7 @@ def bench_camera(seconds: float, tmp: Path, node):
             with lock:
                 received.append((tag[0], tag[1], now))
 
-    sub = node.create_subscription(CompressedImage, '/fumsnake/head_camera/image_raw/compressed',
+    sub = node.create_subscription(CompressedImage, topics.compressed(topics.HEAD_CAMERA_IMAGE),
                                    on_image, 10)
     mock = start('mock_camera', {'port': port, 'fps': 30.0, 'width': 640, 'height': 480},
                  tmp / 'mock_camera.log')
@@ -206,7 +207,7 @@ def bench_camera(seconds: float, tmp: Path, node):
                 tmp / 'camera_node.log')
     first = []
     probe = node.create_subscription(CompressedImage,
-                                     '/fumsnake/head_camera/image_raw/compressed',
+                                     topics.compressed(topics.HEAD_CAMERA_IMAGE),
                                      lambda m: first.append(1), 10)
     try:
         if not wait_until(lambda: len(first) > 30, 30.0):
@@ -273,7 +274,7 @@ def bench_rtsp(seconds: float, tmp: Path, node):
             with lock:
                 received.append((bytes(msg.data), now, stamp))
 
-    sub = node.create_subscription(CompressedImage, '/fumsnake/head_camera/image_raw/compressed',
+    sub = node.create_subscription(CompressedImage, topics.compressed(topics.HEAD_CAMERA_IMAGE),
                                    on_image, 10)
     server = RtspServer(tmp, fps=30)
     cam = start('camera_node', {'url': server.url(), 'expected_fps': 30.0, 'jpeg_quality': 90},

@@ -48,7 +48,6 @@ SPIN_WAIT_S = 0.1
 #: Parameter sets in one burst (half to gait_node, half to driver_node).
 BURST_SETS = 60
 BURST_IN_FLIGHT = 4
-COMMAND_TOPIC = '/fumsnake/joint_commands'
 #: A header stamp further than this from the receive time is not of the wall clock (sim time,
 #: or zero), ns; its message's latency is not counted.
 STAMP_TRUST_NS = 60_000_000_000
@@ -280,6 +279,7 @@ class FaultThrower:
         (a publisher destroyed from another thread while its timer ran killed that thread)."""
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+        from fumsnake_description import topics
         from fumsnake_nodekit.ros_node import STREAM_QOS
 
         names = list(self.robot.joint_names)
@@ -291,7 +291,8 @@ class FaultThrower:
                 self.rogue_node.destroy_publisher(state['pub'])
                 state['pub'] = None
             if want is not None and state['pub'] is None:
-                state['pub'] = self.rogue_node.create_publisher(JointTrajectory, COMMAND_TOPIC,
+                state['pub'] = self.rogue_node.create_publisher(JointTrajectory,
+                                                                topics.JOINT_COMMANDS,
                                                                 STREAM_QOS)
             state['payload'] = want
             if want is None:
@@ -404,9 +405,9 @@ def read_bag(bag: Path, t0_ns: int, robot) -> tuple[dict[str, list[float]],
     from rosbags.rosbag2 import Reader, ReaderError
     from rosbags.typesys import Stores, get_typestore
 
-    from fumsnake_sim.plant_node import TOPIC_PREFIX
+    from fumsnake_description import topics
 
-    plant_topic = f'{TOPIC_PREFIX}/joint_states'
+    plant_topic = topics.PLANT_JOINT_STATES
     plant = soak_eval.PlantBlocked(robot.servo_model.available_stall_torque_nm)
     typestore = get_typestore(Stores.ROS2_JAZZY)
     stamped: dict[str, bool] = {}
@@ -572,7 +573,9 @@ def soak(supervisor, install, schedule, run_dir: Path, stop, robot, args) -> int
                                                   'level': level, 'message': s.message}) + '\n')
 
     from diagnostic_msgs.msg import DiagnosticArray
-    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 200)
+
+    from fumsnake_description import topics
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, 200)
     status = StackStatus(node)
     recorder = BagRecorder(node, run_dir / 'bag')
     supervisor.clock = clock

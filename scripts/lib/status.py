@@ -13,12 +13,15 @@ class StackStatus:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
 
+        from fumsnake_description import topics
+
         self._lock = threading.Lock()
         self.statuses: dict[str, tuple[int, str, dict]] = {}
         self._peaks: dict[str, float] = {}
         self._subs = [
-            node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50),
-            node.create_subscription(JointState, '/fumsnake/predicted_effort',
+            node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+                                     50),
+            node.create_subscription(JointState, topics.PREDICTED_EFFORT,
                                      self._on_effort, 50)]
         self._node = node
 

@@ -11,6 +11,8 @@
   <maintainer email="fumsnake@example.org">FUM-Snake 5 developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- the topics' names -->
+  <exec_depend>fumsnake_description</exec_depend>
   <!-- the summary's levels and start-up grading -->
   <exec_depend>fumsnake_nodekit</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -226,13 +226,3 @@ def test_camera_info_distortion_of_any_length(repo_root):
     with pytest.raises(SensorsConfigError, match=r'distortion_coefficients\.data: expected a '
                                                  'list of 5 numbers'):
         camera.parse_camera_info(data)
-
-
-@pytest.mark.parametrize('image, info', [
-    ('/fumsnake/head_camera/image_raw', '/fumsnake/head_camera/camera_info'),
-    ('image_raw', 'camera_info'),
-    ('/image', '/camera_info'),
-    ('cam/image', 'cam/camera_info'),
-])
-def test_camera_info_topic(image, info):
-    assert camera.camera_info_topic(image) == info

@@ -23,8 +23,6 @@ import math
 
 import numpy as np
 
-TF_TOPIC = '/tf'
-TF_STATIC_TOPIC = '/tf_static'
 ODOM_FRAME = 'odom'
 WORLD_FRAME = 'world'
 #: Prefix of the plant's ground-truth frames (``plant/link1`` ...).

@@ -19,6 +19,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from fumsnake_description import topics
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
 from fumsnake_driver.controller import DriverSettings
@@ -39,8 +40,8 @@ from fumsnake_nodekit.ros_node import (
 from fumsnake_nodekit.ros_schema import NodeParameters
 
 NODE_NAME = DRIVER_NODE.node
-COMMAND_TOPIC = '/fumsnake/joint_commands'
-JOINT_STATES_TOPIC = '/joint_states'
+COMMAND_TOPIC = topics.JOINT_COMMANDS
+JOINT_STATES_TOPIC = topics.JOINT_STATES
 
 class DriverNode(Node):
     @destroyed_if_init_fails

@@ -27,7 +27,7 @@ from tf2_msgs.msg import TFMessage
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from fumsnake_description.frames import TF_TOPIC
+from fumsnake_description import topics
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_dynamics.body import CompiledPoses
 from fumsnake_dynamics.gait_follower import (
@@ -71,12 +71,12 @@ from fumsnake_nodekit.ros_node import (
 from fumsnake_nodekit.ros_schema import NodeParameters
 
 NODE_NAME = 'dynamics_node'
-COMMAND_TOPIC = '/fumsnake/joint_commands'
-JOINT_STATES_TOPIC = '/joint_states'
-PREDICTED_EFFORT_TOPIC = '/fumsnake/predicted_effort'
-RESIDUAL_TOPIC = '/fumsnake/effort_residual'
-ODOMETRY_TOPIC = '/fumsnake/model/odometry'
-MARKERS_TOPIC = '/fumsnake/model/markers'
+COMMAND_TOPIC = topics.JOINT_COMMANDS
+JOINT_STATES_TOPIC = topics.JOINT_STATES
+PREDICTED_EFFORT_TOPIC = topics.PREDICTED_EFFORT
+RESIDUAL_TOPIC = topics.EFFORT_RESIDUAL
+ODOMETRY_TOPIC = topics.MODEL_ODOMETRY
+MARKERS_TOPIC = topics.MODEL_MARKERS
 DIAGNOSTICS_PERIOD_S = 1.0
 
 
@@ -136,7 +136,7 @@ class DynamicsNode(Node):
         self.effort_pub = publisher(JointState, PREDICTED_EFFORT_TOPIC)
         self.residual_pub = publisher(JointState, RESIDUAL_TOPIC)
         self.odom_pub = publisher(Odometry, ODOMETRY_TOPIC)
-        self.tf_pub = publisher(TFMessage, TF_TOPIC)
+        self.tf_pub = publisher(TFMessage, topics.TF)
         self.marker_pub = publisher(MarkerArray, MARKERS_TOPIC)
         self.diagnostics = DiagnosticsPublisher(self)
         self.sources.attach(lambda: self.create_subscription(
@@ -144,7 +144,7 @@ class DynamicsNode(Node):
         quiet_sub = {'event_callbacks': SubscriptionEventCallbacks(use_default_callbacks=False)}
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_states,
                                  STREAM_QOS)
-        self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
+        self.create_subscription(ParameterEvent, topics.PARAMETER_EVENTS, self._on_parameter_event,
                                  qos_profile_parameter_events, **quiet_sub)
         self._get_params = self.create_client(GetParameters, f'{self._gait_node}/get_parameters')
         # peaks: the node's ERROR threshold (default: the servo's peak rating); heating: the

@@ -21,6 +21,7 @@ import numpy as np
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 
+from fumsnake_description import topics
 from fumsnake_dynamics.gait_follower import MIRROR_TOL_RAD
 from fumsnake_dynamics.governor import (
     SCALED_PARAMETERS,
@@ -126,7 +127,7 @@ class GovernorLink:
         self.holding = ''
         self.jams = DriverJams()
         self._was_jammed = False
-        self._diagnostics = node.create_subscription(DiagnosticArray, '/diagnostics',
+        self._diagnostics = node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                                      self._on_diagnostics, 50)
         self._schema_params.guard(check=self._validate, apply=self._apply)
         node.create_timer(self.params.period_s, self.trigger)

@@ -22,6 +22,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from fumsnake_description import topics
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_gait.gait import (
     PARAMETER_NAMES,
@@ -44,7 +45,7 @@ from fumsnake_nodekit.ros_node import (
 from fumsnake_nodekit.ros_schema import NodeParameters
 
 NODE_NAME = GAIT_NODE.node
-COMMAND_TOPIC = '/fumsnake/joint_commands'
+COMMAND_TOPIC = topics.JOINT_COMMANDS
 DIAGNOSTICS_PERIOD_S = 1.0
 #: For this long after its first command a publishing rate under half of ``rate_hz`` is WARN,
 #: not ERROR: the stack's other nodes start on the same CPUs (seven of them on a loaded 2-core

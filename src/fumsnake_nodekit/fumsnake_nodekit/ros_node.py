@@ -23,6 +23,7 @@ from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from fumsnake_description import topics
 from fumsnake_description.errors import ConfigError
 from fumsnake_nodekit.levels import Level, as_level
 
@@ -56,7 +57,7 @@ def destroyed_if_init_fails(init):
 #: a reliable reader that falls behind for a moment (a recorder on a loaded board, a base
 #: station over Wi-Fi) catches up instead of losing messages; a live reader sees no delay.
 STREAM_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-DIAGNOSTICS_TOPIC = '/diagnostics'
+DIAGNOSTICS_TOPIC = topics.DIAGNOSTICS
 #: Longest wait of an executor spun by :func:`run_node` with ``executor_factory`` (s): the
 #: latency of a Ctrl-C / SIGTERM stop.
 SPIN_POLL_S = 0.1

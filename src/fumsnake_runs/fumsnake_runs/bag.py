@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fumsnake_description import topics
 from fumsnake_runs.bag_scan import BagScan, needs_rosbags
 from fumsnake_runs.errors import BagError, DamagedBag, UnreadableBag
 from fumsnake_runs.losses import Loss, Recovery
@@ -22,14 +23,14 @@ from fumsnake_runs.losses import Loss, Recovery
 __all__ = ['BagError', 'DamagedBag', 'DiagnosticSample', 'JointSeries', 'Run', 'TopicStats',
            'UnreadableBag', 'WrenchSeries', 'read_run']
 
-COMMAND_TOPIC = '/fumsnake/joint_commands'
-JOINT_STATES_TOPIC = '/joint_states'
-PREDICTED_TOPIC = '/fumsnake/predicted_effort'
-DIAGNOSTICS_TOPIC = '/diagnostics'
+COMMAND_TOPIC = topics.JOINT_COMMANDS
+JOINT_STATES_TOPIC = topics.JOINT_STATES
+PREDICTED_TOPIC = topics.PREDICTED_EFFORT
+DIAGNOSTICS_TOPIC = topics.DIAGNOSTICS
 #: The simulated robot's ground truth (fumsnake_sim plant node), and the model's odometry.
-PLANT_JOINTS_TOPIC = '/fumsnake/plant/joint_states'
-PLANT_ODOMETRY_TOPIC = '/fumsnake/plant/odometry'
-MODEL_ODOMETRY_TOPIC = '/fumsnake/model/odometry'
+PLANT_JOINTS_TOPIC = topics.PLANT_JOINT_STATES
+PLANT_ODOMETRY_TOPIC = topics.PLANT_ODOMETRY
+MODEL_ODOMETRY_TOPIC = topics.MODEL_ODOMETRY
 #: Per-link contact wrenches: the load cells' (``/fumsnake/<link>/contact_wrench``, link frame)
 #: and the plant's truth (``/fumsnake/plant/<link>/contact_wrench``).
 WRENCH_SUFFIX = '/contact_wrench'

@@ -515,9 +515,3 @@ def load_camera_info(path: str | Path | None) -> CameraInfoData:
     resolved = resolve_config_path(path or DEFAULT_CAMERA_INFO)
     data = read_yaml(resolved, SensorsConfigError)
     return parse_camera_info(data, source=str(resolved))
-
-
-def camera_info_topic(image_topic: str) -> str:
-    """image_transport naming: ``/ns/image_raw`` → ``/ns/camera_info``."""
-    ns = image_topic.rsplit('/', 1)[0] if '/' in image_topic else ''
-    return f'{ns}/camera_info' if ns or image_topic.startswith('/') else 'camera_info'

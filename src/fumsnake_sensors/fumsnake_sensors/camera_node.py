@@ -19,6 +19,7 @@ import time
 from rclpy.exceptions import NameValidationException
 from sensor_msgs.msg import CameraInfo, CompressedImage
 
+from fumsnake_description import topics
 from fumsnake_nodekit.ros_node import STREAM_QOS, destroyed_if_init_fails, make_status
 from fumsnake_sensors.camera import (
     BackendUnavailableError,
@@ -27,7 +28,6 @@ from fumsnake_sensors.camera import (
     RtspFrame,
     RtspStream,
     StreamUrl,
-    camera_info_topic,
     load_camera_info,
     open_mjpeg,
     pyav_version,
@@ -76,7 +76,7 @@ class CameraNode(ReaderNode):
         info = load_camera_info(p.camera_info)
         self._info_msg = camera_info_msg(info, p.frame_id)
         self.image_topic = f'{p.image_topic}/compressed'
-        self.info_topic = camera_info_topic(p.image_topic)
+        self.info_topic = topics.camera_info(p.image_topic)
         try:
             self._image_pub = self.create_publisher(CompressedImage, self.image_topic,
                                                     STREAM_QOS)

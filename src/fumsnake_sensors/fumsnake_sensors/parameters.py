@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from fumsnake_description import topics
 from fumsnake_nodekit.param_schema import Schema, Spec, non_empty, not_above, not_below
 from fumsnake_nodekit.startup import STARTUP_TIMEOUT_S
 from fumsnake_sensors.camera import RTSP_TRANSPORTS, StreamUrl
@@ -41,7 +42,7 @@ LINK_SENSORS_NODE = Schema('link_sensors_node', (
          'round(rate_hz / ir_rate_hz), at most `rate_hz`; Sharp-class rangers update every '
          '~38 ms, so 100 Hz would repeat each reading four times', unit='Hz',
          range='[0.1, 500]'),
-    Spec('topic_prefix', 'str', '/fumsnake', 'topics are `<topic_prefix>/<link>/...`',
+    Spec('topic_prefix', 'str', topics.NAMESPACE, 'topics are `<topic_prefix>/<link>/...`',
          check=_absolute),
     Spec('silent_timeout_s', 'float', 0.5, 'a board with no good frame for this long is ERROR',
          unit='s', range='[0.01, 60]', read_only=False),
@@ -67,7 +68,7 @@ CAMERA_NODE = Schema('camera_node', (
     Spec('url', 'str', 'http://127.0.0.1:8080/stream', 'camera stream: `http://` (MJPEG, passed '
          'through) or `rtsp://` (H.264, decoded with PyAV and re-encoded as JPEG); '
          '`user:password@` in the URL for authentication', check=_url),
-    Spec('image_topic', 'str', '/fumsnake/head_camera/image_raw', 'image_transport base topic; '
+    Spec('image_topic', 'str', topics.HEAD_CAMERA_IMAGE, 'image_transport base topic; '
          'images go to `<image_topic>/compressed`, CameraInfo to `<namespace>/camera_info`',
          check=_topic),
     Spec('frame_id', 'str', 'head_camera_optical', 'optical frame of the camera (REP-103: z '

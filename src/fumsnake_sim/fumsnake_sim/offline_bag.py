@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fumsnake_description import topics
 from fumsnake_runs.bag_writer import BagWriter, TopicInfo
 from fumsnake_sim import offline
 from fumsnake_sim.plant import Plant
@@ -124,14 +125,14 @@ def record(plant: Plant, source: offline.Source, duration_s: float, bag: Path, *
         point = msgs.trajectory_msgs__msg__JointTrajectoryPoint(
             positions=q, velocities=qd, accelerations=qdd, effort=np.zeros(0),
             time_from_start=msgs.builtin_interfaces__msg__Duration(sec=0, nanosec=0))
-        write('/fumsnake/joint_commands', 'trajectory_msgs/msg/JointTrajectory',
+        write(topics.JOINT_COMMANDS, 'trajectory_msgs/msg/JointTrajectory',
               msgs.trajectory_msgs__msg__JointTrajectory(header=header(t_ns), joint_names=joints,
                                                          points=[point]), t_ns)
         torque = plant.joint_torques()
         counts = np.clip(np.round(torque / full_scale * LOAD_FULL_SCALE), -LOAD_FULL_SCALE,
                          LOAD_FULL_SCALE)
         position, velocity = plant.joint_positions(), plant.joint_velocities()
-        write('/joint_states', 'sensor_msgs/msg/JointState',
+        write(topics.JOINT_STATES, 'sensor_msgs/msg/JointState',
               JointState(header=header(t_ns), name=joints, position=position,
                          velocity=velocity, effort=counts * full_scale / LOAD_FULL_SCALE), t_ns)
         times.append(t)
@@ -142,21 +143,21 @@ def record(plant: Plant, source: offline.Source, duration_s: float, bag: Path, *
             for i, link in enumerate(links):
                 exact = wrenches[i]
                 measured = exact[:3] * gain[i] + rng.normal(0.0, noise.sigma_n, 3)
-                for topic, f in ((f'/fumsnake/{link}/contact_wrench', measured),
-                                 (f'/fumsnake/plant/{link}/contact_wrench', exact[:3])):
+                for topic, f in ((topics.contact_wrench(link), measured),
+                                 (topics.contact_wrench(link, topics.PLANT_PREFIX), exact[:3])):
                     write(topic, 'geometry_msgs/msg/WrenchStamped',
                           msgs.geometry_msgs__msg__WrenchStamped(
                               header=header(t_ns, link),
                               wrench=msgs.geometry_msgs__msg__Wrench(
                                   force=Vector3(x=f[0], y=f[1], z=f[2]),
                                   torque=Vector3(x=exact[3], y=exact[4], z=exact[5]))), t_ns)
-            write('/fumsnake/plant/joint_states', 'sensor_msgs/msg/JointState',
+            write(topics.PLANT_JOINT_STATES, 'sensor_msgs/msg/JointState',
                   JointState(header=header(t_ns, 'world'), name=joints, position=position,
                              velocity=velocity, effort=torque), t_ns)
-            write('/fumsnake/plant/odometry', 'nav_msgs/msg/Odometry',
+            write(topics.PLANT_ODOMETRY, 'nav_msgs/msg/Odometry',
                   _odometry(msgs, plant, header(t_ns, 'world')), t_ns)
         if k % diag_every == 0:
-            write('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
+            write(topics.DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray',
                   _diagnostics(msgs, robot, plant, header(t_ns)), t_ns)
         if k < n:
             plant.step(steps)

@@ -32,10 +32,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from tf2_msgs.msg import TFMessage
 
+from fumsnake_description import topics
 from fumsnake_description.frames import (
     ODOM_FRAME,
-    TF_STATIC_TOPIC,
-    TF_TOPIC,
     ground_pose,
     link_from_tail_joint,
     plant_frame,
@@ -59,7 +58,7 @@ from fumsnake_sim.plant_process import PlantProcess, PlantSpec
 from fumsnake_sim.scene import load_world
 
 NAME = PLANT.node
-TOPIC_PREFIX = '/fumsnake/plant'
+TOPIC_PREFIX = topics.PLANT_PREFIX
 #: The plant's clock is behind the wall clock by more than this: WARN on /diagnostics, s.
 LAG_WARN_S = 0.05
 
@@ -82,18 +81,18 @@ class PlantNode(Node):
             raise
         self.links = self.robot.link_names
         self.joints = self.robot.joint_names
-        self.joint_pub = self.create_publisher(JointState, f'{TOPIC_PREFIX}/joint_states',
+        self.joint_pub = self.create_publisher(JointState, topics.PLANT_JOINT_STATES,
                                                STREAM_QOS)
-        self.odom_pub = self.create_publisher(Odometry, f'{TOPIC_PREFIX}/odometry', STREAM_QOS)
-        self.poses_pub = self.create_publisher(PoseArray, f'{TOPIC_PREFIX}/link_poses',
+        self.odom_pub = self.create_publisher(Odometry, topics.PLANT_ODOMETRY, STREAM_QOS)
+        self.poses_pub = self.create_publisher(PoseArray, topics.PLANT_LINK_POSES,
                                                STREAM_QOS)
         self.wrench_pubs = [self.create_publisher(WrenchStamped,
-                                                  f'{TOPIC_PREFIX}/{link}/contact_wrench',
+                                                  topics.contact_wrench(link, TOPIC_PREFIX),
                                                   STREAM_QOS) for link in self.links]
         # fixed-layout messages: serialized once, stamp and values rewritten per sample
         self._raw_wrenches = [RawWrench(WrenchStamped(header=Header(frame_id=plant_frame(link))))
                               for link in self.links]
-        self.tf_pub = self.create_publisher(TFMessage, TF_TOPIC, STREAM_QOS)
+        self.tf_pub = self.create_publisher(TFMessage, topics.TF, STREAM_QOS)
         self._tf_msg = TFMessage(transforms=[
             _transform(self.frame_id, plant_frame(link)) for link in self.links])
         self._publish_odom_origin(load_world(values['scene']).start)
@@ -109,7 +108,7 @@ class PlantNode(Node):
     def _publish_odom_origin(self, start) -> None:
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.tf_static_pub = self.create_publisher(TFMessage, TF_STATIC_TOPIC, latched)
+        self.tf_static_pub = self.create_publisher(TFMessage, topics.TF_STATIC, latched)
         origin = _transform(self.frame_id, ODOM_FRAME)
         origin.header.stamp = self.get_clock().now().to_msg()
         _fill(origin, *ground_pose(start.x_m, start.y_m, math.radians(start.yaw_deg)))
