@@ -398,17 +398,15 @@ def finish(install: Install, run_dir: Path, *, plots: bool = True) -> int:
 
 
 def goal_joint_angles_deg(goals: list[dict], robot) -> dict[int, float]:
-    """Largest |joint angle| (deg) each servo was ever told to go to, from its goal registers.
+    """Largest |joint angle| (deg) each servo was ever told to go to, from its goal registers
+    (the driver's own conversion, ``rx64.JointMapping``, with the robot config's sign and zero
+    offset)."""
+    from fumsnake_driver.rx64 import JointMapping
 
-    Register 0..1023 spans 0..300 deg with 512 at the centre; the joint angle is
-    ``sign * (servo angle - zero offset)`` (robot config).
-    """
-    servos = {s.id: s for s in robot.servos}
+    mappings = {s.id: JointMapping.of(s, robot.joint_limit_rad) for s in robot.servos}
     worst: dict[int, float] = {}
     for write in goals:
-        servo = servos[write['id']]
-        servo_deg = (write['value'] - 512) * 300.0 / 1023.0
-        joint_deg = servo.sign * (servo_deg - math.degrees(servo.zero_offset_rad))
+        joint_deg = math.degrees(mappings[write['id']].to_joint(write['value']))
         worst[write['id']] = max(worst.get(write['id'], 0.0), abs(joint_deg))
     return worst
 

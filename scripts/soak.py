@@ -441,7 +441,9 @@ def goals_beyond(goals_path: Path, robot) -> tuple[int, int]:
     """(goal writes beyond the joint limit, goal writes) from the mock bus's JSON lines."""
     if not goals_path.exists():
         return 0, 0
-    servos = {s.id: s for s in robot.servos}
+    from fumsnake_driver.rx64 import JointMapping
+
+    mappings = {s.id: JointMapping.of(s, robot.joint_limit_rad) for s in robot.servos}
     limit = math.degrees(robot.joint_limit_rad)
     beyond = total = 0
     for line in goals_path.read_text().splitlines():
@@ -449,9 +451,7 @@ def goals_beyond(goals_path: Path, robot) -> tuple[int, int]:
             continue
         write = json.loads(line)
         total += 1
-        servo = servos[write['id']]
-        servo_deg = (write['value'] - 512) * 300.0 / 1023.0
-        joint_deg = servo.sign * (servo_deg - math.degrees(servo.zero_offset_rad))
+        joint_deg = math.degrees(mappings[write['id']].to_joint(write['value']))
         beyond += abs(joint_deg) > limit + 1e-9
     return beyond, total
 

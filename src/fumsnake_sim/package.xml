@@ -21,6 +21,8 @@
   <exec_depend>fumsnake_sensors</exec_depend>
   <exec_depend>fumsnake_gait</exec_depend>
   <exec_depend>fumsnake_dynamics</exec_depend>
+  <!-- the RX-64's units (rx64): the servo law's factory registers, the bag's Present Load -->
+  <exec_depend>fumsnake_driver</exec_depend>
   <!-- run_plant's bag (offline_bag) -->
   <exec_depend>fumsnake_runs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -18,6 +18,21 @@ def test_control_table_layout():
     assert sum(r.size for r in rx64.CONTROL_TABLE) == 50
 
 
+def test_the_mapping_of_a_configured_servo_is_the_e_manuals_formula():
+    """JointMapping.of: the one register <-> joint conversion (the driver, the mock bus, the
+    run's and the soak's goal summaries): servo angle = (register - 512) x 300/1023 deg, joint
+    = sign x (servo angle - zero offset)."""
+    from fumsnake_description.robot_config import load_robot_config
+
+    robot = load_robot_config('fumsnake5.yaml')
+    for servo in robot.servos:
+        m = JointMapping.of(servo, robot.joint_limit_rad)
+        assert m == JointMapping(servo.sign, servo.zero_offset_rad, robot.joint_limit_rad)
+        for register in (410, 512, 600):
+            expected = servo.sign * ((register - 512) * 300 / 1023
+                                     - math.degrees(servo.zero_offset_rad))
+            assert math.degrees(m.to_joint(register)) == pytest.approx(expected, abs=1e-12)
+
 def test_limits_30_degrees_centre():
     m = JointMapping(1, 0.0, math.radians(30))
     # 30 deg / (300/1023 deg) = 102.3 units -> 512 +- 102

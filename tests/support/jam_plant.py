@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from fumsnake_description.robot_config import RobotConfig
+from fumsnake_driver import rx64
 from fumsnake_driver.jam import (
     GOAL_TRAVEL_UNITS,
     PROBE_SLOPE_UNITS,
@@ -34,9 +35,9 @@ from fumsnake_sim import offline
 from fumsnake_sim.plant import Plant
 from fumsnake_sim.world import World
 
-UNIT_RAD = math.radians(300.0 / 1023.0)
+UNIT_RAD = rx64.POSITION_UNIT_RAD
 PERIOD_S = 0.01
-LOAD_FULL_SCALE = 1023
+LOAD_FULL_SCALE = rx64.LOAD_FULL_SCALE
 #: The goal has moved away from a locked shaft when it is this far from it: beyond the RX-64's
 #: compliance margin (1 unit), its resolution and one unit of flicker (1.2°).
 AWAY_UNITS = 4

@@ -262,9 +262,9 @@ class Controller:
         missing = [j for j in self.joint_names if j not in by_joint]
         if missing:
             raise ValueError(f'robot config has no servo for joints {missing}')
-        self.channels = [ServoChannel(by_joint[j], rx64.JointMapping(
-            by_joint[j].sign, by_joint[j].zero_offset_rad, config.joint_limit_rad))
-            for j in self.joint_names]
+        self.channels = [ServoChannel(by_joint[j],
+                                      rx64.JointMapping.of(by_joint[j], config.joint_limit_rad))
+                         for j in self.joint_names]
         self._state_requests = [(ch.spec.id, STATE_ADDRESS, STATE_LENGTH)
                                 for ch in self.channels]
         self.stall_torque_nm = config.servo_model.available_stall_torque_nm

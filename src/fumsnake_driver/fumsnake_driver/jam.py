@@ -48,6 +48,8 @@ from dataclasses import dataclass
 import enum
 import math
 
+from fumsnake_driver import rx64
+
 #: A shaft whose position readings stay within this many units is standing still: one unit of
 #: resolution (0.29°) plus one of quantisation flicker or gear backlash.
 STILL_BAND_UNITS = 2
@@ -177,7 +179,7 @@ class JamSettings:
     #: 0 = the compliance band (margin + slope) plus the still band
     held_error_units: float = 0.0
     #: rad per position unit
-    unit_rad: float = math.radians(300.0 / 1023.0)
+    unit_rad: float = rx64.POSITION_UNIT_RAD
 
     def __post_init__(self):
         if not (math.isfinite(self.hold_s) and self.hold_s > 0):

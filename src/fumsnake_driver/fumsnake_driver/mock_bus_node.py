@@ -14,6 +14,7 @@ runtime; ground truth (every goal register value written) goes to a JSON-lines f
 from __future__ import annotations
 
 import json
+import math
 import sys
 import threading
 
@@ -58,13 +59,12 @@ class MockBusNode(Node):
                                no_load_speed_rad_s=model.no_load_speed_rad_s,
                                supply_voltage_v=model.supply_voltage_v,
                                overload_trip_s=values['overload_trip_s'])
-        self.by_id = {s.id: s for s in self.config.servos}
-        initial = {}
-        for sid in servo_ids:
-            spec = self.by_id.get(sid)
-            if spec is not None:
-                initial[sid] = round(rx64.POSITION_CENTRE
-                                     + spec.zero_offset_rad / rx64.POSITION_UNIT_RAD)
+        #: register <-> joint angle of each servo the robot config lists (rx64, the one place)
+        self._mappings = {s.id: rx64.JointMapping.of(s, self.config.joint_limit_rad)
+                          for s in self.config.servos}
+        # each servo at its joint's zero
+        initial = {sid: round(self._mappings[sid].register_float(0.0))
+                   for sid in servo_ids if sid in self._mappings}
         self.fault_values = {name: values[name] for name in FAULT_NAMES}
         faults = self._faults_from(self.fault_values)
         spec = MockBusSpec(config=self.config, servo_ids=tuple(servo_ids),
@@ -131,10 +131,9 @@ class MockBusNode(Node):
                                                 w.value)
                 self.goal_max[w.servo_id] = max(self.goal_max.get(w.servo_id, w.value),
                                                 w.value)
-                spec = self.by_id.get(w.servo_id)
-                zero = (rx64.POSITION_CENTRE if spec is None else
-                        rx64.POSITION_CENTRE + spec.zero_offset_rad / rx64.POSITION_UNIT_RAD)
-                deg = abs(w.value - zero) * 300.0 / 1023.0
+                mapping = self._mappings.get(w.servo_id) or rx64.JointMapping(
+                    1, 0.0, self.config.joint_limit_rad)   # an ID the robot config lacks
+                deg = math.degrees(abs(mapping.to_joint(w.value)))
                 self.max_abs_goal_deg[w.servo_id] = max(
                     self.max_abs_goal_deg.get(w.servo_id, 0.0), deg)
             if self._truth_file is not None and not self._truth_file.closed:

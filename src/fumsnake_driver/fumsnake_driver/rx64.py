@@ -193,6 +193,12 @@ class JointMapping:
             raise ValueError('joint range does not fit the servo range 0..1023 '
                              f'(zero offset {math.degrees(self.zero_offset_rad):.1f} deg)')
 
+    @classmethod
+    def of(cls, servo, limit_rad: float) -> JointMapping:
+        """The mapping of one servo of the robot config (``servo``: its ``ServoSpec``, with
+        ``sign`` and ``zero_offset_rad``) for the joint limit ``limit_rad``."""
+        return cls(servo.sign, servo.zero_offset_rad, limit_rad)
+
     # cached: the control loop asks for these several times per servo and cycle
     @functools.cached_property
     def _zero_register(self) -> float:

@@ -31,12 +31,11 @@ from pathlib import Path
 import numpy as np
 
 from fumsnake_description import topics
+from fumsnake_driver.rx64 import LOAD_FULL_SCALE
 from fumsnake_runs.bag_writer import BagWriter, TopicInfo
 from fumsnake_sim import offline
 from fumsnake_sim.plant import Plant
 
-#: Present Load full scale (counts), RX-64.
-LOAD_FULL_SCALE = 1023
 #: The RX-64's Temperature Limit register default (its overheating alarm), deg C.
 TEMPERATURE_LIMIT_C = 80.0
 DEFAULT_T0_NS = 1_700_000_000 * 1_000_000_000

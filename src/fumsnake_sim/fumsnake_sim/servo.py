@@ -39,6 +39,7 @@ from numba import njit
 import numpy as np
 
 from fumsnake_description.robot_config import RobotConfig
+from fumsnake_driver.rx64 import POSITION_UNIT_RAD
 from fumsnake_nodekit.plant_port import COMMAND_FIELDS, STATE_FIELDS
 from fumsnake_sim.errors import SimConfigError
 
@@ -52,7 +53,6 @@ C_CW_SLOPE, C_CCW_SLOPE, C_PUNCH = _C['cw_slope_rad'], _C['ccw_slope_rad'], _C['
 C_EXTERNAL, C_STUCK = _C['external_torque_nm'], _C['stuck']
 S_POSITION, S_VELOCITY, S_TORQUE = _S['position_rad'], _S['velocity_rad_s'], _S['torque_nm']
 S_TEMPERATURE, S_SATURATED, S_TIME = _S['temperature_c'], _S['saturated_s'], _S['sim_time_s']
-POSITION_UNIT_RAD = math.radians(300.0 / 1023.0)
 
 
 @dataclass(frozen=True)

@@ -94,7 +94,8 @@ class MockBus:
                 if plant.covers(i):
                     initial[i] = round(rx64.POSITION_CENTRE + plant.initial_position_rad(i)
                                        / rx64.POSITION_UNIT_RAD)
-        self.servos = [ServoEmulator(i, physics, initial_position=initial.get(i, 512))
+        self.servos = [ServoEmulator(i, physics,
+                                     initial_position=initial.get(i, rx64.POSITION_CENTRE))
                        for i in servo_ids]
         self.faults = Faults()
         self.stats = BusStats()

@@ -47,8 +47,8 @@ def servo_torques(config: RobotConfig, positions_reg: dict[int, float]) -> dict[
     for servo_id, register in positions_reg.items():
         spec = by_id.get(servo_id)
         if spec is not None:
-            angle = (register - rx64.POSITION_CENTRE) * rx64.POSITION_UNIT_RAD
-            positions[spec.joint] = spec.sign * (angle - spec.zero_offset_rad)
+            mapping = rx64.JointMapping.of(spec, config.joint_limit_rad)
+            positions[spec.joint] = mapping.to_joint(register)
     joint_torques = gravity_joint_torques(config, positions)
     return {servo_id: by_id[servo_id].sign * joint_torques[by_id[servo_id].joint]
             for servo_id in positions_reg if servo_id in by_id}
