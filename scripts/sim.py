@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import math
 import os
 from pathlib import Path
 import shutil
@@ -356,8 +355,8 @@ def monitor(nodes, args, run_dir: Path, stop: threading.Event) -> int:
 
 
 def finish(install: Install, run_dir: Path, *, plots: bool = True) -> int:
-    """Analyse the bag with the installed ``analyze`` (its figures unless not ``plots``); add
-    the bus ground truth to the summary.
+    """Analyse the bag with the installed ``analyze`` (its figures unless not ``plots``), with
+    the mock bus's ground truth (``--goals``, ``--config``) at the end of the summary.
 
     A bag that is only partly readable (analyze's exit 3: the recorder did not close it, or
     part of it is damaged) is analysed as far as it reads, then reindexed into a standard bag
@@ -370,7 +369,8 @@ def finish(install: Install, run_dir: Path, *, plots: bool = True) -> int:
     bag = run_dir / 'bag'
     result = subprocess.run(
         [str(install.executable('fumsnake_runs', 'analyze')), str(bag), '--out',
-         str(run_dir), *(() if plots else ('--no-plots',))],
+         str(run_dir), '--goals', str(run_dir / 'goals.jsonl'), '--config',
+         str(run_dir / 'robot.yaml'), *(() if plots else ('--no-plots',))],
         env=install.env(), capture_output=True, text=True, timeout=300)
     status = 0
     if result.returncode == EXIT_PARTIAL:
@@ -384,48 +384,11 @@ def finish(install: Install, run_dir: Path, *, plots: bool = True) -> int:
         status = EXIT_PARTIAL
     elif result.returncode != 0:
         print(f'sim: analysis failed:\n{result.stderr}', file=sys.stderr)
-        (run_dir / 'summary.txt').write_text(f'Analysis of {bag} failed:\n{result.stderr}')
+        if not (run_dir / 'summary.txt').exists():  # analyze could not even write its error
+            (run_dir / 'summary.txt').write_text(f'Analysis of {bag} failed:\n{result.stderr}')
         status = 1
-    goals = [json.loads(line) for line in (run_dir / 'goals.jsonl').read_text().splitlines()
-             if line.strip().endswith('}')] if (run_dir / 'goals.jsonl').exists() else []
-    from fumsnake_description.robot_config import load_robot_config
-    robot = load_robot_config(str(run_dir / 'robot.yaml'))
-    extra = ground_truth_text(goals, robot)
-    with open(run_dir / 'summary.txt', 'a') as summary:
-        summary.write('\n' + extra)
-    print(result.stdout + '\n' + extra, end='')
+    print(result.stdout, end='')
     return status
-
-
-def goal_joint_angles_deg(goals: list[dict], robot) -> dict[int, float]:
-    """Largest |joint angle| (deg) each servo was ever told to go to, from its goal registers
-    (the driver's own conversion, ``rx64.JointMapping``, with the robot config's sign and zero
-    offset)."""
-    from fumsnake_driver.rx64 import JointMapping
-
-    mappings = {s.id: JointMapping.of(s, robot.joint_limit_rad) for s in robot.servos}
-    worst: dict[int, float] = {}
-    for write in goals:
-        joint_deg = math.degrees(mappings[write['id']].to_joint(write['value']))
-        worst[write['id']] = max(worst.get(write['id'], 0.0), abs(joint_deg))
-    return worst
-
-
-def ground_truth_text(goals: list[dict], robot) -> str:
-    """What reached the servos: goal writes and the largest |goal| per servo (deg)."""
-    if not goals:
-        return 'Mock bus ground truth: no goal writes recorded\n'
-    per_servo = goal_joint_angles_deg(goals, robot)
-    limit = math.degrees(robot.joint_limit_rad)
-    lines = [f'Mock bus ground truth: {len(goals)} goal writes; largest |joint goal| '
-             f'{max(per_servo.values()):.2f} deg (limit {limit:g})']
-    lines += [f'  servo {sid} ({servos_joint(robot, sid)}): {deg:.2f} deg'
-              for sid, deg in sorted(per_servo.items())]
-    return '\n'.join(lines) + '\n'
-
-
-def servos_joint(robot, servo_id: int) -> str:
-    return next(s.joint for s in robot.servos if s.id == servo_id)
 
 
 if __name__ == '__main__':

@@ -438,22 +438,11 @@ def read_bag(bag: Path, t0_ns: int, robot) -> tuple[dict[str, list[float]],
 
 
 def goals_beyond(goals_path: Path, robot) -> tuple[int, int]:
-    """(goal writes beyond the joint limit, goal writes) from the mock bus's JSON lines."""
-    if not goals_path.exists():
-        return 0, 0
-    from fumsnake_driver.rx64 import JointMapping
+    """(goal writes beyond the joint limit, goal writes) from the mock bus's goal-write file."""
+    from fumsnake_driver.mock.ground_truth import read_goal_writes, tally_of
 
-    mappings = {s.id: JointMapping.of(s, robot.joint_limit_rad) for s in robot.servos}
-    limit = math.degrees(robot.joint_limit_rad)
-    beyond = total = 0
-    for line in goals_path.read_text().splitlines():
-        if not line.strip().endswith('}'):
-            continue
-        write = json.loads(line)
-        total += 1
-        joint_deg = math.degrees(mappings[write['id']].to_joint(write['value']))
-        beyond += abs(joint_deg) > limit + 1e-9
-    return beyond, total
+    tally = tally_of(read_goal_writes(goals_path), robot)
+    return tally.beyond_limit, tally.writes
 
 
 def main(argv=None) -> int:

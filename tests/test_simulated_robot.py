@@ -20,6 +20,7 @@ from sensor_msgs.msg import JointState
 import yaml
 
 from fumsnake_description.robot_config import load_robot_config
+from fumsnake_driver.mock.ground_truth import read_goal_writes, tally_of
 import sim
 from support.bags import read_bag, read_run
 from support.sim_runs import DEFAULT_RUN_S, KERNELS_FILE, TRUTH_RATE_HZ
@@ -91,7 +92,7 @@ def test_no_goal_beyond_the_limit_ever_reached_the_bus(run):
     goals = [json.loads(line) for line in (run_dir / 'goals.jsonl').read_text().splitlines()
              if line.strip()]
     assert len(goals) > 8 * 500  # ~100 Hz x 8 servos
-    worst = sim.goal_joint_angles_deg(goals, ROBOT)
+    worst = tally_of(read_goal_writes(run_dir / 'goals.jsonl'), ROBOT).max_abs_goal_deg
     assert set(worst) == set(ROBOT.servo_ids)
     assert max(worst.values()) <= math.degrees(ROBOT.joint_limit_rad) + 1e-9
     assert max(worst.values()) > 20.0  # the gait did reach the servos (25 deg waves)

@@ -5,7 +5,7 @@
   <version>0.1.0</version>
   <description>
     A recorded run of the FUM-Snake 5 stack: its rosbag2 bag written, read whatever state it
-    is in, recovered, rewritten (reindex) and analysed (figures, plots). Pure: no rclpy; needs
+    is in, recovered, rewritten (reindex) and analysed (figures, plots, the mock bus's ground truth). Pure: no rclpy; needs
     no ROS installation.
   </description>
   <maintainer email="fumsnake@example.org">FUM-Snake 5 developers</maintainer>
@@ -15,6 +15,8 @@
   <exec_depend>fumsnake_description</exec_depend>
   <!-- the summary's levels and start-up grading -->
   <exec_depend>fumsnake_nodekit</exec_depend>
+  <!-- analyze's ground truth: the mock bus's goal-write file, read through rx64 -->
+  <exec_depend>fumsnake_driver</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -10,6 +10,7 @@ import pytest
 from fumsnake_runs.analyze import main
 from fumsnake_runs.bag import BagError, read_run
 from fumsnake_runs.figures import summarize
+from support.workspace import REPO
 
 T0_NS = 1_700_000_000 * 10**9
 W = 2 * math.pi * 0.5
@@ -161,6 +162,48 @@ def test_not_a_bag(tmp_path):
     with pytest.raises(BagError, match='not a readable rosbag2'):
         read_run(tmp_path)
     assert main([str(tmp_path / 'missing')]) == 2
+
+
+def write_goals(path, values):
+    path.write_text(''.join(json.dumps({'t_s': 0.01 * k, 'id': 1, 'value': v, 'accepted': True})
+                            + '\n' for k, v in enumerate(values)))
+
+
+def test_the_mock_bus_ground_truth_ends_the_summary(bag, tmp_path, capsys):
+    out, goals = tmp_path / 'analysis', tmp_path / 'goals.jsonl'
+    write_goals(goals, [512, 614, 600])
+    assert main([str(bag), '--out', str(out), '--no-plots', '--goals', str(goals),
+                 '--config', str(REPO / 'config' / 'fumsnake5.yaml')]) == 0
+    text = (out / 'summary.txt').read_text()
+    assert text.endswith('Mock bus ground truth: 3 goal writes; largest |joint goal| 29.91 deg '
+                         '(limit 30)\n  servo 1 (joint1_h): 29.91 deg\n')
+    assert text in capsys.readouterr().out
+    truth = json.loads((out / 'summary.json').read_text())['mock_bus_ground_truth']
+    assert truth['goal_writes'] == 3 and truth['goal_max'] == {'1': 614}
+
+
+def test_the_ground_truth_is_written_even_when_the_bag_is_unreadable(tmp_path, capsys):
+    out, goals = tmp_path / 'analysis', tmp_path / 'goals.jsonl'
+    write_goals(goals, [512])
+    assert main([str(tmp_path / 'missing'), '--out', str(out), '--goals', str(goals),
+                 '--config', 'fumsnake5.yaml']) == 2
+    text = (out / 'summary.txt').read_text()
+    assert text.startswith(f'Analysis of {tmp_path / "missing"} failed:\n')
+    assert 'not a readable rosbag2' in text and 'Mock bus ground truth: 1 goal writes' in text
+    assert 'not a readable rosbag2' in capsys.readouterr().err
+
+
+def test_goals_need_a_robot_config_and_a_missing_goal_file_is_no_writes(bag, tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main([str(bag), '--goals', str(tmp_path / 'goals.jsonl')])
+    assert '--goals and --config go together' in capsys.readouterr().err
+    out = tmp_path / 'analysis'
+    assert main([str(bag), '--out', str(out), '--no-plots', '--goals',
+                 str(tmp_path / 'goals.jsonl'), '--config', 'fumsnake5.yaml']) == 0
+    assert 'Mock bus ground truth: no goal writes recorded' in (out / 'summary.txt').read_text()
+    assert main([str(bag), '--out', str(out), '--no-plots', '--goals',
+                 str(tmp_path / 'goals.jsonl'), '--config', 'no_such_robot.yaml']) == 2
+    assert 'analyze: the ground truth:' in capsys.readouterr().err
 
 
 def test_the_tracking_warm_up_counts_from_the_first_command_not_the_first_measurement():

@@ -14,7 +14,6 @@ runtime; ground truth (every goal register value written) goes to a JSON-lines f
 from __future__ import annotations
 
 import json
-import math
 import sys
 import threading
 
@@ -23,8 +22,8 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_driver import rx64
 from fumsnake_driver.mock.bus import Faults
+from fumsnake_driver.mock.ground_truth import GoalFile, GoalTally
 from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
 from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_driver.parameters import MOCK_BUS
@@ -59,12 +58,10 @@ class MockBusNode(Node):
                                no_load_speed_rad_s=model.no_load_speed_rad_s,
                                supply_voltage_v=model.supply_voltage_v,
                                overload_trip_s=values['overload_trip_s'])
-        #: register <-> joint angle of each servo the robot config lists (rx64, the one place)
-        self._mappings = {s.id: rx64.JointMapping.of(s, self.config.joint_limit_rad)
-                          for s in self.config.servos}
+        self._truth = GoalTally.of_robot(self.config)  # registers -> joint angles: rx64
         # each servo at its joint's zero
-        initial = {sid: round(self._mappings[sid].register_float(0.0))
-                   for sid in servo_ids if sid in self._mappings}
+        initial = {sid: round(self._truth.mappings[sid].register_float(0.0))
+                   for sid in servo_ids if sid in self._truth.mappings}
         self.fault_values = {name: values[name] for name in FAULT_NAMES}
         faults = self._faults_from(self.fault_values)
         spec = MockBusSpec(config=self.config, servo_ids=tuple(servo_ids),
@@ -74,13 +71,8 @@ class MockBusNode(Node):
                            plant_port=values['plant_port'],
                            nice=int(values['serve_nice']), cpu=int(values['serve_cpu']))
         self._truth_lock = threading.Lock()
-        self.goal_writes = 0
-        self.refused_goals = 0
-        self.goal_min: dict[int, int] = {}
-        self.goal_max: dict[int, int] = {}
-        self.max_abs_goal_deg: dict[int, float] = {}
         path = values['ground_truth_path']
-        self._truth_file = open(path, 'a', encoding='utf-8') if path else None
+        self._truth_file = GoalFile(path) if path else None
         self.link_path = values['port']
         # the serving thread has its CPU to itself: none of this process's threads (executor,
         # DDS, the receiver started below) is woken onto it; the server still pins itself there
@@ -124,24 +116,9 @@ class MockBusNode(Node):
     def _take_goal_writes(self, writes) -> None:
         """A batch of goal writes from the server (receiver thread)."""
         with self._truth_lock:
-            for w in writes:
-                self.goal_writes += 1
-                self.refused_goals += not w.accepted
-                self.goal_min[w.servo_id] = min(self.goal_min.get(w.servo_id, w.value),
-                                                w.value)
-                self.goal_max[w.servo_id] = max(self.goal_max.get(w.servo_id, w.value),
-                                                w.value)
-                mapping = self._mappings.get(w.servo_id) or rx64.JointMapping(
-                    1, 0.0, self.config.joint_limit_rad)   # an ID the robot config lacks
-                deg = math.degrees(abs(mapping.to_joint(w.value)))
-                self.max_abs_goal_deg[w.servo_id] = max(
-                    self.max_abs_goal_deg.get(w.servo_id, 0.0), deg)
+            self._truth.add(writes)
             if self._truth_file is not None and not self._truth_file.closed:
-                for w in writes:
-                    self._truth_file.write(json.dumps({'t_s': round(w.t_s, 6),
-                                                       'id': w.servo_id, 'value': w.value,
-                                                       'accepted': w.accepted}) + '\n')
-                self._truth_file.flush()
+                self._truth_file.write(writes)
 
     def _on_server_exit(self, text: str) -> None:
         self.get_logger().error(f'{text}: the emulated servos are gone')
@@ -154,11 +131,7 @@ class MockBusNode(Node):
             return self._ground_truth(registers, status)
 
     def _ground_truth(self, registers: dict, status: dict) -> dict:
-        return {'goal_writes': self.goal_writes, 'refused_goals': self.refused_goals,
-                'goal_min': self.goal_min, 'goal_max': self.goal_max,
-                'max_abs_goal_deg': {k: round(v, 4) for k, v in self.max_abs_goal_deg.items()},
-                'max_abs_goal_deg_all': round(max(self.max_abs_goal_deg.values(), default=0.0),
-                                              4),
+        return {**self._truth.summary(),
                 **registers,
                 'load_source': status['load_source'],
                 'stats': status['stats']}
@@ -191,10 +164,10 @@ class MockBusNode(Node):
                       'dropped_replies': stats.get('dropped_replies', 0),
                       'corrupted_replies': stats.get('corrupted_replies', 0),
                       'skipped_bytes': stats.get('skipped_bytes', 0),
-                      'goal_writes': self.goal_writes, 'refused_goals': self.refused_goals,
+                      'goal_writes': self._truth.writes, 'refused_goals': self._truth.refused,
                       'load_source': status['load_source'],
                       'plant_age_s': -1.0 if plant_age is None else plant_age,
-                      'max_abs_goal_deg': max(self.max_abs_goal_deg.values(), default=0.0),
+                      'max_abs_goal_deg': self._truth.largest_abs_goal_deg,
                       'thread_errors': status['thread_errors'],
                       'last_thread_error': status['last_thread_error']}
         self.diagnostics.publish([make_status(f'{NODE_NAME}: bus', hardware_id=self.link_path,

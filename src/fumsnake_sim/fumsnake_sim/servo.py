@@ -39,7 +39,7 @@ from numba import njit
 import numpy as np
 
 from fumsnake_description.robot_config import RobotConfig
-from fumsnake_driver.rx64 import POSITION_UNIT_RAD
+from fumsnake_driver.rx64 import LOAD_FULL_SCALE, POSITION_UNIT_RAD, REGISTER_AT, Addr
 from fumsnake_nodekit.plant_port import COMMAND_FIELDS, STATE_FIELDS
 from fumsnake_sim.errors import SimConfigError
 
@@ -99,15 +99,23 @@ class ServoElectromechanics:
                          self.thermal_time_constant_s, self.ambient_c])
 
 
+def _factory(address: Addr) -> int:
+    """A register's power-up value (``rx64.CONTROL_TABLE``)."""
+    return REGISTER_AT[address].init
+
+
 def factory_command(n: int, goal_rad=None) -> np.ndarray:
-    """(n, len(COMMAND_FIELDS)): the RX-64's power-up registers (torque off, margin 1, slope 32,
-    punch 32, Torque Limit 100 %) with the goal at ``goal_rad``."""
+    """(n, len(COMMAND_FIELDS)): the RX-64's power-up registers (``rx64.CONTROL_TABLE``: torque
+    off, margin 1, slope 32, punch 32, Torque Limit 100 %) with the goal at ``goal_rad``."""
     cmd = np.zeros((n, len(COMMAND_FIELDS)))
     cmd[:, C_GOAL] = 0.0 if goal_rad is None else goal_rad
-    cmd[:, C_LIMIT] = 1.0
-    cmd[:, C_CW_MARGIN] = cmd[:, C_CCW_MARGIN] = POSITION_UNIT_RAD
-    cmd[:, C_CW_SLOPE] = cmd[:, C_CCW_SLOPE] = 32 * POSITION_UNIT_RAD
-    cmd[:, C_PUNCH] = 32 / 1023
+    cmd[:, C_ENABLED] = _factory(Addr.TORQUE_ENABLE)
+    cmd[:, C_LIMIT] = _factory(Addr.TORQUE_LIMIT) / LOAD_FULL_SCALE
+    cmd[:, C_CW_MARGIN] = _factory(Addr.CW_COMPLIANCE_MARGIN) * POSITION_UNIT_RAD
+    cmd[:, C_CCW_MARGIN] = _factory(Addr.CCW_COMPLIANCE_MARGIN) * POSITION_UNIT_RAD
+    cmd[:, C_CW_SLOPE] = _factory(Addr.CW_COMPLIANCE_SLOPE) * POSITION_UNIT_RAD
+    cmd[:, C_CCW_SLOPE] = _factory(Addr.CCW_COMPLIANCE_SLOPE) * POSITION_UNIT_RAD
+    cmd[:, C_PUNCH] = _factory(Addr.PUNCH) / LOAD_FULL_SCALE
     return cmd
 
 

@@ -34,10 +34,11 @@ import time
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver import rx64
 from fumsnake_driver.mock.bus import Faults, MockBus
+from fumsnake_driver.mock.ground_truth import GoalWrite
 from fumsnake_driver.mock.loads import servo_torques
 from fumsnake_driver.mock.plant_link import PlantLink
 from fumsnake_driver.mock.pty_server import PtyServer
-from fumsnake_driver.mock.servo import GoalWrite, ServoPhysics
+from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_nodekit.child_process import ChildProcess
 from fumsnake_nodekit.os_scheduling import (
     ANY_CPU,

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import math
 
 from fumsnake_driver import rx64
+from fumsnake_driver.mock.ground_truth import GoalWrite
 from fumsnake_driver.protocol1 import BROADCAST_ID, ErrorBit, Instruction, Packet
 from fumsnake_driver.rx64 import Access, Addr
 
@@ -30,16 +31,6 @@ class ServoPhysics:
     thermal_time_constant_s: float = 60.0
     #: How long the load must exceed the torque limit before the overload alarm acts.
     overload_trip_s: float = 0.5
-
-
-@dataclass
-class GoalWrite:
-    """Ground truth: one goal position value written to a servo (accepted or not)."""
-
-    t_s: float
-    servo_id: int
-    value: int
-    accepted: bool
 
 
 class ServoEmulator:
