@@ -165,7 +165,8 @@ def measure_core(port: str, names, seconds: float, cpu: int) -> tuple[float, flo
     this thread (pinned to ``cpu`` for the measurement, as the node's bus loop would be)."""
     from fumsnake_description.robot_config import load_robot_config
     from fumsnake_driver.bus import Rx64Bus
-    from fumsnake_driver.controller import Controller, DriverSettings
+    from fumsnake_driver.controller import Controller
+    from fumsnake_driver.parameters import DriverSettings
     from fumsnake_nodekit.os_scheduling import set_thread_cpu
     config = load_robot_config('fumsnake5.yaml')
     ctrl = Controller(config, DriverSettings(loop_rate_hz=0.0), Rx64Bus(port, BAUD))
@@ -303,7 +304,7 @@ def main() -> int:
     from fumsnake_description.robot_config import load_robot_config
     from fumsnake_driver.bus import SLOW_LENGTH, STATE_LENGTH
     from fumsnake_driver.bus_process import BUS_LOOP_NICE
-    from fumsnake_driver.controller import DriverSettings
+    from fumsnake_driver.parameters import DriverSettings
 
     names = load_robot_config('fumsnake5.yaml').joint_names
     slow_period_s = DriverSettings().slow_read_period_s

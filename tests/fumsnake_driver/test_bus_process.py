@@ -18,10 +18,10 @@ from fumsnake_driver.bus_process import (
     _Loop,
     make_controller,
 )
-from fumsnake_driver.controller import DriverSettings
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.mock.bus import MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
+from fumsnake_driver.parameters import DriverSettings
 from support.sched import autogroup_enabled
 from support.workspace import wait_for
 

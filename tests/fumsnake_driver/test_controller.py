@@ -11,7 +11,7 @@ import pytest
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
 from fumsnake_driver.bus import Rx64Bus
-from fumsnake_driver.controller import MAX_GOAL_DT_S, Controller, DriverSettings, validate_command
+from fumsnake_driver.controller import MAX_GOAL_DT_S, Controller, validate_command
 from fumsnake_driver.errors import (
     BusError,
     CommandRejectedError,
@@ -23,6 +23,7 @@ from fumsnake_driver.jam import RETRY_S
 from fumsnake_driver.mock.bus import Faults, MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.mock.servo import ServoPhysics
+from fumsnake_driver.parameters import DriverSettings
 
 CONFIG = load_robot_config('fumsnake5.yaml')
 NAMES = CONFIG.joint_names

@@ -11,7 +11,7 @@ import pytest
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.bus_process import BusLoopSettings, make_controller
-from fumsnake_driver.controller import REJECT_KINDS, DriverSettings
+from fumsnake_driver.controller import REJECT_KINDS
 from fumsnake_driver.health import (
     BusHealth,
     CommErrors,
@@ -23,6 +23,7 @@ from fumsnake_driver.health import (
     servo_level,
     servo_status,
 )
+from fumsnake_driver.parameters import DriverSettings
 from fumsnake_nodekit.levels import Level
 from fumsnake_nodekit.startup import Startup
 

@@ -177,3 +177,26 @@ def test_a_subclass_of_the_settings_type_adds_what_is_derived():
     assert derived.period_s == pytest.approx(0.004)
     assert repr(derived).startswith('test_a_subclass_of_the_settings_type_adds_what_is_derived.'
                                     '<locals>.Derived(rate_hz=250.0,')
+
+
+def test_the_settings_type_defaults_to_the_schema_and_validates_what_it_is_given():
+    settings_type = SCHEMA.settings_type('DemoSettings')
+    settings = settings_type()
+    assert settings == settings_type.from_values(SCHEMA.defaults())
+    a, b = settings_type(), settings_type()
+    assert a.ids == [] and a.ids is not b.ids  # an array default is a copy each time
+    assert settings_type(rate_hz=50).rate_hz == 50.0  # an int for a float, as int_as_float
+    assert isinstance(settings_type(rate_hz=50).rate_hz, float)
+    with pytest.raises(ParameterRangeError, match=r'^rate_hz must be a finite number > 0'):
+        settings_type(rate_hz=0.0)
+    with pytest.raises(ParameterRangeError, match='delay_us .*in steps of 2'):
+        settings_type(delay_us=3)
+    with pytest.raises(ParameterTypeError, match='^flag must be a bool'):
+        settings_type(flag=1)
+    with pytest.raises(ParameterRuleError, match='^high_s must be >= low_s'):
+        settings_type(low_s=2.0, high_s=1.0)
+    with pytest.raises(ValueError, match='ids'):  # a ParameterError is a ValueError
+        settings_type(ids=[300])
+    import dataclasses
+    with pytest.raises(ParameterRangeError, match='fraction'):
+        dataclasses.replace(settings, fraction=2.0)

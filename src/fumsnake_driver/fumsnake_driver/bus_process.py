@@ -40,13 +40,13 @@ import os
 import signal
 import threading
 import time
+from typing import TYPE_CHECKING
 
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver.bus import Rx64Bus
 from fumsnake_driver.controller import (
     REJECT_KINDS,
     Controller,
-    DriverSettings,
     JointSample,
     validate_command,
 )
@@ -63,6 +63,9 @@ from fumsnake_nodekit.os_scheduling import (
 )
 from fumsnake_nodekit.pacing import RateGate
 from fumsnake_nodekit.startup import STARTUP_TIMEOUT_S, Startup
+
+if TYPE_CHECKING:  # the schemas' module imports this one
+    from fumsnake_driver.parameters import DriverSettings
 
 _LOG = logging.getLogger('fumsnake_driver.bus_process')
 #: Niceness of the bus loop process: it runs ahead of the node's other work and of other

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import math
 import struct
 import threading
+from typing import TYPE_CHECKING
 
 from fumsnake_description.robot_config import RobotConfig, ServoSpec
 from fumsnake_driver import rx64
@@ -40,7 +41,6 @@ from fumsnake_driver.health import (
     ServoHealth,
 )
 from fumsnake_driver.jam import (
-    DEFAULT_HOLD_S,
     PROBE_SLOPE_UNITS,
     Action,
     JamDetector,
@@ -51,6 +51,9 @@ from fumsnake_driver.jam import (
 )
 from fumsnake_driver.protocol1 import ErrorBit, error_names, u16
 from fumsnake_driver.rx64 import Addr
+
+if TYPE_CHECKING:  # its schema's module imports this one's package modules
+    from fumsnake_driver.parameters import DriverSettings
 
 #: One servo's SYNC_WRITE slice: Goal Position (30) and Moving Speed (32), little-endian.
 _GOAL_SLICE = struct.Struct('<HH')
@@ -64,72 +67,9 @@ SLOPE_RETRY_S = 1.0
 #: Kinds of a rejected command (CommandRejectedError.kind), each counted as rejected_<kind>:
 #: NaN/inf values, unknown/duplicate/missing joint names, wrong array lengths, not one point.
 REJECT_KINDS = ('nonfinite', 'names', 'lengths', 'points')
-
-
-@dataclass(frozen=True)
-class DriverSettings:
-    """Tunable behaviour of the driver (validated; the node fills it from its parameters)."""
-
-    command_timeout_s: float = 0.5
-    loop_rate_hz: float = 100.0
-    slow_read_period_s: float = 0.5
-    min_speed_rad_s: float = 0.3
-    speed_margin: float = 1.2
-    tracking_gain_per_s: float = 8.0
-    resume_speed_rad_s: float = 0.5
-    return_delay_us: int = 0
-    max_torque_fraction: float = 1.0
-    alarm_shutdown: int = int(ErrorBit.OVERLOAD | ErrorBit.OVERHEATING)
-    alarm_clear_s: float = 0.5
-    reconnect_min_s: float = 0.2
-    reconnect_max_s: float = 5.0
-    #: The jam detector (fumsnake_driver.jam): the goal error beyond which a servo holding its
-    #: load at the torque limit is jammed without its goal travelling (the held-load case), rad;
-    #: 0 = its compliance band (margin + slope, read from the servo) plus the still band.
-    stuck_error_rad: float = 0.0
-    #: ... and how long a still shaft must hold its load at the torque limit, s.
-    stuck_timeout_s: float = DEFAULT_HOLD_S
-    torque_on_start: bool = True
-    #: Speed limit of every goal, rad/s; 0 = the servo model's rated no-load speed at the
-    #: supply voltage (a value above that is refused by the Controller, which knows it).
-    max_goal_speed_rad_s: float = 0.0
-    #: Acceleration limit of every goal, rad/s² (the gait needs 1.6; at 200 a 100 Hz gait
-    #: passes unchanged and a reversal at full speed takes 54 ms instead of one write).
-    max_goal_accel_rad_s2: float = 200.0
-
-    def __post_init__(self):
-        for name in ('command_timeout_s', 'slow_read_period_s', 'min_speed_rad_s',
-                     'speed_margin', 'tracking_gain_per_s', 'resume_speed_rad_s',
-                     'alarm_clear_s', 'reconnect_min_s',
-                     'reconnect_max_s', 'stuck_timeout_s'):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f'{name} must be a finite number > 0, got {value}')
-        if not (math.isfinite(self.stuck_error_rad) and self.stuck_error_rad >= 0):
-            raise ValueError(f'stuck_error_rad must be >= 0 (0 = the compliance band), got '
-                             f'{self.stuck_error_rad}')
-        if not (math.isfinite(self.max_goal_accel_rad_s2) and self.max_goal_accel_rad_s2 > 0):
-            raise ValueError(f'max_goal_accel_rad_s2 must be a finite number > 0, got '
-                             f'{self.max_goal_accel_rad_s2}')
-        if not (math.isfinite(self.max_goal_speed_rad_s) and self.max_goal_speed_rad_s >= 0):
-            raise ValueError(f"max_goal_speed_rad_s must be >= 0 (0 = the servo's rated "
-                             f'speed), got {self.max_goal_speed_rad_s}')
-        if not (math.isfinite(self.loop_rate_hz) and self.loop_rate_hz >= 0):
-            raise ValueError(f'loop_rate_hz must be >= 0 (0 = as fast as the bus allows), '
-                             f'got {self.loop_rate_hz}')
-        if not 0 <= self.return_delay_us <= 508 or self.return_delay_us % 2:
-            raise ValueError(f'return_delay_us must be even, 0..508, got {self.return_delay_us}')
-        if not 0 < self.max_torque_fraction <= 1:
-            raise ValueError(f'max_torque_fraction must be in (0, 1], got '
-                             f'{self.max_torque_fraction}')
-        if not 0 <= self.alarm_shutdown <= 127:
-            raise ValueError(f'alarm_shutdown must be 0..127, got {self.alarm_shutdown}')
-        if self.reconnect_max_s < self.reconnect_min_s:
-            raise ValueError('reconnect_max_s must be >= reconnect_min_s')
-
-    @property
-    def max_torque_register(self) -> int:
-        return round(self.max_torque_fraction * rx64.LOAD_FULL_SCALE)
+#: The Alarm Shutdown register written to every servo: torque off on overload or overheating
+#: (the controller recovers them: docs/driver.md "Faults"); not a parameter.
+ALARM_SHUTDOWN_BITS = int(ErrorBit.OVERLOAD | ErrorBit.OVERHEATING)
 
 
 @dataclass(frozen=True)
@@ -402,7 +342,7 @@ class Controller:
             Addr.CCW_ANGLE_LIMIT: ccw,
             Addr.MAX_TORQUE: self.settings.max_torque_register,
             Addr.STATUS_RETURN_LEVEL: 2,
-            Addr.ALARM_SHUTDOWN: self.settings.alarm_shutdown,
+            Addr.ALARM_SHUTDOWN: ALARM_SHUTDOWN_BITS,
         }
 
     def _configure(self, ch: ServoChannel) -> None:
@@ -718,7 +658,7 @@ class Controller:
         """Alarm and jam detection on the state just read; True when the servo's alarm has
         stayed clear long enough for :meth:`_recover` (which the caller runs once the bus is
         free)."""
-        shutdown_bits = ch.error & self.settings.alarm_shutdown
+        shutdown_bits = ch.error & ALARM_SHUTDOWN_BITS
         recover = False
         tripped = self.torque_wanted and (ch.torque_limit_reg == 0 or shutdown_bits)
         if not ch.alarm and tripped and ch.torque_limit_reg == 0:

@@ -21,11 +21,10 @@ from trajectory_msgs.msg import JointTrajectory
 
 from fumsnake_description import topics
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_driver.bus_process import BusLoopSettings, BusProcess
-from fumsnake_driver.controller import DriverSettings
+from fumsnake_driver.bus_process import BusProcess
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.health import HealthGrader
-from fumsnake_driver.parameters import DRIVER_NODE
+from fumsnake_driver.parameters import DRIVER_NODE, DriverNodeSettings
 from fumsnake_nodekit.os_scheduling import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 from fumsnake_nodekit.param_schema import print_help_if_asked
 from fumsnake_nodekit.ros_command_sources import CommandSourceFilter
@@ -50,26 +49,14 @@ class DriverNode(Node):
         parameters = NodeParameters(self, DRIVER_NODE)
         values = parameters.declare()
         parameters.guard()   # every parameter is read-only
-        settings = DriverSettings(**{k: values[k] for k in (
-            'command_timeout_s', 'loop_rate_hz', 'slow_read_period_s', 'min_speed_rad_s',
-            'speed_margin', 'tracking_gain_per_s', 'resume_speed_rad_s', 'return_delay_us',
-            'max_torque_fraction', 'alarm_clear_s', 'reconnect_min_s', 'reconnect_max_s',
-            'stuck_error_rad', 'stuck_timeout_s', 'torque_on_start', 'max_goal_speed_rad_s',
-            'max_goal_accel_rad_s2')})
-        self.config = load_robot_config(values['robot_config'] or None)
-        self.port = values['port']
-        loop = BusLoopSettings(port=self.port, baud=int(values['baud']),
-                               reply_timeout_s=values['reply_timeout_s'],
-                               publish_period_s=1.0 / values['publish_rate_hz'],
-                               health_period_s=min(0.5, 0.5 / values['diagnostics_rate_hz']),
-                               nice=int(values['bus_loop_nice']),
-                               cpu=int(values['bus_loop_cpu']),
-                               own_session=bool(values['bus_loop_own_session']),
-                               startup_timeout_s=values['startup_timeout_s'])
+        node = DriverNodeSettings.from_values(values)
+        self.config = load_robot_config(node.robot_config or None)
+        self.port = node.port
+        loop = node.bus_loop()
         self._last_logged_error = ''
         self.sources = CommandSourceFilter(self, COMMAND_TOPIC, STREAM_QOS,
-                                           values['allowed_command_sources'],
-                                           max_rate_hz=values['max_command_rate_hz'])
+                                           node.allowed_command_sources,
+                                           max_rate_hz=node.max_command_rate_hz)
         self._refusing = ''
         self._grader = HealthGrader(NODE_NAME, self.port)
 
@@ -78,8 +65,8 @@ class DriverNode(Node):
         # the bus loop has its CPU to itself: none of this process's threads (executor, DDS,
         # the receiver started below) is woken onto it; the loop's process still starts there
         keep_threads_off_cpu(loop.cpu)
-        self.bus = BusProcess(self.config, settings, loop, on_sample=self._publish_joint_state,
-                              on_event=self._on_bus_event)
+        self.bus = BusProcess(self.config, node.controller(), loop,
+                              on_sample=self._publish_joint_state, on_event=self._on_bus_event)
         # unsubscribed while a refused publisher is on the topic: a flood of its commands
         # never reaches this process (bench_guard.py)
         self.sources.attach(lambda: self.create_subscription(
@@ -87,12 +74,12 @@ class DriverNode(Node):
             pause=True, on_block=self._on_sources_blocked, on_clear=self._on_sources_clear)
         self.create_service(Trigger, '~/estop', self._on_estop)
         self.create_service(SetBool, '~/torque_enable', self._on_torque_enable)
-        self.create_timer(1.0 / values['diagnostics_rate_hz'], self._publish_diagnostics)
+        self.create_timer(1.0 / node.diagnostics_rate_hz, self._publish_diagnostics)
         # a jam found or cleared is published at once, on the executor (the receiver thread
         # only triggers it)
         self._jam_report = self.create_guard_condition(self._publish_diagnostics)
         self.get_logger().info(f'driving {len(self.config.servos)} servos on {self.port} '
-                               f'at {values["baud"]} bps')
+                               f'at {node.baud} bps')
 
     # -- bus process (receiver thread) ---------------------------------------------------------
     def _on_bus_event(self, kind: str, text: str) -> None:

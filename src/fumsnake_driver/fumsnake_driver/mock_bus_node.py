@@ -26,7 +26,7 @@ from fumsnake_driver.mock.bus import Faults
 from fumsnake_driver.mock.ground_truth import GoalFile, GoalTally
 from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
 from fumsnake_driver.mock.servo import ServoPhysics
-from fumsnake_driver.parameters import MOCK_BUS
+from fumsnake_driver.parameters import MOCK_BUS, MockBusSettings
 from fumsnake_nodekit.levels import Level
 from fumsnake_nodekit.os_scheduling import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu
 from fumsnake_nodekit.param_schema import print_help_if_asked
@@ -42,7 +42,6 @@ from fumsnake_nodekit.ros_schema import NodeParameters
 NODE_NAME = MOCK_BUS.node
 #: The plant's last step older than this: the servo states are stale (ERROR), s.
 PLANT_STALE_S = 0.5
-FAULT_NAMES = tuple(s.name for s in MOCK_BUS if not s.read_only)
 
 
 class MockBusNode(Node):
@@ -50,37 +49,31 @@ class MockBusNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, MOCK_BUS)
-        values = self._schema_params.declare()
-        self.config = load_robot_config(values['robot_config'] or None)
-        servo_ids = values['servo_ids']
+        self.settings = v = MockBusSettings.from_values(self._schema_params.declare())
+        self.config = load_robot_config(v.robot_config or None)
         model = self.config.servo_model
         physics = ServoPhysics(stall_torque_nm=model.available_stall_torque_nm,
                                no_load_speed_rad_s=model.no_load_speed_rad_s,
                                supply_voltage_v=model.supply_voltage_v,
-                               overload_trip_s=values['overload_trip_s'])
+                               overload_trip_s=v.overload_trip_s)
         self._truth = GoalTally.of_robot(self.config)  # registers -> joint angles: rx64
         # each servo at its joint's zero
         initial = {sid: round(self._truth.mappings[sid].register_float(0.0))
-                   for sid in servo_ids if sid in self._truth.mappings}
-        self.fault_values = {name: values[name] for name in FAULT_NAMES}
-        faults = self._faults_from(self.fault_values)
-        spec = MockBusSpec(config=self.config, servo_ids=tuple(servo_ids),
-                           link_path=values['port'], baud=int(values['baud']),
-                           wire_timing=bool(values['wire_timing']), physics=physics,
-                           seed=int(values['seed']), initial_positions=initial,
-                           plant_port=values['plant_port'],
-                           nice=int(values['serve_nice']), cpu=int(values['serve_cpu']))
+                   for sid in v.servo_ids if sid in self._truth.mappings}
+        spec = MockBusSpec(config=self.config, servo_ids=tuple(v.servo_ids), link_path=v.port,
+                           baud=v.baud, wire_timing=v.wire_timing, physics=physics,
+                           seed=v.seed, initial_positions=initial, plant_port=v.plant_port,
+                           nice=v.serve_nice, cpu=v.serve_cpu)
         self._truth_lock = threading.Lock()
-        path = values['ground_truth_path']
-        self._truth_file = GoalFile(path) if path else None
-        self.link_path = values['port']
+        self._truth_file = GoalFile(v.ground_truth_path) if v.ground_truth_path else None
+        self.link_path = v.port
         # the serving thread has its CPU to itself: none of this process's threads (executor,
         # DDS, the receiver started below) is woken onto it; the server still pins itself there
         keep_threads_off_cpu(spec.cpu)
         if spec.plant_port:  # the plant may still be starting (a launch starts nodes together)
             wait_and_attach(spec.plant_port).close()
-        self.server = MockBusProcess(spec, faults, float(self.fault_values['supply_voltage_v']),
-                                     bool(self.fault_values['port_present']),
+        self.server = MockBusProcess(spec, self._faults_from(v), v.supply_voltage_v,
+                                     v.port_present,
                                      on_goal_writes=self._take_goal_writes,
                                      on_exit=self._on_server_exit)
         self._schema_params.guard(apply=self._on_set_parameters)
@@ -88,29 +81,28 @@ class MockBusNode(Node):
         self.create_service(Trigger, '~/ground_truth', self._on_ground_truth)
         self.diagnostics = DiagnosticsPublisher(self)
         self.create_timer(1.0, self._publish_diagnostics)
-        self.get_logger().info(f'mock RX-64 bus, IDs {servo_ids}, on {values["port"]} -> '
+        self.get_logger().info(f'mock RX-64 bus, IDs {v.servo_ids}, on {v.port} -> '
                                f'{self.server.status["pty"]} (wire timing '
-                               f'{"on" if values["wire_timing"] else "off"}; served from '
+                               f'{"on" if v.wire_timing else "off"}; served from '
                                f'process {self.server.pid})')
 
     # -- faults --------------------------------------------------------------------------------
     @staticmethod
-    def _faults_from(v: dict) -> Faults:
-        return Faults(absent_ids=frozenset(v['absent_ids']),
-                      drop_reply_rate=v['drop_reply_rate'],
-                      corrupt_checksum_rate=v['corrupt_checksum_rate'],
-                      extra_latency_s=v['extra_latency_s'], stuck_ids=frozenset(v['stuck_ids']),
-                      overload_ids=frozenset(v['overload_ids']))
+    def _faults_from(v: MockBusSettings) -> Faults:
+        return Faults(absent_ids=frozenset(v.absent_ids), drop_reply_rate=v.drop_reply_rate,
+                      corrupt_checksum_rate=v.corrupt_checksum_rate,
+                      extra_latency_s=v.extra_latency_s, stuck_ids=frozenset(v.stuck_ids),
+                      overload_ids=frozenset(v.overload_ids))
 
     def _on_set_parameters(self, changes: dict, values: dict) -> None:
-        new = {name: values[name] for name in FAULT_NAMES}
+        new = MockBusSettings.from_values(values)
         faults = self._faults_from(new)
-        present_changed = new['port_present'] != self.fault_values['port_present']
-        self.fault_values = new
-        self.server.set_faults(faults, new['supply_voltage_v'])
+        present_changed = new.port_present != self.settings.port_present
+        self.settings = new
+        self.server.set_faults(faults, new.supply_voltage_v)
         if present_changed:
-            self.server.set_present(new['port_present'])
-        self.get_logger().info(f'faults now {faults}, port_present={new["port_present"]}')
+            self.server.set_present(new.port_present)
+        self.get_logger().info(f'faults now {faults}, port_present={new.port_present}')
 
     # -- ground truth --------------------------------------------------------------------------
     def _take_goal_writes(self, writes) -> None:

@@ -6,7 +6,7 @@ from fumsnake_dynamics.monitor import RiskThresholds
 from fumsnake_dynamics.parameters import DYNAMICS_NODE
 
 
-class DynamicsNodeSettings(DYNAMICS_NODE.settings_type('DynamicsNodeValues')):
+class DynamicsNodeSettings(DYNAMICS_NODE.settings_type('DynamicsNodeSettings')):
     """The node's parameters (:data:`~fumsnake_dynamics.parameters.DYNAMICS_NODE`, one field
     each), validated by the schema; the torque fractions default to the robot config's."""
 

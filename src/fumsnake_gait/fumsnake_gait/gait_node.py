@@ -12,7 +12,6 @@ NaN, or names an unknown preset) is rejected with the reason and the running gai
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
 import time
 
@@ -32,7 +31,7 @@ from fumsnake_gait.gait import (
     params_from_values,
     preset_degrees,
 )
-from fumsnake_gait.parameters import GAIT_NODE, SETTINGS
+from fumsnake_gait.parameters import GAIT_NODE, NODE, GaitNodeSettings
 from fumsnake_nodekit.levels import Level
 from fumsnake_nodekit.param_schema import print_help_if_asked
 from fumsnake_nodekit.ros_node import (
@@ -53,19 +52,6 @@ DIAGNOSTICS_PERIOD_S = 1.0
 START_GRACE_S = 5.0
 
 
-@dataclass(frozen=True)
-class GaitNodeSettings:
-    """The node's settings (:data:`~fumsnake_gait.parameters.SETTINGS`), validated by the
-    schema."""
-
-    robot_config: str
-    rate_hz: float
-    autostart: bool
-    ramp_s: float
-    blend_s: float
-    gait: str
-
-
 class GaitNode(Node):
     """ROS adapter for :class:`~fumsnake_gait.gait.GaitGenerator`."""
 
@@ -73,8 +59,8 @@ class GaitNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, GAIT_NODE)
-        values = self._schema_params.declare(SETTINGS)
-        self.settings = GaitNodeSettings(**values)
+        values = self._schema_params.declare(NODE.names)
+        self.settings = GaitNodeSettings.from_values(values)
         # the wave parameters default to the chosen preset's
         values = self._schema_params.declare(defaults=preset_degrees(self.settings.gait))
 
@@ -198,7 +184,7 @@ class GaitNode(Node):
         Raises:
             GaitError: (a ValueError) naming the offending value.
         """
-        settings = GaitNodeSettings(**{name: values[name] for name in SETTINGS})
+        settings = GaitNodeSettings.from_values(values)
         waves = apply_changes({**values, 'gait': self.settings.gait}, changes)
         params = params_from_values(waves)
         self.generator.validate(params)

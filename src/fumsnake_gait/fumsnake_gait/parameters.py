@@ -1,4 +1,6 @@
-"""gait_node's parameter schema (pure: :mod:`fumsnake_nodekit.param_schema`).
+"""gait_node's parameter schema (pure: :mod:`fumsnake_nodekit.param_schema`), in two sections:
+:data:`NODE` (the node's own settings, typed as :class:`GaitNodeSettings`) and :data:`WAVE` (the
+gait's wave parameters, :data:`~fumsnake_gait.gait.PARAMETER_NAMES`).
 
 The wave parameters default to the ``gait`` preset's values (the node declares them with the
 preset chosen at start; their ``default`` here is the default preset's); the joint-limit and
@@ -10,7 +12,6 @@ from __future__ import annotations
 from fumsnake_gait.gait import DEFAULT_PRESET, PARAMETER_NAMES, PRESETS, preset_degrees
 from fumsnake_nodekit.param_schema import Schema, Spec
 
-SETTINGS = ('robot_config', 'rate_hz', 'autostart', 'ramp_s', 'blend_s', 'gait')
 _WAVES = {
     'amplitude': ('deg', 'α of Eq. 20; amplitude + |offset| ≤ joint limit per axis', '[0, inf)'),
     'omega': ('deg/s', 'ω of Eq. 20, the wave frequency; its sign sets the direction; peak speed '
@@ -33,7 +34,7 @@ def _wave(name: str, default: float) -> Spec:
                 default_text='the `gait` preset')
 
 
-GAIT_NODE = Schema('gait_node', (
+NODE = Schema('gait_node', (
     Spec('robot_config', 'str', '', "robot config file or installed name; '' = fumsnake5.yaml"),
     Spec('rate_hz', 'float', 100.0, 'command publish rate', unit='Hz', range='(0, 1000]',
          read_only=False),
@@ -45,10 +46,12 @@ GAIT_NODE = Schema('gait_node', (
     Spec('gait', 'str', DEFAULT_PRESET, 'preset (`sidewinding` = Eq. 21); setting it loads every '
          'wave parameter of the preset not set in the same call', choices=tuple(PRESETS),
          read_only=False),
-) + tuple(_wave(name, value) for name, value in preset_degrees(DEFAULT_PRESET).items()),
-    summary='Publishes the gait (paper Eq. 20 travelling waves, presets, smooth start, stop and '
-            'blends) as joint commands on /fumsnake/joint_commands.',
+), summary='Publishes the gait (paper Eq. 20 travelling waves, presets, smooth start, stop and '
+             'blends) as joint commands on /fumsnake/joint_commands.',
     package='fumsnake_gait', int_as_float=True)
+WAVE = Schema('gait_node', tuple(_wave(name, preset_degrees(DEFAULT_PRESET)[name])
+                                 for name in PARAMETER_NAMES), int_as_float=True)
+GAIT_NODE = NODE + WAVE
 
-if GAIT_NODE.names != SETTINGS + PARAMETER_NAMES:
-    raise ImportError('gait_node schema: the settings and the wave parameters are out of step')
+#: The node's own settings, typed (:data:`NODE`, one field each).
+GaitNodeSettings = NODE.settings_type('GaitNodeSettings')

@@ -2,11 +2,13 @@
 
 Pure (no rclpy): the ROS side is :mod:`fumsnake_nodekit.ros_schema`. Each node's table is a
 :class:`Schema` of :class:`Spec` rows in its package's ``parameters.py``, next to the core the
-node drives. The tables are Python, not YAML: a default is the core's own constant (the driver's
-``DriverSettings()`` values, a gait preset, a niceness constant) referenced instead of copied, a
-choice list comes from the code (the preset names), a cross-field rule is a function, and the
-table is linted and imported without rclpy by ``--help`` and ``scripts/param_docs.py``, which
-writes the tables of docs/interfaces.md from it. Nothing else declares a parameter.
+node drives. The tables are Python, not YAML: a default is the core's own constant (a gait
+preset, a niceness constant) referenced instead of copied, or the schema holds it and the core's
+settings are made from the schema (:meth:`Schema.settings_type`: the driver's
+``DriverSettings``); a choice list comes from the code (the preset names), a cross-field rule is
+a function, and the table is linted and imported without rclpy by ``--help`` and
+``scripts/param_docs.py``, which writes the tables of docs/interfaces.md from it. Nothing else
+declares a parameter.
 
 A spec: name, type (``bool``, ``int``, ``float``, ``str`` or a typed array ``bool[]`` ..
 ``str[]``), default, unit, range (interval notation with open or closed ends, ``'(0, 1]'``,
@@ -22,6 +24,7 @@ from __future__ import annotations
 import array
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, make_dataclass
+import functools
 import math
 import re
 import sys
@@ -319,18 +322,35 @@ class Schema:
         """The typed settings a node hands to its core, made from this schema (as
         generate_parameter_library generates a ``Params`` struct): a frozen dataclass with one
         field per parameter, in declaration order, typed as :meth:`Spec.validate` returns the
-        value (an array as a list). ``from_values(values)`` builds one from validated values
-        (other keys ignored); the class attribute ``SCHEMA`` is this schema. Subclass it to add
-        what is derived from the values."""
-        fields = [(s.name, list[_PYTHON_TYPES[s.item_type]] if s.is_array
-                   else _PYTHON_TYPES[s.type]) for s in self.specs]
+        value (an array as a list), each defaulting to its spec's default (an array to a copy).
+
+        A value is validated when it is made, as the node's parameters are: each field by its
+        spec (an int is taken for a float), then the schema's rules. So a core built without a
+        node (a test, a benchmark: ``DriverSettings(loop_rate_hz=0.0)``) is checked by the same
+        ranges, and a bad value raises the :class:`~fumsnake_nodekit.errors.ParameterError`
+        (a ``ValueError``) naming it. ``from_values(values)`` builds one from a node's values
+        (every parameter; other keys ignored); the class attribute ``SCHEMA`` is this schema.
+        Subclass it to add what is derived from the values; bind it at module level under its
+        own name, so that it pickles (a child process's settings)."""
+        schema = self
+        fields = [(s.name, list[_PYTHON_TYPES[s.item_type]], field(
+                       default_factory=functools.partial(list, s.default))) if s.is_array
+                  else (s.name, _PYTHON_TYPES[s.type], field(default=s.default))
+                  for s in self.specs]
         names = self.names
 
         def from_values(cls, values: Mapping[str, object]):
             return cls(**{name: values[name] for name in names})
 
+        def validate(settings) -> None:
+            for spec in schema.specs:
+                object.__setattr__(settings, spec.name, spec.validate(
+                    getattr(settings, spec.name), int_as_float=True))
+            schema.check_rules({name: getattr(settings, name) for name in names})
+
         settings_type = make_dataclass(class_name, fields, frozen=True, namespace={
             'SCHEMA': self, 'from_values': classmethod(from_values),
+            '__post_init__': validate,
             '__doc__': f"The parameters of {self.node} (its schema's fields)."})
         # the caller's module, as make_dataclass does from Python 3.12 (repr, pickle)
         settings_type.__module__ = sys._getframe(1).f_globals.get('__name__', __name__)

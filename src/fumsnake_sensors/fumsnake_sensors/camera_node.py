@@ -43,7 +43,7 @@ NAME = 'camera_node'
 
 
 #: The node's parameters as one typed value (fields: the schema's).
-CameraParams = CAMERA_NODE.settings_type('CameraParams')
+CameraNodeSettings = CAMERA_NODE.settings_type('CameraNodeSettings')
 
 
 def camera_info_msg(info: CameraInfoData, frame_id: str) -> CameraInfo:
@@ -64,7 +64,7 @@ class CameraNode(ReaderNode):
 
     @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
-        super().__init__(NAME, CameraParams, **node_kwargs)
+        super().__init__(NAME, CameraNodeSettings, **node_kwargs)
         p = self.params
         self._url = StreamUrl.parse(p.url)
         self._av = None

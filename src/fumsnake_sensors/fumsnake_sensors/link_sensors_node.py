@@ -49,7 +49,7 @@ NAME = 'link_sensors_node'
 _CLOUD_FIELDS = ('x', 'y', 'z', 'normal_x', 'normal_y', 'normal_z', 'force')
 
 
-class LinkSensorsParams(LINK_SENSORS_NODE.settings_type('LinkSensorsValues')):
+class LinkSensorsNodeSettings(LINK_SENSORS_NODE.settings_type('LinkSensorsNodeSettings')):
     """The node's parameters, and the IR decimation they give."""
 
     @property
@@ -115,7 +115,7 @@ class _Board:
 class LinkSensorsNode(ReaderNode):
     @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
-        super().__init__(NAME, LinkSensorsParams, **node_kwargs)
+        super().__init__(NAME, LinkSensorsNodeSettings, **node_kwargs)
         p = self.params
         self.robot = load_robot_config(p.robot_config)
         self.config = load_link_sensors_config(p.sensors_config, self.robot)

@@ -20,7 +20,7 @@ from fumsnake_nodekit.ros_node import (
 )
 from fumsnake_nodekit.ros_schema import NodeParameters
 from fumsnake_sensors.mock.camera_server import STREAM_PATH, MockCameraServer
-from fumsnake_sensors.parameters import MOCK_CAMERA
+from fumsnake_sensors.parameters import MOCK_CAMERA, MockCameraSettings
 
 NAME = MOCK_CAMERA.node
 
@@ -30,67 +30,67 @@ class MockCamera(Node):
     def __init__(self, **node_kwargs):
         super().__init__(NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, MOCK_CAMERA)
-        self._values = self._schema_params.declare()
+        self.settings = MockCameraSettings.from_values(self._schema_params.declare())
         self.server: MockCameraServer | None = None
         self._bind_error = ''
         self._diag = DiagnosticsPublisher(self)
-        if self._values['camera_present']:
+        if self.settings.camera_present:
             self._start_server()
         self._schema_params.guard(apply=self._on_set)
         self.create_timer(1.0, self._tick)
 
     def _start_server(self):
-        v = self._values
+        v = self.settings
         try:
             if self.server is None:
-                self.server = MockCameraServer(port=v['port'], fps=v['fps'], width=v['width'],
-                                               height=v['height'], quality=v['jpeg_quality'],
-                                               drop_every_n=v['drop_every_n'])
-                self.server.stall = v['stall']
+                self.server = MockCameraServer(port=v.port, fps=v.fps, width=v.width,
+                                               height=v.height, quality=v.jpeg_quality,
+                                               drop_every_n=v.drop_every_n)
+                self.server.stall = v.stall
             else:
                 self.server.set_present(True)
         except OSError as exc:   # port taken: stay up, report, retry every tick
             if not self._bind_error:
-                self.get_logger().error(f'cannot listen on 127.0.0.1:{v["port"]}: {exc}; '
+                self.get_logger().error(f'cannot listen on 127.0.0.1:{v.port}: {exc}; '
                                         'retrying')
             self._bind_error = str(exc)
             return
         self._bind_error = ''
         self.url = f'http://127.0.0.1:{self.server.port}{STREAM_PATH}'
-        self.get_logger().info(f'serving {v["width"]}x{v["height"]} MJPEG at {v["fps"]:g} fps '
+        self.get_logger().info(f'serving {v.width}x{v.height} MJPEG at {v.fps:g} fps '
                                f'on {self.url}')
 
     def _on_set(self, changes: dict, new: dict) -> None:
-        self._values = new
+        self.settings = v = MockCameraSettings.from_values(new)
         s = self.server
         if s is not None:
-            s.set_drop_every_n(new['drop_every_n'])
-            s.stall = new['stall']
-        if new['camera_present'] and (s is None or not s.present):
+            s.set_drop_every_n(v.drop_every_n)
+            s.stall = v.stall
+        if v.camera_present and (s is None or not s.present):
             self._start_server()   # a taken port is reported and retried by the tick
-        elif not new['camera_present'] and s is not None and s.present:
+        elif not v.camera_present and s is not None and s.present:
             s.set_present(False)
             self.get_logger().info('camera switched off (camera_present=false)')
 
     def _tick(self):
-        v = self._values
+        v = self.settings
         s = self.server
-        if v['camera_present'] and (s is None or not s.present):
+        if v.camera_present and (s is None or not s.present):
             self._start_server()
             s = self.server
-        if not v['camera_present']:
-            status = make_status(f'{NAME}: server', hardware_id=f'127.0.0.1:{v["port"]}',
+        if not v.camera_present:
+            status = make_status(f'{NAME}: server', hardware_id=f'127.0.0.1:{v.port}',
                                  level=Level.WARN, message='camera off (camera_present=false)',
                                  values=self._fault_values())
         elif s is None or not s.present:
             status = make_status(f'{NAME}: server',
-                                 hardware_id=f'127.0.0.1:{v["port"]}',
+                                 hardware_id=f'127.0.0.1:{v.port}',
                                  level=Level.ERROR, message=f'cannot listen: {self._bind_error}')
         else:
             status = make_status(
                 f'{NAME}: server', hardware_id=self.url,
-                level=Level.WARN if v['stall'] else Level.OK,
-                message='stalled (stall=true)' if v['stall'] else 'serving',
+                level=Level.WARN if v.stall else Level.OK,
+                message='stalled (stall=true)' if v.stall else 'serving',
                 values={'clients': s.clients, 'frames_sent': s.frames_sent,
                         'frames_skipped': s.frames_skipped,
                         'frames_dropped_on_purpose': s.frames_dropped,
@@ -99,8 +99,9 @@ class MockCamera(Node):
         self._diag.publish([status])
 
     def _fault_values(self) -> dict:
-        v = self._values
-        return {name: v[name] for name in ('drop_every_n', 'stall', 'camera_present')}
+        v = self.settings
+        return {'drop_every_n': v.drop_every_n, 'stall': v.stall,
+                'camera_present': v.camera_present}
 
     def destroy_node(self):
         if self.server is not None:

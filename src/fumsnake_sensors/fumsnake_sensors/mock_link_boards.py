@@ -28,7 +28,7 @@ from fumsnake_sensors.calibration import load_link_sensors_config
 from fumsnake_sensors.mock.boards import BusFaults, PtyBoards, parse_status_events
 from fumsnake_sensors.mock.plant_source import PlantBoards
 from fumsnake_sensors.mock.scene import load_scene
-from fumsnake_sensors.parameters import MOCK_LINK_BOARDS
+from fumsnake_sensors.parameters import MOCK_LINK_BOARDS, MockLinkBoardsSettings
 
 NAME = MOCK_LINK_BOARDS.node
 
@@ -38,22 +38,22 @@ class MockLinkBoards(Node):
     def __init__(self, **node_kwargs):
         super().__init__(NAME, **node_kwargs)
         self._schema_params = NodeParameters(self, MOCK_LINK_BOARDS)
-        values = self._schema_params.declare()
-        robot = load_robot_config(values['robot_config'])
-        config = load_link_sensors_config(values['sensors_config'], robot)
+        self.settings = v = MockLinkBoardsSettings.from_values(self._schema_params.declare())
+        robot = load_robot_config(v.robot_config)
+        config = load_link_sensors_config(v.sensors_config, robot)
         self._links = {b.link for b in config.boards}
-        scene = load_scene(values['scene'], config)
+        scene = load_scene(v.scene, config)
         source = None
-        if values['plant_port']:
-            self.plant_port = wait_and_attach(values['plant_port'])
+        if v.plant_port:
+            self.plant_port = wait_and_attach(v.plant_port)
             source = PlantBoards(config, scene, self.plant_port, robot.link_names)
             if scene.contacts or scene.obstacles:
                 self.get_logger().warning("the scene's scripted contacts and obstacles do not "
                                           'apply with a plant: its bodies are the obstacles')
         self.source = 'plant' if source is not None else 'scene'
-        faults, events = self._check(values)
-        self.boards = PtyBoards(config, scene, values['port_link'], faults=faults,
-                                present=bool(values['port_present']), source=source)
+        faults, events = self._check(v)
+        self.boards = PtyBoards(config, scene, v.port_link, faults=faults,
+                                present=v.port_present, source=source)
         for link, bits in events:
             self.boards.inject_status(link, bits)
         self._schema_params.guard(check=self._on_set)
@@ -61,23 +61,24 @@ class MockLinkBoards(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f'{len(config.boards)} mock link boards on '
                                f'{self.boards.slave_name or "(unplugged)"} '
-                               f'(link {values["port_link"]})')
+                               f'(link {v.port_link})')
 
     # -- fault switches ----------------------------------------------------------------------
-    def _check(self, v: dict) -> tuple[BusFaults, list[tuple[str, int]]]:
+    def _check(self, v: MockLinkBoardsSettings) -> tuple[BusFaults, list[tuple[str, int]]]:
         """The switches as the mock takes them; ValueError naming the bad one."""
-        faults = BusFaults(silent_links=frozenset(v['silent_links']),
-                           corrupt_every_n=v['corrupt_every_n'])
-        return faults, parse_status_events(v['status_events'], self._links)
+        faults = BusFaults(silent_links=frozenset(v.silent_links),
+                           corrupt_every_n=v.corrupt_every_n)
+        return faults, parse_status_events(v.status_events, self._links)
 
     def _on_set(self, changes: dict, new: dict) -> None:
         """Applied here, before the set is accepted: a switch the boards refuse (or an unplug
         that times out) refuses the set."""
-        faults, events = self._check(new)
+        v = MockLinkBoardsSettings.from_values(new)
+        faults, events = self._check(v)
         self.boards.check_faults(faults)
-        if new['port_present'] != self._schema_params.values['port_present']:
+        if v.port_present != self.settings.port_present:
             try:
-                self.boards.set_present(new['port_present'])
+                self.boards.set_present(v.port_present)
             except TimeoutError as exc:
                 raise ValueError(str(exc)) from exc
         self.boards.set_faults(faults)
@@ -85,10 +86,11 @@ class MockLinkBoards(Node):
         if injected:
             for link, bits in events:
                 self.boards.inject_status(link, bits)
-        text = (f'faults now: port_present={new["port_present"]}, silent_links='
+        self.settings = v
+        text = (f'faults now: port_present={v.port_present}, silent_links='
                 f'{sorted(faults.silent_links)}, corrupt_every_n={faults.corrupt_every_n}')
         if injected and events:
-            text += f'; injected status_events {list(new["status_events"])}'
+            text += f'; injected status_events {list(v.status_events)}'
         self.get_logger().info(text)
 
     def _publish_diagnostics(self):

@@ -141,3 +141,7 @@ MOCK_CAMERA = Schema('mock_camera', (
          'from 0; false then true = a camera restart', read_only=False),
 ), summary='A mock MJPEG IP camera on 127.0.0.1 whose frames carry their index, with fault '
            'switches.', package=PACKAGE)
+
+#: The mocks' parameters, typed (one field each).
+MockLinkBoardsSettings = MOCK_LINK_BOARDS.settings_type('MockLinkBoardsSettings')
+MockCameraSettings = MOCK_CAMERA.settings_type('MockCameraSettings')

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fumsnake_nodekit.param_schema import Schema, Spec, non_empty
 from fumsnake_nodekit.plant_port import default_port_path
-from fumsnake_sim.plant_process import PLANT_NICE
+from fumsnake_sim.plant_process import PLANT_NICE, PlantSpec
 
 PLANT = Schema('plant', (
     Spec('robot_config', 'str', '', "robot file (`''` = fumsnake5.yaml); needs its `sim:` "
@@ -25,3 +25,13 @@ PLANT = Schema('plant', (
          range='[-20, 19]'),
 ), summary="The simulated robot's physics: one MuJoCo world behind the mock servo bus and link "
            'boards, and its ground truth.', package='fumsnake_sim')
+
+
+class PlantSettings(PLANT.settings_type('PlantSettings')):
+    """The plant node's parameters, typed (:data:`PLANT`, one field each)."""
+
+    def spec(self) -> PlantSpec:
+        """What the plant process is started with."""
+        return PlantSpec(robot_config=self.robot_config, port_path=self.port, scene=self.scene,
+                         sensors_config=self.sensors_config,
+                         real_time_factor=self.real_time_factor, nice=self.nice)

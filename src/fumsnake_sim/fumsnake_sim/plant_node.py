@@ -53,8 +53,8 @@ from fumsnake_nodekit.ros_node import (
     stamp_before_now,
 )
 from fumsnake_nodekit.ros_schema import NodeParameters
-from fumsnake_sim.parameters import PLANT
-from fumsnake_sim.plant_process import PlantProcess, PlantSpec
+from fumsnake_sim.parameters import PLANT, PlantSettings
+from fumsnake_sim.plant_process import PlantProcess
 from fumsnake_sim.scene import load_world
 
 NAME = PLANT.node
@@ -66,16 +66,13 @@ class PlantNode(Node):
     @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NAME, **node_kwargs)
-        values = NodeParameters(self, PLANT).declare()
-        self.robot = load_robot_config(values['robot_config'] or None)
-        self.frame_id = values['frame_id']
-        self.spec = PlantSpec(robot_config=values['robot_config'], port_path=values['port'],
-                              scene=values['scene'], sensors_config=values['sensors_config'],
-                              real_time_factor=float(values['real_time_factor']),
-                              nice=int(values['nice']))
+        settings = PlantSettings.from_values(NodeParameters(self, PLANT).declare())
+        self.robot = load_robot_config(settings.robot_config or None)
+        self.frame_id = settings.frame_id
+        self.spec = settings.spec()
         self.process = PlantProcess(self.spec, on_exit=self._on_exit)
         try:
-            self.port = PlantPort.attach(values['port'])
+            self.port = PlantPort.attach(settings.port)
         except Exception:
             self.process.stop()
             raise
@@ -95,15 +92,15 @@ class PlantNode(Node):
         self.tf_pub = self.create_publisher(TFMessage, topics.TF, STREAM_QOS)
         self._tf_msg = TFMessage(transforms=[
             _transform(self.frame_id, plant_frame(link)) for link in self.links])
-        self._publish_odom_origin(load_world(values['scene']).start)
+        self._publish_odom_origin(load_world(settings.scene).start)
         self.diagnostics = DiagnosticsPublisher(self)
-        self.create_timer(1.0 / values['publish_rate_hz'], self._publish_truth)
+        self.create_timer(1.0 / settings.publish_rate_hz, self._publish_truth)
         self.create_timer(1.0, self._publish_diagnostics)
         self._last_status_wall = (time.monotonic(), 0.0)
         self.get_logger().info(
             f'plant of {self.robot.name}: {len(self.joints)} servos, {len(self.links)} links, '
-            f'port {values["port"]}, step {self.process.info["dt_s"] * 1e3:g} ms, real-time '
-            f'factor {values["real_time_factor"]:g} (process {self.process.pid})')
+            f'port {settings.port}, step {self.process.info["dt_s"] * 1e3:g} ms, real-time '
+            f'factor {settings.real_time_factor:g} (process {self.process.pid})')
 
     def _publish_odom_origin(self, start) -> None:
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
