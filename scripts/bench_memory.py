@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
 from bench_table import Row, report
 import ros_env
-import sim
+import stack
 from workspace import REPO, Install, colcon_build, warm_up
 
 TARGET_ROBOT_SIDE_MB = 400.0
@@ -50,13 +50,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     ros_env.apply()
     install = Install(colcon_build(REPO / '.ws'))
-    install.use()      # sim.start_stack reads the installed robot config and plant port
+    install.use()      # stack.start_stack reads the installed robot config and plant port
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp)
         (run_dir / 'logs').mkdir()
-        sim_args = sim.parse_args(['--no-record'])
+        sim_args = stack.parse_args(['--no-record'])
         warm_up(install, sim_args.config)
-        nodes = sim.start_stack(install, sim_args, run_dir)
+        nodes = stack.start_stack(install, sim_args, run_dir)
         try:
             time.sleep(args.seconds)
             dead = [n.name for n in nodes if not n.alive()]
@@ -64,14 +64,14 @@ def main(argv=None) -> int:
         finally:
             for node in reversed(nodes):
                 node.stop()
-    robot_side = sum(memory[name] for name in sim.ROBOT_SIDE)
+    robot_side = sum(memory[name] for name in stack.ROBOT_SIDE)
     rows = []
     for name, mb in memory.items():
-        side = 'robot side' if name in sim.ROBOT_SIDE else (
+        side = 'robot side' if name in stack.ROBOT_SIDE else (
             'mock' if name.startswith('mock') else 'base station or robot')
         rows.append(Row.check(f'RSS {name} ({side})', f'{mb:7.1f} MB', '', None))
     ok = robot_side < TARGET_ROBOT_SIDE_MB and not dead
-    rows.append(Row.check(f'RSS robot side ({", ".join(sim.ROBOT_SIDE)})',
+    rows.append(Row.check(f'RSS robot side ({", ".join(stack.ROBOT_SIDE)})',
                           f'{robot_side:7.1f} MB', f'< {TARGET_ROBOT_SIDE_MB:g} MB', ok))
     report(rows, title="resident memory of the simulated robot's nodes")
     if dead:

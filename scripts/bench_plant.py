@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / 'lib'))
 
 from bench_table import Row, exit_code, report
 import ros_env
-import sim
+import stack
 from workspace import REPO, Install, colcon_build, warm_up
 
 TARGET_REAL_TIME_FACTOR = 20.0
@@ -88,8 +88,8 @@ def stack_cpu_cores(install: Install, seconds: float, without: list[str]) -> flo
         run_dir = Path(tmp)
         (run_dir / 'logs').mkdir()
         argv = ['--no-record'] + [a for w in without for a in ('--without', w)]
-        sim_args = sim.parse_args(argv)
-        nodes = sim.start_stack(install, sim_args, run_dir)
+        sim_args = stack.parse_args(argv)
+        nodes = stack.start_stack(install, sim_args, run_dir)
         try:
             time.sleep(8.0)                     # every node up, the gait walking
             before, start = cpu_ticks(nodes), time.monotonic()

@@ -7,7 +7,7 @@ For each case (a load and a floor, chosen before any tuning), sidewinding for ``
    governor at a grid of settings (peak budget x heating level, the defaults among them); per
    setting the first time a servo's winding passes the 80 °C alarm and the body's speed. The
    best setting is the fastest without a trip.
-2. **Confirm** on the whole simulated robot (``scripts/sim.py``: plant, mocks, driver, gait and
+2. **Confirm** on the whole simulated robot (``scripts/stack.py``: plant, mocks, driver, gait and
    dynamics nodes): the governor at its defaults, and at the best settings offline that beat
    them (the fastest first: the first without a trip on the stack is the case's best).
 

@@ -8,7 +8,7 @@ minutes, the same run with the governor, and the best constant scale that avoids
    winding passes the RX-64's 80 C Temperature Limit (the overheating alarm) and the body's
    speed. The best constant scale is the largest without a trip. The same loop with the
    governor closed offline (its deterministic twin) is a row too.
-2. **Plain** and 3. **governed**: the whole simulated robot (``scripts/sim.py``: plant, mock
+2. **Plain** and 3. **governed**: the whole simulated robot (``scripts/stack.py``: plant, mock
    bus, mock link boards, the driver, the gait and dynamics nodes) for ``--minutes``, the
    governor off, then on; trips are the driver's alarm shutdowns (``driver_node: servo <id>``
    ``alarms``), temperatures the plant's (``plant: world``), speed from the plant's ground truth
@@ -105,7 +105,7 @@ def stack_run(name: str, config: Path, scene: Path, amplitude_deg: float, minute
     sets += [f'dynamics_node:{k}:={v}' for k, v in (budgets or {}).items()]
     folder = out / name
     folder.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, str(REPO / 'scripts' / 'sim.py'), '--duration', str(minutes * 60.0),
+    cmd = [sys.executable, str(REPO / 'scripts' / 'stack.py'), '--duration', str(minutes * 60.0),
            '--config', str(config), '--scene', str(scene), '--out', str(folder), '--quiet',
            '--without', 'camera_node', '--without', 'mock_camera']
     for s in sets:
@@ -114,9 +114,9 @@ def stack_run(name: str, config: Path, scene: Path, amplitude_deg: float, minute
     result = subprocess.run(cmd, text=True, capture_output=True)
     runs = sorted(p for p in folder.iterdir() if p.is_dir())
     if not runs:
-        raise SystemExit(f'{name}: sim.py wrote no run folder\n{result.stderr[-3000:]}')
+        raise SystemExit(f'{name}: stack.py wrote no run folder\n{result.stderr[-3000:]}')
     if result.returncode not in (0, 3):
-        print(f'{name}: sim.py exited {result.returncode}\n{result.stderr[-3000:]}')
+        print(f'{name}: stack.py exited {result.returncode}\n{result.stderr[-3000:]}')
     return runs[-1]
 
 

@@ -1,7 +1,7 @@
 """The simulated robot under a seeded fault schedule for ``--minutes N``; one table at the end.
 
 Run through ``scripts/soak`` (the venv, ROS discovery on localhost). It starts the simulated
-robot as ``scripts/sim.py`` does (same nodes, same parameter files, recorded to a bag), then
+robot as ``scripts/stack.py`` does (same nodes, same parameter files, recorded to a bag), then
 throws every fault switch of the mocks, overlapping (the schedule: scripts/lib/soak_schedule.py,
 from ``--seed`` alone), through their parameter services; a rogue publisher on the command
 topic; a burst of parameter sets; a SIGKILL of one robot-side node, which is restarted as
@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import soak_eval
 import soak_schedule
 
-import sim
+import stack
 from workspace import REPO, Install, NodeProcess, colcon_build, warm_up
 
 #: Nodes restarted when they exit (robot.launch.py: respawn=True), after RESPAWN_DELAY_S.
@@ -189,10 +189,10 @@ class Supervisor:
     def stop(self) -> dict[str, int | None]:
         """Stop every node; exit codes by node (None: its exit was recorded already: it
         waits for its restart, or it is gone)."""
-        # robot nodes first, mocks and plant last (sim.STOP_WAVES): the driver never sees its
+        # robot nodes first, mocks and plant last (stack.STOP_WAVES): the driver never sees its
         # bus vanish
         done = set(self._restart_at) | self.gone
-        codes = sim.stop_stack(list(self.nodes.values()))
+        codes = stack.stop_stack(list(self.nodes.values()))
         return {name: None if name in done else code for name, code in codes.items()}
 
 
@@ -467,7 +467,7 @@ def main(argv=None) -> int:
     if args.payload_kg is not None:
         from robot_variants import payload_config
         config = str(payload_config(run_dir, args.payload_kg))
-    sim_args = sim.parse_args(['--quiet', '--config', config, '--scene', args.scene]
+    sim_args = stack.parse_args(['--quiet', '--config', config, '--scene', args.scene]
                               + (['--set', 'dynamics_node:governor_enabled:=false']
                                  if args.no_governor else []))
     share_config = install.package_prefix('fumsnake_description') / 'share' / \
@@ -480,7 +480,7 @@ def main(argv=None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    nodes = sim.start_stack(install, sim_args, run_dir)
+    nodes = stack.start_stack(install, sim_args, run_dir)
     supervisor = None
     try:
         supervisor = Supervisor(install, nodes, run_dir, None)
@@ -491,7 +491,7 @@ def main(argv=None) -> int:
                 node.stop()
         else:
             supervisor.stop()   # again: a no-op after soak() stopped them
-        Path(sim.run_parameters(run_dir)['plant']['port']).unlink(missing_ok=True)
+        Path(stack.run_parameters(run_dir)['plant']['port']).unlink(missing_ok=True)
     return result
 
 

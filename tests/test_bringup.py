@@ -1,4 +1,4 @@
-"""Bring-up: the launch files, the parameter files and scripts/sim.py describe the same robot."""
+"""Bring-up: the launch files, the parameter files and scripts/stack.py describe the same robot."""
 
 import ast
 from pathlib import Path
@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-import sim
+import stack
 from support.interfaces_doc import documented_parameters
 from support.workspace import REPO, SRC
 
@@ -22,8 +22,8 @@ def launched_by(path: Path) -> set[str]:
 
 def test_sim_script_starts_what_the_launch_file_launches():
     robot_launch = SRC / 'fumsnake_bringup' / 'launch' / 'robot.launch.py'
-    assert launched_by(robot_launch) == {exe for _, exe in sim.SIM_NODES}
-    assert set(sim.ROBOT_SIDE) <= {exe for _, exe in sim.SIM_NODES}
+    assert launched_by(robot_launch) == {exe for _, exe in stack.SIM_NODES}
+    assert set(stack.ROBOT_SIDE) <= {exe for _, exe in stack.SIM_NODES}
 
 
 @pytest.mark.parametrize('name', PARAM_FILES)
@@ -53,7 +53,7 @@ def test_sim_params_point_the_nodes_at_the_mocks():
 
 def test_the_dds_profile_shortens_the_heartbeat_and_every_way_of_starting_the_robot_loads_it():
     """config/fastdds.xml: reliable writers heartbeat every 0.1 s (Fast DDS default 3 s, the
-    longest a lost sample holds up its stream); robot.launch.py and scripts/sim.py export it."""
+    longest a lost sample holds up its stream); robot.launch.py and scripts/stack.py export it."""
     import xml.etree.ElementTree as ET
 
     ns = {'dds': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
@@ -72,7 +72,7 @@ def test_the_dds_profile_shortens_the_heartbeat_and_every_way_of_starting_the_ro
                and getattr(c.func, 'id', None) == 'SetEnvironmentVariable']
     assert [c.args[0].value for c in set_env] == ['FASTRTPS_DEFAULT_PROFILES_FILE']
     assert "'fastdds.xml'" in launch_text
-    sim_text = (REPO / 'scripts' / 'sim.py').read_text()
+    sim_text = (REPO / 'scripts' / 'stack.py').read_text()
     assert 'FASTRTPS_DEFAULT_PROFILES_FILE' in sim_text and "'fastdds.xml'" in sim_text
 
 
@@ -88,8 +88,8 @@ def test_the_robot_nodes_restart_after_a_crash_and_the_mocks_do_not():
             flags = {k.arg: k.value for k in call.keywords}
             restarts = 'respawn' in flags and flags['respawn'].value is True
             (respawned if restarts else kept).add(call.args[1].value)
-    assert respawned == set(sim.ROBOT_SIDE) | {'dynamics_node', 'robot_state_publisher'}
-    assert kept == {exe for _, exe in sim.SIM_NODES} - respawned
+    assert respawned == set(stack.ROBOT_SIDE) | {'dynamics_node', 'robot_state_publisher'}
+    assert kept == {exe for _, exe in stack.SIM_NODES} - respawned
     assert kept == {'plant', 'mock_bus', 'mock_link_boards', 'mock_camera'}
     delay = next(n.value.value for n in tree.body if isinstance(n, ast.Assign)
                  and n.targets[0].id == 'RESPAWN_DELAY_S')

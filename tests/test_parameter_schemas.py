@@ -20,8 +20,8 @@ MODULES = {
     'mock_bus': 'fumsnake_driver.mock_bus_node',
     'link_sensors_node': 'fumsnake_sensors.link_sensors_node',
     'camera_node': 'fumsnake_sensors.camera_node',
-    'mock_link_boards': 'fumsnake_sensors.mock_link_boards',
-    'mock_camera': 'fumsnake_sensors.mock_camera', 'plant': 'fumsnake_sim.plant_node',
+    'mock_link_boards': 'fumsnake_sensors.mock_link_boards_node',
+    'mock_camera': 'fumsnake_sensors.mock_camera_node', 'plant': 'fumsnake_sim.plant_node',
     'dynamics_node': 'fumsnake_dynamics.dynamics_node',
 }
 

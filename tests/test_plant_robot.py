@@ -1,6 +1,6 @@
 """The simulated robot on its plant: what the mocks report is physics, checked from the bag.
 
-Two runs of scripts/sim.py (the README's run command) with the installed executables:
+Two runs of scripts/stack.py (the README's run command) with the installed executables:
 
 - the session's default run (tests/support/sim_runs.py, shared with
   tests/test_simulated_robot.py; the plant's truth at 50 Hz): the measured efforts are the
@@ -125,7 +125,7 @@ def poses_at(poses: Series, t: float, links=slice(None)):
 def truth_run(default_run):
     """The session's default run, the plant's truth at TRUTH_RATE_HZ (until 2026-12 a run of
     its own, the plant alone behind the mocks: ``--without dynamics_node``, whose node list
-    tests/scripts/test_sim.py checks)."""
+    tests/scripts/test_stack.py checks)."""
     run_dir, _ = default_run
     return run_dir
 

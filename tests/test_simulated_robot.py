@@ -1,4 +1,4 @@
-"""End to end: 20 s of the simulated robot from the installed executables (scripts/sim.py, the
+"""End to end: 20 s of the simulated robot from the installed executables (scripts/stack.py, the
 README's run command; the session's one run of it, tests/support/sim_runs.py), recorded,
 analysed, and checked against the run itself.
 
@@ -21,7 +21,7 @@ import yaml
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.mock.ground_truth import read_goal_writes, tally_of
-import sim
+import stack
 from support.bags import read_bag, read_run
 from support.sim_runs import DEFAULT_RUN_S, KERNELS_FILE, TRUTH_RATE_HZ
 from support.workspace import REPO
@@ -71,7 +71,7 @@ def run(default_run):
 def test_every_node_ran_and_exited_cleanly(run):
     run_dir, _ = run
     codes = json.loads((run_dir / 'exit_codes.json').read_text())
-    assert set(codes) == {exe for _, exe in sim.SIM_NODES}
+    assert set(codes) == {exe for _, exe in stack.SIM_NODES}
     assert all(code == 0 for code in codes.values()), codes
 
 
@@ -342,7 +342,7 @@ def test_tf_rates_and_static_frames_as_documented(run, tf_bag):
     from support.tf_tree import frame_pattern
 
     run_dir, _ = run
-    set_here = sim.run_parameters(run_dir)
+    set_here = stack.run_parameters(run_dir)
     assert float(set_here['plant']['publish_rate_hz']) == TRUTH_RATE_HZ
     tree, _, _, _ = tf_bag
     first_ns, last_ns = tree.span_ns()

@@ -1,5 +1,5 @@
 """DEVELOPMENT MACHINES ONLY: a small Python stand-in for ROS 2 Jazzy's ``robot_state_publisher``
-(which has no PyPI wheel), for the simulated robot (scripts/sim.py). The robot runs the real one
+(which has no PyPI wheel), for the simulated robot (scripts/stack.py). The robot runs the real one
 from apt (src/fumsnake_bringup/launch/robot.launch.py).
 
 What it does, as the real one: reads the URDF from its ``robot_description`` parameter; publishes
@@ -172,7 +172,7 @@ def main(args=None) -> int:
                 self.tf_pub.publish(TFMessage(transforms=out))
 
     # the stack's main loop (signals, a Ctrl-C during start-up): fumsnake_description is on the
-    # path wherever this runs (scripts/sim.py starts it in the installed workspace's environment)
+    # path wherever this runs (scripts/stack.py starts it in the installed workspace's environment)
     from fumsnake_nodekit.ros_node import run_node
     return run_node(StatePublisher, args)
 

@@ -23,8 +23,8 @@ setup(
         'console_scripts': [
             'link_sensors_node = fumsnake_sensors.link_sensors_node:main',
             'camera_node = fumsnake_sensors.camera_node:main',
-            'mock_link_boards = fumsnake_sensors.mock_link_boards:main',
-            'mock_camera = fumsnake_sensors.mock_camera:main',
+            'mock_link_boards = fumsnake_sensors.mock_link_boards_node:main',
+            'mock_camera = fumsnake_sensors.mock_camera_node:main',
         ],
     },
 )

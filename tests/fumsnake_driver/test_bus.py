@@ -11,7 +11,7 @@ from fumsnake_driver.errors import (
     PortError,
     ServoRejectedError,
 )
-from fumsnake_driver.mock.bus import Faults, MockBus
+from fumsnake_driver.mock.emulated_bus import Faults, MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.protocol1 import ErrorBit
 

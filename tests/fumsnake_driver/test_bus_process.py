@@ -19,7 +19,7 @@ from fumsnake_driver.bus_process import (
     make_controller,
 )
 from fumsnake_driver.errors import CommandRejectedError
-from fumsnake_driver.mock.bus import MockBus
+from fumsnake_driver.mock.emulated_bus import MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
 from fumsnake_driver.parameters import DriverSettings
 from support.sched import autogroup_enabled

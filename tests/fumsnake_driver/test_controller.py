@@ -20,9 +20,9 @@ from fumsnake_driver.errors import (
 )
 from fumsnake_driver.health import SILENT_HOLD_READS, bus_status
 from fumsnake_driver.jam import RETRY_S
-from fumsnake_driver.mock.bus import Faults, MockBus
+from fumsnake_driver.mock.emulated_bus import Faults, MockBus
+from fumsnake_driver.mock.emulated_servo import ServoPhysics
 from fumsnake_driver.mock.pty_server import PtyServer
-from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_driver.parameters import DriverSettings
 
 CONFIG = load_robot_config('fumsnake5.yaml')

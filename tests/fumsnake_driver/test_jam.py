@@ -105,7 +105,7 @@ def test_a_loaded_robot_at_the_wall_walks_without_a_verdict():
     """1.5 kg per link, the default scene (the wall and the crate), the default gait: the
     servos carry the payload, push the wall and stick at their reversals, and none is found
     jammed; a servo stuck long at a reversal may be probed, never judged."""
-    from fumsnake_sim.scene import load_world
+    from fumsnake_sim.scene_file import load_world
     from support.workspace import REPO
     rig = JamRig(PAYLOAD, 25.0, world=load_world(REPO / 'config' / 'sim_scene.yaml'))
     rig.run(15.0)

@@ -522,7 +522,7 @@ def test_a_late_poll_is_not_followed_closer_than_the_reply_slots_need(colcon_ins
     from fumsnake_sensors.calibration import load_link_sensors_config
     from fumsnake_sensors.linkboard import min_poll_interval_s
     from fumsnake_sensors.mock.boards import PtyBoards
-    from fumsnake_sensors.mock.scene import Scene
+    from fumsnake_sensors.mock.scripted_scene import Scene
 
     robot_path = eight_link_robot(tmp_path)
     config = load_link_sensors_config('', load_robot_config(str(robot_path)))

@@ -11,7 +11,7 @@ import pytest
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_nodekit.plant_port import COMMAND_FIELDS
 from fumsnake_sim.plant import Plant, contacts_array
-from fumsnake_sim.scene import load_mounts
+from fumsnake_sim.scene_file import load_mounts
 from fumsnake_sim.servo import ServoElectromechanics
 from fumsnake_sim.world import SceneBody, StartPose, World
 

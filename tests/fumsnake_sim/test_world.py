@@ -10,7 +10,7 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_dynamics.model.kinematics import forward_kinematics
 from fumsnake_dynamics.model.robot import SnakeModel
 from fumsnake_sensors.calibration import load_link_sensors_config
-from fumsnake_sensors.mock.scene import MOCK_SECTIONS, parse_scene
+from fumsnake_sensors.mock.scripted_scene import MOCK_SECTIONS, parse_scene
 from fumsnake_sim.errors import SimConfigError
 from fumsnake_sim.world import SceneBody, StartPose, World, mjcf, parse_world
 

@@ -1,7 +1,7 @@
 """The recorder in a process of its own, for tests that kill it.
 
 Usage: ``recorder_process.py BAG TOPIC...``.
-Records the given topics into BAG (spinning its own executor, as scripts/sim.py does) until it
+Records the given topics into BAG (spinning its own executor, as scripts/stack.py does) until it
 is stopped or killed; prints ``ready`` once a message of every topic has reached the writer.
 """
 

@@ -1,4 +1,4 @@
-"""scripts/sim.py finish(): a run whose bag is partial still gets its analysis and ground truth.
+"""scripts/stack.py finish(): a run whose bag is partial still gets its analysis and ground truth.
 
 The run folder is built by hand (a bag the recorder did not close, the robot file, the mock
 bus's goal writes) and finished with the installed ``analyze`` and ``reindex``.
@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 import numpy as np
 import pytest
 
-import sim
+import stack
 from support.workspace import REPO
 
 pytestmark = pytest.mark.integration
@@ -61,7 +61,7 @@ def write_run(run_dir, *, chunks_kept: int | None):
 def test_a_partial_bag_is_analysed_reindexed_and_reported(colcon_install, tmp_path, capsys):
     mcap = write_run(tmp_path, chunks_kept=3)
     cut_bytes = mcap.read_bytes()
-    assert sim.finish(colcon_install, tmp_path) == 3
+    assert stack.finish(colcon_install, tmp_path) == 3
     printed = capsys.readouterr()
     assert 'the bag was only partly readable' in printed.err
     assert 'incomplete chunk' in printed.err and 'sim: reindex (exit 3)' in printed.err
@@ -80,14 +80,14 @@ def test_a_partial_bag_is_analysed_reindexed_and_reported(colcon_install, tmp_pa
 
 def test_a_complete_bag_finishes_with_status_0(colcon_install, tmp_path, capsys):
     write_run(tmp_path, chunks_kept=None)
-    assert sim.finish(colcon_install, tmp_path) == 0
+    assert stack.finish(colcon_install, tmp_path) == 0
     assert 'Bag: complete' in (tmp_path / 'summary.txt').read_text()
 
 
 def test_an_unreadable_bag_still_gets_the_ground_truth(colcon_install, tmp_path, capsys):
     mcap = write_run(tmp_path, chunks_kept=None)
     mcap.write_bytes(b'\0' * 100)
-    assert sim.finish(colcon_install, tmp_path) == 1
+    assert stack.finish(colcon_install, tmp_path) == 1
     summary = (tmp_path / 'summary.txt').read_text()
     assert 'not an MCAP file' in summary and 'Mock bus ground truth: 1 goal writes' in summary
     assert 'analysis failed' in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""The simulated robot's runs of a test session: scripts/sim.py (the README's run command) on
+"""The simulated robot's runs of a test session: scripts/stack.py (the README's run command) on
 the session's install (built and warmed once: ``--install``), each scenario run once and shared
 by every test that reads it (tests/conftest.py's session fixtures, a module's own)."""
 
@@ -33,13 +33,13 @@ def kernel_index(install: Install) -> dict[str, int]:
 
 
 def run_sim(install: Install, out: Path, *args: str, duration_s: float) -> tuple[Path, str]:
-    """scripts/sim.py for ``duration_s`` on ``install`` into ``out``; returns the run folder
+    """scripts/stack.py for ``duration_s`` on ``install`` into ``out``; returns the run folder
     and what it printed (the analysis' summary). Fails the test on a non-zero exit. The
     install's kernel index before and after the run goes to ``out/kernels.json``."""
     out.mkdir(parents=True, exist_ok=True)
     before = kernel_index(install)
     env = ros_env.apply(dict(os.environ))
-    result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'sim.py'),
+    result = subprocess.run([sys.executable, str(REPO / 'scripts' / 'stack.py'),
                              '--install', str(install.prefix), '--duration', str(duration_s),
                              '--quiet', '--out', str(out), *args],
                             env=env, capture_output=True, text=True, timeout=400)

@@ -22,10 +22,10 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_driver.mock.bus import Faults
+from fumsnake_driver.mock.emulated_bus import Faults
+from fumsnake_driver.mock.emulated_servo import ServoPhysics
 from fumsnake_driver.mock.ground_truth import GoalFile, GoalTally
 from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
-from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_driver.parameters import MOCK_BUS, MockBusSettings
 from fumsnake_nodekit.levels import Level
 from fumsnake_nodekit.os_scheduling import GIL_SWITCH_INTERVAL_S, keep_threads_off_cpu

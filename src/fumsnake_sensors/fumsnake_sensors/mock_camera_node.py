@@ -25,7 +25,7 @@ from fumsnake_sensors.parameters import MOCK_CAMERA, MockCameraSettings
 NAME = MOCK_CAMERA.node
 
 
-class MockCamera(Node):
+class MockCameraNode(Node):
     @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NAME, **node_kwargs)
@@ -112,7 +112,7 @@ class MockCamera(Node):
 def main(args=None):
     if print_help_if_asked(MOCK_CAMERA, args):
         return 0
-    return run_node(MockCamera, args)
+    return run_node(MockCameraNode, args)
 
 
 if __name__ == '__main__':

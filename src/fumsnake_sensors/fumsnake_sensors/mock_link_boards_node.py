@@ -27,13 +27,13 @@ from fumsnake_nodekit.ros_schema import NodeParameters
 from fumsnake_sensors.calibration import load_link_sensors_config
 from fumsnake_sensors.mock.boards import BusFaults, PtyBoards, parse_status_events
 from fumsnake_sensors.mock.plant_source import PlantBoards
-from fumsnake_sensors.mock.scene import load_scene
+from fumsnake_sensors.mock.scripted_scene import load_scene
 from fumsnake_sensors.parameters import MOCK_LINK_BOARDS, MockLinkBoardsSettings
 
 NAME = MOCK_LINK_BOARDS.node
 
 
-class MockLinkBoards(Node):
+class MockLinkBoardsNode(Node):
     @destroyed_if_init_fails
     def __init__(self, **node_kwargs):
         super().__init__(NAME, **node_kwargs)
@@ -117,7 +117,7 @@ class MockLinkBoards(Node):
 def main(args=None):
     if print_help_if_asked(MOCK_LINK_BOARDS, args):
         return 0
-    return run_node(MockLinkBoards, args)
+    return run_node(MockLinkBoardsNode, args)
 
 
 if __name__ == '__main__':

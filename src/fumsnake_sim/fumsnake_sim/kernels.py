@@ -22,7 +22,7 @@ from fumsnake_gait.gait import DEFAULT_PRESET, eq20, preset
 from fumsnake_sim import offline
 from fumsnake_sim.plant import Plant
 from fumsnake_sim.plant_process import PlantRunner, PlantSpec
-from fumsnake_sim.scene import load_world_and_mounts
+from fumsnake_sim.scene_file import load_world_and_mounts
 
 SCENE = 'sim_scene.yaml'
 SENSORS = 'link_sensors.yaml'

@@ -55,7 +55,7 @@ from fumsnake_nodekit.ros_node import (
 from fumsnake_nodekit.ros_schema import NodeParameters
 from fumsnake_sim.parameters import PLANT, PlantSettings
 from fumsnake_sim.plant_process import PlantProcess
-from fumsnake_sim.scene import load_world
+from fumsnake_sim.scene_file import load_world
 
 NAME = PLANT.node
 TOPIC_PREFIX = topics.PLANT_PREFIX

@@ -29,7 +29,7 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_nodekit.child_process import ChildProcess
 from fumsnake_nodekit.plant_port import PlantPort, PortShape
 from fumsnake_sim.plant import Plant
-from fumsnake_sim.scene import load_world_and_mounts
+from fumsnake_sim.scene_file import load_world_and_mounts
 from fumsnake_sim.servo import factory_command
 
 _LOG = logging.getLogger('fumsnake_sim.plant')

@@ -26,7 +26,7 @@ from fumsnake_gait.gait.generator import GaitGenerator, GeneratorSettings
 from fumsnake_gait.gait.wave import eq20
 from fumsnake_sim import offline, offline_bag
 from fumsnake_sim.plant import Plant
-from fumsnake_sim.scene import load_world_and_mounts
+from fumsnake_sim.scene_file import load_world_and_mounts
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -17,7 +17,7 @@ from fumsnake_description.robot_config import RobotConfig, read_yaml, resolve_co
 from fumsnake_sim.errors import SimConfigError
 from fumsnake_sim.world import SensorMounts, World, parse_world
 
-_LOG = logging.getLogger('fumsnake_sim.scene')
+_LOG = logging.getLogger('fumsnake_sim.scene_file')
 
 
 def load_world(path: str | Path | None) -> World:

@@ -34,7 +34,7 @@ from typing import Any
 
 from fumsnake_description.config_reader import ConfigReader
 from fumsnake_description.robot_config import RobotConfig
-from fumsnake_sensors.mock.scene import MOCK_SECTIONS, PLANT_SECTION
+from fumsnake_sensors.mock.scripted_scene import MOCK_SECTIONS, PLANT_SECTION
 from fumsnake_sim.errors import SimConfigError
 
 #: Geom groups: the scene's bodies, the robot's shell, the floor (the IR rays see bodies and
@@ -88,8 +88,9 @@ def parse_world(data: Any, *, source: str = '<memory>') -> World:
               - {name: post, shape: cylinder, radius_m: 0.05, height_m: 0.4,
                  position_m: [0.5, 0.6, 0.2], mass_kg: 0.0}
 
-    The rest of ``scene:`` is the mock link boards' (:mod:`fumsnake_sensors.mock.scene`); a key
-    that neither reads, here or in ``world:``, is an error.
+    The rest of ``scene:`` is the mock link boards'
+    (:mod:`fumsnake_sensors.mock.scripted_scene`); a key that neither reads, here or in
+    ``world:``, is an error.
 
     Raises:
         SimConfigError: naming the key and the reason.
@@ -99,7 +100,7 @@ def parse_world(data: Any, *, source: str = '<memory>') -> World:
     top = ConfigReader(data, '', source, error=SimConfigError)
     root = top.child('scene', optional=True)
     top.done()
-    root.ignore(*MOCK_SECTIONS)   # the mock link boards' (fumsnake_sensors.mock.scene)
+    root.ignore(*MOCK_SECTIONS)   # the mock link boards' (fumsnake_sensors.mock.scripted_scene)
     world = root.child(PLANT_SECTION, optional=True)
     root.done()
     start_reader = world.child('start', optional=True)

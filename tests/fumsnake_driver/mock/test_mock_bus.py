@@ -9,8 +9,8 @@ import math
 import pytest
 
 from fumsnake_driver import rx64
-from fumsnake_driver.mock.bus import Faults, MockBus
-from fumsnake_driver.mock.servo import ServoPhysics
+from fumsnake_driver.mock.emulated_bus import Faults, MockBus
+from fumsnake_driver.mock.emulated_servo import ServoPhysics
 
 
 def h(text: str) -> bytes:

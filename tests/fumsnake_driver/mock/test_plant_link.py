@@ -10,9 +10,9 @@ import pytest
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
-from fumsnake_driver.mock.bus import Faults, MockBus
+from fumsnake_driver.mock.emulated_bus import Faults, MockBus
+from fumsnake_driver.mock.emulated_servo import ServoPhysics
 from fumsnake_driver.mock.serve_process import MockBusSpec, plant_link
-from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_driver.protocol1 import ErrorBit, encode_read, encode_write, u16
 from fumsnake_nodekit.plant_port import COMMAND_FIELDS
 from fumsnake_sim.plant_process import PlantRunner, PlantSpec

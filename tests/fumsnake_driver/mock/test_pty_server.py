@@ -8,7 +8,7 @@ import time
 import dynamixel_sdk as sdk
 import pytest
 
-from fumsnake_driver.mock.bus import MockBus
+from fumsnake_driver.mock.emulated_bus import MockBus
 from fumsnake_driver.mock.pty_server import PtyServer
 
 

@@ -8,7 +8,7 @@ import tty
 import pytest
 
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_driver.mock.bus import Faults
+from fumsnake_driver.mock.emulated_bus import Faults
 from fumsnake_driver.mock.serve_process import MockBusProcess, MockBusSpec
 
 

@@ -124,7 +124,7 @@ def test_unexpected_load_ignores_missing_measurements():
     assert detector.flagged_joints() == ['joint1_v']
 
 
-# The mock bus (fumsnake_driver/mock/servo.py) emulates the servo's own protections: overload
+# The mock bus (its mock/emulated_servo.py) emulates the servo's own protections: overload
 # alarm when |load| exceeds the torque capacity (the available stall torque at Torque Limit 100 %)
 # for 0.5 s; temperature first order towards 25 C + 70 K (tau / stall)^2 with a 60 s time
 # constant, overheating alarm at the RX-64's default limit of 80 C. Re-implemented here from

@@ -11,7 +11,7 @@ from fumsnake_description.robot_config import load_robot_config
 from fumsnake_sensors import linkboard as lb
 from fumsnake_sensors.calibration import load_link_sensors_config
 from fumsnake_sensors.mock.boards import BusFaults, PtyBoards, parse_status_events
-from fumsnake_sensors.mock.scene import parse_scene
+from fumsnake_sensors.mock.scripted_scene import parse_scene
 
 
 @pytest.fixture

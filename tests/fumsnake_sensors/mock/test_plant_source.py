@@ -10,7 +10,7 @@ from fumsnake_nodekit.plant_port import PlantPort, PortShape
 from fumsnake_sensors.calibration import WrenchModel, load_link_sensors_config
 from fumsnake_sensors.errors import SensorsConfigError
 from fumsnake_sensors.mock.plant_source import PlantBoards
-from fumsnake_sensors.mock.scene import Scene
+from fumsnake_sensors.mock.scripted_scene import Scene
 
 ROBOT = load_robot_config('fumsnake5.yaml')
 CONFIG = load_link_sensors_config('', ROBOT)

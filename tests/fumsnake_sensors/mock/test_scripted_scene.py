@@ -8,7 +8,7 @@ import pytest
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_sensors.calibration import WrenchModel, load_link_sensors_config
 from fumsnake_sensors.errors import SensorsConfigError
-from fumsnake_sensors.mock.scene import SceneBoards, parse_scene
+from fumsnake_sensors.mock.scripted_scene import SceneBoards, parse_scene
 
 
 @pytest.fixture(scope='module')

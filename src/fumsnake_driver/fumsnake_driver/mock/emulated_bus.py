@@ -11,9 +11,9 @@ import random
 import threading
 
 from fumsnake_driver import rx64
+from fumsnake_driver.mock.emulated_servo import ServoEmulator, ServoPhysics
 from fumsnake_driver.mock.ground_truth import GoalWrite
 from fumsnake_driver.mock.plant_link import PlantLink
-from fumsnake_driver.mock.servo import ServoEmulator, ServoPhysics
 from fumsnake_driver.protocol1 import (
     BROADCAST_ID,
     Instruction,

@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 import time
 
-from fumsnake_driver.mock.servo import ServoEmulator
+from fumsnake_driver.mock.emulated_servo import ServoEmulator
 from fumsnake_nodekit.plant_port import COMMAND_FIELDS, STATE_FIELDS, PlantPort
 
 _STATE = {name: i for i, name in enumerate(STATE_FIELDS)}

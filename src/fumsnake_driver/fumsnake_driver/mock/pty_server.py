@@ -25,7 +25,7 @@ import threading
 import time
 import tty
 
-from fumsnake_driver.mock.bus import MockBus
+from fumsnake_driver.mock.emulated_bus import MockBus
 from fumsnake_nodekit.os_scheduling import (
     ANY_CPU,
     TIMER_SLACK_NS,

@@ -2,11 +2,12 @@
 
 :class:`MockBusProcess` (in the ``mock_bus`` node's process) starts :func:`run_mock_bus` in a
 child process (``spawn``: a fresh interpreter, no DDS threads) that owns the
-:class:`~fumsnake_driver.mock.bus.MockBus`, its :class:`~fumsnake_driver.mock.pty_server.PtyServer`
-and the external loads. In the node's process the serving thread waited for the GIL behind the
-ROS executor and DDS callbacks at every wake-up: a status packet then left up to a few hundred
-microseconds after its wire time (p90 ~100 us, p97 ~230 us measured), where a real servo answers
-on time whatever the host does. This is the same split as the driver's bus loop
+:class:`~fumsnake_driver.mock.emulated_bus.MockBus`, its
+:class:`~fumsnake_driver.mock.pty_server.PtyServer` and the external loads. In the node's
+process the serving thread waited for the GIL behind the ROS executor and DDS callbacks at every
+wake-up: a status packet then left up to a few hundred microseconds after its wire time (p90
+~100 us, p97 ~230 us measured), where a real servo answers on time whatever the host does. This
+is the same split as the driver's bus loop
 (:mod:`fumsnake_driver.bus_process`). Two one-way pipes carry tuples:
 
 node -> server
@@ -33,12 +34,12 @@ import time
 
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver import rx64
-from fumsnake_driver.mock.bus import Faults, MockBus
+from fumsnake_driver.mock.emulated_bus import Faults, MockBus
+from fumsnake_driver.mock.emulated_servo import ServoPhysics
 from fumsnake_driver.mock.ground_truth import GoalWrite
 from fumsnake_driver.mock.loads import servo_torques
 from fumsnake_driver.mock.plant_link import PlantLink
 from fumsnake_driver.mock.pty_server import PtyServer
-from fumsnake_driver.mock.servo import ServoPhysics
 from fumsnake_nodekit.child_process import ChildProcess
 from fumsnake_nodekit.os_scheduling import (
     ANY_CPU,

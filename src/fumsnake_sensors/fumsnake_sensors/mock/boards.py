@@ -41,7 +41,7 @@ from fumsnake_sensors.linkboard import (
     PollFrame,
     encode_data,
 )
-from fumsnake_sensors.mock.scene import Scene, SceneBoards
+from fumsnake_sensors.mock.scripted_scene import Scene, SceneBoards
 
 _LOG = logging.getLogger('fumsnake_sensors.mock.boards')
 #: Niceness of the serving thread (as the mock servo bus's).

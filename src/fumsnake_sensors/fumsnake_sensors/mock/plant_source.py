@@ -19,7 +19,7 @@ import numpy as np
 from fumsnake_nodekit.plant_port import PlantPort
 from fumsnake_sensors.calibration import LinkSensorsConfig
 from fumsnake_sensors.errors import SensorsConfigError
-from fumsnake_sensors.mock.scene import Scene, SceneBoards
+from fumsnake_sensors.mock.scripted_scene import Scene, SceneBoards
 
 
 class PlantBoards(SceneBoards):
