@@ -75,5 +75,5 @@ def test_the_import_warm_up_compiles_what_every_executable_imports(colcon_instal
     assert result.returncode == 0, result.stderr
     compiled = {p.name.split('.')[0] for p in tmp_path.rglob('*.pyc')}
     for module in ('driver_node', 'mock_bus_node', 'gait_node', 'link_sensors_node',
-                   'camera_node', 'mock_camera', 'mock_link_boards', 'ros_node', 'node'):
+                   'camera_node', 'mock_camera_node', 'mock_link_boards_node', 'ros_node', 'node'):
         assert module in compiled, (module, result.stdout)
