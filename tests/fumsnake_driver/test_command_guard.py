@@ -43,7 +43,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from fumsnake_description.robot_config import load_robot_config
-from fumsnake_driver.controller import MAX_GOAL_DT_S
+from fumsnake_driver.goals import MAX_GOAL_DT_S
 from fumsnake_nodekit.ros_node import STREAM_QOS
 from support.rclpy_helpers import Collector, Spinner, ros_context
 from support.workspace import NodeProcess, wait_for

@@ -11,13 +11,15 @@ import pytest
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver import rx64
 from fumsnake_driver.bus import Rx64Bus
-from fumsnake_driver.controller import MAX_GOAL_DT_S, Controller, validate_command
+from fumsnake_driver.commands import validate_command
+from fumsnake_driver.controller import Controller
 from fumsnake_driver.errors import (
     BusError,
     CommandRejectedError,
     GoalOutOfRangeError,
     ServoCheckError,
 )
+from fumsnake_driver.goals import MAX_GOAL_DT_S, write_goals
 from fumsnake_driver.health import SILENT_HOLD_READS, bus_status
 from fumsnake_driver.jam import RETRY_S
 from fumsnake_driver.mock.emulated_bus import Faults, MockBus
@@ -227,7 +229,8 @@ def test_goal_outside_limit_is_never_written(rig, monkeypatch):
     mock.take_goal_writes()
     monkeypatch.setattr(rx64.JointMapping, 'to_register', lambda self, q: (700, False))
     with pytest.raises(GoalOutOfRangeError, match='700'):
-        ctrl._write_goals(None, time.monotonic())
+        write_goals(ctrl.bus, ctrl.channels, ctrl.settings, ctrl.limits, ctrl.counters, None,
+                    time.monotonic())
     time.sleep(0.05)
     assert all(w.value != 700 for w in mock.take_goal_writes())
 

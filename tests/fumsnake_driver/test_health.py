@@ -11,7 +11,7 @@ import pytest
 
 from fumsnake_description.robot_config import load_robot_config
 from fumsnake_driver.bus_process import BusLoopSettings, make_controller
-from fumsnake_driver.controller import REJECT_KINDS
+from fumsnake_driver.commands import REJECT_KINDS
 from fumsnake_driver.health import (
     BusHealth,
     CommErrors,

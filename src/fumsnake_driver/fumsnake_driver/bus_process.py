@@ -44,12 +44,9 @@ from typing import TYPE_CHECKING
 
 from fumsnake_description.robot_config import RobotConfig
 from fumsnake_driver.bus import Rx64Bus
-from fumsnake_driver.controller import (
-    REJECT_KINDS,
-    Controller,
-    JointSample,
-    validate_command,
-)
+from fumsnake_driver.channel import JointSample
+from fumsnake_driver.commands import REJECT_KINDS, validate_command
+from fumsnake_driver.controller import Controller
 from fumsnake_driver.errors import CommandRejectedError
 from fumsnake_driver.health import BusHealth
 from fumsnake_nodekit.os_scheduling import (

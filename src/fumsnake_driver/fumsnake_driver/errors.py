@@ -55,7 +55,7 @@ class GoalOutOfRangeError(DriverError):
 class CommandRejectedError(DriverError):
     """A joint command was refused (NaN/inf, unknown joint, wrong length); nothing was sent.
 
-    ``kind`` says which check refused it (one of ``controller.REJECT_KINDS``: 'nonfinite',
+    ``kind`` says which check refused it (one of ``commands.REJECT_KINDS``: 'nonfinite',
     'names', 'lengths', 'points'); each kind is counted on its own.
     """
 
