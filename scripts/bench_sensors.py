@@ -184,8 +184,7 @@ def bench_link_boards(seconds: float, tmp: Path, node, ir_rate_hz: float):
 def bench_camera(seconds: float, tmp: Path, node):
     from sensor_msgs.msg import CompressedImage
 
-    from fumsnake_sensors.camera import jpeg_comment
-    from fumsnake_sensors.mock.camera_server import parse_frame_tag
+    from fumsnake_sensors.mock.camera_server import jpeg_comment, parse_frame_tag
 
     port = free_port()
     received: list[tuple[int, int, int]] = []   # index, sent ns, received ns

@@ -212,6 +212,34 @@ def test_pure_cores_import_without_rclpy():
     assert result.returncode == 0, result.stderr
 
 
+#: The most lines a module of src/ has: a longer one holds more than one job (docs/house.md §5).
+MAX_MODULE_LINES = 500
+#: Modules and folders allowed over it, with the reason.
+LONG_MODULES = {
+    # one compiled formulation: evaluate() computes M, H, G and F in one numba pass over the
+    # links, every entry point reads pack_parameters' layout, and the module is checked and
+    # warmed as a whole (docs/house.md §5)
+    'fumsnake_dynamics/fumsnake_dynamics/model/fast.py',
+}
+LONG_FOLDERS = (
+    # being rewritten on the model branch (fit.py reaches 515 lines there); split by job
+    # (residuals apart from the fit) once it lands (docs/house.md §5, §11)
+    'fumsnake_dynamics/fumsnake_dynamics/identification/',
+)
+
+
+def test_no_module_of_src_is_over_500_lines():
+    long = {}
+    for path in sorted(SRC.rglob('*.py')):
+        name = path.relative_to(SRC).as_posix()
+        if name in LONG_MODULES or name.startswith(LONG_FOLDERS):
+            continue
+        lines = len(path.read_text().splitlines())
+        if lines > MAX_MODULE_LINES:
+            long[name] = lines
+    assert not long, f'split these by job: {long}'
+
+
 LAUNCH_FILES = sorted(SRC.glob('*/launch/*.launch.py'))
 _LAUNCH_IMPORTS = {'launch', 'launch_ros', 'os', 'pathlib', 'ament_index_python'}
 #: Nodes the launch files start from Jazzy's apt packages (package: executable), each an

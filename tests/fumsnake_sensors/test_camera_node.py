@@ -9,8 +9,13 @@ import pytest
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage
 
-from fumsnake_sensors.camera import add_jpeg_comment, jpeg_comment
-from fumsnake_sensors.mock.camera_server import frame_tag, make_frames, parse_frame_tag
+from fumsnake_sensors.mock.camera_server import (
+    add_jpeg_comment,
+    frame_tag,
+    jpeg_comment,
+    make_frames,
+    parse_frame_tag,
+)
 from support.rclpy_helpers import Collector, Spinner, ros_context
 from support.workspace import NodeProcess, free_port, wait_for
 

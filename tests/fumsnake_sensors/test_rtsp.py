@@ -8,7 +8,7 @@ import types
 import numpy as np
 import pytest
 
-from fumsnake_sensors import camera
+from fumsnake_sensors import rtsp
 from fumsnake_sensors.errors import BackendUnavailableError, CameraError
 from support.rtsp_camera import (
     RtspServer,
@@ -63,7 +63,7 @@ def collect(stream, n):
 def test_frames_match_the_served_ones_in_order_at_the_served_rate(shared_server, source,
                                                                   transport):
     server = shared_server
-    with camera.RtspStream(server.url(), transport=transport, expected_fps=FPS,
+    with rtsp.RtspStream(server.url(), transport=transport, expected_fps=FPS,
                            jpeg_quality=90) as stream:
         frames = collect(stream, 75)
     indices = [read_index(jpeg_luma(f.jpeg)) for f in frames]
@@ -101,7 +101,7 @@ def test_frames_arrive_in_order_each_after_the_server_sent_it(shared_server):
     on a loaded host is scripts/bench_sensors.py's figure (RTSP latency p99)."""
     server = shared_server
     arrivals = []                                  # (wall-clock ns, frame index)
-    with camera.RtspStream(server.url(), expected_fps=FPS) as stream:
+    with rtsp.RtspStream(server.url(), expected_fps=FPS) as stream:
         for frame in stream.frames():
             arrivals.append((time.time_ns(), read_index(jpeg_luma(frame.jpeg))))
             assert frame.dropped == 0
@@ -121,7 +121,7 @@ def test_jpeg_quality_is_applied(shared_server):
     assert sizes[95] > 1.8 * sizes[40], sizes
 
 
-def open_stream(url: str, attempts: int = 3, **options) -> camera.RtspStream:
+def open_stream(url: str, attempts: int = 3, **options) -> rtsp.RtspStream:
     """An RtspStream on ``url``, opened again (as camera_node's reconnection does) when the
     first session failed on the just-started test server of a loaded host: it once answered
     its first client's PLAY before its pipeline had data ('Invalid data'), and once refused
@@ -129,7 +129,7 @@ def open_stream(url: str, attempts: int = 3, **options) -> camera.RtspStream:
     permitted'). Three refusals in a row are a real failure."""
     for attempt in range(attempts):
         try:
-            return camera.RtspStream(url, **options)
+            return rtsp.RtspStream(url, **options)
         except CameraError as exc:
             transient = 'Invalid data' in str(exc) or 'Operation not permitted' in str(exc)
             if not transient or attempt == attempts - 1:
@@ -144,11 +144,11 @@ def test_digest_authentication_from_the_url(tmp_path, server_ok):
         with open_stream(srv.url('robot', 's3cret')) as stream:
             assert len(collect(stream, 3)) == 3
         with pytest.raises(CameraError, match='401') as info:
-            camera.RtspStream(srv.url('robot', 'wrong-pass'))
+            rtsp.RtspStream(srv.url('robot', 'wrong-pass'))
         assert 'wrong-pass' not in str(info.value) and 'robot:***@' in str(info.value)
         assert info.value.__cause__ is None and info.value.__suppress_context__
         with pytest.raises(CameraError, match='401'):
-            camera.RtspStream(srv.url())           # no credentials at all
+            rtsp.RtspStream(srv.url())           # no credentials at all
     finally:
         srv.stop()
 
@@ -165,7 +165,7 @@ def test_basic_authentication_from_the_url(tmp_path, server_ok):
 @pytest.mark.parametrize('transport', ['tcp', 'udp'])
 def test_a_stopped_server_ends_the_stream_with_an_error(server, transport):
     read_timeout_s = 0.5
-    with camera.RtspStream(server.url(), transport=transport,
+    with rtsp.RtspStream(server.url(), transport=transport,
                            read_timeout_s=read_timeout_s) as stream:
         frames = stream.frames()
         next(frames)
@@ -180,23 +180,23 @@ def test_a_stopped_server_ends_the_stream_with_an_error(server, transport):
 
 def test_nothing_listening_and_wrong_path_are_clear_errors(server):
     with pytest.raises(CameraError, match='404') as info:
-        camera.RtspStream(server.url().replace('/head', '/nothere'))
+        rtsp.RtspStream(server.url().replace('/head', '/nothere'))
     assert 'rtsp://127.0.0.1' in str(info.value)
     port = server.port
     server.stop()
     t0 = time.monotonic()
     with pytest.raises(CameraError, match='RTSP rtsp://127.0.0.1'):
-        camera.RtspStream(f'rtsp://127.0.0.1:{port}/head', open_timeout_s=1.0)
+        rtsp.RtspStream(f'rtsp://127.0.0.1:{port}/head', open_timeout_s=1.0)
     assert time.monotonic() - t0 < 3.0
 
 
 def test_stream_options_are_validated():
     with pytest.raises(ValueError, match='transport'):
-        camera.RtspStream('rtsp://127.0.0.1:1/x', transport='http')
+        rtsp.RtspStream('rtsp://127.0.0.1:1/x', transport='http')
     with pytest.raises(ValueError, match='jpeg_quality'):
-        camera.RtspStream('rtsp://127.0.0.1:1/x', jpeg_quality=0)
+        rtsp.RtspStream('rtsp://127.0.0.1:1/x', jpeg_quality=0)
     with pytest.raises(ValueError, match='not an rtsp'):
-        camera.RtspStream('http://127.0.0.1:1/x')
+        rtsp.RtspStream('http://127.0.0.1:1/x')
 
 
 @pytest.mark.parametrize('previous, pts, fps, missing', [
@@ -212,7 +212,7 @@ def test_stream_options_are_validated():
     (1.0, 1.12, 25.0, 2),
 ])
 def test_frames_missing_from_presentation_times(previous, pts, fps, missing):
-    assert camera.frames_missing(previous, pts, fps) == missing
+    assert rtsp.frames_missing(previous, pts, fps) == missing
 
 
 def test_without_pyav_is_a_clear_error():
@@ -220,13 +220,13 @@ def test_without_pyav_is_a_clear_error():
         raise ImportError("No module named 'av'")
 
     with pytest.raises(BackendUnavailableError, match='PyAV.*python3-av.*cannot import av'):
-        camera.require_pyav(missing)
+        rtsp.require_pyav(missing)
 
 
 def test_pyav_without_h264_is_a_clear_error():
     fake = types.SimpleNamespace(__version__='12.0.0', codecs_available={'mjpeg'})
     with pytest.raises(BackendUnavailableError, match='no H.264 decoder'):
-        camera.require_pyav(lambda: fake)
+        rtsp.require_pyav(lambda: fake)
 
 
 @pytest.mark.parametrize('version, supported', [
@@ -236,15 +236,15 @@ def test_pyav_older_than_the_oldest_supported_is_a_clear_error(version, supporte
     """Debian 12's python3-av is 10.0.0: below MIN_PYAV (Ubuntu 24.04's 11.0.0)."""
     fake = types.SimpleNamespace(__version__=version, codecs_available={'h264'})
     if supported:
-        assert camera.require_pyav(lambda: fake) is fake
+        assert rtsp.require_pyav(lambda: fake) is fake
     else:
         with pytest.raises(BackendUnavailableError,
                            match=rf'PyAV 11\.0 or later .*PyAV {re.escape(version)} is too old'):
-            camera.require_pyav(lambda: fake)
-    assert camera.MIN_PYAV == (11, 0)
+            rtsp.require_pyav(lambda: fake)
+    assert rtsp.MIN_PYAV == (11, 0)
 
 
 def test_the_pinned_pyav_decodes_h264():
-    av = camera.require_pyav()
+    av = rtsp.require_pyav()
     assert 'h264' in av.codecs_available
-    assert camera.pyav_version(av).startswith(f'PyAV {av.__version__} (FFmpeg ')
+    assert rtsp.pyav_version(av).startswith(f'PyAV {av.__version__} (FFmpeg ')

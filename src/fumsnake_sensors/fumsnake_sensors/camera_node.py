@@ -21,23 +21,16 @@ from sensor_msgs.msg import CameraInfo, CompressedImage
 
 from fumsnake_description import topics
 from fumsnake_nodekit.ros_node import STREAM_QOS, destroyed_if_init_fails, make_status
-from fumsnake_sensors.camera import (
-    BackendUnavailableError,
-    CameraError,
-    CameraInfoData,
-    RtspFrame,
-    RtspStream,
-    StreamUrl,
-    load_camera_info,
-    open_mjpeg,
-    pyav_version,
-    require_pyav,
-)
+from fumsnake_sensors.camera_info import CameraInfoData, load_camera_info
+from fumsnake_sensors.camera_url import StreamUrl
+from fumsnake_sensors.errors import BackendUnavailableError, CameraError
 from fumsnake_sensors.frame_accounting import FrameAccounting, percentiles_ms
 from fumsnake_sensors.health import Grade, grade_camera
+from fumsnake_sensors.mjpeg import open_mjpeg
 from fumsnake_sensors.parameters import CAMERA_NODE
 from fumsnake_sensors.reader_node import ReaderNode, node_main
 from fumsnake_sensors.reconnecting_reader import ReaderStatus, ReconnectingReader
+from fumsnake_sensors.rtsp import RtspFrame, RtspStream, pyav_version, require_pyav
 
 NAME = 'camera_node'
 

@@ -7,7 +7,7 @@ for RTSP frames, and :meth:`~FrameAccounting.take_window` once per diagnostics t
 lock around every call (the reader thread writes, the executor reads).
 
 Dropped frames: the caller's own count when it has one (RTSP: from presentation times,
-``camera.frames_missing``), else the gap in the ``X-Frame-Index`` part header (an index not above
+``rtsp.frames_missing``), else the gap in the ``X-Frame-Index`` part header (an index not above
 the previous one is a duplicate), else the gap in arrival times at ``expected_fps``. Frames missed
 while the stream was down are not dropped by the node: :meth:`~FrameAccounting.reconnected`
 forgets the last index.

@@ -6,8 +6,9 @@ from __future__ import annotations
 from fumsnake_description import topics
 from fumsnake_nodekit.param_schema import Schema, Spec, non_empty, not_above, not_below
 from fumsnake_nodekit.startup import STARTUP_TIMEOUT_S
-from fumsnake_sensors.camera import RTSP_TRANSPORTS, StreamUrl
+from fumsnake_sensors.camera_url import StreamUrl
 from fumsnake_sensors.linkboard import BAUD, FRAME_RATE_HZ
+from fumsnake_sensors.rtsp import RTSP_TRANSPORTS
 
 PACKAGE = 'fumsnake_sensors'
 DEFAULT_PORT_LINK = '/tmp/fumsnake_link_boards'

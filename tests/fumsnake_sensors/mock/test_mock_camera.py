@@ -6,8 +6,15 @@ import time
 
 import pytest
 
-from fumsnake_sensors import camera
-from fumsnake_sensors.mock.camera_server import MockCameraServer, parse_frame_tag
+from fumsnake_sensors.camera_url import StreamUrl
+from fumsnake_sensors.errors import CameraError
+from fumsnake_sensors.mjpeg import open_mjpeg
+from fumsnake_sensors.mock.camera_server import (
+    MockCameraServer,
+    add_jpeg_comment,
+    jpeg_comment,
+    parse_frame_tag,
+)
 
 
 @pytest.fixture
@@ -24,15 +31,15 @@ def test_listens_on_loopback_only(server):
 
 
 def test_frames_carry_consecutive_indices_and_stamps(server):
-    url = camera.StreamUrl.parse(f'http://127.0.0.1:{server.port}/stream')
-    sock, parser, rest = camera.open_mjpeg(url, timeout_s=2.0)
+    url = StreamUrl.parse(f'http://127.0.0.1:{server.port}/stream')
+    sock, parser, rest = open_mjpeg(url, timeout_s=2.0)
     try:
         parts = parser.feed(rest)
         while len(parts) < 25:
             parts += parser.feed(sock.recv(65536))
     finally:
         sock.close()
-    tags = [parse_frame_tag(camera.jpeg_comment(p.data)) for p in parts]
+    tags = [parse_frame_tag(jpeg_comment(p.data)) for p in parts]
     indices = [t[0] for t in tags]
     assert indices == list(range(indices[0], indices[0] + len(indices)))
     assert [int(p.headers['x-frame-index']) for p in parts] == indices
@@ -45,8 +52,8 @@ def test_frames_carry_consecutive_indices_and_stamps(server):
 
 
 def test_wrong_path_is_404(server):
-    with pytest.raises(camera.CameraError, match='404'):
-        camera.open_mjpeg(camera.StreamUrl.parse(f'http://127.0.0.1:{server.port}/x'),
+    with pytest.raises(CameraError, match='404'):
+        open_mjpeg(StreamUrl.parse(f'http://127.0.0.1:{server.port}/x'),
                           timeout_s=2.0)
 
 
@@ -58,14 +65,14 @@ def test_closed_server_refuses(server):
 
 
 def _connect(server, timeout_s=3.0):
-    url = camera.StreamUrl.parse(f'http://127.0.0.1:{server.port}/stream')
-    sock, parser, rest = camera.open_mjpeg(url, timeout_s=2.0)
+    url = StreamUrl.parse(f'http://127.0.0.1:{server.port}/stream')
+    sock, parser, rest = open_mjpeg(url, timeout_s=2.0)
     sock.settimeout(timeout_s)
     return sock, parser, rest
 
 
 def _indices(parts):
-    return [parse_frame_tag(camera.jpeg_comment(p.data))[0] for p in parts]
+    return [parse_frame_tag(jpeg_comment(p.data))[0] for p in parts]
 
 
 def test_stall_keeps_the_connection_but_sends_nothing_until_cleared(server):
@@ -143,3 +150,13 @@ def test_drop_every_n_changes_while_streaming(server):
             server.set_drop_every_n(-1)
     finally:
         sock.close()
+
+
+def test_jpeg_comment_roundtrip():
+    jpeg = b'\xff\xd8\xff\xdbrest\xff\xd9'
+    tagged = add_jpeg_comment(jpeg, 'hello 12')
+    assert jpeg_comment(tagged) == 'hello 12'
+    assert tagged.endswith(jpeg[2:]) and tagged.startswith(b'\xff\xd8\xff\xfe')
+    assert jpeg_comment(jpeg) is None
+    with pytest.raises(ValueError):
+        add_jpeg_comment(b'notjpeg', 'x')

@@ -26,12 +26,33 @@ import time
 
 import numpy as np
 
-from fumsnake_sensors.camera import add_jpeg_comment
-
 LOOPBACK = '127.0.0.1'
 BOUNDARY = 'fumsnakeframe'
 STREAM_PATH = '/stream'
 _LOG = logging.getLogger('fumsnake_sensors.mock.camera')
+#: JPEG markers: start of image, comment
+SOI = b'\xff\xd8'
+COM = b'\xff\xfe'
+
+
+# --- JPEG comment tags (the mock camera marks frames; tests and bench_sensors read them) -------
+
+def add_jpeg_comment(jpeg: bytes, text: str) -> bytes:
+    """Insert a COM segment right after SOI (a valid JPEG stays valid, pixels unchanged)."""
+    if not jpeg.startswith(SOI):
+        raise ValueError('not a JPEG (no SOI marker)')
+    payload = text.encode('ascii')
+    if len(payload) > 65533:
+        raise ValueError('comment too long')
+    return SOI + COM + (len(payload) + 2).to_bytes(2, 'big') + payload + jpeg[2:]
+
+
+def jpeg_comment(jpeg: bytes) -> str | None:
+    """The first COM segment directly after SOI, or None."""
+    if len(jpeg) < 6 or not jpeg.startswith(SOI + COM):
+        return None
+    length = int.from_bytes(jpeg[4:6], 'big')
+    return jpeg[6:4 + length].decode('ascii', errors='replace')
 
 
 def frame_tag(index: int, stamp_ns: int) -> str:
