@@ -392,7 +392,11 @@ def test_runtime_fault_switches_are_seen_on_diagnostics_and_recovered_from(colco
                 s2 = latest(diag, BOARDS[1])
                 v2 = values(s2)
                 assert v2['brown_out_count'] == '1' and 'brown_out' in s2.message, s2.message
-                assert v2['brown_out_last_s'] != 'never' and v2['status_flags'] == '0'
+                assert v2['brown_out_last_s'] != 'never'
+                # one frame: the next frames' flags are clear while the WARN is held (the first
+                # WARN report may still carry the event's own frame, flags 4)
+                assert wait_for(lambda: latest(diag, BOARDS[1]).level == DiagnosticStatus.WARN
+                                and values(latest(diag, BOARDS[1]))['status_flags'] == '0', 1.0)
                 assert level_is(diag, BOARDS[0], DiagnosticStatus.OK, t)
                 # held up: still WARN a second later (five 5 Hz reports), OK after 1.5 s
                 time.sleep(1.0)
