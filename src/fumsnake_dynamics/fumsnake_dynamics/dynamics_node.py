@@ -42,6 +42,7 @@ from fumsnake_dynamics.messages import ModelMessages
 from fumsnake_dynamics.model import Dynamics, SnakeModel
 from fumsnake_dynamics.monitor import (
     OverCurrentMonitor,
+    PendingMeasurements,
     PredictionHistory,
     UnexpectedLoadDetector,
     in_joint_order,
@@ -116,6 +117,7 @@ class DynamicsNode(Node):
         self._servo_of = {spec.joint: spec.id for spec in self.robot.servos}
         self._epoch_ns: int | None = None
         self._predictions = PredictionHistory()
+        self._measured = PendingMeasurements(self._predictions)
         self._marker_gate = RateGate(s.marker_rate_hz)
         self._odometry_gate = RateGate(s.odometry_rate_hz)
         self.commands = self.stepped = self.joint_state_problems = 0
@@ -205,6 +207,7 @@ class DynamicsNode(Node):
         self.stepped += 1
         self.monitor.update(tau, dt_s, peak_nm=peak)
         self._predictions.add(command.t_s, tau)
+        self._judge_measured()
         self.effort_pub.publish(self._messages.effort(stamp, tau))
         if self._odometry_gate.due(command.t_s):
             odometry, tf = self._messages.odometry(stamp, self._poses.tail(state.q, state.qd,
@@ -331,11 +334,18 @@ class DynamicsNode(Node):
             self.joint_state_problems += 1
             return
         t = self._t(msg.header.stamp)
-        predicted = self._predictions.at(t)
-        measured = in_joint_order(self.joint_names, msg.name, msg.effort)
-        residual = self.detector.update(t, measured, predicted)
-        self.governing.measured_effort(t, measured, predicted)
-        self.residual_pub.publish(self._messages.residual(msg.header.stamp, residual))
+        self._measured.add(t, in_joint_order(self.joint_names, msg.name, msg.effort),
+                           msg.header.stamp)
+        self._judge_measured()
+
+    def _judge_measured(self) -> None:
+        """The residual of each measured effort the predictions now reach, against the
+        prediction for its own stamp (``PendingMeasurements``: the executor may take a joint
+        state before the command of its time)."""
+        for t, measured, predicted, stamp in self._measured.ready():
+            residual = self.detector.update(t, measured, predicted)
+            self.governing.measured_effort(t, measured, predicted)
+            self.residual_pub.publish(self._messages.residual(stamp, residual))
 
     # -- diagnostics --------------------------------------------------------------------------
     def _publish_diagnostics(self, reset: bool = True) -> None:
@@ -362,7 +372,8 @@ class DynamicsNode(Node):
     def _model_status(self) -> DiagnosticStatus:
         return self._status('model', self.robot.name, model_report(
             self.tracker, self.follower, commands=self.commands, stepped=self.stepped,
-            step_time_s=self.step_time_s, joint_state_problems=self.joint_state_problems))
+            step_time_s=self.step_time_s, joint_state_problems=self.joint_state_problems,
+            measurements_dropped=self._measured.dropped))
 
     def destroy_node(self):
         self.worker.shutdown()

@@ -52,7 +52,8 @@ def joint_reports(risks, detector, thresholds: RiskThresholds,
 
 
 def model_report(tracker, follower, *, commands: int, stepped: int, step_time_s: float,
-                 joint_state_problems: int) -> tuple[Level, str, dict]:
+                 joint_state_problems: int,
+                 measurements_dropped: int = 0) -> tuple[Level, str, dict]:
     """``dynamics_node: model``: the tracker's phase (WARN after a problem, WARN or ERROR when
     commands came but no state is kept) and the look-ahead's counters.
 
@@ -79,7 +80,9 @@ def model_report(tracker, follower, *, commands: int, stepped: int, step_time_s:
               'lookahead_failures': follower.failures,
               'lookahead_gait_refits': follower.refits,
               'gait_parameters_known': follower.values is not None,
-              'joint_state_problems': joint_state_problems}
+              'joint_state_problems': joint_state_problems,
+              # measured efforts no prediction reached in time (PendingMeasurements)
+              'measurements_dropped': measurements_dropped}
     for key in ('computed_in_s', 'horizon_s', 'worst_joint', 'error'):
         if key in follower.last:
             values[f'lookahead_{key}'] = follower.last[key]

@@ -198,7 +198,32 @@ def test_prediction_history_gives_the_latest_at_or_before_a_time():
         history.add(t, np.array([t]))
     assert history
     assert history.at(2.5)[0] == 2.0 and history.at(4.0)[0] == 4.0 and history.at(9.0)[0] == 4.0
-    assert history.at(0.5)[0] == 4.0     # older than every kept one (1.0 fell out): the newest
+    assert history.at(0.5)[0] == 2.0     # older than every kept one (1.0 fell out): the oldest
+    assert history.latest_t_s == 4.0
+
+
+def test_a_measurement_waits_for_the_prediction_of_its_time():
+    """A joint state taken before the model stepped to its time is judged once it has, against
+    the prediction at or before its own stamp, not the older one that was newest on arrival."""
+    from fumsnake_dynamics.monitor import PendingMeasurements, PredictionHistory
+
+    history = PredictionHistory()
+    pending = PendingMeasurements(history, maxlen=3)
+    assert pending.ready() == []
+    history.add(1.00, np.array([1.0]))
+    pending.add(0.995, np.array([9.0]), 'a')      # covered: the model is past it
+    pending.add(1.005, np.array([10.0]), 'b')     # the model has not stepped to it yet
+    pending.add(1.015, np.array([11.0]), 'c')
+    assert [(t, m[0], p[0], s) for t, m, p, s in pending.ready()] == [(0.995, 9.0, 1.0, 'a')]
+    assert pending.ready() == []                  # 'b' and 'c' wait
+    history.add(1.01, np.array([2.0]))            # past 'b': judged against 1.00, at or before it
+    assert [(t, p[0], s) for t, _, p, s in pending.ready()] == [(1.005, 1.0, 'b')]
+    history.add(1.02, np.array([3.0]))
+    # 'c' against 1.01, where on arrival the newest was 1.00 (an older stroke's torque)
+    assert [(t, p[0], s) for t, _, p, s in pending.ready()] == [(1.015, 2.0, 'c')]
+    for k in range(5):                            # nothing covers them: the oldest go
+        pending.add(2.0 + k, np.array([0.0]))
+    assert pending.dropped == 2 and pending.ready() == []
 
 
 def test_in_joint_order_maps_names_and_drops_what_is_not_finite():

@@ -6,10 +6,11 @@ from fumsnake_dynamics.monitor.overcurrent import (
     RiskThresholds,
 )
 from fumsnake_dynamics.monitor.residual import (
+    PendingMeasurements,
     PredictionHistory,
     UnexpectedLoadDetector,
     in_joint_order,
 )
 
-__all__ = ['JointRisk', 'OverCurrentMonitor', 'PredictionHistory', 'RiskThresholds',
-           'UnexpectedLoadDetector', 'in_joint_order']
+__all__ = ['JointRisk', 'OverCurrentMonitor', 'PendingMeasurements', 'PredictionHistory',
+           'RiskThresholds', 'UnexpectedLoadDetector', 'in_joint_order']

@@ -80,11 +80,46 @@ class PredictionHistory:
         self._items.append((t_s, tau_nm))
 
     def at(self, t_s: float) -> np.ndarray:
-        """The latest prediction at or before ``t_s`` (the newest if all are later)."""
+        """The latest prediction at or before ``t_s`` (the oldest kept if all are later)."""
         for t_p, tau in reversed(self._items):
             if t_p <= t_s:
                 return tau
-        return self._items[-1][1]
+        return self._items[0][1]
+
+    @property
+    def latest_t_s(self) -> float:
+        """The newest prediction's time (-inf with none)."""
+        return self._items[-1][0] if self._items else -math.inf
+
+
+class PendingMeasurements:
+    """Measured efforts judged against the prediction for their own time: one that arrives
+    before the model has stepped to its time (the executor took the joint states first, the
+    commands come later, the predictions are stamped later by the servos' delay) waits until a
+    prediction at or after it exists, so the residual never compares a measurement with an
+    older stroke's torque. At most ``maxlen`` wait; older ones are dropped and counted."""
+
+    def __init__(self, predictions: PredictionHistory, maxlen: int = 200):
+        self.predictions = predictions
+        self._waiting: deque[tuple[float, np.ndarray, object]] = deque()
+        self.maxlen = maxlen
+        self.dropped = 0
+
+    def add(self, t_s: float, measured_nm: np.ndarray, stamp=None) -> None:
+        if len(self._waiting) == self.maxlen:
+            self._waiting.popleft()
+            self.dropped += 1
+        self._waiting.append((t_s, measured_nm, stamp))
+
+    def ready(self) -> list[tuple[float, np.ndarray, np.ndarray, object]]:
+        """``(t_s, measured, predicted, stamp)`` of every waiting measurement the predictions
+        now cover, oldest first (and no longer waiting)."""
+        out = []
+        latest = self.predictions.latest_t_s
+        while self._waiting and self._waiting[0][0] <= latest + 1e-9:
+            t_s, measured, stamp = self._waiting.popleft()
+            out.append((t_s, measured, self.predictions.at(t_s), stamp))
+        return out
 
 
 def in_joint_order(joint_names, names, values) -> np.ndarray:
